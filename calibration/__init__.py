@@ -1,0 +1,1 @@
+"""Calibration: camera intrinsics, arena survey, primitive-model learning, tail capacity."""

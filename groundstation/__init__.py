@@ -1,0 +1,1 @@
+"""Tailbot ground station: tracking, planning, MOCCT, fleet dispatch and the CLI."""

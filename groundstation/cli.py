@@ -1,0 +1,58 @@
+"""`tailbot` command line: one parser, subcommands contributed by the modules that own them.
+
+Each module in COMMAND_MODULES exposes `register(subparsers)`; it adds its parser(s) and sets
+`func=handler` where `handler(args) -> int`. `BadInput` anywhere becomes exit code 2 with a
+one-line reason on stderr (CONTRACTS.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from groundstation.errors import BadInput, CameraError, LinkError
+
+# Modules that contribute subcommands, in `--help` order. Add yours here.
+COMMAND_MODULES: list[str] = [
+    "groundstation.commands.sim",
+    "groundstation.commands.plan",
+    "groundstation.commands.scenarios",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="tailbot",
+        description="Tailbot: plan, dispatch, track and simulate robot cars that move objects with a chain tail.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except BadInput as exc:
+        print(f"tailbot: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except (LinkError, CameraError) as exc:
+        print(f"tailbot: error: {_one_line(exc)}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("tailbot: interrupted", file=sys.stderr)
+        return 130
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,531 @@
+"""Scenario files (CONTRACTS.md, schema 1): load, validate and expose as frozen dataclasses.
+
+Every error names the file, the line (where the TOML text shows it), the key and the fix, and is a
+`BadInput` so the CLI exits 2 with a one-line reason.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from groundstation.errors import BadInput
+
+SCHEMA = 1
+SHAPES = ("cylinder", "square", "triangle", "star")
+VARIANTS = ("simple", "adjustable", "adjustable+replanning")
+DEFAULT_SCENARIO = "paper_fig3_9"
+
+Pose = tuple[float, float, float]
+Point = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Tag:
+    id: int
+    size: float = 0.10
+    height: float = 0.0
+    offset: Point = (0.0, 0.0)
+    yaw: float = 0.0
+
+
+@dataclass(frozen=True)
+class Marker:
+    id: int
+    position: Point
+    size: float = 0.10
+    yaw: float = 0.0
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    polygon: tuple[Point, ...]
+
+
+@dataclass(frozen=True)
+class Arena:
+    size: Point
+    obstacles: tuple[Obstacle, ...] = ()
+
+    def contains(self, x: float, y: float, margin: float = 0.0) -> bool:
+        """True when (x, y) lies inside the arena shrunk by `margin` (arena centred on the origin)."""
+        hw, hh = self.size[0] / 2 - margin, self.size[1] / 2 - margin
+        return -hw <= x <= hw and -hh <= y <= hh
+
+
+@dataclass(frozen=True)
+class Camera:
+    calibration: Path | None = None
+    height: float = 3.0
+    resolution: tuple[int, int] = (1920, 1080)
+    position: Point = (0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Tail:
+    length: float = 0.70
+    mass: float = 0.035
+    links: int = 18
+
+
+@dataclass(frozen=True)
+class Robot:
+    id: str
+    pose: Pose
+    tail: Tail = Tail()
+    tag: Tag | None = None
+    mass: float = 0.7
+
+
+@dataclass(frozen=True)
+class Object:
+    id: str
+    pose: Pose
+    shape: str = "cylinder"
+    size: float = 0.075
+    mass: float = 0.030
+    labels: tuple[str, ...] = ()
+    tag: Tag | None = None
+
+
+@dataclass(frozen=True)
+class Goal:
+    id: str
+    position: Point
+    heading: float | None = None
+    radius: float = 0.30
+
+
+@dataclass(frozen=True)
+class Task:
+    kind: str = "single"
+    object: str | None = None
+    goal: str | None = None
+    formula: str | None = None
+    capacity_single: int = 1
+    capacity_pair: int = 5
+    combine: str = "max"
+    mode: str = "both"
+    capacity_kind: str = "count"
+
+
+@dataclass(frozen=True)
+class Preferences:
+    time: float = 0.0002
+    accuracy: float = 1.0
+    safety: float = 0.0
+
+
+@dataclass(frozen=True)
+class Planner:
+    variant: str = "adjustable+replanning"
+    primitives: tuple[str, ...] = ("U0", "U1", "U2")
+    preferences: Preferences = Preferences()
+    nodes: int = 20000
+    particles: int = 50
+    model: str = "paper"
+    replan_threshold: float = 0.10
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    arena: Arena
+    robots: tuple[Robot, ...]
+    objects: tuple[Object, ...]
+    goals: tuple[Goal, ...]
+    task: Task
+    planner: Planner = Planner()
+    camera: Camera = Camera()
+    markers: tuple[Marker, ...] = ()
+    seed: int = 1
+    hil: dict[str, Any] = field(default_factory=dict)
+    source: Path | None = None
+    schema: int = SCHEMA
+
+    def robot(self, rid: str) -> Robot:
+        return _by_id(self.robots, rid, "robot")
+
+    def object(self, oid: str) -> Object:
+        return _by_id(self.objects, oid, "object")
+
+    def goal(self, gid: str) -> Goal:
+        return _by_id(self.goals, gid, "goal")
+
+
+def _by_id(items, key, what):
+    for it in items:
+        if it.id == key:
+            return it
+    raise BadInput(f"unknown {what} id {key!r}; known: {', '.join(i.id for i in items) or 'none'}")
+
+
+# --------------------------------------------------------------------------------------------- loading
+
+
+def scenario_dir() -> Path:
+    """Folder of the scenarios shipped with Tailbot (the dissertation's experiments)."""
+    return Path(str(resources.files("hil") / "scenarios"))
+
+
+def builtin_scenarios() -> list[str]:
+    return sorted(p.stem for p in scenario_dir().glob("*.toml"))
+
+
+def resolve_scenario(ref: str | Path | None) -> Path:
+    """A path, or the name of a shipped scenario (`paper_fig3_9`), or None for the built-in default."""
+    if ref is None:
+        ref = DEFAULT_SCENARIO
+    p = Path(ref)
+    if p.is_file():
+        return p
+    shipped = scenario_dir() / f"{Path(str(ref)).stem}.toml"
+    if not p.suffix and shipped.is_file():
+        return shipped
+    raise BadInput(
+        f"scenario {str(ref)!r} not found: give a TOML file path or one of: {', '.join(builtin_scenarios())}"
+    )
+
+
+def load_scenario(ref: str | Path | None = None) -> Scenario:
+    path = resolve_scenario(ref)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise BadInput(f"{path}: cannot read scenario file ({exc}); check the path and permissions") from exc
+    return parse_scenario(text, path)
+
+
+def parse_scenario(text: str, path: Path | None = None) -> Scenario:
+    where = str(path) if path else "<scenario>"
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise BadInput(f"{where}: not valid TOML: {exc}") from exc
+    return _Parser(text, where, path).scenario(doc)
+
+
+class _Parser:
+    """Turns the TOML document into dataclasses, reporting the first problem with its line."""
+
+    def __init__(self, text: str, where: str, path: Path | None):
+        self.lines = text.splitlines()
+        self.where = where
+        self.path = path
+
+    # -- error helpers
+    def _line(self, key: str) -> str:
+        """Best-effort line of `key` (e.g. objects[1].tag.size): find its table header, then the leaf."""
+        parts = key.split(".")
+        start, end = 0, len(self.lines)
+        head = re.match(r"^(\w+)(?:\[(\d+)\])?$", parts[0])
+        if head and len(parts) > 1:
+            name, idx = head.group(1), head.group(2)
+            hdr = re.compile(rf"^\s*\[\[?\s*{re.escape(name)}\s*\]\]?\s*(#.*)?$")
+            hits = [i for i, line in enumerate(self.lines) if hdr.match(line)]
+            k = int(idx) if idx is not None else 0
+            if k < len(hits):
+                start = hits[k]
+                nxt = [i for i, line in enumerate(self.lines) if i > start and re.match(r"^\s*\[", line)]
+                end = nxt[0] if nxt else len(self.lines)
+        leaf = parts[-1].split("[")[0]
+        pat = re.compile(rf"^\s*{re.escape(leaf)}\s*=|[{{,]\s*{re.escape(leaf)}\s*=")
+        for i in range(start, end):
+            if pat.search(self.lines[i]):
+                return f":{i + 1}"
+        return ""
+
+    def fail(self, key: str, msg: str):
+        raise BadInput(f"{self.where}{self._line(key)}: {key}: {msg}")
+
+    def check_keys(self, table: dict, allowed: set[str], prefix: str):
+        for k in table:
+            if k not in allowed:
+                self.fail(f"{prefix}{k}", f"unknown key; allowed keys here: {', '.join(sorted(allowed))}")
+
+    # -- typed readers
+    def num(self, table, key, prefix, default=None, lo=None, hi=None, positive=False):
+        if key not in table:
+            if default is None:
+                self.fail(prefix + key, "missing; add it")
+            return default
+        v = table[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.fail(prefix + key, f"must be a number, got {type(v).__name__} {v!r}")
+        v = float(v)
+        if not math.isfinite(v):
+            self.fail(prefix + key, f"must be finite, got {v}")
+        if positive and v <= 0:
+            self.fail(prefix + key, f"must be > 0, got {v}")
+        if lo is not None and v < lo:
+            self.fail(prefix + key, f"must be >= {lo}, got {v}")
+        if hi is not None and v > hi:
+            self.fail(prefix + key, f"must be <= {hi}, got {v}")
+        return v
+
+    def int_(self, table, key, prefix, default=None, lo=None):
+        if key not in table:
+            if default is None:
+                self.fail(prefix + key, "missing; add it")
+            return default
+        v = table[key]
+        if isinstance(v, bool) or not isinstance(v, int):
+            self.fail(prefix + key, f"must be an integer, got {v!r}")
+        if lo is not None and v < lo:
+            self.fail(prefix + key, f"must be >= {lo}, got {v}")
+        return v
+
+    def str_(self, table, key, prefix, default=None, choices=None):
+        if key not in table:
+            if default is None and choices is None:
+                self.fail(prefix + key, "missing; add it")
+            return default
+        v = table[key]
+        if not isinstance(v, str):
+            self.fail(prefix + key, f"must be a string, got {v!r}")
+        if choices and v not in choices:
+            self.fail(prefix + key, f"must be one of {', '.join(choices)}, got {v!r}")
+        return v
+
+    def vec(self, table, key, prefix, n, default=None):
+        if key not in table:
+            if default is None:
+                self.fail(prefix + key, f"missing; add a list of {n} numbers")
+            return default
+        v = table[key]
+        if not isinstance(v, list) or len(v) != n:
+            self.fail(prefix + key, f"must be a list of {n} numbers, got {v!r}")
+        out = []
+        for i, x in enumerate(v):
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)):
+                self.fail(prefix + key, f"element {i} must be a finite number, got {x!r}")
+            out.append(float(x))
+        return tuple(out)
+
+    def table(self, doc, key, prefix="", default=None):
+        v = doc.get(key, default if default is not None else {})
+        if not isinstance(v, dict):
+            self.fail(prefix + key, "must be a table")
+        return v
+
+    def array_of_tables(self, doc, key):
+        v = doc.get(key, [])
+        if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
+            self.fail(key, f"must be an array of tables ([[{key}]])")
+        return v
+
+    # -- sections
+    def tag(self, t, prefix) -> Tag | None:
+        if t is None:
+            return None
+        if not isinstance(t, dict):
+            self.fail(prefix, "must be an inline table such as { id = 20, size = 0.10 }")
+        p = prefix + "."
+        self.check_keys(t, {"id", "size", "height", "offset", "yaw"}, p)
+        return Tag(
+            id=self.int_(t, "id", p, lo=0),
+            size=self.num(t, "size", p, 0.10, positive=True),
+            height=self.num(t, "height", p, 0.0, lo=0.0),
+            offset=self.vec(t, "offset", p, 2, (0.0, 0.0)),
+            yaw=self.num(t, "yaw", p, 0.0),
+        )
+
+    def scenario(self, doc: dict) -> Scenario:
+        self.check_keys(
+            doc,
+            {"schema", "name", "seed", "arena", "camera", "markers", "robots", "objects", "goals",
+             "task", "planner", "hil", "description"},
+            "",
+        )
+        schema = self.int_(doc, "schema", "", SCHEMA)
+        if schema != SCHEMA:
+            self.fail("schema", f"unsupported schema {schema}; this Tailbot reads schema {SCHEMA}")
+        name = self.str_(doc, "name", "", default=(self.path.stem if self.path else "scenario"))
+        seed = self.int_(doc, "seed", "", 1, lo=0)
+
+        a = self.table(doc, "arena")
+        self.check_keys(a, {"size", "obstacles"}, "arena.")
+        size = self.vec(a, "size", "arena.", 2)
+        if size[0] <= 0 or size[1] <= 0:
+            self.fail("arena.size", f"must be positive, got {size}")
+        obstacles = []
+        for i, ob in enumerate(a.get("obstacles", [])):
+            p = f"arena.obstacles[{i}]."
+            if not isinstance(ob, dict):
+                self.fail(p[:-1], "must be an inline table { polygon = [[x, y], ...] }")
+            self.check_keys(ob, {"polygon"}, p)
+            poly = ob.get("polygon")
+            if not isinstance(poly, list) or len(poly) < 3:
+                self.fail(p + "polygon", "must list at least 3 [x, y] vertices")
+            pts = tuple(self.vec({"v": v}, "v", p + "polygon", 2) for v in poly)
+            obstacles.append(Obstacle(pts))
+        arena = Arena(size=size, obstacles=tuple(obstacles))
+
+        c = self.table(doc, "camera")
+        self.check_keys(c, {"calibration", "height", "resolution", "position"}, "camera.")
+        calib = c.get("calibration")
+        calib_path = None
+        if calib is not None:
+            if not isinstance(calib, str):
+                self.fail("camera.calibration", "must be a file path string")
+            calib_path = Path(calib)
+            if not calib_path.is_absolute() and self.path is not None:
+                calib_path = self.path.parent / calib_path
+        res = self.vec(c, "resolution", "camera.", 2, (1920.0, 1080.0))
+        camera = Camera(
+            calibration=calib_path,
+            height=self.num(c, "height", "camera.", 3.0, positive=True),
+            resolution=(int(res[0]), int(res[1])),
+            position=self.vec(c, "position", "camera.", 2, (0.0, 0.0)),
+        )
+
+        markers = []
+        for i, m in enumerate(self.array_of_tables(doc, "markers")):
+            p = f"markers[{i}]."
+            self.check_keys(m, {"id", "position", "size", "yaw"}, p)
+            markers.append(Marker(
+                id=self.int_(m, "id", p, lo=0),
+                position=self.vec(m, "position", p, 2),
+                size=self.num(m, "size", p, 0.10, positive=True),
+                yaw=self.num(m, "yaw", p, 0.0),
+            ))
+
+        robots = []
+        for i, r in enumerate(self.array_of_tables(doc, "robots")):
+            p = f"robots[{i}]."
+            self.check_keys(r, {"id", "pose", "tail", "tag", "mass"}, p)
+            tail_t = r.get("tail", {})
+            if not isinstance(tail_t, dict):
+                self.fail(p + "tail", "must be an inline table { length = 0.70, mass = 0.035 }")
+            self.check_keys(tail_t, {"length", "mass", "links"}, p + "tail.")
+            tail = Tail(
+                length=self.num(tail_t, "length", p + "tail.", 0.70, positive=True),
+                mass=self.num(tail_t, "mass", p + "tail.", 0.035, positive=True),
+                links=self.int_(tail_t, "links", p + "tail.", 18, lo=2),
+            )
+            robots.append(Robot(
+                id=self.str_(r, "id", p),
+                pose=self.vec(r, "pose", p, 3),
+                tail=tail,
+                tag=self.tag(r.get("tag"), p + "tag"),
+                mass=self.num(r, "mass", p, 0.7, positive=True),
+            ))
+
+        objects = []
+        for i, o in enumerate(self.array_of_tables(doc, "objects")):
+            p = f"objects[{i}]."
+            self.check_keys(o, {"id", "pose", "shape", "size", "mass", "labels", "tag"}, p)
+            labels = o.get("labels", [])
+            if not isinstance(labels, list) or not all(isinstance(x, str) and x for x in labels):
+                self.fail(p + "labels", "must be a list of label strings such as [\"PINK\", \"CYLINDER\"]")
+            objects.append(Object(
+                id=self.str_(o, "id", p),
+                pose=self.vec(o, "pose", p, 3),
+                shape=self.str_(o, "shape", p, "cylinder", choices=SHAPES),
+                size=self.num(o, "size", p, 0.075, positive=True),
+                mass=self.num(o, "mass", p, 0.030, positive=True),
+                labels=tuple(labels),
+                tag=self.tag(o.get("tag"), p + "tag"),
+            ))
+
+        goals = []
+        for i, g in enumerate(self.array_of_tables(doc, "goals")):
+            p = f"goals[{i}]."
+            self.check_keys(g, {"id", "position", "heading", "radius"}, p)
+            heading = g.get("heading")
+            goals.append(Goal(
+                id=self.str_(g, "id", p),
+                position=self.vec(g, "position", p, 2),
+                heading=None if heading is None else self.num(g, "heading", p),
+                radius=self.num(g, "radius", p, 0.30, positive=True),
+            ))
+
+        for what, items in (("robots", robots), ("objects", objects), ("goals", goals)):
+            seen: set[str] = set()
+            for it in items:
+                if it.id in seen:
+                    self.fail(f"{what}.id", f"duplicate id {it.id!r}; ids must be unique")
+                seen.add(it.id)
+
+        for what, items in (("robots", robots), ("objects", objects)):
+            for it in items:
+                if not arena.contains(it.pose[0], it.pose[1]):
+                    self.fail(f"{what}.pose", f"{it.id} at {it.pose[:2]} lies outside the arena {arena.size}")
+        for g in goals:
+            if not arena.contains(g.position[0], g.position[1]):
+                self.fail("goals.position", f"goal {g.id} at {g.position} lies outside the arena {arena.size}; "
+                          "move it inside")
+
+        t = self.table(doc, "task")
+        self.check_keys(t, {"kind", "object", "goal", "formula", "capacity", "combine", "mode"}, "task.")
+        cap = t.get("capacity", {})
+        if not isinstance(cap, dict):
+            self.fail("task.capacity", "must be an inline table { single = 1, pair = 5 }")
+        self.check_keys(cap, {"single", "pair", "kind"}, "task.capacity.")
+        task = Task(
+            kind=self.str_(t, "kind", "task.", "single", choices=("single", "multi")),
+            object=self.str_(t, "object", "task.", None) if "object" in t else None,
+            goal=self.str_(t, "goal", "task.", None) if "goal" in t else None,
+            formula=self.str_(t, "formula", "task.", None) if "formula" in t else None,
+            capacity_single=self.int_(cap, "single", "task.capacity.", 1, lo=1),
+            capacity_pair=self.int_(cap, "pair", "task.capacity.", 5, lo=1),
+            capacity_kind=self.str_(cap, "kind", "task.capacity.", "count", choices=("count", "mass")),
+            combine=self.str_(t, "combine", "task.", "max", choices=("max", "sum")),
+            mode=self.str_(t, "mode", "task.", "both", choices=("single", "pair", "both")),
+        )
+        ids_o = {o.id for o in objects}
+        ids_g = {g.id for g in goals}
+        if task.kind == "single":
+            if task.object is None and len(objects) == 1:
+                task = _replace(task, object=objects[0].id)
+            if task.goal is None and len(goals) == 1:
+                task = _replace(task, goal=goals[0].id)
+            if task.object not in ids_o:
+                self.fail("task.object", f"names object {task.object!r}, not in [[objects]] ({', '.join(sorted(ids_o))})")
+            if task.goal not in ids_g:
+                self.fail("task.goal", f"names goal {task.goal!r}, not in [[goals]] ({', '.join(sorted(ids_g))})")
+        elif task.formula is None:
+            self.fail("task.formula", "a multi-object task needs a goal formula, e.g. \"forall o. AT(o, g1)\"")
+
+        pl = self.table(doc, "planner")
+        self.check_keys(pl, {"variant", "primitives", "preferences", "nodes", "particles", "model",
+                             "replan_threshold"}, "planner.")
+        prims = pl.get("primitives", list(Planner.primitives))
+        if not isinstance(prims, list) or not prims or not all(isinstance(x, str) for x in prims):
+            self.fail("planner.primitives", "must be a non-empty list of primitive names such as [\"U0\", \"U1\"]")
+        pref = pl.get("preferences", {})
+        if not isinstance(pref, dict):
+            self.fail("planner.preferences", "must be an inline table { time = ..., accuracy = ..., safety = ... }")
+        self.check_keys(pref, {"time", "accuracy", "safety"}, "planner.preferences.")
+        d = Preferences()
+        planner = Planner(
+            variant=self.str_(pl, "variant", "planner.", Planner.variant, choices=VARIANTS),
+            primitives=tuple(prims),
+            preferences=Preferences(
+                time=self.num(pref, "time", "planner.preferences.", d.time, lo=0.0),
+                accuracy=self.num(pref, "accuracy", "planner.preferences.", d.accuracy, lo=0.0),
+                safety=self.num(pref, "safety", "planner.preferences.", d.safety, lo=0.0),
+            ),
+            nodes=self.int_(pl, "nodes", "planner.", Planner.nodes, lo=1),
+            particles=self.int_(pl, "particles", "planner.", Planner.particles, lo=1),
+            model=self.str_(pl, "model", "planner.", Planner.model),
+            replan_threshold=self.num(pl, "replan_threshold", "planner.", Planner.replan_threshold, positive=True),
+        )
+
+        hil = self.table(doc, "hil")
+        return Scenario(
+            name=name, arena=arena, robots=tuple(robots), objects=tuple(objects), goals=tuple(goals),
+            task=task, planner=planner, camera=camera, markers=tuple(markers), seed=seed,
+            hil=dict(hil), source=self.path, schema=schema,
+        )
+
+
+def _replace(obj, **kw):
+    from dataclasses import replace
+
+    return replace(obj, **kw)

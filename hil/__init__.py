@@ -1,0 +1,1 @@
+"""Hardware-in-the-loop harness: physics world, virtual camera, simulated radio, firmware runner."""
