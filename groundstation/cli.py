@@ -19,6 +19,9 @@ COMMAND_MODULES: list[str] = [
     "groundstation.commands.sim",
     "groundstation.commands.plan",
     "groundstation.commands.scenarios",
+    "groundstation.commands.log",
+    "groundstation.commands.params",
+    "groundstation.commands.keys",
 ]
 
 

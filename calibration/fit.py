@@ -1,0 +1,181 @@
+"""Fit primitive models from recorded calibration runs (Kim 2017, §3.3.4).
+
+Each run gives the object's displacement in the primitive frame (the object starts at (0, 0, 0)
+and the primitive is executed with phi = 0, Figure 3.4) and the robot's end pose relative to the
+object's end pose.  Runs whose tracking failed are rejected and counted, never silently averaged.
+
+Rotation convention (documented in calibration/README.md): a displacement angle is only known
+modulo 2 pi, and the dissertation writes U1's clockwise turn of about 79 degrees as 4.899 rad,
+i.e. in [0, 2 pi).  `angles="circular"` (the default) takes the circular mean (atan2 of the mean
+sine and cosine), reports it in [0, 2 pi), and measures every sample as mean + wrap(theta - mean)
+with wrap into [-pi, pi), so a spread that straddles 0 / 2 pi is not torn apart and a
+clockwise-only primitive gets exactly the dissertation's [0, 2 pi) numbers.  `angles="unwrapped"`
+uses the recorded angles as they are, for executors that report net multi-turn rotation.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from calibration.models import DEFAULT_UNITS, Gaussian, PrimitiveModel, today, wrap_pi
+from groundstation.errors import BadInput
+
+ANGLE_MODES = ("circular", "unwrapped")
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One executed calibration run.
+
+    displacement: object (dx cm, dy cm, dtheta rad) in the primitive frame.
+    robot_end: robot pose (x cm, y cm, theta rad) relative to the object's end pose.
+    ok: False when tracking failed (lost tag, jump, timeout): the run is rejected by the fit.
+    l_min: U0 only, the measured minimum right-side tail length (cm) at the stick-slip transition.
+    """
+
+    run_index: int
+    seed: int
+    displacement: tuple[float, float, float] | None
+    robot_end: tuple[float, float, float] | None = None
+    ok: bool = True
+    reason: str = ""
+    duration_s: float | None = None
+    l_min: float | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"run": self.run_index, "seed": self.seed, "ok": self.ok,
+                             "displacement": None if self.displacement is None else list(self.displacement),
+                             "robot_end": None if self.robot_end is None else list(self.robot_end)}
+        if self.reason:
+            d["reason"] = self.reason
+        if self.duration_s is not None:
+            d["duration_s"] = self.duration_s
+        if self.l_min is not None:
+            d["l_min"] = self.l_min
+        if self.extra:
+            d["extra"] = self.extra
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any], where: str = "<runs>") -> RunRecord:
+        try:
+            disp = d.get("displacement")
+            rob = d.get("robot_end")
+            return cls(run_index=int(d["run"]), seed=int(d["seed"]), ok=bool(d.get("ok", True)),
+                       displacement=None if disp is None else _triple(disp),
+                       robot_end=None if rob is None else _triple(rob),
+                       reason=str(d.get("reason", "")), duration_s=d.get("duration_s"),
+                       l_min=d.get("l_min"), extra=dict(d.get("extra", {})))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise BadInput(f"{where}: bad run record {d!r} ({exc}); delete the line or the run file") from exc
+
+
+def _triple(v: Sequence[float]) -> tuple[float, float, float]:
+    if len(v) != 3:
+        raise ValueError("expected 3 numbers")
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """The fitted entry plus the bookkeeping a lab needs to trust it."""
+
+    model: PrimitiveModel
+    used: int
+    rejected: int
+    rejected_reasons: dict[str, int]
+
+
+def split_runs(records: Iterable[RunRecord]) -> tuple[list[RunRecord], Counter[str]]:
+    """Good runs, and a count of rejected ones by reason (tracking failures, missing measurements)."""
+    good: list[RunRecord] = []
+    bad: Counter[str] = Counter()
+    for r in records:
+        if not r.ok:
+            bad[r.reason or "tracking failure"] += 1
+        elif r.displacement is None or not all(math.isfinite(x) for x in r.displacement):
+            bad["no displacement measured"] += 1
+        else:
+            good.append(r)
+    return good, bad
+
+
+def circular_mean(theta: np.ndarray) -> float:
+    """Mean direction in [0, 2 pi)."""
+    return float(math.atan2(np.mean(np.sin(theta)), np.mean(np.cos(theta))) % (2 * math.pi))
+
+
+def fit_gaussian(samples: np.ndarray, units: tuple[str, ...] = DEFAULT_UNITS, angles: str = "circular") -> Gaussian:
+    """Sample mean and unbiased (n-1) covariance of an (n, 3) array, angles per the module docstring."""
+    if angles not in ANGLE_MODES:
+        raise BadInput(f"angle mode {angles!r} is unknown; use one of {', '.join(ANGLE_MODES)}")
+    x = np.array(samples, dtype=float, copy=True)
+    if x.ndim != 2 or x.shape[1] != len(units) or x.shape[0] < 2:
+        raise BadInput(f"need at least 2 good runs of {len(units)} values to fit a covariance (got {x.shape}); "
+                       f"record more runs")
+    if angles == "circular":
+        for j, u in enumerate(units):
+            if u == "rad":
+                mu = circular_mean(x[:, j])
+                x[:, j] = mu + wrap_pi(x[:, j] - mu)
+    mean = x.mean(axis=0)
+    cov = np.cov(x, rowvar=False, ddof=1)
+    if angles == "circular":
+        for j, u in enumerate(units):
+            if u == "rad":
+                mean[j] %= 2 * math.pi
+    return Gaussian(mean=mean, cov=(cov + cov.T) / 2, samples=int(x.shape[0]))
+
+
+def fit_primitive(name: str, records: Iterable[RunRecord], angles: str = "circular",
+                  source: str = "tailbot calibrate primitives") -> FitResult:
+    """Fit a gaussian entry (U1, U2, ...) or, for U0, the analytic entry's L_min and its variance."""
+    good, bad = split_runs(records)
+    if name == "U0":
+        return _fit_u0(good, bad, angles, source)
+    if len(good) < 2:
+        raise BadInput(f"primitive {name}: only {len(good)} good run(s) ({sum(bad.values())} rejected: "
+                       f"{dict(bad)}); a covariance needs at least 2, record more runs")
+    disp = fit_gaussian(np.array([r.displacement for r in good]), DEFAULT_UNITS, angles)
+    rob = [r.robot_end for r in good if r.robot_end is not None]
+    robot_end = fit_gaussian(np.array(rob), DEFAULT_UNITS, angles) if len(rob) >= 2 else None
+    model = PrimitiveModel(name=name, kind="gaussian", displacement=disp, robot_end=robot_end, samples=len(good),
+                           source=source, created=today(), extra=_rejected_extra(bad))
+    return FitResult(model=model, used=len(good), rejected=sum(bad.values()), rejected_reasons=dict(bad))
+
+
+def _rejected_extra(bad: Counter[str]) -> dict[str, Any]:
+    return {"rejected_runs": sum(bad.values())} if bad else {}
+
+
+def _fit_u0(good: list[RunRecord], bad: Counter[str], angles: str, source: str) -> FitResult:
+    """U0 is analytic (eq 3.8): calibration measures L_min (mean, unbiased variance) and, when the
+    executor reports the eq-3.8 prediction as extra["predicted"], the residual noise covariance."""
+    used = [r for r in good if r.l_min is not None and math.isfinite(r.l_min)]
+    if len(good) - len(used):
+        bad["no L_min measured"] += len(good) - len(used)
+    if len(used) < 2:
+        raise BadInput(f"primitive U0: only {len(used)} run(s) with an L_min measurement ({dict(bad)}); "
+                       f"record more runs")
+    lm = np.array([r.l_min for r in used], dtype=float)
+    if np.any(lm <= 0):
+        raise BadInput("primitive U0: a recorded L_min is <= 0 cm; the executor's measurement is wrong")
+    noise = None
+    extra = _rejected_extra(bad)
+    if all("predicted" in r.extra for r in used):
+        res = np.array([r.displacement for r in used]) - np.array([r.extra["predicted"] for r in used], dtype=float)
+        res[:, 2] = wrap_pi(res[:, 2])
+        g = fit_gaussian(res, ("cm", "cm", "cm"))        # residuals are small: no circular statistics
+        noise = Gaussian(np.zeros(3), g.cov, g.samples)
+        extra["residual_mean"] = [round(float(x), 6) for x in g.mean]
+    model = PrimitiveModel(name="U0", kind="analytic", samples=len(used), l_min=float(lm.mean()),
+                           l_min_var=float(lm.var(ddof=1)), noise=noise, source=source, created=today(),
+                           extra=extra)
+    return FitResult(model=model, used=len(used), rejected=sum(bad.values()), rejected_reasons=dict(bad))

@@ -1,0 +1,123 @@
+# sim backend: docs/interfaces.md section 4. One JSON line in (sensors + radio rx), one JSON line
+# out (actuators + radio tx) per tick; the orchestrator owns time (lockstep).
+import binascii
+import json
+import sys
+
+import hal
+
+
+class SimOdometry(hal.Odometry):
+    def __init__(self):
+        self.odo = 0.0
+        self.gyro = 0.0
+
+    def distance(self):
+        return self.odo
+
+    def yaw_rate(self):
+        return self.gyro
+
+
+class SimHall(hal.Hall):
+    def __init__(self):
+        self.value = 0
+
+    def state(self):
+        return self.value
+
+
+class SimUart(hal.Uart):
+    def __init__(self):
+        self.rx = None
+        self.tx = bytearray()
+
+    def read(self):
+        data = self.rx
+        self.rx = None
+        return data
+
+    def write(self, data):
+        self.tx.extend(data)
+
+
+class SimClock(hal.Clock):
+    def __init__(self):
+        self.t = 0
+
+    def now_us(self):
+        return self.t
+
+
+class SimHal(hal.Hal):
+    name = "sim"
+    lockstep = True
+
+    def __init__(self, store, stdin=None, stdout=None):
+        hal.Hal.__init__(self, store)
+        self.stdin = stdin or sys.stdin
+        self.stdout = stdout or sys.stdout
+        self.odo = SimOdometry()
+        self.hall = SimHall()
+        self.uart = SimUart()
+        self.clock = SimClock()
+        self.reboot_requested = False
+        self.out = {"t": 0, "speed": 0.0, "steer": 0.0, "hook": 0, "led": 0, "tx": ""}
+
+    def hello(self, sysid, tick_us):
+        self._write({"hello": "tailbot", "tick_us": tick_us, "sysid": sysid})
+
+    def _write(self, obj):
+        self.stdout.write(json.dumps(obj))
+        self.stdout.write("\n")
+        self.stdout.flush()
+
+    def begin_tick(self, period_us):
+        while True:
+            line = self.stdin.readline()
+            if not line:
+                return False
+            line = line.strip()
+            if line:
+                break
+        msg = json.loads(line)
+        if "quit" in msg:
+            return False
+        self.clock.t = int(msg.get("t", self.clock.t))
+        self.odo.odo = float(msg.get("odo", self.odo.odo))
+        self.odo.gyro = float(msg.get("gyro", 0.0))
+        self.hall.value = int(msg.get("hall", 0))
+        esc = msg.get("esc")
+        if esc:
+            self.esc.rpm = float(esc.get("rpm", 0.0))
+            self.esc.volts = float(esc.get("volts", 0.0))
+            self.esc.amps = float(esc.get("amps", 0.0))
+        rx = msg.get("rx")
+        if rx:
+            self.uart.rx = binascii.unhexlify(rx)
+        return True
+
+    def end_tick(self):
+        out = self.out
+        out["t"] = self.clock.t
+        out["speed"] = self.drive.speed
+        out["steer"] = self.steer.angle
+        out["hook"] = self.hook.on
+        out["led"] = self.led.value
+        tx = self.uart.tx
+        if tx:
+            out["tx"] = binascii.hexlify(tx).decode()
+            self.uart.tx = bytearray()
+        else:
+            out["tx"] = ""
+        if self.reboot_requested:
+            out["reboot"] = 1
+        self._write(out)
+
+    def reboot(self):
+        # The runner restarts the process with the same data dir when it sees "reboot": 1.
+        self.reboot_requested = True
+
+
+def make(cfg, data_dir):
+    return SimHal(hal.Store(data_dir))

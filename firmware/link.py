@@ -1,0 +1,394 @@
+# MAVLink 2 link over the HAL UART, through protocol.codec: telemetry (HEARTBEAT, SYS_STATUS,
+# TAILBOT_*), commands (COMMAND_LONG -> COMMAND_ACK), the PARAM protocol, mission upload/download
+# of motion scripts, pose feedback, STATUSTEXT events, optional signing (key file in the data dir,
+# never transmitted).
+import math
+
+from protocol import codec
+from protocol import messages as M
+
+KEY_FILE = "signing.key"
+COMPID = M.MAV_COMP_ID_AUTOPILOT1
+MAX_ITEMS = 65              # header + 64 segments
+MISSION_RETRY_S = 0.5
+MISSION_RETRIES = 6
+PARAMS_PER_TICK = 2
+STATUSTEXT_QUEUE = 10
+FORCE_ARM = 21196
+
+_ID_HEARTBEAT = M.IDS["HEARTBEAT"]
+_ID_POSE = M.IDS["TAILBOT_POSE"]
+_ID_MOCAP = M.IDS["ATT_POS_MOCAP"]
+_ID_CMD = M.IDS["COMMAND_LONG"]
+_ID_PREQ_LIST = M.IDS["PARAM_REQUEST_LIST"]
+_ID_PREQ_READ = M.IDS["PARAM_REQUEST_READ"]
+_ID_PSET = M.IDS["PARAM_SET"]
+_ID_MCOUNT = M.IDS["MISSION_COUNT"]
+_ID_MITEM_INT = M.IDS["MISSION_ITEM_INT"]
+_ID_MREQ_LIST = M.IDS["MISSION_REQUEST_LIST"]
+_ID_MREQ_INT = M.IDS["MISSION_REQUEST_INT"]
+_ID_MREQ = M.IDS["MISSION_REQUEST"]
+_ID_MACK = M.IDS["MISSION_ACK"]
+_ID_MCLEAR = M.IDS["MISSION_CLEAR_ALL"]
+_ID_SETUP_SIGNING = M.IDS.get("SETUP_SIGNING", -1)
+
+
+def _text(v):
+    if isinstance(v, (bytes, bytearray)):
+        return bytes(v).split(b"\x00")[0].decode()
+    return str(v)
+
+
+def load_key(store):
+    raw = store.read_bytes(KEY_FILE)
+    if raw is None:
+        return None
+    raw = raw.strip()
+    if len(raw) == 64:
+        import binascii
+
+        try:
+            raw = binascii.unhexlify(raw)
+        except ValueError:
+            return None
+    if len(raw) != 32 or raw == bytes(32):
+        return None
+    return raw
+
+
+class Link:
+    def __init__(self, app):
+        self.app = app
+        self.hal = app.hal
+        self.params = app.params
+        self.sysid = app.sysid
+        self.signing = None
+        key = load_key(self.hal.store)
+        if key is not None:
+            self._set_signing(key)
+        else:
+            self.parser = codec.Parser(None)
+            self.packer = codec.Packer(self.sysid, COMPID, None)
+        self.next_hb = 0.0
+        self.next_sys = 0.0
+        self.next_pose = 0.0
+        self.next_status = 0.0
+        self.next_dock = 0.0
+        self.param_i = -1          # next index of a PARAM_REQUEST_LIST stream (-1: none)
+        self.texts = []
+        self.up = None             # mission upload state: [count, items, next, t_req, retries, sys, comp]
+        self.items = None          # last accepted upload (list of MISSION_ITEM_INT field dicts)
+        self.last_hall = -1
+        self.rx_bytes = 0
+        self.tx_bytes = 0
+
+    def _set_signing(self, key):
+        accept = self.params.get("SIGN_REQUIRE") == 0
+        self.signing = codec.Signing(key, link_id=0, accept_unsigned=accept)
+        self.parser = codec.Parser(self.signing)
+        self.packer = codec.Packer(self.sysid, COMPID, self.signing)
+
+    # ---- output ---------------------------------------------------------------------------
+    def send(self, name, **fields):
+        buf = self.packer.pack(name, **fields)
+        self.tx_bytes += len(buf)
+        self.hal.uart.write(buf)
+
+    def statustext(self, severity, text):
+        if len(self.texts) >= STATUSTEXT_QUEUE:
+            self.texts.pop(0)
+        self.texts.append((severity, text))
+        self.hal.log("[%d] %s" % (severity, text))
+
+    def ack(self, m, result, reason=None):
+        f = m.fields
+        self.send("COMMAND_ACK", command=f["command"], result=result,
+                  target_system=m.sysid, target_component=m.compid)
+        if reason:
+            self.statustext(M.MAV_SEVERITY_WARNING if result else M.MAV_SEVERITY_INFO, reason)
+
+    def param_value(self, i):
+        p = self.params
+        self.send("PARAM_VALUE", param_id=p.name(i), param_value=float(p.values[i]),
+                  param_type=M.MAV_PARAM_TYPE_INT32 if p.is_int(i) else M.MAV_PARAM_TYPE_REAL32,
+                  param_count=p.count(), param_index=i)
+
+    # ---- input ----------------------------------------------------------------------------
+    def _for_me(self, f):
+        ts = f.get("target_system", 0)
+        return ts == 0 or ts == self.sysid
+
+    def poll(self, now):
+        data = self.hal.uart.read()
+        if data:
+            self.rx_bytes += len(data)
+            self.parser.feed(data)
+        while True:
+            m = self.parser.get()
+            if m is None:
+                break
+            if m.sysid == self.sysid and m.compid == COMPID:
+                continue  # our own echo
+            try:
+                self.handle(m, now)
+            except Exception as exc:  # a bad frame must never stop the control loop
+                self.statustext(M.MAV_SEVERITY_ERROR, "link: %s: %s" % (m.name, exc))
+        up = self.up
+        if up is not None and now - up[3] > MISSION_RETRY_S:
+            if up[4] >= MISSION_RETRIES:
+                self.up = None
+                self.statustext(M.MAV_SEVERITY_WARNING, "mission upload timed out")
+            else:
+                up[4] += 1
+                self._request_item(now)
+
+    def handle(self, m, now):
+        mid = m.msgid
+        f = m.fields
+        app = self.app
+        if mid == _ID_HEARTBEAT:
+            if f["type"] == M.MAV_TYPE_GCS:
+                app.gcs_heartbeat(now)
+        elif mid == _ID_POSE:
+            app.pose(now, f["entity"], f["x"], f["y"], f["theta"], f["vx"], f["vy"], f["flags"])
+        elif mid == _ID_MOCAP:
+            q = f["q"]
+            yaw = math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
+            app.pose(now, 0, f["x"], f["y"], yaw, 0.0, 0.0, 1)
+        elif not self._for_me(f):
+            return
+        elif mid == _ID_CMD:
+            self.command(m, now)
+        elif mid == _ID_PREQ_LIST:
+            self.param_i = 0
+        elif mid == _ID_PREQ_READ:
+            i = f["param_index"]
+            if i < 0:
+                i = self.params_index(_text(f["param_id"]))
+            if 0 <= i < self.params.count():
+                self.param_value(i)
+            else:
+                self.statustext(M.MAV_SEVERITY_WARNING, "no such parameter %s" % _text(f["param_id"]))
+        elif mid == _ID_PSET:
+            self.param_set(f)
+        elif mid == _ID_MCOUNT:
+            self.mission_count(m, now)
+        elif mid == _ID_MITEM_INT:
+            self.mission_item(m, now)
+        elif mid == _ID_MREQ_LIST:
+            if f.get("mission_type", 0) == M.MAV_MISSION_TYPE_MISSION:
+                n = len(self.items) if self.items else 0
+                self.send("MISSION_COUNT", target_system=m.sysid, target_component=m.compid, count=n,
+                          mission_type=0)
+            else:
+                self.send("MISSION_COUNT", target_system=m.sysid, target_component=m.compid, count=0,
+                          mission_type=f.get("mission_type", 0))
+        elif mid == _ID_MREQ_INT or mid == _ID_MREQ:
+            self.mission_send_item(m)
+        elif mid == _ID_MACK:
+            pass
+        elif mid == _ID_MCLEAR:
+            reason = app.executor.clear()
+            if reason is None:
+                self.items = None
+            self.send("MISSION_ACK", target_system=m.sysid, target_component=m.compid,
+                      type=M.MAV_MISSION_DENIED if reason else M.MAV_MISSION_ACCEPTED,
+                      mission_type=f.get("mission_type", 0))
+            if reason:
+                self.statustext(M.MAV_SEVERITY_WARNING, reason)
+        elif mid == _ID_SETUP_SIGNING:
+            self.setup_signing(m)
+
+    def params_index(self, name):
+        from params import INDEX
+
+        return INDEX.get(name, -1)
+
+    def param_set(self, f):
+        name = _text(f["param_id"])
+        i = self.params_index(name)
+        if i < 0:
+            self.statustext(M.MAV_SEVERITY_WARNING, "PARAM_SET: unknown parameter " + name)
+            return
+        v = f["param_value"]
+        if math.isfinite(v):
+            v = float("%.7g" % v)   # the wire carries float32: store the short decimal the GCS meant
+        err = self.params.set(name, v)
+        if err is not None:
+            self.statustext(M.MAV_SEVERITY_WARNING, "PARAM_SET rejected: " + err)
+        else:
+            self.app.param_changed(name)
+        self.param_value(i)   # the current (possibly unchanged) value, as the protocol requires
+
+    def setup_signing(self, m):
+        # Accept a key change only over an already-signed link, or on first setup.
+        if self.signing is not None and not m.signed:
+            self.statustext(M.MAV_SEVERITY_WARNING, "SETUP_SIGNING must be signed with the current key")
+            return
+        key = bytes(m.fields["secret_key"])
+        store = self.hal.store
+        if key == bytes(32):
+            store.remove(KEY_FILE)
+            self.signing = None
+            self.parser = codec.Parser(None)
+            self.packer = codec.Packer(self.sysid, COMPID, None)
+            self.statustext(M.MAV_SEVERITY_NOTICE, "signing disabled")
+            return
+        store.write_bytes(KEY_FILE, key)
+        self._set_signing(key)
+        ts = m.fields.get("initial_timestamp", 0)
+        if ts > self.signing.timestamp:
+            self.signing.timestamp = ts
+        self.statustext(M.MAV_SEVERITY_NOTICE, "signing enabled")
+
+    # ---- commands -------------------------------------------------------------------------
+    def command(self, m, now):
+        f = m.fields
+        cmd = f["command"]
+        ps = (f["param1"], f["param2"], f["param3"], f["param4"], f["param5"], f["param6"], f["param7"])
+        for k in range(7):
+            v = ps[k]
+            if not math.isfinite(v):
+                self.ack(m, M.MAV_RESULT_DENIED, "cmd %d denied: param%d is not finite" % (cmd, k + 1))
+                return
+        result, reason = self.app.command(cmd, ps, now)
+        self.ack(m, result, reason)
+        if cmd == M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and result == M.MAV_RESULT_ACCEPTED:
+            self.app.reboot_pending = True
+
+    # ---- missions (motion scripts) ---------------------------------------------------------
+    def mission_ack(self, sysid, compid, result, reason=None):
+        self.send("MISSION_ACK", target_system=sysid, target_component=compid, type=result, mission_type=0)
+        if reason:
+            self.statustext(M.MAV_SEVERITY_WARNING, reason)
+
+    def mission_count(self, m, now):
+        f = m.fields
+        if f.get("mission_type", 0) != M.MAV_MISSION_TYPE_MISSION:
+            self.mission_ack(m.sysid, m.compid, M.MAV_MISSION_UNSUPPORTED, "only mission_type MISSION is supported")
+            return
+        n = f["count"]
+        if self.app.executor.state == 2:
+            self.mission_ack(m.sysid, m.compid, M.MAV_MISSION_DENIED, "upload denied: a script is running")
+            return
+        if n < 2 or n > MAX_ITEMS:
+            self.mission_ack(m.sysid, m.compid, M.MAV_MISSION_NO_SPACE if n > MAX_ITEMS else M.MAV_MISSION_INVALID,
+                             "script needs a header and 1..%d segments, got %d items" % (MAX_ITEMS - 1, n))
+            return
+        self.up = [n, [None] * n, 0, now, 0, m.sysid, m.compid]
+        self._request_item(now)
+
+    def _request_item(self, now):
+        up = self.up
+        up[3] = now
+        self.send("MISSION_REQUEST_INT", target_system=up[5], target_component=up[6], seq=up[2], mission_type=0)
+
+    def mission_item(self, m, now):
+        up = self.up
+        f = m.fields
+        if up is None or f.get("mission_type", 0) != 0:
+            return
+        seq = f["seq"]
+        if seq != up[2]:
+            if seq < up[2]:
+                return  # a retransmitted duplicate
+            self.mission_ack(up[5], up[6], M.MAV_MISSION_INVALID_SEQUENCE, "mission item %d out of sequence" % seq)
+            self.up = None
+            return
+        item = {}
+        for k in f:
+            item[k] = f[k]
+        up[1][seq] = item
+        up[2] += 1
+        up[4] = 0
+        if up[2] < up[0]:
+            self._request_item(now)
+            return
+        items = up[1]
+        self.up = None
+        from protocol import script as S
+
+        try:
+            scr = S.from_mission_items(items)
+        except ValueError as exc:
+            self.mission_ack(m.sysid, m.compid, M.MAV_MISSION_INVALID, "script rejected: %s" % exc)
+            return
+        reason = self.app.executor.load(scr)
+        if reason is not None:
+            self.mission_ack(m.sysid, m.compid, M.MAV_MISSION_DENIED, reason)
+            return
+        self.items = items
+        self.mission_ack(m.sysid, m.compid, M.MAV_MISSION_ACCEPTED)
+        self.statustext(M.MAV_SEVERITY_INFO, "script %d loaded (%d segments)" % (scr.script_id, len(scr.segments)))
+
+    def mission_send_item(self, m):
+        f = m.fields
+        seq = f["seq"]
+        items = self.items
+        if not items or seq >= len(items):
+            self.mission_ack(m.sysid, m.compid, M.MAV_MISSION_INVALID_SEQUENCE, "no mission item %d" % seq)
+            return
+        it = items[seq]
+        self.send("MISSION_ITEM_INT", target_system=m.sysid, target_component=m.compid, seq=seq,
+                  frame=it.get("frame", M.MAV_FRAME_LOCAL_NED), command=it["command"], current=it.get("current", 0),
+                  autocontinue=it.get("autocontinue", 1), param1=it["param1"], param2=it["param2"],
+                  param3=it["param3"], param4=it["param4"], x=it["x"], y=it["y"], z=it["z"], mission_type=0)
+
+    # ---- periodic telemetry ---------------------------------------------------------------
+    def service(self, now):
+        app = self.app
+        p = self.params
+        if now >= self.next_hb:
+            self.next_hb = now + 1.0
+            self.send("HEARTBEAT", type=M.MAV_TYPE_GROUND_ROVER, autopilot=M.MAV_AUTOPILOT_GENERIC,
+                      base_mode=app.base_mode(), custom_mode=app.mode, system_status=app.system_status())
+        if now >= self.next_sys:
+            self.next_sys = now + 1.0
+            esc = self.hal.esc
+            st = self.parser.stats
+            self.send("SYS_STATUS", load=int(app.load_permille), voltage_battery=int(esc.volts * 1000) & 0xFFFF,
+                      current_battery=int(esc.amps * 100), battery_remaining=-1,
+                      errors_comm=min(65535, st["bad_crc"] + st["bad_signature"]),
+                      onboard_control_sensors_present=0x200000 | 0x8000,
+                      onboard_control_sensors_enabled=0x200000 | 0x8000,
+                      onboard_control_sensors_health=0x200000 | (0x8000 if app.estop is False else 0))
+            ex = app.executor
+            if ex.script is not None and ex.state >= 2:
+                sid = ex.script_id()
+                self.send("TAILBOT_EXEC_LOG", script_id=sid, boot_count=app.journal.boot,
+                          runs=app.journal.runs.get(sid, 0))
+        hz = p.get("SR_POSE_HZ")
+        if hz > 0 and now >= self.next_pose:
+            self.next_pose = now + 1.0 / hz
+            est = app.est
+            self.send("TAILBOT_POSE", time_usec=app.now_us, x=est.x, y=est.y, theta=est.theta,
+                      vx=est.v * math.cos(est.theta), vy=est.v * math.sin(est.theta), omega=est.omega,
+                      entity=0, flags=(1 if est.valid else 0) | (2 if app.out.speed == 0.0 else 0))
+        ex = app.executor
+        hz = p.get("SR_STATUS_HZ")
+        if ex.changed or (ex.state == 2 and hz > 0 and now >= self.next_status):
+            self.next_status = now + (1.0 / hz if hz > 0 else 1.0)
+            ex.changed = False
+            self.send("TAILBOT_SCRIPT_STATUS", script_id=ex.script_id(), progress=ex.progress,
+                      distance=ex.distance, segment=(ex.index + 1) if ex.state >= 2 else 0,
+                      n_segments=ex.n_segments(), state=ex.state, reason=ex.reason)
+        hall = app.hall
+        if hall != self.last_hall or now >= self.next_dock:
+            self.last_hall = hall
+            self.next_dock = now + 1.0
+            scr = ex.script
+            self.send("TAILBOT_DOCK_STATUS", hall=hall, role=scr.role if scr is not None else 0, partner=0)
+        if self.param_i >= 0:
+            n = p.count()
+            for _ in range(PARAMS_PER_TICK):
+                self.param_value(self.param_i)
+                self.param_i += 1
+                if self.param_i >= n:
+                    self.param_i = -1
+                    break
+        if self.texts:
+            sev, text = self.texts.pop(0)
+            self.send("STATUSTEXT", severity=sev, text=text[:50])
+
+    def fault(self, now_ms, code, detail):
+        self.send("TAILBOT_FAULT", time_boot_ms=now_ms, code=code, detail=detail)

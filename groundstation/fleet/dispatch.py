@@ -1,0 +1,184 @@
+"""Dispatch: per car, a queue of scripts (its part of the plan); upload, start, watch, next.
+
+Groups (the two cars of a DOCK, pair tow or SPLIT) start together: every member is uploaded first,
+then all are started in the same cycle. A lost car's queue pauses (its next script is neither
+uploaded nor started) until the link is back. `stop_all` sends an emergency stop to every car and
+clears every queue (operator interrupt, camera loss, a fault the plan cannot absorb).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from groundstation.fleet.monitor import BAD, DONE, LINK_LOST, MonitorConfig, ScriptWatch
+from groundstation.fleet.ops import Op
+from groundstation.fleet.session import CarSession, Event
+from protocol import script as S
+
+QUEUED, UPLOADING, READY, STARTING, RUNNING, FINISHED, FAILED, STOPPED = (
+    "queued", "uploading", "ready", "starting", "running", "finished", "failed", "stopped")
+
+
+@dataclass
+class Job:
+    """One script for one car; `group` names jobs that must start together."""
+
+    car: str
+    script: S.Script
+    group: str | None = None
+    label: str = ""
+    needs_tracking: bool = True
+    state: str = QUEUED
+    reason: str = ""
+    upload: Op | None = None
+    start: Op | None = None
+    watch: ScriptWatch | None = None
+    started_at: float | None = None
+    finished_at: float | None = None
+
+
+class ScriptIds:
+    """Unique script ids for a run: `base` (e.g. from the run's start time) plus a counter, < 2**24."""
+
+    def __init__(self, base: int = 1) -> None:
+        self.next = max(1, base % S.MAX_SCRIPT_ID)
+
+    def __call__(self) -> int:
+        sid = self.next
+        self.next = self.next + 1 if self.next + 1 < S.MAX_SCRIPT_ID else 1
+        return sid
+
+
+class Dispatcher:
+    """Runs each car's job queue against its CarSession; `poll(now)` once per cycle, after the links."""
+
+    def __init__(self, sessions: dict[str, CarSession], monitor: MonitorConfig | None = None,
+                 pose_age: Callable[[str, float], float | None] | None = None,
+                 on_event: Callable[[Event], None] | None = None) -> None:
+        self.sessions = sessions
+        self.monitor = monitor or MonitorConfig()
+        self.pose_age = pose_age or (lambda car, now: None)
+        self.on_event = on_event or (lambda ev: None)
+        self.queues: dict[str, deque[Job]] = {c: deque() for c in sessions}
+        self.history: list[Job] = []
+        self.stopped: str | None = None
+
+    # --- plan input -----------------------------------------------------------------------------
+    def dispatch(self, car: str, script: S.Script, *, group: str | None = None, label: str = "",
+                 needs_tracking: bool = True) -> Job:
+        if car not in self.sessions:
+            raise ValueError(f"unknown car {car!r}; known: {', '.join(self.sessions)}")
+        if self.stopped:
+            raise RuntimeError(f"dispatcher stopped ({self.stopped}); make a new one to continue")
+        job = Job(car, script, group, label, needs_tracking)
+        self.queues[car].append(job)
+        self.history.append(job)
+        return job
+
+    def dispatch_group(self, scripts: dict[str, S.Script], group: str, label: str = "") -> list[Job]:
+        """Coordinated scripts (e.g. anchor + follower): uploaded to all, then started together."""
+        return [self.dispatch(car, s, group=group, label=label) for car, s in scripts.items()]
+
+    # --- cycle ----------------------------------------------------------------------------------
+    def poll(self, now: float) -> None:
+        for s in self.sessions.values():
+            for ev in s.drain_events():
+                self.on_event(ev)
+        if self.stopped:
+            return
+        for car, q in self.queues.items():
+            if q:
+                self._step(now, car, q[0])
+        self._start_ready_groups(now)
+        for q in self.queues.values():
+            while q and q[0].state in (FINISHED, FAILED, STOPPED):
+                q.popleft()
+
+    def _step(self, now: float, car: str, job: Job) -> None:
+        s = self.sessions[car]
+        if job.state in (QUEUED, UPLOADING, READY) and s.lost:
+            return                                              # paused: nothing new goes to a lost car
+        if job.state == QUEUED:
+            job.upload = s.upload(now, job.script.script_id, S.to_mission_items(job.script, *s.target))
+            job.state = UPLOADING
+            self._note(now, car, "dispatch", script_id=job.script.script_id, label=job.label, group=job.group,
+                       segments=len(job.script.segments))
+        if job.state == UPLOADING and job.upload is not None and job.upload.done:
+            if job.upload.ok:
+                job.state = READY
+            elif s.lost:
+                job.state, job.upload = QUEUED, None            # retry once the link is back (same id)
+            else:
+                self._fail(now, job, f"upload failed: {job.upload.error}")
+                return
+        if job.state == READY and job.group is None:
+            self._start(now, job)
+        if job.state == STARTING and job.start is not None and job.start.done:
+            if job.start.ok:
+                job.state = RUNNING
+            else:
+                self._fail(now, job, f"start failed: {job.start.error}")
+                return
+        if job.state in (STARTING, RUNNING) and job.watch is not None:
+            v = job.watch.check(now, s, self.pose_age(car, now))
+            if v.state == DONE:
+                job.state, job.finished_at = FINISHED, now
+                self._note(now, car, "script_done", script_id=job.script.script_id, label=job.label)
+            elif v.state in BAD and v.state != LINK_LOST:
+                self._fail(now, job, f"{v.state}: {v.reason}")
+            elif v.state == LINK_LOST and job.reason != LINK_LOST:
+                job.reason = LINK_LOST                          # the car's own GCS failsafe stops it
+                self._note(now, car, "paused", script_id=job.script.script_id, reason="link lost")
+
+    def _start_ready_groups(self, now: float) -> None:
+        heads = [q[0] for q in self.queues.values() if q]
+        groups = {j.group for j in heads if j.group is not None and j.state == READY}
+        for g in groups:
+            members = [j for j in self.history if j.group == g]
+            if all(j.state == READY and self.queues[j.car] and self.queues[j.car][0] is j for j in members):
+                for j in members:
+                    self._start(now, j)
+
+    def _start(self, now: float, job: Job) -> None:
+        s = self.sessions[job.car]
+        job.start = s.start(now, job.script.script_id)
+        job.state, job.started_at = STARTING, now
+        job.watch = ScriptWatch(job.script.script_id, now, self.monitor, job.needs_tracking)
+
+    def _fail(self, now: float, job: Job, why: str) -> None:
+        job.state, job.reason, job.finished_at = FAILED, why, now
+        self._note(now, job.car, "script_failed", script_id=job.script.script_id, label=job.label, reason=why)
+        if job.group is not None:                               # the partner cannot go on alone
+            for j in self.history:
+                if j.group == job.group and j is not job and j.state not in (FINISHED, FAILED, STOPPED):
+                    self.sessions[j.car].abort(now, j.script.script_id)
+                    j.state, j.reason, j.finished_at = FAILED, f"partner {job.car} failed", now
+
+    # --- stopping -------------------------------------------------------------------------------
+    def stop_all(self, now: float, reason: str) -> list[Op]:
+        """Emergency stop to every car (queued before anything else) and drop every queued job."""
+        self.stopped = reason
+        ops = [s.emergency_stop(now) for s in self.sessions.values()]
+        for q in self.queues.values():
+            for j in q:
+                if j.state not in (FINISHED, FAILED):
+                    j.state, j.reason, j.finished_at = STOPPED, reason, now
+            q.clear()
+        self._note(now, "*", "stop_all", reason=reason)
+        return ops
+
+    def camera_lost(self, now: float) -> list[Op]:
+        return self.stop_all(now, "camera lost")
+
+    # --- status ---------------------------------------------------------------------------------
+    def idle(self) -> bool:
+        return all(not q for q in self.queues.values())
+
+    def failed(self) -> list[Job]:
+        return [j for j in self.history if j.state == FAILED]
+
+    def _note(self, now: float, car: str, kind: str, **data: Any) -> None:
+        self.on_event(Event(now, car, kind, data))

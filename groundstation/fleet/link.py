@@ -1,0 +1,206 @@
+"""The I/O shell: open a MAVLink URL with pymavlink, pump bytes between it and a CarSession, record.
+
+`CarLink.poll(now)` reads whatever has arrived (never blocks), feeds the session, sends what the
+session asks for and writes both directions to the recorder. Call it from a wall-clock loop
+(`run_until`) or between the HIL orchestrator's lockstep steps.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Protocol
+
+from groundstation.errors import BadInput, LinkError
+from groundstation.fleet.session import CarSession, SessionConfig, adopt_target
+from groundstation.fleet.wire import ENTITY_OWN, MAV_TYPE_GCS, Outgoing
+
+NET_SCHEMES = ("tcp", "tcpin", "udpin", "udpout", "udp", "udpbcast")
+URL_HELP = ("use tcp:HOST:PORT, tcpin:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT "
+            "or a serial device path such as /dev/ttyUSB0 (optionally DEVICE,BAUD)")
+MAV_COMP_ID_MISSIONPLANNER = 190
+
+
+class PacketSink(Protocol):
+    def packet(self, t: float, raw: bytes) -> None: ...
+
+
+def check_url(url: str) -> tuple[str, str]:
+    """Validate a link URL; returns (kind, url) with kind "net" or "serial", or raises BadInput."""
+    if not url or url != url.strip():
+        raise BadInput(f"empty or padded link URL {url!r}: {URL_HELP}")
+    m = re.fullmatch(r"([a-z]+):(.*)", url)
+    if m and len(m.group(1)) > 1:           # "C:..." style drive letters are not schemes
+        scheme, rest = m.groups()
+        if scheme not in NET_SCHEMES:
+            raise BadInput(f"unknown link URL scheme {scheme!r} in {url!r}: {URL_HELP}")
+        hp = re.fullmatch(r"([^:]*):(\d+)", rest)
+        if not hp or not (0 < int(hp.group(2)) < 65536):
+            raise BadInput(f"link URL {url!r} needs HOST:PORT with a port in 1..65535: {URL_HELP}")
+        return "net", url
+    device = url.split(",")[0]
+    if "," in url and not url.split(",", 1)[1].isdigit():
+        raise BadInput(f"serial link {url!r}: the part after ',' must be a baud rate: {URL_HELP}")
+    if re.fullmatch(r"COM\d+", device) or os.path.exists(device):
+        return "serial", url
+    if device.startswith("/dev/") or os.sep in device:
+        raise BadInput(f"serial device {device!r} does not exist: plug the radio/USB cable in or fix the path")
+    raise BadInput(f"unknown link URL {url!r}: {URL_HELP}")
+
+
+def dialect_name() -> str:
+    """Make the Tailbot dialect available to mavutil (MAVLink 2); falls back to common without it."""
+    os.environ["MAVLINK20"] = "1"
+    try:
+        from protocol.dialect import ensure_dialect  # type: ignore[import-not-found]
+    except ImportError:
+        return "common"
+    ensure_dialect()
+    return "tailbot"
+
+
+def open_mavlink(url: str, *, source_system: int = 255, source_component: int = MAV_COMP_ID_MISSIONPLANNER,
+                 baud: int = 57600, connect_retries: int = 1) -> Any:
+    """mavutil connection for `url` after validating it (BadInput) and opening it (LinkError)."""
+    kind, url = check_url(url)
+    from pymavlink import mavutil
+
+    dialect = dialect_name()
+    if kind == "serial" and "," in url:
+        url, b = url.split(",", 1)
+        baud = int(b)
+    try:
+        return mavutil.mavlink_connection(url, baud=baud, source_system=source_system,
+                                          source_component=source_component, dialect=dialect,
+                                          retries=connect_retries, reconnect_delay=0.2, autoreconnect=False)
+    except (OSError, ValueError) as exc:
+        raise LinkError(f"cannot open link {url!r}: {exc}") from exc
+    except Exception as exc:  # pyserial's SerialException is not an OSError
+        raise LinkError(f"cannot open link {url!r}: {exc}") from exc
+
+
+class CarLink:
+    """A CarSession bound to one mavutil connection (one car per link)."""
+
+    def __init__(self, session: CarSession, conn: Any, *, recorder: PacketSink | None = None,
+                 key: bytes | None = None, discover: bool = False, max_reads: int = 500) -> None:
+        self.session = session
+        self.conn = conn
+        self.recorder = recorder
+        self.discover = discover
+        self.max_reads = max_reads
+        self._now = 0.0
+        self.sent = 0
+        self.dropped_unsupported: dict[str, int] = {}
+        self.signed = key is not None
+        if key is not None:
+            if len(key) != 32:
+                raise BadInput(f"signing key must be 32 bytes, got {len(key)}: make one with `tailbot keys new`")
+            conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=None)
+        conn.mav.set_send_callback(self._sent)
+
+    @classmethod
+    def open(cls, car: str, url: str, *, sysid: int | None = None, compid: int = 1,
+             config: SessionConfig | None = None, recorder: PacketSink | None = None,
+             key: bytes | None = None, baud: int = 57600) -> CarLink:
+        """Open `url` for car `car`; with `sysid=None` the first car heartbeat on the link is adopted."""
+        conn = open_mavlink(url, baud=baud)
+        session = CarSession(car, (sysid or 1, compid), config)
+        return cls(session, conn, recorder=recorder, key=key, discover=sysid is None)
+
+    # --- pump -----------------------------------------------------------------------------------
+    def poll(self, now: float) -> int:
+        """Read all pending input, run the session at `now`, send its output; returns messages read."""
+        self._now = now
+        n = 0
+        for _ in range(self.max_reads):
+            try:
+                msg = self.conn.recv_msg()
+            except (OSError, ConnectionError) as exc:
+                raise LinkError(f"link {self.session.car} failed: {exc}") from exc
+            if msg is None:
+                break
+            n += 1
+            name = msg.get_type()
+            if name == "BAD_DATA":
+                continue
+            if self.recorder is not None:
+                self.recorder.packet(now, bytes(msg.get_msgbuf()))
+            sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+            fields = msg.to_dict()
+            if self.discover and name == "HEARTBEAT" and int(fields["type"]) != MAV_TYPE_GCS:
+                adopt_target(self.session, sysid, compid)
+                self.discover = False
+            self.session.receive(now, name, sysid, compid, fields)
+        for out in self.session.poll(now):
+            self.send(out)
+        return n
+
+    def send(self, out: Outgoing) -> None:
+        mav = self.conn.mav
+        enc = getattr(mav, out.name.lower() + "_encode", None)
+        if enc is None:
+            out = self._fallback(out)
+            if out is None:
+                return
+            enc = getattr(mav, out.name.lower() + "_encode")
+        try:
+            mav.send(enc(**out.fields))
+        except (OSError, ConnectionError) as exc:
+            raise LinkError(f"link {self.session.car} failed while sending {out.name}: {exc}") from exc
+
+    def _fallback(self, out: Outgoing) -> Outgoing | None:
+        """Without the Tailbot dialect, the own pose goes as ATT_POS_MOCAP; other entities are dropped."""
+        self.dropped_unsupported[out.name] = self.dropped_unsupported.get(out.name, 0) + 1
+        if out.name == "TAILBOT_POSE" and out.fields["entity"] == ENTITY_OWN:
+            f = out.fields
+            h = f["theta"] / 2
+            return Outgoing("ATT_POS_MOCAP", {"time_usec": f["time_usec"], "q": [math.cos(h), 0.0, 0.0, math.sin(h)],
+                                              "x": f["x"], "y": f["y"], "z": 0.0})
+        return None
+
+    def _sent(self, mavmsg: Any) -> None:
+        self.sent += 1
+        if self.recorder is not None:
+            self.recorder.packet(self._now, bytes(mavmsg.get_msgbuf()))
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        except OSError:
+            pass
+
+    # --- wall-clock helpers (lab use and CLI) ---------------------------------------------------
+    def run_until(self, done: Callable[[], bool], timeout: float, clock: Callable[[], float] = time.monotonic,
+                  period: float = 0.005) -> bool:
+        """Poll on the wall clock until `done()` or `timeout` s; returns done()."""
+        end = clock() + timeout
+        while True:
+            self.poll(clock())
+            if done():
+                return True
+            if clock() >= end:
+                return False
+            time.sleep(period)
+
+
+def read_key_file(path: str | Path) -> bytes:
+    """A 32-byte signing key from a file written by `tailbot keys new` (raw bytes or hex)."""
+    p = Path(path).expanduser()
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise BadInput(f"cannot read signing key {p}: {exc.strerror}; make one with `tailbot keys new`") from exc
+    text = data.strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text.decode())
+        except ValueError:
+            pass
+    if len(data) == 32:
+        return data
+    raise BadInput(f"signing key {p} is not 32 bytes (or 64 hex digits); make one with `tailbot keys new`")

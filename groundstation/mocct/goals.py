@@ -1,0 +1,99 @@
+"""z3 oracle over object -> site variables: is the goal formula still reachable from a bundle layout?
+
+A search node fixes which objects are bundled together (they must end at the same site) and
+which bundles can still move.  Future merges are not modelled, so the check is a relaxation:
+it never prunes a node from which a satisfying plan exists (sound pruning).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import z3
+
+from groundstation.mocct.formula import START, Formula
+
+# A group: (member object ids, where) with where = "start" (at own start site, may move to any goal),
+# "goal" (at a goal, may move to any goal), or ("fixed", loc) (cannot move again; loc is START or goal index).
+Group = tuple[tuple[str, ...], object]
+Layout = frozenset[Group]
+
+
+@dataclass
+class GoalOracle:
+    """Caches z3 answers per bundle layout; the formula is asserted once."""
+
+    formula: Formula
+    solver: z3.Solver = field(init=False)
+    vars: dict[str, z3.ArithRef] = field(init=False)
+    _sat: dict[Layout, bool] = field(default_factory=dict, init=False)
+    _must: dict[tuple[Layout, tuple], frozenset[str]] = field(default_factory=dict, init=False)
+    checks: int = field(default=0, init=False)
+
+    def __post_init__(self) -> None:
+        self.vars = {o: z3.Int(f"loc_{o}") for o in self.formula.objects}
+        self.solver = z3.Solver()
+        k = len(self.formula.goals)
+        for v in self.vars.values():
+            self.solver.add(v >= START, v < k)
+        self.solver.add(self.formula.to_z3(self.vars))
+
+    def _constrain(self, layout: Layout) -> None:
+        for members, where in layout:
+            first = self.vars[members[0]]
+            for o in members[1:]:
+                self.solver.add(self.vars[o] == first)
+            if where == "goal":
+                self.solver.add(first != START)
+            elif isinstance(where, tuple):
+                self.solver.add(first == where[1])
+
+    def satisfiable(self, layout: Layout) -> bool:
+        """Can some arrangement consistent with `layout` satisfy the formula?"""
+        hit = self._sat.get(layout)
+        if hit is None:
+            self.solver.push()
+            self._constrain(layout)
+            self.checks += 1
+            hit = self.solver.check() == z3.sat
+            self.solver.pop()
+            self._sat[layout] = hit
+        return hit
+
+    def must_move(self, layout: Layout, current: dict[str, int]) -> frozenset[str]:
+        """Objects that leave their current location in every satisfying arrangement (empty if unsat)."""
+        key = (layout, tuple(sorted(current.items())))
+        hit = self._must.get(key)
+        if hit is not None:
+            return hit
+        self.solver.push()
+        self._constrain(layout)
+        self.checks += 1
+        must: set[str] = set()
+        if self.solver.check() == z3.sat:
+            undecided = set(current)
+            self._clear(undecided, current)
+            for o in sorted(undecided):
+                if o not in undecided:
+                    continue
+                self.checks += 1
+                if self.solver.check(self.vars[o] == current[o]) == z3.sat:
+                    undecided.discard(o)
+                    self._clear(undecided, current)
+                else:
+                    must.add(o)
+                    undecided.discard(o)
+        self.solver.pop()
+        hit = frozenset(must)
+        self._must[key] = hit
+        return hit
+
+    def _clear(self, undecided: set[str], current: dict[str, int]) -> None:
+        """Drop objects the last model already keeps in place (a witness that they need not move)."""
+        model = self.solver.model()
+        for o in list(undecided):
+            if model.eval(self.vars[o], model_completion=True).as_long() == current[o]:
+                undecided.discard(o)
+
+    def initially_satisfiable(self) -> bool:
+        return self.satisfiable(frozenset(((o,), "start") for o in self.formula.objects))

@@ -1,0 +1,165 @@
+"""`plan_multi`: the fleet engineer's entry point — scenario in, joint steps of primitives out."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from groundstation.errors import BadInput
+from groundstation.mocct import geometry as geo
+from groundstation.mocct.model import Options, Problem, build_problem
+from groundstation.mocct.search import SearchResult, Space, UnitMove, anytime, best_first
+from groundstation.scenario import Scenario, load_scenario
+
+ALGOS = ("exact", "basic", "ons", "anytime")
+Point = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Action:
+    """One primitive of a unit's π: transit | transfer | dock | split (sites by id)."""
+
+    robots: tuple[str, ...]
+    op: str
+    from_site: str
+    to_site: str
+    objects: tuple[str, ...]
+    path: list[Point]
+    cost: float = 0.0  # length this primitive adds to the unit's J (m)
+
+    def to_json(self) -> dict:
+        return {"robots": list(self.robots), "op": self.op, "from": self.from_site, "to": self.to_site,
+                "objects": list(self.objects), "path": [list(p) for p in self.path], "cost": round(self.cost, 6)}
+
+
+@dataclass(frozen=True)
+class MultiPlan:
+    cost: float
+    expanded_states: int
+    planning_time_s: float
+    steps: list[list[Action]]
+    final_sites: dict[str, str]  # object id -> goal id or its own start site (= object id)
+    satisfied: bool
+    sites: dict[str, Point] = field(default_factory=dict)  # site id -> (x, y)
+    algo: str = "basic"
+    mode: str = "both"
+    combine: str = "max"
+    lower_bound: float | None = None  # certified bound on the optimal cost (anytime/exact/basic)
+    optimal: bool = False
+    step_costs: list[float] = field(default_factory=list)
+    bundles: list[dict[str, list[str]]] = field(default_factory=list)  # per state: site -> objects
+
+    def site_position(self, site: str) -> Point:
+        if site not in self.sites:
+            raise BadInput(f"unknown site {site!r}; sites: {', '.join(self.sites)}")
+        return self.sites[site]
+
+    def to_json(self) -> dict:
+        return {
+            "cost": round(self.cost, 6), "expanded_states": self.expanded_states,
+            "planning_time_s": round(self.planning_time_s, 4),
+            "steps": [[a.to_json() for a in step] for step in self.steps],
+            "step_costs": [round(c, 6) for c in self.step_costs],
+            "final_sites": self.final_sites, "satisfied": self.satisfied, "algo": self.algo, "mode": self.mode,
+            "combine": self.combine, "lower_bound": None if self.lower_bound is None else round(self.lower_bound, 6),
+            "optimal": self.optimal, "sites": {k: list(v) for k, v in self.sites.items()},
+        }
+
+
+def plan_multi(
+    scenario: Scenario | str | Path,
+    algo: str = "basic",
+    mode: str | None = None,
+    time_limit: float | None = None,
+    options: Options | None = None,
+    max_expansions: int | None = None,
+) -> MultiPlan:
+    """Plan a multi-object task.  `exact` = uniform-cost search (optimal baseline), `basic` = A*
+    (optimal: admissible h), `ons` = greedy maximal skimming (fast, may cost more), `anytime` =
+    ONS then branch and bound over the full model within `time_limit`, reporting the bound.
+
+    Raises BadInput for a bad scenario/formula/mode and SearchLimit when the budget runs out."""
+    if algo not in ALGOS:
+        raise BadInput(f"algorithm {algo!r} unknown; use one of {', '.join(ALGOS)}")
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    t0 = time.perf_counter()
+    P = build_problem(sc, mode, options)
+    full = Space(P, ons=False)
+    if not full.alive(full.root()):
+        raise BadInput(f"formula {P.formula.text!r} cannot be reached: some objects it needs cannot be towed "
+                       f"(capacities C1={P.c1}, C2={P.c2}, mode {P.mode}); raise the capacities or change the mode")
+    if algo == "exact":
+        res = best_first(full, use_h=False, time_limit=time_limit, max_expansions=max_expansions)
+    elif algo == "basic":
+        res = best_first(full, time_limit=time_limit, max_expansions=max_expansions)
+    else:
+        ons = Space(P, ons=True)
+        res = best_first(ons, time_limit=time_limit, max_expansions=max_expansions)
+        if res is not None:
+            res.optimal = False
+            res.lower_bound = res.cost if res.cost == 0 else max(ons.h_refined(ons.root()), 0.0)
+        if algo == "anytime" and res is not None:
+            left = None if time_limit is None else max(0.0, time_limit - (time.perf_counter() - t0))
+            res = anytime(full, res, left)
+    if res is None:
+        raise BadInput(f"no plan reaches formula {P.formula.text!r} with the {P.mode!r} mode and capacities "
+                       f"C1={P.c1}, C2={P.c2} (transfers blocked by obstacles or clutter?)")
+    return _to_plan(P, full, res, algo, time.perf_counter() - t0)
+
+
+def _to_plan(P: Problem, space: Space, res: SearchResult, algo: str, dt: float) -> MultiPlan:
+    ids = P.site_ids
+    steps = []
+    costs = []
+    for joint in res.moves:
+        step: list[Action] = []
+        for mv in joint:
+            step.extend(_actions(P, mv))
+        steps.append(step)
+        costs.append(max(m.cost for m in joint) if P.combine == "max" else sum(m.cost for m in joint))
+    final = res.states[-1]
+    final_sites = {o: ids[site] for o, site in zip(P.objects, final.locs, strict=True)}
+    bundles = [{ids[site]: [P.objects[i] for i in P.members(mask)] for site, mask in space.bundles(st).items()}
+               for st in res.states]
+    return MultiPlan(
+        cost=res.cost, expanded_states=res.expanded, planning_time_s=dt, steps=steps, final_sites=final_sites,
+        satisfied=space.satisfied(final), sites=P.positions(), algo=algo, mode=P.mode, combine=P.combine,
+        lower_bound=res.lower_bound, optimal=res.optimal, step_costs=costs, bundles=bundles,
+    )
+
+
+def _actions(P: Problem, mv: UnitMove) -> list[Action]:
+    ids, pos = P.site_ids, P.pos
+
+    def pt(site: int) -> Point:
+        return (float(pos[site, 0]), float(pos[site, 1]))
+
+    names = tuple(P.robots[r] for r in mv.robots)
+    base, goal = mv.sources[0], mv.goal
+    out: list[Action] = []
+    # SPLIT from a previous partner (the first primitive of π for a solo robot, eq 4.2)
+    for r, start, partner in zip(mv.robots, mv.starts, mv.partners, strict=True):
+        if partner >= 0 and partner not in mv.robots:
+            out.append(Action((P.robots[r], P.robots[partner]), "split", ids[start], ids[start], (), [pt(start)],
+                              P.split_cost))
+    joined = len(mv.robots) == 2 and mv.partners[0] == mv.robots[1]
+    if joined:
+        out.append(Action(names, "transit", ids[mv.starts[0]], ids[base], (), [pt(mv.starts[0]), pt(base)],
+                          float(P.D[mv.starts[0], base])))
+    else:
+        for r, start in zip(mv.robots, mv.starts, strict=True):
+            out.append(Action((P.robots[r],), "transit", ids[start], ids[base], (), [pt(start), pt(base)],
+                              float(P.D[start, base])))
+        if len(mv.robots) == 2:
+            out.append(Action(names, "dock", ids[base], ids[base], (), [pt(base)], P.dock_cost))
+    objs = tuple(P.objects[i] for i in P.members(mv.mask))
+    hull = geo.hull_polygon([pt(x) for x in mv.sources]) if len(mv.sources) > 1 else []
+    path = [pt(base)]
+    if hull:
+        start_i = min(range(len(hull)), key=lambda i: geo.dist(hull[i], pt(base)))
+        path += hull[start_i:] + hull[:start_i] + [pt(base)]
+    path.append(pt(goal))
+    perim = geo.hull_perimeter([pt(x) for x in mv.sources]) if len(mv.sources) > 1 else 0.0
+    out.append(Action(names, "transfer", ids[base], ids[goal], objs, path, float(P.D[base, goal]) + perim))
+    return out

@@ -1,0 +1,516 @@
+"""State space and best-first search for MOCCT (Kim 2017, §4.4): Exact, Basic, ONS, anytime B&B.
+
+A state maps every object to a site (objects at one site form a bundle) and every robot to a site
+and a partner.  One joint step activates disjoint units (a solo robot, or a pair) that each run
+π(r, X_i, X_j) = [SPLIT|DOCK, TRANSIT, TRANSFER]; idle robots stay put.  A unit's cost J is the
+length it drives; COMBINE (max | sum) aggregates the units of a step (eq 4.2).
+
+Heuristics (h, metres):
+- `h_must` (admissible, used by Basic/ONS/anytime): max over objects that *must* leave their site
+  in every satisfying arrangement (z3) of  min_r d(robot, site) + min_g d(site, g≠site).  The unit
+  that first moves the object drives at least that far (skimming: hull perimeter >= 2 d(base, x)
+  plus the triangle inequality), and with max or sum COMBINE the step cost is at least one unit's.
+- `h_dissertation` (NOT admissible): Σ over objects still at their start of min_g d(o, g) (§4.4.1);
+  it overestimates when one pair skims several objects or when an object need not move.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from groundstation.mocct import geometry as geo
+from groundstation.mocct.formula import START
+from groundstation.mocct.goals import Layout
+from groundstation.mocct.model import Problem
+
+INF = math.inf
+
+RobotState = tuple[int, int]  # (site, partner robot index or -1)
+
+
+@dataclass(frozen=True)
+class State:
+    locs: tuple[int, ...]  # site index per object
+    robots: tuple[RobotState, ...]
+
+
+@dataclass(frozen=True)
+class UnitMove:
+    """One unit's π in a joint step (site indices)."""
+
+    robots: tuple[int, ...]
+    starts: tuple[int, ...]  # robot sites before the step
+    partners: tuple[int, ...]  # partners before the step
+    sources: tuple[int, ...]  # skimmed sites; sources[0] is the base
+    goal: int
+    cost: float
+    mask: int = 0  # objects carried (bit i = object i)
+
+
+class SearchLimit(RuntimeError):
+    """The time or expansion budget ran out before a plan was found."""
+
+    def __init__(self, msg: str, expanded: int = 0, bound: float = 0.0):
+        super().__init__(msg)
+        self.expanded = expanded
+        self.bound = bound  # a lower bound on the optimal cost (min f in the open list)
+
+
+@dataclass
+class SearchResult:
+    cost: float
+    moves: list[tuple[UnitMove, ...]]
+    states: list[State]
+    expanded: int
+    generated: int
+    lower_bound: float
+    optimal: bool
+
+
+def _assign(cost: np.ndarray, combine: str) -> tuple[float, list[tuple[int, int]]]:
+    """Square assignment (units x tasks): Hungarian for sum; bottleneck (min-max) for max."""
+    k = cost.shape[0]
+    if k == 0:
+        return 0.0, []
+    if k == 1:
+        return float(cost[0, 0]), [(0, 0)]
+    big = 1e9
+    finite = np.where(np.isfinite(cost), cost, big)
+    if combine == "sum":
+        r, c = linear_sum_assignment(finite)
+        total = float(finite[r, c].sum())
+        return (total if total < big else INF), list(zip(r.tolist(), c.tolist(), strict=True))
+    values = np.unique(finite[finite < big])
+    lo, hi, best = 0, len(values) - 1, None
+    while lo <= hi:  # smallest threshold with a perfect assignment below it
+        mid = (lo + hi) // 2
+        masked = np.where(finite <= values[mid], finite, big)
+        r, c = linear_sum_assignment(masked)
+        if (masked[r, c] < big).all():
+            best, hi = (r, c), mid - 1
+        else:
+            lo = mid + 1
+    if best is None:
+        return INF, []
+    r, c = best
+    return float(finite[r, c].max()), list(zip(r.tolist(), c.tolist(), strict=True))
+
+
+def _unit_sets(m: int, mode: str) -> list[tuple[tuple[int, ...], tuple[tuple[int, int], ...]]]:
+    """Every non-empty set of disjoint active units (solos, pairs) allowed by `mode`."""
+    out = []
+
+    def rec(i: int, solos: tuple, pairs: tuple, used: frozenset):
+        if i == m:
+            if solos or pairs:
+                out.append((solos, pairs))
+            return
+        if i in used:
+            rec(i + 1, solos, pairs, used)
+            return
+        rec(i + 1, solos, pairs, used)  # idle
+        if mode in ("single", "both"):
+            rec(i + 1, solos + (i,), pairs, used | {i})
+        if mode in ("pair", "both"):
+            for j in range(i + 1, m):
+                if j not in used:
+                    rec(i + 1, solos, pairs + ((i, j),), used | {i, j})
+
+    rec(0, (), (), frozenset())
+    return out
+
+
+@dataclass
+class Space:
+    """Successor generator shared by all algorithms (`ons` restricts skimming to maximal sets)."""
+
+    P: Problem
+    ons: bool = False
+    unit_sets: list = field(init=False)
+    _root_must: frozenset = field(init=False)
+    generated: int = 0
+
+    def __post_init__(self) -> None:
+        self.unit_sets = _unit_sets(self.P.m, self.P.mode)
+        self._root_must = frozenset()
+        self._root_must = self.must_move(self.root())
+
+    # -- states ---------------------------------------------------------------------------
+    def root(self) -> State:
+        P = self.P
+        return State(tuple(range(P.n)), tuple((P.n + r, -1) for r in range(P.m)))
+
+    def goal_index(self, site: int) -> int:
+        return site - self.P.n - self.P.m if self.P.is_goal(site) else START
+
+    def loc_map(self, s: State) -> dict[str, int]:
+        return {o: self.goal_index(site) for o, site in zip(self.P.objects, s.locs, strict=True)}
+
+    def key(self, s: State) -> tuple:
+        if not self.P.symmetric:
+            return s
+        solos = sorted(site for site, p in s.robots if p < 0)
+        pairs = sorted(site for i, (site, p) in enumerate(s.robots) if p > i)
+        return (s.locs, tuple(solos), tuple(pairs))
+
+    def bundles(self, s: State) -> dict[int, int]:
+        out: dict[int, int] = {}
+        for i, site in enumerate(s.locs):
+            out[site] = out.get(site, 0) | (1 << i)
+        return out
+
+    def movable(self, mask: int) -> bool:
+        P = self.P
+        if P.capacity_kind == "count":
+            return mask.bit_count() <= P.max_load()
+        single = P.mode != "pair" and any(P.can_single(r, mask) for r in range(P.m))
+        pair = P.mode != "single" and any(
+            P.can_pair(a, b, mask, 0.0) for a in range(P.m) for b in range(a + 1, P.m))
+        return single or pair
+
+    def layout(self, s: State) -> Layout:
+        groups = []
+        for site, mask in self.bundles(s).items():
+            members = tuple(self.P.objects[i] for i in self.P.members(mask))
+            at_goal = self.P.is_goal(site)
+            if self.movable(mask):
+                where: object = "goal" if at_goal else "start"
+            else:
+                where = ("fixed", self.goal_index(site))
+            groups.append((members, where))
+        return frozenset(groups)
+
+    def alive(self, s: State) -> bool:
+        return self.P.oracle.satisfiable(self.layout(s))
+
+    def satisfied(self, s: State) -> bool:
+        return self.P.formula.holds(self.loc_map(s))
+
+    def must_move(self, s: State) -> frozenset[int]:
+        names = self.P.oracle.must_move(self.layout(s), self.loc_map(s))
+        return frozenset(self.P.objects.index(o) for o in names)
+
+    # -- heuristics -------------------------------------------------------------------------
+    def h_cheap(self, s: State) -> float:
+        """h_must using the root's must-move set (still valid for objects that have not moved)."""
+        return self._h_for(s, [i for i in self._root_must if s.locs[i] == i])
+
+    def h_refined(self, s: State) -> float:
+        return self._h_for(s, list(self.must_move(s)))
+
+    def _h_for(self, s: State, objs: list[int]) -> float:
+        if not objs:
+            return 0.0
+        P = self.P
+        robot_sites = [site for site, _ in s.robots]
+        gs = [P.goal_site(k) for k in range(len(P.goals))]
+        best = 0.0
+        for i in objs:
+            site = s.locs[i]
+            reach = min(P.D[r, site] for r in robot_sites)
+            out = min((P.D[site, g] for g in gs if g != site), default=INF)
+            best = max(best, reach + out)
+        return best
+
+    def h_dissertation(self, s: State) -> float:
+        P = self.P
+        gs = [P.goal_site(k) for k in range(len(P.goals))]
+        return float(sum(min(P.D[i, g] for g in gs) for i in range(P.n) if s.locs[i] == i))
+
+    # -- successors ---------------------------------------------------------------------------
+    def successors(self, s: State) -> Iterator[tuple[float, State, tuple[UnitMove, ...]]]:
+        P = self.P
+        bundles = self.bundles(s)
+        sites = list(bundles)
+        goals = [P.goal_site(k) for k in range(len(P.goals))]
+        solo_tasks: list[tuple[tuple[int, ...], int]] = []
+        pair_tasks: list[tuple[tuple[int, ...], int]] = []
+        if P.mode != "pair":
+            for site in sites:
+                if not P.working_clear((site,), [x for x in sites if x != site]):
+                    continue
+                for g in goals:
+                    if g != site and not P.blocked[site, g]:
+                        solo_tasks.append(((site,), g))
+        if P.mode != "single" and P.m >= 2:
+            pair_tasks = self._pair_tasks(s, bundles, goals)
+        seen_shapes: dict[tuple[int, int], list] = {}
+        for solos, pairs in self._distinct_unit_sets(s):
+            shape = (len(solos), len(pairs))
+            combos = seen_shapes.get(shape)
+            if combos is None:
+                combos = list(self._combos(solo_tasks, pair_tasks, *shape))
+                seen_shapes[shape] = combos
+            if not combos:
+                continue
+            yield from self._joint(s, bundles, solos, pairs, combos)
+
+    def _distinct_unit_sets(self, s: State):
+        """Unit sets up to robot symmetry: robots with the same site and partner site are interchangeable."""
+        if not self.P.symmetric:
+            return self.unit_sets
+        types = [(site, s.robots[p][0] if p >= 0 else None) for site, p in s.robots]
+        seen, out = set(), []
+        for solos, pairs in self.unit_sets:
+            sig = (
+                tuple(sorted((types[r], s.robots[r][1] >= 0 and s.robots[r][1] in solos) for r in solos)),
+                tuple(sorted((tuple(sorted((types[a], types[b]))), s.robots[a][1] == b) for a, b in pairs)),
+                tuple(sorted((types[r], s.robots[r][1]) for r in range(self.P.m)
+                             if r not in solos and all(r not in pr for pr in pairs)
+                             for _ in [0] if s.robots[r][1] < 0 or s.robots[r][1] in solos
+                             or any(s.robots[r][1] in pr for pr in pairs))),
+            )
+            if sig not in seen:
+                seen.add(sig)
+                out.append((solos, pairs))
+        return out
+
+    def _pair_tasks(self, s: State, bundles: dict[int, int], goals: list[int]):
+        P = self.P
+        sites = list(bundles)
+        L = min(P.tail)
+        groups: dict[frozenset, tuple[int, ...]] = {}
+        ons_best: dict[tuple[int, int], tuple[int, ...]] = {}
+        for base in sites:
+            near = sorted((x for x in sites if x != base and P.D[base, x] <= L), key=lambda x: (P.D[base, x], x))
+            prefix = (base,)
+            chain = [prefix]
+            mask = bundles[base]
+            for x in near:
+                mask |= bundles[x]
+                if P.capacity_kind == "count" and mask.bit_count() > P.c2:
+                    break
+                prefix = prefix + (x,)
+                chain.append(prefix)
+            for grp in chain:
+                fs = frozenset(grp)
+                if fs in groups:
+                    continue
+                others = [x for x in sites if x not in fs]
+                if not P.working_clear(grp, others):
+                    continue
+                groups[fs] = grp
+            if self.ons:
+                for g in goals:
+                    for grp in reversed(chain):  # largest feasible prefix first
+                        fs = frozenset(grp)
+                        if g in fs or fs not in groups:
+                            continue
+                        if not self._merge_alive(s, bundles, grp, g):
+                            continue
+                        ons_best[(base, g)] = groups[fs]
+                        break
+        if self.ons:
+            uniq = {(frozenset(grp), g): grp for (base, g), grp in ons_best.items()}
+            return [(grp, g) for (fs, g), grp in uniq.items()]
+        return [(grp, g) for grp in groups.values() for g in goals if g not in grp]
+
+    def _merge_alive(self, s: State, bundles: dict[int, int], grp: tuple[int, ...], g: int) -> bool:
+        locs = list(s.locs)
+        for x in grp:
+            for i in self.P.members(bundles[x]):
+                locs[i] = g
+        return self.alive(State(tuple(locs), s.robots))
+
+    @staticmethod
+    def _combos(solo_tasks, pair_tasks, a: int, b: int):
+        for st in itertools.combinations(solo_tasks, a):
+            used = [x for src, _ in st for x in src]
+            if len(set(used)) != len(used):
+                continue
+            used_set = set(used)
+            for pt in itertools.combinations(pair_tasks, b):
+                allsrc = [x for src, _ in pt for x in src]
+                if used_set.intersection(allsrc) or len(set(allsrc)) != len(allsrc):
+                    continue
+                yield st, pt
+
+    def _solo_cost(self, s: State, r: int, task, bundles) -> float:
+        P = self.P
+        (src,), g = task
+        site, partner = s.robots[r]
+        if P.blocked[site, src] or not P.can_single(r, bundles[src]):
+            return INF
+        return P.D[site, src] + P.D[src, g] + (P.split_cost if partner >= 0 else 0.0)
+
+    def _pair_cost(self, s: State, pair: tuple[int, int], task, bundles) -> tuple[float, int]:
+        P = self.P
+        grp, g = task
+        a, b = pair
+        (sa, pa), (sb, pb) = s.robots[a], s.robots[b]
+        mask = 0
+        for x in grp:
+            mask |= bundles[x]
+        perim = geo.hull_perimeter([tuple(P.pos[x]) for x in grp]) if len(grp) > 1 else 0.0
+        if not P.can_pair(a, b, mask, perim):
+            return INF, -1
+        joined = pa == b
+        extra = 0.0 if joined else P.dock_cost + P.split_cost * ((pa >= 0) or (pb >= 0))
+        best, best_base = INF, -1
+        for base in grp:
+            if P.blocked[base, g]:
+                continue
+            if joined:
+                if P.blocked[sa, base]:
+                    continue
+                transit = P.D[sa, base]
+            else:
+                if P.blocked[sa, base] or P.blocked[sb, base]:
+                    continue
+                la, lb = P.D[sa, base], P.D[sb, base]
+                transit = max(la, lb) if P.combine == "max" else la + lb
+            c = transit + P.D[base, g]
+            if c < best:
+                best, best_base = c, base
+        return best + perim + extra, best_base
+
+    def _joint(self, s: State, bundles, solos, pairs, combos):
+        P = self.P
+        for st, pt in combos:
+            cs = np.array([[self._solo_cost(s, r, t, bundles) for t in st] for r in solos],
+                          dtype=float).reshape(len(solos), len(st))
+            pc = [[self._pair_cost(s, pr, t, bundles) for t in pt] for pr in pairs]
+            cp = np.array([[c for c, _ in row] for row in pc], dtype=float).reshape(len(pairs), len(pt))
+            v1, a1 = _assign(cs, P.combine)
+            if v1 == INF:
+                continue
+            v2, a2 = _assign(cp, P.combine)
+            if v2 == INF:
+                continue
+            step = max(v1, v2) if P.combine == "max" else v1 + v2
+            locs = list(s.locs)
+            robots = list(s.robots)
+            moves = []
+            active = set()
+            for ui, ti in a1:
+                r = solos[ui]
+                (src,), g = st[ti]
+                for i in P.members(bundles[src]):
+                    locs[i] = g
+                moves.append(UnitMove((r,), (s.robots[r][0],), (s.robots[r][1],), (src,), g, float(cs[ui, ti]),
+                                      bundles[src]))
+                robots[r] = (g, -1)
+                active.add(r)
+            for ui, ti in a2:
+                a, b = pairs[ui]
+                grp, g = pt[ti]
+                base = pc[ui][ti][1]
+                carried = 0
+                for x in grp:
+                    carried |= bundles[x]
+                    for i in P.members(bundles[x]):
+                        locs[i] = g
+                order = (base,) + tuple(x for x in grp if x != base)
+                moves.append(UnitMove((a, b), (s.robots[a][0], s.robots[b][0]),
+                                      (s.robots[a][1], s.robots[b][1]), order, g, float(cp[ui, ti]), carried))
+                robots[a] = (g, b)
+                robots[b] = (g, a)
+                active |= {a, b}
+            for r, (site, partner) in enumerate(s.robots):
+                if r not in active and partner >= 0 and partner in active:
+                    robots[r] = (site, -1)  # the partner left: tails were split
+            self.generated += 1
+            yield step, State(tuple(locs), tuple(robots)), tuple(moves)
+
+
+def best_first(
+    space: Space,
+    weight: float = 1.0,
+    use_h: bool = True,
+    refine: bool = True,
+    time_limit: float | None = None,
+    max_expansions: int | None = None,
+    upper_bound: float = INF,
+) -> SearchResult | None:
+    """A* (weight 1), weighted A*, or uniform-cost (use_h False); prunes dead nodes with z3.
+
+    Nodes with f >= `upper_bound` are dropped (branch and bound).  Returns None when the space
+    is exhausted without a plan below the bound; raises SearchLimit on budget exhaustion.
+    """
+    t0 = time.perf_counter()
+    root = space.root()
+    h0 = space.h_cheap(root) if use_h else 0.0
+    counter = itertools.count()
+    open_: list = [(weight * h0, h0, 0.0, next(counter), root, False)]
+    parent: dict = {space.key(root): (None, None, root)}
+    best_g: dict = {space.key(root): 0.0}
+    closed: set = set()
+    expanded = 0
+    eps = 1e-9
+    while open_:
+        f, h, g, _, s, refined = heapq.heappop(open_)
+        k = space.key(s)
+        if k in closed or g > best_g.get(k, INF) + eps:
+            continue
+        if g + h >= upper_bound - eps:
+            continue
+        if use_h and refine and not refined:
+            h2 = space.h_refined(s)
+            if h2 > h + eps:
+                heapq.heappush(open_, (g + weight * h2, h2, g, next(counter), s, True))
+                continue
+        if space.satisfied(s):
+            return _result(space, parent, k, g, expanded, lb=g if weight == 1.0 else 0.0, optimal=weight == 1.0)
+        if not space.alive(s):
+            closed.add(k)
+            continue
+        closed.add(k)
+        expanded += 1
+        if max_expansions is not None and expanded > max_expansions:
+            raise SearchLimit(f"expansion budget {max_expansions} exhausted", expanded, f if weight == 1 else 0.0)
+        if time_limit is not None and time.perf_counter() - t0 > time_limit:
+            raise SearchLimit(f"time limit {time_limit:g} s exhausted after {expanded} expansions",
+                              expanded, f if weight == 1 else 0.0)
+        for c, child, moves in space.successors(s):
+            g2 = g + c
+            k2 = space.key(child)
+            if k2 in closed or g2 >= best_g.get(k2, INF) - eps:
+                continue
+            h2 = space.h_cheap(child) if use_h else 0.0
+            if g2 + h2 >= upper_bound - eps:
+                continue
+            best_g[k2] = g2
+            parent[k2] = (k, moves, child)
+            heapq.heappush(open_, (g2 + weight * h2, h2, g2, next(counter), child, False))
+    return None
+
+
+def _result(space: Space, parent: dict, k, g: float, expanded: int, lb: float, optimal: bool) -> SearchResult:
+    moves, states = [], []
+    while k is not None:
+        pk, mv, st = parent[k]
+        states.append(st)
+        if mv is not None:
+            moves.append(mv)
+        k = pk
+    moves.reverse()
+    states.reverse()
+    return SearchResult(g, moves, states, expanded, space.generated, lb, optimal)
+
+
+def anytime(space_full: Space, incumbent: SearchResult, time_limit: float | None) -> SearchResult:
+    """Branch and bound over the full model, seeded with ONS's plan as the upper bound.
+
+    The result carries a certified lower bound: the incumbent's cost when the search finishes
+    (then it is optimal), else the smallest f = g + h_must left in the open list."""
+    try:
+        res = best_first(space_full, time_limit=time_limit, upper_bound=incumbent.cost + 1e-9)
+    except SearchLimit as exc:
+        incumbent.lower_bound = min(exc.bound, incumbent.cost)
+        incumbent.optimal = False
+        incumbent.expanded += exc.expanded
+        return incumbent
+    if res is not None and res.cost < incumbent.cost - 1e-9:
+        res.expanded += incumbent.expanded
+        res.lower_bound, res.optimal = res.cost, True
+        return res
+    incumbent.lower_bound, incumbent.optimal = incumbent.cost, True
+    return incumbent

@@ -1,0 +1,119 @@
+"""Collision geometry for the planner: arena walls and static polygon obstacles, vectorised.
+
+Discs (object, robot body) are checked as points against obstacles inflated by a margin: a point is
+in collision when it lies inside a polygon or closer than `margin` to one of its edges, or closer
+than `margin` to the arena wall. Swept discs are segments checked the same way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundstation.scenario import Arena
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Arena half sizes and obstacle edges as arrays (a: start points (E, 2), b: end points, poly id)."""
+
+    half: tuple[float, float]
+    a: np.ndarray
+    b: np.ndarray
+    poly: np.ndarray
+    polygons: tuple[np.ndarray, ...]
+
+    @classmethod
+    def from_arena(cls, arena: Arena) -> Workspace:
+        polys = tuple(np.asarray(o.polygon, float) for o in arena.obstacles)
+        if polys:
+            a = np.concatenate(polys)
+            b = np.concatenate([np.roll(p, -1, axis=0) for p in polys])
+            pid = np.concatenate([np.full(len(p), i) for i, p in enumerate(polys)])
+        else:
+            a = b = np.zeros((0, 2))
+            pid = np.zeros(0, int)
+        return cls(half=(arena.size[0] / 2, arena.size[1] / 2), a=a, b=b, poly=pid, polygons=polys)
+
+    @property
+    def has_obstacles(self) -> bool:
+        return len(self.polygons) > 0
+
+    def in_arena(self, pts: np.ndarray, margin: float) -> np.ndarray:
+        return (np.abs(pts[..., 0]) <= self.half[0] - margin) & (np.abs(pts[..., 1]) <= self.half[1] - margin)
+
+    def inside_obstacle(self, pts: np.ndarray) -> np.ndarray:
+        """Even-odd point-in-polygon over all polygons: bool array of pts.shape[:-1]."""
+        flat = pts.reshape(-1, 2)
+        hit = np.zeros(flat.shape[0], bool)
+        for poly in self.polygons:
+            x, y = flat[:, 0:1], flat[:, 1:2]
+            x0, y0 = poly[:, 0][None], poly[:, 1][None]
+            x1, y1 = np.roll(poly[:, 0], -1)[None], np.roll(poly[:, 1], -1)[None]
+            cross = (y0 > y) != (y1 > y)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                xi = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
+            hit |= (np.count_nonzero(cross & (x < xi), axis=1) % 2) == 1
+        return hit.reshape(pts.shape[:-1])
+
+    def points_free(self, pts: np.ndarray, margin: float) -> np.ndarray:
+        """True where a disc of radius `margin` centred at pts touches neither wall nor obstacle."""
+        ok = self.in_arena(pts, margin)
+        if not self.has_obstacles:
+            return ok
+        flat = pts.reshape(-1, 2)
+        d = _point_segment_distance(flat[:, None, :], self.a[None], self.b[None]).min(axis=1)
+        ok &= (d > margin).reshape(pts.shape[:-1])
+        ok &= ~self.inside_obstacle(pts)
+        return ok
+
+    def segments_free(self, p: np.ndarray, q: np.ndarray, margin: float) -> np.ndarray:
+        """True where a disc of radius `margin` swept from p to q stays clear (shape p.shape[:-1])."""
+        ok = self.in_arena(p, margin) & self.in_arena(q, margin)
+        if not self.has_obstacles:
+            return ok
+        shape = p.shape[:-1]
+        fp, fq = p.reshape(-1, 2), q.reshape(-1, 2)
+        out = ok.reshape(-1).copy()
+        chunk = max(1, 2_000_000 // max(1, len(self.a)))
+        for s in range(0, fp.shape[0], chunk):
+            sl = slice(s, s + chunk)
+            d = _segment_segment_distance(fp[sl, None], fq[sl, None], self.a[None], self.b[None]).min(axis=1)
+            out[sl] &= d > margin
+        out &= ~self.inside_obstacle(p).reshape(-1)
+        return out.reshape(shape)
+
+    def clearance(self, pts: np.ndarray) -> np.ndarray:
+        """Distance from each point to the nearest wall or obstacle edge (negative inside obstacles)."""
+        wall = np.minimum(self.half[0] - np.abs(pts[..., 0]), self.half[1] - np.abs(pts[..., 1]))
+        if not self.has_obstacles:
+            return wall
+        flat = pts.reshape(-1, 2)
+        d = _point_segment_distance(flat[:, None, :], self.a[None], self.b[None]).min(axis=1).reshape(pts.shape[:-1])
+        d = np.where(self.inside_obstacle(pts), -d, d)
+        return np.minimum(wall, d)
+
+
+def _point_segment_distance(p, a, b):
+    ab = b - a
+    ap = p - a
+    den = np.maximum((ab * ab).sum(-1), 1e-18)
+    t = np.clip((ap * ab).sum(-1) / den, 0.0, 1.0)
+    c = a + t[..., None] * ab
+    return np.hypot(p[..., 0] - c[..., 0], p[..., 1] - c[..., 1])
+
+
+def _cross(o, a, b):
+    return (a[..., 0] - o[..., 0]) * (b[..., 1] - o[..., 1]) - (a[..., 1] - o[..., 1]) * (b[..., 0] - o[..., 0])
+
+
+def _segment_segment_distance(p, q, a, b):
+    d1 = _cross(a, b, p)
+    d2 = _cross(a, b, q)
+    d3 = _cross(p, q, a)
+    d4 = _cross(p, q, b)
+    hit = (d1 * d2 < 0) & (d3 * d4 < 0)
+    d = np.minimum(np.minimum(_point_segment_distance(p, a, b), _point_segment_distance(q, a, b)),
+                   np.minimum(_point_segment_distance(a, p, q), _point_segment_distance(b, p, q)))
+    return np.where(hit, 0.0, d)

@@ -1,0 +1,462 @@
+"""Primitive models (Kim 2017 §3.3) behind one interface, loaded from a model file (CONTRACTS.md).
+
+A primitive moves the object by a displacement given in the *primitive frame*: x along the push
+direction phi, y to its left, theta the object's rotation. The model file states the displacement in
+cm/cm/rad for the rotation sense it was measured in (`rotation`, "cw" in the dissertation, §3.5.3);
+the mirrored sense flips y and theta. Internally everything is metres and radians, and a *sense*
+is -1 (clockwise) or +1 (counter-clockwise).
+
+Kinds: `analytic` (U0, the pulley model of eq 3.8, with a small added variance), `gaussian` (U1/U2,
+eqs 3.9/3.10: mean + covariance) and `table` (a set of recorded/simulated displacement samples,
+resampled with replacement).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from groundstation.errors import BadInput
+
+SCHEMA = 1
+KINDS = ("analytic", "gaussian", "table")
+MOTIONS = ("drag_fine", "drag", "strike", "hook_tow", "snare_drag", "hook_strike")
+SENSES = {"cw": -1, "ccw": 1}
+CM = 0.01
+
+
+@dataclass(frozen=True)
+class RobotModel:
+    """The car as the planner sees it: a Dubins car with a navigation speed."""
+
+    turning_radius: float = 0.30
+    nav_speed: float = 0.4
+    body_radius: float = 0.12
+    mass: float = 0.7
+
+
+@dataclass(frozen=True)
+class Primitive:
+    """One motion primitive U = <u-, u, u+> (§3.3). Vectorised over nodes and particles.
+
+    `mean`/`cov`/`table` are object displacements in the primitive frame (m, m, rad) with theta
+    already signed for `measured_sense`. `robot_end_*` is the robot's rest pose after u+ relative to
+    the object's new pose, in the primitive frame. `geometry` holds the executor geometry in metres.
+    """
+
+    name: str
+    kind: str
+    motion: str
+    measured_sense: int
+    speed: float
+    mean: np.ndarray
+    cov: np.ndarray
+    table: np.ndarray | None
+    robot_end_mean: np.ndarray
+    robot_end_cov: np.ndarray
+    geometry: dict[str, float] = field(default_factory=dict)
+    d_range: tuple[float, float] = (0.0, 0.0)
+    object_radius: float = 0.075
+    timeout: float = 10.0
+    description: str = ""
+    timing: dict[str, float] = field(default_factory=dict)
+
+    # ----------------------------------------------------------------------------- object model
+    def sample_param(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """Free primitive parameter per node: U0's object travel d; 0 for the others."""
+        if self.kind == "analytic":
+            return rng.uniform(self.d_range[0], self.d_range[1], n)
+        return np.zeros(n)
+
+    def nominal(self, param: np.ndarray, sense: np.ndarray | int | None = None) -> np.ndarray:
+        """Predicted (mean) displacement (n, 3) in the primitive frame."""
+        param = np.atleast_1d(np.asarray(param, float))
+        if self.kind == "analytic":
+            d = param
+            out = np.stack([d, np.zeros_like(d), self.measured_sense * 2.0 * d / self.object_radius], axis=-1)
+        else:
+            out = np.broadcast_to(self.mean, (param.shape[0], 3)).copy()
+        return self._mirror(out, sense)
+
+    def sample(self, rng: np.random.Generator, param: np.ndarray, p: int,
+               sense: np.ndarray | int | None = None) -> np.ndarray:
+        """Displacement samples (n, p, 3) in the primitive frame (Algorithm 3, SAMPLE(U, phi))."""
+        param = np.atleast_1d(np.asarray(param, float))
+        n = param.shape[0]
+        if self.kind == "table":
+            idx = rng.integers(0, self.table.shape[0], (n, p))
+            out = self.table[idx]
+        else:
+            base = self.nominal(param)[:, None, :]
+            z = rng.standard_normal((n, p, 3))
+            out = base + z @ _chol(self.cov).T
+        if sense is not None:
+            s = np.asarray(sense)
+            flip = (s != self.measured_sense)
+            if np.ndim(flip) == 0:
+                flip = np.full(n, bool(flip))
+            out = out.copy()
+            out[flip, :, 1:] *= -1.0
+        return out
+
+    def _mirror(self, disp: np.ndarray, sense) -> np.ndarray:
+        if sense is None:
+            return disp
+        s = np.broadcast_to(np.asarray(sense), disp.shape[:1])
+        flip = s != self.measured_sense
+        disp = disp.copy()
+        disp[flip, 1:] *= -1.0
+        return disp
+
+    def sample_robot_end(self, rng: np.random.Generator, obj_new: np.ndarray, phi: np.ndarray,
+                         sense: np.ndarray, n: int) -> np.ndarray:
+        """Robot rest poses (n, 3) drawn from N(X_L, Sigma_2) around the nominal (eqs 3.9/3.10)."""
+        nominal = self.robot_end(obj_new, phi, sense, np.zeros(len(np.atleast_1d(phi))))
+        z = rng.standard_normal((nominal.shape[0], n, 3)) @ _chol(self.robot_end_cov).T
+        out = nominal[:, None, :] + rotate(z, phi[:, None])
+        return out
+
+    # ----------------------------------------------------------------------------- robot geometry
+    def approach_pose(self, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray) -> np.ndarray:
+        """Pose (n, 3) the u- Dubins path must reach; the rest of u- is in `extra_init_length`."""
+        obj = np.atleast_2d(obj)
+        s = np.broadcast_to(np.asarray(sense, float), phi.shape)
+        if self.motion in ("strike",):
+            off_y = s * (self.geometry["strike_reach"] + self.geometry["strike_radius"])
+        else:
+            off_y = s * self.geometry["wrap_radius"]
+        return _compose(obj, phi, np.zeros_like(phi), off_y, phi + math.pi)
+
+    def start_pose(self, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray) -> np.ndarray:
+        """Pose (n, 3) where the object-moving motion u starts (the end of u-)."""
+        obj = np.atleast_2d(obj)
+        s = np.broadcast_to(np.asarray(sense, float), phi.shape)
+        if self.motion in ("drag_fine", "drag"):
+            return _compose(obj, phi, np.zeros_like(phi), -s * self.geometry["wrap_radius"], phi)
+        return self.approach_pose(obj, phi, sense)
+
+    def extra_init_length(self) -> float:
+        """Path length of u- after the Dubins approach (the wrap half-circle of the drags)."""
+        if self.motion in ("drag_fine", "drag"):
+            return math.pi * self.geometry["wrap_radius"]
+        return 0.0
+
+    def motion_end_pose(self, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray,
+                        param: np.ndarray, obj_new: np.ndarray) -> np.ndarray:
+        """Robot pose (n, 3) when u ends, before u+ (used to cost the free u+ path of strikes)."""
+        start = self.start_pose(obj, phi, sense)
+        if self.motion == "drag_fine":
+            return _compose(start, phi, 2.0 * param, np.zeros_like(phi), phi)
+        if self.motion in ("strike", "hook_strike"):
+            g = self.geometry
+            s = np.broadcast_to(np.asarray(sense, float), phi.shape)
+            centre_y = s * g["strike_reach"]
+            frac = (g["strike_turns"] % 1.0) * 2.0 * math.pi
+            # the robot starts at the bottom (cw) of its circle heading phi+pi and sweeps `turns`
+            ang0 = np.where(s < 0, -math.pi / 2, math.pi / 2)
+            ang = ang0 + s * frac
+            px = g["strike_radius"] * np.cos(ang)
+            py = centre_y + g["strike_radius"] * np.sin(ang)
+            heading = phi + math.pi + s * frac
+            return _compose(obj, phi, px, py, heading)
+        return self.robot_end(obj_new, phi, sense, param)
+
+    def has_free_termination(self) -> bool:
+        """True when u+ is a Dubins path to the rest pose (strikes); drags end where they stop."""
+        return self.motion in ("strike", "hook_strike", "hook_tow")
+
+    def robot_end(self, obj_new: np.ndarray, phi: np.ndarray, sense: np.ndarray,
+                  param: np.ndarray, obj: np.ndarray | None = None) -> np.ndarray:
+        """Nominal robot rest pose (n, 3) after u+."""
+        phi = np.atleast_1d(phi)
+        if self.motion == "drag_fine" and obj is not None:
+            start = self.start_pose(obj, phi, sense)
+            return _compose(start, phi, 2.0 * param - self.geometry["reverse"], np.zeros_like(phi), phi)
+        obj_new = np.atleast_2d(obj_new)
+        rel = np.broadcast_to(self.robot_end_mean, (phi.shape[0], 3)).copy()
+        s = np.broadcast_to(np.asarray(sense), phi.shape)
+        rel[s != self.measured_sense, 1:] *= -1.0
+        return _compose(obj_new, phi, rel[:, 0], rel[:, 1], phi + rel[:, 2])
+
+    def duration(self, param: np.ndarray) -> np.ndarray:
+        """Seconds of the fixed parts: wrap/wind (end of u-), u, and u+ except a free Dubins u+.
+
+        Measured times in the model file (`init_s`, `motion_s`, `termination_s`, `drag_rate`) win over
+        the geometric estimate (path length / commanded speed), which underestimates loaded drags (§3.7.1).
+        """
+        param = np.atleast_1d(np.asarray(param, float))
+        t = self.timing
+        if t:
+            init = t.get("init_s", self.extra_init_length() / self.speed)
+            term = t.get("termination_s", 0.0)
+            if self.kind == "analytic":
+                motion = 2.0 * param / t.get("drag_rate", self.speed)
+            else:
+                motion = np.full(param.shape, t.get("motion_s", float(self._geometric_duration(param)[0])))
+            return init + motion + term
+        return self._geometric_duration(param)
+
+    def _geometric_duration(self, param: np.ndarray) -> np.ndarray:
+        g, v = self.geometry, self.speed
+        if self.motion == "drag_fine":
+            return (self.extra_init_length() + 2.0 * param + g["reverse"]) / v
+        if self.motion == "drag":
+            travel = self.mean[0] + self.robot_end_mean[0]
+            return np.full(param.shape, (self.extra_init_length() + travel) / v)
+        wind = 0.0
+        if "wind_turns" in g:
+            wind = 2.0 * math.pi * g["wind_radius"] * g["wind_turns"] / max(self.geometry.get("wind_speed", 0.4), 1e-6)
+        if self.motion in ("strike", "hook_strike"):
+            t = 2.0 * math.pi * g["strike_radius"] * g["strike_turns"] / v
+            return np.full(param.shape, wind + t)
+        if self.motion == "hook_tow":
+            return np.full(param.shape, 2.0 * wind + g["tow"] / v)
+        # snare_drag: wind, then drag while unwinding
+        return np.full(param.shape, 2.0 * wind + (self.mean[0] + self.robot_end_mean[0]) / v)
+
+
+def rotate(v: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """Rotate the (x, y) part of primitive-frame vectors by phi into the world frame (theta kept)."""
+    c, s = np.cos(phi), np.sin(phi)
+    out = np.empty(np.broadcast_shapes(v.shape, np.shape(phi) + (3,)), dtype=np.result_type(v, np.float64))
+    out[..., 0] = c * v[..., 0] - s * v[..., 1]
+    out[..., 1] = s * v[..., 0] + c * v[..., 1]
+    out[..., 2] = v[..., 2]
+    return out
+
+
+def _compose(base: np.ndarray, phi: np.ndarray, dx, dy, heading) -> np.ndarray:
+    c, s = np.cos(phi), np.sin(phi)
+    out = np.empty((np.shape(phi)[0], 3))
+    out[:, 0] = base[:, 0] + c * dx - s * dy
+    out[:, 1] = base[:, 1] + s * dx + c * dy
+    out[:, 2] = np.mod(heading, 2.0 * math.pi)
+    return out
+
+
+def _chol(cov: np.ndarray) -> np.ndarray:
+    """Cholesky factor that tolerates the dissertation's singular covariances (zero theta variance)."""
+    w, v = np.linalg.eigh(cov)
+    return v @ np.diag(np.sqrt(np.clip(w, 0.0, None)))
+
+
+# ------------------------------------------------------------------------------------------- model file
+
+
+@dataclass(frozen=True)
+class Model:
+    """A loaded model file: primitives by name, the robot, tail length and object radius."""
+
+    primitives: dict[str, Primitive]
+    robot: RobotModel
+    tail_length: float
+    object_radius: float
+    source: str
+    path: str
+
+    def primitive(self, name: str) -> Primitive:
+        if name not in self.primitives:
+            raise BadInput(f"unknown primitive {name!r} in model {self.path}; known: {', '.join(self.primitives)}")
+        return self.primitives[name]
+
+
+def models_dir() -> Path:
+    """calibration/models/ of the installed package (resolved via importlib.resources)."""
+    return Path(str(resources.files("calibration") / "models"))
+
+
+def resolve_model(ref: str | Path) -> Path:
+    p = Path(ref)
+    if p.suffix == ".json" and p.is_file():
+        return p
+    shipped = models_dir() / f"{p.name if p.suffix == '.json' else str(ref)}"
+    if shipped.suffix != ".json":
+        shipped = shipped.with_name(shipped.name + ".json")
+    if not p.suffix and shipped.is_file():
+        return shipped
+    if p.is_file():
+        return p
+    known = ", ".join(sorted(q.stem for q in models_dir().glob("*.json")))
+    raise BadInput(f"model {str(ref)!r} not found: give a model JSON path or a name in calibration/models/ ({known})")
+
+
+def load_model(ref: str | Path = "paper", *, tail_length: float | None = None,
+               object_radius: float | None = None) -> Model:
+    """Load and validate a model file; `tail_length`/`object_radius` (m) override the file's values."""
+    path = resolve_model(ref)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise BadInput(f"{path}: cannot read model file ({exc})") from exc
+    except json.JSONDecodeError as exc:
+        raise BadInput(f"{path}: not valid JSON ({exc}); fix the syntax") from exc
+    return parse_model(doc, str(path), tail_length=tail_length, object_radius=object_radius)
+
+
+class _Reader:
+    def __init__(self, where: str):
+        self.where = where
+
+    def fail(self, key: str, msg: str):
+        raise BadInput(f"{self.where}: {key}: {msg}")
+
+    def num(self, d: dict, key: str, prefix: str, default: float | None = None, positive=False,
+            lo: float | None = None) -> float:
+        if key not in d:
+            if default is None:
+                self.fail(prefix + key, "missing; add it")
+            return float(default)
+        v = d[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+            self.fail(prefix + key, f"must be a finite number, got {v!r}")
+        if positive and v <= 0:
+            self.fail(prefix + key, f"must be > 0, got {v}")
+        if lo is not None and v < lo:
+            self.fail(prefix + key, f"must be >= {lo}, got {v}")
+        return float(v)
+
+    def matrix(self, d: dict, key: str, prefix: str, shape: tuple[int, ...]) -> np.ndarray:
+        if key not in d:
+            self.fail(prefix + key, f"missing; add a {'x'.join(map(str, shape))} list of numbers")
+        try:
+            a = np.asarray(d[key], dtype=float)
+        except (TypeError, ValueError):
+            self.fail(prefix + key, "must be a list of numbers")
+        if shape[0] == -1:
+            if a.ndim != 2 or a.shape[1] != shape[1] or a.shape[0] < 1:
+                self.fail(prefix + key, f"must be a non-empty list of [dx, dy, dtheta] rows, got shape {a.shape}")
+        elif a.shape != shape:
+            self.fail(prefix + key, f"must have shape {shape}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            self.fail(prefix + key, "must hold finite numbers only")
+        return a
+
+    def cov(self, d: dict, key: str, prefix: str) -> np.ndarray:
+        c = self.matrix(d, key, prefix, (3, 3))
+        if not np.allclose(c, c.T, atol=1e-9):
+            self.fail(prefix + key, "must be symmetric")
+        if np.linalg.eigvalsh(c).min() < -1e-9:
+            self.fail(prefix + key, "must be positive semi-definite")
+        return c
+
+
+def _to_si(v: np.ndarray) -> np.ndarray:
+    """cm, cm, rad -> m, m, rad for vectors (..., 3)."""
+    return v * np.array([CM, CM, 1.0])
+
+
+def _cov_to_si(c: np.ndarray) -> np.ndarray:
+    s = np.array([CM, CM, 1.0])
+    return c * np.outer(s, s)
+
+
+def parse_model(doc: Any, where: str = "<model>", *, tail_length: float | None = None,
+                object_radius: float | None = None) -> Model:
+    r = _Reader(where)
+    if not isinstance(doc, dict):
+        r.fail("(top level)", "must be a JSON object with schema and primitives")
+    if doc.get("schema") != SCHEMA:
+        r.fail("schema", f"must be {SCHEMA}, got {doc.get('schema')!r}")
+    rob = doc.get("robot", {})
+    tail = doc.get("tail", {})
+    objd = doc.get("object", {})
+    for key, val in (("robot", rob), ("tail", tail), ("object", objd)):
+        if not isinstance(val, dict):
+            r.fail(key, "must be an object")
+    robot = RobotModel(
+        turning_radius=r.num(rob, "turning_radius_cm", "robot.", 30.0, positive=True) * CM,
+        nav_speed=r.num(rob, "nav_speed", "robot.", 0.4, positive=True),
+        body_radius=r.num(rob, "body_radius_cm", "robot.", 12.0, positive=True) * CM,
+        mass=r.num(rob, "mass", "robot.", 0.7, positive=True),
+    )
+    L = tail_length if tail_length is not None else r.num(tail, "length_cm", "tail.", 70.0, positive=True) * CM
+    rad = object_radius if object_radius is not None else r.num(objd, "radius_cm", "object.", 7.5, positive=True) * CM
+    prims = doc.get("primitives")
+    if not isinstance(prims, dict) or not prims:
+        r.fail("primitives", "must be a non-empty object mapping primitive names to their models")
+    out: dict[str, Primitive] = {}
+    for name, p in prims.items():
+        out[name] = _parse_primitive(r, name, p, L, rad)
+    return Model(primitives=out, robot=robot, tail_length=L, object_radius=rad,
+                 source=str(doc.get("source", "")), path=where)
+
+
+_GEOMETRY_KEYS = ("wrap_radius_cm", "reverse_cm", "strike_radius_cm", "strike_reach_cm", "wind_radius_cm", "tow_cm",
+                  "min_drag_cm")
+
+
+def _parse_primitive(r: _Reader, name: str, p: Any, L: float, rad: float) -> Primitive:
+    pre = f"primitives.{name}."
+    if not isinstance(p, dict):
+        r.fail(pre[:-1], "must be an object with at least 'kind'")
+    kind = p.get("kind")
+    if kind not in KINDS:
+        r.fail(pre + "kind", f"must be one of {', '.join(KINDS)}, got {kind!r}")
+    rot = p.get("rotation", "cw")
+    if rot not in SENSES:
+        r.fail(pre + "rotation", f"must be 'cw' or 'ccw', got {rot!r}")
+    sense = SENSES[rot]
+    motion = p.get("motion", "drag_fine" if kind == "analytic" else None)
+    if motion is None:
+        motion = {"U1": "drag", "U2": "strike"}.get(name)
+    if motion not in MOTIONS:
+        r.fail(pre + "motion", f"must be one of {', '.join(MOTIONS)}, got {motion!r}")
+    speed = r.num(p, "speed", pre, 0.4, positive=True)
+    geometry: dict[str, float] = {}
+    for key in _GEOMETRY_KEYS:
+        if key in p:
+            geometry[key[:-3]] = r.num(p, key, pre, positive=True) * CM
+    for key in ("strike_turns", "wind_turns"):
+        if key in p:
+            geometry[key] = r.num(p, key, pre, positive=True)
+    geometry.setdefault("wrap_radius", 0.20)
+    geometry.setdefault("wind_radius", geometry["wrap_radius"])
+    needs = {"strike": ("strike_radius", "strike_reach", "strike_turns"),
+             "hook_strike": ("strike_radius", "strike_reach", "strike_turns", "wind_turns"),
+             "hook_tow": ("wind_turns", "tow"), "snare_drag": ("wind_turns",), "drag_fine": ("reverse",)}
+    for key in needs.get(motion, ()):
+        if key not in geometry:
+            unit = "" if key.endswith("turns") else "_cm"
+            r.fail(pre + key + unit, f"missing; motion {motion!r} needs it")
+    timeout = r.num(p, "timeout_s", pre, 10.0, positive=True)
+    timing = {k: r.num(p, k, pre, lo=0.0) for k in ("init_s", "motion_s", "termination_s") if k in p}
+    if "drag_rate" in p:
+        timing["drag_rate"] = r.num(p, "drag_rate", pre, positive=True)
+    zero3 = np.zeros(3)
+    re = p.get("robot_end", {"mean": [0, 0, 0], "cov": [[0] * 3] * 3})
+    if not isinstance(re, dict):
+        r.fail(pre + "robot_end", "must be an object with mean and cov")
+    re_mean = _to_si(r.matrix(re, "mean", pre + "robot_end.", (3,)))
+    re_cov = _cov_to_si(r.cov(re, "cov", pre + "robot_end."))
+    table = None
+    d_range = (0.0, 0.0)
+    sign = np.array([1.0, 1.0, sense])
+    if kind == "analytic":
+        if p.get("model", "pulley") != "pulley":
+            r.fail(pre + "model", f"unknown analytic model {p.get('model')!r}; the only one is 'pulley' (eq 3.8)")
+        lmin = r.num(p, "L_min_cm", pre, positive=True) * CM
+        if lmin >= L:
+            r.fail(pre + "L_min_cm", f"must be shorter than the tail ({L / CM:.1f} cm)")
+        d_max = (L - lmin) / 2.0          # the robot drags 2d <= L - L_min (eq 3.8)
+        d_min = min(r.num(p, "d_min_cm", pre, 2.0, positive=True) * CM, d_max)
+        d_range = (d_min, d_max)
+        cov = _cov_to_si(r.cov(p, "noise_cov", pre)) if "noise_cov" in p else np.diag([1e-6, 1e-6, 1e-4])
+        mean = zero3
+    elif kind == "gaussian":
+        mean = _to_si(r.matrix(p, "mean", pre, (3,))) * sign
+        cov = _cov_to_si(r.cov(p, "cov", pre)) * np.outer(sign, sign)
+    else:
+        table = _to_si(r.matrix(p, "samples_table", pre, (-1, 3))) * sign
+        mean = table.mean(axis=0)
+        cov = np.cov(table.T) if table.shape[0] > 1 else np.zeros((3, 3))
+    return Primitive(
+        name=name, kind=kind, motion=motion, measured_sense=sense, speed=speed, mean=mean, cov=cov,
+        table=table, robot_end_mean=re_mean, robot_end_cov=re_cov, geometry=geometry, d_range=d_range,
+        object_radius=rad, timeout=timeout, description=str(p.get("description", "")), timing=timing,
+    )

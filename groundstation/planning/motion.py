@@ -1,0 +1,173 @@
+"""What the robot must drive for one primitive: geometry the fleet layer compiles into a motion script.
+
+`describe(primitive, object_pose, phi, sense, param, model)` returns a `RobotMotion`: the approach
+pose the u- Dubins path must reach, then u- tail (wrap/wind), u (object-moving) and u+ as segments
+named after docs/interfaces.md §3 (LINE / ARC / STRIKE / WIND / UNWIND / HOOK), in arena coordinates.
+Angles: sweep in rad, + CCW; turns, + CCW. Speeds m/s, negative = reverse.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from groundstation.planning import dubins
+from groundstation.planning.models import Model, Primitive
+
+Pose = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class MotionSegment:
+    """One closed-loop behaviour of the executor (docs/interfaces.md §3)."""
+
+    kind: str                     # LINE | ARC | STRIKE | WIND | UNWIND | HOOK
+    speed: float                  # m/s (< 0 reverse); HOOK: 1 arm / 0 disarm
+    end: str                      # DISTANCE | OBJECT_STOPPED | HOOKED | UNHOOKED | TIME
+    timeout: float                # s
+    x: float = 0.0                # LINE: end point; ARC/WIND/UNWIND/STRIKE: centre
+    y: float = 0.0
+    sweep: float = 0.0            # ARC/STRIKE: rad (+ CCW); WIND/UNWIND: turns (+ CCW)
+    radius: float = 0.0           # ARC/STRIKE/WIND/UNWIND radius
+    end_arg: float = 0.0          # OBJECT_STOPPED: minimum distance before the check (m)
+    phase: str = "u"              # u- | u | u+ (for plots and logs)
+
+
+@dataclass(frozen=True)
+class RobotMotion:
+    """The robot side of one primitive, in arena coordinates."""
+
+    primitive: str
+    motion: str
+    approach_pose: Pose           # the u- Dubins path ends here
+    start_pose: Pose              # where the object-moving motion u starts
+    end_pose: Pose                # predicted rest pose after u+
+    segments: tuple[MotionSegment, ...]
+    geometry: dict[str, float] = field(default_factory=dict)
+
+
+def _pose(a: np.ndarray) -> Pose:
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+def _line(p: np.ndarray, phi: float, dist: float, speed: float, end: str, timeout: float, phase: str,
+          end_arg: float = 0.0) -> MotionSegment:
+    return MotionSegment("LINE", speed, end, timeout, float(p[0] + dist * math.cos(phi)),
+                         float(p[1] + dist * math.sin(phi)), end_arg=end_arg, phase=phase)
+
+
+def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, model: Model,
+             obj_after: Pose | None = None) -> RobotMotion:
+    """Segments after the approach pose for primitive `prim` applied to the object at `obj`."""
+    o = np.asarray(obj, float)[None]
+    ph = np.array([phi])
+    s = np.array([sense])
+    pa = np.array([param])
+    after = np.asarray(obj_after if obj_after is not None else obj, float)[None]
+    appr = prim.approach_pose(o, ph, s)[0]
+    start = prim.start_pose(o, ph, s)[0]
+    end = prim.robot_end(after, ph, s, pa, obj=o)[0]
+    g = prim.geometry
+    v = prim.speed
+    tmo = prim.timeout
+    segs: list[MotionSegment] = []
+    geo: dict[str, float] = {"phi": float(phi), "sense": float(sense)}
+    ox, oy = float(obj[0]), float(obj[1])
+    if prim.motion in ("drag_fine", "drag"):
+        rw = g["wrap_radius"]
+        segs.append(MotionSegment("ARC", v, "DISTANCE", tmo, ox, oy, sweep=sense * math.pi, radius=rw, phase="u-"))
+        geo["wrap_radius"] = rw
+        if prim.motion == "drag_fine":
+            d = float(param)
+            segs.append(_line(start, phi, 2.0 * d, v, "DISTANCE", tmo, "u"))
+            back = 2.0 * d - g["reverse"]
+            segs.append(_line(start, phi, back, -v, "DISTANCE", tmo, "u+"))
+            geo.update(object_distance=d, drag_distance=2.0 * d, reverse_distance=g["reverse"])
+        else:
+            reach = float(prim.mean[0] + prim.robot_end_mean[0])
+            far = reach + 0.5
+            segs.append(_line(start, phi, far, v, "OBJECT_STOPPED", tmo, "u", end_arg=g.get("min_drag", 0.3)))
+            geo.update(expected_drag_distance=reach, min_drag_distance=g.get("min_drag", 0.3))
+    elif prim.motion in ("strike", "hook_strike"):
+        if prim.motion == "hook_strike":
+            segs.append(MotionSegment("HOOK", 1, "DISTANCE", 1.0, phase="u-"))
+            segs.append(MotionSegment("WIND", 0.4, "HOOKED", tmo, ox, oy, sweep=sense * g["wind_turns"],
+                                      radius=g["wind_radius"], phase="u-"))
+        cx = ox - math.sin(phi) * sense * g["strike_reach"]
+        cy = oy + math.cos(phi) * sense * g["strike_reach"]
+        segs.append(MotionSegment("STRIKE", v, "DISTANCE", tmo, cx, cy, sweep=sense * g["strike_turns"] * 2 * math.pi,
+                                  radius=g["strike_radius"], phase="u"))
+        if prim.motion == "hook_strike":
+            segs.append(MotionSegment("HOOK", 0, "UNHOOKED", 2.0, phase="u"))
+        mend = prim.motion_end_pose(o, ph, s, pa, after)[0]
+        for piece in dubins.pieces(mend, end, model.robot.turning_radius):
+            segs.append(_piece_segment(piece, model.robot.nav_speed, tmo, "u+"))
+        geo.update(strike_radius=g["strike_radius"], strike_centre_x=cx, strike_centre_y=cy,
+                   strike_turns=g["strike_turns"], strike_speed=v)
+    elif prim.motion == "hook_tow":
+        segs.append(MotionSegment("HOOK", 1, "DISTANCE", 1.0, phase="u-"))
+        segs.append(MotionSegment("WIND", v, "HOOKED", tmo, ox, oy, sweep=sense * g["wind_turns"],
+                                  radius=g["wind_radius"], phase="u-"))
+        segs.append(_line(start, phi, g["tow"], v, "DISTANCE", tmo, "u"))
+        ax, ay = float(after[0, 0]), float(after[0, 1])
+        segs.append(MotionSegment("UNWIND", v, "UNHOOKED", tmo, ax, ay, sweep=-sense * g["wind_turns"],
+                                  radius=g["wind_radius"], phase="u+"))
+        segs.append(MotionSegment("HOOK", 0, "DISTANCE", 1.0, phase="u+"))
+        geo.update(wind_radius=g["wind_radius"], wind_turns=g["wind_turns"], tow_distance=g["tow"])
+    else:  # snare_drag
+        segs.append(MotionSegment("WIND", v, "DISTANCE", tmo, ox, oy, sweep=sense * g["wind_turns"],
+                                  radius=g["wind_radius"], phase="u-"))
+        reach = float(prim.mean[0] + prim.robot_end_mean[0])
+        segs.append(_line(start, phi, reach + 0.5, v, "OBJECT_STOPPED", tmo, "u", end_arg=0.3))
+        geo.update(wind_radius=g["wind_radius"], wind_turns=g["wind_turns"], expected_drag_distance=reach)
+    return RobotMotion(primitive=prim.name, motion=prim.motion, approach_pose=_pose(appr), start_pose=_pose(start),
+                       end_pose=_pose(end), segments=tuple(segs), geometry=geo)
+
+
+def _piece_segment(piece: dubins.Piece, speed: float, timeout: float, phase: str) -> MotionSegment:
+    if piece.kind == "LINE":
+        return MotionSegment("LINE", speed, "DISTANCE", timeout, piece.end[0], piece.end[1], phase=phase)
+    assert piece.centre is not None
+    r = math.hypot(piece.start[0] - piece.centre[0], piece.start[1] - piece.centre[1])
+    return MotionSegment("ARC", speed, "DISTANCE", timeout, piece.centre[0], piece.centre[1], sweep=piece.sweep,
+                         radius=r, phase=phase)
+
+
+def navigation(from_pose: Pose, to_pose: Pose, model: Model) -> tuple[MotionSegment, ...]:
+    """u-: the Dubins path from the robot's pose to the approach pose, as LINE/ARC segments."""
+    return tuple(_piece_segment(p, model.robot.nav_speed, 60.0, "u-")
+                 for p in dubins.pieces(from_pose, to_pose, model.robot.turning_radius))
+
+
+def trace(start: Pose, segments: tuple[MotionSegment, ...], step: float = 0.03) -> list[tuple[str, np.ndarray]]:
+    """Approximate robot positions along segments (for plots): [(phase, points (k, 2))]."""
+    x, y, h = start
+    out: list[tuple[str, np.ndarray]] = []
+    for sg in segments:
+        if sg.kind == "LINE":
+            pts = np.linspace([x, y], [sg.x, sg.y], max(2, int(math.hypot(sg.x - x, sg.y - y) / step) + 1))
+            if math.hypot(sg.x - x, sg.y - y) > 1e-9:
+                h = math.atan2(sg.y - y, sg.x - x) + (math.pi if sg.speed < 0 else 0.0)
+            x, y = sg.x, sg.y
+        elif sg.kind in ("ARC", "STRIKE", "WIND", "UNWIND"):
+            sweep = sg.sweep * (2 * math.pi if sg.kind in ("WIND", "UNWIND") else 1.0)
+            a0 = math.atan2(y - sg.y, x - sg.x)
+            r = sg.radius if sg.kind != "ARC" else math.hypot(x - sg.x, y - sg.y)
+            if sg.kind == "STRIKE":
+                r = sg.radius
+                # the robot circles at steering lock; its circle touches the current position
+                cx, cy = x - math.sin(h) * math.copysign(r, sweep), y + math.cos(h) * math.copysign(r, sweep)
+                a0 = math.atan2(y - cy, x - cx)
+            else:
+                cx, cy = sg.x, sg.y
+            k = max(2, int(abs(sweep) * r / step) + 1)
+            a = a0 + np.linspace(0, sweep, k)
+            pts = np.column_stack([cx + r * np.cos(a), cy + r * np.sin(a)])
+            x, y = float(pts[-1, 0]), float(pts[-1, 1])
+            h = h + sweep
+        else:
+            continue
+        out.append((sg.phase, pts))
+    return out

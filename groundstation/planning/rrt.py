@@ -1,0 +1,271 @@
+"""Particle RRT tree building (Kim 2017, Algorithms 2 and 3), numpy-vectorised.
+
+Batched RRT: each round draws a batch of (X_rand, primitive, phi) samples, finds every sample's
+nearest node with a scipy cKDTree rebuilt once per round (batches grow with the tree, so the
+rebuilds cost O(n log n) overall), runs NEW_STATE's collision checks on the whole batch at once,
+and PROPAGATEs the weighted particle sets of the accepted children.
+
+NEAREST(X_rand, U(phi)) returns the node whose *successor* under U(phi) lands closest to X_rand,
+i.e. the nearest node to X_rand minus U's mean displacement; distances in (x, y, theta) use the
+embedding (x, y, w cos theta, w sin theta) so heading wraps around.
+
+Node costs (summed along a path by the search, eq 3.3):
+  time   J1: robot navigation of u- (Dubins from the previous rest pose) + u + u+, in seconds;
+  acc    J2: 1 - Pr(the transition lands within the reliability tolerance of its prediction X^),
+             i.e. the primitive's own unreliability; accumulated error enters the goal term instead;
+  risk   J3: probability mass of particles whose object transition collides (they are dropped).
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from groundstation.planning import dubins
+from groundstation.planning.geometry import Workspace
+from groundstation.planning.models import Model, Primitive, rotate
+
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class Action:
+    """A primitive with a rotation sense (-1 cw, +1 ccw): what SAMPLE() draws besides X_rand and phi."""
+
+    primitive: Primitive
+    sense: int
+
+    @property
+    def label(self) -> str:
+        return self.primitive.name if self.sense == self.primitive.measured_sense else \
+            f"{self.primitive.name}{'+' if self.sense > 0 else '-'}"
+
+
+@dataclass(frozen=True)
+class TreeConfig:
+    """Tree-building knobs; defaults follow §3.4-3.5 (equal primitive proportions, 50 particles)."""
+
+    nodes: int = 20000
+    particles: int = 50
+    adjustable: bool = True
+    goal_bias: float = 0.05
+    coherence: float = 0.5              # share of NEAREST queries restricted to nodes reached by the same U
+    theta_weight: float = 0.15          # metres per radian in the nearest-neighbour metric
+    reliability_radius: float = 0.05    # J2 transition tolerance (the tracker's +-5 cm, §3.5.1)
+    reliability_heading: float = 0.5    # rad
+    path_samples: int = 10              # poses per Dubins path checked for collisions
+    batch_min: int = 16
+    batch_frac: float = 0.15
+    batch_max: int = 25000
+    max_rounds: int = 100000
+    check_robot: bool = True
+    dtype: type = np.float32
+
+
+class Tree:
+    """Arrays of a particle RRT (preallocated to `nodes`); node 0 is the start."""
+
+    def __init__(self, capacity: int, particles: int, dtype=np.float32):
+        n, p = capacity, particles
+        self.n = 0
+        self.state = np.zeros((n, 3))
+        self.parent = np.full(n, -1, np.int32)
+        self.action = np.full(n, -1, np.int16)
+        self.phi = np.zeros(n)
+        self.param = np.zeros(n)
+        self.depth = np.zeros(n, np.int32)
+        self.family = np.full(n, -1, np.int16)     # action index if every edge from the root uses it
+        self.robot_start = np.zeros((n, 3))
+        self.robot_end = np.zeros((n, 3))
+        self.approach = np.zeros((n, 3))
+        self.time = np.zeros(n)
+        self.acc = np.zeros(n)
+        self.risk = np.zeros(n)
+        self.particles = np.zeros((n, p, 3), dtype)
+        self.weights = np.zeros((n, p), dtype)
+        self.actions: tuple[Action, ...] = ()
+        self.build_time_s = 0.0
+        self.samples_drawn = 0
+
+    def add(self, k: int, **cols: np.ndarray) -> np.ndarray:
+        idx = np.arange(self.n, self.n + k)
+        for key, val in cols.items():
+            getattr(self, key)[idx] = val
+        self.n += k
+        return idx
+
+    def children_order(self) -> list[np.ndarray]:
+        """Node indices grouped by depth (parents always in an earlier group)."""
+        d = self.depth[: self.n]
+        order = np.argsort(d, kind="stable")
+        bounds = np.searchsorted(d[order], np.arange(d.max() + 2))
+        return [order[bounds[i]:bounds[i + 1]] for i in range(d.max() + 1)]
+
+
+def embed(states: np.ndarray, w: float) -> np.ndarray:
+    return np.column_stack([states[:, 0], states[:, 1], w * np.cos(states[:, 2]), w * np.sin(states[:, 2])])
+
+
+def _nearest(tree: Tree, query: np.ndarray, act: np.ndarray, coherent: np.ndarray, w: float,
+             n_act: int) -> np.ndarray:
+    """NEAREST(X_rand, U(phi), tree): nearest node overall, or (for `coherent` samples) among the root and
+    the nodes reached by that primitive alone, so the tree also holds single-primitive subtrees
+    (the U0-only / U1-only / U2-only paths of Figure 3.9) next to the mixed ones."""
+    n = tree.n
+    q = embed(query, w)
+    _, near = cKDTree(embed(tree.state[:n], w)).query(q, workers=-1)
+    near = near.astype(np.int64)
+    for a in range(n_act):
+        sel = coherent & (act == a)
+        if not sel.any():
+            continue
+        members = np.flatnonzero(tree.family[:n] == a)
+        members = np.concatenate([[0], members])
+        _, j = cKDTree(embed(tree.state[members], w)).query(q[sel], workers=-1)
+        near[sel] = members[j]
+    return near
+
+
+def make_actions(model: Model, names: tuple[str, ...], senses: tuple[int, ...] | None = None) -> tuple[Action, ...]:
+    """Actions for primitive names; each in its measured sense unless `senses` lists both."""
+    out = []
+    for name in names:
+        prim = model.primitive(name)
+        for s in (senses or (prim.measured_sense,)):
+            out.append(Action(prim, s))
+    return tuple(out)
+
+
+def build_tree(start: np.ndarray, robot_pose: np.ndarray, ws: Workspace, model: Model,
+               actions: tuple[Action, ...], cfg: TreeConfig, rng: np.random.Generator,
+               goal: np.ndarray | None = None, goal_heading: bool = True) -> Tree:
+    """Algorithm 2: grow the tree from the object's start state and the robot's start pose."""
+    t0 = _time.perf_counter()
+    P = cfg.particles
+    tree = Tree(cfg.nodes, P, cfg.dtype)
+    tree.actions = actions
+    start = np.asarray(start, float)
+    tree.add(1, state=start[None], robot_end=np.asarray(robot_pose, float)[None],
+             robot_start=np.asarray(robot_pose, float)[None], approach=np.asarray(robot_pose, float)[None],
+             particles=np.broadcast_to(start.astype(cfg.dtype), (1, P, 3)),
+             weights=np.full((1, P), 1.0 / P, cfg.dtype))
+    r_obj = model.object_radius
+    r_bot = model.robot.body_radius
+    rho = model.robot.turning_radius
+    half = np.array(ws.half) - r_obj
+    n_act = len(actions)
+    rounds = 0
+    while tree.n < cfg.nodes and rounds < cfg.max_rounds:
+        rounds += 1
+        want = int(min(max(cfg.batch_min, tree.n * cfg.batch_frac), cfg.batch_max, cfg.nodes - tree.n))
+        m = int(want * 1.25) + 4
+        tree.samples_drawn += m
+        # SAMPLE: X_rand uniform over the free box, a primitive (equal proportions) and phi in [0, 2pi)
+        x_rand = np.column_stack([rng.uniform(-half[0], half[0], m), rng.uniform(-half[1], half[1], m),
+                                  rng.uniform(0, TWO_PI, m)])
+        if goal is not None and cfg.goal_bias > 0:
+            g = rng.random(m) < cfg.goal_bias
+            x_rand[g, :2] = goal[:2] + rng.normal(0, 0.1, (g.sum(), 2))
+            if goal_heading:
+                x_rand[g, 2] = goal[2] + rng.normal(0, 0.2, g.sum())
+        act = rng.integers(0, n_act, m)
+        phi = rng.uniform(0, TWO_PI, m)
+        param = np.zeros(m)
+        disp = np.zeros((m, 3))
+        sense = np.zeros(m)
+        for a_i, a in enumerate(actions):
+            sel = act == a_i
+            k = int(sel.sum())
+            if not k:
+                continue
+            param[sel] = a.primitive.sample_param(rng, k)
+            disp[sel] = a.primitive.nominal(param[sel], a.sense)
+            sense[sel] = a.sense
+        dworld = rotate(disp, phi)
+        # NEAREST: node whose successor under U(phi) is closest to X_rand
+        query = x_rand - dworld
+        near = _nearest(tree, query, act, rng.random(m) < cfg.coherence, cfg.theta_weight, n_act)
+        new = tree.state[near] + dworld
+        new[:, 2] = np.mod(new[:, 2], TWO_PI)
+        # NEW_STATE: object transition and robot paths collision-free
+        ok = ws.segments_free(tree.state[near, :2], new[:, :2], r_obj)
+        appr = np.zeros((m, 3))
+        rstart = np.zeros((m, 3))
+        rend = np.zeros((m, 3))
+        mend = np.zeros((m, 3))
+        dur = np.zeros(m)
+        extra = np.zeros(m)
+        free_term = np.zeros(m, bool)
+        for a_i, a in enumerate(actions):
+            sel = act == a_i
+            if not sel.any():
+                continue
+            pr = a.primitive
+            o, ph, s, pa, nw = tree.state[near[sel]], phi[sel], sense[sel], param[sel], new[sel]
+            appr[sel] = pr.approach_pose(o, ph, s)
+            rstart[sel] = pr.start_pose(o, ph, s)
+            rend[sel] = pr.robot_end(nw, ph, s, pa, obj=o)
+            mend[sel] = pr.motion_end_pose(o, ph, s, pa, nw)
+            dur[sel] = pr.duration(pa)
+            extra[sel] = pr.extra_init_length()
+            free_term[sel] = pr.has_free_termination()
+        nav = dubins.shortest(tree.robot_end[near], appr, rho)
+        term_len = np.zeros(m)
+        if free_term.any():
+            term = dubins.shortest(mend[free_term], rend[free_term], rho)
+            term_len[free_term] = term.length
+        if cfg.check_robot:
+            ok &= ws.points_free(appr[:, :2], r_bot) & ws.points_free(rend[:, :2], r_bot)
+            ok &= ws.segments_free(rstart[:, :2], mend[:, :2], r_bot)
+            idx = np.flatnonzero(ok)
+            if idx.size:
+                sub = dubins.DubinsPaths(nav.q0[idx], rho, nav.word[idx], nav.seg[idx], nav.length[idx])
+                pts = dubins.sample_poses(sub, cfg.path_samples)[..., :2]
+                ok[idx] &= ws.points_free(pts, r_bot).all(axis=1)
+        idx = np.flatnonzero(ok)[:want]
+        if idx.size == 0:
+            continue
+        k = idx.size
+        # PROPAGATE (Algorithm 3): particles of the parent + sampled displacements
+        par = near[idx]
+        old = tree.particles[par].astype(np.float64)
+        wold = tree.weights[par].astype(np.float64)
+        newp = np.empty_like(old)
+        close = np.empty(old.shape[:2], bool)
+        for a_i, a in enumerate(actions):
+            sel = act[idx] == a_i
+            if not sel.any():
+                continue
+            d = a.primitive.sample(rng, param[idx][sel], P, a.sense)
+            ph = np.broadcast_to(phi[idx][sel][:, None], d.shape[:2])
+            if cfg.adjustable:
+                # the adjustable planner re-aims phi from each particle's own state (§3.5.2.1)
+                mu = a.primitive.nominal(param[idx][sel], a.sense)
+                tgt = new[idx][sel][:, None, :2] - old[sel][..., :2]
+                ph = np.arctan2(tgt[..., 1], tgt[..., 0]) - np.arctan2(mu[:, 1], mu[:, 0])[:, None]
+            newp[sel] = old[sel] + rotate(d, ph)
+            # transition reliability: the sampled displacement lands within tolerance of the prediction
+            e = d - a.primitive.nominal(param[idx][sel], a.sense)[:, None, :]
+            close[sel] = (np.hypot(e[..., 0], e[..., 1]) < cfg.reliability_radius) & \
+                (np.abs(e[..., 2]) < cfg.reliability_heading)
+        newp[..., 2] = np.mod(newp[..., 2], TWO_PI)
+        hit_free = ws.segments_free(old[..., :2], newp[..., :2], r_obj) if ws.has_obstacles else \
+            ws.in_arena(newp[..., :2], r_obj)
+        w = wold * hit_free
+        mass_old = wold.sum(axis=1)
+        mass = w.sum(axis=1)
+        risk = 1.0 - np.divide(mass, mass_old, out=np.zeros_like(mass), where=mass_old > 0)
+        dead = mass <= 0
+        w = np.where(dead[:, None], 1.0 / P, w / np.where(dead, 1.0, mass)[:, None])
+        acc = 1.0 - (w * close).sum(axis=1)
+        node_time = (nav.length[idx] + extra[idx] + term_len[idx]) / model.robot.nav_speed + dur[idx]
+        tree.add(k, state=new[idx], parent=par, action=act[idx], phi=np.mod(phi[idx], TWO_PI), param=param[idx],
+                 depth=tree.depth[par] + 1,
+                 family=np.where((par == 0) | (tree.family[par] == act[idx]), act[idx], -1), robot_start=rstart[idx], robot_end=rend[idx], approach=appr[idx],
+                 time=node_time, acc=acc, risk=risk, particles=newp.astype(cfg.dtype), weights=w.astype(cfg.dtype))
+    tree.build_time_s = _time.perf_counter() - t0
+    return tree

@@ -1,0 +1,116 @@
+"""SEARCH_PHASE (Algorithm 4): the alpha-weighted cost (eqs 3.2-3.4) to the best node in the goal region.
+
+Each tree node has exactly one parent, so Dijkstra from the root settles every node the moment it is
+reached: the cost-to-come is the parent's plus the node's own cost. We compute it level by level
+over the whole tree with numpy (same result as popping a priority queue), then choose among the
+nodes whose predicted state lies within the goal tolerance the one minimising
+
+  J = alpha_time * J1 + alpha_accuracy * J2 + alpha_safety * J3,
+  J1 = sum of node times (seconds x TIME_SCALE), J2 = sum of (1 - Pr(X_i near X^_i)) + (1 - Pr(X_N near X_G)),
+  J3 = sum of per-transition collision probabilities.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundstation.planning.rrt import Tree
+
+TWO_PI = 2.0 * math.pi
+# J1 is accumulated in milliseconds so the dissertation's alpha_time values (1e-5 ... 3e-4, §3.5.2.3)
+# select the same regimes as in Figure 3.9; costs are *reported* in seconds.
+TIME_SCALE = 1000.0
+
+
+@dataclass(frozen=True)
+class Weights:
+    time: float = 0.0002
+    accuracy: float = 1.0
+    safety: float = 0.0
+
+
+@dataclass(frozen=True)
+class GoalRegion:
+    position: tuple[float, float]
+    radius: float = 0.30
+    heading: float | None = None
+    heading_tolerance: float = math.pi / 4
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    node: int
+    path: tuple[int, ...]          # root .. node
+    time_s: float
+    accuracy: float
+    safety: float
+    total: float
+    goal_probability: float
+    candidates: int
+
+
+def cost_to_come(tree: Tree) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cumulative (time s, accuracy, safety) from the root to every node."""
+    n = tree.n
+    ct, ca, cr = np.zeros(n), np.zeros(n), np.zeros(n)
+    for level in tree.children_order()[1:]:
+        par = tree.parent[level]
+        ct[level] = ct[par] + tree.time[level]
+        ca[level] = ca[par] + tree.acc[level]
+        cr[level] = cr[par] + tree.risk[level]
+    return ct, ca, cr
+
+
+def in_goal(states: np.ndarray, goal: GoalRegion) -> np.ndarray:
+    d = np.hypot(states[..., 0] - goal.position[0], states[..., 1] - goal.position[1])
+    ok = d <= goal.radius
+    if goal.heading is not None:
+        dh = np.abs(np.mod(states[..., 2] - goal.heading + math.pi, TWO_PI) - math.pi)
+        ok &= dh <= goal.heading_tolerance
+    return ok
+
+
+def goal_probability(tree: Tree, nodes: np.ndarray, goal: GoalRegion) -> np.ndarray:
+    """Pr(X_N in the goal region) from each node's weighted particles."""
+    p = tree.particles[nodes].astype(np.float64)
+    w = tree.weights[nodes].astype(np.float64)
+    return (w * in_goal(p, goal)).sum(axis=1)
+
+
+def search(tree: Tree, goal: GoalRegion, weights: Weights, *, root: int = 0,
+           costs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+           allowed: np.ndarray | None = None) -> SearchResult | None:
+    """Best path from `root` to a node in the goal region, or None when no node reaches it.
+
+    `allowed` (bool mask) restricts candidates, e.g. to the subtree of a re-rooted search.
+    """
+    ct, ca, cr = costs if costs is not None else cost_to_come(tree)
+    n = tree.n
+    cand = np.flatnonzero(in_goal(tree.state[:n], goal) & (allowed if allowed is not None else True))
+    if cand.size == 0:
+        return None
+    pg = goal_probability(tree, cand, goal)
+    jt = ct[cand] - ct[root]
+    ja = ca[cand] - ca[root] + (1.0 - pg)
+    js = cr[cand] - cr[root]
+    total = weights.time * jt * TIME_SCALE + weights.accuracy * ja + weights.safety * js
+    best = int(np.argmin(total))
+    node = int(cand[best])
+    path = [node]
+    while path[-1] != root:
+        path.append(int(tree.parent[path[-1]]))
+    return SearchResult(node=node, path=tuple(reversed(path)), time_s=float(jt[best]), accuracy=float(ja[best]),
+                        safety=float(js[best]), total=float(total[best]), goal_probability=float(pg[best]),
+                        candidates=int(cand.size))
+
+
+def subtree_mask(tree: Tree, root: int) -> np.ndarray:
+    """Bool mask of `root` and its descendants."""
+    mask = np.zeros(tree.n, bool)
+    mask[root] = True
+    for level in tree.children_order()[tree.depth[root] + 1:]:
+        mask[level] = mask[tree.parent[level]]
+    return mask

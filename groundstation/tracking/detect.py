@@ -1,0 +1,133 @@
+"""AprilTag 36h11 detection behind one interface, with two backends registered by name.
+
+Every backend returns corners in OpenCV's convention (cv2.aruco order: 0 top-left, 1 top-right,
+2 bottom-right, 3 bottom-left of the printed tag; pixel centres at integer coordinates), so the
+geometry does not care which detector ran. pyapriltags (the AprilTag 3 C library) reports corners
+counter-clockwise from the tag's bottom-left and in a pixel frame shifted by half a pixel; both
+offsets were measured on rendered tags with known corners (tests/tracking/test_detect.py) and are
+converted here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import cv2
+import numpy as np
+
+from groundstation.errors import BadInput
+
+
+@dataclass(frozen=True, eq=False)
+class Detection:
+    id: int
+    corners: np.ndarray = field(repr=False)  # (4, 2) float64, OpenCV corner order, full-frame pixels
+
+    @property
+    def centre(self) -> np.ndarray:
+        return self.corners.mean(axis=0)
+
+    @property
+    def side_px(self) -> float:
+        return float(np.mean(np.linalg.norm(np.roll(self.corners, -1, axis=0) - self.corners, axis=1)))
+
+
+class TagDetector(Protocol):
+    name: str
+
+    def detect(self, gray: np.ndarray, offset: tuple[int, int] = (0, 0)) -> list[Detection]:
+        """Tags in a uint8 grey image; `offset` (x, y) of the image in the full frame is added to corners."""
+        ...
+
+
+def _gray(img: np.ndarray) -> np.ndarray:
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    if img.dtype != np.uint8:
+        raise BadInput(f"frames must be 8-bit images, got {img.dtype}")
+    return img
+
+
+class ArucoBackend:
+    """cv2.aruco.ArucoDetector with DICT_APRILTAG_36h11.
+
+    Its own corner refinement is off by default: the tracker's edge fit (refine.py) is more
+    accurate on small tags than any of CORNER_REFINE_SUBPIX/CONTOUR/APRILTAG (measured; APRILTAG
+    refinement also costs ~300 ms per 1080p frame).
+    """
+
+    name = "aruco"
+
+    def __init__(self, refinement: str = "none"):
+        d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
+        p = cv2.aruco.DetectorParameters()
+        p.cornerRefinementMethod = {
+            "none": cv2.aruco.CORNER_REFINE_NONE, "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
+            "contour": cv2.aruco.CORNER_REFINE_CONTOUR, "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
+        }[refinement]
+        p.cornerRefinementWinSize = 2
+        p.cornerRefinementMinAccuracy = 0.01
+        p.cornerRefinementMaxIterations = 50
+        # Small tags (14-40 px): short perimeters, fine threshold windows, 10 samples per bit cell
+        # read away from cell edges, and up to 80 % of the dictionary's correction capacity; these
+        # lift detection at 1280x720 (14 px tags) from ~60 % to ~97 % (bench/tracking.py).
+        p.minMarkerPerimeterRate = 0.01
+        p.adaptiveThreshWinSizeMin = 3
+        p.adaptiveThreshWinSizeMax = 23
+        p.adaptiveThreshWinSizeStep = 4
+        p.perspectiveRemovePixelPerCell = 10
+        p.perspectiveRemoveIgnoredMarginPerCell = 0.33
+        p.errorCorrectionRate = 0.8
+        self.params = p
+        self._det = cv2.aruco.ArucoDetector(d, p)
+
+    def detect(self, gray: np.ndarray, offset: tuple[int, int] = (0, 0)) -> list[Detection]:
+        corners, ids, _ = self._det.detectMarkers(_gray(gray))
+        if ids is None:
+            return []
+        off = np.asarray(offset, dtype=np.float64)
+        return [Detection(int(i), c.reshape(4, 2).astype(np.float64) + off) for c, i in zip(corners, ids.ravel(),
+                                                                                          strict=True)]
+
+
+class AprilTagBackend:
+    """pyapriltags (AprilTag 3) with family tag36h11, converted to OpenCV's corner convention."""
+
+    name = "apriltag"
+    # pyapriltags corner k is OpenCV corner ORDER[k]; its pixel frame is offset by +0.5 px.
+    ORDER = (1, 0, 3, 2)
+    SHIFT = -0.5
+
+    def __init__(self, quad_decimate: float = 1.0, quad_sigma: float = 0.0, refine_edges: bool = True,
+                 decode_sharpening: float = 0.25, nthreads: int = 1):
+        try:
+            from pyapriltags import Detector
+        except ImportError as exc:  # pragma: no cover - dependency of the package
+            raise BadInput("backend 'apriltag' needs pyapriltags: pip install pyapriltags") from exc
+        self._det = Detector(families="tag36h11", nthreads=nthreads, quad_decimate=quad_decimate,
+                             quad_sigma=quad_sigma, refine_edges=int(refine_edges),
+                             decode_sharpening=decode_sharpening)
+
+    def detect(self, gray: np.ndarray, offset: tuple[int, int] = (0, 0)) -> list[Detection]:
+        img = np.ascontiguousarray(_gray(gray))
+        out = []
+        off = np.asarray(offset, dtype=np.float64) + self.SHIFT
+        for r in self._det.detect(img):
+            if r.hamming > 1:
+                continue
+            c = np.empty((4, 2))
+            c[list(self.ORDER)] = np.asarray(r.corners, dtype=np.float64)
+            out.append(Detection(int(r.tag_id), c + off))
+        return out
+
+
+BACKENDS = {"aruco": ArucoBackend, "apriltag": AprilTagBackend}
+
+
+def make_detector(name: str, **options) -> TagDetector:
+    try:
+        cls = BACKENDS[name]
+    except KeyError:
+        raise BadInput(f"unknown detector backend {name!r}; choose one of: {', '.join(BACKENDS)}") from None
+    return cls(**options)

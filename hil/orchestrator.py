@@ -1,0 +1,247 @@
+"""Lockstep HIL orchestrator: physics, firmware ticks, radios, camera frames and the simulated clock.
+
+Everything advances on one integer-microsecond timeline, so a run is deterministic for a seed (as
+far as the parts inside the loop go; a ground station reading its pty on the wall clock sees the
+bytes at whatever sim time they arrive) and as fast as the parts allow. In real-time mode the loop
+sleeps so that sim time tracks the wall clock (times `rate`).
+
+Per physics substep (1-2 ms): pty bytes from the ground station go into the car's radio, bytes the
+radio delivered to the ground go out of the pty; each firmware whose tick is due gets its sensors
+and the radio bytes for its UART and returns actuators (applied to the world) and UART bytes (into
+the radio); a camera frame is rendered at 30 Hz and handed to the callbacks; then the world steps.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from groundstation.errors import BadInput
+from groundstation.scenario import Scenario, load_scenario
+from hil.params import PhysicsParams
+from hil.radio import PtyEndpoint, RadioLink, RadioParams
+from hil.world import World
+
+
+class Firmware(Protocol):
+    """What the orchestrator needs from a firmware process (hil.firmware_runner.FirmwareProcess)."""
+
+    tick_us: int
+
+    def start(self) -> dict: ...
+    def tick(self, t_us: int, sensors: dict, rx: bytes = b"") -> tuple[dict, bytes]: ...
+    def reboot(self) -> dict: ...
+    def close(self) -> None: ...
+
+
+FirmwareFactory = Callable[[str, int, Path], Firmware]
+FrameCallback = Callable[[np.ndarray, float], Any]
+
+
+class SimClock:
+    """Simulated time the ground station reads instead of the wall clock (seconds since the run began)."""
+
+    def __init__(self) -> None:
+        self._t_us = 0
+
+    def now(self) -> float:
+        return self._t_us * 1e-6
+
+    def now_us(self) -> int:
+        return self._t_us
+
+    monotonic = now
+
+    def _set(self, t_us: int) -> None:
+        self._t_us = t_us
+
+
+def _real_firmware(python: str) -> FirmwareFactory:
+    def make(robot_id: str, sysid: int, data_dir: Path) -> Firmware:
+        from hil.firmware_runner import FirmwareProcess
+
+        return FirmwareProcess(sysid, data_dir, python=python)
+
+    return make
+
+
+class Orchestrator:
+    """Runs one scenario in the HIL harness; see hil/README.md for the API."""
+
+    def __init__(self, scenario: Scenario | str | Path | None, seed: int | None = None, python: str = "micropython",
+                 camera: bool = True, realtime: bool = False, radio_params: RadioParams | None = None,
+                 physics: PhysicsParams | None = None, data_dir: str | Path | None = None,
+                 firmware_factory: FirmwareFactory | None = None, camera_hz: float = 30.0, rate: float = 1.0,
+                 pty: bool = True, radio_period: float = 0.001):
+        if not isinstance(scenario, Scenario):
+            scenario = load_scenario(scenario)
+        self.scenario = scenario
+        self.seed = scenario.seed if seed is None else int(seed)
+        if camera_hz <= 0 or rate <= 0:
+            raise BadInput(f"camera_hz ({camera_hz}) and rate ({rate}) must be > 0")
+        self.world = World.from_scenario(scenario, self.seed, physics)
+        self.clock = SimClock()
+        self.realtime, self.rate = bool(realtime), float(rate)
+        hil = scenario.hil or {}
+        if radio_params is None:
+            radio_params = RadioParams.from_table(hil.get("radio"))
+        self.radio_params = radio_params.validate()
+        ids = [r.id for r in scenario.robots]
+        seeds = np.random.SeedSequence(self.seed).spawn(len(ids) + 1)
+        self.radios = {rid: RadioLink(self.radio_params, int(s.generate_state(1)[0])) for rid, s in zip(ids, seeds)}
+        self.ptys = {rid: PtyEndpoint() for rid in ids} if pty else {}
+        self._own_dir = data_dir is None
+        self.data_dir = Path(tempfile.mkdtemp(prefix="tailbot-hil-")) if data_dir is None else Path(data_dir)
+        factory = firmware_factory or _real_firmware(python)
+        self.sysids = {rid: i + 1 for i, rid in enumerate(ids)}
+        self.firmware = {rid: factory(rid, self.sysids[rid], self.data_dir / rid) for rid in ids}
+        self.actuators: dict[str, dict] = {rid: {"speed": 0.0, "steer": 0.0, "hook": 0, "led": 0} for rid in ids}
+        self._camera = None
+        if camera:
+            try:
+                from hil.camera import VirtualCamera
+            except ImportError as exc:
+                raise BadInput(f"camera=True needs hil/camera.py ({exc}); pass camera=False") from exc
+            self._camera = VirtualCamera(scenario, int(seeds[-1].generate_state(1)[0]))
+        self.camera_period_us = 1e6 / camera_hz
+        self._frame_cbs: list[FrameCallback] = []
+        self._periodic: list[list] = []          # [period_us, next_us, callback]
+        self._dt_us = int(round(self.world.params.dt * 1e6))
+        self._radio_us = max(self._dt_us, int(round(radio_period * 1e6)))
+        self._next_tick: dict[str, int] = {}
+        self._next_radio = 0
+        self._frame_index = 0
+        self._started = False
+        self._wall0 = 0.0
+        self._sim0 = 0
+        self.frames = 0
+        self.firmware_ticks = 0
+
+    # ------------------------------------------------------------------------------ set-up
+
+    def pty_path(self, robot_id: str) -> str:
+        """Serial device the ground station opens for this car's radio (e.g. /dev/pts/7)."""
+        if robot_id not in self.ptys:
+            raise BadInput(f"no radio pty for robot {robot_id!r}; robots: {', '.join(self.ptys) or 'none'}")
+        return self.ptys[robot_id].path
+
+    def on_frame(self, callback: FrameCallback) -> None:
+        """Call `callback(frame, t)` with every camera frame (uint8 image, sim seconds)."""
+        if self._camera is None:
+            raise BadInput("this orchestrator has no camera (camera=False); frames cannot be delivered")
+        self._frame_cbs.append(callback)
+
+    def every(self, period: float, callback: Callable[[float], Any]) -> None:
+        """Call `callback(t)` every `period` sim seconds, in lockstep (e.g. an in-process ground station)."""
+        if period <= 0:
+            raise BadInput(f"period must be > 0 s, got {period}")
+        p = int(round(period * 1e6))
+        self._periodic.append([p, self.clock.now_us(), callback])
+
+    def start(self) -> Orchestrator:
+        """Start every firmware process (waits for each hello)."""
+        if self._started:
+            return self
+        for rid, fw in self.firmware.items():
+            fw.start()
+            self._next_tick[rid] = self.clock.now_us()
+        self._started = True
+        self._wall0, self._sim0 = time.perf_counter(), self.clock.now_us()
+        return self
+
+    # ------------------------------------------------------------------------------ running
+
+    def run_for(self, seconds: float) -> None:
+        self.step_until(self.clock.now() + seconds)
+
+    def step_until(self, t: float) -> None:
+        """Advance the whole rig until sim time `t` (seconds)."""
+        if not self._started:
+            self.start()
+        target = int(round(t * 1e6))
+        world, radios, ptys, fws = self.world, self.radios, self.ptys, self.firmware
+        dt_us = self._dt_us
+        dt = dt_us * 1e-6
+        while self.clock.now_us() < target:
+            now = self.clock.now_us()
+            ts = now * 1e-6
+            if now >= self._next_radio:
+                self._next_radio = now + self._radio_us
+                for rid, pty in ptys.items():
+                    up = pty.read()
+                    if up:
+                        radios[rid].to_car(up, ts)
+                    down = radios[rid].deliver_to_ground(ts)
+                    if down:
+                        pty.write(down)
+            for rid, fw in fws.items():
+                if now >= self._next_tick[rid]:
+                    self._next_tick[rid] += fw.tick_us
+                    rx = radios[rid].deliver_to_car(ts)
+                    act, tx = fw.tick(now, world.sensors(rid), rx)
+                    self.firmware_ticks += 1
+                    self.actuators[rid] = act
+                    world.set_command(rid, act.get("speed", 0.0), act.get("steer", 0.0), act.get("hook", 0))
+                    if tx:
+                        radios[rid].to_ground(tx, ts)
+            if self._camera is not None and now >= self._frame_index * self.camera_period_us:
+                self._frame_index += 1
+                self._render(ts)
+            for job in self._periodic:
+                if now >= job[1]:
+                    job[1] += job[0]
+                    job[2](ts)
+            world.step(dt)
+            self.clock._set(now + dt_us)
+            if self.realtime:
+                self._pace()
+
+    def _render(self, ts: float) -> None:
+        w = self.world
+        frame = self._camera.render(w.poses(), {"chains": {rid: w.chain(rid) for rid in w.cars}})
+        self.frames += 1
+        for cb in self._frame_cbs:
+            cb(frame, ts)
+
+    def _pace(self) -> None:
+        ahead = (self.clock.now_us() - self._sim0) * 1e-6 / self.rate - (time.perf_counter() - self._wall0)
+        if ahead > 0.002:
+            time.sleep(ahead)
+
+    # ------------------------------------------------------------------------------ control
+
+    def reboot(self, robot_id: str) -> dict:
+        """Power-cycle a car's firmware (kill + restart, same data dir); motors stop while it boots."""
+        if robot_id not in self.firmware:
+            raise BadInput(f"unknown robot id {robot_id!r}; known: {', '.join(self.firmware)}")
+        self.world.set_command(robot_id, 0.0, 0.0, 0)
+        hello = self.firmware[robot_id].reboot()
+        self._next_tick[robot_id] = self.clock.now_us()
+        return hello
+
+    def sysid(self, robot_id: str) -> int:
+        return self.sysids[robot_id]
+
+    def close(self) -> None:
+        for fw in self.firmware.values():
+            try:
+                fw.close()
+            except Exception:       # noqa: BLE001 - closing must go on for the other cars
+                pass
+        for pty in self.ptys.values():
+            pty.close()
+        self.ptys = {}
+        if self._own_dir:
+            shutil.rmtree(self.data_dir, ignore_errors=True)
+
+    def __enter__(self) -> Orchestrator:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,262 @@
+# Executor segment logic on a fake HAL under real MicroPython.
+# usage: micropython test_executor.py ROOT TMPDIR [test_name ...]
+import math
+import sys
+
+ROOT = sys.argv[1]
+TMP = sys.argv[2]
+sys.path.insert(0, ROOT + "/tests/firmware/mp")
+import fakehal  # noqa: E402
+
+fakehal.setup(ROOT)
+from fakehal import check  # noqa: E402
+
+from protocol import messages as M  # noqa: E402
+from protocol.script import Script, Segment  # noqa: E402
+
+_n = [0]
+
+
+def new_app(x=0.0, y=0.0, th=0.0, sysid=1, data=None):
+    from app import App
+
+    if data is None:
+        _n[0] += 1
+        data = TMP + "/app%d" % _n[0]
+    h = fakehal.make_hal(data, x, y, th)
+    a = App(h, sysid)
+    g = fakehal.Ground(a, h)
+    return a, h, g, data
+
+
+def start(a, g, script):
+    g.run(0.1)
+    why = a.executor.load(script)
+    check(why is None, "load: %s" % why)
+    r, why = a.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 0, 0, 0, 0, 0, 0), a.now)
+    check(r == 0, "arm: %s" % why)
+    r, why = a.start_script(script.script_id, a.now)
+    check(r == 0, "start: %s" % why)
+
+
+def done(a):
+    return lambda: a.executor.state != M.TAILBOT_SCRIPT_RUNNING
+
+
+def near(v, want, tol, what):
+    check(abs(v - want) <= tol, "%s = %.4f, want %.4f +- %.3f" % (what, v, want, tol))
+
+
+def test_line_to_point_with_progress():
+    a, h, g, _ = new_app()
+    start(a, g, Script(11, [Segment("LINE", 0.4, 0, 10.0, 0.0, 1.0, 0.0), Segment("HOLD", 0.0, 6, 0.3)]))
+    check(g.run(8.0, done(a)), "script did not finish")
+    check(a.executor.state == M.TAILBOT_SCRIPT_DONE, "state %d" % a.executor.state)
+    near(h.car.x, 1.0, 0.06, "x")
+    near(h.car.y, 0.0, 0.02, "y")
+    st = g.take("TAILBOT_SCRIPT_STATUS")
+    prog = [m.fields["progress"] for m in st if m.fields["segment"] == 1 and m.fields["state"] == 2]
+    check(len(prog) >= 5, "too few progress reports: %d" % len(prog))
+    check(prog == sorted(prog) and prog[-1] > 0.8, "progress not increasing to ~1: %r" % prog)
+    check(st[-1].fields["state"] == M.TAILBOT_SCRIPT_DONE, "last status %r" % st[-1].fields)
+    check(h.drive.speed == 0.0, "not stopped at the end")
+
+
+def test_line_converges_from_heading_error():
+    a, h, g, _ = new_app(th=0.35)
+    start(a, g, Script(12, [Segment("LINE", 0.4, 0, 10.0, 0.0, 1.5, 0.0)]))
+    check(g.run(8.0, done(a)), "not finished")
+    near(h.car.y, 0.0, 0.04, "y")
+    near(h.car.th, 0.0, 0.15, "theta")
+
+
+def test_reverse_line():
+    a, h, g, _ = new_app()
+    start(a, g, Script(13, [Segment("LINE", -0.3, 0, 10.0, 0.0, -0.6, 0.0)]))
+    check(g.run(8.0, done(a)), "not finished")
+    check(a.executor.state == M.TAILBOT_SCRIPT_DONE, "state")
+    near(h.car.x, -0.6, 0.05, "x")
+    near(h.car.th, 0.0, 0.1, "theta (reversing keeps heading)")
+
+
+def test_arc_quarter_turn():
+    a, h, g, _ = new_app()
+    start(a, g, Script(14, [Segment("ARC", 0.4, 0, 10.0, math.pi / 2, 0.0, 0.5)]))
+    check(g.run(8.0, done(a)), "not finished")
+    near(h.car.x, 0.5, 0.08, "x")
+    near(h.car.y, 0.5, 0.08, "y")
+    near(h.car.th, math.pi / 2, 0.2, "theta")
+
+
+def test_strike_at_steering_lock():
+    a, h, g, _ = new_app()
+    start(a, g, Script(15, [Segment("STRIKE", 0.0, 0, 10.0, -math.pi, 0.0, 0.0)]))
+    lock = a.params.get("STEER_MAX")
+    seen = []
+    for _ in range(300):
+        g.tick()
+        seen.append(h.steer.angle)
+        if a.executor.state != M.TAILBOT_SCRIPT_RUNNING:
+            break
+    check(a.executor.state == M.TAILBOT_SCRIPT_DONE, "strike did not finish")
+    near(min(seen), -lock, 1e-6, "steer at lock (CW)")
+    near(abs(h.car.th), math.pi, 0.35, "heading after a half-turn strike")
+    check(max(abs(v) for v in [h.car.v]) >= 0.0, "")
+
+
+def test_wind_until_hooked():
+    a, h, g, _ = new_app()
+    start(a, g, Script(16, [Segment("WIND", 0.4, 4, 20.0, 3.0, 0.0, 0.3, 0.3)]))
+    g.run(2.0)
+    check(a.executor.state == M.TAILBOT_SCRIPT_RUNNING, "ended before hooked")
+    d = math.sqrt(h.car.x ** 2 + (h.car.y - 0.3) ** 2)
+    near(d, 0.3, 0.06, "winding radius")
+    h.hall.value = 1
+    g.run(0.02)
+    check(a.executor.state == M.TAILBOT_SCRIPT_RUNNING, "hall end condition not debounced")
+    g.run(0.05)
+    check(a.executor.state == M.TAILBOT_SCRIPT_DONE, "hooked did not end the segment")
+
+
+def test_wind_turns_complete():
+    a, h, g, _ = new_app()
+    start(a, g, Script(17, [Segment("WIND", 0.4, 0, 20.0, -1.0, 0.0, -0.3, 0.3)]))
+    check(g.run(10.0, done(a)), "one CW turn did not finish")
+    check(a.executor.state == M.TAILBOT_SCRIPT_DONE, "state")
+    near(h.car.x, 0.0, 0.1, "back at start x")
+    near(h.car.y, 0.0, 0.1, "back at start y")
+
+
+def test_timeout_fails_script_and_stops():
+    a, h, g, _ = new_app()
+    start(a, g, Script(18, [Segment("LINE", 0.3, 2, 0.5, 0.0, 1.5, 0.0)]))
+    check(g.run(2.0, done(a)), "timeout did not end the script")
+    check(a.executor.state == M.TAILBOT_SCRIPT_FAILED, "state %d" % a.executor.state)
+    check(a.executor.reason == M.TAILBOT_FAULT_TIMEOUT, "reason %d" % a.executor.reason)
+    near(a.now, 0.1 + 0.5, 0.03, "failure time")
+    check(h.drive.speed == 0.0, "motor not stopped")
+    g.run(0.05)
+    faults = g.take("TAILBOT_FAULT")
+    check(faults and faults[-1].fields["code"] == M.TAILBOT_FAULT_TIMEOUT, "no TAILBOT_FAULT sent")
+
+
+def test_object_stopped_after_min_distance():
+    a, h, g, _ = new_app()
+    g.obj = (0.6, 0.0, 1)
+    start(a, g, Script(19, [Segment("LINE", 0.4, 1, 10.0, 0.3, 2.0, 0.0)]))
+    g.obj = (0.6, 0.0, 3)  # stopped from the start: must not end before 0.3 m
+    g.run(0.5)
+    check(a.executor.state == M.TAILBOT_SCRIPT_RUNNING, "ended before the minimum distance")
+    check(g.run(3.0, done(a)), "object stopped did not end the segment")
+    check(a.executor.state == M.TAILBOT_SCRIPT_DONE, "state")
+    near(a.executor.distance, 0.3, 0.03, "segment distance at the stop")
+
+
+def test_dock_anchor_holds_follower_circles():
+    a, h, g, _ = new_app()
+    start(a, g, Script(20, [Segment("DOCK", 0.0, 2, 10.0, 0.0, 0.0, 0.0, 2.0)], role=1))
+    g.run(1.0)
+    check(h.drive.speed == 0.0 and abs(h.car.x) < 1e-6, "anchor moved")
+    h.hall.value = 2
+    g.run(0.1)
+    check(a.executor.state == M.TAILBOT_SCRIPT_DONE, "anchor not done when docked")
+
+    b, hb, gb, _ = new_app(sysid=2)
+    gb.partner = (0.0, 0.4, 0.0, 0.0, 0.0)
+    start(b, gb, Script(21, [Segment("DOCK", 0.3, 2, 20.0, 1.0, 0.0, 0.4, 1.0)], role=2))
+    gb.run(4.0)
+    d = math.sqrt(hb.car.x ** 2 + (hb.car.y - 0.4) ** 2)
+    near(d, b.params.get("DOCK_RADIUS"), 0.08, "follower circle radius around the anchor")
+    check(b.executor.state == M.TAILBOT_SCRIPT_RUNNING, "follower stopped before docking")
+    hb.hall.value = 2
+    gb.run(0.1)
+    check(b.executor.state == M.TAILBOT_SCRIPT_DONE, "follower not done when docked")
+
+
+def test_split_drive_and_hold():
+    a, h, g, _ = new_app(th=math.pi / 2)
+    start(a, g, Script(22, [Segment("SPLIT", 0.3, 0, 10.0, 1.0, 0.0, 0.0, 0.4)]))
+    check(g.run(5.0, done(a)), "split drive did not finish")
+    near(h.car.y, 0.4, 0.05, "split distance along heading")
+    b, hb, gb, _ = new_app(sysid=2)
+    hb.hall.value = 2
+    start(b, gb, Script(23, [Segment("SPLIT", 0.0, 3, 10.0, 0.0, 0.0, 0.0, 0.0)]))
+    gb.run(0.5)
+    check(b.executor.state == M.TAILBOT_SCRIPT_RUNNING and hb.drive.speed == 0.0, "hold role moved/ended")
+    hb.hall.value = 0
+    gb.run(0.1)
+    check(b.executor.state == M.TAILBOT_SCRIPT_DONE, "undocked did not end the split")
+
+
+def test_pair_follower_keeps_offset():
+    a, h, g, _ = new_app(sysid=2)
+    lead = [0.5, 0.0]
+    g.partner = (lead[0], lead[1], 0.0, 0.25, 0.0)
+    start(a, g, Script(24, [Segment("PAIR", 0.5, 0, 20.0, 1.0, 1.5, 0.0, 0.4)], role=2))
+    for _ in range(1000):
+        lead[0] += 0.25 * 0.01
+        g.partner = (lead[0], 0.0, 0.0, 0.25, 0.0)
+        g.tick()
+        if a.executor.state != M.TAILBOT_SCRIPT_RUNNING:
+            break
+    check(a.executor.state == M.TAILBOT_SCRIPT_DONE, "pair segment did not finish (leader at target)")
+    near(lead[0] - h.car.x, 0.4, 0.08, "follow gap")
+    near(h.car.y, 0.0, 0.03, "follower lateral error")
+
+
+def test_hook_arm_and_hold_time():
+    a, h, g, _ = new_app()
+    start(a, g, Script(25, [Segment("HOOK", 1.0, 0, 2.0), Segment("HOLD", 0.0, 6, 0.5), Segment("HOOK", 0.0, 0, 2.0)]))
+    g.run(0.25)
+    check(h.hook.on == 1, "hook not armed")
+    check(g.run(2.0, done(a)), "hook/hold did not finish")
+    check(h.hook.on == 0, "hook not released")
+    near(a.now, 0.1 + 0.2 + 0.5 + 0.2, 0.05, "hook+hold+hook duration")
+
+
+def test_exactly_once_across_retransmit_and_reboot():
+    a, h, g, data = new_app()
+    scr = Script(26, [Segment("HOLD", 0.0, 6, 0.2)])
+    start(a, g, scr)
+    r, why = a.start_script(26, a.now)
+    check(r == 0, "retransmitted start must be acknowledged: %s" % why)
+    g.run(1.0)
+    check(a.executor.state == M.TAILBOT_SCRIPT_DONE, "state")
+    check(a.journal.runs[26] == 1, "runs %r" % a.journal.runs)
+    # reboot on the same data dir
+    b, hb, gb, _ = new_app(data=data)
+    check(b.journal.boot == a.journal.boot + 1, "boot counter")
+    check(b.executor.load(scr) is not None, "re-upload of an executed id accepted")
+    gb.run(0.1)
+    b.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 0, 0, 0, 0, 0, 0), b.now)
+    r, why = b.start_script(26, b.now)
+    check(r == M.MAV_RESULT_DENIED, "start of an executed id after reboot accepted")
+    check(b.journal.runs[26] == 1, "runs after reboot %r" % b.journal.runs)
+
+
+def test_reboot_mid_script_reports_interrupt():
+    a, h, g, data = new_app()
+    start(a, g, Script(27, [Segment("LINE", 0.3, 0, 10.0, 0.0, 1.0, 0.0)]))
+    g.run(0.3)
+    b, hb, gb, _ = new_app(data=data)   # power cycle while running
+    hb.quiet = True
+    gb.run(0.2)
+    texts = [m.fields["text"] for m in gb.take("STATUSTEXT")]
+    check([t for t in texts if b"interrupted" in t], "no 'interrupted' statustext: %r" % texts)
+    faults = gb.take("TAILBOT_FAULT")
+    check(faults and faults[0].fields["code"] == M.TAILBOT_FAULT_REBOOT and faults[0].fields["detail"] == 27,
+          "no REBOOT fault")
+    check(hb.drive.speed == 0.0 and b.executor.state != M.TAILBOT_SCRIPT_RUNNING, "moving after reboot")
+
+
+def main():
+    names = sys.argv[3:]
+    g = globals()
+    if not names:
+        names = [k for k in g if k.startswith("test_")]
+    for name in names:
+        g[name]()
+        print("PASS", name)
+
+
+main()

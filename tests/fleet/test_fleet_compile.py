@@ -1,0 +1,85 @@
+"""Compilation: u- Dubins segments end at the primitive's start pose; MOCCT actions give valid scripts."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+
+from groundstation.fleet import compile as C
+from protocol import script as S
+
+
+def ang(a: float, b: float) -> float:
+    return abs((a - b + math.pi) % (2 * math.pi) - math.pi)
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_dubins_approach_ends_at_start_pose(seed):
+    rng = random.Random(seed)
+    robot = (rng.uniform(-2, 2), rng.uniform(-1.8, 1.8), rng.uniform(-math.pi, math.pi))
+    start = (rng.uniform(-2, 2), rng.uniform(-1.8, 1.8), rng.uniform(-math.pi, math.pi))
+    motion = C.PrimitiveMotion("U1", start, (C.Move("line", speed=0.4, length=0.5, end=C.END_OBJECT_STOPPED,
+                                                    end_arg=0.3),), target=40)
+    out = C.compile_primitive(motion, robot, 7)
+    n_pre = out.phases.count("u-")
+    assert n_pre >= 1 and all(s.kind in (S.LINE, S.ARC) for s in out.script.segments[:n_pre])
+    # integrate the segments alone (independent of the compiler's own bookkeeping)
+    traced = C.trace(robot, out.script)
+    x, y, h = traced[n_pre - 1]
+    assert math.hypot(x - start[0], y - start[1]) < 2e-3            # within 2 mm (1e-4 m wire grid)
+    assert ang(h, start[2]) < 5e-3                                 # short LINEs on the 1e-4 m grid
+    # the object-moving line then heads along the start heading for 0.5 m
+    xe, ye, _ = traced[n_pre]
+    assert abs(math.hypot(xe - x, ye - y) - 0.5) < 2e-3
+    assert out.script.target == 40 and out.script.segments[n_pre].end == C.END_OBJECT_STOPPED
+    assert S.from_mission_items(S.to_mission_items(out.script)) == out.script   # wire round trip
+    # u- length is a shortest path: never shorter than the straight distance
+    assert out.approach_length >= math.hypot(start[0] - robot[0], start[1] - robot[1]) - 1e-9
+
+
+def test_arc_and_reverse_moves_propagate():
+    lim = C.CarLimits(turning_radius=0.3)
+    seg, end = C.propagate((0.0, 0.0, 0.0), C.Move("arc", sweep=math.pi / 2, radius=0.3), lim)
+    assert seg.kind == S.ARC and (seg.x, seg.y) == (0.0, 0.3)
+    assert math.isclose(end[0], 0.3, abs_tol=1e-9) and math.isclose(end[1], 0.3, abs_tol=1e-9)
+    seg, end = C.propagate((1.0, 1.0, 0.0), C.Move("line", speed=-0.3, length=0.25), lim)
+    assert seg.speed < 0 and math.isclose(end[0], 0.75) and end[2] == 0.0
+    with pytest.raises(ValueError, match="unknown move kind"):
+        C.propagate((0, 0, 0), C.Move("teleport"), lim)
+
+
+def test_transfer_hooks_tows_and_unhooks():
+    out = C.transfer((-1.5, 1.0, 0.0), (-0.5, 0.5), (1.0, -1.0), 11, target=40)
+    kinds = [s.kind for s in out.script.segments]
+    assert S.WIND in kinds and S.UNWIND in kinds and kinds.count(S.HOOK) == 2
+    wind = out.script.segments[kinds.index(S.WIND)]
+    assert (round(wind.x, 3), round(wind.y, 3)) == (-0.5, 0.5) and wind.end == C.END_HOOKED
+    unwind = out.script.segments[kinds.index(S.UNWIND)]
+    assert unwind.end == C.END_UNHOOKED and (unwind.x, unwind.y) == (1.0, -1.0)
+    # u- reaches the wind circle: the robot is wind_radius from the bundle when it starts winding
+    traced = C.trace((-1.5, 1.0, 0.0), out.script)
+    i = kinds.index(S.WIND) - 2            # pose after the last u- segment (HOOK does not move)
+    assert abs(math.dist(traced[i][:2], (-0.5, 0.5)) - 0.20) < 2e-3
+    assert S.from_mission_items(S.to_mission_items(out.script)) == out.script
+
+
+def test_dock_pair_split_are_coordinated():
+    d = C.dock((0.0, 0.0, 0.0), (1.0, 1.0, math.pi), ids=(21, 22), sysids=(1, 2))
+    a, f = d["anchor"].script, d["follower"].script
+    assert a.role == C.ROLE_ANCHOR and f.role == C.ROLE_FOLLOWER
+    assert a.segments[-1].kind == S.DOCK and a.segments[-1].z == 2.0 and a.segments[-1].arg == 0.0
+    assert f.segments[-1].kind == S.DOCK and f.segments[-1].z == 1.0 and f.segments[-1].arg == 1.0
+    p = C.pair_tow((0.0, 0.0, 0.0), (1.5, 0.0), ids=(23, 24), leader_sysid=1)
+    assert {c.script.segments[0].arg for c in p.values()} == {1.0}
+    assert p["follower"].script.segments[0].z > 0 == p["leader"].script.segments[0].z
+    s = C.split((0, 0, 0), (0.4, 0, 0), ids=(25, 26))
+    assert [c.script.segments[0].arg for c in s.values()] == [0.0, 1.0]
+    for c in list(d.values()) + list(p.values()) + list(s.values()):
+        assert S.from_mission_items(S.to_mission_items(c.script)) == c.script
+
+
+def test_transit_to_own_position_is_a_short_hold():
+    out = C.transit((0.5, 0.5, 0.3), (0.5, 0.5), 30, heading=0.3)
+    assert [s.kind for s in out.script.segments] == [S.HOLD]

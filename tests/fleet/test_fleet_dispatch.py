@@ -1,0 +1,112 @@
+"""Dispatch and monitoring against fake cars: queues, groups, stall/fault detection, stop-all."""
+
+from __future__ import annotations
+
+from fleet_fakecar import FakeCar, drive, free_port
+
+from groundstation.fleet import compile as C
+from groundstation.fleet.dispatch import FAILED, FINISHED, STOPPED, Dispatcher, ScriptIds
+from groundstation.fleet.link import CarLink
+from groundstation.fleet.monitor import MonitorConfig, ScriptWatch
+from groundstation.fleet.session import CarSession
+
+
+def fleet(n: int, **kw):
+    cars, links = [], {}
+    for i in range(n):
+        port = free_port()
+        cars.append(FakeCar(port, sysid=i + 1, **kw))
+        links[f"r{i + 1}"] = CarLink.open(f"r{i + 1}", f"tcp:127.0.0.1:{port}", sysid=i + 1)
+    return cars, links
+
+
+def close(cars, links):
+    for link in links.values():
+        link.close()
+    for c in cars:
+        c.close()
+
+
+def test_queue_group_and_completion():
+    cars, links = fleet(2)
+    events = []
+    d = Dispatcher({k: v.session for k, v in links.items()}, on_event=events.append)
+    ids = ScriptIds(1000)
+    try:
+        a = C.transit((0.0, 0.0, 0.0), (1.0, 0.0), ids())
+        b = C.transit((1.0, 0.0, 0.0), (1.0, 1.0), ids())
+        j1 = d.dispatch("r1", a.script, label="transit")
+        j2 = d.dispatch("r1", b.script, label="transit")
+        dk = C.dock((0, 0, 0), (1, 1, 0), ids=(ids(), ids()), sysids=(1, 2))
+        group = d.dispatch_group({"r2": dk["anchor"].script, "r1": dk["follower"].script}, "dock1")
+        parts = cars + list(links.values()) + [d]
+        drive(parts, d.idle, limit=30)
+        assert [j.state for j in (j1, j2, *group)] == [FINISHED] * 4
+        assert j2.started_at >= j1.finished_at                     # one script at a time per car
+        g1, g2 = group
+        assert g1.started_at == g2.started_at                       # the pair starts together
+        assert cars[0].runs == {j1.script.script_id: 1, j2.script.script_id: 1, g2.script.script_id: 1}
+        kinds = [e.kind for e in events]
+        assert kinds.count("dispatch") == 4 and kinds.count("script_done") == 4
+    finally:
+        close(cars, links)
+
+
+def test_same_script_dispatched_twice_runs_once():
+    cars, links = fleet(1)
+    d = Dispatcher({"r1": links["r1"].session})
+    try:
+        sc = C.transit((0.0, 0.0, 0.0), (0.5, 0.0), 77).script
+        j1, j2 = d.dispatch("r1", sc), d.dispatch("r1", sc)
+        drive(cars + list(links.values()) + [d], d.idle)
+        assert j1.state == j2.state == FINISHED
+        assert cars[0].runs == {77: 1} and cars[0].received["MISSION_COUNT"] == 1
+    finally:
+        close(cars, links)
+
+
+def test_stop_all_reaches_every_car_first():
+    cars, links = fleet(2, seg_time=50.0)                        # scripts that would run for minutes
+    d = Dispatcher({k: v.session for k, v in links.items()})
+    try:
+        for i, car in enumerate(("r1", "r2")):
+            d.dispatch(car, C.transit((0, 0, 0), (1.0, 0.5 * i), 500 + i).script)
+        parts = cars + list(links.values()) + [d]
+        t = drive(parts, lambda: all(c.running for c in cars))
+        ops = d.stop_all(t, "operator interrupt")
+        drive(parts, lambda: all(o.done for o in ops), t0=t)
+        assert all(o.ok for o in ops) and all(c.estopped and not c.running for c in cars)
+        assert all(j.state == STOPPED for j in d.history)
+    finally:
+        close(cars, links)
+
+
+def test_stall_fault_and_tracking_loss_verdicts():
+    s = CarSession("r1", (1, 1))
+    w = ScriptWatch(9, 0.0, MonitorConfig(stall_after=2.0, tracking_lost_after=0.5))
+    status = {"script_id": 9, "progress": 0.1, "distance": 0.05, "segment": 0, "n_segments": 2, "state": 2,
+              "reason": 0}
+    s.receive(0.1, "TAILBOT_SCRIPT_STATUS", 1, 1, status)
+    assert w.check(0.2, s, 0.1).state == "running"
+    assert w.check(1.0, s, 0.9).state == "tracking_lost"
+    assert w.check(2.5, s, 0.1).state == "stalled"                 # progress unchanged since 0.2 s
+    s.receive(2.6, "TAILBOT_SCRIPT_STATUS", 1, 1, dict(status, progress=0.5))
+    assert w.check(2.7, s, 0.1).state == "running"
+    s.receive(2.8, "TAILBOT_FAULT", 1, 1, {"time_boot_ms": 5, "code": 7, "detail": 3})
+    v = w.check(2.9, s, 0.1)
+    assert v.state == "failed" and "fault code 7" in v.reason
+    assert w.check(3.0, s, 0.1) == v                                # final verdicts stick
+
+
+def test_group_member_failure_aborts_partner():
+    cars, links = fleet(2)
+    cars[1].drop_in = {"MISSION_COUNT": 1.0}                     # r2 never takes its script
+    d = Dispatcher({k: v.session for k, v in links.items()})
+    try:
+        dk = C.dock((0, 0, 0), (1, 1, 0), ids=(41, 42), sysids=(1, 2))
+        g = d.dispatch_group({"r1": dk["anchor"].script, "r2": dk["follower"].script}, "dock")
+        drive(cars + list(links.values()) + [d], d.idle, limit=40)
+        assert [j.state for j in g] == [FAILED, FAILED]
+        assert cars[0].runs == {} and "partner r2 failed" in g[0].reason
+    finally:
+        close(cars, links)

@@ -1,0 +1,143 @@
+"""Sessions over TCP on 127.0.0.1 against a pymavlink fake car: heartbeats, params, uploads, commands."""
+
+from __future__ import annotations
+
+import pytest
+from fleet_fakecar import FakeCar, drive, free_port
+
+from groundstation.fleet.link import CarLink
+from groundstation.fleet.session import PoseFeed, SessionConfig
+
+
+def items(script_id: int, n: int = 3) -> list[dict]:
+    head = {"command": 31020, "param1": float(script_id), "param2": float(n), "param3": -1.0, "param4": 0.0,
+            "x": 0, "y": 0, "z": 0.0}
+    segs = [{"command": 31000, "param1": 0.4, "param2": 0.0, "param3": 5.0, "param4": 0.0,
+             "x": 1000 * (i + 1), "y": 0, "z": 0.0} for i in range(n)]
+    return [head] + segs
+
+
+@pytest.fixture
+def pair(request):
+    kw = getattr(request, "param", {})
+    port = free_port()
+    car = FakeCar(port, sysid=7, **kw)
+    link = CarLink.open("r1", f"tcp:127.0.0.1:{port}")
+    yield car, link
+    link.close()
+    car.close()
+
+
+def test_heartbeats_both_ways_and_discovery(pair):
+    car, link = pair
+    t = drive([car, link], lambda: link.session.health.heartbeats >= 3)
+    assert link.session.target == (7, 1)          # adopted from the car's heartbeat
+    assert link.session.connected and not link.session.lost
+    assert car.gcs_heartbeats >= 2                  # GCS heartbeat at 1 Hz
+    assert car.gcs_heartbeats <= t + 2
+
+
+def test_param_sync_reads_all_despite_loss_and_verifies_sets():
+    port = free_port()
+    car = FakeCar(port, drop_out={"PARAM_VALUE": 0.3}, seed=3)
+    link = CarLink.open("r1", f"tcp:127.0.0.1:{port}", sysid=7)
+    try:
+        op = link.session.fetch_params(0.0)
+        drive([car, link], lambda: op.done)
+        assert op.ok, op.error
+        assert car.dropped.get("out:PARAM_VALUE", 0) > 0           # the loss was real
+        assert car.received.get("PARAM_REQUEST_READ", 0) > 0         # and gaps were re-read by index
+        got = {k: round(p.value, 4) for k, p in link.session.params.params.items()}
+        assert got == {k: round(v, 4) for k, v in car.params.items()}
+        t = 20.0
+        ok = link.session.set_param(t, "SPD_DRAG", 0.55)
+        drive([car, link], lambda: ok.done, t0=t)
+        assert ok.ok and abs(car.params["SPD_DRAG"] - 0.55) < 1e-6
+        bad = link.session.set_param(t + 10, "SPD_DRAG", 9.0)      # out of range: car keeps 0.55
+        drive([car, link], lambda: bad.done, t0=t + 10)
+        assert not bad.ok and "kept SPD_DRAG=0.55" in bad.error
+    finally:
+        link.close()
+        car.close()
+
+
+def test_upload_with_retries_under_lossy_link_then_start_once():
+    port = free_port()
+    car = FakeCar(port, seed=5, drop_in={"MISSION_ITEM_INT": 0.3}, drop_first={"MISSION_COUNT": 2},
+                  drop_out={"MISSION_REQUEST_INT": 0.2, "MISSION_ACK": 0.3, "COMMAND_ACK": 0.5})
+    link = CarLink.open("r1", f"tcp:127.0.0.1:{port}", sysid=7)
+    s = link.session
+    try:
+        script = items(101, n=8)
+        up = s.upload(0.0, 101, script)
+        drive([car, link], lambda: up.done)
+        assert up.ok, up.error
+        assert car.dropped["in:MISSION_COUNT"] == 2 and up.retries >= 2    # GCS-side resends with back-off
+        assert car.dropped.get("in:MISSION_ITEM_INT", 0) > 0 and up.sends > len(script) + 3
+        assert [int(m.command) for m in car.mission] == [it["command"] for it in script]
+        assert [m.x for m in car.mission] == [it["x"] for it in script]
+        assert s.upload(5.0, 101, script) is up                     # same id: no second upload
+        counts = car.received.get("MISSION_COUNT", 0)
+        st = s.start(6.0, 101)
+        assert s.start(6.1, 101) is st                              # never started twice by accident
+        drive([car, link], lambda: st.done, t0=6.0)
+        assert st.ok and car.runs == {101: 1}
+        drive([car, link], lambda: s.progress is not None and s.progress.state == 3, t0=8.0)
+        assert car.received.get("MISSION_COUNT", 0) == counts
+        with pytest.raises(ValueError, match="already used"):
+            s.upload(20.0, 101, items(101, n=2))
+    finally:
+        link.close()
+        car.close()
+
+
+def test_upload_gives_up_after_attempts_when_car_never_answers():
+    port = free_port()
+    car = FakeCar(port, drop_in={"MISSION_COUNT": 1.0})
+    cfg = SessionConfig()
+    link = CarLink.open("r1", f"tcp:127.0.0.1:{port}", sysid=7, config=cfg)
+    try:
+        up = link.session.upload(0.0, 5, items(5))
+        t = drive([car, link], lambda: up.done, limit=40)
+        assert not up.ok and "timed out" in up.error
+        assert up.sends == cfg.mission_retry.attempts
+        # back-off: 0.5 + 1 + 2 + 4 + 4 + 4 s, not 6 sends in 3 s
+        assert 14.0 <= t <= 16.5
+    finally:
+        link.close()
+        car.close()
+
+
+def test_lost_link_detection_and_restore(pair):
+    car, link = pair
+    drive([car, link], lambda: link.session.connected)
+    car.silent = True
+    heard = link.session.health.last_heard
+    t = drive([car, link], lambda: link.session.lost, t0=1.0)
+    assert 3.0 < t - heard <= 3.02                                  # lost right after the 3 s timeout
+    kinds = [e.kind for e in link.session.drain_events()]
+    assert "link_lost" in kinds
+    car.silent = False
+    drive([car, link], lambda: not link.session.lost, t0=t)
+    assert "link_restored" in [e.kind for e in link.session.drain_events()]
+
+
+def test_pose_feedback_rate_and_commands(pair):
+    car, link = pair
+    s = link.session
+    drive([car, link], lambda: s.connected)
+    for t in [i * 0.01 for i in range(200)]:
+        s.set_pose(0, PoseFeed(1.0, 2.0, 0.5, at=10.0 + t))
+        s.set_pose(1, PoseFeed(-1.0, 0.5, 0.0, stopped=True, at=10.0 + t))
+        link.poll(10.0 + t)
+        car.poll(10.0 + t)
+    drive([car, link], lambda: len(car.poses) >= 40, t0=12.0, limit=0.5)
+    own = [p for p in car.poses if p.entity == 0]
+    obj = [p for p in car.poses if p.entity == 1]
+    assert 18 <= len(own) <= 22 and len(obj) == len(own)           # 10 Hz over 2 s
+    assert abs(own[-1].x - 1.0) < 1e-6 and obj[-1].flags == 3
+    arm = s.arm(13.0)
+    stop = s.emergency_stop(13.0)                                   # jumps the queue
+    drive([car, link], lambda: arm.done and stop.done, t0=13.0)
+    assert arm.ok and stop.ok and car.estopped
+    assert stop.finished_at <= arm.finished_at
