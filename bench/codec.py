@@ -114,15 +114,24 @@ def pymavlink_frames(mod, specs: list[tuple[str, dict]]) -> tuple[bytes, list]:
     return bytes(out), msgs
 
 
-def median_rate(fn, n: int, repeat: int) -> float:
-    rates = []
+def rate(fn, n: int) -> float:
+    t0 = time.perf_counter()
+    got = fn()
+    dt = time.perf_counter() - t0
+    assert got == n, (got, n)
+    return n / dt
+
+
+def compare(ours, base, n: int, repeat: int) -> tuple[float, float, float]:
+    """Median rates of ours and the baseline, run back to back in each repeat (so load changes on a
+    shared machine hit both), and the median of the per-repeat ratios."""
+    a, b, r = [], [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        got = fn()
-        dt = time.perf_counter() - t0
-        assert got == n, (got, n)
-        rates.append(n / dt)
-    return statistics.median(rates)
+        x, y = rate(ours, n), rate(base, n)
+        a.append(x)
+        b.append(y)
+        r.append(x / y)
+    return statistics.median(a), statistics.median(b), statistics.median(r)
 
 
 def main() -> int:
@@ -182,15 +191,39 @@ def main() -> int:
             m.pack(mav)
         return n
 
-    res = {
-        "cpython": {
-            "decode": median_rate(ours_decode, n, args.repeat),
-            "decode_pymavlink": median_rate(pm_decode, n, args.repeat),
-            "encode": median_rate(ours_encode, n, args.repeat),
-            "encode_pymavlink": median_rate(pm_encode, n, args.repeat),
-            "pack_only_pymavlink": median_rate(pm_pack_only, n, args.repeat),
-        }
-    }
+    key = bytes(range(32))
+    t_us = 600_000_000_000_000
+    stx = mod.MAVLink(None, srcSystem=1, srcComponent=1)
+    stx.signing.secret_key, stx.signing.sign_outgoing, stx.signing.timestamp = key, True, t_us // 10
+    sdata = b"".join(bytes(cls(**f).pack(stx)) for cls, f in pm_specs)
+    schunks = [sdata[i:i + CHUNK] for i in range(0, len(sdata), CHUNK)]
+
+    def ours_decode_signed() -> int:
+        p = codec.Parser(signing=codec.Signing(key, clock_us=lambda: t_us))
+        k = 0
+        for c in schunks:
+            p.feed(c)
+            while p.get() is not None:
+                k += 1
+        return k
+
+    def pm_decode_signed() -> int:
+        mav = mod.MAVLink(None)
+        mav.robust_parsing = True
+        mav.signing.secret_key, mav.signing.timestamp = key, t_us // 10
+        k = 0
+        for c in schunks:
+            r = mav.parse_buffer(c)
+            if r:
+                k += sum(1 for m in r if m._signed)
+        return k
+
+    c = {}
+    for label, ours, base in (("decode", ours_decode, pm_decode), ("encode", ours_encode, pm_encode),
+                              ("pack_only", ours_encode, pm_pack_only),
+                              ("decode_signed", ours_decode_signed, pm_decode_signed)):
+        c[label], c[label + "_pymavlink"], c[label + "_ratio"] = compare(ours, base, n, args.repeat)
+    res = {"cpython": c}
     mp = shutil.which("micropython") or str(Path(sys.executable).parent / "micropython")
     if os.path.exists(mp):
         with tempfile.TemporaryDirectory() as tmp:
@@ -206,14 +239,12 @@ def main() -> int:
                 print("micropython failed:\n" + r.stderr + r.stdout, file=sys.stderr)
             else:
                 res["micropython"] = json.loads(r.stdout.strip().splitlines()[-1])
-    c = res["cpython"]
     print("frames: %d (%d bytes, fed in %d-byte chunks), median of %d runs" % (n, len(data), CHUNK, args.repeat))
-    print("CPython  decode: codec %9.0f frames/s  pymavlink %9.0f frames/s  ratio %.2fx" % (
-        c["decode"], c["decode_pymavlink"], c["decode"] / c["decode_pymavlink"]))
-    print("CPython  encode: codec %9.0f frames/s  pymavlink %9.0f frames/s  ratio %.2fx" % (
-        c["encode"], c["encode_pymavlink"], c["encode"] / c["encode_pymavlink"]))
-    print("         (pymavlink pack() of prebuilt message objects: %9.0f frames/s, ratio %.2fx)" % (
-        c["pack_only_pymavlink"], c["encode"] / c["pack_only_pymavlink"]))
+    for label, text in (("decode", "decode"), ("encode", "encode (name + values -> bytes)"),
+                        ("pack_only", "encode vs pymavlink pack() of prebuilt objects"),
+                        ("decode_signed", "decode signed + verify")):
+        print("CPython  %-48s codec %8.0f/s  pymavlink %8.0f/s  ratio %.2fx" % (
+            text, c[label], c[label + "_pymavlink"], c[label + "_ratio"]))
     print("pymavlink uses fastcrc (C CRC): %s" % (getattr(mod, "mcrf4xx", None) is not None))
     if "micropython" in res:
         m = res["micropython"]

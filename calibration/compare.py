@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from calibration.models import DEFAULT_UNITS, Gaussian, angle_dims, load_model, wrap_pi
+from calibration.fit import fit_gaussian
+from calibration.models import DEFAULT_UNITS, Gaussian, PrimitiveModel, angle_dims, load_model, wrap_pi
 
 _REL_TOL = 1e-10
 
@@ -92,6 +93,15 @@ def _gauss_cmp(a: Gaussian, b: Gaussian, units: tuple[str, ...]) -> dict[str, An
             "kl_ab": _num(kl(a, b, units)), "kl_ba": _num(kl(b, a, units)), "singular": not math.isfinite(db)}
 
 
+def _displacement(p: PrimitiveModel) -> Gaussian | None:
+    """The entry's displacement Gaussian; for a table, the Gaussian fitted to its samples."""
+    if p.displacement is not None:
+        return p.displacement
+    if p.table is not None and len(p.table) >= 2:
+        return fit_gaussian(p.table, p.units)
+    return None
+
+
 def compare_models(path_a: str, path_b: str) -> dict[str, Any]:
     """The JSON document `--json` prints."""
     ma, mb = load_model(path_a), load_model(path_b)
@@ -101,8 +111,9 @@ def compare_models(path_a: str, path_b: str) -> dict[str, Any]:
     for name in sorted(set(ma.primitives) & set(mb.primitives)):
         pa, pb = ma.primitives[name], mb.primitives[name]
         e: dict[str, Any] = {"kind": [pa.kind, pb.kind]}
-        if pa.displacement is not None and pb.displacement is not None:
-            e["displacement"] = _gauss_cmp(pa.displacement, pb.displacement, pa.units)
+        ga, gb = _displacement(pa), _displacement(pb)
+        if ga is not None and gb is not None:
+            e["displacement"] = _gauss_cmp(ga, gb, pa.units)
         if pa.robot_end is not None and pb.robot_end is not None:
             e["robot_end"] = _gauss_cmp(pa.robot_end, pb.robot_end, DEFAULT_UNITS)
         if pa.l_min is not None or pb.l_min is not None:

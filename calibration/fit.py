@@ -11,6 +11,7 @@ sine and cosine), reports it in [0, 2 pi), and measures every sample as mean + w
 with wrap into [-pi, pi), so a spread that straddles 0 / 2 pi is not torn apart and a
 clockwise-only primitive gets exactly the dissertation's [0, 2 pi) numbers.  `angles="unwrapped"`
 uses the recorded angles as they are, for executors that report net multi-turn rotation.
+The robot's end heading is fitted the same way but reported in [-pi, pi).
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ class RunRecord:
     """One executed calibration run.
 
     displacement: object (dx cm, dy cm, dtheta rad) in the primitive frame.
-    robot_end: robot pose (x cm, y cm, theta rad) relative to the object's end pose.
+    robot_end: robot position minus object position (cm, cm) in the primitive frame and the robot's
+        heading in that frame (rad), as in eq 3.9's X_r = X_o + omega_2; fitted in [-pi, pi).
     ok: False when tracking failed (lost tag, jump, timeout): the run is rejected by the fit.
     l_min: U0 only, the measured minimum right-side tail length (cm) at the stick-slip transition.
     """
@@ -112,8 +114,13 @@ def circular_mean(theta: np.ndarray) -> float:
     return float(math.atan2(np.mean(np.sin(theta)), np.mean(np.cos(theta))) % (2 * math.pi))
 
 
-def fit_gaussian(samples: np.ndarray, units: tuple[str, ...] = DEFAULT_UNITS, angles: str = "circular") -> Gaussian:
-    """Sample mean and unbiased (n-1) covariance of an (n, 3) array, angles per the module docstring."""
+def fit_gaussian(samples: np.ndarray, units: tuple[str, ...] = DEFAULT_UNITS, angles: str = "circular",
+                 angle_low: float = 0.0) -> Gaussian:
+    """Sample mean and unbiased (n-1) covariance of an (n, 3) array, angles per the module docstring.
+
+    angle_low: circular means are reported in [angle_low, angle_low + 2 pi): 0 for displacements
+    (the dissertation's convention), -pi for the robot's end heading (so "straight on" is 0, not 6.28).
+    """
     if angles not in ANGLE_MODES:
         raise BadInput(f"angle mode {angles!r} is unknown; use one of {', '.join(ANGLE_MODES)}")
     x = np.array(samples, dtype=float, copy=True)
@@ -130,7 +137,7 @@ def fit_gaussian(samples: np.ndarray, units: tuple[str, ...] = DEFAULT_UNITS, an
     if angles == "circular":
         for j, u in enumerate(units):
             if u == "rad":
-                mean[j] %= 2 * math.pi
+                mean[j] = (mean[j] - angle_low) % (2 * math.pi) + angle_low
     return Gaussian(mean=mean, cov=(cov + cov.T) / 2, samples=int(x.shape[0]))
 
 
@@ -145,7 +152,7 @@ def fit_primitive(name: str, records: Iterable[RunRecord], angles: str = "circul
                        f"{dict(bad)}); a covariance needs at least 2, record more runs")
     disp = fit_gaussian(np.array([r.displacement for r in good]), DEFAULT_UNITS, angles)
     rob = [r.robot_end for r in good if r.robot_end is not None]
-    robot_end = fit_gaussian(np.array(rob), DEFAULT_UNITS, angles) if len(rob) >= 2 else None
+    robot_end = fit_gaussian(np.array(rob), DEFAULT_UNITS, angles, angle_low=-math.pi) if len(rob) >= 2 else None
     model = PrimitiveModel(name=name, kind="gaussian", displacement=disp, robot_end=robot_end, samples=len(good),
                            source=source, created=today(), extra=_rejected_extra(bad))
     return FitResult(model=model, used=len(good), rejected=sum(bad.values()), rejected_reasons=dict(bad))

@@ -14,7 +14,10 @@ registered by name in `EXECUTORS` (`register_executor`); the HIL integration reg
 from __future__ import annotations
 
 import dataclasses
+import fcntl
+import importlib
 import json
+import math
 import os
 import sys
 import time
@@ -54,6 +57,20 @@ def register_executor(name: str, factory: ExecutorFactory) -> None:
     EXECUTORS[name] = factory
 
 
+# Modules that register more executors when imported (the HIL loop: "hil"; lab runs: "lab").
+# Missing ones are skipped, so the engine works before those integrations land.
+EXECUTOR_MODULES = ["hil.calibration", "groundstation.fleet.calibration"]
+
+
+def load_executor_plugins() -> None:
+    for module in EXECUTOR_MODULES:
+        try:
+            importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if not (exc.name and module.startswith(exc.name)):
+                raise
+
+
 def run_seed(base_seed: int, run_index: int) -> int:
     """Independent, reproducible seed per run: SeedSequence([base, index]) (no overlap between runs)."""
     return int(np.random.SeedSequence([base_seed, run_index]).generate_state(1, dtype=np.uint32)[0])
@@ -68,6 +85,9 @@ def run_file_for(out: str | Path, primitive: str, base_seed: int) -> Path:
 # ------------------------------------------------------------------------------------------ run file
 
 
+_OPEN_RUN_FILES: set[str] = set()
+
+
 class RunFile:
     """Append-only JSON lines: a header line, then one RunRecord per finished run (flushed, fsynced)."""
 
@@ -75,16 +95,36 @@ class RunFile:
         self.path = path
         self.header = header
         self.records: dict[int, RunRecord] = {}
-        if path.exists() and path.stat().st_size > 0:
-            self._read()
-        else:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with path.open("w", encoding="utf-8") as f:
-                f.write(json.dumps({"header": header}) + "\n")
-        self._f: TextIO | None = None
+        path.parent.mkdir(parents=True, exist_ok=True)
+        # A POSIX record lock (lockf) on the file itself: per process, so forked workers do not
+        # inherit it, and it dies with the process.  All I/O goes through this one descriptor
+        # (closing any other descriptor of the file would drop the lock).
+        self._key = str(path.resolve())
+        self._f: TextIO | None = path.open("a+", encoding="utf-8")
+        try:
+            if self._key in _OPEN_RUN_FILES:
+                raise OSError
+            fcntl.lockf(self._f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self._f.close()
+            self._f = None
+            raise BadInput(f"{path}: another calibration campaign is writing this run file; wait for it or "
+                           f"stop it (two writers would record runs twice)") from None
+        _OPEN_RUN_FILES.add(self._key)
+        try:
+            self._f.seek(0)
+            text = self._f.read()
+            if text:
+                self._read(text)
+            else:
+                self._f.write(json.dumps({"header": header}) + "\n")
+                self._f.flush()
+        except BaseException:
+            self.close()
+            raise
 
-    def _read(self) -> None:
-        lines = self.path.read_text(encoding="utf-8").splitlines()
+    def _read(self, text: str) -> None:
+        lines = text.splitlines()
         try:
             got = json.loads(lines[0]).get("header")
         except (json.JSONDecodeError, AttributeError):
@@ -106,13 +146,19 @@ class RunFile:
                     valid = k - 1
                     break
                 raise BadInput(f"{self.path}:{k}: corrupt run record; delete that line to resume") from None
-            self.records[rec.run_index] = rec
-        if valid < len(lines):
-            self.path.write_text("\n".join(lines[:valid]) + "\n", encoding="utf-8")
+            self.records.setdefault(rec.run_index, rec)
+        assert self._f is not None
+        if valid < len(lines):               # cut the partial last line off (keep is a prefix of text)
+            keep = "\n".join(lines[:valid]) + "\n"
+            self._f.flush()
+            os.ftruncate(self._f.fileno(), len(keep.encode("utf-8")))
+        elif not text.endswith("\n"):
+            self._f.write("\n")
+            self._f.flush()
 
     def append(self, rec: RunRecord) -> None:
         if self._f is None:
-            self._f = self.path.open("a", encoding="utf-8")
+            raise ValueError(f"{self.path} is closed")
         self._f.write(json.dumps(rec.to_json()) + "\n")
         self._f.flush()
         os.fsync(self._f.fileno())
@@ -122,6 +168,7 @@ class RunFile:
         if self._f is not None:
             self._f.close()
             self._f = None
+            _OPEN_RUN_FILES.discard(self._key)
 
 
 # ------------------------------------------------------------------------------------------ progress
@@ -145,11 +192,17 @@ class Progress:
         if self.stream is None:
             return
         frac = self.done / self.total if self.total else 1.0
+        tty = getattr(self.stream, "isatty", lambda: False)()
+        tenth = int(frac * 10)
+        if not tty and tenth == getattr(self, "_tenth", -1) and self.done < self.total:
+            return                           # a log file gets one line per 10 %, not one per run
+        self._tenth = tenth
         bar = "#" * int(round(frac * self.width))
         ran = self.done - self.start_done
         rate = f", {(time.monotonic() - self.t0) / ran:.2f} s/run" if ran else ""
-        self.stream.write(f"\r{self.label} [{bar:<{self.width}}] {self.done}/{self.total} runs{rate}")
-        if self.done >= self.total:
+        line = f"{self.label} [{bar:<{self.width}}] {self.done}/{self.total} runs{rate}"
+        self.stream.write(f"\r{line}" if tty else line + "\n")
+        if tty and self.done >= self.total:
             self.stream.write("\n")
         self.stream.flush()
 
@@ -264,7 +317,7 @@ def run_campaign(executor: RunExecutor, runs: int, run_file: str | Path, *, prim
         if close is not None:
             close()
         rf.close()
-        if progress is not None and bar.done < runs:
+        if progress is not None and bar.done < runs and getattr(progress, "isatty", lambda: False)():
             progress.write("\n")
     recs = tuple(sorted((r for i, r in rf.records.items() if i < runs), key=lambda r: r.run_index))
     if extra and progress is not None:
@@ -317,13 +370,159 @@ def _model_factory(opts: ExecutorOptions) -> RunExecutor:
 register_executor("model", _model_factory)
 
 
+# World executor: U1/U2 run directly on hil.world.World (no firmware, no camera), so the physics
+# can be calibrated before the full HIL loop exists.  The HIL integration will register "hil".
+
+WORLD_PRIMITIVES = ("U1", "U2")
+
+
+@dataclass(frozen=True)
+class WorldExecutor:
+    """One U1 or U2 run in the physics world, object at (0, 0, 0), phi = 0 (Figure 3.4).
+
+    U1 (§3.3.2, §3.3.5, Figure 3.6): the car comes in along the object's far side heading -x,
+    wraps the tail round it with a clockwise half circle at `wrap_radius` (at least the steering-lock
+    radius), then drags straight along +x at `speed` (0.4 m/s) and stops the moment the object
+    stops (after it has moved), so the robot end pose is object-relative (eq 3.9).
+    U2 (§3.3.3, Figure 3.7): the car circles clockwise at steering lock at `speed` (1.5 m/s) round
+    a centre `strike_distance` below the object, so the stiffened tail sweeps through it moving +x;
+    once the object moves the car stops, and the run ends when the object stops (u2+ not driven:
+    robot_end is the car's stopping pose relative to the object).
+    Each seed randomises the initial tail configuration (a random-walk bend of every link, Kim
+    2017 §3.3.4 "random initial configurations") and the start pose by a few cm / degrees.
+    Tracking is exact here; a run whose object leaves the arena, goes NaN or never stops is
+    recorded as failed.
+    """
+
+    primitive: str
+    robot: Any                  # groundstation.scenario.Robot (tail length/mass/links, mass)
+    obj: Any                    # groundstation.scenario.Object (shape, size, mass)
+    physics: Any                # hil.params.PhysicsParams
+    speed: float = 0.0          # 0: 0.4 m/s for U1, 1.5 m/s for U2
+    wrap_radius: float = 0.20
+    strike_distance: float = 0.55
+    tail_bend: float = 0.12     # rad, std of the per-link random bend of the initial tail
+    pose_noise: tuple[float, float] = (0.02, 0.08)   # m, rad
+    dt: float = 0.01
+    timeout_s: float = 25.0
+
+    def __call__(self, run_index: int, seed: int) -> RunRecord:
+        from dataclasses import replace as dc_replace
+
+        from groundstation.scenario import Arena, Scenario, Task
+        from hil.world import World
+
+        rng = np.random.default_rng(seed)
+        p = self.physics
+        u1 = self.primitive == "U1"
+        turn = p.turn_radius
+        r_wrap = max(self.wrap_radius, turn + 0.02, self.obj.size + p.car_width / 2 + 0.03)
+        en, an = self.pose_noise
+        if u1:
+            start = (1.3 + rng.normal(0, en), -r_wrap + rng.normal(0, en), math.pi + rng.normal(0, an))
+        else:
+            start = (rng.normal(0, en), -self.strike_distance - turn + rng.normal(0, en), math.pi + rng.normal(0, an))
+        robot = dc_replace(self.robot, id="r", pose=start)
+        obj = dc_replace(self.obj, id="o", pose=(0.0, 0.0, 0.0))
+        half = 4.0
+        sc = Scenario(name="calibration", arena=Arena(size=(2 * half, 2 * half)), robots=(robot,), objects=(obj,),
+                      goals=(), task=Task(kind="single"))
+        w = World.from_scenario(sc, seed, p)
+        _bend_tail(w, "r", rng, self.tail_bend)
+        path = _u1_path(r_wrap) if u1 else None
+        speed = self.speed or (0.4 if u1 else 1.5)
+        idx, t, moved_at, still = 0, 0.0, None, 0.0
+        while t < self.timeout_s:
+            if u1:
+                idx, steer = _pursuit(w.poses()["r"], path, idx, 0.15, p.wheelbase)
+                w.set_command("r", speed, steer, 0)
+            else:
+                w.set_command("r", speed if moved_at is None else 0.0, -p.max_steer, 0)
+            w.step(self.dt)
+            t += self.dt
+            ox, oy, _ = w.poses()["o"]
+            vx, vy, om = w.velocities()["o"]
+            if not all(map(math.isfinite, (ox, oy, vx, vy, om))) or max(abs(ox), abs(oy)) > half - 0.1:
+                return RunRecord(run_index, seed, None, ok=False, reason="tracking failure: object lost")
+            if moved_at is None and (math.hypot(ox, oy) > 0.02 or math.hypot(vx, vy) > 0.05):
+                moved_at = t
+            if moved_at is not None:
+                still = still + self.dt if (math.hypot(vx, vy) < 0.01 and abs(om) < 0.05) else 0.0
+                if still >= 0.3 and t - moved_at > 0.5:
+                    break
+            if u1 and idx >= len(path) - 2:
+                break
+        else:
+            return RunRecord(run_index, seed, None, ok=False, reason="object never stopped (timeout)",
+                             duration_s=round(t, 3))
+        if moved_at is None:
+            return RunRecord(run_index, seed, None, ok=False, reason="object never moved", duration_s=round(t, 3))
+        ps = w.poses()
+        ox, oy, _ = ps["o"]
+        rx, ry, rth = ps["r"]
+        disp = (ox * 100, oy * 100, float(w.object_angle("o")))
+        rel = (rx * 100 - ox * 100, ry * 100 - oy * 100, float(rth))
+        return RunRecord(run_index, seed, disp, rel, duration_s=round(t, 3))
+
+
+def _bend_tail(w: Any, rid: str, rng: np.random.Generator, sigma: float) -> None:
+    """Lay the chain as a random walk from its pin (the world builds it straight behind the car)."""
+    car = w.cars[rid]
+    p = w.params
+    pin = car.body.local_to_world((-(p.car_length / 2 + p.tail_attach_offset), 0))
+    a = car.body.angle + math.pi
+    x, y = pin
+    ll = car.link_len
+    for lb in car.links:
+        a += rng.normal(0, sigma)
+        lb.position = (x + ll / 2 * math.cos(a), y + ll / 2 * math.sin(a))
+        lb.angle = a
+        lb.velocity, lb.angular_velocity = (0, 0), 0
+        x, y = x + ll * math.cos(a), y + ll * math.sin(a)
+
+
+def _u1_path(r: float) -> np.ndarray:
+    """Approach along y = -r heading -x, clockwise half circle round the object, then straight +x."""
+    a = np.linspace(1.5 * math.pi, 0.5 * math.pi, 120)
+    return np.vstack([np.column_stack([np.arange(1.2, 0.0, -0.01), np.full(120, -r)]),
+                      np.column_stack([r * np.cos(a), r * np.sin(a)]),
+                      np.column_stack([np.arange(0.01, 3.0, 0.01), np.full(299, r)])])
+
+
+def _pursuit(pose: tuple[float, float, float], path: np.ndarray, idx: int, look: float,
+             wheelbase: float) -> tuple[int, float]:
+    """Pure pursuit: steering angle towards the path point `look` ahead of the nearest one."""
+    x, y, th = pose
+    win = path[idx:idx + 200]
+    idx += int(np.argmin(np.hypot(win[:, 0] - x, win[:, 1] - y)))
+    j = idx
+    while j < len(path) - 1 and math.hypot(path[j, 0] - x, path[j, 1] - y) < look:
+        j += 1
+    alpha = (math.atan2(path[j, 1] - y, path[j, 0] - x) - th + math.pi) % (2 * math.pi) - math.pi
+    return idx, math.atan(2 * wheelbase * math.sin(alpha) / look)
+
+
 def _world_factory(opts: ExecutorOptions) -> RunExecutor:
     try:
-        import hil.world  # noqa: F401
+        from hil.params import PhysicsParams
+        from hil.world import World  # noqa: F401
     except ImportError as exc:
         raise BadInput("the physics world (hil.world) is not available in this build; calibrate with "
                        "--executor model, or install the HIL harness") from exc
-    raise BadInput(f"the world executor does not implement {opts.primitive} yet; use --executor model")
+    from groundstation.scenario import load_scenario
+
+    if opts.primitive not in WORLD_PRIMITIVES:
+        raise BadInput(f"the world executor runs {', '.join(WORLD_PRIMITIVES)}, not {opts.primitive}; "
+                       f"use --executor model or the HIL executor")
+    sc = load_scenario(opts.scenario or None)
+    if not sc.robots or not sc.objects:
+        raise BadInput(f"scenario {sc.name}: calibration needs one robot and one object to copy (tail, shape, mass)")
+    physics = PhysicsParams.from_table(sc.hil.get("physics") if sc.hil else None)
+    kw = {k: float(v) for k, v in opts.params.items() if k in ("speed", "wrap_radius", "strike_distance", "tail_bend")}
+    return WorldExecutor(opts.primitive, sc.robots[0], sc.objects[0], physics, **kw)
+
+
+register_executor("world", _world_factory)
 
 
 # ------------------------------------------------------------------------------------------ CLI
@@ -343,8 +542,9 @@ def register(sub: Any) -> None:
                      help="run in the simulated world (optional scenario name or path)")
     src.add_argument("--link", action="append", metavar="ID=URL", help="lab run: the car's MAVLink link")
     p.add_argument("--source", help="lab run: camera source for tracking")
-    p.add_argument("--executor", help=f"executor name (registered: {', '.join(sorted(EXECUTORS)) or 'none'}; "
-                                      f"default: hil or world with --sim, lab with --link)")
+    p.add_argument("--executor", help="executor: world (physics only, U1/U2), model (samples a model file), or "
+                                      "one a plugin registers (hil, lab); default: hil if registered, else world "
+                                      "with --sim; lab with --link")
     p.add_argument("--model", help="model executor: model file or shipped name to sample from (default paper)")
     p.add_argument("--out", required=True, metavar="MODEL.json", help="model file to write (created or updated)")
     p.add_argument("--base", default="paper",
@@ -362,6 +562,7 @@ def register(sub: Any) -> None:
 
 
 def _choose_executor(args: Any) -> tuple[str, RunExecutor]:
+    load_executor_plugins()
     name = args.executor
     if name is None:
         if args.link:
@@ -375,7 +576,7 @@ def _choose_executor(args: Any) -> tuple[str, RunExecutor]:
                        "does not register; use --sim or --executor model")
     if name == "lab" and not (args.link and args.source):
         raise BadInput("lab runs need both --link ID=URL and --source CAMERA")
-    factory = EXECUTORS.get(name) or (_world_factory if name == "world" else None)
+    factory = EXECUTORS.get(name)
     if factory is None:
         raise BadInput(f"unknown --executor {name!r}; registered: {', '.join(sorted(EXECUTORS))}")
     opts = ExecutorOptions(primitive=args.primitive, scenario=args.sim or None, links=tuple(args.link or ()),

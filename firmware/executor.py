@@ -36,6 +36,8 @@ END_TIME = M.TAILBOT_END_TIME
 HALL_DEBOUNCE = 3      # ticks a hall end condition must hold
 HOOK_SETTLE = 0.2      # s for the hook arm to move
 PAIR_TOL = 0.10        # m: pair target reached
+APPROACH_GAIN = 3.0    # 1/s: speed limit near a stop point = gain * remaining distance ...
+APPROACH_MIN = 0.05    # m/s  ... but never below this
 JOURNAL = "exec.json"
 JOURNAL_KEEP = 64
 
@@ -274,6 +276,9 @@ class Executor:
         elif k == SEG_HOOK:
             self.cmd_hook = 1 if seg.speed >= 0.5 else 0
         self.reverse = self.speed < 0.0
+        # slow down into the end point when the car stops there (last segment, or a stationary next one)
+        nxt = self.script.segments[self.index + 1].kind if self.index + 1 < len(self.script.segments) else None
+        self.approach = seg.end == END_DISTANCE and (nxt is None or nxt == SEG_HOLD or nxt == SEG_HOOK)
         if self.notify is not None:
             self.notify(6, "seg %d/%d %s" % (self.index + 1, len(self.script.segments), KIND_NAMES.get(k, "?")))
 
@@ -363,6 +368,14 @@ class Executor:
                 a = self.ld
             self._pursue(self.ax + self.ux * a, self.ay + self.uy * a)
             self.cmd_speed = self.speed
+            if self.approach:
+                lim = APPROACH_GAIN * (self.length - s)
+                if lim < APPROACH_MIN:
+                    lim = APPROACH_MIN
+                if self.speed > lim:
+                    self.cmd_speed = lim
+                elif self.speed < -lim:
+                    self.cmd_speed = -lim
         elif k == SEG_ARC or k == SEG_WIND or k == SEG_UNWIND or k == SEG_DOCK:
             if k == SEG_DOCK:
                 if self.anchor:

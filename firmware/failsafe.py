@@ -2,8 +2,6 @@
 # while running, geofence, disarm / emergency stop. Any trip stops the motors at once.
 from protocol import messages as M
 
-FENCE_DETAIL = 1   # TAILBOT_FAULT_INTERNAL detail for a geofence breach
-
 
 class Failsafe:
     def __init__(self, app):

@@ -39,8 +39,16 @@ def _text(v):
     return str(v)
 
 
-def load_key(store):
+def load_key(store, board_root=False):
+    """The 32-byte signing key from the data dir (or, on a board, /signing.key as `tailbot keys
+    provision` writes it); None when absent or all zeros."""
     raw = store.read_bytes(KEY_FILE)
+    if raw is None and board_root:
+        try:
+            with open("/" + KEY_FILE, "rb") as f:
+                raw = f.read()
+        except OSError:
+            raw = None
     if raw is None:
         return None
     raw = raw.strip()
@@ -63,7 +71,7 @@ class Link:
         self.params = app.params
         self.sysid = app.sysid
         self.signing = None
-        key = load_key(self.hal.store)
+        key = load_key(self.hal.store, self.hal.name not in ("sim", "fake", "base"))
         if key is not None:
             self._set_signing(key)
         else:
@@ -150,8 +158,12 @@ class Link:
             if f["type"] == M.MAV_TYPE_GCS:
                 app.gcs_heartbeat(now)
         elif mid == _ID_POSE:
+            if m.compid == COMPID:
+                return  # another car's own-pose telemetry on a shared radio, not tracker feedback
             app.pose(now, f["entity"], f["x"], f["y"], f["theta"], f["vx"], f["vy"], f["flags"])
         elif mid == _ID_MOCAP:
+            if m.compid == COMPID:
+                return
             q = f["q"]
             yaw = math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
             app.pose(now, 0, f["x"], f["y"], yaw, 0.0, 0.0, 1)

@@ -18,10 +18,13 @@ from groundstation.errors import BadInput, CameraError, LinkError
 COMMAND_MODULES: list[str] = [
     "groundstation.commands.sim",
     "groundstation.commands.plan",
+    "groundstation.commands.track",
+    "groundstation.commands.calibrate",
     "groundstation.commands.scenarios",
     "groundstation.commands.log",
     "groundstation.commands.params",
     "groundstation.commands.keys",
+    "groundstation.commands.flash",
 ]
 
 

@@ -141,7 +141,7 @@ class VirtualCamera:
         return np.round(self.project(pts) * 16).astype(np.int32)
 
     def _draw_bodies(self, frame: np.ndarray, poses, chains) -> None:
-        for rid, pts in chains.items():
+        for pts in chains.values():
             if len(pts) >= 2:
                 cv2.polylines(frame, [self._pix16(np.asarray(pts), 0.0)], False, TAIL_GREY, 3, cv2.LINE_AA, 4)
         for eid, pose in poses.items():
@@ -312,3 +312,40 @@ def grid_scenario(n_robots: int = 2, n_objects: int = 2, arena: tuple[float, flo
     if not n_objects:
         text = text.replace('kind = "single"', 'kind = "multi"\nformula = "true"')
     return parse_scenario(text)
+
+
+class PlaneRenderer:
+    """Renders a flat printed target (e.g. a ChArUco board image) seen by a camera at any pose,
+    through the full distortion model (per-pixel inverse mapping + `cv2.remap`). Used to test
+    camera calibration with known intrinsics."""
+
+    def __init__(self, model: CameraModel):
+        self.model = model
+        u, v = np.meshgrid(np.arange(model.width, dtype=np.float64), np.arange(model.height, dtype=np.float64))
+        pix = np.column_stack([u.ravel(), v.ravel()])
+        n = model.undistort_normalized(pix)
+        self._rays = np.column_stack([n, np.ones(len(n))]).T  # (3, H*W)
+
+    def render(self, texture: np.ndarray, px_per_m: float, rvec, tvec, background: int = 90,
+               noise: float = 1.5, blur: float = 0.7, rng: np.random.Generator | None = None) -> np.ndarray:
+        """`texture` pixel (i, j) centre sits at target coordinates ((j + 0.5) / px_per_m, (i + 0.5) /
+        px_per_m, 0); rvec/tvec map target coordinates to the camera frame."""
+        R = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64))[0]
+        Hm = np.column_stack([R[:, 0], R[:, 1], np.asarray(tvec, dtype=np.float64).ravel()])
+        B = np.linalg.inv(Hm) @ self._rays
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x, y = B[0] / B[2], B[1] / B[2]
+        behind = B[2] <= 0
+        mx = (x * px_per_m - 0.5).astype(np.float32)
+        my = (y * px_per_m - 0.5).astype(np.float32)
+        mx[behind] = -1e6
+        shape = (self.model.height, self.model.width)
+        tex = cv2.GaussianBlur(texture, (0, 0), 0.6)
+        img = cv2.remap(tex, mx.reshape(shape), my.reshape(shape), cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_CONSTANT, borderValue=background)
+        if blur > 0:
+            img = cv2.GaussianBlur(img, (0, 0), blur)
+        if noise > 0:
+            rng = rng or np.random.default_rng(0)
+            img = np.clip(img + rng.normal(0, noise, img.shape), 0, 255).astype(np.uint8)
+        return img

@@ -17,6 +17,7 @@ import shutil
 import tempfile
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -78,13 +79,15 @@ class Orchestrator:
                  camera: bool = True, realtime: bool = False, radio_params: RadioParams | None = None,
                  physics: PhysicsParams | None = None, data_dir: str | Path | None = None,
                  firmware_factory: FirmwareFactory | None = None, camera_hz: float = 30.0, rate: float = 1.0,
-                 pty: bool = True, radio_period: float = 0.001):
+                 pty: bool = True, radio_period: float = 0.001, camera_latency: float = 0.02):
         if not isinstance(scenario, Scenario):
             scenario = load_scenario(scenario)
         self.scenario = scenario
         self.seed = scenario.seed if seed is None else int(seed)
         if camera_hz <= 0 or rate <= 0:
             raise BadInput(f"camera_hz ({camera_hz}) and rate ({rate}) must be > 0")
+        if not 0 <= camera_latency < 1 / camera_hz:
+            raise BadInput(f"camera_latency {camera_latency} s must be >= 0 and below one frame ({1 / camera_hz:.4f} s)")
         self.world = World.from_scenario(scenario, self.seed, physics)
         self.clock = SimClock()
         self.realtime, self.rate = bool(realtime), float(rate)
@@ -94,7 +97,8 @@ class Orchestrator:
         self.radio_params = radio_params.validate()
         ids = [r.id for r in scenario.robots]
         seeds = np.random.SeedSequence(self.seed).spawn(len(ids) + 1)
-        self.radios = {rid: RadioLink(self.radio_params, int(s.generate_state(1)[0])) for rid, s in zip(ids, seeds)}
+        self.radios = {rid: RadioLink(self.radio_params, int(s.generate_state(1)[0]))
+                       for rid, s in zip(ids, seeds[:-1], strict=True)}
         self.ptys = {rid: PtyEndpoint() for rid in ids} if pty else {}
         self._own_dir = data_dir is None
         self.data_dir = Path(tempfile.mkdtemp(prefix="tailbot-hil-")) if data_dir is None else Path(data_dir)
@@ -110,6 +114,9 @@ class Orchestrator:
                 raise BadInput(f"camera=True needs hil/camera.py ({exc}); pass camera=False") from exc
             self._camera = VirtualCamera(scenario, int(seeds[-1].generate_state(1)[0]))
         self.camera_period_us = 1e6 / camera_hz
+        self._cam_latency_us = int(round(camera_latency * 1e6))
+        self._cam_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hil-cam")
+        self._pending_frame: tuple[int, float, Any] | None = None     # (deliver at µs, capture t, future)
         self._frame_cbs: list[FrameCallback] = []
         self._periodic: list[list] = []          # [period_us, next_us, callback]
         self._dt_us = int(round(self.world.params.dt * 1e6))
@@ -117,6 +124,7 @@ class Orchestrator:
         self._next_tick: dict[str, int] = {}
         self._next_radio = 0
         self._frame_index = 0
+        self._pool = ThreadPoolExecutor(max_workers=max(1, len(ids)), thread_name_prefix="hil-fw")
         self._started = False
         self._wall0 = 0.0
         self._sim0 = 0
@@ -132,7 +140,8 @@ class Orchestrator:
         return self.ptys[robot_id].path
 
     def on_frame(self, callback: FrameCallback) -> None:
-        """Call `callback(frame, t)` with every camera frame (uint8 image, sim seconds)."""
+        """Call `callback(frame, t)` with every camera frame (uint8 image, t = capture time in sim
+        seconds); it is called `camera_latency` after the capture, like a real camera's delay."""
         if self._camera is None:
             raise BadInput("this orchestrator has no camera (camera=False); frames cannot be delivered")
         self._frame_cbs.append(callback)
@@ -180,19 +189,32 @@ class Orchestrator:
                     down = radios[rid].deliver_to_ground(ts)
                     if down:
                         pty.write(down)
-            for rid, fw in fws.items():
-                if now >= self._next_tick[rid]:
-                    self._next_tick[rid] += fw.tick_us
-                    rx = radios[rid].deliver_to_car(ts)
-                    act, tx = fw.tick(now, world.sensors(rid), rx)
+            due = [rid for rid in fws if now >= self._next_tick[rid]]
+            frame_due = self._camera is not None and now >= self._frame_index * self.camera_period_us
+            if due:
+                # every due firmware computes its tick at once (own process, own core) while the
+                # camera frame renders here; results are applied in robot order: deterministic
+                inputs = [(rid, world.sensors(rid), radios[rid].deliver_to_car(ts)) for rid in due]
+                if len(due) == 1 and not frame_due:
+                    rid, sens, rx = inputs[0]
+                    results = [fws[rid].tick(now, sens, rx)]
+                else:
+                    futs = [self._pool.submit(fws[rid].tick, now, sens, rx) for rid, sens, rx in inputs]
+                    if frame_due:
+                        frame_due = False
+                        self._capture(now)
+                    results = [f.result() for f in futs]
+                for rid, (act, tx) in zip(due, results, strict=True):
+                    self._next_tick[rid] += fws[rid].tick_us
                     self.firmware_ticks += 1
                     self.actuators[rid] = act
                     world.set_command(rid, act.get("speed", 0.0), act.get("steer", 0.0), act.get("hook", 0))
                     if tx:
                         radios[rid].to_ground(tx, ts)
-            if self._camera is not None and now >= self._frame_index * self.camera_period_us:
-                self._frame_index += 1
-                self._render(ts)
+            if frame_due:
+                self._capture(now)
+            if self._pending_frame is not None and now >= self._pending_frame[0]:
+                self._deliver()
             for job in self._periodic:
                 if now >= job[1]:
                     job[1] += job[0]
@@ -202,17 +224,37 @@ class Orchestrator:
             if self.realtime:
                 self._pace()
 
-    def _render(self, ts: float) -> None:
+    def _capture(self, now: int) -> None:
+        """Snapshot the poses now; render in the camera thread (OpenCV and the physics both release
+        the GIL, so they overlap) and deliver `camera_latency` later, always at that sim time."""
+        if self._pending_frame is not None:
+            self._deliver()
+        self._frame_index += 1
         w = self.world
-        frame = self._camera.render(w.poses(), {"chains": {rid: w.chain(rid) for rid in w.cars}})
+        poses = w.poses()
+        extras = {"chains": {rid: w.chain(rid) for rid in w.cars}}
+        if self._cam_latency_us == 0:
+            self._pending_frame = (now, now * 1e-6, self._camera.render(poses, extras))
+            self._deliver()
+            return
+        fut = self._cam_pool.submit(self._camera.render, poses, extras)
+        self._pending_frame = (now + self._cam_latency_us, now * 1e-6, fut)
+
+    def _deliver(self) -> None:
+        _, t_cap, frame = self._pending_frame
+        self._pending_frame = None
+        if not isinstance(frame, np.ndarray):
+            frame = frame.result()
         self.frames += 1
         for cb in self._frame_cbs:
-            cb(frame, ts)
+            cb(frame, t_cap)
 
     def _pace(self) -> None:
         ahead = (self.clock.now_us() - self._sim0) * 1e-6 / self.rate - (time.perf_counter() - self._wall0)
         if ahead > 0.002:
             time.sleep(ahead)
+        elif ahead < -0.25:              # fell far behind (a slow step or a pause): re-anchor, no burst
+            self._wall0, self._sim0 = time.perf_counter(), self.clock.now_us()
 
     # ------------------------------------------------------------------------------ control
 
@@ -234,6 +276,8 @@ class Orchestrator:
                 fw.close()
             except Exception:       # noqa: BLE001 - closing must go on for the other cars
                 pass
+        self._pool.shutdown(wait=True)
+        self._cam_pool.shutdown(wait=True)
         for pty in self.ptys.values():
             pty.close()
         self.ptys = {}

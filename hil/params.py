@@ -60,8 +60,8 @@ class PhysicsParams:
     amps_idle: float = 0.2
     amps_per_newton: float = 1.2
     # -- solver
-    dt: float = 0.001                    # physics substep, s (1–2 ms)
-    iterations: int = 20
+    dt: float = 0.002                    # physics substep, s (1–2 ms)
+    iterations: int = 12
     collision_slop: float = 2e-4
 
     @property

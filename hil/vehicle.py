@@ -262,7 +262,7 @@ def run(args: argparse.Namespace) -> int:
         stop.flag = True
 
     old = signal.signal(signal.SIGTERM, _on_signal)
-    trace = open(args.trace, "w") if args.trace else None
+    trace = open(args.trace, "w", buffering=1) if args.trace else None
     splitter = MavFrameSplitter()
     packer = codec.Packer(TRACKER_SYSID, TRACKER_COMPID)
     try:

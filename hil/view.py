@@ -60,7 +60,7 @@ class TopDownView:
         for tr in self._obj_trails.values():
             if len(tr) > 1:
                 cv2.polylines(img, [self._pts(tr)], False, (180, 120, 220), 1)
-        for k, (rid, car) in enumerate(w.cars.items()):
+        for k, car in enumerate(w.cars.values()):
             col = _ROBOT_COLOURS[k % len(_ROBOT_COLOURS)]
             tr = [(x, y) for _, x, y in car.trail]
             if len(tr) > 1:

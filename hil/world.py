@@ -110,6 +110,8 @@ class World:
         self.rng = np.random.default_rng(seed)
         self.time = 0.0
         self._steps = 0
+        self._since_check = 0.0
+        self._check_period = 0.004
         sp = self.space = pymunk.Space()
         sp.gravity = (0.0, 0.0)
         sp.damping = 1.0
@@ -265,12 +267,11 @@ class World:
             ds = car.steer_cmd - car.steer
             lim = p.steer_rate * h
             car.steer += max(-lim, min(lim, ds))
-            b = car.body
-            th = b.angle
+            # only the control body's velocities matter: its joints have max_bias 0 (no position
+            # correction), so its position may drift from the car without effect
+            th = car.body.angle
             v = car.v_motor
             cb = car.control
-            cb.position = b.position
-            cb.angle = th
             cb.velocity = (v * math.cos(th), v * math.sin(th))
             cb.angular_velocity = v * math.tan(car.steer) / p.wheelbase
             step_odo = v * h
@@ -280,8 +281,15 @@ class World:
         self.space.step(h)
         self.time += h
         self._steps += 1
-        self._update_magnets(h)
-        self._update_hooks(h)
+        self._since_check += h
+        # magnets/hooks: the joint-force filter runs every substep, the capture geometry every
+        # ~4 ms (an end moves < 1 cm in that time even in a strike; capture distances are 2-3 cm)
+        self._filter_forces(h)
+        if self._since_check >= self._check_period - 1e-12:
+            self._since_check = 0.0
+            ends = {rid: self._end_point(car) for rid, car in self.cars.items()}
+            self._update_magnets(ends)
+            self._update_hooks(ends)
         if self._steps % 20 == 0:
             for car in self.cars.values():
                 car.trail.append((self.time, car.body.position.x, car.body.position.y))
@@ -290,8 +298,10 @@ class World:
         lb = car.links[-1]
         return lb.local_to_world((car.link_len / 2, 0))
 
-    def _update_magnets(self, h: float) -> None:
+    def _filter_forces(self, h: float) -> None:
         p = self.params
+        if not self.docks:
+            return
         a_f = min(1.0, h / p.force_filter_tau) if p.force_filter_tau > 0 else 1.0
         for d in list(self.docks):
             d.force += (d.joint.impulse / h - d.force) * a_f
@@ -299,6 +309,9 @@ class World:
                 self.space.remove(d.joint)
                 self.docks.remove(d)
                 self._dock_block.add((d.a, d.b))
+
+    def _update_magnets(self, ends: dict[str, pymunk.Vec2d]) -> None:
+        p = self.params
         cars = list(self.cars.values())
         if len(cars) < 2:
             return
@@ -308,7 +321,7 @@ class World:
                 ci, cj = cars[i], cars[j]
                 if ci.hook_joint is not None or cj.hook_joint is not None:
                     continue
-                ei, ej = self._end_point(ci), self._end_point(cj)
+                ei, ej = ends[ci.robot.id], ends[cj.robot.id]
                 dist = (ei - ej).length
                 key = (ci.index, cj.index)
                 if key in self._dock_block:
@@ -327,7 +340,7 @@ class World:
                 self.docks.append(_Dock(ci.index, cj.index, joint))
                 docked |= {ci.index, cj.index}
 
-    def _update_hooks(self, h: float) -> None:
+    def _update_hooks(self, ends: dict[str, pymunk.Vec2d]) -> None:
         p = self.params
         docked = {d.a for d in self.docks} | {d.b for d in self.docks}
         for car in self.cars.values():
@@ -338,7 +351,7 @@ class World:
                 continue
             if not car.hook_cmd or car.index in docked:
                 continue
-            end = self._end_point(car)
+            end = ends[car.robot.id]
             n = len(car.links) - p.hook_skip_links
             best, best_d = None, p.hook_capture + p.tail_radius
             for lb in car.links[:max(0, n)]:

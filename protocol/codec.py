@@ -186,7 +186,11 @@ def _default_clock_us():
         now_us = time.time_ns() // 1000
     except AttributeError:
         now_us = int(time.time() * 1000000)
-    if time.gmtime(0)[0] == 2000:
+    try:
+        epoch_year = time.gmtime(0)[0]
+    except (AttributeError, OSError):
+        epoch_year = 1970
+    if epoch_year == 2000:  # MicroPython boards count from 2000-01-01
         now_us += 946684800 * 1000000
     return now_us - MAVLINK_EPOCH_UNIX * 1000000
 
@@ -222,9 +226,9 @@ class Signing:
 
     def allows_unsigned(self, msgid):
         a = self.accept_unsigned
-        if a is True or a is False:
-            return a
-        return bool(a(msgid))
+        if callable(a):
+            return bool(a(msgid))
+        return bool(a)
 
     def next_timestamp(self):
         """Timestamp for an outgoing frame: the clock, but always above every timestamp used or seen."""
@@ -436,7 +440,13 @@ class Parser:
                 vals = t[3](buf, s + hlen)
             layout = t[6]
             if layout is None:
-                fields = dict(zip(t[5], vals))
+                names = t[5]
+                if _Struct is not None:  # CPython: fastest
+                    fields = dict(zip(names, vals))  # noqa: B905 (MicroPython zip has no strict=)
+                else:  # MicroPython: dict(zip()) allocates ~4x more than this loop
+                    fields = {}
+                    for i in range(len(names)):
+                        fields[names[i]] = vals[i]
             else:
                 fields = {}
                 for name, idx, n in layout:
@@ -541,7 +551,7 @@ class Packer:
         try:
             t[4](buf, 10, *vals)
         except Exception as exc:  # struct.error (CPython) / ValueError, OverflowError (MicroPython)
-            raise ValueError("cannot pack %s: %s" % (name, exc))
+            raise ValueError("cannot pack %s: %s" % (name, exc)) from None
         plen = wl
         while plen > 1 and buf[9 + plen] == 0:
             plen -= 1

@@ -132,7 +132,7 @@ def generate(xml_path: Path, out_py: Path) -> None:
         src = shipped_xml_dir()
         for name in _SHIPPED:
             shutil.copyfile(src / name, tdir / name)
-        local_xml = tdir / (DIALECT + ".xml")
+        local_xml = tdir / (xml_path.name if xml_path.name not in _SHIPPED else "dialect-" + xml_path.name)
         shutil.copyfile(xml_path, local_xml)
         opts = mavgen.Opts(str(tdir / (DIALECT + ".py")), wire_protocol=mavparse.PROTOCOL_2_0,
                            language="Python3", validate=False)
@@ -147,8 +147,9 @@ def generate(xml_path: Path, out_py: Path) -> None:
         except xml.parsers.expat.ExpatError as exc:
             raise DialectError("%s:%s: malformed XML (%s)" % (xml_path, exc.lineno, exc)) from None
         if not ok:
-            msg = " ".join(line.strip() for line in log.getvalue().splitlines() if "ERROR" in line or "rror" in line)
-            raise DialectError("%s: mavgen failed: %s" % (xml_path, (msg or log.getvalue()[-500:]).replace(str(tdir) + "/", "")))
+            msg = " ".join(line.strip() for line in log.getvalue().splitlines() if "error" in line.lower())
+            msg = (msg or log.getvalue()[-500:]).replace(str(local_xml), str(xml_path)).replace(str(tdir) + "/", "")
+            raise DialectError("%s: mavgen failed: %s" % (xml_path, msg))
         out_py.parent.mkdir(parents=True, exist_ok=True)
         tmp_out = out_py.with_name(out_py.name + ".%d.tmp" % os.getpid())
         shutil.copyfile(tdir / (DIALECT + ".py"), tmp_out)
@@ -171,9 +172,15 @@ def ensure_dialect() -> types.ModuleType:
     global _module
     if _module is not None:
         return _module
-    path = cache_dir() / ("dialect-" + cache_key()) / (DIALECT + ".py")
+    sub = Path("dialect-" + cache_key()) / (DIALECT + ".py")
+    path = cache_dir() / sub
     if not path.exists():
-        generate(XML_PATH, path)
+        try:
+            generate(XML_PATH, path)
+        except OSError:  # cache not writable (read-only home): fall back to the temp dir
+            path = Path(tempfile.gettempdir()) / ("tailbot-cache-%s" % os.getuid()) / sub
+            if not path.exists():
+                generate(XML_PATH, path)
     spec = importlib.util.spec_from_file_location(_MODNAMES[0], path)
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)

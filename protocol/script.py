@@ -202,7 +202,7 @@ def from_mission_items(items):
         try:
             seq = it["seq"]
         except (KeyError, TypeError):
-            raise ValueError("mission item %r has no seq" % (it,))
+            raise ValueError("mission item %r has no seq" % (it,)) from None
         if seq in byseq:
             raise ValueError("duplicate mission item seq %r" % (seq,))
         byseq[seq] = it
@@ -231,5 +231,5 @@ def from_mission_items(items):
                                 _num(it.get("x", 0), "x") / XY_SCALE, _num(it.get("y", 0), "y") / XY_SCALE,
                                 it.get("z", 0.0)))
         except ValueError as exc:
-            raise ValueError("item %d: %s" % (i, exc))
+            raise ValueError("item %d: %s" % (i, exc)) from None
     return Script(h.get("param1", 0.0), segs, target=h.get("param3", -1.0), role=h.get("param4", 0.0))

@@ -27,7 +27,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  system {sysid}: {info['messages']} messages ({top})")
     for u in s["uploads"]:
         sid = u.get("script_id", "?")
-        print(f"  upload t={u['t']:.3f} to {u['to']}: script {sid}, {u['items_sent']} item sends "
+        print(f"  upload at +{u['t']:.3f} s to {u['to']}: script {sid}, {u['items_sent']} item sends "
               f"for {u['count']} items -> {u['result'] or 'no ACK'}")
     if s["commands"]:
         print("  commands: " + ", ".join(f"{k} x{v}" for k, v in s["commands"].items()))
@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     for sid, st in s["scripts"].items():
         print(f"  script {sid} on {st['sysid']}: {st['state']} at segment {st['segment']}/{st['n_segments']}")
     for f in s["faults"]:
-        print(f"  FAULT t={f['t']:.3f} system {f['sysid']}: code {f['code']} detail {f['detail']}")
+        print(f"  FAULT at +{f['t']:.3f} s system {f['sysid']}: code {f['code']} detail {f['detail']}")
     for t in s["statustext"]:
         print(f"  text {t}")
     return 0

@@ -12,9 +12,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from groundstation.planning import dubins
 from protocol import script as S
+
+if TYPE_CHECKING:
+    from groundstation.planning.motion import MotionSegment, RobotMotion
 
 Pose = tuple[float, float, float]
 Point = tuple[float, float]
@@ -306,3 +310,44 @@ def trace(start: Pose, script: S.Script, lim: CarLimits | None = None, step: flo
             h = _wrap(h + sweep)
         out.append((x, y, h))
     return out
+
+
+# --- adapter for groundstation/planning/motion.py ------------------------------------------------
+
+def segment_from_motion(seg: MotionSegment) -> S.Segment:
+    """One planning `MotionSegment` (arena frame, named kind/end) as a protocol Segment."""
+    kind = str(seg.kind).upper()
+    end = S.END_NAMES.index(str(seg.end).upper())
+    speed, timeout = float(seg.speed), float(seg.timeout)
+    x, y = float(getattr(seg, "x", 0.0)), float(getattr(seg, "y", 0.0))
+    sweep, radius = float(getattr(seg, "sweep", 0.0)), float(getattr(seg, "radius", 0.0))
+    end_arg = float(getattr(seg, "end_arg", 0.0))
+    if kind == "LINE":
+        return S.Segment(S.LINE, speed, end, timeout, end_arg, x, y)
+    if kind == "ARC":
+        return S.Segment(S.ARC, speed, end, timeout, sweep, x, y)
+    if kind == "STRIKE":
+        return S.Segment(S.STRIKE, speed, end, timeout, sweep, x, y, radius)
+    if kind in ("WIND", "UNWIND"):
+        return S.Segment(S.WIND if kind == "WIND" else S.UNWIND, speed, end, timeout, sweep, x, y, radius)
+    if kind == "HOOK":
+        return S.Segment(S.HOOK, 1.0 if speed else 0.0, end if end != END_DISTANCE else END_TIME, timeout)
+    if kind == "HOLD":
+        return S.Segment(S.HOLD, 0.0, end if end != END_DISTANCE else END_TIME, timeout)
+    raise ValueError(f"planner segment kind {kind!r} has no motion-script equivalent")
+
+
+def compile_robot_motion(rm: RobotMotion, robot: Pose, script_id: int, lim: CarLimits | None = None,
+                         target: int = -1) -> Compiled:
+    """A planner `RobotMotion` (approach_pose + arena-frame segments): Dubins u- to the approach pose,
+    then its segments as they are."""
+    lim = lim or CarLimits()
+    appr = tuple(float(v) for v in rm.approach_pose)
+    segs, poses, length = approach(robot, (appr[0], appr[1], appr[2]), lim)
+    phases = ["u-"] * len(segs)
+    end = tuple(float(v) for v in rm.end_pose)
+    for ms in rm.segments:
+        segs.append(segment_from_motion(ms))
+        poses.append((end[0], end[1], end[2]))     # the planner predicts only the rest pose
+        phases.append(str(getattr(ms, "phase", "u")))
+    return Compiled(S.Script(script_id, segs, target=target), tuple(poses), length, tuple(phases))

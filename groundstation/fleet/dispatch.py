@@ -149,12 +149,16 @@ class Dispatcher:
         job.watch = ScriptWatch(job.script.script_id, now, self.monitor, job.needs_tracking)
 
     def _fail(self, now: float, job: Job, why: str) -> None:
+        was_started = job.start is not None
         job.state, job.reason, job.finished_at = FAILED, why, now
+        if was_started:                                         # stalled / tracking lost: make the car hold
+            self.sessions[job.car].abort(now, job.script.script_id)
         self._note(now, job.car, "script_failed", script_id=job.script.script_id, label=job.label, reason=why)
         if job.group is not None:                               # the partner cannot go on alone
             for j in self.history:
                 if j.group == job.group and j is not job and j.state not in (FINISHED, FAILED, STOPPED):
-                    self.sessions[j.car].abort(now, j.script.script_id)
+                    if j.start is not None:
+                        self.sessions[j.car].abort(now, j.script.script_id)
                     j.state, j.reason, j.finished_at = FAILED, f"partner {job.car} failed", now
 
     # --- stopping -------------------------------------------------------------------------------

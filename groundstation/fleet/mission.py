@@ -25,6 +25,7 @@ class _Upload:
         self.timer = Timer(retry)
         self.last: Outgoing | None = None
         self.highest_requested = -1
+        self.all_sent = False          # the last item went out at least once
 
 
 class MissionUploader:
@@ -69,6 +70,7 @@ class MissionUploader:
                 return
             progressed = seq > up.highest_requested
             up.highest_requested = max(up.highest_requested, seq)
+            up.all_sent = up.all_sent or seq == len(up.items) - 1
             self._send(now, up, Outgoing("MISSION_ITEM_INT", dict(up.items[seq])), progressed)
         elif name == "MISSION_ACK":
             result = int(fields["type"])
@@ -82,6 +84,15 @@ class MissionUploader:
             self._active = None
             self._advance(now)
 
+    def loaded_evidence(self, now: float, script_id: int) -> None:
+        """The car reports `script_id` loaded (TAILBOT_SCRIPT_STATUS): proof of acceptance if its ACK was lost."""
+        up = self._active
+        if up is not None and up.script_id == script_id and up.all_sent:
+            self.loaded = script_id
+            up.op.succeed(now, {"items": len(up.items), "via": "status"})
+            self._active = None
+            self._advance(now)
+
     def poll(self, now: float) -> list[Outgoing]:
         up = self._active
         if up is not None and up.timer.expired(now):
@@ -89,6 +100,13 @@ class MissionUploader:
                 up.op.retries += 1
                 assert up.last is not None
                 up.op.sends += 1
+                if up.highest_requested == len(up.items) - 1 and up.timer.consecutive >= 2:
+                    # every item went out but no ACK came: the car may have accepted and its ACK got
+                    # lost (it ignores items after accepting), so start the transaction over
+                    up.highest_requested = -1
+                    up.last = Outgoing("MISSION_COUNT", {
+                        "target_system": self.target[0], "target_component": self.target[1],
+                        "count": len(up.items), "mission_type": MAV_MISSION_TYPE_MISSION})
                 self._out.append(up.last)
             else:
                 stage = "MISSION_COUNT" if up.highest_requested < 0 else f"item {up.highest_requested}"

@@ -28,6 +28,7 @@ from groundstation.fleet.wire import (
     SCRIPT_ABORTED,
     SCRIPT_DONE,
     SCRIPT_FAILED,
+    SCRIPT_LOADED,
     SCRIPT_RUNNING,
     SCRIPT_STATES,
     TAILBOT_CMD_SCRIPT_ABORT,
@@ -155,6 +156,8 @@ class CarSession:
             self._emit(now, "script_status", {"script_id": p.script_id, "state": p.state_name,
                                               "segment": p.segment, "n_segments": p.n_segments,
                                               "reason": p.reason})
+        if p.state == SCRIPT_LOADED:
+            self.mission.loaded_evidence(now, p.script_id)
         if p.state >= SCRIPT_RUNNING:
             # the car is running (or ran) this script: a start whose ACK got lost is done, not resent
             self.commands.resolve(now, ("start", p.script_id), "status")

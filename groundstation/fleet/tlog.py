@@ -45,22 +45,35 @@ def summarize(path: str | Path) -> dict[str, Any]:
     faults: list[dict[str, Any]] = []
     texts: list[str] = []
     signed = 0
+    t0 = msgs[0][0] if msgs else 0.0
+    current: dict[int, dict[str, Any]] = {}     # car sysid -> its upload in progress
     for t, m in msgs:
         name = m.get_type()
         counts[name] += 1
         if name == "BAD_DATA":
             continue
-        systems[m.get_srcSystem()][name] += 1
-        if getattr(m, "_signed", False):
+        src = m.get_srcSystem()
+        systems[src][name] += 1
+        buf = m.get_msgbuf()
+        if len(buf) > 2 and buf[0] == 0xFD and buf[2] & 0x01:     # MAVLink 2 incompat flag "signed"
             signed += 1
         if name == "MISSION_COUNT":
-            uploads.append({"t": t, "to": m.target_system, "count": m.count, "items_sent": 0, "result": None})
-        elif name == "MISSION_ITEM_INT" and uploads:
-            uploads[-1]["items_sent"] += 1
+            current[m.target_system] = u = {"t": round(t - t0, 3), "to": m.target_system, "count": m.count,
+                                            "items_sent": 0, "result": None}
+            if uploads and uploads[-1].get("to") == m.target_system and uploads[-1]["result"] is None \
+                    and uploads[-1]["count"] == m.count:
+                u.update(script_id=uploads[-1].get("script_id"), restarts=uploads[-1].get("restarts", 0) + 1,
+                         items_sent=uploads[-1]["items_sent"], t=uploads[-1]["t"])
+                uploads[-1] = u                 # a restarted transaction of the same upload
+            else:
+                uploads.append(u)
+        elif name == "MISSION_ITEM_INT" and m.target_system in current:
+            u = current[m.target_system]
+            u["items_sent"] += 1
             if m.seq == 0 and m.command == 31020:
-                uploads[-1]["script_id"] = int(m.param1)
-        elif name == "MISSION_ACK" and uploads:
-            uploads[-1]["result"] = MISSION_RESULTS.get(m.type, str(m.type))
+                u["script_id"] = int(m.param1)
+        elif name == "MISSION_ACK" and src in current:
+            current[src]["result"] = MISSION_RESULTS.get(m.type, str(m.type))
         elif name == "COMMAND_LONG":
             commands[str(m.command)] += 1
         elif name == "COMMAND_ACK":
@@ -71,7 +84,7 @@ def summarize(path: str | Path) -> dict[str, Any]:
                                          "segment": m.segment, "n_segments": m.n_segments,
                                          "progress": round(float(m.progress), 3), "reason": m.reason}
         elif name == "TAILBOT_FAULT":
-            faults.append({"t": t, "sysid": m.get_srcSystem(), "code": m.code, "detail": m.detail})
+            faults.append({"t": round(t - t0, 3), "sysid": src, "code": m.code, "detail": m.detail})
         elif name == "STATUSTEXT":
             text = m.text.decode(errors="replace") if isinstance(m.text, bytes) else m.text
             texts.append(f"[{m.get_srcSystem()}] {text}")

@@ -35,7 +35,7 @@ def tail_guideline(
     robot_masses: tuple[float, ...],
     load_mass: float,
     load_perimeter: float,
-    robot_extent: float = 0.25,
+    robot_extent: float = 0.20,
     kappas: tuple[float, ...] | None = None,
     mu_tail: float = MU_TAIL,
     mu_object: float = MU_OBJECT,
@@ -70,8 +70,9 @@ def tail_guideline(
 def bundle_perimeter(radii: list[float], hull_perimeter: float = 0.0) -> float:
     """Boundary length a tail must wrap: hull of the sites plus one object circumference.
 
-    Objects in one bundle are assumed packed in a disc (packing density 0.8)."""
+    Objects in one bundle are assumed packed in a disc (packing density 0.8).  d_r (robot extent)
+    defaults to 0.20 m, our car's width plus hook clearance (an assumption; not in the dissertation)."""
     if not radii:
         return 0.0
-    packed = math.sqrt(sum(r * r for r in radii) / 0.8)
+    packed = math.sqrt(sum(r * r for r in radii) / 0.8) if len(radii) > 1 else radii[0]
     return hull_perimeter + 2 * math.pi * max(packed, max(radii))

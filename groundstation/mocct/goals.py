@@ -7,6 +7,7 @@ it never prunes a node from which a satisfying plan exists (sound pruning).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import z3
@@ -29,6 +30,7 @@ class GoalOracle:
     _sat: dict[Layout, bool] = field(default_factory=dict, init=False)
     _must: dict[tuple[Layout, tuple], frozenset[str]] = field(default_factory=dict, init=False)
     checks: int = field(default=0, init=False)
+    _eqs: dict = field(default_factory=dict, init=False)
 
     def __post_init__(self) -> None:
         self.vars = {o: z3.Int(f"loc_{o}") for o in self.formula.objects}
@@ -77,7 +79,7 @@ class GoalOracle:
                 if o not in undecided:
                     continue
                 self.checks += 1
-                if self.solver.check(self.vars[o] == current[o]) == z3.sat:
+                if self.solver.check(self._eq(o, current[o])) == z3.sat:
                     undecided.discard(o)
                     self._clear(undecided, current)
                 else:
@@ -94,6 +96,61 @@ class GoalOracle:
         for o in list(undecided):
             if model.eval(self.vars[o], model_completion=True).as_long() == current[o]:
                 undecided.discard(o)
+
+    def min_max_move(self, layout: Layout, current: dict[str, int], weight: dict[str, float]) -> float:
+        """min over satisfying arrangements of max weight[o] over the objects that leave their place.
+
+        With weight = (robot reach + shortest tow) this is an admissible A* heuristic: every object
+        that moves costs at least its weight in some step, and a step costs at least any unit's J."""
+        levels = sorted({0.0, *weight.values()})
+        self.solver.push()
+        self._constrain(layout)
+        try:
+            def ok(t: float) -> bool:
+                self.checks += 1
+                stay = [self._eq(o, current[o]) for o in current if weight[o] > t]
+                return self.solver.check(*stay) == z3.sat
+
+            if not ok(levels[-1]):
+                return math.inf
+            lo, hi = 0, len(levels) - 1
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if ok(levels[mid]):
+                    hi = mid
+                else:
+                    lo = mid + 1
+            return levels[lo]
+        finally:
+            self.solver.pop()
+
+    def _eq(self, o: str, value: int) -> z3.BoolRef:
+        key = (o, value)
+        hit = self._eqs.get(key)
+        if hit is None:
+            hit = self._eqs[key] = self.vars[o] == value
+        return hit
+
+    def cheapest_arrangement(self, cost: dict[str, list[float]], layout: Layout = frozenset()) -> dict[str, int]:
+        """A satisfying arrangement minimising Σ cost[o][loc_o] (index 0 = stay, k+1 = goal k), via z3 Optimize."""
+        opt = z3.Optimize()
+        k = len(self.formula.goals)
+        for v in self.vars.values():
+            opt.add(v >= START, v < k)
+        opt.add(self.formula.to_z3(self.vars))
+        for members, where in layout:
+            if isinstance(where, tuple):
+                opt.add(*[self.vars[o] == where[1] for o in members])
+        terms = []
+        for o, v in self.vars.items():
+            mm = [int(round(c * 1000)) for c in cost[o]]
+            terms.append(z3.Sum([z3.If(v == loc, mm[loc + 1], 0) for loc in range(START, k)]))
+        opt.minimize(z3.Sum(terms))
+        self.checks += 1
+        if opt.check() != z3.sat:
+            raise ValueError("formula unsatisfiable")
+        model = opt.model()
+        return {o: model.eval(v, model_completion=True).as_long() for o, v in self.vars.items()}
 
     def initially_satisfiable(self) -> bool:
         return self.satisfiable(frozenset(((o,), "start") for o in self.formula.objects))

@@ -64,6 +64,7 @@ class Problem:
     arena_size: tuple[float, float]
     _c1_cache: dict = field(default_factory=dict)
     _c2_cache: dict = field(default_factory=dict)
+    _clear_cache: dict = field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -128,8 +129,15 @@ class Problem:
     # -- geometry --------------------------------------------------------------------------
     def working_clear(self, sites: tuple[int, ...], others: list[int]) -> bool:
         """§4.6.1: the working boundary around the load holds no obstacle and no other bundle."""
-        pts = [tuple(self.pos[s]) for s in sites]
-        region = geo.hull_polygon(pts)
+        key = (sites, tuple(others))
+        hit = self._clear_cache.get(key)
+        if hit is None:
+            hit = self._clear_cache[key] = self._working_clear(sites, others)
+        return hit
+
+    def _working_clear(self, sites: tuple[int, ...], others: list[int]) -> bool:
+        pts = [(float(self.pos[s, 0]), float(self.pos[s, 1])) for s in sites]
+        region = pts if len(pts) == 1 else geo.hull_polygon(pts)
         w = self.working_radius
         for p in others:
             if geo.region_distance(tuple(self.pos[p]), region) < w:

@@ -94,11 +94,15 @@ def plan_multi(
     elif algo == "basic":
         res = best_first(full, time_limit=time_limit, max_expansions=max_expansions)
     else:
-        ons = Space(P, ons=True)
+        ons = Space(P, ons=True, target=_target(P, full))
         res = best_first(ons, time_limit=time_limit, max_expansions=max_expansions)
+        if res is None:  # the committed arrangement is blocked (obstacles, clutter): dissertation ONS
+            ons = Space(P, ons=True)
+            left = None if time_limit is None else max(0.0, time_limit - (time.perf_counter() - t0))
+            res = best_first(ons, time_limit=left, max_expansions=max_expansions)
         if res is not None:
             res.optimal = False
-            res.lower_bound = res.cost if res.cost == 0 else max(ons.h_refined(ons.root()), 0.0)
+            res.lower_bound = min(res.cost, full.h_refined(full.root()))  # admissible h of the full model
         if algo == "anytime" and res is not None:
             left = None if time_limit is None else max(0.0, time_limit - (time.perf_counter() - t0))
             res = anytime(full, res, left)
@@ -106,6 +110,13 @@ def plan_multi(
         raise BadInput(f"no plan reaches formula {P.formula.text!r} with the {P.mode!r} mode and capacities "
                        f"C1={P.c1}, C2={P.c2} (transfers blocked by obstacles or clutter?)")
     return _to_plan(P, full, res, algo, time.perf_counter() - t0)
+
+
+def _target(P: Problem, space: Space) -> tuple[int, ...]:
+    """ONS commits to the satisfying arrangement with the least Σ object-to-goal distance (z3 Optimize)."""
+    cost = {o: [0.0] + [float(P.D[i, P.goal_site(k)]) for k in range(len(P.goals))] for i, o in enumerate(P.objects)}
+    arr = P.oracle.cheapest_arrangement(cost, space.layout(space.root()))
+    return tuple(i if arr[o] < 0 else P.goal_site(arr[o]) for i, o in enumerate(P.objects))
 
 
 def _to_plan(P: Problem, space: Space, res: SearchResult, algo: str, dt: float) -> MultiPlan:
@@ -156,9 +167,9 @@ def _actions(P: Problem, mv: UnitMove) -> list[Action]:
     objs = tuple(P.objects[i] for i in P.members(mv.mask))
     hull = geo.hull_polygon([pt(x) for x in mv.sources]) if len(mv.sources) > 1 else []
     path = [pt(base)]
-    if hull:
+    if hull:  # the base is a hull vertex: tour the hull once, back to the base, then tow to the goal
         start_i = min(range(len(hull)), key=lambda i: geo.dist(hull[i], pt(base)))
-        path += hull[start_i:] + hull[:start_i] + [pt(base)]
+        path += hull[start_i + 1:] + hull[:start_i] + [pt(base)]
     path.append(pt(goal))
     perim = geo.hull_perimeter([pt(x) for x in mv.sources]) if len(mv.sources) > 1 else 0.0
     out.append(Action(names, "transfer", ids[base], ids[goal], objs, path, float(P.D[base, goal]) + perim))

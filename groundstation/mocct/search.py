@@ -6,10 +6,15 @@ and a partner.  One joint step activates disjoint units (a solo robot, or a pair
 length it drives; COMBINE (max | sum) aggregates the units of a step (eq 4.2).
 
 Heuristics (h, metres):
-- `h_must` (admissible, used by Basic/ONS/anytime): max over objects that *must* leave their site
-  in every satisfying arrangement (z3) of  min_r d(robot, site) + min_g d(site, g≠site).  The unit
-  that first moves the object drives at least that far (skimming: hull perimeter >= 2 d(base, x)
-  plus the triangle inequality), and with max or sum COMBINE the step cost is at least one unit's.
+- `h_must` (admissible, cheap, at generation): max over objects that *must* leave their site in
+  every satisfying arrangement of the root (z3) and have not moved yet, of
+  w(o) = min_r d(robot, site) + min_g d(site, g≠site).  The unit that first moves the object drives
+  at least that far (skimming: hull perimeter >= 2 d(base, x) plus the triangle inequality), and
+  with max or sum COMBINE a step costs at least one unit's J.
+- `h_bottleneck` (admissible, z3, applied when a node is popped): min over arrangements that
+  satisfy F and respect the node's bundles of max w(o) over the objects that leave their place.
+  It dominates h_must and is informative for counting formulas (F2, F3) where no single object
+  must move.
 - `h_dissertation` (NOT admissible): Σ over objects still at their start of min_g d(o, g) (§4.4.1);
   it overestimates when one pair skims several objects or when an object need not move.
 """
@@ -134,9 +139,13 @@ class Space:
 
     P: Problem
     ons: bool = False
+    target: tuple[int, ...] | None = None  # commit to this final site per object (ONS)
     unit_sets: list = field(init=False)
     _root_must: frozenset = field(init=False)
     generated: int = 0
+    deadline: float | None = None  # perf_counter time at which expansion raises SearchLimit
+    _base_cache: dict = field(default_factory=dict)
+    _h_cache: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.unit_sets = _unit_sets(self.P.m, self.P.mode)
@@ -201,10 +210,22 @@ class Space:
     # -- heuristics -------------------------------------------------------------------------
     def h_cheap(self, s: State) -> float:
         """h_must using the root's must-move set (still valid for objects that have not moved)."""
+        if self.target is not None:
+            return self._h_for(s, [i for i in range(self.P.n) if s.locs[i] != self.target[i]])
         return self._h_for(s, [i for i in self._root_must if s.locs[i] == i])
 
     def h_refined(self, s: State) -> float:
-        return self._h_for(s, list(self.must_move(s)))
+        """h_bottleneck: min over satisfying arrangements of the max per-object lower bound (z3)."""
+        if self.target is not None:
+            return self.h_cheap(s)
+        P = self.P
+        key = (s.locs, tuple(sorted(site for site, _ in s.robots)))
+        hit = self._h_cache.get(key)
+        if hit is None:
+            weight = {P.objects[i]: self._h_for(s, [i]) for i in range(P.n)}
+            h = P.oracle.min_max_move(self.layout(s), self.loc_map(s), weight)
+            hit = self._h_cache[key] = h if math.isfinite(h) else 0.0
+        return hit
 
     def _h_for(self, s: State, objs: list[int]) -> float:
         if not objs:
@@ -237,7 +258,7 @@ class Space:
             for site in sites:
                 if not P.working_clear((site,), [x for x in sites if x != site]):
                     continue
-                for g in goals:
+                for g in self._dests(site, bundles[site], goals):
                     if g != site and not P.blocked[site, g]:
                         solo_tasks.append(((site,), g))
         if P.mode != "single" and P.m >= 2:
@@ -247,6 +268,8 @@ class Space:
             shape = (len(solos), len(pairs))
             combos = seen_shapes.get(shape)
             if combos is None:
+                if self.deadline is not None and time.perf_counter() > self.deadline:
+                    raise SearchLimit("time limit reached while expanding a node")
                 combos = list(self._combos(solo_tasks, pair_tasks, *shape))
                 seen_shapes[shape] = combos
             if not combos:
@@ -260,18 +283,27 @@ class Space:
         types = [(site, s.robots[p][0] if p >= 0 else None) for site, p in s.robots]
         seen, out = set(), []
         for solos, pairs in self.unit_sets:
+            active = set(solos).union(*pairs) if pairs else set(solos)
+            idle = [r for r in range(self.P.m) if r not in active]
             sig = (
-                tuple(sorted((types[r], s.robots[r][1] >= 0 and s.robots[r][1] in solos) for r in solos)),
+                tuple(sorted(types[r] for r in solos)),
                 tuple(sorted((tuple(sorted((types[a], types[b]))), s.robots[a][1] == b) for a, b in pairs)),
-                tuple(sorted((types[r], s.robots[r][1]) for r in range(self.P.m)
-                             if r not in solos and all(r not in pr for pr in pairs)
-                             for _ in [0] if s.robots[r][1] < 0 or s.robots[r][1] in solos
-                             or any(s.robots[r][1] in pr for pr in pairs))),
+                tuple(sorted((types[r], s.robots[r][1] in active) for r in idle)),
             )
             if sig not in seen:
                 seen.add(sig)
                 out.append((solos, pairs))
         return out
+
+    def _dests(self, site: int, mask: int, goals: list[int]) -> list[int]:
+        """Destinations for the bundle at `site`: every goal, or its committed target."""
+        if self.target is None:
+            return goals
+        tg = {self.target[i] for i in self.P.members(mask)}
+        if len(tg) != 1:
+            return []
+        (g,) = tg
+        return [g] if g != site and self.P.is_goal(g) else []
 
     def _pair_tasks(self, s: State, bundles: dict[int, int], goals: list[int]):
         P = self.P
@@ -280,7 +312,12 @@ class Space:
         groups: dict[frozenset, tuple[int, ...]] = {}
         ons_best: dict[tuple[int, int], tuple[int, ...]] = {}
         for base in sites:
-            near = sorted((x for x in sites if x != base and P.D[base, x] <= L), key=lambda x: (P.D[base, x], x))
+            dests = self._dests(base, bundles[base], goals)
+            if not dests:
+                continue
+            near = sorted((x for x in sites if x != base and P.D[base, x] <= L
+                           and (self.target is None or self._dests(x, bundles[x], goals) == dests)),
+                          key=lambda x: (P.D[base, x], x))
             prefix = (base,)
             chain = [prefix]
             mask = bundles[base]
@@ -299,7 +336,7 @@ class Space:
                     continue
                 groups[fs] = grp
             if self.ons:
-                for g in goals:
+                for g in dests:
                     for grp in reversed(chain):  # largest feasible prefix first
                         fs = frozenset(grp)
                         if g in fs or fs not in groups:
@@ -311,7 +348,8 @@ class Space:
         if self.ons:
             uniq = {(frozenset(grp), g): grp for (base, g), grp in ons_best.items()}
             return [(grp, g) for (fs, g), grp in uniq.items()]
-        return [(grp, g) for grp in groups.values() for g in goals if g not in grp]
+        return [(grp, g) for grp in groups.values() for g in self._dests(grp[0], bundles[grp[0]], goals)
+                if g not in grp]
 
     def _merge_alive(self, s: State, bundles: dict[int, int], grp: tuple[int, ...], g: int) -> bool:
         locs = list(s.locs)
@@ -353,9 +391,9 @@ class Space:
         if not P.can_pair(a, b, mask, perim):
             return INF, -1
         joined = pa == b
-        extra = 0.0 if joined else P.dock_cost + P.split_cost * ((pa >= 0) or (pb >= 0))
+        extra = 0.0 if joined else P.dock_cost + P.split_cost * ((pa >= 0) + (pb >= 0))
         best, best_base = INF, -1
-        for base in grp:
+        for base in self._bases(grp):
             if P.blocked[base, g]:
                 continue
             if joined:
@@ -372,9 +410,24 @@ class Space:
                 best, best_base = c, base
         return best + perim + extra, best_base
 
+    def _bases(self, grp: tuple[int, ...]) -> tuple[int, ...]:
+        """Sites a pair may start skimming from: hull vertices (so the tour is exactly the perimeter)
+        with every skimmed site within one tail length (the nearby set B̂ of §4.4.1)."""
+        hit = self._base_cache.get(grp)
+        if hit is None:
+            pts = [tuple(self.P.pos[x]) for x in grp]
+            verts = set(geo.hull_polygon(pts)) if len(grp) >= 3 else {(float(p[0]), float(p[1])) for p in pts}
+            L = min(self.P.tail)
+            hit = tuple(x for x, p in zip(grp, pts, strict=True) if (float(p[0]), float(p[1])) in verts
+                        and all(self.P.D[x, y] <= L for y in grp))
+            self._base_cache[grp] = hit
+        return hit
+
     def _joint(self, s: State, bundles, solos, pairs, combos):
         P = self.P
-        for st, pt in combos:
+        for n_combo, (st, pt) in enumerate(combos):
+            if self.deadline is not None and n_combo % 256 == 0 and time.perf_counter() > self.deadline:
+                raise SearchLimit("time limit reached while expanding a node")
             cs = np.array([[self._solo_cost(s, r, t, bundles) for t in st] for r in solos],
                           dtype=float).reshape(len(solos), len(st))
             pc = [[self._pair_cost(s, pr, t, bundles) for t in pt] for pr in pairs]
@@ -436,6 +489,15 @@ def best_first(
     is exhausted without a plan below the bound; raises SearchLimit on budget exhaustion.
     """
     t0 = time.perf_counter()
+    space.deadline = None if time_limit is None else t0 + time_limit
+    try:
+        return _best_first(space, weight, use_h, refine, time_limit, max_expansions, upper_bound, t0)
+    finally:
+        space.deadline = None
+
+
+def _best_first(space: Space, weight: float, use_h: bool, refine: bool, time_limit: float | None,
+                max_expansions: int | None, upper_bound: float, t0: float) -> SearchResult | None:
     root = space.root()
     h0 = space.h_cheap(root) if use_h else 0.0
     counter = itertools.count()
@@ -469,7 +531,12 @@ def best_first(
         if time_limit is not None and time.perf_counter() - t0 > time_limit:
             raise SearchLimit(f"time limit {time_limit:g} s exhausted after {expanded} expansions",
                               expanded, f if weight == 1 else 0.0)
-        for c, child, moves in space.successors(s):
+        try:
+            children = list(space.successors(s))
+        except SearchLimit:
+            raise SearchLimit(f"time limit {time_limit:g} s exhausted after {expanded} expansions",
+                              expanded, f if weight == 1 else 0.0) from None
+        for c, child, moves in children:
             g2 = g + c
             k2 = space.key(child)
             if k2 in closed or g2 >= best_g.get(k2, INF) - eps:

@@ -59,7 +59,7 @@ class TreeConfig:
     reliability_heading: float = 0.5    # rad
     path_samples: int = 10              # poses per Dubins path checked for collisions
     batch_min: int = 16
-    batch_frac: float = 0.15
+    batch_frac: float = 0.25
     batch_max: int = 25000
     max_rounds: int = 100000
     check_robot: bool = True
@@ -110,6 +110,11 @@ def embed(states: np.ndarray, w: float) -> np.ndarray:
     return np.column_stack([states[:, 0], states[:, 1], w * np.cos(states[:, 2]), w * np.sin(states[:, 2])])
 
 
+def _kd(points: np.ndarray) -> cKDTree:
+    """A KD-tree that is cheap to build (it is rebuilt every round): sliding-midpoint, no compaction."""
+    return cKDTree(points, balanced_tree=False, compact_nodes=False)
+
+
 def _nearest(tree: Tree, query: np.ndarray, act: np.ndarray, coherent: np.ndarray, w: float,
              n_act: int) -> np.ndarray:
     """NEAREST(X_rand, U(phi), tree): nearest node overall, or (for `coherent` samples) among the root and
@@ -117,7 +122,7 @@ def _nearest(tree: Tree, query: np.ndarray, act: np.ndarray, coherent: np.ndarra
     (the U0-only / U1-only / U2-only paths of Figure 3.9) next to the mixed ones."""
     n = tree.n
     q = embed(query, w)
-    _, near = cKDTree(embed(tree.state[:n], w)).query(q, workers=-1)
+    _, near = _kd(embed(tree.state[:n], w)).query(q, workers=-1)
     near = near.astype(np.int64)
     for a in range(n_act):
         sel = coherent & (act == a)
@@ -125,7 +130,7 @@ def _nearest(tree: Tree, query: np.ndarray, act: np.ndarray, coherent: np.ndarra
             continue
         members = np.flatnonzero(tree.family[:n] == a)
         members = np.concatenate([[0], members])
-        _, j = cKDTree(embed(tree.state[members], w)).query(q[sel], workers=-1)
+        _, j = _kd(embed(tree.state[members], w)).query(q[sel], workers=-1)
         near[sel] = members[j]
     return near
 

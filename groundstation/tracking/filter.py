@@ -30,7 +30,8 @@ class FilterConfig:
 class PoseFilter:
     """Kalman filter with state [x, y, theta, vx, vy, omega]; theta is kept unwrapped internally."""
 
-    def __init__(self, cfg: FilterConfig = FilterConfig()):
+    def __init__(self, cfg: FilterConfig | None = None):
+        cfg = cfg or FilterConfig()
         self.cfg = cfg
         self.x: np.ndarray | None = None
         self.P = np.eye(6)

@@ -91,7 +91,7 @@ class Tracker:
 
     def __init__(self, scenario: Scenario, camera_model: CameraModel | None = None, backend: str = DEFAULT_BACKEND,
                  *, roi: bool = True, full_every: int = 15, search_every: int = 5, refine: bool = True,
-                 filter_config: FilterConfig = FilterConfig(), detector: TagDetector | None = None,
+                 filter_config: FilterConfig | None = None, detector: TagDetector | None = None,
                  marker_window: int = 30):
         self.scenario = scenario
         self.model = camera_model if camera_model is not None else model_for(scenario)
@@ -108,7 +108,7 @@ class Tracker:
             for it in items:
                 if it.tag is not None:
                     self._claim(it.tag.id, f"{kind} {it.id}")
-                    self.entities[it.tag.id] = _Entity(it.id, kind, it.tag, PoseFilter(filter_config))
+                    self.entities[it.tag.id] = _Entity(it.id, kind, it.tag, PoseFilter(filter_config or FilterConfig()))
         self.rvec, self.tvec = look_down_pose(scenario.camera)
         self.camera_from_markers = False
         self.camera_rms: float | None = None

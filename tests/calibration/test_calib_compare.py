@@ -55,6 +55,7 @@ def test_compare_files_and_cli(tmp_path, capsys):
     assert res["primitives"]["U1"]["displacement"]["bhattacharyya"] > 0.05
     assert res["primitives"]["U1"]["robot_end"]["bhattacharyya"] == 0
     assert res["only_in_a"] == ["U2"]
+    assert res["primitives"]["HOOK_TOW"]["displacement"]["bhattacharyya"] == 0     # table: fitted from its rows
     parser = argparse.ArgumentParser()
     register(parser.add_subparsers())
     args = parser.parse_args(["compare", str(pa), str(pb), "--json"])

@@ -78,6 +78,11 @@ def test_cut_off_last_line_is_rerun_and_mismatch_is_refused(tmp_path):
     rf.write_text(rf.read_text() + '{"run": 3, "seed": 12')      # killed mid-write
     res = _run(tmp_path)
     assert res.resumed == 3 and len(res.records) == 12
+    text = rf.read_text()
+    assert "\x00" not in text and len(text.splitlines()) == 13
+    assert [json.loads(x)["run"] for x in text.splitlines()[1:]] == list(range(12))
+    rf.write_text(text.rstrip("\n"))                      # a complete last line without its newline
+    assert _run(tmp_path, n=13).resumed == 12 and len(rf.read_text().splitlines()) == 14
     with pytest.raises(BadInput, match="base_seed"):
         run_campaign(EXEC, 12, rf, primitive="U1", base_seed=8, executor_name="model")
     with pytest.raises(BadInput, match="primitive"):
@@ -157,3 +162,52 @@ def test_cli_bad_inputs(tmp_path):
         _cli(["primitives", "--primitive", "U1", "--executor", "nope", "--out", out])
     with pytest.raises(BadInput, match="no gaussian entry"):
         _cli(["primitives", "--primitive", "U9", "--executor", "model", "--out", out])
+
+
+def test_world_executor_u1_u2_parallel_equals_serial(tmp_path):
+    pytest.importorskip("hil.world")
+    from calibration.fit import fit_primitive
+    from calibration.runner import EXECUTORS, ExecutorOptions
+
+    for prim, n in (("U2", 4), ("U1", 2)):
+        ex = EXECUTORS["world"](ExecutorOptions(prim))
+        s = run_campaign(ex, n, tmp_path / f"{prim}s.jsonl", primitive=prim, executor_name="world", jobs=1)
+        p = run_campaign(ex, n, tmp_path / f"{prim}p.jsonl", primitive=prim, executor_name="world", jobs=2)
+        assert p.records == s.records                         # the world is deterministic per seed
+        assert all(r.ok for r in s.records)
+        d = np.array([r.displacement for r in s.records])
+        assert np.all(d[:, 0] > 0) and d[:, 0].mean() > 5     # the object is moved along +x (phi = 0)
+        assert len({tuple(r) for r in d}) == n                # each seed's random tail gives a different run
+        fit = fit_primitive(prim, s.records)
+        assert fit.used == n and np.all(np.linalg.eigvalsh(fit.model.displacement.cov) >= -1e-9)
+
+
+def test_world_executor_rejects_other_primitives():
+    pytest.importorskip("hil.world")
+    from calibration.runner import EXECUTORS, ExecutorOptions
+
+    with pytest.raises(BadInput, match="world executor runs U1, U2"):
+        EXECUTORS["world"](ExecutorOptions("HOOK_TOW"))
+
+
+def test_two_campaigns_on_one_run_file_are_refused(tmp_path):
+    from calibration.runner import RunFile
+
+    rf = RunFile(tmp_path / "r.jsonl", {"primitive": "U1", "base_seed": 7, "executor": "model"})
+    try:
+        with pytest.raises(BadInput, match="another calibration campaign"):
+            _run(tmp_path, "r.jsonl")
+    finally:
+        rf.close()
+    assert len(_run(tmp_path, "r.jsonl").records) == 12
+
+
+def test_interrupt_in_parallel_pool_keeps_runs_and_resumes(tmp_path):
+    rf = tmp_path / "runs.jsonl"
+    with pytest.raises(KeyboardInterrupt):
+        run_campaign(Interrupting(6), 12, rf, primitive="U1", base_seed=7, executor_name="model", jobs=2)
+    kept = len(rf.read_text().splitlines()) - 1
+    assert kept <= 11
+    done = run_campaign(EXEC, 12, rf, primitive="U1", base_seed=7, executor_name="model", jobs=2)
+    assert done.resumed == kept and done.executed == 12 - kept
+    assert done.records == _run(tmp_path, "ref.jsonl").records

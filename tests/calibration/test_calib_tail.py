@@ -115,3 +115,13 @@ def test_cli_json_and_toml(tmp_path, capsys):
 def test_cli_bad_inputs(argv, match):
     with pytest.raises(BadInput, match=match):
         _cli(["tail", *argv])
+
+
+def test_through_the_tailbot_cli(capsys):
+    from groundstation.cli import main
+
+    assert main(["calibrate", "tail", "--force", "-1", "--object", "0.03:0.47"]) == 2
+    assert "--force is -1.0" in capsys.readouterr().err
+    assert main(["calibrate", "tail", "--force", "1", "--object", "0.03:0.471239", "--robot-extent", "0.1",
+                 "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["capacity"] == {"single": 1, "pair": 4}

@@ -18,7 +18,7 @@ ROOT = MP_DIR.parent.parent.parent
 
 def _cases() -> list[tuple[str, str]]:
     out = []
-    for script in ("test_executor.py", "test_link.py"):
+    for script in ("executor_cases.py", "link_cases.py", "hal_cases.py"):
         for name in re.findall(r"^def (test_\w+)\(", (MP_DIR / script).read_text(), re.M):
             out.append((script, name))
     return out

@@ -7,9 +7,12 @@ either direction is seeded and selectable per message name, so retries can be te
 
 from __future__ import annotations
 
+import os
 import random
 import socket
 import time
+import tty
+from collections import deque
 from typing import Any
 
 from pymavlink import mavutil
@@ -24,6 +27,39 @@ PARAMS = {  # name: (value, min, max)
 }
 
 
+class PtyCarEnd:
+    """The car's end of a pty pair, with the slice of the mavutil connection API FakeCar uses."""
+
+    def __init__(self, sysid: int) -> None:
+        dialect_name()
+        mavutil.set_dialect("tailbot")
+        self.master, self._slave = os.openpty()
+        tty.setraw(self._slave)
+        self.path = os.ttyname(self._slave)
+        os.set_blocking(self.master, False)
+        self.mav = mavutil.mavlink.MAVLink(self, srcSystem=sysid, srcComponent=1)
+        self._pending: deque[Any] = deque()
+
+    def write(self, data: bytes) -> None:
+        os.write(self.master, data)
+
+    def recv_msg(self) -> Any:
+        if not self._pending:
+            try:
+                data = os.read(self.master, 4096)
+            except (BlockingIOError, OSError):
+                return None
+            self._pending.extend(self.mav.parse_buffer(data) or [])
+        return self._pending.popleft() if self._pending else None
+
+    def setup_signing(self, key: bytes, sign_outgoing: bool = True) -> None:
+        self.mav.signing.secret_key, self.mav.signing.sign_outgoing = key, sign_outgoing
+
+    def close(self) -> None:
+        os.close(self.master)
+        os.close(self._slave)
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -33,9 +69,9 @@ def free_port() -> int:
 class FakeCar:
     def __init__(self, port: int, sysid: int = 7, seed: int = 1, drop_in: dict[str, float] | None = None,
                  drop_out: dict[str, float] | None = None, seg_time: float = 0.2, key: bytes | None = None,
-                 drop_first: dict[str, int] | None = None) -> None:
-        self.conn = mavutil.mavlink_connection(f"tcpin:127.0.0.1:{port}", source_system=sysid,
-                                               source_component=1, dialect=dialect_name())
+                 drop_first: dict[str, int] | None = None, conn: Any = None) -> None:
+        self.conn = conn or mavutil.mavlink_connection(f"tcpin:127.0.0.1:{port}", source_system=sysid,
+                                                       source_component=1, dialect=dialect_name())
         if key is not None:
             self.conn.setup_signing(key, sign_outgoing=True)
         self.mav = self.conn.mav
@@ -165,6 +201,7 @@ class FakeCar:
         self.state = 1
         self._dl = None
         self._send("MISSION_ACK", target_system=255, target_component=190, type=0, mission_type=0)
+        self._status(self.loaded_id, 0, len(self.mission) - 1, 0.0)     # like the firmware: state changed
 
     def on_command_long(self, m: Any) -> None:
         result = 0
@@ -200,3 +237,12 @@ def drive(parts: list[Any], until: Any, t0: float = 0.0, dt: float = 0.01, limit
         t += dt
         time.sleep(0.0002)
     raise AssertionError(f"condition not met within {limit} s of simulated time")
+
+
+def script_items(script_id: int, n: int = 3) -> list[dict]:
+    """Mission items of a small script: header + n LINE segments (no protocol/script.py needed)."""
+    head = {"command": 31020, "param1": float(script_id), "param2": float(n), "param3": -1.0, "param4": 0.0,
+            "x": 0, "y": 0, "z": 0.0}
+    segs = [{"command": 31000, "param1": 0.4, "param2": 0.0, "param3": 5.0, "param4": 0.0,
+             "x": 1000 * (i + 1), "y": 0, "z": 0.0} for i in range(n)]
+    return [head] + segs

@@ -83,3 +83,50 @@ def test_dock_pair_split_are_coordinated():
 def test_transit_to_own_position_is_a_short_hold():
     out = C.transit((0.5, 0.5, 0.3), (0.5, 0.5), 30, heading=0.3)
     assert [s.kind for s in out.script.segments] == [S.HOLD]
+
+
+def test_every_planner_primitive_compiles_and_u_minus_reaches_its_approach_pose():
+    from groundstation.planning.models import load_model
+    from groundstation.planning.motion import describe
+
+    model = load_model("paper")
+    robot = (-1.5, 1.0, 0.0)
+    obj = (-0.6, 0.4, 0.0)
+    for i, (name, prim) in enumerate(model.primitives.items()):
+        param = prim.d_range[1] if prim.kind == "analytic" else 0.0
+        rm = describe(prim, obj, -0.6, -1, param, model)
+        out = C.compile_robot_motion(rm, robot, 100 + i, C.CarLimits(model.robot.turning_radius), target=40)
+        assert S.from_mission_items(S.to_mission_items(out.script)) == out.script, name
+        n_pre = sum(1 for p in out.phases if p == "u-") - sum(1 for s in rm.segments if s.phase == "u-")
+        x, y, h = C.trace(robot, out.script)[n_pre - 1]
+        assert math.hypot(x - rm.approach_pose[0], y - rm.approach_pose[1]) < 2e-3, name
+        assert ang(h, rm.approach_pose[2]) < 5e-3, name
+        assert len(out.script.segments) == n_pre + len(rm.segments)
+
+
+def test_mocct_plan_actions_compile_to_valid_scripts():
+    from groundstation.fleet.actions import compile_action
+    from groundstation.fleet.dispatch import ScriptIds
+    from groundstation.mocct.plan import Action
+
+    poses = {"r1": (-1.5, 1.0, 0.0), "r2": (-1.5, -1.0, 0.0)}
+    ids = ScriptIds(500)
+    acts = [Action(("r1",), "transit", "r1", "o1", (), [(-1.5, 1.0), (-1.0, 0.5)]),
+            Action(("r1",), "transfer", "o1", "g1", ("o1", "o2"), [(-1.0, 0.5), (-0.8, 0.6), (-1.0, 0.5), (1.0, -1.0)]),
+            Action(("r1", "r2"), "dock", "o3", "o3", (), [(0.0, 0.0)]),
+            Action(("r1", "r2"), "transfer", "o3", "g2", ("o3",), [(0.0, 0.0), (1.5, 0.5)]),
+            Action(("r1", "r2"), "split", "g2", "g2", (), [(1.5, 0.5)])]
+    seen = set()
+    for a in acts:
+        out = compile_action(a, poses, {"r1": 1, "r2": 2}, ids, target_tags={"o1": 40, "o3": 42})
+        assert set(out.scripts) == set(a.robots)
+        assert (out.group is not None) == (len(a.robots) == 2)
+        for c in out.scripts.values():
+            assert c.script.script_id not in seen
+            seen.add(c.script.script_id)
+            assert S.from_mission_items(S.to_mission_items(c.script)) == c.script
+    tr = compile_action(acts[1], poses, {"r1": 1}, ids, target_tags={"o1": 40}).scripts["r1"].script
+    wind = next(s for s in tr.segments if s.kind == S.WIND)
+    assert wind.z > 0.2 and tr.target == 40                      # the wind circle encloses both objects
+    with pytest.raises(ValueError, match="no current pose"):
+        compile_action(acts[0], {}, {}, ids)

@@ -110,3 +110,61 @@ def test_group_member_failure_aborts_partner():
         assert cars[0].runs == {} and "partner r2 failed" in g[0].reason
     finally:
         close(cars, links)
+
+
+def test_lost_car_pauses_its_queue_until_the_link_is_back():
+    cars, links = fleet(1)
+    d = Dispatcher({"r1": links["r1"].session})
+    parts = cars + list(links.values()) + [d]
+    try:
+        t = drive(parts, lambda: links["r1"].session.connected)
+        cars[0].silent = True
+        t = drive(parts, lambda: links["r1"].session.lost, t0=t)
+        job = d.dispatch("r1", C.transit((0, 0, 0), (0.6, 0.0), 88).script)
+        for i in range(100):
+            for p in parts:
+                p.poll(t + i * 0.01)
+        assert job.state == "queued" and "MISSION_COUNT" not in cars[0].received
+        cars[0].silent = False
+        drive(parts, d.idle, t0=t + 1.0)
+        assert job.state == FINISHED and cars[0].runs == {88: 1}
+    finally:
+        close(cars, links)
+
+
+def test_fleet_loop_feeds_poses_logs_and_detects_tracking_loss(tmp_path):
+    from groundstation.fleet.loop import Fleet
+    from groundstation.fleet.records import RunRecorder, new_run_dir, read_events
+
+    cars, links = fleet(2, seg_time=50.0)
+    folder = new_run_dir(tmp_path / "run")
+    rec = RunRecorder(folder)
+    f = Fleet(links, rec, MonitorConfig(tracking_lost_after=0.5))
+    f.assign("r1", target="o1", partner="r2")
+    try:
+        f.dispatcher.dispatch("r1", C.transit((0, 0, 0), (1.0, 0.0), 61).script)
+        t = 0.0
+        while not cars[0].running:
+            f.feed_poses(t, {"r1": (0.1 * t, 0.0, 0.0), "r2": (1.0, 1.0, 0.0), "o1": (0.5, 0.5, 0.0)})
+            for p in cars + [f]:
+                p.poll(t)
+            t += 0.01
+            assert t < 10
+        seen = {p.entity for p in cars[0].poses}
+        assert seen == {0, 1, 2}                                   # own, target object, partner
+        while f.dispatcher.history[0].state != FAILED:               # the camera stops seeing o1
+            f.feed_poses(t, {"r1": (0.1 * t, 0.0, 0.0)})
+            for p in cars + [f]:
+                p.poll(t)
+            t += 0.01
+            assert t < 20
+        assert "tracking_lost" in f.dispatcher.history[0].reason
+        drive(cars + [f], lambda: cars[0].state == 5, t0=t)            # the dispatcher aborted the script
+        assert cars[0].running is None
+        f.interrupt(t)
+        drive(cars + [f], lambda: all(c.estopped for c in cars), t0=t)
+    finally:
+        rec.close()
+        close(cars, links)
+    kinds = [e["kind"] for e in read_events(folder / "events.jsonl")]
+    assert {"poses", "dispatch", "start", "script_failed", "stop_all", "emergency_stop"} <= set(kinds)

@@ -12,13 +12,13 @@ from pathlib import Path
 
 import pytest
 from fleet_fakecar import FakeCar, drive, free_port
+from fleet_fakecar import script_items as items
 
 from groundstation.cli import main
 from groundstation.errors import BadInput
 from groundstation.fleet.link import CarLink
 from groundstation.fleet.records import RunRecorder, new_run_dir, read_events
-from groundstation.fleet.tlog import read_tlog, summarize
-from test_fleet_session import items
+from groundstation.fleet.tlog import read_tlog
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -4,17 +4,10 @@ from __future__ import annotations
 
 import pytest
 from fleet_fakecar import FakeCar, drive, free_port
+from fleet_fakecar import script_items as items
 
 from groundstation.fleet.link import CarLink
 from groundstation.fleet.session import PoseFeed, SessionConfig
-
-
-def items(script_id: int, n: int = 3) -> list[dict]:
-    head = {"command": 31020, "param1": float(script_id), "param2": float(n), "param3": -1.0, "param4": 0.0,
-            "x": 0, "y": 0, "z": 0.0}
-    segs = [{"command": 31000, "param1": 0.4, "param2": 0.0, "param3": 5.0, "param4": 0.0,
-             "x": 1000 * (i + 1), "y": 0, "z": 0.0} for i in range(n)]
-    return [head] + segs
 
 
 @pytest.fixture
@@ -141,3 +134,57 @@ def test_pose_feedback_rate_and_commands(pair):
     drive([car, link], lambda: arm.done and stop.done, t0=13.0)
     assert arm.ok and stop.ok and car.estopped
     assert stop.finished_at <= arm.finished_at
+
+
+def test_session_over_a_pty_serial_link():
+    from fleet_fakecar import PtyCarEnd
+
+    end = PtyCarEnd(sysid=9)
+    car = FakeCar(0, sysid=9, conn=end, drop_in={"MISSION_ITEM_INT": 0.2}, seed=2)
+    link = CarLink.open("r1", end.path, baud=115200)
+    try:
+        drive([car, link], lambda: link.session.health.heartbeats >= 2)
+        assert link.session.target == (9, 1)
+        up = link.session.upload(3.0, 9001, items(9001, n=5))
+        drive([car, link], lambda: up.done, t0=3.0)
+        assert up.ok and car.loaded_id == 9001
+    finally:
+        link.close()
+        car.close()
+
+
+def test_session_over_udp():
+    port = free_port()
+    from pymavlink import mavutil
+
+    from groundstation.fleet.link import dialect_name
+
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=6, source_component=1,
+                                      dialect=dialect_name())
+    car = FakeCar(0, sysid=6, conn=conn)
+    link = CarLink.open("r1", f"udpout:127.0.0.1:{port}", sysid=6)
+    try:
+        drive([car, link], lambda: link.session.health.heartbeats >= 2)
+        op = link.session.fetch_params(3.0)
+        drive([car, link], lambda: op.done, t0=3.0)
+        assert op.ok and len(link.session.params.params) == len(car.params)
+    finally:
+        link.close()
+        car.close()
+
+
+@pytest.mark.parametrize("drop_out", [{"MISSION_ACK": 1.0},
+                                      {"MISSION_ACK": 0.6, "TAILBOT_SCRIPT_STATUS": 1.0}])
+def test_lost_final_ack_does_not_fail_an_accepted_upload(drop_out):
+    port = free_port()
+    car = FakeCar(port, seed=4, drop_out=drop_out)
+    link = CarLink.open("r1", f"tcp:127.0.0.1:{port}", sysid=7)
+    try:
+        up = link.session.upload(0.0, 31, items(31, n=3))
+        drive([car, link], lambda: up.done, limit=40)
+        assert up.ok, up.error
+        assert car.dropped["out:MISSION_ACK"] >= 1 and car.loaded_id == 31
+        assert link.session.mission.loaded == 31
+    finally:
+        link.close()
+        car.close()

@@ -25,10 +25,17 @@ def micropython_or_cpython() -> str:
 
 
 @pytest.fixture
-def vehicle():
+def vehicle(request, tmp_path):
     port = free_port()
+    extra = []
+    key = getattr(request, "param", None)
+    if key is not None:                          # a provisioned car: signing.key in its data dir
+        data = tmp_path / "car-data"
+        data.mkdir()
+        (data / "signing.key").write_text(key.hex() + "\n")
+        extra = ["--data", str(data)]
     proc = subprocess.Popen([sys.executable, "-m", "hil.vehicle", "--link", f"tcpin:127.0.0.1:{port}", "--id", "4",
-                             "--realtime", "--python", micropython_or_cpython()],
+                             "--realtime", "--python", micropython_or_cpython(), *extra],
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 20
     while True:
@@ -81,3 +88,43 @@ def test_session_against_hil_vehicle(vehicle, tmp_path):
     assert summary["uploads"][0]["script_id"] == 4242 and summary["uploads"][0]["result"] == "accepted"
     assert summary["scripts"]["4242"]["state"] == "done"
     assert {"4", "255"} <= set(summary["systems"])
+
+
+def test_tailbot_params_cli_against_hil_vehicle(vehicle, capsys):
+    from groundstation.cli import main
+
+    url = f"tcp:127.0.0.1:{vehicle}"
+    assert main(["params", "--link", url, "--json", "set", "TAIL_LEN", "0.65"]) == 0
+    assert '"verified": true' in capsys.readouterr().out
+    assert main(["params", "--link", url, "--json", "get", "tail_len"]) == 0
+    assert capsys.readouterr().out.strip() == '{"TAIL_LEN": 0.65}'
+    assert main(["params", "--link", url, "get", "NO_SUCH"]) == 2
+    assert "no parameter NO_SUCH" in capsys.readouterr().err
+
+
+KEY = bytes(range(100, 132))
+
+
+@pytest.mark.parametrize("vehicle", [KEY], indirect=True)
+def test_signed_link_to_a_provisioned_hil_vehicle(vehicle):
+    from groundstation.fleet.ops import Retry
+    from groundstation.fleet.session import SessionConfig
+
+    clock = time.monotonic
+    cfg = SessionConfig(param_retry=Retry(timeout=0.5, attempts=3))
+    link = CarLink.open("r1", f"tcp:127.0.0.1:{vehicle}", sysid=4, config=cfg)      # no key
+    try:
+        assert link.run_until(lambda: link.session.health.heartbeats >= 1, 10, clock)
+        op = link.session.fetch_params(clock())
+        link.run_until(lambda: op.done, 10, clock)
+        assert not op.ok                                # the car ignores unsigned requests
+    finally:
+        link.close()
+    link = CarLink.open("r1", f"tcp:127.0.0.1:{vehicle}", sysid=4, config=cfg, key=KEY)
+    try:
+        op = link.session.fetch_params(clock())
+        assert link.run_until(lambda: op.done, 15, clock) and op.ok, op.error
+        arm = link.session.arm(clock())
+        assert link.run_until(lambda: arm.done, 5, clock) and arm.ok
+    finally:
+        link.close()

@@ -98,6 +98,28 @@ def handle(req, state):
         return {"id": sc.script_id, "n": len(sc.segments), "target": sc.target, "role": sc.role,
                 "segments": [[s.kind, enc(s.speed), s.end, enc(s.timeout), enc(s.arg), enc(s.x), enc(s.y),
                               enc(s.z)] for s in sc.segments]}
+    if op == "alloc":
+        # Heap bytes allocated while parsing: garbage (must not grow per byte) and frames.
+        import gc
+
+        garbage = unhexlify(req["garbage"])
+        frames = unhexlify(req["frames"])
+        p = codec.Parser()
+        chunks = [memoryview(garbage)[i:i + 1000] for i in range(0, len(garbage), 1000)]
+        gc.collect()
+        gc.disable()
+        a0 = gc.mem_alloc()
+        for c in chunks:
+            p.feed(c)
+        a1 = gc.mem_alloc()
+        p.feed(frames)
+        n = 0
+        while p.get() is not None:
+            n += 1
+        a2 = gc.mem_alloc()
+        gc.enable()
+        return {"garbage_bytes": len(garbage), "garbage_alloc": a1 - a0, "frames": n, "frames_alloc": a2 - a1,
+                "stats": p.stats}
     if op == "info":
         return {"impl": sys.implementation.name, "n_messages": len(messages.MESSAGES)}
     return {"error": "unknown op %s" % op}

@@ -4,6 +4,7 @@ the MicroPython driver client."""
 from __future__ import annotations
 
 import json
+import random
 import re
 import struct
 import subprocess
@@ -28,7 +29,31 @@ def layout(msgid: int) -> list[tuple[str, str, int]]:
     _name, _crc, _wl, fmt, names, alens = messages.MESSAGES[msgid]
     codes = re.findall(r"\d*([A-Za-z])", fmt[1:])
     assert len(codes) == len(names), fmt
-    return [(n, c, a) for n, c, a in zip(names, codes, alens)]
+    return [(n, c, a) for n, c, a in zip(names, codes, alens, strict=True)]
+
+
+def random_fields(rng: random.Random, msgid: int) -> dict:
+    out = {}
+    for name, code, n in layout(msgid):
+        def one(code=code):
+            if rng.random() < 0.3:
+                return 0
+            if code in INT_RANGES:
+                lo, hi = INT_RANGES[code]
+                return rng.randint(lo, hi)
+            while True:
+                v = struct.unpack("<f", struct.pack("<I", rng.getrandbits(32)))[0]
+                if v == v:
+                    return v
+        if code == "s":
+            out[name] = bytes(rng.randrange(32, 127) for _ in range(rng.randrange(n + 1)))
+        elif n:
+            out[name] = tuple(one() for _ in range(n))
+        else:
+            out[name] = one()
+    if msgid == 0:
+        out["mavlink_version"] = 3
+    return out
 
 
 def scalar(code: str) -> st.SearchStrategy:
@@ -60,7 +85,7 @@ def expected(msgid: int, fields: dict) -> dict:
     """What a decoder must return for `fields` (float32 rounding, NULs stripped)."""
     out = {}
     for name, code, n in layout(msgid):
-        v = fields.get(name, 0)
+        v = fields.get(name, b"" if code == "s" else ((0,) * n if n else 0))
         if code == "f":
             v = tuple(f32(x) for x in v) if n else f32(v)
         elif code == "s":
@@ -75,8 +100,12 @@ def pm_message(mod, msgid: int, fields: dict):
     cls = mod.mavlink_map[msgid]
     args = {}
     for name, code, n in layout(msgid):
-        v = fields.get(name, 0)
-        args[name] = list(v) if (n and code != "s") else v
+        if code == "s":
+            args[name] = fields.get(name, b"")
+        elif n:
+            args[name] = list(fields.get(name, (0,) * n))
+        else:
+            args[name] = fields.get(name, 0)
     return cls(**args)
 
 

@@ -160,3 +160,22 @@ def test_seq_wraps_and_text_truncates():
 def test_stats_has_documented_keys():
     assert set(codec.Parser().stats) == {"frames_ok", "bad_crc", "bad_signature", "replay", "unsigned_rejected",
                                          "dropped_bytes", "unknown_msgid", "mavlink1", "bad_length"}
+
+
+def test_replay_protection_is_per_link_sysid_compid():
+    key = bytes(range(32))
+    rx = codec.Parser(signing=codec.Signing(key, clock_us=lambda: 10**15))
+    frames = [codec.Packer(s, c, signing=codec.Signing(key, link_id=lk, clock_us=lambda: 10**15)).pack("HEARTBEAT")
+              for lk, s, c in ((0, 1, 1), (1, 1, 1), (0, 2, 1), (0, 1, 2))]
+    for f in frames:  # same timestamp, different streams: all fresh
+        rx.feed(f)
+    assert rx.pending() == 4 and rx.stats["replay"] == 0
+    rx.feed(frames[2])
+    assert rx.pending() == 4 and rx.stats["replay"] == 1
+
+
+def test_default_clock_is_mavlink_epoch():
+    import time
+
+    us = codec._default_clock_us()
+    assert abs(us / 1e6 - (time.time() - 1420070400)) < 5

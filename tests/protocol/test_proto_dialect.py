@@ -4,9 +4,11 @@ staleness of the committed protocol/messages.py."""
 from __future__ import annotations
 
 import os
+import re
 import socket
 import subprocess
 import sys
+import tokenize
 from pathlib import Path
 
 import pytest
@@ -41,9 +43,14 @@ def test_messages_py_matches_pymavlink_bindings(mav_mod):
 
 def test_board_files_avoid_cpython_only_syntax():
     for name in ("codec.py", "messages.py", "script.py"):
-        text = (ROOT / "protocol" / name).read_text()
+        path = ROOT / "protocol" / name
+        text = path.read_text()
         assert "import typing" not in text and "from typing" not in text and "from __future__" not in text
-        assert 'f"' not in text and "f'" not in text
+        with path.open("rb") as fh:
+            for tok in tokenize.tokenize(fh.readline):
+                assert tok.type != getattr(tokenize, "FSTRING_START", -1), "%s:%d f-string" % (name, tok.start[0])
+                if tok.type == tokenize.STRING:
+                    assert not re.match(r"^[rRbBuU]*[fF]", tok.string), "%s:%d f-string" % (name, tok.start[0])
 
 
 def test_mavutil_connection_with_tailbot_dialect(mav_mod):
@@ -121,7 +128,7 @@ def test_duplicate_message_id_rejected_by_mavgen(tmp_path):
     with pytest.raises(dialect.DialectError) as exc:
         dialect.generate(bad, tmp_path / "out.py")
     assert "Duplicate message id 53000" in str(exc.value) and "bad.xml" in str(exc.value)
-    assert ":%d" % line in str(exc.value)
+    assert "bad.xml:%d" % line in str(exc.value)
 
 
 def test_generate_check_cli(tmp_path):

@@ -1,5 +1,5 @@
 # Executor segment logic on a fake HAL under real MicroPython.
-# usage: micropython test_executor.py ROOT TMPDIR [test_name ...]
+# usage: micropython executor_cases.py ROOT TMPDIR [test_name ...]
 import math
 import sys
 

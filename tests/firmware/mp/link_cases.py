@@ -1,5 +1,5 @@
 # Parameters, failsafes and the MAVLink command/mission paths on a fake HAL under real MicroPython.
-# usage: micropython test_link.py ROOT TMPDIR [test_name ...]
+# usage: micropython link_cases.py ROOT TMPDIR [test_name ...]
 import math
 import sys
 

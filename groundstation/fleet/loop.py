@@ -1,0 +1,94 @@
+"""One call per cycle for a whole run: poll every car link, feed poses, run the dispatcher, log.
+
+Why: the HIL orchestrator (simulated time) and the lab loop (wall clock) both need the same
+sequence each cycle; `Fleet.poll(now)` is it, and it never blocks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from groundstation.errors import LinkError
+from groundstation.fleet.dispatch import Dispatcher
+from groundstation.fleet.link import CarLink
+from groundstation.fleet.monitor import MonitorConfig
+from groundstation.fleet.records import RunRecorder
+from groundstation.fleet.session import Event, PoseFeed
+from groundstation.fleet.wire import ENTITY_OWN, ENTITY_PARTNER, ENTITY_TARGET
+
+Pose = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Assignment:
+    """Whose poses a car gets besides its own: its target object and its partner car (ids or None)."""
+
+    target: str | None = None
+    partner: str | None = None
+
+
+class Fleet:
+    """Links + dispatcher + recorder of one run."""
+
+    def __init__(self, links: Mapping[str, CarLink], recorder: RunRecorder | None = None,
+                 monitor: MonitorConfig | None = None, pose_log_hz: float = 5.0) -> None:
+        self.links = dict(links)
+        self.recorder = recorder
+        self.dispatcher = Dispatcher({k: v.session for k, v in self.links.items()}, monitor,
+                                     pose_age=self.pose_age, on_event=self._event)
+        self.assignments: dict[str, Assignment] = {k: Assignment() for k in self.links}
+        self.seen: dict[str, float] = {}          # entity id -> time of its last tracked pose
+        self.link_errors: dict[str, str] = {}
+        self._pose_log_period = 1.0 / pose_log_hz if pose_log_hz > 0 else float("inf")
+        self._next_pose_log = 0.0
+
+    def assign(self, car: str, target: str | None = None, partner: str | None = None) -> None:
+        self.assignments[car] = Assignment(target, partner)
+
+    def feed_poses(self, now: float, poses: Mapping[str, Pose], stopped: Mapping[str, bool] | None = None) -> None:
+        """Tracked poses this cycle (entity id -> x, y, theta) go to every car that needs them."""
+        stopped = stopped or {}
+        for eid in poses:
+            self.seen[eid] = now
+        for car, link in self.links.items():
+            a = self.assignments.get(car, Assignment())
+            for entity, eid in ((ENTITY_OWN, car), (ENTITY_TARGET, a.target), (ENTITY_PARTNER, a.partner)):
+                if eid is not None and eid in poses:
+                    x, y, th = poses[eid]
+                    link.session.set_pose(entity, PoseFeed(x, y, th, stopped=bool(stopped.get(eid)), at=now))
+        if self.recorder is not None and now >= self._next_pose_log:
+            self._next_pose_log = now + self._pose_log_period
+            self.recorder.event(now, "poses", entities={k: [round(v, 4) for v in p] for k, p in poses.items()})
+
+    def pose_age(self, car: str, now: float) -> float | None:
+        """Age of the oldest pose the car depends on (its own and its target's); None if never seen."""
+        ids = [car] + ([self.assignments[car].target] if self.assignments.get(car, Assignment()).target else [])
+        ages = [now - self.seen[i] for i in ids if i in self.seen]
+        return max(ages) if ages else None
+
+    def poll(self, now: float) -> None:
+        for car, link in self.links.items():
+            try:
+                link.poll(now)
+            except LinkError as exc:               # the session's health marks it lost after the timeout
+                if car not in self.link_errors:
+                    self.link_errors[car] = str(exc)
+                    self._event(Event(now, car, "link_error", {"error": str(exc)}))
+        self.dispatcher.poll(now)
+
+    def interrupt(self, now: float, reason: str = "operator interrupt") -> None:
+        self.dispatcher.stop_all(now, reason)
+        for link in self.links.values():            # push the stop out now rather than next cycle
+            try:
+                link.poll(now)
+            except LinkError:
+                pass
+
+    def close(self) -> None:
+        for link in self.links.values():
+            link.close()
+
+    def _event(self, ev: Event) -> None:
+        if self.recorder is not None:
+            self.recorder.event(ev.t, ev.kind, car=ev.car, **ev.data)

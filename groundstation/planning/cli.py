@@ -1,0 +1,53 @@
+"""`tailbot plan single SCENARIO [--json] [--seed N] [--nodes N] [--plot PNG]`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from groundstation.errors import BadInput
+from groundstation.scenario import VARIANTS, load_scenario
+
+
+def register(psub: argparse._SubParsersAction) -> None:
+    p = psub.add_parser("single", help="plan a single-object task with the particle RRT (Kim 2017, ch. 3)",
+                        description="Build a particle RRT over the scenario's primitives and print the best plan.")
+    p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML path or shipped scenario name")
+    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
+    p.add_argument("--nodes", type=int, default=None, help="tree nodes (default: planner.nodes)")
+    p.add_argument("--particles", type=int, default=None, help="particles per node (default: planner.particles)")
+    p.add_argument("--variant", choices=VARIANTS, default=None, help="planner variant (default: planner.variant)")
+    p.add_argument("--plot", metavar="PNG", default=None, help="write a plot of tree, object and robot paths")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from groundstation.planning.planner import Planner
+
+    if args.nodes is not None and args.nodes < 2:
+        raise BadInput(f"--nodes must be >= 2, got {args.nodes}")
+    if args.particles is not None and args.particles < 1:
+        raise BadInput(f"--particles must be >= 1, got {args.particles}")
+    scenario = load_scenario(args.scenario)
+    planner = Planner(scenario, seed=args.seed, nodes=args.nodes, particles=args.particles, variant=args.variant)
+    print(f"planning {scenario.name}: {planner.s.cfg.nodes} nodes x {planner.s.cfg.particles} particles ...",
+          file=sys.stderr)
+    plan = planner.plan()
+    if args.plot:
+        from groundstation.planning.plot import plot_plan
+
+        plot_plan(plan, planner.tree, scenario, args.plot)
+        print(f"plot written to {args.plot}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(plan.to_json()))
+    else:
+        c = plan.costs
+        print(f"{len(plan.steps)} primitives, predicted final {tuple(round(v, 3) for v in plan.predicted_final)}")
+        for i, s in enumerate(plan.steps, 1):
+            print(f"  {i:2d}. {s.name:<11} phi={s.phi:6.3f} {s.rotation} -> "
+                  f"({s.object_after[0]:6.3f}, {s.object_after[1]:6.3f}, {s.object_after[2]:5.2f})  {s.duration:5.1f} s")
+        print(f"costs: time {c.time:.1f} s, accuracy {c.accuracy:.3f}, safety {c.safety:.3f}, total {c.total:.3f}; "
+              f"Pr(goal) {c.goal_probability:.2f}; tree {plan.tree_nodes} nodes in {plan.planning_time_s:.2f} s")
+    return 0

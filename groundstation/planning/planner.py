@@ -1,0 +1,375 @@
+"""Single-object planning front end: scenario in, `SinglePlan` out; `Planner.next_step` for execution.
+
+Variants (§3.5.2.1):
+  simple                 the plan's phi is used as planned (errors propagate; tree built that way);
+  adjustable             phi is recomputed from the observed object state at each primitive start so
+                         the primitive's mean displacement aims at the planned next state;
+  adjustable+replanning  as adjustable, and when the observed state is further than the threshold
+                         from the planned one, a new path is searched from the observed state: first in
+                         the existing tree (the subtree of the nearest node, if it is close enough),
+                         else in a fresh tree rooted at the observed state.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from groundstation.errors import BadInput
+from groundstation.planning import dubins
+from groundstation.planning.geometry import Workspace
+from groundstation.planning.models import Model, load_model
+from groundstation.planning.motion import MotionSegment, RobotMotion, describe, navigation
+from groundstation.planning.rrt import Action, Tree, TreeConfig, build_tree, embed, make_actions
+from groundstation.planning.search import TIME_SCALE, GoalRegion, SearchResult, Weights, search, subtree_mask
+from groundstation.scenario import VARIANTS, Scenario
+
+Pose = tuple[float, float, float]
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class PlanStep:
+    """One primitive of a plan, with the robot geometry the executor needs."""
+
+    name: str                       # primitive name (U0, U1, U2, HOOK_TOW, ...)
+    phi: float                      # push direction in the arena frame (rad)
+    rotation: str                   # "cw" | "ccw": the object's rotation sense
+    param: float                    # U0: object travel d (m); 0 otherwise
+    object_before: Pose
+    object_after: Pose              # predicted (model mean)
+    robot_approach_pose: Pose       # end of the u- Dubins path
+    robot_start_pose: Pose          # where the object-moving motion starts (end of u-)
+    robot_end_pose: Pose            # predicted rest pose after u+
+    duration: float                 # predicted seconds, navigation included
+    navigation: tuple[MotionSegment, ...]   # u- Dubins path from the previous robot pose
+    motion: RobotMotion             # u- tail, u and u+ segments
+    cost_time: float = 0.0          # J1 share (s)
+    cost_accuracy: float = 0.0      # J2 share
+    cost_safety: float = 0.0        # J3 share
+    spread: tuple[float, float, float] = (0.0, 0.0, 0.0)   # particle std (m, m, rad) after the step
+    navigation_length: float = 0.0  # metres of the u- Dubins path
+
+    def to_json(self) -> dict:
+        return {
+            "name": self.name, "phi": self.phi, "rotation": self.rotation, "param": self.param,
+            "object_before": list(self.object_before), "object_after": list(self.object_after),
+            "robot_approach_pose": list(self.robot_approach_pose), "robot_start_pose": list(self.robot_start_pose),
+            "robot_end_pose": list(self.robot_end_pose), "duration": self.duration,
+            "costs": {"time": self.cost_time, "accuracy": self.cost_accuracy, "safety": self.cost_safety},
+            "spread": list(self.spread), "navigation_length": self.navigation_length,
+            "navigation": [_seg_json(s) for s in self.navigation],
+            "segments": [_seg_json(s) for s in self.motion.segments],
+            "geometry": dict(self.motion.geometry),
+        }
+
+
+def _seg_json(s: MotionSegment) -> dict:
+    return {k: getattr(s, k) for k in ("kind", "speed", "end", "timeout", "x", "y", "sweep", "radius", "end_arg",
+                                       "phase")}
+
+
+@dataclass(frozen=True)
+class PlanCosts:
+    time: float          # J1, seconds
+    accuracy: float      # J2
+    safety: float        # J3 (predicted collision probability, summed over transitions)
+    total: float         # alpha-weighted (J1 counted in ms, see search.TIME_SCALE)
+    goal_probability: float
+
+
+@dataclass(frozen=True)
+class SinglePlan:
+    steps: tuple[PlanStep, ...]
+    predicted_final: Pose
+    costs: PlanCosts
+    tree_nodes: int
+    planning_time_s: float
+    variant: str
+    seed: int
+    weights: Weights
+    start: Pose
+    goal: GoalRegion
+    robot_start: Pose
+
+    def to_json(self) -> dict:
+        return {
+            "primitives": [s.to_json() for s in self.steps],
+            "predicted_final": list(self.predicted_final),
+            "costs": {"time": self.costs.time, "accuracy": self.costs.accuracy, "safety": self.costs.safety,
+                      "total": self.costs.total, "goal_probability": self.costs.goal_probability,
+                      "units": {"time": "s", "total": "alpha_time*J1[ms] + alpha_accuracy*J2 + alpha_safety*J3"}},
+            "tree_nodes": self.tree_nodes,
+            "planning_time_s": self.planning_time_s,
+            "variant": self.variant,
+            "seed": self.seed,
+            "preferences": {"time": self.weights.time, "accuracy": self.weights.accuracy,
+                            "safety": self.weights.safety},
+        }
+
+
+@dataclass
+class _Setup:
+    model: Model
+    ws: Workspace
+    actions: tuple[Action, ...]
+    cfg: TreeConfig
+    goal: GoalRegion
+    weights: Weights
+    start: np.ndarray
+    robot: np.ndarray
+    variant: str
+    seed: int
+    replan_threshold: float
+    extra: dict = field(default_factory=dict)
+
+
+def _finite(name: str, v) -> None:
+    if not np.all(np.isfinite(np.asarray(v, float))):
+        raise BadInput(f"{name} must be finite numbers, got {v}; fix the scenario")
+
+
+def _setup(scenario: Scenario, *, seed: int | None, nodes: int | None, particles: int | None, variant: str | None,
+           weights: Weights | None, model: Model | str | None, heading_tolerance: float, robot_id: str | None,
+           senses: tuple[int, ...] | None, primitives: tuple[str, ...] | None) -> _Setup:
+    if scenario.task.kind != "single":
+        raise BadInput(f"scenario {scenario.name!r} is a {scenario.task.kind} task; use `tailbot plan multi`")
+    pl = scenario.planner
+    variant = variant or pl.variant
+    if variant not in VARIANTS:
+        raise BadInput(f"unknown planner variant {variant!r}; use one of {', '.join(VARIANTS)}")
+    obj = scenario.object(scenario.task.object)
+    goal = scenario.goal(scenario.task.goal)
+    if not scenario.robots:
+        raise BadInput(f"scenario {scenario.name!r} has no [[robots]]; add one to carry the tail")
+    robot = scenario.robot(robot_id) if robot_id else scenario.robots[0]
+    mdl = model if isinstance(model, Model) else load_model(model or pl.model, tail_length=robot.tail.length,
+                                                            object_radius=obj.size)
+    w = weights or Weights(pl.preferences.time, pl.preferences.accuracy, pl.preferences.safety)
+    for nm, v in (("object pose", obj.pose), ("robot pose", robot.pose), ("goal position", goal.position),
+                  ("preferences", (w.time, w.accuracy, w.safety))):
+        _finite(nm, v)
+    names = primitives or pl.primitives
+    actions = make_actions(mdl, tuple(names), senses)
+    ws = Workspace.from_arena(scenario.arena)
+    start = np.array(obj.pose, float)
+    start[2] %= TWO_PI
+    r = mdl.object_radius
+    if not ws.points_free(start[None, :2], r)[0]:
+        raise BadInput(f"object {obj.id} starts at ({start[0]:.2f}, {start[1]:.2f}) inside an obstacle or within "
+                       f"{r:.3f} m of one or of the wall; move objects[].pose or the obstacle")
+    rpose = np.array(robot.pose, float)
+    if not ws.points_free(rpose[None, :2], mdl.robot.body_radius * 0.5)[0]:
+        raise BadInput(f"robot {robot.id} starts at ({rpose[0]:.2f}, {rpose[1]:.2f}) inside an obstacle; "
+                       "move robots[].pose")
+    g = np.array([goal.position[0], goal.position[1]])
+    if not ws.points_free(g[None], 0.0)[0] or ws.clearance(g[None])[0] < -goal.radius:
+        raise BadInput(f"goal {goal.id} at {goal.position} lies inside an obstacle or outside the arena; "
+                       "move goals[].position")
+    if ws.clearance(g[None])[0] + goal.radius < r:
+        raise BadInput(f"goal {goal.id}: no point within {goal.radius} m of {goal.position} fits the object; "
+                       "move the goal or enlarge goals[].radius")
+    region = GoalRegion(goal.position, goal.radius, goal.heading, heading_tolerance)
+    cfg = TreeConfig(nodes=int(nodes or pl.nodes), particles=int(particles or pl.particles),
+                     adjustable=variant != "simple")
+    if cfg.nodes < 2:
+        raise BadInput(f"nodes must be >= 2, got {cfg.nodes}")
+    return _Setup(model=mdl, ws=ws, actions=actions, cfg=cfg, goal=region, weights=w, start=start, robot=rpose,
+                  variant=variant, seed=int(scenario.seed if seed is None else seed),
+                  replan_threshold=pl.replan_threshold)
+
+
+class Planner:
+    """Plans once (`plan`), then hands out steps during execution (`next_step`)."""
+
+    def __init__(self, scenario: Scenario, *, seed: int | None = None, nodes: int | None = None,
+                 particles: int | None = None, variant: str | None = None, weights: Weights | None = None,
+                 model: Model | str | None = None, heading_tolerance: float = math.pi / 2,
+                 robot_id: str | None = None, senses: tuple[int, ...] | None = None,
+                 primitives: tuple[str, ...] | None = None, replan_nodes: int | None = None,
+                 reuse_radius: float = 0.05, max_replans: int = 20):
+        self.s = _setup(scenario, seed=seed, nodes=nodes, particles=particles, variant=variant, weights=weights,
+                        model=model, heading_tolerance=heading_tolerance, robot_id=robot_id, senses=senses,
+                        primitives=primitives)
+        self.rng = np.random.default_rng(self.s.seed)
+        self.replan_nodes = replan_nodes or max(2000, self.s.cfg.nodes // 4)
+        self.reuse_radius = reuse_radius
+        self.max_replans = max_replans
+        self.replans = 0
+        self.tree: Tree | None = None
+        self.current: SinglePlan | None = None
+        self._k = 0
+
+    @property
+    def model(self) -> Model:
+        return self.s.model
+
+    # ------------------------------------------------------------------------------------ planning
+    def plan(self) -> SinglePlan:
+        t0 = _time.perf_counter()
+        s = self.s
+        self.tree = build_tree(s.start, s.robot, s.ws, s.model, s.actions, s.cfg, self.rng,
+                               goal=np.array([s.goal.position[0], s.goal.position[1], s.goal.heading or 0.0]),
+                               goal_heading=s.goal.heading is not None)
+        res = search(self.tree, s.goal, s.weights)
+        if res is None:
+            raise BadInput(f"goal unreachable: none of {self.tree.n} tree nodes reached within {s.goal.radius} m"
+                           + (f" and {s.goal.heading_tolerance:.2f} rad" if s.goal.heading is not None else "")
+                           + " of the goal; raise planner.nodes (--nodes), enlarge goals[].radius or clear obstacles")
+        plan = self._extract(self.tree, res, _time.perf_counter() - t0)
+        self.current, self._k = plan, 0
+        return plan
+
+    def search(self, weights: Weights) -> SinglePlan:
+        """Re-run SEARCH_PHASE on the built tree with other preferences (Figure 3.9's experiment)."""
+        if self.tree is None:
+            self.plan()
+        t0 = _time.perf_counter()
+        self.s = replace(self.s, weights=weights)
+        res = search(self.tree, self.s.goal, weights)
+        if res is None:
+            raise BadInput("goal unreachable in the built tree; raise planner.nodes (--nodes)")
+        plan = self._extract(self.tree, res, _time.perf_counter() - t0)
+        self.current, self._k = plan, 0
+        return plan
+
+    def _extract(self, tree: Tree, res: SearchResult, dt: float) -> SinglePlan:
+        s = self.s
+        steps = []
+        for i in res.path[1:]:
+            par = int(tree.parent[i])
+            a = tree.actions[int(tree.action[i])]
+            w = tree.weights[i].astype(float)
+            p = tree.particles[i].astype(float)
+            mu = (w[:, None] * p[:, :2]).sum(0)
+            sd = np.sqrt((w[:, None] * (p[:, :2] - mu) ** 2).sum(0))
+            dth = np.mod(p[:, 2] - tree.state[i, 2] + math.pi, TWO_PI) - math.pi
+            sth = float(np.sqrt((w * dth ** 2).sum()))
+            before = _pose(tree.state[par])
+            after = _pose(tree.state[i])
+            motion = describe(a.primitive, before, float(tree.phi[i]), a.sense, float(tree.param[i]), s.model, after)
+            nav = navigation(_pose(tree.robot_end[par]), motion.approach_pose, s.model)
+            nav_len = float(dubins.length(tree.robot_end[par][None], np.asarray(motion.approach_pose)[None],
+                                          s.model.robot.turning_radius)[0])
+            steps.append(PlanStep(
+                name=a.primitive.name, phi=float(tree.phi[i]), rotation="cw" if a.sense < 0 else "ccw",
+                param=float(tree.param[i]), object_before=before, object_after=after,
+                robot_approach_pose=motion.approach_pose, robot_start_pose=_pose(tree.robot_start[i]),
+                robot_end_pose=_pose(tree.robot_end[i]), duration=float(tree.time[i]), navigation=nav,
+                motion=motion, cost_time=float(tree.time[i]), cost_accuracy=float(tree.acc[i]),
+                cost_safety=float(tree.risk[i]), spread=(float(sd[0]), float(sd[1]), sth),
+                navigation_length=nav_len))
+        costs = PlanCosts(time=res.time_s, accuracy=res.accuracy, safety=res.safety, total=res.total,
+                          goal_probability=res.goal_probability)
+        root = res.path[0]
+        return SinglePlan(steps=tuple(steps), predicted_final=_pose(tree.state[res.node]), costs=costs,
+                          tree_nodes=tree.n, planning_time_s=dt, variant=s.variant, seed=s.seed, weights=s.weights,
+                          start=_pose(tree.state[root]), goal=s.goal, robot_start=_pose(tree.robot_end[root]))
+
+    # ------------------------------------------------------------------------------------ execution
+    def next_step(self, observed_object_state: Pose, robot_pose: Pose) -> PlanStep | None:
+        """The step to execute now, given the tracked object and robot; None when the plan is done.
+
+        adjustable variants re-aim phi from the observed object; the replanning variant first replans
+        when the object is more than `replan_threshold` (m, heading weighted by 0.15 m/rad) off plan.
+        """
+        if self.current is None:
+            self.plan()
+        obs = np.asarray(observed_object_state, float)
+        _finite("observed object state", obs)
+        _finite("robot pose", robot_pose)
+        steps = self.current.steps
+        if self.s.variant == "adjustable+replanning":
+            off = self._k < len(steps) and _pose_error(obs, steps[self._k].object_before) > self.s.replan_threshold
+            unfinished = self._k >= len(steps) and not _at_goal(obs, self.s.goal)
+            if (off or unfinished) and self.replans < self.max_replans:
+                self.replans += 1
+                self._replan(obs, np.asarray(robot_pose, float))
+                steps = self.current.steps
+        if self._k >= len(steps):
+            return None
+        step = steps[self._k]
+        self._k += 1
+        return self._rebase(step, obs, np.asarray(robot_pose, float))
+
+    def _rebase(self, step: PlanStep, obs: np.ndarray, robot: np.ndarray) -> PlanStep:
+        """The step recomputed from where the object and robot really are."""
+        s = self.s
+        prim = s.model.primitive(step.name)
+        sense = -1 if step.rotation == "cw" else 1
+        phi = step.phi
+        if s.variant != "simple":
+            mu = prim.nominal(np.array([step.param]), sense)[0]
+            tgt = np.asarray(step.object_after[:2]) - obs[:2]
+            if np.hypot(*tgt) > 1e-6:
+                phi = float(np.mod(math.atan2(tgt[1], tgt[0]) - math.atan2(mu[1], mu[0]), TWO_PI))
+        before = _pose(obs)
+        disp = prim.nominal(np.array([step.param]), sense)[0]
+        c, sn = math.cos(phi), math.sin(phi)
+        after = (obs[0] + c * disp[0] - sn * disp[1], obs[1] + sn * disp[0] + c * disp[1],
+                 float(np.mod(obs[2] + disp[2], TWO_PI)))
+        motion = describe(prim, before, phi, sense, step.param, s.model, after)
+        nav = navigation(_pose(robot), motion.approach_pose, s.model)
+        nav_len = float(dubins.length(robot[None], np.asarray(motion.approach_pose)[None],
+                                      s.model.robot.turning_radius)[0])
+        duration = step.duration + (nav_len - step.navigation_length) / s.model.robot.nav_speed
+        start = prim.start_pose(np.asarray(before)[None], np.array([phi]), np.array([sense]))[0]
+        return replace(step, phi=phi, object_before=before, object_after=after,
+                       robot_approach_pose=motion.approach_pose, robot_start_pose=_pose(start),
+                       robot_end_pose=motion.end_pose, navigation=nav, motion=motion, duration=duration,
+                       navigation_length=nav_len)
+
+    def _replan(self, obs: np.ndarray, robot: np.ndarray) -> None:
+        s = self.s
+        t0 = _time.perf_counter()
+        tree = self.tree
+        res = None
+        if tree is not None:
+            w = s.cfg.theta_weight
+            d = np.linalg.norm(embed(tree.state[: tree.n], w) - embed(obs[None], w), axis=1)
+            anchor = int(np.argmin(d))
+            if d[anchor] <= self.reuse_radius:
+                res = search(tree, s.goal, s.weights, root=anchor, allowed=subtree_mask(tree, anchor))
+        if res is None:
+            cfg = replace(s.cfg, nodes=self.replan_nodes)
+            tree = build_tree(obs, robot, s.ws, s.model, s.actions, cfg, self.rng,
+                              goal=np.array([s.goal.position[0], s.goal.position[1], s.goal.heading or 0.0]),
+                              goal_heading=s.goal.heading is not None)
+            res = search(tree, s.goal, s.weights)
+            if res is None:
+                return          # keep the old plan; the adjustable re-aiming still applies
+            self.tree = tree
+        self.current = self._extract(tree, res, _time.perf_counter() - t0)
+        self._k = 0
+
+
+def plan_single(scenario: Scenario, *, seed: int | None = None, nodes: int | None = None,
+                particles: int | None = None, variant: str | None = None, weights: Weights | None = None,
+                model: Model | str | None = None, heading_tolerance: float = math.pi / 2,
+                senses: tuple[int, ...] | None = None, primitives: tuple[str, ...] | None = None) -> SinglePlan:
+    """Build the particle RRT for the scenario's single-object task and return the best plan."""
+    return Planner(scenario, seed=seed, nodes=nodes, particles=particles, variant=variant, weights=weights,
+                   model=model, heading_tolerance=heading_tolerance, senses=senses, primitives=primitives).plan()
+
+
+def _pose(a) -> Pose:
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+def _pose_error(a: np.ndarray, b: Pose, w: float = 0.15) -> float:
+    dth = abs((a[2] - b[2] + math.pi) % TWO_PI - math.pi)
+    return float(math.hypot(a[0] - b[0], a[1] - b[1]) + w * dth)
+
+
+def _at_goal(obs: np.ndarray, goal: GoalRegion) -> bool:
+    ok = math.hypot(obs[0] - goal.position[0], obs[1] - goal.position[1]) <= goal.radius
+    if goal.heading is not None:
+        ok &= abs((obs[2] - goal.heading + math.pi) % TWO_PI - math.pi) <= goal.heading_tolerance
+    return bool(ok)
+
+
+__all__ = ["Planner", "PlanStep", "SinglePlan", "PlanCosts", "plan_single", "Weights", "GoalRegion",
+           "TIME_SCALE"]

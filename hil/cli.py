@@ -1,0 +1,50 @@
+"""`tailbot sim`: a scenario end to end in the HIL harness, or `tailbot sim vehicle` (one SITL-style car).
+
+`sim vehicle` keeps its own option set (hil.vehicle.add_arguments); argparse cannot mix an optional
+positional SCENARIO with a sub-command, so `vehicle` is recognised as the first word.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from hil import vehicle
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "sim",
+        help="run a scenario end to end in the HIL harness; `sim vehicle` serves one simulated car",
+        description="Run SCENARIO (a TOML file or shipped name; default: the dissertation's single-object task) "
+        "through the whole loop: firmware under MicroPython, simulated radio, physics, virtual camera, "
+        "tracking, planning and dispatch. `tailbot sim vehicle --link URL` instead serves one simulated "
+        "car over MAVLink for a GCS (see `tailbot sim vehicle --help`).",
+    )
+    p.add_argument("scenario", nargs="?", default=None, help="scenario file or shipped name, or `vehicle`")
+    p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    p.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON document")
+    p.add_argument("--out", default=None, help="output folder (new or empty; default runs/<timestamp>)")
+    p.add_argument("--python", default="micropython", choices=("micropython", "cpython"),
+                   help="interpreter for the firmware (default micropython)")
+    p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
+    p.add_argument("--max-time", type=float, default=None, help="simulated-time budget in seconds")
+    p.add_argument("--no-camera", action="store_true",
+                   help="feed poses from physics instead of rendering frames and tracking tags")
+    p.add_argument("--model", default=None, help="primitive model file or name (default: the scenario's)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.scenario == "vehicle":
+        vp = argparse.ArgumentParser(prog="tailbot sim vehicle",
+                                     description="One simulated car serving MAVLink on URL (like ArduPilot SITL).")
+        vehicle.add_arguments(vp)
+        return vehicle.run(vp.parse_args(args.rest))
+    if args.rest:
+        print(f"tailbot sim: unexpected arguments {' '.join(args.rest)}", file=sys.stderr)
+        return 2
+    from hil import simrun
+
+    return simrun.main(args)

@@ -1,0 +1,59 @@
+"""hil.firmware_runner: the lockstep JSON-lines link to the firmware process (MicroPython and CPython)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from hil.firmware_runner import FirmwareError, FirmwareProcess
+from protocol import codec
+
+SENS = {"odo": 0.0, "gyro": 0.0, "hall": 0, "esc": {"rpm": 0.0, "volts": 7.4, "amps": 0.0}}
+
+
+def _msgs(parser: codec.Parser, tx: bytes) -> list:
+    parser.feed(tx)
+    out = []
+    while (m := parser.get()) is not None:
+        out.append(m)
+    return out
+
+
+@pytest.mark.micropython
+@pytest.mark.parametrize("python", ["micropython", "cpython"])
+def test_hello_tick_reboot_and_persistence(python: str, micropython: str, tmp_path: Path) -> None:
+    gcs = codec.Packer(255, 190)
+    parser = codec.Parser()
+    fw = FirmwareProcess(4, tmp_path / "d", python=python)
+    hello = fw.start()
+    assert hello == {"hello": "tailbot", "tick_us": 10000, "sysid": 4}
+    act, tx = fw.tick(0, SENS, gcs.pack("PARAM_SET", target_system=4, target_component=1, param_id="TAIL_LEN",
+                                       param_value=0.9, param_type=9))
+    assert act == {"speed": 0.0, "steer": 0.0, "hook": 0, "led": 1}
+    names = [m.name for m in _msgs(parser, tx)]
+    assert "HEARTBEAT" in names and "PARAM_VALUE" in names
+    fw.reboot()
+    assert fw.boots == 2
+    _, tx = fw.tick(0, SENS, gcs.pack("PARAM_REQUEST_READ", target_system=4, target_component=1,
+                                      param_id="TAIL_LEN", param_index=-1))
+    pv = [m for m in _msgs(parser, tx) if m.name == "PARAM_VALUE"]
+    assert pv and abs(pv[0].fields["param_value"] - 0.9) < 1e-6
+    # firmware-requested reboot: the runner restarts it transparently
+    fw.tick(10000, SENS, gcs.pack("COMMAND_LONG", target_system=4, target_component=1, command=246, param1=1.0))
+    assert fw.boots == 3
+    _, tx = fw.tick(0, SENS, b"")
+    texts = [m.fields["text"] for m in _msgs(parser, tx) if m.name == "STATUSTEXT"]
+    assert any(b"boot 3" in t for t in texts), texts
+    fw.close()
+    assert fw.proc is None
+
+
+def test_bad_arguments(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="sysid"):
+        FirmwareProcess(0, tmp_path)
+    with pytest.raises(FirmwareError, match="unknown python"):
+        FirmwareProcess(1, tmp_path, python="jython").start()
+    fw = FirmwareProcess(1, tmp_path, python="cpython")
+    with pytest.raises(FirmwareError, match="not started"):
+        fw.tick(0, SENS, b"")

@@ -1,0 +1,65 @@
+"""Signing keys: `tailbot keys new|show|provision`, and signed sessions (accepted with the key, not without)."""
+
+from __future__ import annotations
+
+import stat
+import time
+
+from fleet_fakecar import FakeCar, drive, free_port
+
+from groundstation.cli import main
+from groundstation.commands.keys import fingerprint
+from groundstation.fleet.link import CarLink, read_key_file
+from groundstation.fleet.records import RunRecorder, new_run_dir
+from groundstation.fleet.tlog import summarize
+
+
+def test_keys_new_show_never_print_the_key(tmp_path, capsys):
+    kf = tmp_path / "cfg" / "signing.key"
+    assert main(["keys", "new", "--key-file", str(kf)]) == 0
+    key = read_key_file(kf)
+    assert len(key) == 32 and stat.S_IMODE(kf.stat().st_mode) == 0o600
+    out = capsys.readouterr().out
+    assert fingerprint(key) in out and key.hex() not in out
+    assert main(["keys", "show", "--key-file", str(kf)]) == 0
+    out = capsys.readouterr().out
+    assert fingerprint(key) in out and key.hex() not in out
+    assert main(["keys", "new", "--key-file", str(kf)]) == 2            # never replaced silently
+    assert "--force" in capsys.readouterr().err
+    assert main(["keys", "new", "--key-file", str(kf), "--force"]) == 0
+    assert read_key_file(kf) != key
+    kf.chmod(0o644)
+    assert main(["keys", "show", "--key-file", str(kf)]) == 2
+    assert "chmod 600" in capsys.readouterr().err
+    assert main(["keys", "provision", "--key-file", str(kf), "--port", "/dev/nonexistent-tty"]) == 2
+
+
+def test_signed_session_talks_only_with_the_same_key(tmp_path):
+    key = bytes(range(32))
+    port = free_port()
+    car = FakeCar(port, sysid=5, key=key)
+    rec = RunRecorder(new_run_dir(tmp_path / "run"))
+    link = CarLink.open("r1", f"tcp:127.0.0.1:{port}", sysid=5, key=key, recorder=rec)
+    try:
+        drive([car, link], lambda: link.session.health.heartbeats >= 2)
+        op = link.session.fetch_params(3.0)
+        drive([car, link], lambda: op.done, t0=3.0)
+        assert op.ok
+    finally:
+        link.close()
+        car.close()
+        rec.close()
+    s = summarize(tmp_path / "run" / "run.tlog")
+    assert s["signed_frames"] == s["messages"] > 0                   # every frame, both directions
+    port = free_port()
+    car = FakeCar(port, sysid=5, key=key)
+    link = CarLink.open("r1", f"tcp:127.0.0.1:{port}", sysid=5, key=bytes(32 * [7]))   # wrong key
+    try:
+        for i in range(300):
+            car.poll(i * 0.01)
+            link.poll(i * 0.01)
+            time.sleep(0.0005)
+        assert link.session.health.heartbeats == 0 and car.gcs_heartbeats == 0
+    finally:
+        link.close()
+        car.close()

@@ -1,0 +1,174 @@
+"""Particle RRT + search: the preference (Fig 3.9) and obstacle (Fig 3.15) experiments, execution API."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from groundstation.planning import Planner, Weights, plan_single
+from groundstation.scenario import load_scenario, parse_scenario
+
+# alpha_time per millisecond of predicted execution time (J1 in ms, see search.TIME_SCALE), swept from
+# conservative to optimistic (the dissertation's four are 1e-5, 1e-4, 2e-4, 3e-4; ours are lower).
+ALPHAS = tuple(np.geomspace(1e-7, 1e-3, 25))
+
+OBSTACLE = """
+schema = 1
+name = "obstacle"
+seed = 3
+[arena]
+size = [5.18, 4.27]
+obstacles = [ { polygon = [[-0.35, -0.35], [0.35, -0.35], [0.35, 0.35], [-0.35, 0.35]] } ]
+[[robots]]
+id = "r1"
+pose = [-1.60, 1.00, 0.0]
+[[objects]]
+id = "o1"
+pose = [-1.00, 1.00, 0.0]
+[[goals]]
+id = "g1"
+position = [1.00, -1.00]
+heading = 3.14159
+radius = 0.30
+[task]
+kind = "single"
+[planner]
+preferences = { time = 2e-5, accuracy = 1.0, safety = 0.0 }
+"""
+
+
+@pytest.fixture(scope="module")
+def fig39():
+    planner = Planner(load_scenario("paper_fig3_9"), seed=1, nodes=50000, particles=50)
+    planner.plan()
+    return planner, [planner.search(Weights(a, 1.0, 0.0)) for a in ALPHAS]
+
+
+def _share(plan, name):
+    return sum(s.name == name for s in plan.steps) / len(plan.steps)
+
+
+def test_preferences_move_from_fine_drags_to_strikes(fig39):
+    _, plans = fig39
+    u2 = [_share(p, "U2") for p in plans]
+    times = [p.costs.time for p in plans]
+    acc = [p.costs.accuracy for p in plans]
+    assert all(a <= b + 1e-12 for a, b in zip(u2, u2[1:], strict=False)), u2
+    assert all(a >= b - 1e-9 for a, b in zip(times, times[1:], strict=False)), times
+    assert all(a <= b + 1e-9 for a, b in zip(acc, acc[1:], strict=False)), acc
+    # the four regimes of Figure 3.9 appear in order: U0-only, U1-only, U1+U2 mix, U2-only
+    u0_only = [i for i, p in enumerate(plans) if _share(p, "U0") >= 0.9 and len(p.steps) >= 15]
+    u1_only = [i for i, p in enumerate(plans) if _share(p, "U1") >= 0.75 and 8 <= len(p.steps) <= 16]
+    mixed = [i for i, p in enumerate(plans) if 0 < _share(p, "U2") < 1 and _share(p, "U1") > 0]
+    u2_only = [i for i, p in enumerate(plans) if _share(p, "U2") == 1.0 and len(p.steps) <= 6]
+    assert u0_only and u1_only and mixed and u2_only, [[s.name for s in p.steps] for p in plans]
+    assert u0_only[0] == 0 and u2_only[-1] == len(plans) - 1
+    assert max(u0_only) < min(u1_only) and max(u1_only) <= min(mixed) and max(mixed) < min(u2_only)
+    assert times[0] > 1.5 * times[u1_only[0]] > 4 * times[-1]
+    for p in plans:
+        fx, fy, _ = p.predicted_final
+        assert math.hypot(fx - 1.0, fy + 1.0) <= 0.30
+
+
+def test_plan_steps_chain_up(fig39):
+    _, plans = fig39
+    for plan in plans:
+        prev = plan.start
+        robot = plan.robot_start
+        for s in plan.steps:
+            assert s.object_before == prev
+            assert s.navigation, "u- must start with a Dubins path"
+            nav_end = s.navigation[-1]
+            assert math.hypot(nav_end.x - s.robot_approach_pose[0], nav_end.y - s.robot_approach_pose[1]) < 1e-6 \
+                or nav_end.kind == "ARC"
+            assert s.duration > 0
+            prev, robot = s.object_after, s.robot_end_pose
+        assert plan.steps[-1].object_after == plan.predicted_final
+        d = plan.to_json()
+        json.dumps(d)
+        assert {"primitives", "predicted_final", "costs", "tree_nodes", "planning_time_s"} <= set(d)
+        assert {"time", "accuracy", "safety", "total"} <= set(d["costs"])
+
+
+def test_obstacle_safety_weight_lowers_collision_probability():
+    planner = Planner(parse_scenario(OBSTACLE), seed=3, nodes=30000, particles=50)
+    planner.plan()
+    risky = planner.search(Weights(2e-5, 1.0, 0.0))
+    safe = planner.search(Weights(2e-5, 1.0, 10.0))
+    assert risky.costs.safety > 0.05
+    assert safe.costs.safety < risky.costs.safety
+    # no nominal object transition crosses the obstacle, whatever the weights
+    for plan in (risky, safe):
+        for s in plan.steps:
+            for t in np.linspace(0, 1, 50):
+                x = s.object_before[0] + t * (s.object_after[0] - s.object_before[0])
+                y = s.object_before[1] + t * (s.object_after[1] - s.object_before[1])
+                assert max(abs(x), abs(y)) > 0.35 + 0.075 - 1e-9
+
+
+def _simulate(planner, plan, rng, noise=True):
+    """Execute with the model's own noise: object moves by a sampled displacement of each step."""
+    obj = np.array(plan.start)
+    robot = np.array(plan.robot_start)
+    n = 0
+    while (step := planner.next_step(tuple(obj), tuple(robot))) is not None and n < 60:
+        n += 1
+        prim = planner.model.primitive(step.name)
+        sense = -1 if step.rotation == "cw" else 1
+        d = prim.sample(rng, np.array([step.param]), 1, sense)[0, 0] if noise else \
+            prim.nominal(np.array([step.param]), sense)[0]
+        c, s = math.cos(step.phi), math.sin(step.phi)
+        obj = obj + np.array([c * d[0] - s * d[1], s * d[0] + c * d[1], d[2]])
+        robot = np.array(step.robot_end_pose)
+    return obj, n
+
+
+def test_variants_execute_and_replanning_reaches_goal():
+    sc = load_scenario("paper_fig3_9")
+    errs = {}
+    for variant in ("simple", "adjustable", "adjustable+replanning"):
+        e = []
+        for trial in range(4):
+            planner = Planner(sc, seed=5, nodes=8000, particles=30, variant=variant, weights=Weights(1.5e-5, 1, 0))
+            plan = planner.plan()
+            obj, n = _simulate(planner, plan, np.random.default_rng(100 + trial))
+            assert n >= len(plan.steps) if variant != "adjustable+replanning" else n >= 1
+            e.append(math.hypot(obj[0] - 1.0, obj[1] + 1.0))
+        errs[variant] = float(np.mean(e))
+    assert errs["adjustable+replanning"] <= 0.30
+    assert errs["adjustable+replanning"] <= errs["simple"] + 1e-9
+
+
+def test_next_step_re_aims_phi_from_observed_state():
+    sc = load_scenario("paper_fig3_9")
+    planner = Planner(sc, seed=2, nodes=4000, particles=20, variant="adjustable")
+    plan = planner.plan()
+    first = plan.steps[0]
+    shifted = (first.object_before[0] + 0.05, first.object_before[1] - 0.04, first.object_before[2])
+    step = planner.next_step(shifted, plan.robot_start)
+    assert step.name == first.name and step.object_before == shifted
+    # the re-aimed primitive's mean displacement points at the planned next state
+    assert math.hypot(step.object_after[0] - first.object_after[0], step.object_after[1] - first.object_after[1]) \
+        < 0.08
+    assert step.phi != pytest.approx(first.phi)
+    simple = Planner(sc, seed=2, nodes=4000, particles=20, variant="simple")
+    sp = simple.plan()
+    s1 = simple.next_step(shifted, sp.robot_start)
+    assert s1.phi == pytest.approx(sp.steps[0].phi)
+
+
+def test_extended_portfolio_plans():
+    sc = load_scenario("paper_fig3_9")
+    plan = plan_single(sc, seed=4, nodes=6000, particles=20,
+                       primitives=("U1", "HOOK_TOW", "SNARE_DRAG", "HOOK_STRIKE"), senses=(-1, 1))
+    kinds = {s.motion.motion for s in plan.steps}
+    assert kinds <= {"drag", "hook_tow", "snare_drag", "hook_strike"}
+    for s in plan.steps:
+        names = [g.kind for g in s.motion.segments]
+        if s.motion.motion == "hook_tow":
+            assert names[:2] == ["HOOK", "WIND"] and "UNWIND" in names
+        if s.motion.motion == "hook_strike":
+            assert "STRIKE" in names and "WIND" in names

@@ -1,0 +1,41 @@
+"""The HIL virtual camera: determinism, options, speed budget."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from groundstation.tracking.camera_model import load_calibration
+from hil.camera import VirtualCamera, grid_scenario
+
+
+def test_deterministic_and_options(tmp_path):
+    sc = grid_scenario(2, 2)
+    poses = {r.id: r.pose for r in sc.robots} | {o.id: o.pose for o in sc.objects}
+    a = VirtualCamera(sc, seed=5).render(poses)
+    b = VirtualCamera(sc, seed=5).render(poses)
+    assert a.shape == (1080, 1920) and a.dtype == np.uint8 and np.array_equal(a, b)
+    bgr = VirtualCamera(sc, seed=5, color=True).render(poses)
+    assert bgr.shape == (1080, 1920, 3)
+    cam = VirtualCamera(sc, seed=5, noise=0, motion_blur=1 / 30)
+    still = cam.render(poses)
+    blurred = cam.render(poses, extras={"velocities": {"r1": (1.0, 0.0, 0.0)}})
+    assert np.abs(still.astype(int) - blurred.astype(int)).sum() > 10000
+    hidden = cam.render(poses, extras={"hidden": {"r1"}})
+    assert not np.array_equal(hidden, still)
+    cam.write_calibration(tmp_path / "c.yaml")
+    m = load_calibration(tmp_path / "c.yaml")
+    assert np.allclose(m.K, cam.intrinsics.K)
+
+
+def test_render_budget_1080p():
+    sc = grid_scenario(4, 8)
+    cam = VirtualCamera(sc, seed=0, dist=[-0.05, 0.01, 0, 0, 0])
+    poses = {r.id: r.pose for r in sc.robots} | {o.id: o.pose for o in sc.objects}
+    ts = []
+    for k in range(15):
+        t0 = time.perf_counter()
+        cam.render({e: (p[0] + 0.01 * k, p[1], p[2] + 0.1 * k) for e, p in poses.items()})
+        ts.append(time.perf_counter() - t0)
+    assert float(np.median(ts)) < 0.040   # budget 10-20 ms; generous for a loaded CI machine
