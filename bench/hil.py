@@ -48,14 +48,34 @@ def physics_only(n_cars: int, sim: float) -> float:
     return sim / (time.perf_counter() - t0)
 
 
+CPU: dict[tuple[int, bool], list[float]] = {}
+
+
+def _proc_cpu(pid: int) -> float:
+    """utime + stime of a process from /proc (Linux), seconds; 0 when unavailable."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
+def _cpu(o: Orchestrator) -> float:
+    kids = [fw.proc.pid for fw in o.firmware.values() if getattr(fw, "proc", None) is not None]
+    return time.process_time() + sum(_proc_cpu(pid) for pid in kids)
+
+
 def full(n_cars: int, camera: bool, sim: float, python: str) -> float:
     with Orchestrator(bench_scenario(n_cars), seed=1, python=python, camera=camera) as o:
         if camera:
             o.on_frame(lambda img, t: None)
         o.run_for(0.05)                                  # boot traffic out of the way
+        c0 = _cpu(o)
         t0 = time.perf_counter()
         o.run_for(sim)
-        return sim / (time.perf_counter() - t0)
+        wall = time.perf_counter() - t0
+        CPU.setdefault((n_cars, camera), []).append((_cpu(o) - c0) / sim)
+        return sim / wall
 
 
 REPS = 3
@@ -80,13 +100,18 @@ def main() -> int:
           f"{os.cpu_count()} cores, load average {load:.1f} at start")
     base = median(physics_only, 1, args.sim)
     print(f"baseline: physics only, 1 car: {base:8.1f}x")
-    print(f"{'cars':>4} {'physics only':>13} {'full, no camera':>16} {'full + camera':>14} {'vs baseline':>12}")
+    print(f"{'cars':>4} {'physics only':>13} {'full, no camera':>16} {'full + camera':>14} {'vs baseline':>12}"
+          f" {'CPU s/sim s (no cam, cam)':>27}")
     for n in (1, 2, 4):
         ph = median(physics_only, n, args.sim)
         nocam = median(full, n, False, args.sim, args.python)
         cam = median(full, n, True, args.sim, args.python) if have_camera else float("nan")
-        print(f"{n:>4} {ph:12.1f}x {nocam:15.1f}x {cam:13.1f}x {cam / base:11.3f}")
+        c_no = statistics.median(CPU.get((n, False), [float("nan")]))
+        c_cam = statistics.median(CPU.get((n, True), [float("nan")]))
+        print(f"{n:>4} {ph:12.1f}x {nocam:15.1f}x {cam:13.1f}x {cam / base:11.3f} {c_no:13.3f} {c_cam:13.3f}")
     print(f"load average {os.getloadavg()[0]:.1f} at end (figures drop when other work shares the cores)")
+    print("CPU s/sim s = orchestrator process + firmware processes; on an idle machine with k cores the")
+    print("real-time factor is at least 1 / that figure (everything serial) and up to k / that figure.")
     if not have_camera:
         print("(hil/camera.py not present: camera column skipped)")
     return 0

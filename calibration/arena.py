@@ -122,9 +122,10 @@ def survey_arena(frames: list[np.ndarray], scenario: Scenario, model: CameraMode
         c, _, _ = fit_square(rays_to_plane(model, rv, tv, corners[i], 0.0), m.size)
         res = float(np.hypot(c[0] - m.position[0], c[1] - m.position[1]))
         checks.append(MarkerCheck(i, m.position, (float(c[0]), float(c[1])), res, reproj, True))
+    entity_tags = {e.tag.id for e in list(scenario.robots) + list(scenario.objects) if e.tag is not None}
     unknown = {}
     for i, c in corners.items():
-        if i in conf:
+        if i in conf or i in entity_tags:
             continue
         xy = rays_to_plane(model, rvec, tvec, c, 0.0)
         side = float(np.mean(np.linalg.norm(np.roll(xy, -1, axis=0) - xy, axis=1)))

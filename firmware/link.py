@@ -31,6 +31,13 @@ _ID_MREQ = M.IDS["MISSION_REQUEST"]
 _ID_MACK = M.IDS["MISSION_ACK"]
 _ID_MCLEAR = M.IDS["MISSION_CLEAR_ALL"]
 _ID_SETUP_SIGNING = M.IDS.get("SETUP_SIGNING", -1)
+_ID_TIMESYNC = M.IDS.get("TIMESYNC", -1)
+_SAVE_TS_ON = (_ID_CMD, _ID_PSET, _ID_MCOUNT, _ID_MITEM_INT, _ID_MCLEAR, _ID_SETUP_SIGNING)
+TS_FILE = "signing.ts"
+TS_SAVE_S = 10.0         # s between saves of the signing timestamp (replay window after a reboot)
+# After a reboot the signing clock resumes just past the replay window above the last saved
+# timestamp, so any frame at or before the last save (every accepted signed command saves) is a replay.
+TS_MARGIN = codec.REPLAY_WINDOW + 1
 
 
 def _text(v):
@@ -93,6 +100,15 @@ class Link:
     def _set_signing(self, key):
         accept = self.params.get("SIGN_REQUIRE") == 0
         self.signing = codec.Signing(key, link_id=0, accept_unsigned=accept)
+        # Replay protection across reboots: resume above the last saved signing timestamp.
+        raw = self.hal.store.read_bytes(TS_FILE)
+        try:
+            saved = int(raw) if raw else 0
+        except ValueError:
+            saved = 0
+        if saved > 0:
+            self.signing.timestamp = saved + TS_MARGIN
+        self.next_ts_save = 0.0
         self.parser = codec.Parser(self.signing)
         self.packer = codec.Packer(self.sysid, COMPID, self.signing)
 
@@ -141,6 +157,8 @@ class Link:
                 self.handle(m, now)
             except Exception as exc:  # a bad frame must never stop the control loop
                 self.statustext(M.MAV_SEVERITY_ERROR, "link: %s: %s" % (m.name, exc))
+            if m.signed and self.signing is not None and m.msgid in _SAVE_TS_ON:
+                self.save_ts()
         up = self.up
         if up is not None and now - up[3] > MISSION_RETRY_S:
             if up[4] >= MISSION_RETRIES:
@@ -210,6 +228,9 @@ class Link:
                 self.statustext(M.MAV_SEVERITY_WARNING, reason)
         elif mid == _ID_SETUP_SIGNING:
             self.setup_signing(m)
+        elif mid == _ID_TIMESYNC:
+            if f["tc1"] == 0:
+                self.send("TIMESYNC", tc1=self.app.now_us * 1000, ts1=f["ts1"])
 
     def params_index(self, name):
         from params import INDEX
@@ -389,7 +410,12 @@ class Link:
             self.last_hall = hall
             self.next_dock = now + 1.0
             scr = ex.script
-            self.send("TAILBOT_DOCK_STATUS", hall=hall, role=scr.role if scr is not None else 0, partner=0)
+            partner = 0
+            if ex.state == 2 and ex.seg is not None and ex.seg.kind == M.TAILBOT_SEG_DOCK:
+                partner = int(ex.seg.z)
+            elif ex.state == 2 and ex.seg is not None and ex.seg.kind == M.TAILBOT_SEG_PAIR:
+                partner = int(ex.seg.arg)
+            self.send("TAILBOT_DOCK_STATUS", hall=hall, role=scr.role if scr is not None else 0, partner=partner)
         if self.param_i >= 0:
             n = p.count()
             for _ in range(PARAMS_PER_TICK):
@@ -398,9 +424,15 @@ class Link:
                 if self.param_i >= n:
                     self.param_i = -1
                     break
+        if self.signing is not None and now >= self.next_ts_save:
+            self.next_ts_save = now + TS_SAVE_S
+            self.save_ts()
         if self.texts:
             sev, text = self.texts.pop(0)
             self.send("STATUSTEXT", severity=sev, text=text[:50])
+
+    def save_ts(self):
+        self.hal.store.write_bytes(TS_FILE, str(self.signing.timestamp).encode())
 
     def fault(self, now_ms, code, detail):
         self.send("TAILBOT_FAULT", time_boot_ms=now_ms, code=code, detail=detail)

@@ -25,6 +25,7 @@ class PhysicsParams:
     # -- contact (Chipmunk multiplies the two shapes' values)
     tail_surface_friction: float = 1.0   # tail–object friction μ_ot = tail × object surface values
     object_surface_friction: float = 0.8
+    tail_tail_friction: float = 0.3      # chain on chain (docking: one tail slides along the other)
     wall_surface_friction: float = 0.5
     car_surface_friction: float = 0.6
     tail_elasticity: float = 0.2

@@ -251,7 +251,8 @@ def run(args: argparse.Namespace) -> int:
         link = open_link(args.link, baud=args.baud)
     except LinkURLError as exc:
         raise BadInput(str(exc)) from None
-    data_dir = Path(args.data) if args.data else Path(tempfile.mkdtemp(prefix="tailbot-vehicle-"))
+    tmp = None if args.data else tempfile.TemporaryDirectory(prefix="tailbot-vehicle-")
+    data_dir = Path(args.data) if args.data else Path(tmp.name)
     world = KinematicWorld()
     x, y, th = args.pose
     world.add_car(args.id, x, y, th)
@@ -318,6 +319,8 @@ def run(args: argparse.Namespace) -> int:
         link.close()
         if trace:
             trace.close()
+        if tmp is not None:
+            tmp.cleanup()
     return 0
 
 

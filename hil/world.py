@@ -33,6 +33,7 @@ from groundstation.scenario import Object, Robot, Scenario
 from hil.params import PhysicsParams
 
 CAT_CAR, CAT_TAIL, CAT_OBJECT, CAT_WALL = 1, 2, 4, 8
+CT_TAIL = 1     # pymunk collision_type of chain links (tail-tail friction is set per contact)
 HALL_FREE, HALL_HOOKED, HALL_DOCKED = 0, 1, 2
 
 
@@ -123,6 +124,12 @@ class World:
         self.docks: list[_Dock] = []
         self._dock_block: set[tuple[int, int]] = set()
         self._build_walls()
+        mu_tt = p.tail_tail_friction
+
+        def tail_tail(arbiter: pymunk.Arbiter, space: pymunk.Space, data: Any) -> None:
+            arbiter.friction = mu_tt          # chain sliding on chain, not the product of surfaces
+
+        sp.on_collision(CT_TAIL, CT_TAIL, pre_solve=tail_tail)
         for i, r in enumerate(scenario.robots):
             self._add_car(i, r)
         for o in scenario.objects:
@@ -200,6 +207,7 @@ class World:
             lb.angle = th + math.pi       # link frame x axis points away from the car
             seg = pymunk.Segment(lb, (-ll / 2, 0), (ll / 2, 0), p.tail_radius)
             seg.friction, seg.elasticity, seg.filter = p.tail_surface_friction, p.tail_elasticity, tflt
+            seg.collision_type = CT_TAIL
             sp.add(lb, seg)
             sp.add(pymunk.PivotJoint(prev, lb, prev_anchor, (-ll / 2, 0)))
             _add_floor_friction(sp, self._static, lb, p.mu_tail, p.g, rg)

@@ -21,12 +21,23 @@ _PWR_MGMT_1 = const(0x6B)
 _RAD_PER_LSB = math.pi / 180.0 / 131.0
 
 
-def _ticks_us():
-    return time.ticks_us()
+try:
+    _ticks_us = time.ticks_us
+    _ticks_diff = time.ticks_diff
+    _ticks_add = time.ticks_add
+    _sleep_ms = time.sleep_ms
+except AttributeError:  # CPython (ground-side tests of the drivers)
+    def _ticks_us():
+        return time.perf_counter_ns() // 1000
 
+    def _ticks_diff(a, b):
+        return a - b
 
-def _ticks_diff(a, b):
-    return time.ticks_diff(a, b)
+    def _ticks_add(a, b):
+        return a + b
+
+    def _sleep_ms(ms):
+        time.sleep(ms / 1000.0)
 
 
 class Servo:
@@ -132,7 +143,7 @@ class Gyro:
             s = 0.0
             for _ in range(50):
                 s += self.raw()
-                time.sleep_ms(2)
+                _sleep_ms(2)
             self.bias = s / 50
         except OSError:
             self.ok = False
@@ -245,14 +256,14 @@ class MachineClock(hal.Clock):
         return self.acc
 
     def wait(self, period_us):
-        self.deadline = time.ticks_add(self.deadline, period_us)
+        self.deadline = _ticks_add(self.deadline, period_us)
         left = _ticks_diff(self.deadline, _ticks_us())
         if left < -period_us:
             self.deadline = _ticks_us()     # overran by more than a tick: resync, do not burst
             return
         while left > 0:
             if left > 1500:
-                time.sleep_ms(1)
+                _sleep_ms(1)
             left = _ticks_diff(self.deadline, _ticks_us())
 
 
@@ -290,7 +301,7 @@ class MachineHal(hal.Hal):
 
     def reboot(self):
         self.drive.stop()
-        time.sleep_ms(50)      # let the UART drain the COMMAND_ACK
+        _sleep_ms(50)      # let the UART drain the COMMAND_ACK
         self.mach.reset()
 
 

@@ -167,7 +167,7 @@ class CarSession:
         """Everything due at `now`: heartbeat, poses, resends; also checks link health."""
         out: list[Outgoing] = []
         if now >= self._next_hb:
-            self._next_hb = now + 1.0 / self.config.heartbeat_hz
+            self._next_hb = now + self.heartbeat_period()
             out.append(Outgoing("HEARTBEAT", {"type": MAV_TYPE_GCS, "autopilot": MAV_AUTOPILOT_INVALID,
                                               "base_mode": 0, "custom_mode": 0,
                                               "system_status": MAV_STATE_ACTIVE}))
@@ -189,6 +189,17 @@ class CarSession:
         out += self.commands.poll(now)
         return out
 
+    def heartbeat_period(self) -> float:
+        """1/heartbeat_hz, but at least five heartbeats per car failsafe window (FS_GCS_TIMEOUT when
+        known; otherwise a 1 s window while a script may be running), so a few lost frames cannot trip it."""
+        period = 1.0 / self.config.heartbeat_hz
+        fs = self.params.params.get("FS_GCS_TIMEOUT")
+        if fs is not None and fs.value > 0:
+            return min(period, fs.value / 5.0)
+        if self._starts or (self.progress is not None and self.progress.state == SCRIPT_RUNNING):
+            return min(period, 1.0 / 5.0)
+        return period
+
     def set_pose(self, entity: int, pose: PoseFeed) -> None:
         """Latest tracked pose of `entity` (0 own, 1 target object, 2 partner) to forward."""
         self.poses[entity] = pose
@@ -209,10 +220,15 @@ class CarSession:
         return self.mission.upload(now, script_id, items)
 
     def start(self, now: float, script_id: int) -> Op:
-        """Start an uploaded script, at most once per id for the life of the session."""
+        """Start an uploaded script, at most once per id for the life of the session.
+
+        A new start of the same id is sent only after the car definitely refused the last one
+        (COMMAND_ACK denied/failed, e.g. not armed); a start that timed out is never repeated.
+        """
         _check_script_id(script_id)
-        if script_id in self._starts:
-            return self._starts[script_id]
+        old = self._starts.get(script_id)
+        if old is not None and not (old.state == "failed" and (old.error or "").startswith("car answered")):
+            return old       # pending, done, or failed without a definite "no" from the car (unknown)
         if self.mission.loaded != script_id:
             raise ValueError(f"script {script_id} is not the one loaded on {self.car} "
                              f"(loaded: {self.mission.loaded}); upload it first")
@@ -241,6 +257,7 @@ class CarSession:
     def emergency_stop(self, now: float) -> Op:
         """Flight termination: motors off now; jumps ahead of every queued command."""
         self._emit(now, "emergency_stop", {})
+        self.commands.cancel_all(now, "cancelled by emergency stop")   # no queued start may follow it
         return self.commands.send(now, MAV_CMD_DO_FLIGHTTERMINATION, 1.0, urgent=True, key="estop")
 
     def command(self, now: float, command: int, *params: float) -> Op:

@@ -14,6 +14,8 @@ from groundstation.fleet.wire import COMMAND_RESULTS, MISSION_RESULTS, SCRIPT_ST
 def read_tlog(path: str | Path) -> list[tuple[float, Any]]:
     """(timestamp s, pymavlink message) for every frame pymavlink can parse, up to the last one."""
     p = Path(path)
+    if p.is_dir():
+        raise BadInput(f"{p} is a folder; give the run.tlog inside it")
     if not p.is_file():
         raise BadInput(f"tlog {p} does not exist; give the run.tlog of a run folder")
     from pymavlink import mavutil
@@ -34,8 +36,9 @@ def read_tlog(path: str | Path) -> list[tuple[float, Any]]:
 def summarize(path: str | Path) -> dict[str, Any]:
     """Everything `tailbot log` prints, as one JSON-able dict."""
     msgs = read_tlog(path)
-    if Path(path).stat().st_size > 0 and not msgs:
-        raise BadInput(f"{path} holds no MAVLink frames; is it a .tlog (8-byte timestamp + frame)?")
+    good = [m for _, m in msgs if m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN")]
+    if Path(path).stat().st_size > 0 and not good:
+        raise BadInput(f"{path} holds no valid MAVLink frames; is it a .tlog (8-byte timestamp + frame)?")
     counts: Counter[str] = Counter()
     systems: dict[int, Counter[str]] = defaultdict(Counter)
     uploads: list[dict[str, Any]] = []

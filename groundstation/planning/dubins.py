@@ -92,6 +92,10 @@ def shortest(q0: np.ndarray, q1: np.ndarray, rho: float) -> DubinsPaths:
     """The shortest Dubins path for each of m (q0, q1) pairs."""
     q0 = np.atleast_2d(np.asarray(q0, float))
     words = all_words(q0, q1, rho)
+    q1 = np.atleast_2d(np.asarray(q1, float))
+    same = (np.hypot(q1[:, 0] - q0[:, 0], q1[:, 1] - q0[:, 1]) < 1e-12) & \
+        (np.abs(np.mod(q1[:, 2] - q0[:, 2] + math.pi, TWO_PI) - math.pi) < 1e-12)
+    words[0, same] = 0.0                          # already there: the empty path (closed forms give a loop)
     total = words.sum(axis=2)                     # (6, m)
     w = np.argmin(total, axis=0)
     idx = np.arange(q0.shape[0])

@@ -153,6 +153,10 @@ def _setup(scenario: Scenario, *, seed: int | None, nodes: int | None, particles
                   ("preferences", (w.time, w.accuracy, w.safety))):
         _finite(nm, v)
     names = primitives or pl.primitives
+    unknown = [n for n in names if n not in mdl.primitives]
+    if unknown:
+        raise BadInput(f"planner.primitives names unknown primitive(s) {', '.join(map(repr, unknown))}; the model "
+                       f"{mdl.path} defines {', '.join(mdl.primitives)}: fix planner.primitives or the model file")
     actions = make_actions(mdl, tuple(names), senses)
     ws = Workspace.from_arena(scenario.arena)
     start = np.array(obj.pose, float)

@@ -20,7 +20,7 @@ def annotate(frame: np.ndarray, state: TrackState, tracker: Tracker) -> np.ndarr
     scale = max(1, round(img.shape[1] / 1280))
     for m in tracker.markers.values():
         pts = model.project(tag_corners_world(m.position, m.yaw, m.size, 0.0), tracker.rvec, tracker.tvec)
-        colour = CYAN if m.id in state.markers_seen else RED
+        colour = CYAN if m.id in tracker.markers_used else RED
         cv2.polylines(img, [np.round(pts).astype(np.int32)], True, colour, scale, cv2.LINE_AA)
     for ent in tracker.entities.values():
         es = state.entities[ent.id]

@@ -34,6 +34,7 @@ from groundstation.tracking.refine import refine_many
 
 Pose = tuple[float, float, float]
 DEFAULT_BACKEND = "aruco"
+SMALL_TAG_PX = 18.0   # below this expected tag side, aruco detects on a 2x enlarged image
 
 
 @dataclass(frozen=True)
@@ -95,7 +96,12 @@ class Tracker:
                  marker_window: int = 30):
         self.scenario = scenario
         self.model = camera_model if camera_model is not None else model_for(scenario)
-        self.detector = detector if detector is not None else make_detector(backend)
+        self.rvec, self.tvec = look_down_pose(scenario.camera)
+        self.expected_side_px = self._expected_side_px(scenario)
+        if detector is None:
+            opts = {"upscale": 2.0} if backend == "aruco" and self.expected_side_px < SMALL_TAG_PX else {}
+            detector = make_detector(backend, **opts)
+        self.detector = detector
         self.roi, self.full_every, self.search_every = roi, max(1, full_every), max(1, search_every)
         self.refine = refine
         self._ids: dict[int, str] = {}
@@ -109,7 +115,6 @@ class Tracker:
                 if it.tag is not None:
                     self._claim(it.tag.id, f"{kind} {it.id}")
                     self.entities[it.tag.id] = _Entity(it.id, kind, it.tag, PoseFilter(filter_config or FilterConfig()))
-        self.rvec, self.tvec = look_down_pose(scenario.camera)
         self.camera_from_markers = False
         self.camera_rms: float | None = None
         self._marker_obs: dict[int, tuple[np.ndarray, int]] = {}
@@ -118,6 +123,20 @@ class Tracker:
         self._since_full = 10**9
         self._last_t: float | None = None
         self._models: dict[tuple[int, int], CameraModel] = {(self.model.width, self.model.height): self.model}
+
+    @property
+    def markers_used(self) -> tuple[int, ...]:
+        """Floor markers whose averaged corners feed the camera pose."""
+        return tuple(sorted(self._marker_obs))
+
+    def _expected_side_px(self, scenario: Scenario) -> float:
+        """Smallest tag side in pixels seen straight below the nominal camera (picks detector options)."""
+        sizes = [(m.size, 0.0) for m in scenario.markers]
+        sizes += [(e.tag.size, e.tag.height) for e in list(scenario.robots) + list(scenario.objects) if e.tag]
+        if not sizes:
+            return float("inf")
+        h = scenario.camera.height
+        return min(self.model.fx * s / max(h - z, 1e-3) for s, z in sizes)
 
     def _claim(self, tag_id: int, who: str) -> None:
         if tag_id in self._ids:

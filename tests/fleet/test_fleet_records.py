@@ -73,6 +73,10 @@ def test_tailbot_log_summary(tmp_path, capsys):
     assert main(["log", str(tlog)]) == 0
     assert "upload" in capsys.readouterr().out
     assert main(["log", str(tmp_path / "nope.tlog")]) == 2
+    junk = tmp_path / "junk.tlog"
+    junk.write_bytes(bytes(range(256)) * 8)
+    assert main(["log", str(junk)]) == 2
+    assert "no valid MAVLink frames" in capsys.readouterr().err
 
 
 WRITER = r"""

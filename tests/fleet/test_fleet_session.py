@@ -130,10 +130,11 @@ def test_pose_feedback_rate_and_commands(pair):
     assert 18 <= len(own) <= 22 and len(obj) == len(own)           # 10 Hz over 2 s
     assert abs(own[-1].x - 1.0) < 1e-6 and obj[-1].flags == 3
     arm = s.arm(13.0)
-    stop = s.emergency_stop(13.0)                                   # jumps the queue
-    drive([car, link], lambda: arm.done and stop.done, t0=13.0)
-    assert arm.ok and stop.ok and car.estopped
-    assert stop.finished_at <= arm.finished_at
+    t = drive([car, link], lambda: arm.done, t0=13.0)
+    assert arm.ok and car.armed
+    stop = s.emergency_stop(t)
+    drive([car, link], lambda: stop.done, t0=t)
+    assert stop.ok and car.estopped and not car.armed
 
 
 def test_session_over_a_pty_serial_link():
@@ -188,3 +189,27 @@ def test_lost_final_ack_does_not_fail_an_accepted_upload(drop_out):
     finally:
         link.close()
         car.close()
+
+
+def test_emergency_stop_cancels_queued_commands_and_refused_start_can_be_retried():
+    from groundstation.fleet.session import CarSession
+
+    s = CarSession("r1", (3, 1))
+    s.mission.loaded = 12
+    arm = s.arm(0.0)
+    start = s.start(0.0, 12)
+    stop = s.emergency_stop(0.1)
+    assert arm.state == start.state == "failed" and "emergency stop" in start.error
+    out = [o for o in s.poll(0.1) if o.name == "COMMAND_LONG"]
+    assert [o.fields["command"] for o in out][-1] == 185
+    s.receive(0.2, "COMMAND_ACK", 3, 1, {"command": 185, "result": 0})
+    assert stop.ok
+    assert s.start(0.3, 12) is start                 # cancelled locally: unknown to the car, not resent
+    s2 = CarSession("r2", (4, 1))
+    s2.mission.loaded = 13
+    first = s2.start(0.0, 13)
+    s2.poll(0.0)
+    s2.receive(0.1, "COMMAND_ACK", 4, 1, {"command": 31050, "result": 2})   # denied: not armed
+    assert first.state == "failed" and s2.start(0.2, 13) is not first
+    retry = s2.start(0.2, 13)
+    assert s2.start(0.3, 13) is retry

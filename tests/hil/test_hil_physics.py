@@ -202,13 +202,40 @@ def test_physics_params_from_scenario_and_bad_input():
 
 def test_same_seed_gives_identical_trajectories():
     def trajectory(seed):
-        w, _, _ = u1()
-        w2 = one_object((-0.6, -0.23, 0.0))
-        w2.rng = __import__("numpy").random.default_rng(seed)
-        run(w2, {"r1": [(0.4, 0.0, 1.5, 0), (0.4, 0.6, 4.0, 1), (1.0, -0.3, 2.0, 0)]}, settle=0.5)
-        return w2.state_digest(), w2.sensors("r1")["gyro"], w2.trail("r1")
+        sc = scenario([("r1", (-0.6, -0.23, 0.0))], [("o1", (0.0, 0.0, 0.0), "star")])
+        w = World.from_scenario(sc, seed=seed)
+        run(w, {"r1": [(0.4, 0.0, 1.5, 0), (0.4, 0.6, 4.0, 1), (1.0, -0.3, 2.0, 0)]}, settle=0.5)
+        return w.state_digest(), w.sensors("r1")["gyro"], w.trail("r1")
 
     a, b = trajectory(7), trajectory(7)
     assert a == b
     c = trajectory(8)
     assert c[1] != a[1]                       # gyro noise follows the seed
+
+
+def test_walls_and_concave_obstacles_stop_cars_and_tails():
+    text = """schema = 1
+[arena]
+size = [3.0, 2.0]
+obstacles = [ { polygon = [[0.5, -0.5], [1.0, -0.5], [1.0, 0.5], [0.5, 0.5], [0.5, 0.3], [0.8, 0.0], [0.5, -0.3]] } ]
+[[robots]]
+id = "r1"
+pose = [-0.5, 0.0, 0.0]
+[[robots]]
+id = "r2"
+pose = [0.0, 0.7, 1.5708]
+[[goals]]
+id = "g1"
+position = [0.0, 0.0]
+[task]
+kind = "multi"
+formula = "forall o. AT(o, g1)"
+"""
+    from groundstation.scenario import parse_scenario
+
+    w = World.from_scenario(parse_scenario(text), seed=1)
+    run(w, {"r1": [(0.5, 0.0, 4.0, 0)], "r2": [(0.5, 0.0, 3.0, 0)]}, settle=0.2)
+    x1 = w.poses()["r1"][0]
+    assert 0.3 < x1 < 0.8 - 0.11 + 0.02          # stopped in the notch of the concave obstacle
+    y2 = w.poses()["r2"][1]
+    assert 0.8 < y2 < 1.0 - 0.11 + 0.01          # stopped by the arena wall at y = 1.0

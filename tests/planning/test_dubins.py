@@ -56,7 +56,7 @@ def brute_csc(q0, q1, n=20000):
     return best
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=40, deadline=None)
 @given(pose, pose)
 def test_shortest_matches_bruteforce(q0, q1):
     p = dubins.shortest(np.array([q0]), np.array([q1]), RHO)

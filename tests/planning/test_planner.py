@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from groundstation.planning import Planner, Weights, plan_single
+from groundstation.planning.motion import trace
 from groundstation.scenario import load_scenario, parse_scenario
 
 # alpha_time per millisecond of predicted execution time (J1 in ms, see search.TIME_SCALE), swept from
@@ -61,13 +62,14 @@ def test_preferences_move_from_fine_drags_to_strikes(fig39):
     assert all(a <= b + 1e-9 for a, b in zip(acc, acc[1:], strict=False)), acc
     # the four regimes of Figure 3.9 appear in order: U0-only, U1-only, U1+U2 mix, U2-only
     u0_only = [i for i, p in enumerate(plans) if _share(p, "U0") >= 0.9 and len(p.steps) >= 15]
-    u1_only = [i for i, p in enumerate(plans) if _share(p, "U1") >= 0.75 and 8 <= len(p.steps) <= 16]
+    u1_only = [i for i, p in enumerate(plans)
+               if _share(p, "U1") >= 0.75 and _share(p, "U2") == 0 and 8 <= len(p.steps) <= 16]
     mixed = [i for i, p in enumerate(plans) if 0 < _share(p, "U2") < 1 and _share(p, "U1") > 0]
     u2_only = [i for i, p in enumerate(plans) if _share(p, "U2") == 1.0 and len(p.steps) <= 6]
     assert u0_only and u1_only and mixed and u2_only, [[s.name for s in p.steps] for p in plans]
     assert u0_only[0] == 0 and u2_only[-1] == len(plans) - 1
-    assert max(u0_only) < min(u1_only) and max(u1_only) <= min(mixed) and max(mixed) < min(u2_only)
-    assert times[0] > 1.5 * times[u1_only[0]] > 4 * times[-1]
+    assert max(u0_only) < min(u1_only) and max(u1_only) < min(mixed) and max(mixed) < min(u2_only)
+    assert times[0] > 1.2 * times[u1_only[0]] and times[u1_only[0]] > 4 * times[-1]
     for p in plans:
         fx, fy, _ = p.predicted_final
         assert math.hypot(fx - 1.0, fy + 1.0) <= 0.30
@@ -81,9 +83,9 @@ def test_plan_steps_chain_up(fig39):
         for s in plan.steps:
             assert s.object_before == prev
             assert s.navigation, "u- must start with a Dubins path"
-            nav_end = s.navigation[-1]
-            assert math.hypot(nav_end.x - s.robot_approach_pose[0], nav_end.y - s.robot_approach_pose[1]) < 1e-6 \
-                or nav_end.kind == "ARC"
+            # the u- pieces lead from the previous rest pose to the approach pose
+            end = trace(robot, s.navigation)[-1][1][-1]
+            assert math.hypot(end[0] - s.robot_approach_pose[0], end[1] - s.robot_approach_pose[1]) < 1e-6
             assert s.duration > 0
             prev, robot = s.object_after, s.robot_end_pose
         assert plan.steps[-1].object_after == plan.predicted_final

@@ -66,3 +66,16 @@ def test_roi_offset_is_added(frame_and_truth):
     for backend in ("aruco", "apriltag"):
         d = {d.id: d for d in make_detector(backend).detect(crop, offset=(x0, y0))}
         assert np.max(np.abs(d[i].corners - exp)) < 1.0
+
+
+def test_corner_order_matches_contract_tag_frame(scene_1080):
+    """CONTRACTS.md: x axis corner 0 -> 1 along (cos yaw, sin yaw); y axis corner 3 -> 0.
+    The camera looks down with image x = world x and image y = -world y, so an unrotated
+    tag has corner 1 to the right of corner 0 and corner 0 above corner 3 in the image."""
+    from hil.camera import VirtualCamera
+
+    cam = VirtualCamera(scene_1080, seed=1, noise=0)
+    frame = cam.render({"o1": (0.3, 0.2, 0.0)})
+    d = {d.id: d for d in make_detector("aruco").detect(frame)}[40].corners
+    assert d[1, 0] - d[0, 0] > 15 and abs(d[1, 1] - d[0, 1]) < 1
+    assert d[3, 1] - d[0, 1] > 15 and abs(d[3, 0] - d[0, 0]) < 1

@@ -126,3 +126,15 @@ def test_scaled_frames_use_scaled_intrinsics(scene, cam):
     for eid in ("r1", "o1"):
         d, _ = pose_error(st.entities[eid].measured, truth[eid])
         assert d < 0.01
+
+
+def test_motion_blur_still_tracked(scene):
+    cam = VirtualCamera(scene, seed=9, motion_blur=1 / 60)
+    tr = Tracker(scene, cam.intrinsics)
+    for k in range(6):
+        truth = moving(k)
+        vel = {"r1": (0.6, 0.0, 0.0)}
+        truth["r1"] = (-1.5 + 0.6 * k / FPS, 0.5, 0.0)
+        st = tr.update(cam.render(truth, extras={"velocities": vel}), k / FPS)
+        d, h = pose_error(st.entities["r1"].measured, truth["r1"])
+        assert d < 0.01 and h < 1.0

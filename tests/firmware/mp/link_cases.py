@@ -1,6 +1,5 @@
 # Parameters, failsafes and the MAVLink command/mission paths on a fake HAL under real MicroPython.
 # usage: micropython link_cases.py ROOT TMPDIR [test_name ...]
-import math
 import sys
 
 ROOT = sys.argv[1]
@@ -255,6 +254,19 @@ def test_signing_rejects_unsigned():
         check(abs(m.fields["param_value"]) < 1e6, "suspicious param value")
     raw = bytes(hb.uart.tx)
     check(key not in raw, "key leaked")
+    # replay across a reboot: a signed DISARM captured before it must be rejected after it
+    captured = gb.gcs.pack("COMMAND_LONG", target_system=1, target_component=1, command=400, param1=0.0)
+    hb.uart.rx.extend(captured)
+    gb.run(0.1)
+    check(not b.armed, "signed disarm not accepted")
+    c, hc, gc_, _ = new_app(data=data)
+    gc_.hb_hz = 0.0
+    gc_.run(0.05)
+    c.armed = True
+    hc.uart.rx.extend(captured)
+    gc_.run(0.1)
+    check(c.armed, "a replayed pre-reboot frame was accepted")
+    check(c.link.parser.stats["replay"] >= 1, "replay not counted: %r" % c.link.parser.stats)
 
 
 def main():

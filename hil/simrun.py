@@ -1,0 +1,216 @@
+"""`tailbot sim SCENARIO`: the whole loop in the HIL harness, deterministic for a seed.
+
+firmware (MicroPython, one process per car) <-> simulated radio <-> pty <-> ground station links
+(pymavlink, the same code path as a USB radio) ; physics -> virtual camera -> tracking -> executive
+(planner + compiler + dispatcher). Time is the orchestrator's simulated clock; the ground station
+runs one cycle every `cycle` sim seconds between lockstep steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from groundstation.errors import BadInput
+from groundstation.executive import ExecConfig, SingleObjectExecutive
+from groundstation.fleet.link import CarLink
+from groundstation.fleet.loop import Fleet
+from groundstation.fleet.records import RunRecorder, new_run_dir
+from groundstation.scenario import Scenario, load_scenario
+from hil.orchestrator import Orchestrator
+
+Pose = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    seed: int | None = None
+    out: str | None = None
+    python: str = "micropython"
+    camera: bool = True
+    realtime: bool = False
+    max_time: float | None = None     # simulated seconds; default from the task size
+    model: str | None = None
+    cycle: float = 0.02               # ground-station cycle (s of sim time)
+    progress: bool = True
+    nodes: int | None = None
+
+
+class RestDetector:
+    """'Object stopped' from a pose history (used when poses come from physics, not the tracker)."""
+
+    def __init__(self, speed: float = 0.02, dwell: float = 0.5) -> None:
+        self.speed, self.dwell = speed, dwell
+        self.hist: dict[str, deque[tuple[float, Pose]]] = {}
+
+    def update(self, now: float, poses: dict[str, Pose]) -> dict[str, bool]:
+        out = {}
+        for k, p in poses.items():
+            h = self.hist.setdefault(k, deque())
+            h.append((now, p))
+            while h and now - h[0][0] > self.dwell:
+                h.popleft()
+            t0, p0 = h[0]
+            span = now - t0
+            moved = math.hypot(p[0] - p0[0], p[1] - p0[1])
+            out[k] = span >= self.dwell * 0.9 and moved <= self.speed * max(span, 1e-9) + 0.002
+        return out
+
+
+def _stderr(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
+    """Run the scenario to the end; returns the CONTRACTS.md `tailbot sim` JSON document."""
+    if sc.task.kind != "single":
+        from hil.simrun_multi import run_multi
+
+        return run_multi(sc, opts)
+    from groundstation.planning.planner import Planner
+
+    seed = sc.seed if opts.seed is None else opts.seed
+    wall0 = time.perf_counter()
+    folder = new_run_dir(opts.out, base="runs", label=sc.name)
+    planner = Planner(sc, seed=seed, model=opts.model, nodes=opts.nodes)
+    plan = planner.plan()
+    max_time = opts.max_time or 600.0
+    with RunRecorder(folder) as rec:
+        rec.event(0.0, "plan", scenario=sc.name, seed=seed, plan=plan.to_json())
+        orch = Orchestrator(sc, seed, python=opts.python, camera=opts.camera, realtime=opts.realtime)
+        fleet = None
+        try:
+            orch.start()
+            links = {r.id: CarLink.open(r.id, orch.pty_path(r.id), sysid=orch.sysid(r.id), recorder=rec)
+                     for r in sc.robots}
+            fleet = Fleet(links, recorder=rec)
+            state = _PoseSource(sc, orch, opts.camera)
+            execu = SingleObjectExecutive(sc, fleet, planner, config=ExecConfig(),
+                                          event=lambda t, kind, **kw: rec.event(t, kind, **kw))
+            out = execu.out
+            next_report = 0.0
+            try:
+                while not out.done and orch.clock.now() < max_time:
+                    orch.step_until(orch.clock.now() + opts.cycle)
+                    now = orch.clock.now()
+                    poses, stopped = state.read(now)
+                    fleet.feed_poses(now, poses, stopped)
+                    fleet.poll(now)
+                    execu.update(now, poses, stopped)
+                    if opts.progress and now >= next_report:
+                        next_report = now + 5.0
+                        _stderr(f"[{now:7.1f} s sim] {execu.progress_line(poses)}")
+                if not out.done:
+                    execu._finish(orch.clock.now(), False, f"simulated-time budget of {max_time:.0f} s used up")
+            except KeyboardInterrupt:
+                now = orch.clock.now()
+                fleet.interrupt(now)
+                rec.event(now, "interrupted", reason="operator interrupt (Ctrl-C): every car stopped")
+                orch.step_until(now + 0.5)            # let the stop reach the cars
+                fleet.poll(orch.clock.now())
+                execu._finish(orch.clock.now(), False, "interrupted by the operator")
+            truth = orch.world.poses()
+            sim_time = orch.clock.now()
+        finally:
+            if fleet is not None:
+                fleet.close()
+            orch.close()
+        wall = time.perf_counter() - wall0
+        oid = sc.task.object
+        goal = sc.goal(sc.task.goal)
+        final = truth[oid]
+        err = math.hypot(final[0] - goal.position[0], final[1] - goal.position[1])
+        result = {
+            "success": bool(out.success and err <= goal.radius),
+            "reason": out.reason,
+            "scenario": sc.name,
+            "seed": seed,
+            "objects": {o.id: [round(v, 4) for v in truth[o.id]] for o in sc.objects},
+            "goal_errors": {oid: round(err, 4)},
+            "primitives_executed": out.primitives_executed,
+            "primitives": [h["primitive"] for h in out.history],
+            "replans": out.replans,
+            "planned": {"primitives": [s.name for s in plan.steps], "costs": plan.to_json()["costs"],
+                        "planning_time_s": plan.planning_time_s},
+            "sim_time_s": round(sim_time, 3),
+            "wall_time_s": round(wall, 3),
+            "real_time_factor": round(sim_time / wall, 3) if wall > 0 else None,
+            "out_dir": str(folder),
+        }
+        rec.summary(result)
+    _write_report(folder, sc, plan)
+    return result
+
+
+class _PoseSource:
+    """Poses the ground station sees: tracked from rendered frames, or physics truth with --no-camera."""
+
+    def __init__(self, sc: Scenario, orch: Orchestrator, camera: bool) -> None:
+        self.orch = orch
+        self.camera = camera
+        self.rest = RestDetector()
+        self.latest = None
+        if camera:
+            from groundstation.tracking import Tracker
+
+            self.tracker = Tracker(sc, orch._camera.intrinsics)
+            orch.on_frame(self._frame)
+
+    def _frame(self, frame, t: float) -> None:
+        self.latest = self.tracker.update(frame, t)
+
+    def read(self, now: float) -> tuple[dict[str, Pose], dict[str, bool]]:
+        if not self.camera:
+            poses = self.orch.world.poses()
+            return poses, self.rest.update(now, poses)
+        st = self.latest
+        if st is None:
+            return {}, {}
+        poses = st.poses()
+        stopped = {k: bool(e.stopped) for k, e in st.entities.items() if k in poses}
+        return poses, stopped
+
+
+def _write_report(folder: Path, sc: Scenario, plan: Any) -> None:
+    try:
+        from groundstation.fleet.records import read_events
+        from groundstation.report import tracks_from_events, write_report
+
+        tracks = tracks_from_events(read_events(folder / "events.jsonl"))
+        write_report(folder, sc, tracks, planned=None)
+    except Exception as exc:  # noqa: BLE001 - a report problem must not lose the run's records
+        _stderr(f"tailbot sim: report PNG not written ({exc})")
+
+
+def main(args: argparse.Namespace) -> int:
+    sc = load_scenario(args.scenario)
+    if args.max_time is not None and not (args.max_time > 0 and math.isfinite(args.max_time)):
+        raise BadInput(f"--max-time must be a positive number of seconds, got {args.max_time}")
+    opts = SimOptions(seed=args.seed, out=args.out, python=args.python, camera=not args.no_camera,
+                      realtime=args.realtime, max_time=args.max_time, model=args.model, progress=True)
+    res = run_scenario(sc, opts)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        _print_table(res)
+    return 0 if res["success"] else 1
+
+
+def _print_table(res: dict[str, Any]) -> None:
+    print(f"scenario {res['scenario']} seed {res['seed']}: {'SUCCESS' if res['success'] else 'FAILED'}"
+          f" - {res['reason']}")
+    print(f"{'object':<8} {'x':>8} {'y':>8} {'theta':>8} {'goal err':>9}")
+    for oid, p in res["objects"].items():
+        e = res["goal_errors"].get(oid)
+        es = f"{e:9.3f}" if e is not None else f"{'-':>9}"
+        print(f"{oid:<8} {p[0]:8.3f} {p[1]:8.3f} {p[2]:8.3f} {es}")
+    print(f"primitives executed: {res['primitives_executed']} ({' '.join(res.get('primitives', []))})")
+    print(f"sim time {res['sim_time_s']:.1f} s, wall {res['wall_time_s']:.1f} s, "
+          f"real-time factor {res['real_time_factor']}x; records in {res['out_dir']}")
