@@ -40,10 +40,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# Commands with their own parser, reached by their first words (argparse cannot mix an optional
+# positional with a sub-command, e.g. `tailbot sim [SCENARIO]` and `tailbot sim vehicle --link URL`).
+DIRECT: dict[tuple[str, ...], str] = {("sim", "vehicle"): "hil.cli:vehicle_main"}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
     try:
+        for words, target in DIRECT.items():
+            if tuple(argv[: len(words)]) == words:
+                mod, fn = target.split(":")
+                return int(getattr(importlib.import_module(mod), fn)(argv[len(words):]) or 0)
+        parser = build_parser()
+        args = parser.parse_args(argv)
         return int(args.func(args) or 0)
     except BadInput as exc:
         print(f"tailbot: error: {_one_line(exc)}", file=sys.stderr)

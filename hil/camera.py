@@ -17,8 +17,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from groundstation.errors import BadInput
 from groundstation.scenario import Scenario, Tag
-from groundstation.tracking.camera_model import CameraModel, default_model, make_model, write_calibration
+from groundstation.tracking.camera_model import (
+    CameraModel,
+    default_model,
+    load_calibration,
+    make_model,
+    write_calibration,
+)
 from groundstation.tracking.geometry import entity_tag_pose, look_down_pose, rot2, tag_corners_world
 
 DICTIONARY = cv2.aruco.DICT_APRILTAG_36h11
@@ -38,6 +45,9 @@ class VirtualCamera:
         """`dist`: distortion coefficients for the default model; `motion_blur`: exposure time in s
         (0 = off; needs velocities in `render(extras={"velocities": ...})`)."""
         self.scenario = scenario
+        calib = scenario.camera.calibration
+        if model is None and dist is None and calib is not None and Path(calib).is_file():
+            model = load_calibration(calib)          # render through the lab camera's own lens
         if model is None:
             base = default_model(scenario)
             model = base if dist is None else make_model(base.width, base.height, base.fx, dist=dist)
@@ -60,6 +70,32 @@ class VirtualCamera:
             self._noise_pos = np.clip(bank, 0, 255).astype(np.uint8)
             self._noise_neg = np.clip(-bank, 0, 255).astype(np.uint8)
         self._pad = pad
+
+    HIL_KEYS = {"noise": float, "blur": float, "motion_blur": float, "distortion": list, "tilt": list,
+                "color": bool, "bodies": bool}
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario, seed: int = 0) -> VirtualCamera:
+        """Camera options from the scenario's optional `[hil.camera]` table (noise, blur, motion_blur,
+        distortion = [k1, k2, p1, p2, k3], tilt = [rx, ry] rad, color, bodies)."""
+        opts = scenario.hil.get("camera", {})
+        if not isinstance(opts, dict):
+            raise BadInput("[hil.camera] must be a table such as { noise = 2.0, blur = 0.6 }")
+        kw: dict = {}
+        for k, v in opts.items():
+            want = cls.HIL_KEYS.get(k)
+            if want is None:
+                raise BadInput(f"hil.camera.{k}: unknown key; allowed: {', '.join(sorted(cls.HIL_KEYS))}")
+            if want is float and (isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0):
+                raise BadInput(f"hil.camera.{k}: must be a number >= 0, got {v!r}")
+            if want is bool and not isinstance(v, bool):
+                raise BadInput(f"hil.camera.{k}: must be true or false, got {v!r}")
+            if want is list and (not isinstance(v, list) or not all(isinstance(x, (int, float)) for x in v)):
+                raise BadInput(f"hil.camera.{k}: must be a list of numbers, got {v!r}")
+            if k == "tilt" and len(v) != 2:
+                raise BadInput(f"hil.camera.tilt: must be [roll, pitch] in radians, got {v!r}")
+            kw["dist" if k == "distortion" else k] = tuple(v) if k == "tilt" else v
+        return cls(scenario, seed=seed, **kw)
 
     # ------------------------------------------------------------------ public API
     @property

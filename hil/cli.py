@@ -7,7 +7,6 @@ positional SCENARIO with a sub-command, so `vehicle` is recognised as the first 
 from __future__ import annotations
 
 import argparse
-import sys
 
 from hil import vehicle
 
@@ -22,7 +21,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         "car over MAVLink for a GCS (see `tailbot sim vehicle --help`).",
     )
     p.add_argument("scenario", nargs="?", default=None, help="scenario file or shipped name, or `vehicle`")
-    p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     p.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON document")
     p.add_argument("--out", default=None, help="output folder (new or empty; default runs/<timestamp>)")
@@ -36,15 +34,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def vehicle_main(argv: list[str]) -> int:
+    """`tailbot sim vehicle ...` (groundstation.cli routes it here before the main parser)."""
+    vp = argparse.ArgumentParser(prog="tailbot sim vehicle",
+                                 description="One simulated car serving MAVLink on URL (like ArduPilot SITL).")
+    vehicle.add_arguments(vp)
+    return vehicle.run(vp.parse_args(argv))
+
+
 def run(args: argparse.Namespace) -> int:
     if args.scenario == "vehicle":
-        vp = argparse.ArgumentParser(prog="tailbot sim vehicle",
-                                     description="One simulated car serving MAVLink on URL (like ArduPilot SITL).")
-        vehicle.add_arguments(vp)
-        return vehicle.run(vp.parse_args(args.rest))
-    if args.rest:
-        print(f"tailbot sim: unexpected arguments {' '.join(args.rest)}", file=sys.stderr)
-        return 2
+        return vehicle_main([])
     from hil import simrun
 
     return simrun.main(args)

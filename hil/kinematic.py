@@ -26,6 +26,8 @@ class CarState:
     cmd_steer: float = 0.0
     hook: int = 0
     hall: int = 0
+    tail_len: float = 0.70
+    trail: list = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -49,8 +51,12 @@ class KinematicWorld:
     objects: dict = field(default_factory=dict)
     time: float = 0.0
 
-    def add_car(self, robot_id: object, x: float = 0.0, y: float = 0.0, theta: float = 0.0) -> None:
-        self.cars[robot_id] = CarState(x, y, theta)
+    def add_car(self, robot_id: object, x: float = 0.0, y: float = 0.0, theta: float = 0.0,
+                tail_len: float = 0.70) -> None:
+        c = CarState(x, y, theta, tail_len=tail_len)
+        # the tail starts straight out behind the car
+        c.trail = [(x - tail_len * math.cos(theta), y - tail_len * math.sin(theta)), (x, y)]
+        self.cars[robot_id] = c
 
     def add_object(self, object_id: object, x: float, y: float, theta: float = 0.0) -> None:
         self.objects[object_id] = (x, y, theta)
@@ -60,7 +66,7 @@ class KinematicWorld:
         w = cls()
         for r in getattr(scenario, "robots", ()):
             x, y, th = r.pose
-            w.add_car(r.id, x, y, th)
+            w.add_car(r.id, x, y, th, tail_len=r.tail.length)
         for o in getattr(scenario, "objects", ()):
             x, y, th = o.pose
             w.add_object(o.id, x, y, th)
@@ -97,7 +103,38 @@ class KinematicWorld:
             c.theta = math.atan2(math.sin(c.theta + omega * dt), math.cos(c.theta + omega * dt))
             c.odo += c.v * dt
             c.gyro = omega
+            lx, ly = c.trail[-1]
+            if math.hypot(c.x - lx, c.y - ly) >= 0.01:
+                c.trail.append((c.x, c.y))
+                self._trim(c)
         self.time += dt
+
+    @staticmethod
+    def _trim(c: CarState) -> None:
+        length = 0.0
+        for i in range(len(c.trail) - 1, 0, -1):
+            length += math.hypot(c.trail[i][0] - c.trail[i - 1][0], c.trail[i][1] - c.trail[i - 1][1])
+            if length > c.tail_len + 0.05:
+                del c.trail[: i - 1]
+                return
+
+    def chain(self, robot_id: object) -> list[tuple[float, float]]:
+        """A kinematic stand-in for the chain: the car's own path over the last tail length, tail end first."""
+        c = self._car(robot_id)
+        pts = c.trail[:-1] + [(c.x, c.y)]
+        out = [pts[-1]]
+        left = c.tail_len
+        for i in range(len(pts) - 1, 0, -1):
+            (x1, y1), (x0, y0) = pts[i], pts[i - 1]
+            d = math.hypot(x1 - x0, y1 - y0)
+            if d >= left:
+                f = left / d if d > 0 else 0.0
+                out.append((x1 + (x0 - x1) * f, y1 + (y0 - y1) * f))
+                break
+            out.append((x0, y0))
+            left -= d
+        out.reverse()
+        return out
 
     def sensors(self, robot_id: object) -> dict:
         c = self._car(robot_id)

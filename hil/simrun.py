@@ -70,18 +70,11 @@ def _stderr(msg: str) -> None:
 
 def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
     """Run the scenario to the end; returns the CONTRACTS.md `tailbot sim` JSON document."""
-    if sc.task.kind != "single":
-        from hil.simrun_multi import run_multi
-
-        return run_multi(sc, opts)
-    from groundstation.planning.planner import Planner
-
     seed = sc.seed if opts.seed is None else opts.seed
     wall0 = time.perf_counter()
     folder = new_run_dir(opts.out, base="runs", label=sc.name)
-    planner = Planner(sc, seed=seed, model=opts.model, nodes=opts.nodes)
-    plan = planner.plan()
-    max_time = opts.max_time or 600.0
+    plan, make_exec = _planner_for(sc, seed, opts)
+    max_time = opts.max_time or (600.0 if sc.task.kind == "single" else 1200.0)
     with RunRecorder(folder) as rec:
         rec.event(0.0, "plan", scenario=sc.name, seed=seed, plan=plan.to_json())
         orch = Orchestrator(sc, seed, python=opts.python, camera=opts.camera, realtime=opts.realtime)
@@ -92,8 +85,8 @@ def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
                      for r in sc.robots}
             fleet = Fleet(links, recorder=rec)
             state = _PoseSource(sc, orch, opts.camera)
-            execu = SingleObjectExecutive(sc, fleet, planner, config=ExecConfig(),
-                                          event=lambda t, kind, **kw: rec.event(t, kind, **kw))
+            execu = make_exec(fleet, {r.id: orch.sysid(r.id) for r in sc.robots},
+                              lambda t, kind, **kw: rec.event(t, kind, **kw))
             out = execu.out
             next_report = 0.0
             try:
@@ -123,30 +116,78 @@ def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
                 fleet.close()
             orch.close()
         wall = time.perf_counter() - wall0
-        oid = sc.task.object
-        goal = sc.goal(sc.task.goal)
-        final = truth[oid]
-        err = math.hypot(final[0] - goal.position[0], final[1] - goal.position[1])
         result = {
-            "success": bool(out.success and err <= goal.radius),
+            "success": bool(out.success),
             "reason": out.reason,
             "scenario": sc.name,
             "seed": seed,
             "objects": {o.id: [round(v, 4) for v in truth[o.id]] for o in sc.objects},
-            "goal_errors": {oid: round(err, 4)},
+            "goal_errors": _goal_errors(sc, truth),
             "primitives_executed": out.primitives_executed,
-            "primitives": [h["primitive"] for h in out.history],
+            "primitives": [h.get("primitive", "") for h in out.history if "primitive" in h],
             "replans": out.replans,
-            "planned": {"primitives": [s.name for s in plan.steps], "costs": plan.to_json()["costs"],
-                        "planning_time_s": plan.planning_time_s},
+            "failures": out.failures,
+            "planned": _plan_summary(sc, plan),
             "sim_time_s": round(sim_time, 3),
             "wall_time_s": round(wall, 3),
             "real_time_factor": round(sim_time / wall, 3) if wall > 0 else None,
             "out_dir": str(folder),
         }
+        if sc.task.kind == "single":
+            oid = sc.task.object
+            result["success"] = bool(out.success and result["goal_errors"][oid] <= sc.goal(sc.task.goal).radius)
+        else:
+            from groundstation.executive_multi import formula_holds
+
+            result["satisfied"] = formula_holds(sc, truth)
+            result["success"] = bool(out.success and result["satisfied"])
         rec.summary(result)
     _write_report(folder, sc, plan)
     return result
+
+
+def _planner_for(sc: Scenario, seed: int, opts: SimOptions):
+    """The plan and a factory for the executive that runs it (single- or multi-object task)."""
+    if sc.task.kind == "single":
+        from groundstation.planning.planner import Planner
+
+        planner = Planner(sc, seed=seed, model=opts.model, nodes=opts.nodes)
+        plan = planner.plan()
+
+        def make(fleet, sysids, event):
+            return SingleObjectExecutive(sc, fleet, planner, config=ExecConfig(), event=event)
+
+        return plan, make
+    from groundstation.executive_multi import MultiObjectExecutive
+    from groundstation.mocct import plan_multi
+
+    mplan = plan_multi(sc, algo="basic" if len(sc.objects) <= 8 else "ons")
+
+    def make_multi(fleet, sysids, event):
+        return MultiObjectExecutive(sc, fleet, mplan, sysids, event=event)
+
+    return mplan, make_multi
+
+
+def _goal_errors(sc: Scenario, truth: dict[str, Pose]) -> dict[str, float]:
+    """Single task: the object's distance to its goal. Multi: each object's distance to the nearest goal."""
+    if sc.task.kind == "single":
+        g = sc.goal(sc.task.goal)
+        p = truth[sc.task.object]
+        return {sc.task.object: round(math.hypot(p[0] - g.position[0], p[1] - g.position[1]), 4)}
+    out = {}
+    for o in sc.objects:
+        p = truth[o.id]
+        out[o.id] = round(min(math.hypot(p[0] - g.position[0], p[1] - g.position[1]) for g in sc.goals), 4)
+    return out
+
+
+def _plan_summary(sc: Scenario, plan: Any) -> dict[str, Any]:
+    if sc.task.kind == "single":
+        return {"primitives": [s.name for s in plan.steps], "costs": plan.to_json()["costs"],
+                "planning_time_s": plan.planning_time_s}
+    return {"cost": plan.cost, "steps": len(plan.steps), "planning_time_s": plan.planning_time_s,
+            "algo": getattr(plan, "algo", None)}
 
 
 class _PoseSource:

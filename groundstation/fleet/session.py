@@ -167,7 +167,7 @@ class CarSession:
         """Everything due at `now`: heartbeat, poses, resends; also checks link health."""
         out: list[Outgoing] = []
         if now >= self._next_hb:
-            self._next_hb = now + self.heartbeat_period()
+            self._next_hb = _next_due(self._next_hb, self.heartbeat_period(), now)
             out.append(Outgoing("HEARTBEAT", {"type": MAV_TYPE_GCS, "autopilot": MAV_AUTOPILOT_INVALID,
                                               "base_mode": 0, "custom_mode": 0,
                                               "system_status": MAV_STATE_ACTIVE}))
@@ -175,7 +175,7 @@ class CarSession:
         if ev:
             self._emit(now, ev, {"silent_s": round(now - (self.health.last_heard or now), 3)})
         if self.poses and now >= self._next_pose:
-            self._next_pose = now + 1.0 / self.config.pose_hz
+            self._next_pose = _next_due(self._next_pose, 1.0 / self.config.pose_hz, now)
             for entity in sorted(self.poses):
                 p = self.poses[entity]
                 if now - p.at > self.config.pose_max_age:
@@ -278,6 +278,12 @@ class CarSession:
     @property
     def connected(self) -> bool:
         return self.health.connected
+
+
+def _next_due(due: float, period: float, now: float) -> float:
+    """Keep a fixed cadence (no drift from the caller's step size); restart it after a long pause."""
+    nxt = due + period
+    return nxt if nxt > now else now + period
 
 
 def _check_script_id(script_id: int) -> None:

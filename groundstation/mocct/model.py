@@ -31,6 +31,7 @@ class Options:
     split_cost: float | None = None  # default: one tail length (drive away until the tails part)
     working_radius: float | None = None  # default: max(0.15, L / 2π) — the hook's winding circle
     symmetric: bool | None = None  # treat robots as interchangeable (default: when all are identical)
+    staging: bool = False  # also allow transfers to other objects' start sites (the dissertation's X_j ∈ 𝒳)
 
 
 @dataclass
@@ -62,6 +63,7 @@ class Problem:
     working_radius: float
     symmetric: bool
     arena_size: tuple[float, float]
+    staging: bool = False
     _c1_cache: dict = field(default_factory=dict)
     _c2_cache: dict = field(default_factory=dict)
     _clear_cache: dict = field(default_factory=dict)
@@ -79,6 +81,11 @@ class Problem:
 
     def is_goal(self, site: int) -> bool:
         return site >= self.n + self.m
+
+    def destinations(self) -> list[int]:
+        """Sites a bundle may be towed to: the goals, plus object start sites when staging."""
+        goals = [self.goal_site(k) for k in range(len(self.goals))]
+        return goals + list(range(self.n)) if self.staging else goals
 
     def positions(self) -> dict[str, tuple[float, float]]:
         return {s: (float(self.pos[i, 0]), float(self.pos[i, 1])) for i, s in enumerate(self.site_ids)}
@@ -205,4 +212,5 @@ def build_problem(sc: Scenario, mode: str | None = None, options: Options | None
         working_radius=opts.working_radius if opts.working_radius is not None else max(0.15, L / (2 * np.pi)),
         symmetric=ident if opts.symmetric is None else opts.symmetric,
         arena_size=sc.arena.size,
+        staging=opts.staging,
     )

@@ -232,7 +232,7 @@ class Space:
             return 0.0
         P = self.P
         robot_sites = [site for site, _ in s.robots]
-        gs = [P.goal_site(k) for k in range(len(P.goals))]
+        gs = P.destinations()
         best = 0.0
         for i in objs:
             site = s.locs[i]
@@ -251,7 +251,7 @@ class Space:
         P = self.P
         bundles = self.bundles(s)
         sites = list(bundles)
-        goals = [P.goal_site(k) for k in range(len(P.goals))]
+        goals = P.destinations()
         solo_tasks: list[tuple[tuple[int, ...], int]] = []
         pair_tasks: list[tuple[tuple[int, ...], int]] = []
         if P.mode != "pair":
@@ -515,6 +515,9 @@ def _best_first(space: Space, weight: float, use_h: bool, refine: bool, time_lim
         if g + h >= upper_bound - eps:
             continue
         if use_h and refine and not refined:
+            if time_limit is not None and time.perf_counter() - t0 > time_limit:
+                raise SearchLimit(f"time limit {time_limit:g} s exhausted after {expanded} expansions",
+                                  expanded, f if weight == 1 else 0.0)
             h2 = space.h_refined(s)
             if h2 > h + eps:
                 heapq.heappush(open_, (g + weight * h2, h2, g, next(counter), s, True))

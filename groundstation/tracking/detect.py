@@ -33,6 +33,9 @@ class Detection:
         return float(np.mean(np.linalg.norm(np.roll(self.corners, -1, axis=0) - self.corners, axis=1)))
 
 
+ROI_MAX_PX = 256  # images up to this size are ROI windows: cheaper aruco threshold passes
+
+
 class TagDetector(Protocol):
     name: str
 
@@ -83,6 +86,16 @@ class ArucoBackend:
         p.errorCorrectionRate = 0.8
         self.params = p
         self._det = cv2.aruco.ArucoDetector(d, p)
+        # ROI windows (a few tag widths) need only the small threshold windows: 3 passes, not 6.
+        q = cv2.aruco.DetectorParameters()
+        for name in dir(p):
+            if not name.startswith("_") and not callable(getattr(p, name)):
+                try:
+                    setattr(q, name, getattr(p, name))
+                except (AttributeError, TypeError):
+                    pass
+        q.adaptiveThreshWinSizeMax = 11
+        self._det_roi = cv2.aruco.ArucoDetector(d, q)
         if upscale < 1.0:
             raise BadInput(f"upscale must be >= 1, got {upscale}")
         self.upscale = float(upscale)
@@ -92,7 +105,8 @@ class ArucoBackend:
         s = self.upscale
         if s > 1.0:
             img = cv2.resize(img, None, fx=s, fy=s, interpolation=cv2.INTER_LINEAR)
-        corners, ids, _ = self._det.detectMarkers(img)
+        det = self._det_roi if max(gray.shape[:2]) <= ROI_MAX_PX else self._det
+        corners, ids, _ = det.detectMarkers(img)
         if ids is None:
             return []
         off = np.asarray(offset, dtype=np.float64)

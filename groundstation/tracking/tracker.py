@@ -97,11 +97,9 @@ class Tracker:
         self.scenario = scenario
         self.model = camera_model if camera_model is not None else model_for(scenario)
         self.rvec, self.tvec = look_down_pose(scenario.camera)
-        self.expected_side_px = self._expected_side_px(scenario)
-        if detector is None:
-            opts = {"upscale": 2.0} if backend == "aruco" and self.expected_side_px < SMALL_TAG_PX else {}
-            detector = make_detector(backend, **opts)
-        self.detector = detector
+        self._auto_upscale = detector is None and backend == "aruco"
+        self.detector = detector if detector is not None else make_detector(backend)
+        self._set_upscale(self.model)
         self.roi, self.full_every, self.search_every = roi, max(1, full_every), max(1, search_every)
         self.refine = refine
         self._ids: dict[int, str] = {}
@@ -123,20 +121,26 @@ class Tracker:
         self._since_full = 10**9
         self._last_t: float | None = None
         self._models: dict[tuple[int, int], CameraModel] = {(self.model.width, self.model.height): self.model}
+        self._current = self.model
 
     @property
     def markers_used(self) -> tuple[int, ...]:
         """Floor markers whose averaged corners feed the camera pose."""
         return tuple(sorted(self._marker_obs))
 
-    def _expected_side_px(self, scenario: Scenario) -> float:
+    def expected_side_px(self, model: CameraModel) -> float:
         """Smallest tag side in pixels seen straight below the nominal camera (picks detector options)."""
-        sizes = [(m.size, 0.0) for m in scenario.markers]
-        sizes += [(e.tag.size, e.tag.height) for e in list(scenario.robots) + list(scenario.objects) if e.tag]
+        sc = self.scenario
+        sizes = [(m.size, 0.0) for m in sc.markers]
+        sizes += [(e.tag.size, e.tag.height) for e in list(sc.robots) + list(sc.objects) if e.tag]
         if not sizes:
             return float("inf")
-        h = scenario.camera.height
-        return min(self.model.fx * s / max(h - z, 1e-3) for s, z in sizes)
+        h = sc.camera.height
+        return min(model.fx * s / max(h - z, 1e-3) for s, z in sizes)
+
+    def _set_upscale(self, model: CameraModel) -> None:
+        if self._auto_upscale:
+            self.detector.upscale = 2.0 if self.expected_side_px(model) < SMALL_TAG_PX else 1.0
 
     def _claim(self, tag_id: int, who: str) -> None:
         if tag_id in self._ids:
@@ -197,6 +201,9 @@ class Tracker:
         if m is None:
             m = scaled(self.model, w, h)
             self._models[(w, h)] = m
+        if m is not self._current:
+            self._current = m
+            self._set_upscale(m)
         return m
 
     def _want_full(self, t: float) -> bool:

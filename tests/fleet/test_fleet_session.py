@@ -213,3 +213,21 @@ def test_emergency_stop_cancels_queued_commands_and_refused_start_can_be_retried
     assert first.state == "failed" and s2.start(0.2, 13) is not first
     retry = s2.start(0.2, 13)
     assert s2.start(0.3, 13) is retry
+
+
+def test_heartbeat_rate_keeps_five_per_car_failsafe_window():
+    from groundstation.fleet.session import CarSession
+
+    s = CarSession("r1", (3, 1))
+
+    def beats(t0: float, t1: float) -> int:
+        n, t = 0, t0
+        while t < t1 - 1e-9:
+            n += sum(o.name == "HEARTBEAT" for o in s.poll(t))
+            t += 0.01
+        return n
+
+    assert beats(0.0, 10.0) == 10                                   # 1 Hz when idle, failsafe unknown
+    s.receive(10.0, "PARAM_VALUE", 3, 1, {"param_id": "FS_GCS_TIMEOUT", "param_value": 1.0, "param_type": 9,
+                                          "param_count": 1, "param_index": 0})
+    assert 49 <= beats(10.0, 20.0) <= 51                            # 5 per 1 s window

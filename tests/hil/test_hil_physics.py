@@ -151,6 +151,20 @@ def test_two_docked_cars_tow_a_cluster_of_five_that_one_car_cannot():
     assert sum(m > 0.3 for m in moved1) <= 1, moved1
 
 
+@pytest.mark.parametrize("offset", [0.15, 0.25])
+def test_dock_manoeuvre_joins_the_tail_ends(offset):
+    """DOCK: r1 holds; r2 passes along r1's tail, U-turns at lock round its end and drives back:
+    r2's tail slides round r1's tail end (tails collide) until the magnets meet."""
+    sc = scenario([("r1", (0.0, 0.0, 0.0)), ("r2", (0.3, offset, math.pi))], [])
+    w = World.from_scenario(sc, seed=1)
+    v = 0.3
+    run(w, {"r1": [(0.0, 0.0, 1.0, 0)],
+            "r2": [(v, Hold(math.pi), dist_time(1.2, v), 0), (v, w.params.max_steer, arc_time(w, math.pi, v), 0),
+                   (v, Hold(0.0), dist_time(1.0, v), 0)]}, settle=0.2)
+    assert w.docked_pairs() == [("r1", "r2")]
+    assert w.sensors("r1")["hall"] == w.sensors("r2")["hall"] == HALL_DOCKED
+
+
 def test_magnets_split_when_one_car_drives_away_and_rejoin_only_after_separating():
     w = docked_pair([])
     run(w, {"r1": [(0.0, 0.0, 0.5, 0)], "r2": [(0.3, 0.0, 4.0, 0)]}, settle=0.2)   # r1 holds, r2 pulls

@@ -17,7 +17,7 @@ def _len(path) -> float:
     return sum(math.dist(a, b) for a, b in zip(path, path[1:], strict=False))
 
 
-def replay(plan, sc: Scenario, dock_cost: float, split_cost: float) -> dict[str, str]:
+def replay(plan, sc: Scenario, dock_cost: float, split_cost: float, staging: bool = False) -> dict[str, str]:
     pos = {o.id: tuple(o.pose[:2]) for o in sc.objects}
     pos |= {r.id: tuple(r.pose[:2]) for r in sc.robots}
     pos |= {g.id: tuple(g.position) for g in sc.goals}
@@ -59,7 +59,7 @@ def replay(plan, sc: Scenario, dock_cost: float, split_cost: float) -> dict[str,
             assert a.op == "transfer", a.op
             assert not (set(rs) & used), f"step {k}: robot used twice"
             used |= set(rs)
-            assert a.to_site in goals, f"step {k}: transfer to non-goal {a.to_site}"
+            assert a.to_site in goals or (staging and a.to_site in where), f"step {k}: transfer to {a.to_site}"
             for r in rs:
                 assert robot_at[r] == a.from_site, f"step {k}: {r} not at {a.from_site}"
             if len(rs) == 1:

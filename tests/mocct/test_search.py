@@ -104,3 +104,18 @@ def test_count_formula_prunes_and_is_satisfied():
     where = _check(basic, sc)
     pink = {o.id for o in sc.objects if "PINK" in o.labels}
     assert len(at(where, "g1")) == 2 and at(where, "g1") & pink and at(where, "g2")
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_staging_model_basic_matches_exact(seed):
+    """Transfers to any object site (the dissertation's X_j ∈ 𝒳): still optimal, never worse."""
+    from groundstation.mocct import Options
+
+    sc = random_scenario(4, 2, seed=30 + seed, c1=1, c2=3, tail=1.0)
+    opt = Options(staging=True)
+    exact, basic = plan_multi(sc, "exact", options=opt), plan_multi(sc, "basic", options=opt)
+    assert math.isclose(exact.cost, basic.cost, rel_tol=1e-9)
+    assert exact.cost <= plan_multi(sc, "exact").cost + 1e-9
+    P = build_problem(sc, options=opt)
+    where = replay(basic, sc, P.dock_cost, P.split_cost, staging=True)
+    assert _f1(where, sc)

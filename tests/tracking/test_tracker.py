@@ -116,10 +116,11 @@ def test_bad_inputs(scene, cam):
         Tracker(scene, cam.intrinsics, backend="nope")
 
 
-def test_scaled_frames_use_scaled_intrinsics(scene, cam):
-    """The same lens delivering half-resolution frames (e.g. a 960x540 stream)."""
+def test_scaled_frames_use_scaled_intrinsics(scene):
+    """The same lens delivering 1280x720 frames (tags ~14 px: aruco switches to 2x detection)."""
     import cv2
 
+    cam = VirtualCamera(scene, seed=3, dist=[-0.05, 0.01, 0, 0, 0])
     truth = moving(3)
     small = cv2.resize(cam.render(truth), (1280, 720), interpolation=cv2.INTER_AREA)
     st = Tracker(scene, cam.intrinsics, roi=False).update(small, 0.0)

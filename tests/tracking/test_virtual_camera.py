@@ -39,3 +39,19 @@ def test_render_budget_1080p():
         cam.render({e: (p[0] + 0.01 * k, p[1], p[2] + 0.1 * k) for e, p in poses.items()})
         ts.append(time.perf_counter() - t0)
     assert float(np.median(ts)) < 0.040   # budget 10-20 ms; generous for a loaded CI machine
+
+
+def test_from_scenario_hil_table():
+    import dataclasses
+
+    import pytest
+
+    from groundstation.errors import BadInput
+
+    sc = grid_scenario(1, 1)
+    sc2 = dataclasses.replace(sc, hil={"camera": {"noise": 0.0, "distortion": [-0.1, 0.0, 0.0, 0.0, 0.0],
+                                                  "tilt": [0.01, 0.0]}})
+    cam = VirtualCamera.from_scenario(sc2, seed=1)
+    assert cam.noise == 0.0 and cam.intrinsics.dist[0] == -0.1
+    with pytest.raises(BadInput, match="hil.camera.nois"):
+        VirtualCamera.from_scenario(dataclasses.replace(sc, hil={"camera": {"nois": 1}}))

@@ -152,6 +152,20 @@ def test_object_stopped_after_min_distance():
     near(a.executor.distance, 0.3, 0.03, "segment distance at the stop")
 
 
+def test_strike_until_object_stopped_keeps_circling_past_sweep():
+    a, h, g, _ = new_app()
+    g.obj = (0.3, 0.3, 1)      # moving
+    start(a, g, Script(28, [Segment("STRIKE", 1.5, 1, 10.0, 0.5, 0.0, 0.0), Segment("HOLD", 0.0, 6, 0.2)]))
+    g.run(1.0)
+    check(a.executor.state == M.TAILBOT_SCRIPT_RUNNING and a.executor.index == 0, "strike ended while the object moved")
+    check(a.executor.progress == 1.0, "sweep should be complete (progress capped at 1)")
+    check(h.drive.speed > 1.0, "strike not at strike speed")
+    g.obj = (0.3, 0.3, 3)      # stopped
+    g.run(0.05)
+    check(a.executor.index == 1, "object stopped did not end the strike")
+    g.obj = None
+
+
 def test_dock_anchor_holds_follower_circles():
     a, h, g, _ = new_app()
     start(a, g, Script(20, [Segment("DOCK", 0.0, 2, 10.0, 0.0, 0.0, 0.0, 2.0)], role=1))

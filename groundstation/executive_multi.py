@@ -1,0 +1,180 @@
+"""Multi-object executive: run a MOCCT plan step by step on the fleet, checking the tracked world.
+
+Each joint step's actions are compiled from the cars' current (tracked) poses; actions of one car
+are queued in order on the dispatcher (a car's predicted end pose seeds its next action), two-car
+actions are coordinated groups started together. When a step is done and the objects have come to
+rest, the tracked arrangement is compared with the plan; a step that ended differently makes the
+executive re-plan from the tracked world (objects then count as being where they are).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from groundstation.executive import EventSink, Outcome
+from groundstation.fleet import compile as C
+from groundstation.fleet.actions import compile_action
+from groundstation.fleet.dispatch import Job, ScriptIds
+from groundstation.fleet.loop import Fleet
+from groundstation.mocct.formula import START, parse_formula
+from groundstation.scenario import Scenario
+
+Pose = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class MultiConfig:
+    settle_timeout: float = 4.0
+    arm_timeout: float = 10.0
+    max_replans: int = 3
+
+
+def arrangement(sc: Scenario, poses: Mapping[str, Pose]) -> dict[str, int]:
+    """Object id -> index of the goal whose arrival circle holds it (START when none)."""
+    loc: dict[str, int] = {}
+    for o in sc.objects:
+        loc[o.id] = START
+        p = poses.get(o.id)
+        if p is None:
+            continue
+        for gi, g in enumerate(sc.goals):
+            if math.hypot(p[0] - g.position[0], p[1] - g.position[1]) <= g.radius:
+                loc[o.id] = gi
+                break
+    return loc
+
+
+def formula_holds(sc: Scenario, poses: Mapping[str, Pose]) -> bool:
+    f = parse_formula(sc.task.formula or "", {o.id: o.labels for o in sc.objects}, tuple(g.id for g in sc.goals))
+    return f.holds(arrangement(sc, poses))
+
+
+class MultiObjectExecutive:
+    def __init__(self, scenario: Scenario, fleet: Fleet, plan: Any, sysids: Mapping[str, int], *,
+                 replan: Callable[[Mapping[str, Pose]], Any] | None = None, ids: ScriptIds | None = None,
+                 limits: C.CarLimits | None = None, geo: C.TowGeometry | None = None,
+                 config: MultiConfig | None = None, event: EventSink | None = None) -> None:
+        self.sc = scenario
+        self.fleet = fleet
+        self.plan = plan
+        self.sysids = dict(sysids)
+        self.replan = replan
+        self.ids = ids or ScriptIds(1)
+        self.lim = limits or C.CarLimits()
+        self.geo = geo or C.TowGeometry()
+        self.cfg = config or MultiConfig()
+        self.event = event or (lambda *a, **k: None)
+        self.cars = [r.id for r in scenario.robots]
+        self.tags = {o.id: o.tag.id for o in scenario.objects if o.tag}
+        self.out = Outcome()
+        self.state = "arming"
+        self.k = 0
+        self.jobs: list[Job] = []
+        self.docked_ops: list[str] = []
+        self._arm_ops: dict[str, Any] = {}
+        self._t0: float | None = None
+        self._idle_since = 0.0
+
+    def update(self, now: float, poses: Mapping[str, Pose], stopped: Mapping[str, bool]) -> Outcome:
+        if self.out.done:
+            return self.out
+        if self.state == "arming":
+            self._arm(now)
+        elif self.state == "running":
+            self._watch(now)
+        elif self.state == "idle":
+            self._next(now, poses, stopped)
+        return self.out
+
+    def _arm(self, now: float) -> None:
+        if self._t0 is None:
+            self._t0 = now
+        for car in self.cars:
+            op = self._arm_ops.get(car)
+            if op is None or (op.done and not op.ok):
+                self._arm_ops[car] = self.fleet.links[car].session.arm(now)
+        if all(op.done and op.ok for op in self._arm_ops.values()):
+            self.event(now, "armed", cars=self.cars)
+            self.state, self._idle_since = "idle", now
+        elif now - self._t0 > self.cfg.arm_timeout:
+            self._finish(now, False, "could not arm every car: " + ", ".join(
+                f"{c}: {op.error}" for c, op in self._arm_ops.items() if not op.ok))
+
+    def _next(self, now: float, poses: Mapping[str, Pose], stopped: Mapping[str, bool]) -> None:
+        if any(c not in poses for c in self.cars):
+            return
+        moving = [o.id for o in self.sc.objects if o.id in poses and not stopped.get(o.id, False)]
+        if moving and now - self._idle_since < self.cfg.settle_timeout:
+            return
+        if self.k > 0 and self._diverged(poses) and self.replan is not None and self.out.replans < self.cfg.max_replans:
+            self.out.replans += 1
+            self.event(now, "replan", step=self.k)
+            self.plan = self.replan(poses)
+            self.k = 0
+        if self.k >= len(self.plan.steps):
+            ok = formula_holds(self.sc, poses)
+            self._finish(now, ok, "goal formula satisfied" if ok else "plan finished but the formula does not hold")
+            return
+        step = self.plan.steps[self.k]
+        self.k += 1
+        cur = {c: poses[c] for c in self.cars}
+        self.jobs = []
+        for a in step:
+            ca = compile_action(a, cur, self.sysids, self.ids, self.lim, self.geo, self.tags, label=f"s{self.k}")
+            if ca.group is not None:
+                self.jobs += self.fleet.dispatcher.dispatch_group({c: comp.script for c, comp in ca.scripts.items()},
+                                                                  ca.group, label=a.op)
+            else:
+                for c, comp in ca.scripts.items():
+                    self.jobs.append(self.fleet.dispatcher.dispatch(c, comp.script, label=a.op))
+            for c, comp in ca.scripts.items():
+                if comp.poses:
+                    cur[c] = comp.poses[-1]
+            if a.op == "dock":
+                self.fleet.assign(a.robots[0], partner=a.robots[1])
+                self.fleet.assign(a.robots[1], partner=a.robots[0])
+            self.out.primitives_executed += 1
+            self.event(now, "dispatch", step=self.k, op=a.op, robots=list(a.robots), objects=list(a.objects),
+                       from_site=a.from_site, to_site=a.to_site)
+        self.state = "running"
+
+    def _diverged(self, poses: Mapping[str, Pose]) -> bool:
+        """True when the tracked arrangement after step k differs from the plan's bundles."""
+        bundles = getattr(self.plan, "bundles", None)
+        if not bundles or self.k >= len(bundles):
+            return False
+        expect = bundles[self.k]
+        sites = self.plan.sites
+        for site, objs in expect.items():
+            pos = sites.get(site)
+            if pos is None:
+                continue
+            for o in objs:
+                p = poses.get(o)
+                if p is not None and math.hypot(p[0] - pos[0], p[1] - pos[1]) > 0.35:
+                    return True
+        return False
+
+    def _watch(self, now: float) -> None:
+        if any(j.state not in ("finished", "failed", "stopped") for j in self.jobs):
+            return
+        failed = [j for j in self.jobs if j.state != "finished"]
+        self.out.history.append({"step": self.k, "jobs": len(self.jobs), "failed": len(failed)})
+        if failed:
+            self.out.failures += len(failed)
+            self.event(now, "step_failed", step=self.k, failed=[getattr(j, "label", "") for j in failed])
+        self.event(now, "step_done", step=self.k)
+        self.state, self._idle_since = "idle", now
+
+    def _finish(self, now: float, success: bool, reason: str) -> None:
+        self.out.done, self.out.success, self.out.reason = True, success, reason
+        self.state = "done"
+        self.event(now, "finished", success=success, reason=reason)
+
+    def progress_line(self, poses: Mapping[str, Pose]) -> str:
+        n = len(self.plan.steps)
+        placed = sum(1 for v in arrangement(self.sc, poses).values() if v != START)
+        return f"step {self.k} of {n} ({self.state}), {placed} of {len(self.sc.objects)} objects at goals"
