@@ -19,16 +19,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from groundstation.mocct import SearchLimit, plan_multi  # noqa: E402
 from groundstation.mocct.instances import random_scenario  # noqa: E402
-from groundstation.mocct.model import build_problem  # noqa: E402
+from groundstation.mocct.model import Options, build_problem  # noqa: E402
 from groundstation.mocct.search import Space  # noqa: E402
 from groundstation.scenario import load_scenario  # noqa: E402
 
 ALGOS = ("exact", "basic", "ons", "anytime")
 
 
-def reachable_states(n: int, seed: int, budget: float) -> tuple[int, bool]:
+def reachable_states(n: int, seed: int, budget: float, staging: bool = False) -> tuple[int, bool]:
     """Breadth-first count of canonical states reachable from the root (no goal test)."""
-    space = Space(build_problem(random_scenario(n, 2, seed=seed)))
+    space = Space(build_problem(random_scenario(n, 2, seed=seed), options=Options(staging=staging)))
     t0 = time.perf_counter()
     root = space.root()
     seen = {space.key(root)}
@@ -49,13 +49,18 @@ def reachable_states(n: int, seed: int, budget: float) -> tuple[int, bool]:
 
 def growth(args) -> None:
     print("\n## State-space growth (Fig 4.5a): reachable canonical states, m=2, C1=1, C2=3, L=1 m")
-    print(f"{'n':>3} {'states (median)':>16} {'complete':>9}   dissertation: >1e6 states at n=6 (L=100 cm)")
+    print("   goal-only = our default (transfers end at goals); staging = transfers to any object site too")
+    print(f"{'n':>3} {'goal-only':>10} {'staging':>10}   dissertation: > 1e6 states at n=6 (L = 100 cm)")
     for n in range(4, 9):
-        res = [reachable_states(n, s, args.budget) for s in range(args.seeds)]
-        med = statistics.median(c for c, _ in res)
-        done = all(ok for _, ok in res)
-        print(f"{n:>3} {med:>16.0f} {'yes' if done else 'budget':>9}")
+        row = []
+        for staging in (False, True):
+            res = [reachable_states(n, s, args.budget, staging) for s in range(args.seeds)]
+            med = statistics.median(c for c, _ in res)
+            done = all(ok for _, ok in res)
+            row.append(f"{med:>10.0f}" if done else f"{'>' + str(int(med)):>10}")
+        print(f"{n:>3} {row[0]} {row[1]}")
         sys.stdout.flush()
+    print("   '>N' = budget hit after N states")
 
 
 def algorithms(args) -> None:
@@ -63,7 +68,7 @@ def algorithms(args) -> None:
     print(f"{'n':>3} {'m':>2} | " + " | ".join(f"{a:>22}" for a in ALGOS) + " | basic/exact exp | ons/opt cost")
     print(f"{'':>6} | " + " | ".join(f"{'time s':>9} {'expanded':>12}" for _ in ALGOS) + " |")
     skip: dict[str, tuple[int, int]] = {}
-    ms = (2,) if args.quick else (2, 3, 4, 5, 6)
+    ms = (2,) if args.quick else tuple(args.robots)
     ns = range(4, 9) if args.quick else range(4, 13)
     for m in ms:
         for n in ns:
@@ -142,10 +147,12 @@ def main() -> int:
     ap.add_argument("--budget", type=float, default=20.0, help="seconds per planning run (default 20)")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="m = 2 and n <= 8 only")
+    ap.add_argument("--robots", type=int, nargs="+", default=[2, 3, 4, 5, 6], help="values of m (default 2..6)")
+    ap.add_argument("--parts", nargs="+", default=["scenarios", "growth", "algorithms"],
+                    choices=["scenarios", "growth", "algorithms"])
     args = ap.parse_args()
-    scenarios(args)
-    growth(args)
-    algorithms(args)
+    for part in args.parts:
+        {"scenarios": scenarios, "growth": growth, "algorithms": algorithms}[part](args)
     return 0
 
 

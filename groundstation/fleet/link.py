@@ -97,9 +97,8 @@ class CarLink:
         self.sent = 0
         self.dropped_unsupported: dict[str, int] = {}
         self.signed = key is not None
+        _check_key(key)
         if key is not None:
-            if len(key) != 32:
-                raise BadInput(f"signing key must be 32 bytes, got {len(key)}: make one with `tailbot keys new`")
             conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=None)
         conn.mav.set_send_callback(self._sent)
 
@@ -108,6 +107,7 @@ class CarLink:
              config: SessionConfig | None = None, recorder: PacketSink | None = None,
              key: bytes | None = None, baud: int = 57600) -> CarLink:
         """Open `url` for car `car`; with `sysid=None` the first car heartbeat on the link is adopted."""
+        _check_key(key)
         conn = open_mavlink(url, baud=baud)
         session = CarSession(car, (sysid or 1, compid), config)
         return cls(session, conn, recorder=recorder, key=key, discover=sysid is None)
@@ -186,6 +186,11 @@ class CarLink:
             if clock() >= end:
                 return False
             time.sleep(period)
+
+
+def _check_key(key: bytes | None) -> None:
+    if key is not None and len(key) != 32:
+        raise BadInput(f"signing key must be 32 bytes, got {len(key)}: make one with `tailbot keys new`")
 
 
 def read_key_file(path: str | Path) -> bytes:

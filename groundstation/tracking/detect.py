@@ -128,20 +128,31 @@ class AprilTagBackend:
     SHIFT = -0.5
 
     def __init__(self, quad_decimate: float = 1.0, quad_sigma: float = 0.0, refine_edges: bool = True,
-                 decode_sharpening: float = 0.25, nthreads: int = 1):
+                 decode_sharpening: float = 0.25, nthreads: int = 1, full_decimate: float | None = None):
+        """`full_decimate`: quad decimation for full frames (ROI windows always use `quad_decimate`);
+        1.5 triples full-frame speed at 1080p and still finds ~21 px tags, but loses 14 px ones."""
         try:
             from pyapriltags import Detector
         except ImportError as exc:  # pragma: no cover - dependency of the package
             raise BadInput("backend 'apriltag' needs pyapriltags: pip install pyapriltags") from exc
-        self._det = Detector(families="tag36h11", nthreads=nthreads, quad_decimate=quad_decimate,
-                             quad_sigma=quad_sigma, refine_edges=int(refine_edges),
-                             decode_sharpening=decode_sharpening)
+        self._make = lambda dec: Detector(families="tag36h11", nthreads=nthreads, quad_decimate=dec,
+                                          quad_sigma=quad_sigma, refine_edges=int(refine_edges),
+                                          decode_sharpening=decode_sharpening)
+        self.quad_decimate = quad_decimate
+        self._det = self._make(quad_decimate)
+        self._full: dict[float, object] = {quad_decimate: self._det}
+        self.full_decimate = full_decimate
 
     def detect(self, gray: np.ndarray, offset: tuple[int, int] = (0, 0)) -> list[Detection]:
         img = np.ascontiguousarray(_gray(gray))
+        det = self._det
+        if self.full_decimate and max(img.shape[:2]) > ROI_MAX_PX:
+            det = self._full.get(self.full_decimate)
+            if det is None:
+                det = self._full[self.full_decimate] = self._make(self.full_decimate)
         out = []
         off = np.asarray(offset, dtype=np.float64) + self.SHIFT
-        for r in self._det.detect(img):
+        for r in det.detect(img):
             if r.hamming > 1:
                 continue
             c = np.empty((4, 2))

@@ -35,6 +35,7 @@ from groundstation.tracking.refine import refine_many
 Pose = tuple[float, float, float]
 DEFAULT_BACKEND = "aruco"
 SMALL_TAG_PX = 18.0   # below this expected tag side, aruco detects on a 2x enlarged image
+DECIMATE_TAG_PX = 20.0  # from this expected side up, apriltag full frames use quad_decimate 1.5
 
 
 @dataclass(frozen=True)
@@ -97,7 +98,7 @@ class Tracker:
         self.scenario = scenario
         self.model = camera_model if camera_model is not None else model_for(scenario)
         self.rvec, self.tvec = look_down_pose(scenario.camera)
-        self._auto_upscale = detector is None and backend == "aruco"
+        self._auto = backend if detector is None else None
         self.detector = detector if detector is not None else make_detector(backend)
         self._set_upscale(self.model)
         self.roi, self.full_every, self.search_every = roi, max(1, full_every), max(1, search_every)
@@ -139,8 +140,12 @@ class Tracker:
         return min(model.fx * s / max(h - z, 1e-3) for s, z in sizes)
 
     def _set_upscale(self, model: CameraModel) -> None:
-        if self._auto_upscale:
-            self.detector.upscale = 2.0 if self.expected_side_px(model) < SMALL_TAG_PX else 1.0
+        """Detector options from the expected tag size in pixels (measured in bench/tracking.py)."""
+        side = self.expected_side_px(model)
+        if self._auto == "aruco":
+            self.detector.upscale = 2.0 if side < SMALL_TAG_PX else 1.0
+        elif self._auto == "apriltag":
+            self.detector.full_decimate = 1.5 if side >= DECIMATE_TAG_PX else None
 
     def _claim(self, tag_id: int, who: str) -> None:
         if tag_id in self._ids:
@@ -161,7 +166,12 @@ class Tracker:
         self._frame += 1
         t0 = time.perf_counter()
         full = self._want_full(t)
-        dets = self._detect_full(gray) if full else self._detect_rois(gray, model, t)
+        if full:
+            dets = self._detect_full(gray)
+            # tracked entities the full pass missed get their window searched too
+            dets.update(self._detect_rois(gray, model, t, skip=set(dets)))
+        else:
+            dets = self._detect_rois(gray, model, t)
         if self.refine and dets:
             ids = list(dets)
             refined = refine_many(gray, np.stack([dets[i].corners for i in ids]))
@@ -215,12 +225,13 @@ class Tracker:
     def _detect_full(self, gray: np.ndarray) -> dict[int, Detection]:
         return _by_id(self.detector.detect(gray))
 
-    def _detect_rois(self, gray: np.ndarray, model: CameraModel, t: float) -> dict[int, Detection]:
+    def _detect_rois(self, gray: np.ndarray, model: CameraModel, t: float,
+                     skip: set[int] | None = None) -> dict[int, Detection]:
         h, w = gray.shape
         boxes = []
-        for ent in self.entities.values():
+        for tag_id, ent in self.entities.items():
             f = ent.filt
-            if not f.initialised or f.lost(t):
+            if not f.initialised or f.lost(t) or (skip and tag_id in skip):
                 continue
             x = f.predict(t)
             c, yaw = entity_tag_pose((x[0], x[1], x[2]), ent.tag)
@@ -235,6 +246,8 @@ class Tracker:
             if x1 - x0 >= 8 and y1 - y0 >= 8:
                 boxes.append([x0, y0, x1, y1])
         out: dict[int, Detection] = {}
+        if not boxes:
+            return out
         for x0, y0, x1, y1 in _merge(boxes):
             for d in self.detector.detect(gray[y0:y1, x0:x1], offset=(x0, y0)):
                 out.setdefault(d.id, d)

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent.parent
-SPEEDUP = 5.0          # simulated seconds per wall second
+SPEEDUP = 3.0          # simulated seconds per wall second
 HB_WALL_S = 0.05       # GCS heartbeat period (wall) -> 0.25 s simulated
 SYSID = 3
 
@@ -154,6 +154,10 @@ def test_gcs_session_against_simulated_vehicle(vehicle) -> None:
     pv = gcs.wait("PARAM_VALUE", 5.0, lambda m: m.param_id == "SPD_DRAG")
     assert pv is not None and abs(pv.param_value - 0.5) < 1e-6, "PARAM_SET not persisted across reboot"
 
+    # a generous GCS timeout while scripts run, so a stall of this test process under CI load cannot trip it
+    gcs.m.mav.param_set_send(SYSID, 1, b"FS_GCS_TIMEOUT", 5.0, M.MAV_PARAM_TYPE_REAL32)
+    assert gcs.wait("PARAM_VALUE", 5.0, lambda m: m.param_id == "FS_GCS_TIMEOUT" and m.param_value == 5.0)
+
     # upload a script; a NaN in a command is denied and nothing moves
     scr = Script(5, [Segment("LINE", 0.4, 0, 10.0, 0.0, 0.8, 0.0), Segment("HOLD", 0.0, 6, 0.5)])
     assert gcs.upload(scr) == M.MAV_MISSION_ACCEPTED
@@ -183,7 +187,9 @@ def test_gcs_session_against_simulated_vehicle(vehicle) -> None:
     log = gcs.wait("TAILBOT_EXEC_LOG", 5.0, lambda m: m.script_id == 5)
     assert log is not None and log.runs == 1
 
-    # heartbeat loss -> motors stop within FS_GCS_TIMEOUT of simulated time
+    # heartbeat loss -> motors stop within FS_GCS_TIMEOUT (back to the default 1 s) of simulated time
+    gcs.m.mav.param_set_send(SYSID, 1, b"FS_GCS_TIMEOUT", 1.0, M.MAV_PARAM_TYPE_REAL32)
+    assert gcs.wait("PARAM_VALUE", 5.0, lambda m: m.param_id == "FS_GCS_TIMEOUT" and m.param_value == 1.0)
     assert gcs.upload(Script(6, [Segment("LINE", 0.3, 0, 30.0, 0.0, 2.2, 0.0)])) == M.MAV_MISSION_ACCEPTED
     assert gcs.command(M.TAILBOT_CMD_SCRIPT_START, 6.0).result == M.MAV_RESULT_ACCEPTED
     gcs.pump(0.3)

@@ -63,3 +63,23 @@ def test_signed_session_talks_only_with_the_same_key(tmp_path):
     finally:
         link.close()
         car.close()
+
+
+def test_provision_copies_the_key_with_mpremote(tmp_path, monkeypatch, capsys):
+    kf = tmp_path / "signing.key"
+    assert main(["keys", "new", "--key-file", str(kf)]) == 0
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    log = tmp_path / "mpremote.log"
+    fake = bin_dir / "mpremote"          # records its arguments and the file it was asked to copy
+    fake.write_text("#!/bin/sh\necho \"$@\" > %s\ncat \"$5\" >> %s\n" % (log, log))
+    fake.chmod(0o755)
+    monkeypatch.setenv("PATH", f"{bin_dir}:/usr/bin:/bin")
+    port = tmp_path / "ttyACM0"
+    port.write_text("")
+    capsys.readouterr()
+    assert main(["keys", "provision", "--key-file", str(kf), "--port", str(port)]) == 0
+    args, content = log.read_text().splitlines()[:2]
+    assert args.startswith(f"connect {port} fs cp ") and args.endswith(" :signing.key")
+    assert bytes.fromhex(content) == read_key_file(kf)
+    assert read_key_file(kf).hex() not in capsys.readouterr().out

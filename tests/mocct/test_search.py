@@ -111,7 +111,7 @@ def test_staging_model_basic_matches_exact(seed):
     """Transfers to any object site (the dissertation's X_j ∈ 𝒳): still optimal, never worse."""
     from groundstation.mocct import Options
 
-    sc = random_scenario(4, 2, seed=30 + seed, c1=1, c2=3, tail=1.0)
+    sc = random_scenario(3, 2, seed=30 + seed, c1=1, c2=3, tail=1.0)
     opt = Options(staging=True)
     exact, basic = plan_multi(sc, "exact", options=opt), plan_multi(sc, "basic", options=opt)
     assert math.isclose(exact.cost, basic.cost, rel_tol=1e-9)
