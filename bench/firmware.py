@@ -91,18 +91,39 @@ def car():
     h.odo.odo += st["v"] * dt; h.odo.gyro = om
     h.clock.t += 10000
 
-times = [0] * N
+from array import array
+NB = 4096
+hist = array("I", [0] * (NB + 1))   # 1 us bins, last bin = overflow (no per-tick list: board-sized heap)
+mx = [0]
 def phase(n, k0):
+    for i in range(NB + 1):
+        hist[i] = 0
+    mx[0] = 0
     for k in range(n):
         ground(k0 + k)
         t0 = ticks_us()
         app.tick()
-        times[k] = ticks_diff(ticks_us(), t0)
+        d = ticks_diff(ticks_us(), t0)
+        hist[d if d < NB else NB] += 1
+        if d > mx[0]:
+            mx[0] = d
         car()
+
+def pct(q):
+    total = 0
+    for i in range(NB + 1):
+        total += hist[i]
+    want = q * total
+    c = 0
+    for i in range(NB + 1):
+        c += hist[i]
+        if c >= want:
+            return i
+    return NB
 
 WARM = 500
 phase(2000, 0)
-idle = sorted(times[:2000])
+idle_med = pct(0.5)
 scr = Script(1, [Segment("LINE", 0.4, 0, 60.0, 0.0, 0.5, 0.0),
                  Segment("WIND", 0.4, 4, 3600.0, 20.0, 0.5, 0.4, 0.4)])
 assert app.executor.load(scr) is None
@@ -113,17 +134,16 @@ phase(WARM, 2000)
 gc.collect(); m0 = gc.mem_alloc()
 phase(N, 2000 + WARM)
 running = app.executor.state == 2
-gc.collect(); m1 = gc.mem_alloc()   # measured before any result list is built
-run = sorted(times)
+gc.collect(); m1 = gc.mem_alloc()
+run_med = pct(0.5); run_p95 = pct(0.95); run_p99 = pct(0.99); run_max = mx[0]
 # allocation rate with the collector off
 gc.collect(); gc.disable(); a0 = gc.mem_alloc()
 phase(100, 2000 + WARM + N)
 a1 = gc.mem_alloc(); gc.enable()
-def pct(s, q):
-    return s[min(len(s) - 1, int(q * len(s)))]
-print("RESULT " + repr({"idle_med": pct(idle, 0.5), "run_med": pct(run, 0.5), "run_p95": pct(run, 0.95),
-      "run_p99": pct(run, 0.99), "run_max": run[-1], "heap_before": m0, "heap_after": m1,
-      "alloc_per_tick": (a1 - a0) / 100.0, "still_running": running, "tx_bytes": h.uart.n_tx,
+t0 = ticks_us(); gc.collect(); gc_us = ticks_diff(ticks_us(), t0)
+print("RESULT " + repr({"idle_med": idle_med, "run_med": run_med, "run_p95": run_p95,
+      "run_p99": run_p99, "run_max": run_max, "heap_before": m0, "heap_after": m1,
+      "alloc_per_tick": (a1 - a0) / 100.0, "gc_us": gc_us, "heap_total": gc.mem_alloc() + gc.mem_free(), "still_running": running, "tx_bytes": h.uart.n_tx,
       "progress": app.executor.progress, "segment": app.executor.index + 1}).replace("'", '"').replace("True", "true").replace("False", "false"))
 '''
 
@@ -132,10 +152,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--ticks", type=int, default=10000)
     ap.add_argument("--python", default="micropython", choices=["micropython", "cpython"])
+    ap.add_argument("--heap", default="256k", help="MicroPython heap size (-X heapsize), board-like by default")
     args = ap.parse_args()
     if args.python == "micropython":
         exe = Path(sys.executable).parent / "micropython"
-        cmd = [str(exe) if exe.exists() else (shutil.which("micropython") or "micropython")]
+        cmd = [str(exe) if exe.exists() else (shutil.which("micropython") or "micropython"), "-X",
+               "heapsize=" + args.heap]
     else:
         cmd = [sys.executable]
     with tempfile.TemporaryDirectory() as tmp:
@@ -157,10 +179,42 @@ def main() -> int:
     print("  running p95 / p99 / max  %d / %d / %d us" % (res["run_p95"], res["run_p99"], res["run_max"]))
     print("  heap after warm-up %d B, after %d ticks %d B: growth %+d B   target 0: %s" % (
         res["heap_before"], args.ticks, res["heap_after"], growth, "OK" if growth <= 0 else "MISSED"))
-    print("  transient allocation  %.0f B/tick (boxed floats; reclaimed by the GC)" % res["alloc_per_tick"])
+    print("  transient allocation  %.0f B/tick (boxed floats; reclaimed by the GC); one gc.collect() %d us "
+          "on a %d kB heap" % (res["alloc_per_tick"], res.get("gc_us", 0), res.get("heap_total", 0) // 1024))
     print("  script still running at the end: %s (segment %d, progress %.2f); telemetry %d B" % (
         res["still_running"], res["segment"], res["progress"], res["tx_bytes"]))
+    if args.python == "micropython":
+        _sim_link_figures()
     return 0
+
+
+def _sim_link_figures(n: int = 2000) -> None:
+    """Round trip of one lockstep tick through hil.firmware_runner (JSON lines over pipes), per interpreter."""
+    import statistics
+    import time
+
+    sys.path.insert(0, str(ROOT))
+    from hil.firmware_runner import FirmwareProcess
+    from hil.kinematic import KinematicWorld
+
+    med = {}
+    for py in ("micropython", "cpython"):
+        with tempfile.TemporaryDirectory() as tmp:
+            w = KinematicWorld()
+            w.add_car(1)
+            fw = FirmwareProcess(1, tmp, python=py)
+            fw.start()
+            times = []
+            for k in range(n):
+                t0 = time.perf_counter()
+                act, _tx = fw.tick(k * fw.tick_us, w.sensors(1), b"")
+                times.append(time.perf_counter() - t0)
+                w.set_command(1, act["speed"], act["steer"], act["hook"])
+                w.step(fw.tick_us * 1e-6)
+            fw.close()
+            med[py] = statistics.median(times[100:]) * 1e6
+    print("  sim-link round trip per tick (runner <-> firmware process): micropython %.0f us, cpython %.0f us "
+          "(ratio %.2f)" % (med["micropython"], med["cpython"], med["micropython"] / med["cpython"]))
 
 
 if __name__ == "__main__":

@@ -79,13 +79,18 @@ class Transition:
         return abs(x) <= self.half[0] and abs(y) <= self.half[1]
 
 
+_OMPL_SEEDED = False
+
+
 def ompl_rrt(nodes: int, cap_s: float, seed: int) -> dict:
     from ompl import base as ob
     from ompl import control as oc
     from ompl import util as ou
 
-    if hasattr(ou, "RNG") and hasattr(ou.RNG, "setSeed"):
-        ou.RNG.setSeed(seed)
+    global _OMPL_SEEDED
+    if not _OMPL_SEEDED and hasattr(ou, "RNG") and hasattr(ou.RNG, "setSeed"):
+        ou.RNG.setSeed(seed)            # OMPL allows one global seed per process
+        _OMPL_SEEDED = True
     if hasattr(ou, "setLogLevel") and hasattr(ou, "LogLevel"):
         ou.setLogLevel(ou.LogLevel.LOG_WARN)
     tr = Transition()

@@ -18,6 +18,7 @@ from groundstation.errors import BadInput, CameraError, LinkError
 COMMAND_MODULES: list[str] = [
     "groundstation.commands.sim",
     "groundstation.commands.plan",
+    "groundstation.commands.run",
     "groundstation.commands.track",
     "groundstation.commands.calibrate",
     "groundstation.commands.scenarios",

@@ -16,6 +16,7 @@ from groundstation.fleet import compile as C
 from groundstation.fleet.dispatch import Job, ScriptIds
 from groundstation.fleet.loop import Fleet
 from groundstation.scenario import Scenario
+from protocol import messages as M
 
 Pose = tuple[float, float, float]
 EventSink = Callable[..., None]
@@ -29,6 +30,8 @@ class ExecConfig:
     max_failures: int = 4             # consecutive failed scripts before giving up
     settle_timeout: float = 4.0       # wait this long for the object to come to rest before planning
     arm_timeout: float = 10.0
+    max_recoveries: int = 12          # primitives cut off by link loss / reboot / tracking loss, retried
+    resync_timeout: float = 60.0      # give up when a car is not back and re-armed within this long
 
 
 @dataclass
@@ -46,6 +49,72 @@ class Outcome:
 
 def _dist(a: Pose | tuple[float, float], b: tuple[float, float]) -> float:
     return math.hypot(a[0] - b[0], a[1] - b[1])
+
+
+RECOVERABLE_FAULTS = (M.TAILBOT_FAULT_LINK_LOST, M.TAILBOT_FAULT_REBOOT, M.TAILBOT_FAULT_POSE_LOST)
+
+
+def interruption(job: Job, session: Any, faults_before: int, link_lost_seen: bool) -> str | None:
+    """Why a failed job was cut off by the environment (link loss, reboot, tracking loss), else None.
+
+    Such a primitive is retried from the current tracked state after the car is re-synchronised,
+    instead of counting as a failure of the plan.
+    """
+    if job.state == "finished":
+        return None
+    if link_lost_seen:
+        return "link lost"
+    for f in session.faults[faults_before:]:
+        if f["code"] in RECOVERABLE_FAULTS:
+            return {M.TAILBOT_FAULT_LINK_LOST: "link lost (car failsafe)", M.TAILBOT_FAULT_REBOOT: "car rebooted",
+                    M.TAILBOT_FAULT_POSE_LOST: "pose feedback lost"}[f["code"]]
+    reason = job.reason or ""
+    if reason.startswith("tracking_lost"):
+        return "tracking lost"
+    hb = session.health.heartbeat
+    if hb is not None and not hb.armed:
+        return "car disarmed (rebooted?)"
+    if "no COMMAND_ACK" in reason or "upload failed" in reason:
+        return "link too lossy for the request"
+    return None
+
+
+class Resync:
+    """Bring a car back after an interruption: wait for its link, re-read its parameters, re-arm.
+
+    Why: after an outage or a reboot the ground station's view of the car (params, armed state,
+    loaded script) may be stale; nothing is dispatched until the car is known again.
+    """
+
+    def __init__(self, session: Any, now: float) -> None:
+        self.session = session
+        self.t0 = now
+        self.params_op: Any = None
+        self.arm_op: Any = None
+        self.step = "link"
+
+    def update(self, now: float) -> bool:
+        """True once the car is connected, its parameters re-read and it is armed."""
+        s = self.session
+        if s.lost or s.health.heartbeat is None:
+            self.step = "link"
+            return False
+        if self.step == "link":
+            self.step, self.params_op = "params", s.fetch_params(now)
+        if self.step == "params":
+            if not self.params_op.done:
+                return False
+            self.step = "arm"                    # a failed fetch is not fatal: the car's values stand
+        if self.step == "arm":
+            if s.health.heartbeat.armed and (self.arm_op is None or self.arm_op.done):
+                self.step = "done"
+                return True
+            if self.arm_op is None or (self.arm_op.done and not self.arm_op.ok):
+                self.arm_op = s.arm(now)
+            elif self.arm_op.done and self.arm_op.ok:
+                self.step = "done"
+                return True
+        return self.step == "done"
 
 
 class SingleObjectExecutive:
@@ -77,6 +146,10 @@ class SingleObjectExecutive:
         self._job: Job | None = None
         self._idle_since: float | None = None
         self._current: Any = None
+        self._faults_before = 0
+        self._link_lost_seen = False
+        self._resync: Resync | None = None
+        self.recoveries = 0
         fleet.assign(self.car, target=self.obj.id)
 
     # ---------------------------------------------------------------------------------------------
@@ -101,7 +174,17 @@ class SingleObjectExecutive:
                     self._finish(now, False, f"could not arm {self.car}: {self._arm_op.error}")
             return self.out
         if self.state == "running":
+            self._link_lost_seen = self._link_lost_seen or session.lost
             self._watch(now)
+            return self.out
+        if self.state == "resync":
+            assert self._resync is not None
+            if self._resync.update(now):
+                self.event(now, "resynced", car=self.car, after_s=round(now - self._resync.t0, 3))
+                self.state, self._idle_since, self._resync = "idle", now, None
+            elif now - self._resync.t0 > self.cfg.resync_timeout:
+                self._finish(now, False, f"{self.car} not back within {self.cfg.resync_timeout:.0f} s "
+                                         f"(stuck at: {self._resync.step})")
             return self.out
         # idle: plan the next primitive once the car and object are tracked and the object is at rest
         if self.car not in poses or self.obj.id not in poses:
@@ -126,6 +209,7 @@ class SingleObjectExecutive:
         compiled = C.compile_robot_motion(step.motion, car_pose, sid, self.lim, target=self.target_tag)
         self._job = self.fleet.dispatcher.dispatch(self.car, compiled.script, label=step.name)
         self._current = step
+        self._faults_before, self._link_lost_seen = len(session.faults), session.lost
         self.state = "running"
         k = self.out.primitives_executed + 1
         self.event(now, "dispatch", car=self.car, script_id=sid, primitive=step.name, k=k, phi=step.phi,
@@ -143,6 +227,20 @@ class SingleObjectExecutive:
                "reason": getattr(job, "reason", "")}
         self.out.history.append(rec)
         self.out.primitives_executed += 1
+        session = self.fleet.links[self.car].session
+        why = interruption(job, session, self._faults_before, self._link_lost_seen)
+        if why is not None and self.recoveries < self.cfg.max_recoveries:
+            self.recoveries += 1
+            rec["interrupted"] = why
+            self.event(now, "primitive_interrupted", car=self.car, why=why, recoveries=self.recoveries, **rec)
+            retry = getattr(self.planner, "retry_step", None)
+            if callable(retry):
+                retry()
+            elif isinstance(getattr(self.planner, "_k", None), int) and self.planner._k > 0:
+                self.planner._k -= 1            # the same primitive again, re-based on the tracked state
+            self._job = None
+            self.state, self._resync = "resync", Resync(session, now)
+            return
         if job.state == "finished":
             self.out.failures = 0
         else:

@@ -32,7 +32,7 @@ class Fleet:
     """Links + dispatcher + recorder of one run."""
 
     def __init__(self, links: Mapping[str, CarLink], recorder: RunRecorder | None = None,
-                 monitor: MonitorConfig | None = None, pose_log_hz: float = 5.0) -> None:
+                 monitor: MonitorConfig | None = None, pose_log_hz: float = 10.0) -> None:
         self.links = dict(links)
         self.recorder = recorder
         self.dispatcher = Dispatcher({k: v.session for k, v in self.links.items()}, monitor,

@@ -191,13 +191,17 @@ class CarSession:
 
     def heartbeat_period(self) -> float:
         """1/heartbeat_hz, but at least five heartbeats per car failsafe window (FS_GCS_TIMEOUT when
-        known; otherwise a 1 s window while a script may be running), so a few lost frames cannot trip it."""
+        known; otherwise a 1 s window while the car is armed or a script may run), so a few lost frames
+        cannot trip it."""
         period = 1.0 / self.config.heartbeat_hz
         fs = self.params.params.get("FS_GCS_TIMEOUT")
         if fs is not None and fs.value > 0:
             return min(period, fs.value / 5.0)
-        if self._starts or (self.progress is not None and self.progress.state == SCRIPT_RUNNING):
-            return min(period, 1.0 / 5.0)
+        hb = self.health.heartbeat
+        starting = any(not op.done for op in self._starts.values())
+        if starting or (hb is not None and hb.armed) or (self.progress is not None
+                                                          and self.progress.state == SCRIPT_RUNNING):
+            return min(period, 1.0 / 5.0)        # the car's failsafe applies while armed or running
         return period
 
     def set_pose(self, entity: int, pose: PoseFeed) -> None:

@@ -13,6 +13,7 @@ from groundstation.mocct.search import SearchResult, Space, UnitMove, anytime, b
 from groundstation.scenario import Scenario, load_scenario
 
 ALGOS = ("exact", "basic", "ons", "anytime")
+ANYTIME_DEFAULT_S = 10.0  # anytime's budget when no time_limit is given
 Point = tuple[float, float]
 
 
@@ -77,7 +78,7 @@ def plan_multi(
 ) -> MultiPlan:
     """Plan a multi-object task.  `exact` = uniform-cost search (optimal baseline), `basic` = A*
     (optimal: admissible h), `ons` = greedy maximal skimming (fast, may cost more), `anytime` =
-    ONS then branch and bound over the full model within `time_limit`, reporting the bound.
+    ONS then branch and bound over the full model within `time_limit` (default 10 s), reporting the bound.
 
     Raises BadInput for a bad scenario/formula/mode and SearchLimit when the budget runs out."""
     if algo not in ALGOS:
@@ -104,7 +105,8 @@ def plan_multi(
             res.optimal = False
             res.lower_bound = min(res.cost, full.h_refined(full.root()))  # admissible h of the full model
         if algo == "anytime" and res is not None:
-            left = None if time_limit is None else max(0.0, time_limit - (time.perf_counter() - t0))
+            budget = ANYTIME_DEFAULT_S if time_limit is None else time_limit
+            left = max(0.0, budget - (time.perf_counter() - t0))
             res = anytime(full, res, left)
     if res is None:
         raise BadInput(f"no plan reaches formula {P.formula.text!r} with the {P.mode!r} mode and capacities "

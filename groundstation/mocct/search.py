@@ -280,7 +280,7 @@ class Space:
         """Unit sets up to robot symmetry: robots with the same site and partner site are interchangeable."""
         if not self.P.symmetric:
             return self.unit_sets
-        types = [(site, s.robots[p][0] if p >= 0 else None) for site, p in s.robots]
+        types = [(site, s.robots[p][0] if p >= 0 else -1) for site, p in s.robots]
         seen, out = set(), []
         for solos, pairs in self.unit_sets:
             active = set(solos).union(*pairs) if pairs else set(solos)

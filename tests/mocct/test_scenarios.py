@@ -220,3 +220,38 @@ labels = ["PINK"]
     for algo in ("ons", "basic", "anytime"):
         plan = plan_multi(path, algo, time_limit=10)
         assert plan.final_sites == {"o1": "o1", "o2": "g1"}, algo
+
+
+def _transfers(plan):
+    return [[(len(a.robots), sorted(a.objects)) for a in step if a.op == "transfer"] for step in plan.steps]
+
+
+def test_f2_plans_reproduce_figures_4_2_and_4_12():
+    # Figure 4.2(c)(d): two solo robots bring o1 and o4, then a pair brings o2 and o3
+    a = plan_multi("paper_f2", "basic")
+    assert _transfers(a) == [[(1, ["o1"]), (1, ["o4"])], [(2, ["o2", "o3"])]]
+    # Figure 4.12(c)(d): a pair brings o1 and o5, then o2 and o3
+    b = plan_multi("paper_f2b", "basic")
+    assert _transfers(b) == [[(2, ["o1", "o5"])], [(2, ["o2", "o3"])]]
+
+
+def test_ons_does_not_merge_objects_that_must_end_apart(tmp_path):
+    objs = """
+[[objects]]
+id = "o1"
+pose = [-1.0, 0.0, 0.0]
+labels = ["PINK"]
+[[objects]]
+id = "o2"
+pose = [-0.6, 0.0, 0.0]
+labels = ["PINK"]
+"""
+    path = _scenario(tmp_path, "AT(o1, g1) & AT(o2, g2)", objects=objs)
+    path.write_text(path.read_text().replace('[task]', '[[goals]]\nid = "g2"\nposition = [0.0, -1.5]\n\n[task]')
+                    .replace('kind = "multi"', 'kind = "multi"\nmode = "pair"'))
+    sc = load_scenario(path)
+    for algo in ("ons", "basic"):
+        plan = plan_multi(sc, algo)
+        assert plan.final_sites == {"o1": "g1", "o2": "g2"}
+        assert all(len(a.objects) == 1 for s in plan.steps for a in s if a.op == "transfer")
+        _check(plan, sc)

@@ -119,3 +119,17 @@ def test_staging_model_basic_matches_exact(seed):
     P = build_problem(sc, options=opt)
     where = replay(basic, sc, P.dock_cost, P.split_cost, staging=True)
     assert _f1(where, sc)
+
+
+@pytest.mark.parametrize("m,seed", [(3, 0), (4, 1)])
+def test_more_robots_basic_matches_exact(m, seed):
+    """Robot symmetry reduction (interchangeable unit sets, canonical keys) keeps optimality with m > 2."""
+    sc = random_scenario(4, m, seed=40 + seed, c1=1, c2=3, tail=1.0)
+    exact, basic, ons = plan_multi(sc, "exact"), plan_multi(sc, "basic"), plan_multi(sc, "ons")
+    assert math.isclose(exact.cost, basic.cost, rel_tol=1e-9)
+    assert ons.cost >= exact.cost - 1e-9
+    for plan in (exact, basic, ons):
+        _check(plan, sc)
+    nosym = plan_multi(sc, "basic", options=__import__("groundstation.mocct", fromlist=["Options"]).Options(
+        symmetric=False))
+    assert math.isclose(nosym.cost, basic.cost, rel_tol=1e-9)

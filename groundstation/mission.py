@@ -1,0 +1,71 @@
+"""Plan a scenario's task and build the executive that runs it (shared by `tailbot sim` and `tailbot run`)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from groundstation.executive import EventSink, ExecConfig, SingleObjectExecutive
+from groundstation.fleet.loop import Fleet
+from groundstation.scenario import Scenario
+
+Pose = tuple[float, float, float]
+ExecutiveFactory = Callable[[Fleet, Mapping[str, int], EventSink], Any]
+
+
+def prepare(sc: Scenario, seed: int, *, model: str | None = None, nodes: int | None = None,
+            algo: str | None = None) -> tuple[Any, ExecutiveFactory]:
+    """The plan of the scenario's task and a factory `make(fleet, sysids, event) -> executive`."""
+    if sc.task.kind == "single":
+        from groundstation.planning.planner import Planner
+
+        planner = Planner(sc, seed=seed, model=model, nodes=nodes)
+        plan = planner.plan()
+
+        def make(fleet: Fleet, sysids: Mapping[str, int], event: EventSink) -> SingleObjectExecutive:
+            return SingleObjectExecutive(sc, fleet, planner, config=ExecConfig(), event=event)
+
+        return plan, make
+    from groundstation.executive_multi import MultiObjectExecutive
+    from groundstation.mocct import plan_multi
+
+    mplan = plan_multi(sc, algo=algo or ("basic" if len(sc.objects) <= 8 else "ons"))
+
+    def make_multi(fleet: Fleet, sysids: Mapping[str, int], event: EventSink) -> MultiObjectExecutive:
+        return MultiObjectExecutive(sc, fleet, mplan, sysids, event=event)
+
+    return mplan, make_multi
+
+
+def goal_errors(sc: Scenario, poses: Mapping[str, Pose]) -> dict[str, float]:
+    """Single task: the object's distance to its goal. Multi: each object's distance to the nearest goal."""
+    if sc.task.kind == "single":
+        g = sc.goal(sc.task.goal)
+        p = poses.get(sc.task.object)
+        return {sc.task.object: round(math.hypot(p[0] - g.position[0], p[1] - g.position[1]), 4) if p else None}
+    out = {}
+    for o in sc.objects:
+        p = poses.get(o.id)
+        out[o.id] = None if p is None else round(
+            min(math.hypot(p[0] - g.position[0], p[1] - g.position[1]) for g in sc.goals), 4)
+    return out
+
+
+def plan_summary(sc: Scenario, plan: Any) -> dict[str, Any]:
+    if sc.task.kind == "single":
+        return {"primitives": [s.name for s in plan.steps], "costs": plan.to_json()["costs"],
+                "planning_time_s": plan.planning_time_s}
+    return {"cost": plan.cost, "steps": len(plan.steps), "planning_time_s": plan.planning_time_s,
+            "algo": getattr(plan, "algo", None)}
+
+
+def task_success(sc: Scenario, out: Any, poses: Mapping[str, Pose]) -> tuple[bool, dict[str, Any]]:
+    """Whether the run met the task on the given (final) poses, plus extra result fields."""
+    if sc.task.kind == "single":
+        err = goal_errors(sc, poses)[sc.task.object]
+        return bool(out.success and err is not None and err <= sc.goal(sc.task.goal).radius), {}
+    from groundstation.executive_multi import formula_holds
+
+    sat = formula_holds(sc, poses)
+    return bool(out.success and sat), {"satisfied": sat}
