@@ -64,10 +64,14 @@ def main(argv=None):
     if argv is None:
         argv = sys.argv[1:]
     opts = parse_args(argv)
-    cfg = boards.load(opts["board"], _here())
-    data = opts["data"] or cfg.get("data", "/data")
-    h = hal.make(cfg, data)
-    app = App(h, opts["sysid"])
+    try:
+        cfg = boards.load(opts["board"], _here())
+        data = opts["data"] or cfg.get("data", "/data")
+        h = hal.make(cfg, data)
+        app = App(h, opts["sysid"])
+    except (ValueError, OSError) as exc:
+        sys.stderr.write("main.py: error: %s\n" % exc)
+        raise SystemExit(2) from None
     app.run()
 
 

@@ -261,3 +261,28 @@ class SingleObjectExecutive:
     def progress_line(self, poses: Mapping[str, Pose]) -> str:
         d = _dist(poses[self.obj.id], self.goal.position) if self.obj.id in poses else float("nan")
         return f"primitive {self.out.primitives_executed} ({self.state}), {self.obj.id} {d:.2f} m from {self.goal.id}"
+
+
+class TrackingGuard:
+    """Stop-all when the tracker has not seen a car or a task object for longer than `after` s.
+
+    Why: a short dropout only aborts the running primitive (the monitor's 1 s tracking check) and
+    the executive retries it; a long one means the ground station is driving blind, so every car
+    gets an emergency stop and the run ends.
+    """
+
+    def __init__(self, entities: list[str], after: float = 5.0) -> None:
+        self.entities = list(entities)
+        self.after = after
+        self.tripped: str | None = None
+
+    def check(self, now: float, seen: Mapping[str, float]) -> str | None:
+        """The stop reason the first time an entity's last sighting is older than `after`, else None."""
+        if self.tripped is not None or self.after <= 0:
+            return None
+        for e in self.entities:
+            t = seen.get(e)
+            if t is not None and now - t > self.after:
+                self.tripped = f"tracking of {e} lost for {now - t:.1f} s (> {self.after:g} s): every car stopped"
+                return self.tripped
+        return None

@@ -14,7 +14,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from groundstation.executive import EventSink, Outcome
+from groundstation.executive import EventSink, Outcome, Resync, interruption
 from groundstation.fleet import compile as C
 from groundstation.fleet.actions import compile_action
 from groundstation.fleet.dispatch import Job, ScriptIds
@@ -30,6 +30,8 @@ class MultiConfig:
     settle_timeout: float = 4.0
     arm_timeout: float = 10.0
     max_replans: int = 3
+    max_recoveries: int = 12          # steps cut off by link loss / reboot / tracking loss, redone
+    resync_timeout: float = 60.0
 
 
 def arrangement(sc: Scenario, poses: Mapping[str, Pose]) -> dict[str, int]:
@@ -77,6 +79,11 @@ class MultiObjectExecutive:
         self._arm_ops: dict[str, Any] = {}
         self._t0: float | None = None
         self._idle_since = 0.0
+        self._faults_before: dict[str, int] = {}
+        self._link_lost_seen: set[str] = set()
+        self._resync: dict[str, Resync] = {}
+        self._resync_t0 = 0.0
+        self.recoveries = 0
 
     def update(self, now: float, poses: Mapping[str, Pose], stopped: Mapping[str, bool]) -> Outcome:
         if self.out.done:
@@ -84,7 +91,10 @@ class MultiObjectExecutive:
         if self.state == "arming":
             self._arm(now)
         elif self.state == "running":
+            self._link_lost_seen |= {c for c in self.cars if self.fleet.links[c].session.lost}
             self._watch(now)
+        elif self.state == "resync":
+            self._do_resync(now)
         elif self.state == "idle":
             self._next(now, poses, stopped)
         return self.out
@@ -122,6 +132,8 @@ class MultiObjectExecutive:
         self.k += 1
         cur = {c: poses[c] for c in self.cars}
         self.jobs = []
+        self._faults_before = {c: len(self.fleet.links[c].session.faults) for c in self.cars}
+        self._link_lost_seen = {c for c in self.cars if self.fleet.links[c].session.lost}
         for a in step:
             ca = compile_action(a, cur, self.sysids, self.ids, self.lim, self.geo, self.tags, label=f"s{self.k}")
             if ca.group is not None:
@@ -162,12 +174,33 @@ class MultiObjectExecutive:
         if any(j.state not in ("finished", "failed", "stopped") for j in self.jobs):
             return
         failed = [j for j in self.jobs if j.state != "finished"]
+        hit = {j.car: why for j in failed
+               if (why := interruption(j, self.fleet.links[j.car].session, self._faults_before.get(j.car, 0),
+                                       j.car in self._link_lost_seen)) is not None}
+        if hit and self.recoveries < self.cfg.max_recoveries:
+            self.recoveries += 1
+            self.out.history.append({"step": self.k, "jobs": len(self.jobs), "failed": len(failed),
+                                     "interrupted": hit})
+            self.event(now, "step_interrupted", step=self.k, cars=hit, recoveries=self.recoveries)
+            self.k -= 1                          # redo this step from the tracked state once the cars are back
+            self._resync = {c: Resync(self.fleet.links[c].session, now) for c in hit}
+            self.state, self._resync_t0 = "resync", now
+            return
         self.out.history.append({"step": self.k, "jobs": len(self.jobs), "failed": len(failed)})
         if failed:
             self.out.failures += len(failed)
             self.event(now, "step_failed", step=self.k, failed=[getattr(j, "label", "") for j in failed])
         self.event(now, "step_done", step=self.k)
         self.state, self._idle_since = "idle", now
+
+    def _do_resync(self, now: float) -> None:
+        pending = [c for c, r in self._resync.items() if not r.update(now)]
+        if not pending:
+            self.event(now, "resynced", cars=sorted(self._resync), after_s=round(now - self._resync_t0, 3))
+            self._resync = {}
+            self.state, self._idle_since = "idle", now
+        elif now - self._resync_t0 > self.cfg.resync_timeout:
+            self._finish(now, False, f"{', '.join(pending)} not back within {self.cfg.resync_timeout:.0f} s")
 
     def _finish(self, now: float, success: bool, reason: str) -> None:
         self.out.done, self.out.success, self.out.reason = True, success, reason

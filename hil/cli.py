@@ -31,6 +31,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-camera", action="store_true",
                    help="feed poses from physics instead of rendering frames and tracking tags")
     p.add_argument("--model", default=None, help="primitive model file or name (default: the scenario's)")
+    f = p.add_argument_group("fault injection (seeded by --seed; adds to the scenario's [hil.faults])")
+    f.add_argument("--link-loss", type=float, default=None, metavar="P", help="radio packet loss probability 0..1")
+    f.add_argument("--link-corrupt", type=float, default=None, metavar="P",
+                   help="probability 0..1 that a radio packet has a flipped bit")
+    f.add_argument("--link-outage", action="append", default=[], metavar="START:DURATION",
+                   help="radio outage in sim seconds, e.g. 20:5 (repeatable)")
+    f.add_argument("--camera-dropout", default=None, metavar="P|START:DURATION",
+                   help="drop camera frames with probability P, or all frames in a window")
+    f.add_argument("--reboot", action="append", default=[], metavar="CAR@T", help="power-cycle CAR at T s (repeatable)")
+    f.add_argument("--stall", action="append", default=[], metavar="CAR@T[:DURATION]",
+                   help="block CAR's wheels at T s for DURATION s (default 5; repeatable)")
+    p.add_argument("--sign", action="store_true",
+                   help="MAVLink 2 signing: a fresh key provisioned into every car before boot, all links signed")
     p.set_defaults(func=run)
 
 

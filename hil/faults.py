@@ -101,7 +101,7 @@ class FaultPlan:
             kw["loss"] = self.link_loss
         if self.link_corrupt:
             # a per-packet probability P becomes the bit error rate that flips >= 1 bit with probability P
-            bits = 8 * base.packet_bytes
+            bits = 8 * min(base.packet_bytes, 32)       # a typical short MAVLink frame
             kw["bit_error_rate"] = 1.0 - (1.0 - self.link_corrupt) ** (1.0 / bits)
         if self.link_outages:
             kw["outages"] = tuple(base.outages) + tuple((w.start, w.duration) for w in self.link_outages)

@@ -80,7 +80,10 @@ class SimHal(hal.Hal):
             line = line.strip()
             if line:
                 break
-        msg = json.loads(line)
+        try:
+            msg = json.loads(line)
+        except ValueError:
+            raise ValueError("sim link: tick line is not JSON: %r" % line[:80]) from None
         if "quit" in msg:
             return False
         self.clock.t = int(msg.get("t", self.clock.t))

@@ -15,6 +15,7 @@ from groundstation.fleet.wire import SCRIPT_ABORTED, SCRIPT_DONE, SCRIPT_FAILED,
 WAITING, RUNNING, DONE, FAILED, STALLED, LINK_LOST, TRACKING_LOST = (
     "waiting", "running", "done", "failed", "stalled", "link_lost", "tracking_lost")
 BAD = (FAILED, STALLED, LINK_LOST, TRACKING_LOST)
+MODE_SCRIPT = 1                       # HEARTBEAT custom_mode while the car runs a script
 
 
 @dataclass(frozen=True)
@@ -69,6 +70,10 @@ class ScriptWatch:
                 if self.needs_tracking and pose_age is not None and pose_age > cfg.tracking_lost_after:
                     return Verdict(TRACKING_LOST, f"pose is {pose_age:.2f} s old")
                 if now - self._mark[2] > cfg.stall_after:
+                    hb = session.health.heartbeat
+                    if hb is not None and hb.custom_mode != MODE_SCRIPT:
+                        return Verdict(STALLED, f"car left SCRIPT mode in segment {p.segment} but its final "
+                                                "TAILBOT_SCRIPT_STATUS never arrived (outcome unknown)")
                     return Verdict(STALLED, f"no progress in segment {p.segment} for {now - self._mark[2]:.1f} s")
                 return Verdict(RUNNING)
         if now - self.started_at > cfg.start_timeout:

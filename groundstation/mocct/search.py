@@ -15,6 +15,9 @@ Heuristics (h, metres):
   satisfy F and respect the node's bundles of max w(o) over the objects that leave their place.
   It dominates h_must and is informative for counting formulas (F2, F3) where no single object
   must move.
+ONS (§4.4.2) restricts the successors: only the largest skimming prefix per base that keeps F
+satisfiable, a committed target arrangement (plan.py), and no idle robot when a step can keep all
+robots busy.  Its plans are valid in the full model, so their cost is >= the optimum.
 - `h_dissertation` (NOT admissible): Σ over objects still at their start of min_g d(o, g) (§4.4.1);
   it overestimates when one pair skims several objects or when an object need not move.
 """
@@ -264,7 +267,20 @@ class Space:
         if P.mode != "single" and P.m >= 2:
             pair_tasks = self._pair_tasks(s, bundles, goals)
         seen_shapes: dict[tuple[int, int], list] = {}
-        for solos, pairs in self._distinct_unit_sets(s):
+        units = self._distinct_unit_sets(s)
+        if self.ons:  # opportunism: no robot idles while a joint step can keep every robot busy
+            spare = 1 if P.mode == "pair" and P.m % 2 else 0
+            busy = [u for u in units if len(u[0]) + 2 * len(u[1]) >= P.m - spare]
+            produced = False
+            for child in self._expand_units(s, bundles, busy, solo_tasks, pair_tasks, seen_shapes):
+                produced = True
+                yield child
+            if produced:
+                return
+        yield from self._expand_units(s, bundles, units, solo_tasks, pair_tasks, seen_shapes)
+
+    def _expand_units(self, s, bundles, units, solo_tasks, pair_tasks, seen_shapes):
+        for solos, pairs in units:
             shape = (len(solos), len(pairs))
             combos = seen_shapes.get(shape)
             if combos is None:

@@ -52,6 +52,16 @@ def _pose(a: np.ndarray) -> Pose:
     return (float(a[0]), float(a[1]), float(a[2]))
 
 
+WRAP_TURNS = 1.5        # drag wrap: turns round the object (the last 0.7 m of tail ends up wound round it)
+STRIKE_RUNUP = 0.5      # m of straight run-up at strike speed before the lock circle (hil/README.md)
+
+
+def _frame(obj: Pose, phi: float, dx: float, dy: float, heading: float) -> Pose:
+    """The point (dx, dy) of the primitive frame (object at the origin, x along phi) in the arena."""
+    c, s = math.cos(phi), math.sin(phi)
+    return (obj[0] + c * dx - s * dy, obj[1] + s * dx + c * dy, float(np.mod(heading, 2 * math.pi)))
+
+
 def _line(p: np.ndarray, phi: float, dist: float, speed: float, end: str, timeout: float, phase: str,
           end_arg: float = 0.0) -> MotionSegment:
     return MotionSegment("LINE", speed, end, timeout, float(p[0] + dist * math.cos(phi)),
@@ -66,7 +76,7 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
     s = np.array([sense])
     pa = np.array([param])
     after = np.asarray(obj_after if obj_after is not None else obj, float)[None]
-    appr = prim.approach_pose(o, ph, s)[0]
+    appr = _pose(prim.approach_pose(o, ph, s)[0])
     start = prim.start_pose(o, ph, s)[0]
     end = prim.robot_end(after, ph, s, pa, obj=o)[0]
     g = prim.geometry
@@ -76,9 +86,14 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
     geo: dict[str, float] = {"phi": float(phi), "sense": float(sense)}
     ox, oy = float(obj[0]), float(obj[1])
     if prim.motion in ("drag_fine", "drag"):
+        # Wrap (hil/README.md "car motion recipes"): the Dubins u- ends beside the object heading
+        # against phi; `wind_turns` (1.5) circles round the object on `wrap_radius` (just above the
+        # steering-lock radius) so the tail lies wound round it; then u pulls straight along phi.
         rw = g["wrap_radius"]
-        segs.append(MotionSegment("ARC", v, "DISTANCE", tmo, ox, oy, sweep=sense * math.pi, radius=rw, phase="u-"))
-        geo["wrap_radius"] = rw
+        turns = g.get("wind_turns", WRAP_TURNS)
+        segs.append(MotionSegment("ARC", v, "DISTANCE", tmo, ox, oy, sweep=sense * turns * 2 * math.pi, radius=rw,
+                                  phase="u-"))
+        geo.update(wrap_radius=rw, wrap_turns=turns)
         if prim.motion == "drag_fine":
             d = float(param)
             segs.append(_line(start, phi, 2.0 * d, v, "DISTANCE", tmo, "u"))
@@ -86,10 +101,12 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
             segs.append(_line(start, phi, back, -v, "DISTANCE", tmo, "u+"))
             geo.update(object_distance=d, drag_distance=2.0 * d, reverse_distance=g["reverse"])
         else:
-            reach = float(prim.mean[0] + prim.robot_end_mean[0])
-            far = reach + 0.5
-            segs.append(_line(start, phi, far, v, "OBJECT_STOPPED", tmo, "u", end_arg=g.get("min_drag", 0.3)))
-            geo.update(expected_drag_distance=reach, min_drag_distance=g.get("min_drag", 0.3))
+            # drive on until the object has stopped (it slips out of the unrolled tail), but at least
+            # min_drag (the tail must first tighten round the object), at most `far`
+            mind = g.get("min_drag", 0.3)
+            far = max(float(prim.mean[0] + prim.robot_end_mean[0]), mind) + 0.5
+            segs.append(_line(start, phi, far, v, "OBJECT_STOPPED", tmo, "u", end_arg=mind))
+            geo.update(expected_drag_distance=far - 0.5, min_drag_distance=mind)
     elif prim.motion in ("strike", "hook_strike"):
         if prim.motion == "hook_strike":
             segs.append(MotionSegment("HOOK", 1, "DISTANCE", 1.0, phase="u-"))
@@ -97,13 +114,22 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
                                       radius=g["wind_radius"], phase="u-"))
         cx = ox - math.sin(phi) * sense * g["strike_reach"]
         cy = oy + math.cos(phi) * sense * g["strike_reach"]
+        if prim.motion == "strike":
+            # run-up (hil/README.md): reach strike speed on the tangent that enters the lock circle at
+            # its point behind the object (primitive frame (-R, sense*reach), heading -sense*pi/2)
+            rs = g["strike_radius"]
+            entry = _frame(obj, phi, -rs, sense * g["strike_reach"], phi - sense * math.pi / 2)
+            appr = _frame(obj, phi, -rs, sense * (g["strike_reach"] + STRIKE_RUNUP), phi - sense * math.pi / 2)
+            segs.append(MotionSegment("LINE", v, "DISTANCE", tmo, entry[0], entry[1], phase="u-"))
         segs.append(MotionSegment("STRIKE", v, "DISTANCE", tmo, cx, cy, sweep=sense * g["strike_turns"] * 2 * math.pi,
                                   radius=g["strike_radius"], phase="u"))
         if prim.motion == "hook_strike":
             segs.append(MotionSegment("HOOK", 0, "UNHOOKED", 2.0, phase="u"))
-        mend = prim.motion_end_pose(o, ph, s, pa, after)[0]
-        for piece in dubins.pieces(mend, end, model.robot.turning_radius):
-            segs.append(_piece_segment(piece, model.robot.nav_speed, tmo, "u+"))
+            # u+ of a plain strike is left to the next primitive's u- (the car stops where the strike
+            # ends; a Dubins path planned from a predicted pose would drag the tail over the object)
+            mend = prim.motion_end_pose(o, ph, s, pa, after)[0]
+            for piece in dubins.pieces(mend, end, model.robot.turning_radius):
+                segs.append(_piece_segment(piece, model.robot.nav_speed, tmo, "u+"))
         geo.update(strike_radius=g["strike_radius"], strike_centre_x=cx, strike_centre_y=cy,
                    strike_turns=g["strike_turns"], strike_speed=v)
     elif prim.motion == "hook_tow":
@@ -122,7 +148,7 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
         reach = float(prim.mean[0] + prim.robot_end_mean[0])
         segs.append(_line(start, phi, reach + 0.5, v, "OBJECT_STOPPED", tmo, "u", end_arg=0.3))
         geo.update(wind_radius=g["wind_radius"], wind_turns=g["wind_turns"], expected_drag_distance=reach)
-    return RobotMotion(primitive=prim.name, motion=prim.motion, approach_pose=_pose(appr), start_pose=_pose(start),
+    return RobotMotion(primitive=prim.name, motion=prim.motion, approach_pose=appr, start_pose=_pose(start),
                        end_pose=_pose(end), segments=tuple(segs), geometry=geo)
 
 

@@ -1,0 +1,153 @@
+"""Run a compiled motion script on one World car with the firmware's own executor, in-process.
+
+Why: calibration campaigns and recipe tuning need hundreds of primitive runs; the full HIL loop
+(MicroPython process, radio, pty, camera) costs ~10x more wall time. Here the firmware's modules
+(firmware/control.py Estimator/Output, firmware/executor.py Executor) are imported into this
+process and ticked at the firmware rate against `hil.world.World`, fed with world sensors and
+truth pose fixes like the ground station sends them. So the robot motion of a primitive has one
+source of truth: planner `describe` -> fleet `compile_robot_motion` -> firmware executor.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+from hil.params import PhysicsParams
+from protocol import script as S
+
+FIRMWARE_DIR = Path(__file__).resolve().parent.parent / "firmware"
+_FW: dict[str, ModuleType] = {}
+
+
+def firmware_modules() -> dict[str, ModuleType]:
+    """firmware/{control,params,executor}.py loaded under private names (they import each other flat)."""
+    if _FW:
+        return _FW
+    saved = {k: sys.modules.get(k) for k in ("control", "params", "executor")}
+    try:
+        for name in ("control", "params", "executor"):
+            spec = importlib.util.spec_from_file_location(name, FIRMWARE_DIR / f"{name}.py")
+            assert spec is not None and spec.loader is not None
+            mod = importlib.util.module_from_spec(spec)
+            sys.modules[name] = mod          # executor.py does `from control import ...`
+            spec.loader.exec_module(mod)
+            _FW[name] = mod
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                sys.modules.pop(k, None)
+            else:
+                sys.modules[k] = v
+    return _FW
+
+
+def firmware_param_values(physics: PhysicsParams) -> dict[str, float]:
+    """Firmware parameters that must match the simulated car (its steering lock and wheelbase).
+
+    A real car is set up the same way (`tailbot params set STEER_MAX ...`): the executor's STRIKE
+    steers at STEER_MAX, so a lock smaller than the car's would strike on a wider circle.
+    """
+    return {"STEER_MAX": round(physics.max_steer, 4), "WHEELBASE": round(physics.wheelbase, 4)}
+
+
+class _Store:
+    def load(self, name: str) -> Any:
+        return None
+
+    def save(self, name: str, data: Any) -> None:
+        return None
+
+
+@dataclass(frozen=True)
+class ScriptResult:
+    state: str                 # done | failed | aborted | timeout
+    fault: int
+    segment: int               # last segment index (1-based)
+    time: float                # sim seconds spent
+
+
+class InProcessCar:
+    """One World car driven by the firmware executor (CPython import of the MicroPython sources)."""
+
+    def __init__(self, world: Any, robot_id: str, target: str | None = None, *, tick_hz: float = 100.0,
+                 fix_hz: float = 10.0, params: dict[str, float] | None = None) -> None:
+        fw = firmware_modules()
+        self.w, self.rid, self.target = world, robot_id, target
+        self.params = fw["params"].Params(None)
+        for k, v in {**firmware_param_values(world.params), **(params or {})}.items():
+            err = self.params.set(k, v, persist=False)
+            if err:
+                raise ValueError(err)
+        ctl = fw["control"]
+        self.est, self.obj, self.partner, self.out = ctl.Estimator(), ctl.Track(), ctl.Track(), ctl.Output()
+        self.ex = fw["executor"].Executor(self.params, self.est, self.obj, self.partner, 1,
+                                          fw["executor"].Journal(_Store()))
+        self.fw = fw
+        self.dt = 1.0 / tick_hz
+        self.fix_every = max(1, round(tick_hz / fix_hz))
+        self.now = 0.0
+        self._ticks = 0
+        self._rest: list[tuple[float, float, float]] = []
+
+    def _feed(self) -> None:
+        """Pose fixes (own pose, target object with the 'stopped' flag) as the ground station sends them."""
+        poses = self.w.poses()
+        x, y, th = poses[self.rid]
+        self.est.fix(self.now, x, y, th, self.params.get("POSE_BLEND"))
+        if self.target is not None:
+            ox, oy, oth = poses[self.target]
+            vx, vy, _ = self.w.velocities()[self.target]
+            self._rest.append((self.now, ox, oy))
+            while self._rest and self.now - self._rest[0][0] > 0.5:
+                self._rest.pop(0)
+            t0, x0, y0 = self._rest[0]
+            stopped = self.now - t0 >= 0.45 and math.hypot(ox - x0, oy - y0) <= 0.02 * (self.now - t0) + 0.002
+            self.obj.set(self.now, ox, oy, oth, vx, vy, 1 | (2 if stopped else 0))
+
+    def run(self, script: S.Script, max_time: float = 120.0) -> ScriptResult:
+        """Load, start and tick until the script ends (then stop the car); returns how it ended."""
+        ex = self.ex
+        err = ex.load(script)
+        if err:
+            raise ValueError(err)
+        self._feed()
+        ok, _, reason = ex.start(script.script_id, self.now)
+        if not ok:
+            raise ValueError(reason)
+        t_end = self.now + max_time
+        sensors = self.w.sensors(self.rid)
+        self.est.update(self.now, sensors["odo"], sensors["gyro"])
+        while ex.state == self.fw["executor"].RUNNING and self.now < t_end:
+            self.tick()
+        state = {self.fw["executor"].DONE: "done", self.fw["executor"].FAILED: "failed",
+                 self.fw["executor"].ABORTED: "aborted"}.get(ex.state, "timeout")
+        if state == "timeout":
+            ex.abort(self.fw["executor"].ABORTED, 0)
+        return ScriptResult(state, int(ex.reason), ex.index + 1, self.now)
+
+    def tick(self) -> None:
+        """One firmware tick (sensors -> executor -> output shaping -> actuators), then physics."""
+        s = self.w.sensors(self.rid)
+        self.est.update(self.now, s["odo"], s["gyro"])
+        if self._ticks % self.fix_every == 0:
+            self._feed()
+        self.ex.step(self.now, s["odo"], s["hall"])
+        p = self.params
+        self.out.command(self.ex.cmd_speed, self.ex.cmd_steer, self.dt, p.get("SPD_MAX"), p.get("SPD_ACCEL"),
+                         p.get("STEER_MAX"), p.get("STEER_RATE"))
+        self.w.set_command(self.rid, self.out.speed, self.out.steer, self.ex.cmd_hook)
+        self.w.step(self.dt)
+        self.now += self.dt
+        self._ticks += 1
+
+    def idle(self, seconds: float) -> None:
+        """Stop the car (output slews down) and let the world settle for `seconds`."""
+        end = self.now + seconds
+        while self.now < end - 1e-9:
+            self.tick()
