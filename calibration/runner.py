@@ -370,8 +370,8 @@ def _model_factory(opts: ExecutorOptions) -> RunExecutor:
 register_executor("model", _model_factory)
 
 
-# World executor: U1/U2 run directly on hil.world.World (no firmware, no camera), so the physics
-# can be calibrated before the full HIL loop exists.  The HIL integration will register "hil".
+# World executor: U1/U2 compiled by the planner's own path and run on hil.world.World by the
+# firmware's executor in-process (hil/inproc.py): no radio, no camera, exact tracking.
 
 WORLD_PRIMITIVES = ("U1", "U2")
 
@@ -380,89 +380,75 @@ WORLD_PRIMITIVES = ("U1", "U2")
 class WorldExecutor:
     """One U1 or U2 run in the physics world, object at (0, 0, 0), phi = 0 (Figure 3.4).
 
-    U1 (§3.3.2, §3.3.5, Figure 3.6): the car comes in along the object's far side heading -x,
-    wraps the tail round it with a clockwise half circle at `wrap_radius` (at least the steering-lock
-    radius), then drags straight along +x at `speed` (0.4 m/s) and stops the moment the object
-    stops (after it has moved), so the robot end pose is object-relative (eq 3.9).
-    U2 (§3.3.3, Figure 3.7): the car circles clockwise at steering lock at `speed` (1.5 m/s) round
-    a centre `strike_distance` below the object, so the stiffened tail sweeps through it moving +x;
-    once the object moves the car stops, and the run ends when the object stops (u2+ not driven:
-    robot_end is the car's stopping pose relative to the object).
-    Each seed randomises the initial tail configuration (a random-walk bend of every link, Kim
-    2017 §3.3.4 "random initial configurations") and the start pose by a few cm / degrees.
-    Tracking is exact here; a run whose object leaves the arena, goes NaN or never stops is
-    recorded as failed.
+    The robot motion is the one `tailbot sim` drives (one source of truth): the planner's
+    `groundstation.planning.motion.describe` for the model's primitive (its measured rotation sense,
+    phi = 0), compiled by `groundstation.fleet.compile.compile_robot_motion` from a start 0.6 m
+    behind the approach pose, executed segment by segment by firmware/executor.py (imported
+    in-process, ticked at 100 Hz with 10 Hz truth pose fixes and the object's 'stopped' flag).
+    After the script the car stops and the run ends when the object is at rest.
+    Each seed randomises the initial tail configuration (a random-walk bend of every link, Kim 2017
+    §3.3.4 "random initial configurations") and the start pose by a few cm / degrees. A run whose
+    script fails, whose object leaves the arena or never stops is recorded as failed.
     """
 
     primitive: str
     robot: Any                  # groundstation.scenario.Robot (tail length/mass/links, mass)
     obj: Any                    # groundstation.scenario.Object (shape, size, mass)
     physics: Any                # hil.params.PhysicsParams
-    speed: float = 0.0          # 0: 0.4 m/s for U1, 1.5 m/s for U2
-    wrap_radius: float = 0.20
-    strike_distance: float = 0.55
+    model: str = "paper"        # model file whose geometry/speed the planner compiles
     tail_bend: float = 0.12     # rad, std of the per-link random bend of the initial tail
     pose_noise: tuple[float, float] = (0.02, 0.08)   # m, rad
-    dt: float = 0.01
-    timeout_s: float = 25.0
+    lead_in: float = 0.6        # m of straight u- before the approach pose
+    timeout_s: float = 40.0
+    settle_s: float = 4.0
 
     def __call__(self, run_index: int, seed: int) -> RunRecord:
         from dataclasses import replace as dc_replace
 
+        from groundstation.fleet.compile import CarLimits, compile_robot_motion
+        from groundstation.planning.models import load_model
+        from groundstation.planning.motion import describe
         from groundstation.scenario import Arena, Scenario, Task
+        from hil.inproc import InProcessCar
         from hil.world import World
 
         rng = np.random.default_rng(seed)
-        p = self.physics
-        u1 = self.primitive == "U1"
-        turn = p.turn_radius
-        r_wrap = max(self.wrap_radius, turn + 0.02, self.obj.size + p.car_width / 2 + 0.03)
+        model = load_model(self.model, tail_length=self.robot.tail.length, object_radius=self.obj.size)
+        prim = model.primitive(self.primitive)
+        rm = describe(prim, (0.0, 0.0, 0.0), 0.0, prim.measured_sense, 0.0, model)
+        ax, ay, ah = rm.approach_pose
         en, an = self.pose_noise
-        if u1:
-            start = (1.3 + rng.normal(0, en), -r_wrap + rng.normal(0, en), math.pi + rng.normal(0, an))
-        else:
-            start = (rng.normal(0, en), -self.strike_distance - turn + rng.normal(0, en), math.pi + rng.normal(0, an))
+        start = (ax - self.lead_in * math.cos(ah) + rng.normal(0, en), ay - self.lead_in * math.sin(ah)
+                 + rng.normal(0, en), ah + rng.normal(0, an))
         robot = dc_replace(self.robot, id="r", pose=start)
         obj = dc_replace(self.obj, id="o", pose=(0.0, 0.0, 0.0))
         half = 4.0
         sc = Scenario(name="calibration", arena=Arena(size=(2 * half, 2 * half)), robots=(robot,), objects=(obj,),
                       goals=(), task=Task(kind="single"))
-        w = World.from_scenario(sc, seed, p)
+        w = World.from_scenario(sc, seed, self.physics)
         _bend_tail(w, "r", rng, self.tail_bend)
-        path = _u1_path(r_wrap) if u1 else None
-        speed = self.speed or (0.4 if u1 else 1.5)
-        idx, t, moved_at, still = 0, 0.0, None, 0.0
-        while t < self.timeout_s:
-            if u1:
-                idx, steer = _pursuit(w.poses()["r"], path, idx, 0.15, p.wheelbase)
-                w.set_command("r", speed, steer, 0)
-            else:
-                w.set_command("r", speed if moved_at is None else 0.0, -p.max_steer, 0)
-            w.step(self.dt)
-            t += self.dt
-            ox, oy, _ = w.poses()["o"]
+        comp = compile_robot_motion(rm, start, 1, CarLimits(turning_radius=model.robot.turning_radius))
+        car = InProcessCar(w, "r", target="o")
+        res = car.run(comp.script, max_time=self.timeout_s)
+        if res.state != "done":
+            return RunRecord(run_index, seed, None, ok=False, duration_s=round(car.now, 3),
+                             reason=f"script {res.state} at segment {res.segment} (fault {res.fault})")
+        t_stop = car.now + self.settle_s
+        while car.now < t_stop:
+            car.tick()
             vx, vy, om = w.velocities()["o"]
-            if not all(map(math.isfinite, (ox, oy, vx, vy, om))) or max(abs(ox), abs(oy)) > half - 0.1:
-                return RunRecord(run_index, seed, None, ok=False, reason="tracking failure: object lost")
-            if moved_at is None and (math.hypot(ox, oy) > 0.02 or math.hypot(vx, vy) > 0.05):
-                moved_at = t
-            if moved_at is not None:
-                still = still + self.dt if (math.hypot(vx, vy) < 0.01 and abs(om) < 0.05) else 0.0
-                if still >= 0.3 and t - moved_at > 0.5:
-                    break
-            if u1 and idx >= len(path) - 2:
+            if math.hypot(vx, vy) < 0.005 and abs(om) < 0.02 and math.hypot(*w.velocities()["r"][:2]) < 0.01:
                 break
-        else:
-            return RunRecord(run_index, seed, None, ok=False, reason="object never stopped (timeout)",
-                             duration_s=round(t, 3))
-        if moved_at is None:
-            return RunRecord(run_index, seed, None, ok=False, reason="object never moved", duration_s=round(t, 3))
         ps = w.poses()
         ox, oy, _ = ps["o"]
+        if not all(map(math.isfinite, (ox, oy))) or max(abs(ox), abs(oy)) > half - 0.1:
+            return RunRecord(run_index, seed, None, ok=False, reason="tracking failure: object lost")
+        if math.hypot(ox, oy) < 0.01:
+            return RunRecord(run_index, seed, None, ok=False, reason="object never moved", duration_s=round(car.now, 3))
         rx, ry, rth = ps["r"]
         disp = (ox * 100, oy * 100, float(w.object_angle("o")))
         rel = (rx * 100 - ox * 100, ry * 100 - oy * 100, float(rth))
-        return RunRecord(run_index, seed, disp, rel, duration_s=round(t, 3))
+        return RunRecord(run_index, seed, disp, rel, duration_s=round(car.now, 3))
 
 
 def _bend_tail(w: Any, rid: str, rng: np.random.Generator, sigma: float) -> None:
@@ -481,27 +467,6 @@ def _bend_tail(w: Any, rid: str, rng: np.random.Generator, sigma: float) -> None
         x, y = x + ll * math.cos(a), y + ll * math.sin(a)
 
 
-def _u1_path(r: float) -> np.ndarray:
-    """Approach along y = -r heading -x, clockwise half circle round the object, then straight +x."""
-    a = np.linspace(1.5 * math.pi, 0.5 * math.pi, 120)
-    return np.vstack([np.column_stack([np.arange(1.2, 0.0, -0.01), np.full(120, -r)]),
-                      np.column_stack([r * np.cos(a), r * np.sin(a)]),
-                      np.column_stack([np.arange(0.01, 3.0, 0.01), np.full(299, r)])])
-
-
-def _pursuit(pose: tuple[float, float, float], path: np.ndarray, idx: int, look: float,
-             wheelbase: float) -> tuple[int, float]:
-    """Pure pursuit: steering angle towards the path point `look` ahead of the nearest one."""
-    x, y, th = pose
-    win = path[idx:idx + 200]
-    idx += int(np.argmin(np.hypot(win[:, 0] - x, win[:, 1] - y)))
-    j = idx
-    while j < len(path) - 1 and math.hypot(path[j, 0] - x, path[j, 1] - y) < look:
-        j += 1
-    alpha = (math.atan2(path[j, 1] - y, path[j, 0] - x) - th + math.pi) % (2 * math.pi) - math.pi
-    return idx, math.atan(2 * wheelbase * math.sin(alpha) / look)
-
-
 def _world_factory(opts: ExecutorOptions) -> RunExecutor:
     try:
         from hil.params import PhysicsParams
@@ -518,8 +483,8 @@ def _world_factory(opts: ExecutorOptions) -> RunExecutor:
     if not sc.robots or not sc.objects:
         raise BadInput(f"scenario {sc.name}: calibration needs one robot and one object to copy (tail, shape, mass)")
     physics = PhysicsParams.from_table(sc.hil.get("physics") if sc.hil else None)
-    kw = {k: float(v) for k, v in opts.params.items() if k in ("speed", "wrap_radius", "strike_distance", "tail_bend")}
-    return WorldExecutor(opts.primitive, sc.robots[0], sc.objects[0], physics, **kw)
+    kw: dict[str, Any] = {k: float(v) for k, v in opts.params.items() if k in ("tail_bend", "lead_in")}
+    return WorldExecutor(opts.primitive, sc.robots[0], sc.objects[0], physics, model=opts.model or "paper", **kw)
 
 
 register_executor("world", _world_factory)

@@ -301,6 +301,7 @@ class FaultInjector:
         self.frames_dropped = 0
         self.frames_seen = 0
         self._stall_cars: set[str] = set()
+        self.outage_stops: list[dict[str, Any]] = []     # per outage and car: how fast the car stopped
         if plan.stalls:
             self._wrap_world()
 
@@ -328,9 +329,14 @@ class FaultInjector:
             self.orch.reboot(f.car)
             self.reboots_done.append((f.car, now))
         for i, w in enumerate(p.link_outages):
-            self._edge(("radio", i), w.contains(now), now,
-                       f"radio outage for {w.duration:g} s (injected): nothing gets through",
-                       "radio outage over: link back")
+            if self._edge(("radio", i), w.contains(now), now,
+                          f"radio outage for {w.duration:g} s (injected): nothing gets through",
+                          "radio outage over: link back") == "on":
+                for rid, car in self.orch.world.cars.items():
+                    self.outage_stops.append({"car": rid, "outage_start": round(now, 3), "outage_s": w.duration,
+                                              "speed_at_start": round(abs(car.v_motor), 4),
+                                              "stopped_after_s": None})
+            self._watch_stop(now)
         for i, w in enumerate(p.camera_outages):
             self._edge(("camera", i), w.contains(now), now, f"camera outage for {w.duration:g} s (injected)",
                        "camera outage over: frames back")
@@ -346,13 +352,24 @@ class FaultInjector:
             for car in self._stall_cars:           # take effect now, not only at the next firmware tick
                 self.orch.world.cars[car].v_motor = 0.0
 
-    def _edge(self, key: tuple[str, int], on: bool, now: float, start_msg: str, end_msg: str) -> None:
+    def _watch_stop(self, now: float) -> None:
+        """Measure, from the physics, when each car came to rest after an outage began (failsafe check)."""
+        for rec in self.outage_stops:
+            if rec["stopped_after_s"] is None:
+                car = self.orch.world.cars[rec["car"]]
+                if abs(car.v_motor) < 0.005 and now > rec["outage_start"]:
+                    rec["stopped_after_s"] = round(now - rec["outage_start"], 3)
+
+    def _edge(self, key: tuple[str, int], on: bool, now: float, start_msg: str, end_msg: str) -> str | None:
         if on and key not in self._active:
             self._active.add(key)
             self.notify(f"FAULT at {now:.2f} s: {start_msg}")
-        elif not on and key in self._active:
+            return "on"
+        if not on and key in self._active:
             self._active.discard(key)
             self.notify(f"FAULT at {now:.2f} s: {end_msg}")
+            return "off"
+        return None
 
     def frame_ok(self, t: float) -> bool:
         """False when the camera frame captured at `t` is dropped (random dropout or a camera outage)."""
@@ -368,4 +385,5 @@ class FaultInjector:
     def stats(self) -> dict[str, Any]:
         radio = {rid: r.stats for rid, r in getattr(self.orch, "radios", {}).items()}
         return {"faults": self.plan.describe(), "reboots": [list(r) for r in self.reboots_done],
-                "frames_dropped": self.frames_dropped, "frames_seen": self.frames_seen, "radio": radio}
+                "frames_dropped": self.frames_dropped, "frames_seen": self.frames_seen, "radio": radio,
+                "outage_stops": self.outage_stops}

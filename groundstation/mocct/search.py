@@ -17,7 +17,7 @@ Heuristics (h, metres):
   must move.
 ONS (§4.4.2) restricts the successors: only the largest skimming prefix per base that keeps F
 satisfiable, a committed target arrangement (plan.py), and no idle robot when a step can keep all
-robots busy.  Its plans are valid in the full model, so their cost is >= the optimum.
+robots busy while there are at least as many bundles as units.  Its plans are valid in the full model, so their cost is >= the optimum.
 - `h_dissertation` (NOT admissible): Σ over objects still at their start of min_g d(o, g) (§4.4.1);
   it overestimates when one pair skims several objects or when an object need not move.
 """
@@ -268,7 +268,9 @@ class Space:
             pair_tasks = self._pair_tasks(s, bundles, goals)
         seen_shapes: dict[tuple[int, int], list] = {}
         units = self._distinct_unit_sets(s)
-        if self.ons:  # opportunism: no robot idles while a joint step can keep every robot busy
+        work = len({x for src, _ in solo_tasks + pair_tasks for x in src[:1]})
+        if self.ons and work >= (P.m if P.mode != "pair" else P.m // 2):
+            # opportunism: with a bundle for every unit, no robot idles
             spare = 1 if P.mode == "pair" and P.m % 2 else 0
             busy = [u for u in units if len(u[0]) + 2 * len(u[1]) >= P.m - spare]
             produced = False

@@ -167,6 +167,27 @@ class Primitive:
             return _compose(obj, phi, px, py, heading)
         return self.robot_end(obj_new, phi, sense, param)
 
+    def motion_path(self, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray, param: np.ndarray,
+                    obj_new: np.ndarray, k: int = 12) -> np.ndarray:
+        """Robot positions (n, k, 2) along u (and the wrap/wind of u-), for collision checks."""
+        obj = np.atleast_2d(obj)
+        s = np.broadcast_to(np.asarray(sense, float), phi.shape)
+        start = self.start_pose(obj, phi, sense)
+        end = self.motion_end_pose(obj, phi, sense, param, obj_new)
+        g = self.geometry
+        t = np.linspace(0.0, 1.0, k)[None, :, None]
+        line = start[:, None, :2] + t * (end[:, None, :2] - start[:, None, :2])
+        ang = np.linspace(0.0, 2.0 * math.pi, k, endpoint=False)[None, :]
+        if self.motion in ("strike", "hook_strike"):
+            c = _compose(obj, phi, np.zeros_like(phi), s * g["strike_reach"], phi)
+            rad = g["strike_radius"]
+        elif self.motion in ("hook_tow", "snare_drag"):
+            c, rad = obj, g["wind_radius"]
+        else:
+            return line
+        circle = np.stack([c[:, 0:1] + rad * np.cos(ang), c[:, 1:2] + rad * np.sin(ang)], axis=-1)
+        return np.concatenate([circle, line], axis=1)
+
     def has_free_termination(self) -> bool:
         """True when u+ is a Dubins path to the rest pose (strikes); drags end where they stop."""
         return self.motion in ("strike", "hook_strike", "hook_tow")

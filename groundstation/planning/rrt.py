@@ -225,10 +225,20 @@ def build_tree(start: np.ndarray, robot_pose: np.ndarray, ws: Workspace, model: 
             term_len[free_term] = term.length
         if cfg.check_robot:
             ok &= ws.points_free(appr[:, :2], r_bot) & ws.points_free(rend[:, :2], r_bot)
-            ok &= ws.segments_free(rstart[:, :2], mend[:, :2], r_bot)
+            for a_i, a in enumerate(actions):
+                sel = np.flatnonzero(ok & (act == a_i))
+                if sel.size:
+                    pts = a.primitive.motion_path(tree.state[near[sel]], phi[sel], sense[sel], param[sel], new[sel])
+                    ok[sel] &= ws.points_free(pts, r_bot).all(axis=1)
             idx = np.flatnonzero(ok)
             if idx.size:
                 sub = dubins.DubinsPaths(nav.q0[idx], rho, nav.word[idx], nav.seg[idx], nav.length[idx])
+                pts = dubins.sample_poses(sub, cfg.path_samples)[..., :2]
+                ok[idx] &= ws.points_free(pts, r_bot).all(axis=1)
+            idx = np.flatnonzero(ok & free_term)
+            if idx.size:
+                t_idx = np.searchsorted(np.flatnonzero(free_term), idx)
+                sub = dubins.DubinsPaths(term.q0[t_idx], rho, term.word[t_idx], term.seg[t_idx], term.length[t_idx])
                 pts = dubins.sample_poses(sub, cfg.path_samples)[..., :2]
                 ok[idx] &= ws.points_free(pts, r_bot).all(axis=1)
         idx = np.flatnonzero(ok)[:want]
