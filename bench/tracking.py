@@ -3,7 +3,7 @@
 virtual camera's render time and the corner accuracy of each refinement choice. Prints medians and
 ratios against full-frame aruco measured in the same run.
 
-Run: .venv/bin/python bench/tracking.py [--frames N]
+Run: .venv/bin/python bench/tracking.py [--frames N] [--repeat R]
 """
 
 from __future__ import annotations
@@ -89,6 +89,8 @@ def corner_accuracy(scene, cam, frames, truths):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--repeat", type=int, default=3, help="runs per mode; the fastest median is kept (a shared "
+                    "machine's other jobs only ever slow a run down)")
     args = ap.parse_args()
     for res in ((1280, 720), (1920, 1080)):
         scene = grid_scenario(4, 8, arena=(5.0, 5.0), resolution=res)
@@ -109,7 +111,8 @@ def main() -> None:
               f"{'full-pass ms':>14}")
         for backend in ("aruco", "apriltag"):
             for roi in (False, True):
-                r = run_tracker(scene, cam, frames, truths, backend, roi)
+                r = min((run_tracker(scene, cam, frames, truths, backend, roi) for _ in range(max(1, args.repeat))),
+                        key=lambda x: x["ms"])
                 if base is None:
                     base = r["ms"]
                 name = f"{backend} {'ROI' if roi else 'full-frame'}"

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -65,6 +66,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("tailbot: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:                 # output piped into `head` and closed: not an error
+        try:
+            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keeps interpreter shutdown quiet
+        except OSError:
+            pass
+        return 0
 
 
 def _one_line(exc: BaseException) -> str:
