@@ -205,7 +205,7 @@ class VirtualCamera:
             try:
                 core = cv2.aruco.generateImageMarker(self._dict, tag_id, CELLS * cell, borderBits=1)
             except cv2.error as exc:
-                raise ValueError(f"tag id {tag_id} is not in AprilTag 36h11 (ids 0..586)") from exc
+                raise BadInput(f"tag id {tag_id} is not in AprilTag 36h11 (ids 0..586); fix the scenario") from exc
             core = np.where(core > 127, 235, 22).astype(np.uint8)
             p = cv2.copyMakeBorder(core, QUIET * cell, QUIET * cell, QUIET * cell, QUIET * cell,
                                    cv2.BORDER_CONSTANT, value=235)

@@ -11,6 +11,10 @@ Heuristics (h, metres):
   w(o) = min_r d(robot, site) + min_g d(site, g≠site).  The unit that first moves the object drives
   at least that far (skimming: hull perimeter >= 2 d(base, x) plus the triangle inequality), and
   with max or sum COMBINE a step costs at least one unit's J.
+- `h_tow` (admissible, cheap): Σ over the same objects of min_g d(site, g) / (C·m) for max COMBINE
+  (/ C for sum).  A unit towing k <= C objects drives >= Σ_i d(o_i, g)/k (each d(o_i, g) <=
+  d(base, g) + perimeter/2), and a step costs >= the mean of its <= m units' costs.
+  `h_cheap` = max(h_must, h_tow).
 - `h_bottleneck` (admissible, z3, applied when a node is popped): min over arrangements that
   satisfy F and respect the node's bundles of max w(o) over the objects that leave their place.
   It dominates h_must and is informative for counting formulas (F2, F3) where no single object
@@ -149,9 +153,15 @@ class Space:
     deadline: float | None = None  # perf_counter time at which expansion raises SearchLimit
     _base_cache: dict = field(default_factory=dict)
     _h_cache: dict = field(default_factory=dict)
+    _cap: int = 1
 
     def __post_init__(self) -> None:
         self.unit_sets = _unit_sets(self.P.m, self.P.mode)
+        P = self.P
+        if P.capacity_kind == "count":
+            self._cap = max(P.c1 if P.mode != "pair" else 1, P.c2 if P.mode != "single" and P.m >= 2 else 1)
+        else:
+            self._cap = max(1, P.n)
         self._root_must = frozenset()
         self._root_must = self.must_move(self.root())
 
@@ -218,9 +228,13 @@ class Space:
         return self._h_for(s, [i for i in self._root_must if s.locs[i] == i])
 
     def h_refined(self, s: State) -> float:
-        """h_bottleneck: min over satisfying arrangements of the max per-object lower bound (z3)."""
+        """max(h_bottleneck, h_cheap); h_bottleneck = min over satisfying arrangements of the max
+        per-object lower bound (z3)."""
         if self.target is not None:
             return self.h_cheap(s)
+        return max(self._h_bottleneck(s), self.h_cheap(s))
+
+    def _h_bottleneck(self, s: State) -> float:
         P = self.P
         key = (s.locs, tuple(sorted(site for site, _ in s.robots)))
         hit = self._h_cache.get(key)
@@ -236,12 +250,16 @@ class Space:
         P = self.P
         robot_sites = [site for site, _ in s.robots]
         gs = P.destinations()
-        best = 0.0
+        best = tow = 0.0
         for i in objs:
             site = s.locs[i]
             reach = min(P.D[r, site] for r in robot_sites)
             out = min((P.D[site, g] for g in gs if g != site), default=INF)
             best = max(best, reach + out)
+            tow += out
+        if len(objs) > 1:  # h_tow: the towing work shared by at most m units of capacity C each
+            units = max(1, P.m if P.mode != "pair" else P.m // 2) if P.combine == "max" else 1
+            best = max(best, tow / (self._cap * units))
         return best
 
     def h_dissertation(self, s: State) -> float:

@@ -52,8 +52,10 @@ def _pose(a: np.ndarray) -> Pose:
     return (float(a[0]), float(a[1]), float(a[2]))
 
 
-WRAP_TURNS = 1.5        # drag wrap: turns round the object (the last 0.7 m of tail ends up wound round it)
+WRAP_TURNS = 1.0        # drag wrap: turns round the object before the pull
 STRIKE_RUNUP = 0.5      # m of straight run-up at strike speed before the lock circle (hil/README.md)
+STRIKE_STANDING_START = True   # stop at the approach pose, then accelerate on the run-up from rest
+STRIKE_HOLD = 0.3       # s standing still before the run-up (the tail settles behind the car)
 
 
 def _frame(obj: Pose, phi: float, dx: float, dy: float, heading: float) -> Pose:
@@ -87,10 +89,11 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
     ox, oy = float(obj[0]), float(obj[1])
     if prim.motion in ("drag_fine", "drag"):
         # Wrap (hil/README.md "car motion recipes"): the Dubins u- ends beside the object heading
-        # against phi; `wind_turns` (1.5) circles round the object on `wrap_radius` (just above the
-        # steering-lock radius) so the tail lies wound round it; then u pulls straight along phi.
+        # along phi, where u starts; `wind_turns` (one) full circle round the object on `wrap_radius`
+        # (just above the steering-lock radius) lays the tail round it; then u pulls straight on.
         rw = g["wrap_radius"]
         turns = g.get("wind_turns", WRAP_TURNS)
+        appr = _pose(start)
         segs.append(MotionSegment("ARC", v, "DISTANCE", tmo, ox, oy, sweep=sense * turns * 2 * math.pi, radius=rw,
                                   phase="u-"))
         geo.update(wrap_radius=rw, wrap_turns=turns)
@@ -120,6 +123,8 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
             rs = g["strike_radius"]
             entry = _frame(obj, phi, -rs, sense * g["strike_reach"], phi - sense * math.pi / 2)
             appr = _frame(obj, phi, -rs, sense * (g["strike_reach"] + STRIKE_RUNUP), phi - sense * math.pi / 2)
+            if STRIKE_STANDING_START:
+                segs.append(MotionSegment("HOLD", 0.0, "TIME", STRIKE_HOLD, phase="u-"))
             segs.append(MotionSegment("LINE", v, "DISTANCE", tmo, entry[0], entry[1], phase="u-"))
         segs.append(MotionSegment("STRIKE", v, "DISTANCE", tmo, cx, cy, sweep=sense * g["strike_turns"] * 2 * math.pi,
                                   radius=g["strike_radius"], phase="u"))

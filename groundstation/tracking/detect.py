@@ -141,15 +141,25 @@ class AprilTagBackend:
         self.quad_decimate = quad_decimate
         self._det = self._make(quad_decimate)
         self._full: dict[float, object] = {quad_decimate: self._det}
+        self._full_decimate: float | None = None
         self.full_decimate = full_decimate
+
+    @property
+    def full_decimate(self) -> float | None:
+        return self._full_decimate
+
+    @full_decimate.setter
+    def full_decimate(self, value: float | None) -> None:
+        """Set (and build the detector for) the full-frame quad decimation up front, not mid-run."""
+        if value and value not in self._full:
+            self._full[value] = self._make(value)
+        self._full_decimate = value
 
     def detect(self, gray: np.ndarray, offset: tuple[int, int] = (0, 0)) -> list[Detection]:
         img = np.ascontiguousarray(_gray(gray))
         det = self._det
-        if self.full_decimate and max(img.shape[:2]) > ROI_MAX_PX:
-            det = self._full.get(self.full_decimate)
-            if det is None:
-                det = self._full[self.full_decimate] = self._make(self.full_decimate)
+        if self._full_decimate and max(img.shape[:2]) > ROI_MAX_PX:
+            det = self._full[self._full_decimate]
         out = []
         off = np.asarray(offset, dtype=np.float64) + self.SHIFT
         for r in det.detect(img):

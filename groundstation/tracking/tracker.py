@@ -34,6 +34,7 @@ from groundstation.tracking.refine import refine_many
 
 Pose = tuple[float, float, float]
 DEFAULT_BACKEND = "aruco"
+TAG36H11_IDS = 587
 SMALL_TAG_PX = 18.0   # below this expected tag side, aruco detects on a 2x enlarged image
 DECIMATE_TAG_PX = 20.0  # from this expected side up, apriltag full frames use quad_decimate 1.5
 
@@ -148,6 +149,8 @@ class Tracker:
             self.detector.full_decimate = 1.5 if side >= DECIMATE_TAG_PX else None
 
     def _claim(self, tag_id: int, who: str) -> None:
+        if not 0 <= tag_id < TAG36H11_IDS:
+            raise BadInput(f"{who}: tag id {tag_id} is not an AprilTag 36h11 id (0..{TAG36H11_IDS - 1}); fix the scenario")
         if tag_id in self._ids:
             raise BadInput(f"tag id {tag_id} is used by both {self._ids[tag_id]} and {who}; give each a unique id")
         self._ids[tag_id] = who

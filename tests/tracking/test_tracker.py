@@ -112,6 +112,10 @@ def test_bad_inputs(scene, cam):
         tr.update(cam.render(moving(0)), 0.5)
     with pytest.raises(BadInput, match="aspect"):
         tr.update(np.zeros((1000, 1000), np.uint8), 2.0)
+    big = dataclasses.replace(scene, objects=(dataclasses.replace(
+        scene.objects[0], tag=dataclasses.replace(scene.objects[0].tag, id=600)),))
+    with pytest.raises(BadInput, match="not an AprilTag 36h11 id"):
+        Tracker(big, cam.intrinsics)
     with pytest.raises(BadInput, match="unknown detector backend"):
         Tracker(scene, cam.intrinsics, backend="nope")
 

@@ -1,0 +1,101 @@
+"""The whole HIL loop under injected faults (`tailbot sim --no-camera`, short runs of the default
+scenario): lossy/corrupting radio, a radio outage mid-primitive, a car reboot, blocked wheels and
+tracking dropouts. Asserts the robustness properties (stops, resumes, no script runs twice, the
+run keeps dispatching), not goal success; bench/reliability.py measures success rates."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from groundstation.fleet.records import read_events
+from groundstation.scenario import load_scenario
+from hil.faults import plan_from_args
+from hil.simrun import SimOptions, run_scenario
+
+FS_GCS_TIMEOUT = 1.0
+
+
+def _run(tmp: Path, name: str, max_time: float, **faults: Any) -> tuple[dict, list[dict]]:
+    sc = load_scenario(None)
+    plan = plan_from_args(seed=1, **faults)
+    res = run_scenario(sc, SimOptions(seed=1, out=str(tmp / name), camera=False, max_time=max_time,
+                                      progress=False, faults=plan))
+    return res, read_events(Path(res["out_dir"]) / "events.jsonl")
+
+
+def _kinds(events: list[dict], kind: str, after: float = -1.0) -> list[dict]:
+    return [e for e in events if e["kind"] == kind and e["t"] >= after]
+
+
+def _no_duplicates(res: dict) -> None:
+    runs = res["exec_runs"]["r1"]
+    assert runs, "the car's journal is empty: nothing ran"
+    assert res["duplicate_runs"] == [], f"scripts ran twice: {res['duplicate_runs']}"
+    assert all(n == 1 for n in runs.values())
+    gs = res["gs_exec_log"]["r1"]
+    assert all(runs.get(k) == v for k, v in gs.items()), f"car journal {runs} vs GS exec log {gs}"
+
+
+@pytest.fixture(scope="module")
+def tmp_mod(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("hil")
+
+
+def test_lossy_corrupting_radio_progresses_without_duplicates(tmp_mod: Path, micropython: str) -> None:
+    res, ev = _run(tmp_mod, "loss", 32.0, link_loss=0.2, link_corrupt=0.01)
+    st = res["faults"]["radio"]["r1"]
+    assert st["to_car"]["lost"] > 0 and st["to_ground"]["lost"] > 0
+    assert st["to_car"]["corrupted_bits"] + st["to_ground"]["corrupted_bits"] > 0
+    _no_duplicates(res)
+    assert len(res["exec_runs"]["r1"]) >= 3, "fewer than 3 scripts started in 32 s at 20 % loss"
+    assert len(_kinds(ev, "script_done")) >= 2, "scripts do not complete at 20 % loss"
+
+
+def test_outage_mid_primitive_stops_then_resumes_and_reboot_resyncs(tmp_mod: Path, micropython: str) -> None:
+    res, ev = _run(tmp_mod, "outage", 40.0, link_outage=["8:5"], reboot=["r1@25"])
+    stop = [s for s in res["faults"]["outage_stops"] if s["car"] == "r1"][0]
+    assert stop["speed_at_start"] > 0.05, "the outage did not hit a moving car (scenario changed?)"
+    assert stop["stopped_after_s"] is not None
+    assert stop["stopped_after_s"] <= FS_GCS_TIMEOUT + 0.3, f"car stopped {stop['stopped_after_s']} s into the outage"
+    # resumption after the outage: interrupted, re-synchronised, dispatching again
+    inter = _kinds(ev, "primitive_interrupted", 8.0)
+    assert inter and inter[0]["t"] < 25.0 and "link" in inter[0]["why"]
+    assert _kinds(ev, "link_lost", 8.0) and _kinds(ev, "link_restored", 13.0)
+    rs = [e for e in _kinds(ev, "resynced") if 13.0 <= e["t"] < 25.0]
+    assert rs, "no re-synchronisation after the outage"
+    assert [e for e in _kinds(ev, "dispatch", rs[0]["t"]) if e["t"] < 25.0], "no dispatch after the outage"
+    # the reboot at 25 s: detected, re-synchronised (params re-read, re-armed), run continues
+    rb = [e for e in inter if e["t"] >= 25.0]
+    assert rb and rb[0]["why"] == "car rebooted"
+    rs2 = _kinds(ev, "resynced", 25.0)
+    assert rs2 and _kinds(ev, "dispatch", rs2[0]["t"]), "no dispatch after the reboot"
+    assert _kinds(ev, "armed", 0.0)
+    _no_duplicates(res)
+    assert res["recoveries"] == 2
+
+
+def test_stall_and_tracking_dropout_fail_the_primitive_not_the_run(tmp_mod: Path, micropython: str) -> None:
+    res, ev = _run(tmp_mod, "stall", 34.0, stall=["r1@6:7"], camera_dropout="22:2")
+    fails = [e for e in _kinds(ev, "script_failed", 6.0) if e["t"] < 20.0]
+    assert fails and "stalled" in fails[0]["reason"], "blocked wheels were not detected as a stall"
+    assert _kinds(ev, "dispatch", fails[0]["t"]), "no dispatch after the stall"
+    tl = [e for e in _kinds(ev, "script_failed", 22.0) if "tracking" in e["reason"]]
+    assert tl, "a 2 s tracking dropout did not abort the running primitive"
+    assert [e for e in _kinds(ev, "primitive_interrupted", 22.0) if e["why"] == "tracking lost"]
+    assert _kinds(ev, "dispatch", 24.0), "no dispatch after tracking came back"
+    assert not _kinds(ev, "stop_all")
+    _no_duplicates(res)
+
+
+def test_long_tracking_loss_stops_every_car(tmp_mod: Path, micropython: str) -> None:
+    res, ev = _run(tmp_mod, "blind", 25.0, camera_dropout="8:12")
+    stops = _kinds(ev, "stop_all")
+    assert stops and 13.0 <= stops[0]["t"] <= 13.5, "stop-all not sent 5 s into a tracking loss"
+    assert _kinds(ev, "emergency_stop")
+    assert not res["success"] and "tracking" in res["reason"]
+    summary = json.loads((Path(res["out_dir"]) / "summary.json").read_text())
+    assert summary["reason"] == res["reason"]
