@@ -54,13 +54,13 @@ def growth(args) -> None:
     for n in range(4, 9):
         row = []
         for staging in (False, True):
-            res = [reachable_states(n, s, args.budget, staging) for s in range(args.seeds)]
+            res = [reachable_states(n, s, args.growth_budget, staging) for s in range(args.seeds)]
             med = statistics.median(c for c, _ in res)
             done = all(ok for _, ok in res)
             row.append(f"{med:>10.0f}" if done else f"{'>' + str(int(med)):>10}")
         print(f"{n:>3} {row[0]} {row[1]}")
         sys.stdout.flush()
-    print("   '>N' = budget hit after N states")
+    print(f"   '>N' = the {args.growth_budget:g} s budget ran out after N states")
 
 
 def algorithms(args) -> None:
@@ -146,6 +146,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--budget", type=float, default=20.0, help="seconds per planning run (default 20)")
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--growth-budget", type=float, default=20.0, help="seconds per state count (default 20)")
     ap.add_argument("--quick", action="store_true", help="m = 2 and n <= 8 only")
     ap.add_argument("--robots", type=int, nargs="+", default=[2, 3, 4, 5, 6], help="values of m (default 2..6)")
     ap.add_argument("--parts", nargs="+", default=["scenarios", "growth", "algorithms"],

@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-# bench/hil.py (another benchmark) would shadow the `hil` package when run as a script from here.
+# Keep bench/ off the import path so a benchmark named like a package can never shadow it.
 _HERE = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 sys.path.insert(0, str(_HERE.parent))
@@ -43,11 +43,12 @@ def sequence(scene, n: int):
 
 def run_tracker(scene, cam, frames, truths, backend: str, roi: bool):
     tr = Tracker(scene, cam.intrinsics, backend=backend, roi=roi)
-    times, found, total, errs, full_ms = [], 0, 0, [], []
+    times, cpu, found, total, errs, full_ms = [], [], 0, 0, [], []
     for k, (f, truth) in enumerate(zip(frames, truths, strict=True)):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         st = tr.update(f, k / FPS)
         dt = time.perf_counter() - t0
+        cpu.append(time.process_time() - c0)
         times.append(dt)
         if st.full_frame:
             full_ms.append(dt * 1000)
@@ -58,7 +59,7 @@ def run_tracker(scene, cam, frames, truths, backend: str, roi: bool):
                 found += 1
                 errs.append(math.hypot(m[0] - p[0], m[1] - p[1]))
     med = float(np.median(times))
-    return {"ms": med * 1000, "fps": 1.0 / med, "rate": found / total, "err_mm": 1000 * max(errs) if errs else float("nan"),
+    return {"ms": med * 1000, "fps": 1.0 / med, "cpu_ms": float(np.median(cpu)) * 1000, "rate": found / total, "err_mm": 1000 * max(errs) if errs else float("nan"),
             "full_ms": float(np.median(full_ms)) if full_ms else float("nan"), "p95_ms": float(np.percentile(times, 95)) * 1000}
 
 
@@ -92,6 +93,10 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3, help="runs per mode; the fastest median is kept (a shared "
                     "machine's other jobs only ever slow a run down)")
     args = ap.parse_args()
+    import os
+
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (wall-clock figures scale with it; "
+          "'cpu ms' is this process's CPU time per frame)")
     for res in ((1280, 720), (1920, 1080)):
         scene = grid_scenario(4, 8, arena=(5.0, 5.0), resolution=res)
         cam = VirtualCamera(scene, seed=0, dist=DIST)
@@ -107,8 +112,8 @@ def main() -> None:
         print(f"\n== {res[0]}x{res[1]}, 12 entity tags + 4 markers, 10 cm tags ~{side:.0f} px, 5 m arena from 3 m; "
               f"render median {1000 * np.median(rts):.1f} ms/frame ({time.perf_counter() - t0:.1f} s total)")
         base = None
-        print(f"{'mode':<22}{'median ms':>10}{'p95 ms':>9}{'fps':>8}{'x base':>8}{'detect':>9}{'max err mm':>12}"
-              f"{'full-pass ms':>14}")
+        print(f"{'mode':<22}{'median ms':>10}{'p95 ms':>9}{'fps':>8}{'x base':>8}{'cpu ms':>8}{'detect':>9}"
+              f"{'max err mm':>12}{'full-pass ms':>14}")
         for backend in ("aruco", "apriltag"):
             for roi in (False, True):
                 r = min((run_tracker(scene, cam, frames, truths, backend, roi) for _ in range(max(1, args.repeat))),
@@ -117,7 +122,7 @@ def main() -> None:
                     base = r["ms"]
                 name = f"{backend} {'ROI' if roi else 'full-frame'}"
                 print(f"{name:<22}{r['ms']:>10.1f}{r['p95_ms']:>9.1f}{r['fps']:>8.1f}{base / r['ms']:>8.2f}"
-                      f"{100 * r['rate']:>8.1f}%{r['err_mm']:>12.2f}{r['full_ms']:>14.1f}")
+                      f"{r['cpu_ms']:>8.1f}{100 * r['rate']:>8.1f}%{r['err_mm']:>12.2f}{r['full_ms']:>14.1f}")
         print("corner rms vs truth (px):", ", ".join(f"{k} {v:.3f}" for k, v in
                                                      corner_accuracy(scene, cam, frames, truths).items()))
 

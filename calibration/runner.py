@@ -401,6 +401,7 @@ class WorldExecutor:
     lead_in: float = 0.6        # m of straight u- before the approach pose
     timeout_s: float = 40.0
     settle_s: float = 4.0
+    fix_delay: float = 0.0      # s: age of the pose fixes the car gets (tracking + radio latency)
 
     def __call__(self, run_index: int, seed: int) -> RunRecord:
         from dataclasses import replace as dc_replace
@@ -428,7 +429,7 @@ class WorldExecutor:
         w = World.from_scenario(sc, seed, self.physics)
         _bend_tail(w, "r", rng, self.tail_bend)
         comp = compile_robot_motion(rm, start, 1, CarLimits(turning_radius=model.robot.turning_radius))
-        car = InProcessCar(w, "r", target="o")
+        car = InProcessCar(w, "r", target="o", fix_delay=self.fix_delay)
         res = car.run(comp.script, max_time=self.timeout_s)
         if res.state != "done":
             return RunRecord(run_index, seed, None, ok=False, duration_s=round(car.now, 3),
@@ -483,7 +484,7 @@ def _world_factory(opts: ExecutorOptions) -> RunExecutor:
     if not sc.robots or not sc.objects:
         raise BadInput(f"scenario {sc.name}: calibration needs one robot and one object to copy (tail, shape, mass)")
     physics = PhysicsParams.from_table(sc.hil.get("physics") if sc.hil else None)
-    kw: dict[str, Any] = {k: float(v) for k, v in opts.params.items() if k in ("tail_bend", "lead_in")}
+    kw: dict[str, Any] = {k: float(v) for k, v in opts.params.items() if k in ("tail_bend", "lead_in", "fix_delay")}
     return WorldExecutor(opts.primitive, sc.robots[0], sc.objects[0], physics, model=opts.model or "paper", **kw)
 
 

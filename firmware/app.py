@@ -86,7 +86,7 @@ class App:
             return
         if entity == 0:
             if flags & 1:
-                self.est.fix(now, x, y, theta, self.params.get("POSE_BLEND"))
+                self.est.fix(now, x, y, theta, self.params.get("POSE_BLEND"), self.params.get("POSE_LAG"))
         elif entity == 1:
             self.obj.set(now, x, y, theta, vx, vy, flags)
         elif entity == 2:

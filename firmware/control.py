@@ -55,8 +55,17 @@ class Estimator:
         if dt > 0.0:
             self.v += 0.5 * (ds / dt - self.v)
 
-    def fix(self, t, x, y, theta, blend):
-        """Pose feedback from the ground station (tracker)."""
+    def fix(self, t, x, y, theta, blend, lag=0.0):
+        """Pose feedback from the ground station (tracker), taken `lag` s ago (POSE_LAG).
+
+        A fix is old by the time it arrives (camera + tracking + radio); at strike speed 30 ms is
+        4.5 cm. It is moved forward by what the car did since (own speed and yaw rate)."""
+        if lag > 0.0:
+            dth = self.omega * lag
+            d = self.v * lag
+            x += d * math.cos(theta + 0.5 * dth)
+            y += d * math.sin(theta + 0.5 * dth)
+            theta += dth
         if not self.valid or blend >= 1.0:
             self.x = x
             self.y = y

@@ -399,8 +399,11 @@ class Link:
                       entity=0, flags=(1 if est.valid else 0) | (2 if app.out.speed == 0.0 else 0))
         ex = app.executor
         hz = p.get("SR_STATUS_HZ")
-        if ex.changed or (ex.state == 2 and hz > 0 and now >= self.next_status):
-            self.next_status = now + (1.0 / hz if hz > 0 else 1.0)
+        # a finished script's last status is repeated at 1 Hz: on a lossy link the single on-change
+        # frame may be lost and the GCS would never learn the outcome
+        if ex.changed or (ex.state == 2 and hz > 0 and now >= self.next_status) or \
+                (ex.state > 2 and ex.script is not None and now >= self.next_status):
+            self.next_status = now + (1.0 / hz if hz > 0 and ex.state == 2 else 1.0)
             ex.changed = False
             self.send("TAILBOT_SCRIPT_STATUS", script_id=ex.script_id(), progress=ex.progress,
                       distance=ex.distance, segment=(ex.index + 1) if ex.state >= 2 else 0,

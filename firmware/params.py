@@ -25,6 +25,7 @@ TABLE = (
     ("PP_LOOKAHEAD", 0.15, 0.02, 2.0, "m", 0, "pure-pursuit look-ahead distance"),
     ("PAIR_KP", 1.0, 0.0, 10.0, "1/s", 0, "pair driving: speed gain on the along-track offset error"),
     ("POSE_BLEND", 1.0, 0.0, 1.0, "", 0, "weight of a pose fix against the dead-reckoned pose"),
+    ("POSE_LAG", 0.0, 0.0, 0.5, "s", 0, "age of a pose fix on arrival; fixes are moved forward by it"),
     ("OBJ_STOP_MIN", 0.05, 0.0, 5.0, "m", 0, "min segment distance before 'object stopped' counts"),
     ("SIGN_REQUIRE", 1, 0, 1, "", 1, "with a signing key: 1 rejects unsigned frames"),
     ("SR_POSE_HZ", 10.0, 0.0, 50.0, "Hz", 0, "rate of TAILBOT_POSE (own estimate) telemetry"),

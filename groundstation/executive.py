@@ -74,8 +74,12 @@ def interruption(job: Job, session: Any, faults_before: int, link_lost_seen: boo
     hb = session.health.heartbeat
     if hb is not None and not hb.armed:
         return "car disarmed (rebooted?)"
+    if hb is not None and hb.custom_mode == M.TAILBOT_MODE_FAILSAFE:
+        return "car in link failsafe"
     if "no COMMAND_ACK" in reason or "upload failed" in reason:
         return "link too lossy for the request"
+    if reason.startswith("start failed: car answered"):
+        return "start refused by the car (it did not run)"
     return None
 
 

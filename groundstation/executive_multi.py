@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from groundstation.executive import EventSink, Outcome, Resync, interruption
 from groundstation.fleet import compile as C
-from groundstation.fleet.actions import compile_action
+from groundstation.fleet.actions import StepContext, compile_step
 from groundstation.fleet.dispatch import Job, ScriptIds
 from groundstation.fleet.loop import Fleet
 from groundstation.mocct.formula import START, parse_formula
@@ -32,6 +32,11 @@ class MultiConfig:
     max_replans: int = 3
     max_recoveries: int = 12          # steps cut off by link loss / reboot / tracking loss, redone
     resync_timeout: float = 60.0
+    steer_lock: float | None = 0.60   # rad, set as STEER_MAX on every car when arming (hil/README: the
+    #                                   hook needs circles at lock, 0.233 m; the firmware default 0.45
+    #                                   rad only allows 0.33 m circles, on which the end never buckles)
+    wind_radius: float = 0.25         # single-object hook circle (m)
+    step_slack: float = 30.0          # s beyond the longest car's summed segment timeouts before a step is cut
 
 
 def arrangement(sc: Scenario, poses: Mapping[str, Pose]) -> dict[str, int]:
@@ -54,6 +59,22 @@ def formula_holds(sc: Scenario, poses: Mapping[str, Pose]) -> bool:
     return f.holds(arrangement(sc, poses))
 
 
+def replan_from(sc: Scenario, poses: Mapping[str, Pose], plan: Any) -> Any:
+    """A new MOCCT plan from the tracked world: objects and cars where they are now.
+
+    An object already inside a goal's circle keeps its place only as a start position near that goal
+    (the MOCCT model has no 'already delivered' state), so the formula may ask for it to be moved
+    again; the search then sees it at the goal and a transfer of it costs almost nothing.
+    """
+    from groundstation.mocct import plan_multi
+
+    objs = tuple(replace(o, pose=(poses[o.id][0], poses[o.id][1], poses[o.id][2])) if o.id in poses else o
+                 for o in sc.objects)
+    robots = tuple(replace(r, pose=(poses[r.id][0], poses[r.id][1], poses[r.id][2])) if r.id in poses else r
+                   for r in sc.robots)
+    return plan_multi(replace(sc, objects=objs, robots=robots), algo=getattr(plan, "algo", "basic"))
+
+
 class MultiObjectExecutive:
     def __init__(self, scenario: Scenario, fleet: Fleet, plan: Any, sysids: Mapping[str, int], *,
                  replan: Callable[[Mapping[str, Pose]], Any] | None = None, ids: ScriptIds | None = None,
@@ -63,10 +84,10 @@ class MultiObjectExecutive:
         self.fleet = fleet
         self.plan = plan
         self.sysids = dict(sysids)
-        self.replan = replan
+        self.replan = replan if replan is not None else (lambda poses: replan_from(scenario, poses, plan))
         self.ids = ids or ScriptIds(1)
         self.lim = limits or C.CarLimits()
-        self.geo = geo or C.TowGeometry()
+        self.geo = geo or C.TowGeometry(wind_radius=self.cfg_wind(config))
         self.cfg = config or MultiConfig()
         self.event = event or (lambda *a, **k: None)
         self.cars = [r.id for r in scenario.robots]
@@ -77,13 +98,19 @@ class MultiObjectExecutive:
         self.jobs: list[Job] = []
         self.docked_ops: list[str] = []
         self._arm_ops: dict[str, Any] = {}
+        self._param_ops: dict[str, Any] = {}
         self._t0: float | None = None
+        self._deadline = math.inf
         self._idle_since = 0.0
         self._faults_before: dict[str, int] = {}
         self._link_lost_seen: set[str] = set()
         self._resync: dict[str, Resync] = {}
         self._resync_t0 = 0.0
         self.recoveries = 0
+
+    @staticmethod
+    def cfg_wind(config: MultiConfig | None) -> float:
+        return (config or MultiConfig()).wind_radius
 
     def update(self, now: float, poses: Mapping[str, Pose], stopped: Mapping[str, bool]) -> Outcome:
         if self.out.done:
@@ -103,9 +130,14 @@ class MultiObjectExecutive:
         if self._t0 is None:
             self._t0 = now
         for car in self.cars:
+            if self.cfg.steer_lock is not None and car not in self._param_ops:
+                self._param_ops[car] = self.fleet.links[car].session.set_param(now, "STEER_MAX", self.cfg.steer_lock)
             op = self._arm_ops.get(car)
             if op is None or (op.done and not op.ok):
                 self._arm_ops[car] = self.fleet.links[car].session.arm(now)
+        pending = [op for op in self._param_ops.values() if not op.done]
+        if pending and now - self._t0 <= self.cfg.arm_timeout:
+            return
         if all(op.done and op.ok for op in self._arm_ops.values()):
             self.event(now, "armed", cars=self.cars)
             self.state, self._idle_since = "idle", now
@@ -121,9 +153,13 @@ class MultiObjectExecutive:
             return
         if self.k > 0 and self._diverged(poses) and self.replan is not None and self.out.replans < self.cfg.max_replans:
             self.out.replans += 1
-            self.event(now, "replan", step=self.k)
-            self.plan = self.replan(poses)
-            self.k = 0
+            try:
+                new = self.replan(poses)
+            except Exception as exc:  # noqa: BLE001 - an unplannable world: go on with the old plan
+                self.event(now, "replan_failed", step=self.k, error=str(exc))
+            else:
+                self.event(now, "replan", step=self.k, steps=len(new.steps))
+                self.plan, self.k = new, 0
         if self.k >= len(self.plan.steps):
             ok = formula_holds(self.sc, poses)
             self._finish(now, ok, "goal formula satisfied" if ok else "plan finished but the formula does not hold")
@@ -134,23 +170,28 @@ class MultiObjectExecutive:
         self.jobs = []
         self._faults_before = {c: len(self.fleet.links[c].session.faults) for c in self.cars}
         self._link_lost_seen = {c for c in self.cars if self.fleet.links[c].session.lost}
+        ctx = StepContext({o.id: (poses[o.id][0], poses[o.id][1]) for o in self.sc.objects if o.id in poses},
+                          (self.sc.arena.size[0] / 2, self.sc.arena.size[1] / 2),
+                          {r.id: r.tail.length for r in self.sc.robots})
         for a in step:
-            ca = compile_action(a, cur, self.sysids, self.ids, self.lim, self.geo, self.tags, label=f"s{self.k}")
-            if ca.group is not None:
-                self.jobs += self.fleet.dispatcher.dispatch_group({c: comp.script for c, comp in ca.scripts.items()},
-                                                                  ca.group, label=a.op)
-            else:
-                for c, comp in ca.scripts.items():
-                    self.jobs.append(self.fleet.dispatcher.dispatch(c, comp.script, label=a.op))
-            for c, comp in ca.scripts.items():
-                if comp.poses:
-                    cur[c] = comp.poses[-1]
             if a.op == "dock":
                 self.fleet.assign(a.robots[0], partner=a.robots[1])
                 self.fleet.assign(a.robots[1], partner=a.robots[0])
-            self.out.primitives_executed += 1
             self.event(now, "dispatch", step=self.k, op=a.op, robots=list(a.robots), objects=list(a.objects),
                        from_site=a.from_site, to_site=a.to_site)
+        for ca in compile_step(step, cur, self.sysids, self.ids, ctx, self.lim, self.geo, self.tags,
+                               label=f"s{self.k}"):
+            if ca.group is not None:
+                self.jobs += self.fleet.dispatcher.dispatch_group({c: comp.script for c, comp in ca.scripts.items()},
+                                                                  ca.group, label=ca.op)
+            else:
+                for c, comp in ca.scripts.items():
+                    self.jobs.append(self.fleet.dispatcher.dispatch(c, comp.script, label=ca.op))
+            self.out.primitives_executed += 1
+        per_car: dict[str, float] = {}
+        for j in self.jobs:
+            per_car[j.car] = per_car.get(j.car, 0.0) + sum(s.timeout for s in j.script.segments)
+        self._deadline = now + max(per_car.values(), default=0.0) + self.cfg.step_slack
         self.state = "running"
 
     def _diverged(self, poses: Mapping[str, Pose]) -> bool:
@@ -171,7 +212,15 @@ class MultiObjectExecutive:
         return False
 
     def _watch(self, now: float) -> None:
-        if any(j.state not in ("finished", "failed", "stopped") for j in self.jobs):
+        open_jobs = [j for j in self.jobs if j.state not in ("finished", "failed", "stopped")]
+        if open_jobs and now > self._deadline:
+            for j in open_jobs:               # e.g. a group whose partner failed before it started
+                if j.start is not None:
+                    self.fleet.links[j.car].session.abort(now, j.script.script_id)
+                j.state, j.reason, j.finished_at = "failed", "step deadline passed", now
+            self.event(now, "step_deadline", step=self.k, jobs=[j.label for j in open_jobs])
+            open_jobs = []
+        if open_jobs:
             return
         failed = [j for j in self.jobs if j.state != "finished"]
         hit = {j.car: why for j in failed

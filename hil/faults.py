@@ -54,6 +54,7 @@ class CarFault:
     car: str
     t: float
     duration: float = 0.0
+    origin: str = ""             # where it was given (file:line: key, or the flag), for error messages
 
 
 @dataclass(frozen=True)
@@ -91,7 +92,8 @@ class FaultPlan:
         known = list(cars)
         for f in self.reboots + self.stalls:
             if f.car not in known:
-                raise BadInput(f"fault names unknown car {f.car!r}; the scenario's cars are: {', '.join(known)}")
+                raise BadInput(f"{f.origin or 'fault'}: unknown car {f.car!r}; the scenario's cars are: "
+                               f"{', '.join(known)}")
         return self
 
     def radio(self, base: RadioParams) -> RadioParams:
@@ -169,7 +171,7 @@ def parse_car_fault(text: str, what: str, with_duration: bool) -> CarFault:
     except ValueError:
         raise BadInput(f"{what} {text!r} must be {form}") from None
     return CarFault(m.group(1), _time(t, f"{what} time"),
-                    _time(d, f"{what} duration", positive=True) if with_duration else 0.0)
+                    _time(d, f"{what} duration", positive=True) if with_duration else 0.0, origin=what)
 
 
 def _windows(v: Any, what: str) -> tuple[Window, ...]:
@@ -197,7 +199,7 @@ def _car_faults(v: Any, what: str, with_duration: bool) -> tuple[CarFault, ...]:
             if not isinstance(e["car"], str):
                 raise BadInput(f"{what} entry {e!r}: car must be a robot id string")
             d = _time(e.get("duration", DEFAULT_STALL_S), f"{what} duration", True) if with_duration else 0.0
-            out.append(CarFault(e["car"], _time(e["t"], f"{what} t"), d))
+            out.append(CarFault(e["car"], _time(e["t"], f"{what} t"), d, origin=what))
         else:
             raise BadInput(f"{what} entry {e!r} must be \"CAR@T\" or {{ car = \"r1\", t = 30 }}")
     return tuple(out)
@@ -335,6 +337,7 @@ class FaultInjector:
                 for rid, car in self.orch.world.cars.items():
                     self.outage_stops.append({"car": rid, "outage_start": round(now, 3), "outage_s": w.duration,
                                               "speed_at_start": round(abs(car.v_motor), 4),
+                                              "commanded_zero_after_s": None, "speed_at_zero": None,
                                               "stopped_after_s": None})
             self._watch_stop(now)
         for i, w in enumerate(p.camera_outages):
@@ -355,10 +358,15 @@ class FaultInjector:
     def _watch_stop(self, now: float) -> None:
         """Measure, from the physics, when each car came to rest after an outage began (failsafe check)."""
         for rec in self.outage_stops:
-            if rec["stopped_after_s"] is None:
-                car = self.orch.world.cars[rec["car"]]
-                if abs(car.v_motor) < 0.005 and now > rec["outage_start"]:
-                    rec["stopped_after_s"] = round(now - rec["outage_start"], 3)
+            if now <= rec["outage_start"]:
+                continue
+            if rec["commanded_zero_after_s"] is None:
+                cmd = getattr(self.orch, "actuators", {}).get(rec["car"], {}).get("speed", 0.0)
+                if cmd == 0.0:
+                    rec["commanded_zero_after_s"] = round(now - rec["outage_start"], 3)
+                    rec["speed_at_zero"] = round(abs(self.orch.world.cars[rec["car"]].v_motor), 4)
+            if rec["stopped_after_s"] is None and abs(self.orch.world.cars[rec["car"]].v_motor) < 0.02:
+                rec["stopped_after_s"] = round(now - rec["outage_start"], 3)
 
     def _edge(self, key: tuple[str, int], on: bool, now: float, start_msg: str, end_msg: str) -> str | None:
         if on and key not in self._active:

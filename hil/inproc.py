@@ -47,13 +47,15 @@ def firmware_modules() -> dict[str, ModuleType]:
     return _FW
 
 
-def firmware_param_values(physics: PhysicsParams) -> dict[str, float]:
-    """Firmware parameters that must match the simulated car (its steering lock and wheelbase).
+def firmware_param_values(physics: PhysicsParams, pose_lag: float = 0.0) -> dict[str, float]:
+    """Firmware parameters that must match the simulated car and rig (steering lock, wheelbase, fix age).
 
     A real car is set up the same way (`tailbot params set STEER_MAX ...`): the executor's STRIKE
-    steers at STEER_MAX, so a lock smaller than the car's would strike on a wider circle.
+    steers at STEER_MAX, so a lock smaller than the car's would strike on a wider circle; and a
+    strike's run-up ends where the car *thinks* it is, so stale fixes (POSE_LAG) shift the circle.
     """
-    return {"STEER_MAX": round(physics.max_steer, 4), "WHEELBASE": round(physics.wheelbase, 4)}
+    return {"STEER_MAX": round(physics.max_steer, 4), "WHEELBASE": round(physics.wheelbase, 4),
+            "POSE_LAG": round(min(max(pose_lag, 0.0), 0.5), 4)}
 
 
 class _Store:
@@ -76,11 +78,12 @@ class InProcessCar:
     """One World car driven by the firmware executor (CPython import of the MicroPython sources)."""
 
     def __init__(self, world: Any, robot_id: str, target: str | None = None, *, tick_hz: float = 100.0,
-                 fix_hz: float = 10.0, params: dict[str, float] | None = None) -> None:
+                 fix_hz: float = 10.0, params: dict[str, float] | None = None, fix_delay: float = 0.0) -> None:
         fw = firmware_modules()
         self.w, self.rid, self.target = world, robot_id, target
         self.params = fw["params"].Params(None)
-        for k, v in {**firmware_param_values(world.params), **(params or {})}.items():
+        values = {**firmware_param_values(world.params, fix_delay), **(params or {})}
+        for k, v in values.items():
             err = self.params.set(k, v, persist=False)
             if err:
                 raise ValueError(err)
@@ -94,12 +97,19 @@ class InProcessCar:
         self.now = 0.0
         self._ticks = 0
         self._rest: list[tuple[float, float, float]] = []
+        self.fix_delay = fix_delay      # s: age of the pose fixes (camera + tracking + radio latency)
+        self._hist: list[tuple[float, tuple[float, float, float]]] = []
 
     def _feed(self) -> None:
         """Pose fixes (own pose, target object with the 'stopped' flag) as the ground station sends them."""
         poses = self.w.poses()
         x, y, th = poses[self.rid]
-        self.est.fix(self.now, x, y, th, self.params.get("POSE_BLEND"))
+        if self.fix_delay > 0:
+            self._hist.append((self.now, (x, y, th)))
+            while len(self._hist) > 1 and self._hist[1][0] <= self.now - self.fix_delay:
+                self._hist.pop(0)
+            x, y, th = self._hist[0][1]
+        self.est.fix(self.now, x, y, th, self.params.get("POSE_BLEND"), self.params.get("POSE_LAG"))
         if self.target is not None:
             ox, oy, oth = poses[self.target]
             vx, vy, _ = self.w.velocities()[self.target]
@@ -137,6 +147,8 @@ class InProcessCar:
         self.est.update(self.now, s["odo"], s["gyro"])
         if self._ticks % self.fix_every == 0:
             self._feed()
+        elif self.fix_delay > 0:
+            self._hist.append((self.now, self.w.poses()[self.rid]))
         self.ex.step(self.now, s["odo"], s["hall"])
         p = self.params
         self.out.command(self.ex.cmd_speed, self.ex.cmd_steer, self.dt, p.get("SPD_MAX"), p.get("SPD_ACCEL"),
@@ -151,3 +163,37 @@ class InProcessCar:
         end = self.now + seconds
         while self.now < end - 1e-9:
             self.tick()
+
+
+def provision_firmware_params(orch: Any, pose_lag: float = 0.0) -> None:
+    """Write `firmware_param_values` into every car's params.json before the firmware boots.
+
+    Why: firmware/params.py ships STEER_MAX = 0.45 rad while the simulated car locks at
+    PhysicsParams.max_steer (0.60 rad); without this a STRIKE circles at 0.33 m instead of 0.23 m.
+    """
+    import json
+
+    values = firmware_param_values(orch.world.params, pose_lag)
+    for rid, fw in orch.firmware.items():
+        d = Path(getattr(fw, "data_dir", orch.data_dir / rid))
+        d.mkdir(parents=True, exist_ok=True)
+        f = d / "params.json"
+        try:
+            cur = json.loads(f.read_text()) if f.exists() else {}
+        except ValueError:
+            cur = {}
+        f.write_text(json.dumps({**(cur if isinstance(cur, dict) else {}), **values}))
+
+
+def loop_pose_lag(orch: Any, cycle: float) -> float:
+    """Mean age (s) of a pose fix when the firmware applies it in the HIL loop.
+
+    The ground station sends the newest pose in the cycle it reads it; then radio latency, one
+    TAILBOT_POSE (~48 bytes) on the air and half a firmware tick. The camera path adds capture ->
+    delivery (camera_latency) and half a frame period (the newest frame at a cycle).
+    `cycle` is accepted for rigs that read poses once per cycle without a fresh frame.
+    """
+    age = orch.radio_params.latency + 48 / (orch.radio_params.baud / 10) + 0.005
+    if getattr(orch, "_camera", None) is not None:
+        age += orch._cam_latency_us * 1e-6 + 0.5 * orch.camera_period_us * 1e-6
+    return age

@@ -23,7 +23,7 @@ class PhysicsParams:
     mu_object: float = 0.6655            # object–floor friction (dissertation μ_o)
     mu_robot: float = 0.8                # tyre traction: caps the car's drive/lateral force at μ_r·m·g
     # -- contact (Chipmunk multiplies the two shapes' values)
-    tail_surface_friction: float = 1.0   # tail–object friction μ_ot = tail × object surface values
+    tail_surface_friction: float = 0.8   # tail–object friction μ_ot = 0.8 × 0.8 = 0.64 (tuned: U1 rotation, §3.3.4)
     object_surface_friction: float = 0.8
     tail_tail_friction: float = 0.3      # chain on chain (docking: one tail slides along the other)
     wall_surface_friction: float = 0.5
@@ -42,7 +42,7 @@ class PhysicsParams:
     speed_max: float = 2.0               # m/s, speed limit (strikes run at ≥ 1.5 m/s)
     motor_force_max: float = 4.0         # N, motor thrust cap (combined with traction: min of both)
     # -- tail (chain): length/mass/links come from the scenario's Robot.tail
-    tail_radius: float = 0.006           # collision radius of a chain link, m
+    tail_radius: float = 0.004           # collision radius of a chain link, m (35 g / 70 cm: a ~8 mm chain)
     tail_attach_offset: float = 0.0      # extra distance behind the rear bumper of the tail pin, m
     # -- magnets at the tail ends and the hook (buckle)
     magnet_capture: float = 0.03         # two free tail ends closer than this join, m

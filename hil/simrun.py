@@ -25,6 +25,7 @@ from groundstation.fleet.loop import Fleet
 from groundstation.fleet.records import RunRecorder, new_run_dir
 from groundstation.scenario import Scenario, load_scenario
 from hil.faults import FaultInjector, FaultPlan, plan_from_args, plan_from_table
+from hil.inproc import loop_pose_lag, provision_firmware_params
 from hil.orchestrator import Orchestrator
 from hil.radio import RadioParams
 
@@ -41,6 +42,7 @@ class SimOptions:
     max_time: float | None = None     # simulated seconds; default from the task size
     model: str | None = None
     cycle: float = 0.02               # ground-station cycle (s of sim time)
+    camera_hz: float = 15.0           # virtual camera rate (cost: render + AprilTag tracking per frame)
     progress: bool = True
     nodes: int | None = None
     faults: FaultPlan | None = None   # on top of the scenario's [hil.faults] table
@@ -157,7 +159,8 @@ def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
             rec.event(0.0, "faults", faults=faults.describe())
             _stderr("tailbot sim: injected faults: " + "; ".join(faults.describe()))
         orch = Orchestrator(sc, seed, python=opts.python, camera=opts.camera, realtime=opts.realtime,
-                            radio_params=radio)
+                            radio_params=radio, camera_hz=opts.camera_hz)
+        provision_firmware_params(orch, loop_pose_lag(orch, opts.cycle))   # STEER_MAX, POSE_LAG of this rig
         key = None
         if opts.sign:
             import secrets

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 from groundstation.fleet import compile as C
@@ -85,3 +85,97 @@ def compile_action(action: ActionLike, poses: Mapping[str, Pose], sysids: Mappin
         return CompiledAction(op, {staying: out["hold"], leaving: out["drive"]}, group)
     raise ValueError(f"cannot compile MOCCT action {op!r} for {len(robots)} robot(s); "
                      "expected transit/transfer (1 or 2), dock (2) or split (2)")
+
+
+@dataclass(frozen=True)
+class StepContext:
+    """What the step compiler knows of the world: tracked object positions, arena, tail lengths."""
+
+    objects: Mapping[str, Point]
+    arena_half: tuple[float, float]
+    tail_length: Mapping[str, float]
+    object_radius: float = 0.075
+    wall_margin: float = 0.45        # the cars' geofence (FENCE_Y 2.135 m) lies inside a 5 m arena's walls
+
+
+def _clearance(ctx: StepContext, skip: Sequence[str]) -> C.Clearance:
+    avoid = tuple((p[0], p[1], ctx.object_radius + 0.2) for o, p in ctx.objects.items() if o not in skip)
+    return C.Clearance(ctx.arena_half, margin=ctx.wall_margin, avoid=avoid)
+
+
+def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: Mapping[str, int],
+                 new_id: Callable[[], int], ctx: StepContext, lim: C.CarLimits | None = None,
+                 geo: C.TowGeometry | None = None, target_tags: Mapping[str, int] | None = None,
+                 label: str = "") -> list[CompiledAction]:
+    """One joint step of a MOCCT plan -> scripts, using the tracked world rather than the plan's sites.
+
+    Why: a TRANSIT onto an object site would drive over the object, so a car's transit is merged into
+    its next action (a transfer's own approach, or the drive to its docking pose); transfers wind round
+    where the objects are now; a pair transfer docks and sweeps the cluster (hil/README recipes).
+    """
+    lim, geo = lim or C.CarLimits(), geo or C.TowGeometry()
+    cur = dict(poses)
+    acts = list(step)
+    out: list[CompiledAction] = []
+    for i, a in enumerate(acts):
+        robots, op = tuple(a.robots), a.op.lower()
+        n0 = len(out)
+        later = acts[i + 1:]
+        tag = int((target_tags or {}).get(a.objects[0], -1)) if a.objects else -1
+        if op == "transit" and len(robots) == 1 and any(robots[0] in b.robots and b.op.lower() in ("transfer", "dock")
+                                                        for b in later):
+            continue                                   # merged into the car's next action
+        if op == "transfer" and len(robots) == 1:
+            pts = [ctx.objects[o] for o in a.objects if o in ctx.objects] or [tuple(p) for p in a.path[:-1]]
+            centre, radius = bundle_circle(pts, ctx.object_radius, geo)
+            g = replace(geo, wind_radius=radius, tail_length=ctx.tail_length.get(robots[0], geo.tail_length))
+            goal = (float(a.path[-1][0]), float(a.path[-1][1]))
+            comp = C.transfer(cur[robots[0]], centre, goal, new_id(), lim, g, target=tag,
+                              clear=_clearance(ctx, a.objects))
+            out.append(CompiledAction(op, {robots[0]: comp}, None))
+        elif op == "dock" and len(robots) == 2:
+            nxt = next((b for b in later if b.op.lower() == "transfer" and tuple(b.robots) == robots), None)
+            if nxt is None:
+                out.append(compile_action(a, cur, sysids, new_id, lim, geo, target_tags, ctx.object_radius, label))
+            else:
+                sw = _sweep(nxt, ctx, geo, robots)
+                anchor, foll = robots
+                g = replace(geo, tail_length=ctx.tail_length.get(anchor, geo.tail_length))
+                tr = C.dock_transits(cur[anchor], cur[foll], sw, (new_id(), new_id()), lim, g,
+                                     _clearance(ctx, ()))
+                out.append(CompiledAction("transit", {anchor: tr["anchor"]}, None))
+                out.append(CompiledAction("transit", {foll: tr["follower"]}, None))
+                dk = C.dock_run(sw, (new_id(), new_id()), lim, g)
+                grp = f"{label or op}:{'+'.join(robots)}:{a.from_site}->{a.to_site}"
+                out.append(CompiledAction(op, {anchor: dk["anchor"], foll: dk["follower"]}, grp))
+        elif op == "transfer" and len(robots) == 2:
+            sw = _sweep(a, ctx, geo, robots)
+            anchor, foll = robots
+            g = replace(geo, tail_length=ctx.tail_length.get(anchor, geo.tail_length))
+            pt = C.pair_transfer((cur[anchor], cur[foll]), sw, (new_id(), new_id()), lim, g, target=tag)
+            grp = f"{label or op}:{'+'.join(robots)}:{a.from_site}->{a.to_site}"
+            out.append(CompiledAction(op, {anchor: pt["anchor"], foll: pt["follower"]}, grp))
+        elif op == "split" and len(robots) == 2:
+            leaving, staying = robots
+            sp = C.split_run(cur[staying], cur[leaving], (new_id(), new_id()), lim, geo)
+            grp = f"{label or op}:{'+'.join(robots)}:{a.from_site}->{a.to_site}"
+            out.append(CompiledAction(op, {staying: sp["hold"], leaving: sp["drive"]}, grp))
+        else:
+            ca = compile_action(a, cur, sysids, new_id, lim, geo, target_tags, ctx.object_radius, label)
+            if op == "transit" and len(robots) == 1:
+                ca = CompiledAction(op, {robots[0]: C.transit(cur[robots[0]], (float(a.path[-1][0]),
+                                    float(a.path[-1][1])), ca.scripts[robots[0]].script.script_id, lim,
+                                    clear=_clearance(ctx, ()))}, None)
+            out.append(ca)
+        for ca in out[n0:]:
+            for c, comp in ca.scripts.items():
+                if comp.poses:
+                    cur[c] = comp.poses[-1]
+    return out
+
+
+def _sweep(a: ActionLike, ctx: StepContext, geo: C.TowGeometry, robots: tuple[str, ...]) -> C.PairSweep:
+    pts = [ctx.objects[o] for o in a.objects if o in ctx.objects] or [tuple(p) for p in a.path[:-1]]
+    goal = (float(a.path[-1][0]), float(a.path[-1][1]))
+    tail = ctx.tail_length.get(robots[0], geo.tail_length)
+    return C.pair_sweep(pts, goal, tail, ctx.object_radius, geo, ctx.arena_half)

@@ -11,8 +11,10 @@ arena frame because segments carry absolute end points and circle centres. MOCCT
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
+
+import numpy as np
 
 from groundstation.planning import dubins
 from protocol import script as S
@@ -95,15 +97,19 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % TWO_PI - math.pi
 
 
-def approach(robot: Pose, start: Pose, lim: CarLimits, speed: float | None = None) -> tuple[list[S.Segment], list[Pose], float]:
-    """u-: the shortest Dubins path robot -> start as LINE/ARC segments, their end poses, its length."""
+def approach(robot: Pose, start: Pose, lim: CarLimits, speed: float | None = None,
+             clear: Clearance | None = None) -> tuple[list[S.Segment], list[Pose], float]:
+    """u-: the shortest Dubins path robot -> start (that keeps `clear`, when given) as LINE/ARC segments,
+    their end poses, its length."""
     v = speed if speed is not None else lim.speed
     segs: list[S.Segment] = []
     poses: list[Pose] = []
     total = 0.0
     if math.dist(robot[:2], start[:2]) < 1e-3 and abs(_wrap(robot[2] - start[2])) < 1e-3:
         return segs, poses, total           # already there (dubins.pieces gives a full loop for q0 == q1)
-    for p in dubins.pieces(robot, start, lim.turning_radius):
+    ps = dubins.pieces(robot, start, lim.turning_radius) if clear is None else clear_pieces(
+        robot, start, lim.turning_radius, clear)
+    for p in ps:
         if p.kind == "LINE":
             segs.append(S.Segment(S.LINE, v, END_DISTANCE, _timeout(p.length, v, lim), 0.0, p.end[0], p.end[1]))
         else:
@@ -113,6 +119,69 @@ def approach(robot: Pose, start: Pose, lim: CarLimits, speed: float | None = Non
         poses.append(p.end)
         total += p.length
     return segs, poses, total
+
+
+@dataclass(frozen=True)
+class Clearance:
+    """Where u- may drive: inside the arena (half sizes, minus `margin`) and clear of the discs `avoid`.
+
+    Why: the shortest Dubins path often runs into a wall or over another object; the other five
+    words are tried, shortest first, and the first one that keeps clear is used.
+    """
+
+    half_size: tuple[float, float] = (math.inf, math.inf)
+    margin: float = 0.25
+    avoid: tuple[tuple[float, float, float], ...] = ()     # (x, y, clearance radius)
+
+    def cost(self, pts: np.ndarray) -> float:
+        """0 when every sampled point keeps clear; otherwise the total depth of intrusion (m)."""
+        hx, hy = self.half_size[0] - self.margin, self.half_size[1] - self.margin
+        bad = np.maximum(np.abs(pts[:, 0]) - hx, 0.0).sum() + np.maximum(np.abs(pts[:, 1]) - hy, 0.0).sum()
+        for x, y, r in self.avoid:
+            bad += np.maximum(r - np.hypot(pts[:, 0] - x, pts[:, 1] - y), 0.0).sum()
+        return float(bad)
+
+
+def _word_pieces(q0: Pose, types: np.ndarray, seg: np.ndarray, rho: float) -> list[dubins.Piece]:
+    x, y, h = q0
+    out: list[dubins.Piece] = []
+    for i in range(3):
+        ell, k = float(seg[i]), int(types[i])
+        nx, ny, nh = (float(v) for v in dubins._advance(np.array(x), np.array(y), np.array(h), np.array(k), ell, rho))
+        if ell * rho > 1e-9:
+            if k == 0:
+                out.append(dubins.Piece("LINE", ell * rho, (x, y, h % TWO_PI), (nx, ny, nh % TWO_PI)))
+            else:
+                cx, cy = x - k * rho * math.sin(h), y + k * rho * math.cos(h)
+                out.append(dubins.Piece("ARC", ell * rho, (x, y, h % TWO_PI), (nx, ny, nh % TWO_PI), (cx, cy),
+                                        k * ell))
+        x, y, h = nx, ny, nh
+    return out
+
+
+def clear_pieces(robot: Pose, start: Pose, rho: float, clear: Clearance) -> list[dubins.Piece]:
+    """The shortest Dubins word robot -> start that keeps clear (else the one intruding least)."""
+    return clear_path(robot, start, rho, clear)[0]
+
+
+def clear_path(robot: Pose, start: Pose, rho: float, clear: Clearance) -> tuple[list[dubins.Piece], float, float]:
+    """`clear_pieces` plus how deep the chosen path intrudes (0 = clear) and its length."""
+    words = dubins.all_words(np.asarray(robot, float), np.asarray(start, float), rho)[:, 0, :]   # (6, 3)
+    best: tuple[float, float, int] | None = None
+    for w in np.argsort(words.sum(axis=1)):
+        if not np.all(np.isfinite(words[w])):
+            continue
+        total = float(words[w].sum()) * rho
+        paths = dubins.DubinsPaths(np.asarray(robot, float)[None], rho, np.array([w]), words[w][None],
+                                   np.array([total]))
+        pts = dubins.sample_poses(paths, max(8, int(total / 0.05)))[0]
+        bad = clear.cost(pts)
+        if best is None or (bad, total) < best[:2]:
+            best = (bad, total, int(w))
+        if bad == 0.0:
+            break
+    assert best is not None
+    return _word_pieces(robot, dubins.WORD_TYPES[best[2]], words[best[2]], rho), best[0], best[1]
 
 
 def propagate(pose: Pose, m: Move, lim: CarLimits) -> tuple[S.Segment, Pose]:
@@ -184,6 +253,31 @@ class TowGeometry:
     dock_radius: float = 0.40
     pair_offset: float = 0.40        # lateral spacing of the follower behind the leader while towing
     split_distance: float = 0.50
+    # hook / tow / release (hil/README "Hook"): measured in the HIL world
+    lock_radius: float = 0.233       # turning radius at steering lock
+    hook_extra: float = 1.0          # rad of circling beyond one turn until the end buckles
+    wind_margin: float = 0.5         # extra turns allowed before the wind segment times out
+    lead_in: float = 0.6             # straight drive onto the wind circle (tail straight behind)
+    tow_lag: float = 0.33            # the hooked bundle trails this far behind the car
+    tow_speed: float = 0.4
+    release_speed: float = 0.2
+    release_back: float = 0.2        # reverse after disarming: the buckle opens (hall 0)
+    unwind_speed: float = 0.3
+    drive_off: float = 0.6
+    # docking and pair sweep (hil/README "Dock", "Pair tow", "Split")
+    dock_clear: float = 0.8          # anchor car to the cluster's near edge
+    dock_ahead: float = 0.3          # follower starts this far ahead of the anchor ...
+    dock_side: float = 0.2           # ... and this far to its left, facing the other way
+    dock_past: float = 0.4           # follower runs this far past the anchor's tail end
+    dock_back: float = 1.5           # return leg length allowed until the magnets join
+    dock_speed: float = 0.3
+    straighten: float = 0.8          # the anchor's final straight run (its tail lies straight)
+    wall_margin: float = 0.45        # docking manoeuvre keeps this far inside the walls
+    pass_clear: float = 0.2          # car centre to the cluster's side while passing it
+    spread_before: float = 0.1       # cars are fully spread this far before the cluster's near edge
+    close_half: float = 0.3          # half the cars' spacing at the goal (bunches the cluster)
+    apex_pack: float = 0.15          # the bunched cluster's centre sits this far inside the apex
+    pair_speed: float = 0.3
 
 
 def _heading_to(a: Point, b: Point) -> float:
@@ -191,56 +285,92 @@ def _heading_to(a: Point, b: Point) -> float:
 
 
 def transit(robot: Pose, site: Point, script_id: int, lim: CarLimits | None = None,
-            heading: float | None = None) -> Compiled:
+            heading: float | None = None, clear: Clearance | None = None) -> Compiled:
     """TRANSIT: drive (Dubins) to `site`, arriving along the straight line from where the car is."""
     lim = lim or CarLimits()
     h = heading if heading is not None else _heading_to(robot[:2], site)
-    segs, poses, length = approach(robot, (site[0], site[1], h), lim)
+    segs, poses, length = approach(robot, (site[0], site[1], h), lim, clear=clear)
     if not segs:
         segs, poses = [S.Segment(S.HOLD, 0.0, END_TIME, 0.1)], [robot]
     return Compiled(S.Script(script_id, segs), tuple(poses), length, ("transit",) * len(segs))
 
 
+def _seg_pose(segs: list[S.Segment], poses: list[Pose], phases: list[str], pose: Pose, m: Move,
+              lim: CarLimits, phase: str) -> Pose:
+    seg, pose = propagate(pose, m, lim)
+    segs.append(seg)
+    poses.append(pose)
+    phases.append(phase)
+    return pose
+
+
 def transfer(robot: Pose, bundle: Point, goal: Point, script_id: int, lim: CarLimits | None = None,
-             geo: TowGeometry | None = None, target: int = -1) -> Compiled:
-    """TRANSFER by one car: hook (WIND round the bundle), tow to `goal`, unhook (UNWIND) and back off."""
+             geo: TowGeometry | None = None, target: int = -1, clear: Clearance | None = None) -> Compiled:
+    """TRANSFER by one car (hil/README "Hook" recipe): hook, tow to `goal`, unhook and drive off.
+
+    u-: Dubins to a point `lead_in` before the wind circle, then straight onto it (the tail lies
+    straight behind the car). Hook: arm, circle the bundle CCW at `wind_radius` until the end buckles
+    (END_HOOKED; about 2 pi + 1 rad). The entry angle is chosen so the car faces the goal after that
+    much circling. Tow: straight for the point `tow_lag` beyond the goal (the bundle trails that far
+    behind the car). Unhook: disarm, reverse, half a circle at lock against the winding, drive off.
+    """
     lim, geo = lim or CarLimits(), geo or TowGeometry()
     r = geo.wind_radius
-    # enter the wind circle tangentially, the bundle on the left, heading across the approach line
-    a = _heading_to(robot[:2], bundle)
-    h = a - math.pi / 2                          # bundle is to the left when heading a - 90 deg
-    start = (bundle[0] - r * math.cos(h + math.pi / 2), bundle[1] - r * math.sin(h + math.pi / 2), h)
-    segs, poses, length = approach(robot, start, lim)
+    th = _heading_to(bundle, goal) if math.dist(bundle, goal) > 1e-6 else robot[2]
+    wrap_angle = TWO_PI + geo.hook_extra
+    phi0 = th - math.pi / 2 - geo.hook_extra           # start angle on the circle (CCW winding)
+    if clear is not None:                               # keep u- off the bundle too
+        clear = replace(clear, avoid=clear.avoid + ((bundle[0], bundle[1], r + 0.1),))
+    best: tuple[float, float, float] | None = None
+    for k in (0, 1, -1, 2, -2, 3, -3, 4, -4, 5, -5, 6):   # turn the entry until u- and the lead-in keep clear
+        phi = phi0 + k * math.pi / 6
+        h = phi + math.pi / 2
+        start = (bundle[0] + r * math.cos(phi), bundle[1] + r * math.sin(phi), _wrap(h))
+        pre = (start[0] - geo.lead_in * math.cos(h), start[1] - geo.lead_in * math.sin(h), start[2])
+        if clear is None:
+            break
+        _, bad, total = clear_path(robot, pre, lim.turning_radius, clear)
+        lead = np.linspace(pre[:2], start[:2], 8)
+        bad += clear.cost(lead[:-2])           # the last points touch the bundle disc by design
+        key = (bad, total + 0.5 * abs(k))
+        if best is None or key < best[:2]:
+            best = (key[0], key[1], phi)
+        if bad == 0.0:
+            break
+    if best is not None:
+        phi = best[2]
+        h = phi + math.pi / 2
+        start = (bundle[0] + r * math.cos(phi), bundle[1] + r * math.sin(phi), _wrap(h))
+        pre = (start[0] - geo.lead_in * math.cos(h), start[1] - geo.lead_in * math.sin(h), start[2])
+    segs, poses, length = approach(robot, pre, lim, clear=clear)
     phases = ["u-"] * len(segs)
-    pose: Pose = start
-    moves = [Move("hook", arm=1), Move("wind", radius=r, turns=geo.wind_turns, end=END_HOOKED)]
-    for m in moves:
-        seg, pose = propagate(pose, m, lim)
-        segs.append(seg)
-        poses.append(pose)
-        phases.append("hook")
-    # tow: the bundle trails about one tail length behind; stop when it is over the goal
-    d = math.dist(bundle, goal)
-    th = _heading_to(bundle, goal)
-    reach = d + geo.tail_length * 0.5
-    tow_end = (bundle[0] + reach * math.cos(th), bundle[1] + reach * math.sin(th), th)
-    tow, tposes, tlen = approach(pose, tow_end, lim)
-    segs += tow
-    poses += tposes
-    phases += ["tow"] * len(tow)
-    pose = tposes[-1] if tposes else pose
-    # unhook: release the buckle, circle the (now delivered) bundle the other way until the tail is free
-    seg, pose = propagate(pose, Move("hook", arm=0), lim)
-    segs.append(seg)
+    segs.append(S.Segment(S.LINE, lim.speed, END_DISTANCE, _timeout(geo.lead_in, lim.speed, lim), 0.0,
+                          start[0], start[1]))
+    poses.append(start)
+    phases.append("u-")
+    length += geo.lead_in
+    pose: Pose = _seg_pose(segs, poses, phases, start, Move("hook", arm=1), lim, "hook")
+    turns = wrap_angle / TWO_PI + geo.wind_margin
+    to = _timeout(turns * TWO_PI * r, lim.speed, lim)
+    segs.append(S.Segment(S.WIND, lim.speed, END_HOOKED, to, turns, bundle[0], bundle[1], r))
+    pose = (bundle[0] + r * math.cos(phi + geo.hook_extra), bundle[1] + r * math.sin(phi + geo.hook_extra), _wrap(th))
     poses.append(pose)
-    to = _timeout(abs(geo.wind_turns) * TWO_PI * r, lim.speed, lim)
-    segs.append(S.Segment(S.UNWIND, lim.speed, END_UNHOOKED, to, -geo.wind_turns, goal[0], goal[1], r))
-    poses.append(pose)
-    seg, pose = propagate(pose, Move("line", length=0.2), lim)
-    segs.append(seg)
-    poses.append(pose)
-    phases += ["unhook"] * 3
-    return Compiled(S.Script(script_id, segs, target=target), tuple(poses), length + tlen, tuple(phases))
+    phases.append("hook")
+    d = math.dist(pose[:2], goal)
+    tdir = _heading_to(pose[:2], goal) if d > 1e-6 else th
+    tow_end = (goal[0] + geo.tow_lag * math.cos(tdir), goal[1] + geo.tow_lag * math.sin(tdir), tdir)
+    tow_len = d + geo.tow_lag
+    segs.append(S.Segment(S.LINE, geo.tow_speed, END_DISTANCE, _timeout(tow_len, geo.tow_speed, lim), 0.0,
+                          tow_end[0], tow_end[1]))
+    poses.append(tow_end)
+    phases.append("tow")
+    pose = _seg_pose(segs, poses, phases, tow_end, Move("hook", arm=0), lim, "unhook")
+    pose = _seg_pose(segs, poses, phases, pose, Move("line", speed=-geo.release_speed, length=geo.release_back),
+                     lim, "unhook")
+    pose = _seg_pose(segs, poses, phases, pose, Move("arc", speed=geo.unwind_speed, sweep=-math.pi,
+                                                     radius=geo.lock_radius), lim, "unhook")
+    pose = _seg_pose(segs, poses, phases, pose, Move("line", length=geo.drive_off), lim, "unhook")
+    return Compiled(S.Script(script_id, segs, target=target), tuple(poses), length + tow_len, tuple(phases))
 
 
 def dock(anchor: Pose, follower: Pose, ids: tuple[int, int], sysids: tuple[int, int],
@@ -286,6 +416,176 @@ def split(hold: Pose, drive: Pose, ids: tuple[int, int], lim: CarLimits | None =
            drive[2])
     return {"hold": Compiled(S.Script(ids[0], [h], role=ROLE_ANCHOR), (hold,), 0.0, ("split",)),
             "drive": Compiled(S.Script(ids[1], [d], role=ROLE_FOLLOWER), (end,), geo.split_distance, ("split",))}
+
+
+@dataclass(frozen=True)
+class PairSweep:
+    """How a docked pair moves a cluster (hil/README "Dock" and "Pair tow" recipes), in arena frame.
+
+    The anchor waits with its tail straight behind it, `dock_clear` upstream of the cluster on the
+    cluster's axis towards the goal; the follower runs past it along the tail, turns round the tail
+    end and comes back until the magnets join (a V of chain behind both cars, both facing the goal).
+    Then both cars spread to either side of the cluster, drive past it (the chain's apex scoops the
+    cluster) and close in again near the goal so the objects bunch in the apex.
+    """
+
+    heading: float
+    anchor: Pose
+    follower_start: Pose
+    follower_run: tuple[Point, Point, Point]       # end of the run, turn centre, end of the return leg
+    spread: tuple[Point, Point]                    # (anchor car, follower car) waypoints beside the cluster
+    final: tuple[Point, Point]                     # where each car stops near the goal
+    past: tuple[Point, Point] = ((0.0, 0.0), (0.0, 0.0))   # cars abreast just past the cluster
+
+
+def pair_sweep(points: list[Point], goal: Point, tail_length: float, object_radius: float,
+               geo: TowGeometry | None = None, arena_half: tuple[float, float] | None = None) -> PairSweep:
+    """The dock + sweep geometry for a cluster of objects at `points` to `goal`.
+
+    The sweep heads for the goal when the docking manoeuvre fits inside the arena that way; otherwise
+    the heading is turned (up to 80 degrees either way) until it fits, and the cars turn for the goal
+    once they are past the cluster.
+    """
+    geo = geo or TowGeometry()
+    if not points:
+        raise ValueError("pair transfer needs at least one object position")
+    cx = sum(p[0] for p in points) / len(points)
+    cy = sum(p[1] for p in points) / len(points)
+    th0 = _heading_to((cx, cy), goal) if math.dist((cx, cy), goal) > 1e-6 else 0.0
+    best: tuple[float, PairSweep] | None = None
+    for k in (0, 1, -1, 2, -2, 3, -3, 4, -4, 5, -5, 6, -6, 7, -7, 8, -8):
+        sw = _sweep_at(points, (cx, cy), goal, th0 + k * math.radians(10.0), tail_length, object_radius, geo)
+        if arena_half is None:
+            return sw
+        pts = [sw.anchor[:2], _back(sw.anchor, geo.straighten), sw.follower_start[:2], *sw.follower_run,
+               *sw.spread]
+        out = max(max(abs(x) - (arena_half[0] - geo.wall_margin), abs(y) - (arena_half[1] - geo.wall_margin))
+                  for x, y in pts)
+        if out <= 0.0:
+            return sw
+        if best is None or out < best[0]:
+            best = (out, sw)
+    assert best is not None
+    return best[1]
+
+
+def _back(p: Pose, d: float) -> Point:
+    return (p[0] - d * math.cos(p[2]), p[1] - d * math.sin(p[2]))
+
+
+def _sweep_at(points: list[Point], c: Point, goal: Point, th: float, tail_length: float, object_radius: float,
+              geo: TowGeometry) -> PairSweep:
+    cx, cy = c
+    u, n = (math.cos(th), math.sin(th)), (-math.sin(th), math.cos(th))
+    s = [(p[0] - cx) * u[0] + (p[1] - cy) * u[1] for p in points]
+    lat = [(p[0] - cx) * n[0] + (p[1] - cy) * n[1] for p in points]
+    lc = (min(lat) + max(lat)) / 2
+    half_w = (max(lat) - min(lat)) / 2 + object_radius + geo.pass_clear
+    s0 = min(s) - object_radius
+
+    def at(along: float, side: float) -> Point:
+        return (cx + along * u[0] + side * n[0], cy + along * u[1] + side * n[1])
+
+    # after docking the follower is 2 R - dock_side to the anchor's right: centre the pair on the cluster
+    a_along, a_side = s0 - geo.dock_clear, lc + (2 * geo.lock_radius - geo.dock_side) / 2
+    anchor = (*at(a_along, a_side), th)
+    f_start = (*at(a_along + geo.dock_ahead, a_side + geo.dock_side), _wrap(th + math.pi))
+    run = a_along + geo.dock_ahead - (geo.dock_ahead + tail_length + 0.11 + geo.dock_past)
+    run_end = at(run, a_side + geo.dock_side)
+    centre = at(run, a_side + geo.dock_side - geo.lock_radius)
+    back = at(run + geo.dock_back, a_side + geo.dock_side - 2 * geo.lock_radius)
+    spread = (at(s0 - geo.spread_before, lc + half_w), at(s0 - geo.spread_before, lc - half_w))
+    depth = math.sqrt(max((tail_length + 0.11) ** 2 - geo.close_half ** 2, 0.0))
+    lag = depth + 0.11 - geo.apex_pack
+    past = (at(max(s) + object_radius + lag, lc + geo.close_half), at(max(s) + object_radius + lag, lc - geo.close_half))
+    tg = _heading_to(((past[0][0] + past[1][0]) / 2, (past[0][1] + past[1][1]) / 2), goal)
+    ug, ng = (math.cos(tg), math.sin(tg)), (-math.sin(tg), math.cos(tg))
+    final = tuple((goal[0] + lag * ug[0] + sd * ng[0], goal[1] + lag * ug[1] + sd * ng[1])
+                  for sd in (geo.close_half, -geo.close_half))
+    return PairSweep(th, anchor, f_start, (run_end, centre, back), spread, (final[0], final[1]), past)
+
+
+def dock_transits(anchor_car: Pose, follower_car: Pose, sweep: PairSweep, ids: tuple[int, int],
+                  lim: CarLimits | None = None, geo: TowGeometry | None = None,
+                  clear: Clearance | None = None) -> dict[str, Compiled]:
+    """TRANSIT of both cars to their docking poses; the anchor's ends with a straight run so its tail
+    lies straight behind it."""
+    lim, geo = lim or CarLimits(), geo or TowGeometry()
+    a = sweep.anchor
+    pre = (a[0] - geo.straighten * math.cos(a[2]), a[1] - geo.straighten * math.sin(a[2]), a[2])
+    segs, poses, length = approach(anchor_car, pre, lim, clear=clear)
+    segs.append(S.Segment(S.LINE, lim.speed, END_DISTANCE, _timeout(geo.straighten, lim.speed, lim), 0.0,
+                          a[0], a[1]))
+    poses.append(a)
+    anchor_c = Compiled(S.Script(ids[0], segs), tuple(poses), length + geo.straighten,
+                        ("transit",) * len(segs))
+    f = sweep.follower_start
+    fc = clear
+    if clear is not None:      # keep off the anchor's car and tail
+        tail = [(a[0] - d * math.cos(a[2]), a[1] - d * math.sin(a[2]), 0.25) for d in (0.0, 0.4, 0.8, 1.2)]
+        fc = replace(clear, avoid=clear.avoid + tuple(tail))
+    segs, poses, length = approach(follower_car, f, lim, clear=fc)
+    if not segs:
+        segs, poses = [S.Segment(S.HOLD, 0.0, END_TIME, 0.1)], [follower_car]
+    follower_c = Compiled(S.Script(ids[1], segs), tuple(poses), length, ("transit",) * len(segs))
+    return {"anchor": anchor_c, "follower": follower_c}
+
+
+def dock_run(sweep: PairSweep, ids: tuple[int, int], lim: CarLimits | None = None,
+             geo: TowGeometry | None = None) -> dict[str, Compiled]:
+    """DOCK: the anchor holds until docked (HOLD, END_DOCKED); the follower runs along the anchor's tail,
+    half a circle at lock round its end and back until docked (LINE, ARC, LINE with END_DOCKED)."""
+    lim, geo = lim or CarLimits(), geo or TowGeometry()
+    v = geo.dock_speed
+    run_end, centre, back = sweep.follower_run
+    f = sweep.follower_start
+    l1 = math.dist(f[:2], run_end)
+    segs = [S.Segment(S.LINE, v, END_DISTANCE, _timeout(l1, v, lim), 0.0, run_end[0], run_end[1]),
+            S.Segment(S.ARC, v, END_DISTANCE, _timeout(math.pi * geo.lock_radius, v, lim), math.pi,
+                      centre[0], centre[1]),
+            S.Segment(S.LINE, v, END_DOCKED, _timeout(geo.dock_back, v, lim), 0.0, back[0], back[1])]
+    fposes = ((*run_end, _wrap(sweep.heading + math.pi)), (*centre, sweep.heading), (*back, sweep.heading))
+    total = sum(s.timeout for s in segs)
+    a_seg = S.Segment(S.HOLD, 0.0, END_DOCKED, total + 5.0)
+    return {"anchor": Compiled(S.Script(ids[0], [a_seg], role=ROLE_ANCHOR), (sweep.anchor,), 0.0, ("dock",)),
+            "follower": Compiled(S.Script(ids[1], segs, role=ROLE_FOLLOWER), fposes,
+                                 l1 + math.pi * geo.lock_radius + geo.dock_back, ("dock",) * 3)}
+
+
+def pair_transfer(cars: tuple[Pose, Pose], sweep: PairSweep, ids: tuple[int, int], lim: CarLimits | None = None,
+                  geo: TowGeometry | None = None, target: int = -1) -> dict[str, Compiled]:
+    """Pair TRANSFER of the docked pair: each car spreads past its side of the cluster, then closes in
+    near the goal (LINE, LINE at the same speed so the cars stay abreast)."""
+    lim, geo = lim or CarLimits(), geo or TowGeometry()
+    v = geo.pair_speed
+    out = {}
+    for i, (role, rl) in enumerate((("anchor", ROLE_LEADER), ("follower", ROLE_FOLLOWER))):
+        p0, w, q, e = cars[i], sweep.spread[i], sweep.past[i], sweep.final[i]
+        legs = [(p0[:2], w), (w, q), (q, e)]
+        segs = [S.Segment(S.LINE, v, END_DISTANCE, _timeout(math.dist(a, b), v, lim) + 5.0, 0.0, b[0], b[1])
+                for a, b in legs]
+        poses = tuple((*b, _heading_to(a, b)) for a, b in legs)
+        out[role] = Compiled(S.Script(ids[i], segs, target=target, role=rl), poses,
+                             sum(math.dist(a, b) for a, b in legs), ("pair",) * 3)
+    return out
+
+
+def split_run(hold: Pose, drive: Pose, ids: tuple[int, int], lim: CarLimits | None = None,
+              geo: TowGeometry | None = None) -> dict[str, Compiled]:
+    """SPLIT (hil/README): one car holds until undocked, the other drives straight on until the magnets
+    part (END_UNDOCKED), then `split_distance` further so the ends separate past the re-arm distance."""
+    lim, geo = lim or CarLimits(), geo or TowGeometry()
+    v = geo.dock_speed
+    far = geo.split_distance + 1.0
+    end = (drive[0] + far * math.cos(drive[2]), drive[1] + far * math.sin(drive[2]))
+    off = (drive[0] + (far + geo.split_distance) * math.cos(drive[2]),
+           drive[1] + (far + geo.split_distance) * math.sin(drive[2]))
+    d_segs = [S.Segment(S.LINE, v, END_UNDOCKED, _timeout(far, v, lim), 0.0, end[0], end[1]),
+              S.Segment(S.LINE, v, END_DISTANCE, _timeout(far + geo.split_distance, v, lim), 0.0, off[0], off[1])]
+    h = S.Segment(S.HOLD, 0.0, END_UNDOCKED, d_segs[0].timeout + 2.0)
+    return {"hold": Compiled(S.Script(ids[0], [h], role=ROLE_ANCHOR), (hold,), 0.0, ("split",)),
+            "drive": Compiled(S.Script(ids[1], d_segs, role=ROLE_FOLLOWER), ((*end, drive[2]), (*off, drive[2])),
+                              far + geo.split_distance, ("split",) * 2)}
 
 
 def trace(start: Pose, script: S.Script, lim: CarLimits | None = None, step: float = 0.01) -> list[Pose]:

@@ -31,6 +31,7 @@ class Options:
     split_cost: float | None = None  # default: one tail length (drive away until the tails part)
     working_radius: float | None = None  # default: max(0.15, L / 2π) — the hook's winding circle
     symmetric: bool | None = None  # treat robots as interchangeable (default: when all are identical)
+    ons_weight: float = 1.5  # ONS: f = g + w·h (1.0 = closer to optimal, slower on large instances)
     staging: bool = False  # also allow transfers to other objects' start sites (the dissertation's X_j ∈ 𝒳)
 
 

@@ -84,6 +84,9 @@ def plan_multi(
     if algo not in ALGOS:
         raise BadInput(f"algorithm {algo!r} unknown; use one of {', '.join(ALGOS)}")
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    opts = options or Options()
+    if not opts.ons_weight >= 1.0:
+        raise BadInput(f"ons_weight must be >= 1, got {opts.ons_weight}")
     t0 = time.perf_counter()
     P = build_problem(sc, mode, options)
     full = Space(P, ons=False)
@@ -96,11 +99,11 @@ def plan_multi(
         res = best_first(full, time_limit=time_limit, max_expansions=max_expansions)
     else:
         ons = Space(P, ons=True, target=_target(P, full))
-        res = best_first(ons, time_limit=time_limit, max_expansions=max_expansions)
+        res = best_first(ons, weight=opts.ons_weight, time_limit=time_limit, max_expansions=max_expansions)
         if res is None:  # the committed arrangement is blocked (obstacles, clutter): dissertation ONS
             ons = Space(P, ons=True)
             left = None if time_limit is None else max(0.0, time_limit - (time.perf_counter() - t0))
-            res = best_first(ons, time_limit=left, max_expansions=max_expansions)
+            res = best_first(ons, weight=opts.ons_weight, time_limit=left, max_expansions=max_expansions)
         if res is not None:
             res.optimal = False
             res.lower_bound = min(res.cost, full.h_refined(full.root()))  # admissible h of the full model

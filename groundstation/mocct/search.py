@@ -224,7 +224,8 @@ class Space:
     def h_cheap(self, s: State) -> float:
         """h_must using the root's must-move set (still valid for objects that have not moved)."""
         if self.target is not None:
-            return self._h_for(s, [i for i in range(self.P.n) if s.locs[i] != self.target[i]])
+            movers = [i for i in range(self.P.n) if s.locs[i] != self.target[i]]
+            return max(self._h_for(s, movers), self._h_greedy(s, movers))
         return self._h_for(s, [i for i in self._root_must if s.locs[i] == i])
 
     def h_refined(self, s: State) -> float:
@@ -261,6 +262,14 @@ class Space:
             units = max(1, P.m if P.mode != "pair" else P.m // 2) if P.combine == "max" else 1
             best = max(best, tow / (self._cap * units))
         return best
+
+    def _h_greedy(self, s: State, movers: list[int]) -> float:
+        """ONS only (NOT admissible): round trips to the targets shared by the robots."""
+        P = self.P
+        if not movers:
+            return 0.0
+        units = max(1, P.m if P.mode != "pair" else P.m // 2) if P.combine == "max" else 1
+        return sum(2 * P.D[s.locs[i], self.target[i]] for i in movers) / units
 
     def h_dissertation(self, s: State) -> float:
         P = self.P
@@ -540,13 +549,13 @@ def _best_first(space: Space, weight: float, use_h: bool, refine: bool, time_lim
     open_: list = [(weight * h0, h0, 0.0, next(counter), root, False)]
     parent: dict = {space.key(root): (None, None, root)}
     best_g: dict = {space.key(root): 0.0}
-    closed: set = set()
+    closed: dict = {}  # key -> g at expansion; a cheaper path re-opens the node (h may be inconsistent)
     expanded = 0
     eps = 1e-9
     while open_:
         f, h, g, _, s, refined = heapq.heappop(open_)
         k = space.key(s)
-        if k in closed or g > best_g.get(k, INF) + eps:
+        if g > best_g.get(k, INF) + eps or closed.get(k, INF) <= g + eps:
             continue
         if g + h >= upper_bound - eps:
             continue
@@ -561,9 +570,9 @@ def _best_first(space: Space, weight: float, use_h: bool, refine: bool, time_lim
         if space.satisfied(s):
             return _result(space, parent, k, g, expanded, lb=g if weight == 1.0 else 0.0, optimal=weight == 1.0)
         if not space.alive(s):
-            closed.add(k)
+            closed[k] = g
             continue
-        closed.add(k)
+        closed[k] = g
         expanded += 1
         if max_expansions is not None and expanded > max_expansions:
             raise SearchLimit(f"expansion budget {max_expansions} exhausted", expanded, f if weight == 1 else 0.0)
@@ -578,7 +587,7 @@ def _best_first(space: Space, weight: float, use_h: bool, refine: bool, time_lim
         for c, child, moves in children:
             g2 = g + c
             k2 = space.key(child)
-            if k2 in closed or g2 >= best_g.get(k2, INF) - eps:
+            if g2 >= best_g.get(k2, INF) - eps:
                 continue
             h2 = space.h_cheap(child) if use_h else 0.0
             if g2 + h2 >= upper_bound - eps:

@@ -57,16 +57,28 @@ class Workspace:
             hit |= (np.count_nonzero(cross & (x < xi), axis=1) % 2) == 1
         return hit.reshape(pts.shape[:-1])
 
+    def _near_boxes(self, lo: np.ndarray, hi: np.ndarray, margin: float) -> np.ndarray:
+        """Broad phase: True where the box [lo, hi] comes within `margin` of some obstacle's box."""
+        blo = np.min(np.stack([self.a, self.b]), axis=0)
+        bhi = np.max(np.stack([self.a, self.b]), axis=0)
+        plo = np.array([blo[self.poly == i].min(0) for i in range(len(self.polygons))]) - margin
+        phi = np.array([bhi[self.poly == i].max(0) for i in range(len(self.polygons))]) + margin
+        hit = (lo[:, None, :] <= phi[None]) & (hi[:, None, :] >= plo[None])
+        return hit.all(axis=2).any(axis=1)
+
     def points_free(self, pts: np.ndarray, margin: float) -> np.ndarray:
         """True where a disc of radius `margin` centred at pts touches neither wall nor obstacle."""
         ok = self.in_arena(pts, margin)
         if not self.has_obstacles:
             return ok
         flat = pts.reshape(-1, 2)
-        d = _point_segment_distance(flat[:, None, :], self.a[None], self.b[None]).min(axis=1)
-        ok &= (d > margin).reshape(pts.shape[:-1])
-        ok &= ~self.inside_obstacle(pts)
-        return ok
+        out = ok.reshape(-1).copy()
+        idx = np.flatnonzero(self._near_boxes(flat, flat, margin))
+        if idx.size:
+            sub = flat[idx]
+            d = _point_segment_distance(sub[:, None, :], self.a[None], self.b[None]).min(axis=1)
+            out[idx] &= (d > margin) & ~self.inside_obstacle(sub)
+        return out.reshape(pts.shape[:-1])
 
     def segments_free(self, p: np.ndarray, q: np.ndarray, margin: float) -> np.ndarray:
         """True where a disc of radius `margin` swept from p to q stays clear (shape p.shape[:-1])."""
@@ -76,12 +88,12 @@ class Workspace:
         shape = p.shape[:-1]
         fp, fq = p.reshape(-1, 2), q.reshape(-1, 2)
         out = ok.reshape(-1).copy()
+        idx = np.flatnonzero(self._near_boxes(np.minimum(fp, fq), np.maximum(fp, fq), margin))
         chunk = max(1, 2_000_000 // max(1, len(self.a)))
-        for s in range(0, fp.shape[0], chunk):
-            sl = slice(s, s + chunk)
+        for s in range(0, idx.size, chunk):
+            sl = idx[s:s + chunk]
             d = _segment_segment_distance(fp[sl, None], fq[sl, None], self.a[None], self.b[None]).min(axis=1)
-            out[sl] &= d > margin
-        out &= ~self.inside_obstacle(p).reshape(-1)
+            out[sl] &= (d > margin) & ~self.inside_obstacle(fp[sl])
         return out.reshape(shape)
 
     def clearance(self, pts: np.ndarray) -> np.ndarray:

@@ -124,47 +124,58 @@ class Primitive:
 
     # ----------------------------------------------------------------------------- robot geometry
     def approach_pose(self, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray) -> np.ndarray:
-        """Pose (n, 3) the u- Dubins path must reach; the rest of u- is in `extra_init_length`."""
+        """Pose (n, 3) the u- Dubins path must reach; the rest of u- is in `extra_init_length`.
+
+        Matches motion.describe (hil/README.md car motion recipes): drags start beside the object
+        heading along phi and wrap a full circle round it; strikes stand on the tangent run-up that
+        enters the lock circle at its point behind the object.
+        """
         obj = np.atleast_2d(obj)
         s = np.broadcast_to(np.asarray(sense, float), phi.shape)
-        if self.motion in ("strike",):
-            off_y = s * (self.geometry["strike_reach"] + self.geometry["strike_radius"])
-        else:
-            off_y = s * self.geometry["wrap_radius"]
-        return _compose(obj, phi, np.zeros_like(phi), off_y, phi + math.pi)
+        g = self.geometry
+        if self.motion in ("drag_fine", "drag"):
+            return self.start_pose(obj, phi, sense)
+        if self.motion == "strike":
+            return _compose(obj, phi, np.full_like(phi, -g["strike_radius"]),
+                            s * (g["strike_reach"] + g.get("strike_runup", 0.5)), phi - s * math.pi / 2)
+        return _compose(obj, phi, np.zeros_like(phi), s * g["wind_radius"], phi + math.pi)
 
     def start_pose(self, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray) -> np.ndarray:
         """Pose (n, 3) where the object-moving motion u starts (the end of u-)."""
         obj = np.atleast_2d(obj)
         s = np.broadcast_to(np.asarray(sense, float), phi.shape)
+        g = self.geometry
         if self.motion in ("drag_fine", "drag"):
-            return _compose(obj, phi, np.zeros_like(phi), -s * self.geometry["wrap_radius"], phi)
+            return _compose(obj, phi, np.zeros_like(phi), -s * g["wrap_radius"], phi)
+        if self.motion == "strike":
+            return _compose(obj, phi, np.full_like(phi, -g["strike_radius"]), s * g["strike_reach"],
+                            phi - s * math.pi / 2)
         return self.approach_pose(obj, phi, sense)
 
     def extra_init_length(self) -> float:
-        """Path length of u- after the Dubins approach (the wrap half-circle of the drags)."""
+        """Path length of u- after the Dubins approach (the drags' wrap circles, the strike run-up)."""
+        g = self.geometry
         if self.motion in ("drag_fine", "drag"):
-            return math.pi * self.geometry["wrap_radius"]
+            return 2.0 * math.pi * g["wrap_radius"] * g.get("wind_turns", 1.0)
+        if self.motion == "strike":
+            return g.get("strike_runup", 0.5)
         return 0.0
 
     def motion_end_pose(self, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray,
                         param: np.ndarray, obj_new: np.ndarray) -> np.ndarray:
-        """Robot pose (n, 3) when u ends, before u+ (used to cost the free u+ path of strikes)."""
+        """Robot pose (n, 3) when u ends, before u+."""
         start = self.start_pose(obj, phi, sense)
         if self.motion == "drag_fine":
             return _compose(start, phi, 2.0 * param, np.zeros_like(phi), phi)
         if self.motion in ("strike", "hook_strike"):
             g = self.geometry
             s = np.broadcast_to(np.asarray(sense, float), phi.shape)
-            centre_y = s * g["strike_reach"]
             frac = (g["strike_turns"] % 1.0) * 2.0 * math.pi
-            # the robot starts at the bottom (cw) of its circle heading phi+pi and sweeps `turns`
-            ang0 = np.where(s < 0, -math.pi / 2, math.pi / 2)
-            ang = ang0 + s * frac
+            # the lock circle is entered at its point behind the object, heading -sense*pi/2
+            ang = math.pi + s * frac
             px = g["strike_radius"] * np.cos(ang)
-            py = centre_y + g["strike_radius"] * np.sin(ang)
-            heading = phi + math.pi + s * frac
-            return _compose(obj, phi, px, py, heading)
+            py = s * g["strike_reach"] + g["strike_radius"] * np.sin(ang)
+            return _compose(np.atleast_2d(obj), phi, px, py, phi - s * math.pi / 2 + s * frac)
         return self.robot_end(obj_new, phi, sense, param)
 
     def motion_path(self, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray, param: np.ndarray,
@@ -184,18 +195,20 @@ class Primitive:
         elif self.motion in ("hook_tow", "snare_drag"):
             c, rad = obj, g["wind_radius"]
         else:
-            return line
+            c, rad = obj, g["wrap_radius"]
         circle = np.stack([c[:, 0:1] + rad * np.cos(ang), c[:, 1:2] + rad * np.sin(ang)], axis=-1)
         return np.concatenate([circle, line], axis=1)
 
     def has_free_termination(self) -> bool:
-        """True when u+ is a Dubins path to the rest pose (strikes); drags end where they stop."""
-        return self.motion in ("strike", "hook_strike", "hook_tow")
+        """True when u+ is a Dubins path to the rest pose; drags and plain strikes stop where u ends."""
+        return self.motion in ("hook_strike", "hook_tow")
 
     def robot_end(self, obj_new: np.ndarray, phi: np.ndarray, sense: np.ndarray,
                   param: np.ndarray, obj: np.ndarray | None = None) -> np.ndarray:
         """Nominal robot rest pose (n, 3) after u+."""
         phi = np.atleast_1d(phi)
+        if self.motion == "strike" and obj is not None:
+            return self.motion_end_pose(obj, phi, sense, param, obj_new)
         if self.motion == "drag_fine" and obj is not None:
             start = self.start_pose(obj, phi, sense)
             return _compose(start, phi, 2.0 * param - self.geometry["reverse"], np.zeros_like(phi), phi)
@@ -408,8 +421,8 @@ def parse_model(doc: Any, where: str = "<model>", *, tail_length: float | None =
                  source=str(doc.get("source", "")), path=where)
 
 
-_GEOMETRY_KEYS = ("wrap_radius_cm", "reverse_cm", "strike_radius_cm", "strike_reach_cm", "wind_radius_cm", "tow_cm",
-                  "min_drag_cm")
+_GEOMETRY_KEYS = ("wrap_radius_cm", "reverse_cm", "strike_radius_cm", "strike_reach_cm", "strike_runup_cm",
+                  "wind_radius_cm", "tow_cm", "min_drag_cm")
 
 
 def _parse_primitive(r: _Reader, name: str, p: Any, L: float, rad: float) -> Primitive:

@@ -205,6 +205,7 @@ class Planner:
         self.replans = 0
         self.tree: Tree | None = None
         self.current: SinglePlan | None = None
+        self._first: tuple[Tree, SinglePlan] | None = None
         self._k = 0
 
     @property
@@ -225,7 +226,15 @@ class Planner:
                            + " of the goal; raise planner.nodes (--nodes), enlarge goals[].radius or clear obstacles")
         plan = self._extract(self.tree, res, _time.perf_counter() - t0)
         self.current, self._k = plan, 0
+        self._first = (self.tree, plan)
         return plan
+
+    def reset(self) -> None:
+        """Back to the first plan and its tree (e.g. to execute the same plan again)."""
+        if self._first is not None:
+            self.tree, self.current = self._first
+        self._k = 0
+        self.replans = 0
 
     def search(self, weights: Weights) -> SinglePlan:
         """Re-run SEARCH_PHASE on the built tree with other preferences (Figure 3.9's experiment)."""

@@ -81,7 +81,7 @@ class PoseFilter:
         if self.x is None:
             self._init(z, t)
         else:
-            dt = max(0.0, t - (self.t or t))
+            dt = max(0.0, t - self.last_seen) if self.last_seen is not None else 0.0
             was_lost = self.lost(t)
             self.predict(t)
             speed = float(np.hypot(self.x[3], self.x[4]))

@@ -51,13 +51,18 @@ def test_arc_and_reverse_moves_propagate():
 
 
 def test_transfer_hooks_tows_and_unhooks():
+    # hil/README "Hook" recipe: straight lead-in, arm, circle until buckled, tow, disarm, reverse, half
+    # circle against the winding, drive off
     out = C.transfer((-1.5, 1.0, 0.0), (-0.5, 0.5), (1.0, -1.0), 11, target=40)
     kinds = [s.kind for s in out.script.segments]
-    assert S.WIND in kinds and S.UNWIND in kinds and kinds.count(S.HOOK) == 2
+    assert S.WIND in kinds and kinds.count(S.HOOK) == 2
     wind = out.script.segments[kinds.index(S.WIND)]
-    assert (round(wind.x, 3), round(wind.y, 3)) == (-0.5, 0.5) and wind.end == C.END_HOOKED
-    unwind = out.script.segments[kinds.index(S.UNWIND)]
-    assert unwind.end == C.END_UNHOOKED and (unwind.x, unwind.y) == (1.0, -1.0)
+    assert (round(wind.x, 3), round(wind.y, 3)) == (-0.5, 0.5) and wind.end == C.END_HOOKED and wind.arg > 1.0
+    release = out.script.segments[kinds.index(S.HOOK, kinds.index(S.WIND)) + 1:]
+    assert [s.kind for s in release] == [S.LINE, S.ARC, S.LINE] and release[0].speed < 0
+    assert release[1].arg < 0                       # against the (CCW) winding
+    tow = out.script.segments[kinds.index(S.WIND) + 1]
+    assert tow.kind == S.LINE and math.dist((tow.x, tow.y), (1.0, -1.0)) < 0.5
     # u- reaches the wind circle: the robot is wind_radius from the bundle when it starts winding
     traced = C.trace((-1.5, 1.0, 0.0), out.script)
     i = kinds.index(S.WIND) - 2            # pose after the last u- segment (HOOK does not move)

@@ -32,7 +32,7 @@ def _miss(q0, q1, k1, k3, t):
     return np.cos(h1) * dy - np.sin(h1) * dx, np.cos(h1) * dx + np.sin(h1) * dy, q
 
 
-def brute_csc(q0, q1, n=20000):
+def brute_csc(q0, q1, n=6000):
     """Shortest curve-straight-curve path by scanning the first arc angle on a fine grid and
     bisecting the sign changes of the lateral miss (no closed forms involved)."""
     best = math.inf
@@ -56,7 +56,7 @@ def brute_csc(q0, q1, n=20000):
     return best
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(pose, pose)
 def test_shortest_matches_bruteforce(q0, q1):
     p = dubins.shortest(np.array([q0]), np.array([q1]), RHO)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -18,21 +19,29 @@ obj_pose = st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(0, 6.
 @settings(max_examples=30, deadline=None)
 @given(obj_pose, st.floats(0, 2 * math.pi), st.sampled_from([-1, 1]), st.floats(0.04, 0.25))
 def test_u0_wrap_drag_reverse(obj, phi, sense, d):
-    m = describe(MODEL.primitive("U0"), obj, phi, sense, d, MODEL)
+    u0 = MODEL.primitive("U0")
+    m = describe(u0, obj, phi, sense, d, MODEL)
     arc, drag, back = m.segments
     assert (arc.kind, drag.kind, back.kind) == ("ARC", "LINE", "LINE")
-    assert (arc.x, arc.y) == pytest.approx(obj[:2]) and arc.radius == pytest.approx(0.20)
-    assert arc.sweep == pytest.approx(sense * math.pi)
-    # the wrap arc from the approach pose ends where the drag starts
+    assert (arc.x, arc.y) == pytest.approx(obj[:2]) and arc.radius == pytest.approx(u0.geometry["wrap_radius"])
+    assert arc.sweep == pytest.approx(sense * u0.geometry.get("wind_turns", 1.0) * 2 * math.pi)
+    # the wrap circles the object from the approach pose (a whole number of turns ends where the drag starts)
     end = trace(m.approach_pose, (arc,))[-1][1][-1]
-    assert math.dist(end, m.start_pose[:2]) < 1e-9
+    assert math.dist(end, obj[:2]) == pytest.approx(arc.radius)
+    turns = u0.geometry.get("wind_turns", 1.0)
+    if abs(turns - round(turns)) < 1e-9:
+        assert math.dist(end, m.start_pose[:2]) < 1e-9
     # the drag is 2d along phi at the drag speed, then u0+ reverses over the tail
     assert math.dist((drag.x, drag.y), m.start_pose[:2]) == pytest.approx(2 * d)
-    assert math.atan2(drag.y - m.start_pose[1], drag.x - m.start_pose[0]) % (2 * math.pi) == \
-        pytest.approx(phi % (2 * math.pi), abs=1e-6) or d < 1e-6
+    heading = math.atan2(drag.y - m.start_pose[1], drag.x - m.start_pose[0])
+    assert abs((heading - phi + math.pi) % (2 * math.pi) - math.pi) < 1e-6
     assert drag.speed == pytest.approx(0.4) and drag.end == "DISTANCE"
     assert back.speed < 0 and back.phase == "u+"
     assert m.geometry["drag_distance"] == pytest.approx(2 * d)
+    # the planner's geometry agrees with the description the executor gets
+    o, ph, sn = np.array([obj]), np.array([phi]), np.array([sense])
+    assert np.allclose(u0.approach_pose(o, ph, sn)[0], m.approach_pose)
+    assert np.allclose(u0.start_pose(o, ph, sn)[0], m.start_pose)
 
 
 @pytest.mark.parametrize("sense", [-1, 1])
@@ -45,18 +54,20 @@ def test_u1_drags_until_the_object_stops(sense):
 
 @pytest.mark.parametrize("sense", [-1, 1])
 def test_u2_strike_circle(sense):
+    u2 = MODEL.primitive("U2")
+    g = u2.geometry
     phi = 1.0
     after = (0.8 * math.cos(phi), 0.8 * math.sin(phi), 0.0)
-    m = describe(MODEL.primitive("U2"), (0.0, 0.0, 0.0), phi, sense, 0.0, MODEL, after)
-    strike = m.segments[0]
-    assert strike.kind == "STRIKE" and strike.speed >= 1.5
-    assert strike.radius == pytest.approx(0.30)
-    assert strike.sweep == pytest.approx(sense * 1.5 * 2 * math.pi)
-    # the robot starts on its strike circle, and the circle's centre lies beside the object
-    assert math.dist(m.approach_pose[:2], (strike.x, strike.y)) == pytest.approx(0.30)
-    assert math.dist((0.0, 0.0), (strike.x, strike.y)) == pytest.approx(0.75)
-    # u+ leads to the predicted rest pose next to the struck object
-    rest = [s for s in m.segments if s.phase == "u+"]
-    assert rest
+    m = describe(u2, (0.0, 0.0, 0.0), phi, sense, 0.0, MODEL, after)
+    strike = next(s for s in m.segments if s.kind == "STRIKE")
+    assert strike.speed >= 1.5
+    assert strike.radius == pytest.approx(g["strike_radius"])
+    assert strike.sweep == pytest.approx(sense * g["strike_turns"] * 2 * math.pi)
+    # the strike circle's centre lies beside the object; the robot enters it from the run-up
+    assert math.dist((0.0, 0.0), (strike.x, strike.y)) == pytest.approx(g["strike_reach"])
+    assert math.dist(m.start_pose[:2], (strike.x, strike.y)) == pytest.approx(g["strike_radius"])
+    o, ph, sn = np.zeros((1, 3)), np.array([phi]), np.array([sense])
+    assert np.allclose(u2.approach_pose(o, ph, sn)[0], m.approach_pose)
+    # the robot stops where the strike ends: the planner's predicted rest pose
     pts = trace(m.approach_pose, m.segments)
     assert math.dist(pts[-1][1][-1], m.end_pose[:2]) < 0.02

@@ -9,12 +9,31 @@ import numpy as np
 import pytest
 
 from groundstation.planning import Planner, Weights, plan_single
+from groundstation.planning.models import models_dir, parse_model
 from groundstation.planning.motion import trace
 from groundstation.scenario import load_scenario, parse_scenario
 
 # alpha_time per millisecond of predicted execution time (J1 in ms, see search.TIME_SCALE), swept from
 # conservative to optimistic (the dissertation's four are 1e-5, 1e-4, 2e-4, 3e-4; ours are lower).
 ALPHAS = tuple(np.geomspace(1e-7, 1e-3, 25))
+
+# The dissertation's statistics and timings from the shipped model, with the executor geometry pinned,
+# so that tuning the geometry to the HIL physics does not move these experiments' regimes.
+PINNED_GEOMETRY = {
+    "U0": {"wrap_radius_cm": 25.0, "wind_turns": 1.0, "reverse_cm": 25.0},
+    "U1": {"wrap_radius_cm": 25.0, "wind_turns": 1.0, "min_drag_cm": 60.0},
+    "U2": {"strike_radius_cm": 23.3, "strike_reach_cm": 63.3, "strike_turns": 1.5},
+}
+
+
+def _pinned_model():
+    doc = json.loads((models_dir() / "paper.json").read_text())
+    for name, keys in PINNED_GEOMETRY.items():
+        doc["primitives"][name].update(keys)
+    return parse_model(doc, "paper.json (pinned geometry)")
+
+
+MODEL = _pinned_model()
 
 OBSTACLE = """
 schema = 1
@@ -43,7 +62,7 @@ preferences = { time = 2e-5, accuracy = 1.0, safety = 0.0 }
 
 @pytest.fixture(scope="module")
 def fig39():
-    planner = Planner(load_scenario("paper_fig3_9"), seed=1, nodes=50000, particles=50)
+    planner = Planner(load_scenario("paper_fig3_9"), seed=1, nodes=50000, particles=50, model=MODEL)
     planner.plan()
     return planner, [planner.search(Weights(a, 1.0, 0.0)) for a in ALPHAS]
 
@@ -96,12 +115,15 @@ def test_plan_steps_chain_up(fig39):
 
 
 def test_obstacle_safety_weight_lowers_collision_probability():
-    planner = Planner(parse_scenario(OBSTACLE), seed=3, nodes=30000, particles=50)
+    planner = Planner(parse_scenario(OBSTACLE), seed=3, nodes=30000, particles=50, model=MODEL)
     planner.plan()
-    risky = planner.search(Weights(2e-5, 1.0, 0.0))
-    safe = planner.search(Weights(2e-5, 1.0, 10.0))
-    assert risky.costs.safety > 0.05
-    assert safe.costs.safety < risky.costs.safety
+    plans = [planner.search(Weights(2e-5, 1.0, a3)) for a3 in (0.0, 1.0, 3.0, 10.0, 30.0, 100.0)]
+    risk = [p.costs.safety for p in plans]
+    times = [p.costs.time for p in plans]
+    assert all(a >= b - 1e-12 for a, b in zip(risk, risk[1:], strict=False)), risk
+    assert all(a <= b + 1e-9 for a, b in zip(times, times[1:], strict=False)), times   # safety costs time
+    assert risk[0] > 0.05 and risk[-1] < 0.5 * risk[0], risk
+    risky, safe = plans[0], plans[-1]
     # no nominal object transition crosses the obstacle, whatever the weights
     for plan in (risky, safe):
         for s in plan.steps:
@@ -133,9 +155,10 @@ def test_variants_execute_and_replanning_reaches_goal():
     errs = {}
     for variant in ("simple", "adjustable", "adjustable+replanning"):
         e = []
+        planner = Planner(sc, seed=5, nodes=8000, particles=30, variant=variant, weights=Weights(1.5e-5, 1, 0))
+        plan = planner.plan()
         for trial in range(4):
-            planner = Planner(sc, seed=5, nodes=8000, particles=30, variant=variant, weights=Weights(1.5e-5, 1, 0))
-            plan = planner.plan()
+            planner.reset()
             obj, n = _simulate(planner, plan, np.random.default_rng(100 + trial))
             assert n >= len(plan.steps) if variant != "adjustable+replanning" else n >= 1
             e.append(math.hypot(obj[0] - 1.0, obj[1] + 1.0))

@@ -144,3 +144,120 @@ def journal(data_dir: Path) -> dict[int, int]:
 
     doc = json.loads((data_dir / "exec.json").read_text())
     return {int(a): int(b) for a, b in doc["runs"]}
+
+
+# --------------------------------------------------------------------------------------------- codec fuzz
+
+_INT = {"B": (0, 255), "b": (-128, 127), "H": (0, 65535), "h": (-32768, 32767), "I": (0, 2**32 - 1),
+        "i": (-(2**31), 2**31 - 1), "Q": (0, 2**64 - 1), "q": (-(2**63), 2**63 - 1)}
+
+
+def _random_fields(rng, msgid: int) -> dict:
+    import re
+    import struct
+
+    _n, _c, _w, fmt, names, alens = M.MESSAGES[msgid]
+    codes = re.findall(r"\d*([A-Za-z])", fmt[1:])
+    out = {}
+    for name, code, n in zip(names, codes, alens, strict=True):
+        def one(code=code):
+            if code in "fd":
+                return struct.unpack("<f", struct.pack("<f", rng.uniform(-1e6, 1e6)))[0]
+            lo, hi = _INT.get(code, (0, 255))
+            return rng.randint(lo, hi)
+        if code == "s":
+            out[name] = bytes(rng.randrange(32, 127) for _ in range(rng.randrange(0, n or 1)))
+        elif n:
+            out[name] = [one() for _ in range(n)]
+        else:
+            out[name] = one()
+    return out
+
+
+def _msg_key(m) -> tuple:
+    return (m.msgid, m.sysid, m.compid, m.seq, repr(sorted(m.fields.items())))
+
+
+def fuzz_pools(seed: int, n_valid: int = 400, n_bad: int = 4000, signing=None):
+    """Valid frames (and their decoded keys) plus mutated ones: bit flips, cuts, inserted and deleted
+    bytes, wrong length bytes, random garbage, frames with a forged signature block."""
+    import random
+
+    rng = random.Random(seed)
+    ids = sorted(M.MESSAGES)
+    valid, keys = [], set()
+    for _ in range(n_valid):
+        mid = rng.choice(ids)
+        pk = codec.Packer(rng.randrange(1, 256), rng.randrange(256), signing=signing)
+        pk.seq = rng.randrange(256)
+        f = pk.pack(M.MESSAGES[mid][0], **_random_fields(rng, mid))
+        p = codec.Parser(signing)
+        p.feed(f)
+        m = p.get()
+        assert m is not None, "a freshly packed frame does not decode"
+        valid.append(f)
+        keys.add(_msg_key(m))
+    bad = []
+    for _ in range(n_bad):
+        b = bytearray(rng.choice(valid))
+        r = rng.random()
+        if r < 0.35:
+            for _ in range(rng.randint(1, 3)):
+                i = rng.randrange(len(b))
+                b[i] ^= 1 << rng.randrange(8)
+        elif r < 0.5:
+            b = b[:rng.randrange(1, len(b))]
+        elif r < 0.6:
+            b.insert(rng.randrange(len(b)), rng.getrandbits(8))
+        elif r < 0.7:
+            del b[rng.randrange(len(b))]
+        elif r < 0.8:
+            b[1] = rng.randrange(256)                         # wrong payload length
+        elif r < 0.9:
+            b = bytearray(rng.getrandbits(8) for _ in range(rng.randrange(1, 300)))
+            if b and rng.random() < 0.5:
+                b[0] = 0xFD
+        else:
+            b[2] |= 1                                         # claims a signature that is not there
+            b += bytes(rng.getrandbits(8) for _ in range(13))
+        bad.append(bytes(b))
+    return valid, keys, bad
+
+
+def fuzz_codec(n_frames: int, seed: int = 1, signing_key: bytes | None = None) -> dict:
+    """Feed n_frames (half valid, half mutated, in random-sized chunks) through the firmware's parser.
+
+    Returns counts; `phantoms` are decoded messages that were never sent (possible on an unsigned
+    link when a mutation happens to pass the CRC-16; must be 0 on a signed one)."""
+    import random
+
+    rng = random.Random(seed)
+    sign_tx = codec.Signing(signing_key, link_id=1, clock_us=lambda: 10**15) if signing_key else None
+    valid, keys, bad = fuzz_pools(seed, signing=sign_tx)
+    rx_sign = codec.Signing(signing_key, accept_unsigned=False, clock_us=lambda: 10**15) if signing_key else None
+    parser = codec.Parser(rx_sign)
+    got = phantoms = sent_valid = 0
+    chunk: list[bytes] = []
+    size = 0
+    for i in range(n_frames):
+        if rng.random() < 0.5:
+            f = valid[rng.randrange(len(valid))]
+            sent_valid += 1
+        else:
+            f = bad[rng.randrange(len(bad))]
+        chunk.append(f)
+        size += len(f)
+        if size > 60_000 or i == n_frames - 1:
+            data = b"".join(chunk)
+            chunk, size = [], 0
+            k = 0
+            while k < len(data):
+                step = rng.randrange(1, 4096)
+                parser.feed(data[k:k + step])
+                k += step
+                while (m := parser.get()) is not None:
+                    got += 1
+                    if _msg_key(m) not in keys:
+                        phantoms += 1
+    return {"frames": n_frames, "valid_sent": sent_valid, "decoded": got, "phantoms": phantoms,
+            "stats": parser.stats}

@@ -147,3 +147,17 @@ def test_flood_is_bounded_and_car_recovers(rig: Rig) -> None:
     assert rig.since(rig.now - 1.5, "HEARTBEAT"), "car stopped sending heartbeats after the flood"
     assert rig.arm(), "car does not accept commands after the flood"
     assert all(v == 0.0 for _, v in rig.speeds)
+
+
+def test_final_status_is_repeated_for_a_lossy_link(rig: Rig) -> None:
+    """The outcome of a script must reach the GCS even if the one on-change status frame is lost."""
+    assert rig.arm()
+    assert rig.upload(line_script(51, 0.3, speed=0.4)) == M.MAV_MISSION_ACCEPTED
+    rig.start(51)
+    done = rig.run_until(lambda m: m.name == "TAILBOT_SCRIPT_STATUS" and m.fields["state"] == M.TAILBOT_SCRIPT_DONE,
+                         10.0)
+    assert done is not None, "script did not finish"
+    t = rig.now
+    rig.run(3.05)
+    again = [m for m in rig.since(t, "TAILBOT_SCRIPT_STATUS") if m.fields["script_id"] == 51]
+    assert len(again) >= 3 and all(m.fields["state"] == M.TAILBOT_SCRIPT_DONE for m in again)

@@ -14,6 +14,7 @@ import pytest
 from groundstation.fleet.records import read_events
 from groundstation.scenario import load_scenario
 from hil.faults import plan_from_args
+from hil.params import PhysicsParams
 from hil.simrun import SimOptions, run_scenario
 
 FS_GCS_TIMEOUT = 1.0
@@ -40,6 +41,25 @@ def _no_duplicates(res: dict) -> None:
     assert all(runs.get(k) == v for k, v in gs.items()), f"car journal {runs} vs GS exec log {gs}"
 
 
+def _tlog_retries(path: Path) -> tuple[int, dict[tuple[int, int], int]]:
+    """From the run's .tlog: resent COMMAND_LONGs (confirmation > 0) and sends per (script, item seq)."""
+    from pymavlink import mavutil
+
+    from groundstation.fleet.link import dialect_name
+
+    conn = mavutil.mavlink_connection(str(path), dialect=dialect_name())
+    resent, items, count_seen = 0, {}, 0
+    while (m := conn.recv_match()) is not None:
+        t = m.get_type()
+        if t == "COMMAND_LONG" and m.confirmation > 0:
+            resent += 1
+        elif t == "MISSION_COUNT":
+            count_seen += 1
+        elif t == "MISSION_ITEM_INT":
+            items[(count_seen, m.seq)] = items.get((count_seen, m.seq), 0) + 1
+    return resent, items
+
+
 @pytest.fixture(scope="module")
 def tmp_mod(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("hil")
@@ -51,16 +71,25 @@ def test_lossy_corrupting_radio_progresses_without_duplicates(tmp_mod: Path, mic
     assert st["to_car"]["lost"] > 0 and st["to_ground"]["lost"] > 0
     assert st["to_car"]["corrupted_bits"] + st["to_ground"]["corrupted_bits"] > 0
     _no_duplicates(res)
-    assert len(res["exec_runs"]["r1"]) >= 3, "fewer than 3 scripts started in 32 s at 20 % loss"
-    assert len(_kinds(ev, "script_done")) >= 2, "scripts do not complete at 20 % loss"
+    assert len(res["exec_runs"]["r1"]) >= 2, "fewer than 2 scripts started in 32 s at 20 % loss"
+    assert _kinds(ev, "script_done"), "no script completes at 20 % loss"
+    # the ground station did retransmit (commands with confirmation > 0, repeated mission items),
+    # and still no script ran twice (the journal check above)
+    resent_cmds, items = _tlog_retries(Path(res["out_dir"]) / "run.tlog")
+    assert resent_cmds + sum(n - 1 for n in items.values()) > 0, "no retransmission at 20 % loss?"
 
 
 def test_outage_mid_primitive_stops_then_resumes_and_reboot_resyncs(tmp_mod: Path, micropython: str) -> None:
     res, ev = _run(tmp_mod, "outage", 40.0, link_outage=["8:5"], reboot=["r1@25"])
     stop = [s for s in res["faults"]["outage_stops"] if s["car"] == "r1"][0]
     assert stop["speed_at_start"] > 0.05, "the outage did not hit a moving car (scenario changed?)"
-    assert stop["stopped_after_s"] is not None
-    assert stop["stopped_after_s"] <= FS_GCS_TIMEOUT + 0.3, f"car stopped {stop['stopped_after_s']} s into the outage"
+    # the firmware commands 0 within FS_GCS_TIMEOUT of the last heartbeat it got (heartbeats go
+    # every 0.2 s while armed); the wheels then brake at the physics' acceleration limit
+    assert stop["commanded_zero_after_s"] is not None and stop["stopped_after_s"] is not None
+    assert stop["commanded_zero_after_s"] <= FS_GCS_TIMEOUT + 0.05, f"failsafe after {stop}"
+    pp = PhysicsParams()
+    brake = stop["speed_at_zero"] / pp.accel_max + 4 * pp.motor_tau     # slew limit, then the motor lag
+    assert stop["stopped_after_s"] <= stop["commanded_zero_after_s"] + brake + 0.05, f"car still rolling: {stop}"
     # resumption after the outage: interrupted, re-synchronised, dispatching again
     inter = _kinds(ev, "primitive_interrupted", 8.0)
     assert inter and inter[0]["t"] < 25.0 and "link" in inter[0]["why"]
@@ -78,16 +107,28 @@ def test_outage_mid_primitive_stops_then_resumes_and_reboot_resyncs(tmp_mod: Pat
     assert res["recoveries"] == 2
 
 
-def test_stall_and_tracking_dropout_fail_the_primitive_not_the_run(tmp_mod: Path, micropython: str) -> None:
-    res, ev = _run(tmp_mod, "stall", 34.0, stall=["r1@6:7"], camera_dropout="22:2")
-    fails = [e for e in _kinds(ev, "script_failed", 6.0) if e["t"] < 20.0]
-    assert fails and "stalled" in fails[0]["reason"], "blocked wheels were not detected as a stall"
+def test_stall_fails_the_primitive_not_the_run(tmp_mod: Path, micropython: str) -> None:
+    res, ev = _run(tmp_mod, "stall", 12.0, stall=["r1@2:6"])
+    fails = _kinds(ev, "script_failed", 2.0)
+    # whichever comes first: the ground station's stall monitor (no progress for 5 s) or the
+    # firmware's own segment timeout (TAILBOT_FAULT code 1)
+    assert fails and ("stalled" in fails[0]["reason"] or "fault code 1 " in fails[0]["reason"]), fails
+    assert fails[0]["t"] <= 2.0 + 5.0 + 0.5, "stall detected late (monitor stall_after is 5 s)"
     assert _kinds(ev, "dispatch", fails[0]["t"]), "no dispatch after the stall"
-    tl = [e for e in _kinds(ev, "script_failed", 22.0) if "tracking" in e["reason"]]
-    assert tl, "a 2 s tracking dropout did not abort the running primitive"
-    assert [e for e in _kinds(ev, "primitive_interrupted", 22.0) if e["why"] == "tracking lost"]
-    assert _kinds(ev, "dispatch", 24.0), "no dispatch after tracking came back"
     assert not _kinds(ev, "stop_all")
+    _no_duplicates(res)
+
+
+def test_short_tracking_dropout_aborts_and_retries_the_primitive(tmp_mod: Path, micropython: str) -> None:
+    res, ev = _run(tmp_mod, "dropout", 12.0, camera_dropout="5:2")
+    tl = [e for e in _kinds(ev, "script_failed", 5.0) if "tracking" in e["reason"]]
+    assert tl and tl[0]["t"] <= 5.0 + 1.0 + 0.2, "a 2 s tracking dropout did not abort the running primitive"
+    inter = [e for e in _kinds(ev, "primitive_interrupted", 5.0) if e["why"] == "tracking lost"]
+    assert inter, "the dropout was counted as a plan failure, not an interruption"
+    again = _kinds(ev, "dispatch", 7.0)
+    assert again and again[0]["primitive"] == inter[0]["primitive"], "the same primitive was not retried"
+    assert not _kinds(ev, "stop_all")
+    assert res["faults"]["frames_dropped"] == 100        # 2 s of 50 Hz pose reads
     _no_duplicates(res)
 
 

@@ -35,12 +35,11 @@ def test_render_budget_1080p():
     poses = {r.id: r.pose for r in sc.robots} | {o.id: o.pose for o in sc.objects}
     ts = []
     for k in range(15):
-        t0 = time.perf_counter()
+        t0 = time.process_time()          # CPU time: other jobs on a shared CI machine do not count
         cam.render({e: (p[0] + 0.01 * k, p[1], p[2] + 0.1 * k) for e, p in poses.items()})
-        ts.append(time.perf_counter() - t0)
-    # budget 10-20 ms per 1080p frame (~4-5 ms on an idle 2-core machine); the fastest of 15 frames
-    # is robust to other jobs sharing the CI machine
-    assert min(ts) < 0.025
+        ts.append(time.process_time() - t0)
+    # budget 10-20 ms per 1080p frame (~4-5 ms on an idle 2-core machine)
+    assert float(np.median(ts)) < 0.020
 
 
 def test_from_scenario_hil_table():

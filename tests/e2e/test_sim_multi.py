@@ -1,0 +1,111 @@
+"""Multi-object (MOCCT) plans in the HIL: a single-car TRANSFER (hook, tow, unhook) end to end, and the
+step compiler / re-planner the MultiObjectExecutive relies on."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from groundstation.executive_multi import formula_holds, replan_from
+from groundstation.fleet import compile as C
+from groundstation.fleet.actions import StepContext, compile_step
+from groundstation.fleet.dispatch import ScriptIds
+from groundstation.mocct import plan_multi
+from groundstation.scenario import load_scenario, parse_scenario
+from protocol import script as S
+
+ONE = """
+schema = 1
+name = "multi-one-transfer"
+seed = 1
+[arena]
+size = [5.0, 5.0]
+[[robots]]
+id = "r1"
+pose = [-0.5, 2.0, 0.0]
+tail = { length = 1.00, mass = 0.050 }
+tag = { id = 20, size = 0.10, height = 0.12 }
+[[objects]]
+id = "o1"
+pose = [-1.6, 1.5, 0.0]
+shape = "cylinder"
+size = 0.075
+mass = 0.030
+labels = ["PINK"]
+tag = { id = 40, size = 0.10, height = 0.05 }
+[[goals]]
+id = "g1"
+position = [0.0, 0.0]
+radius = 0.30
+[task]
+kind = "multi"
+formula = "forall o. PINK(o) -> AT(o, g1)"
+capacity = { single = 1, pair = 5 }
+mode = "both"
+"""
+
+
+def test_one_car_transfer_moves_the_object_into_the_goal_in_the_hil(tmp_path):
+    from hil.simrun import SimOptions, run_scenario
+
+    sc = parse_scenario(ONE)
+    res = run_scenario(sc, SimOptions(out=str(tmp_path / "run"), camera=False, max_time=120.0, progress=False))
+    assert res["success"], res["reason"]
+    assert res["satisfied"] and res["goal_errors"]["o1"] < 0.3
+    assert res["failures"] == 0 and res["replans"] == 0
+    assert res["sim_time_s"] < 90.0
+
+
+def _ctx(sc, poses):
+    return StepContext({o.id: poses[o.id][:2] for o in sc.objects}, (sc.arena.size[0] / 2, sc.arena.size[1] / 2),
+                       {r.id: r.tail.length for r in sc.robots})
+
+
+def test_step_compiler_merges_transits_and_keeps_inside_the_fence():
+    sc = load_scenario("paper_fig4_6")
+    plan = plan_multi(sc)
+    poses = {**{r.id: r.pose for r in sc.robots}, **{o.id: o.pose for o in sc.objects}}
+    out = compile_step(plan.steps[0], {r.id: r.pose for r in sc.robots}, {"r1": 1, "r2": 2}, ScriptIds(7),
+                       _ctx(sc, poses), geo=C.TowGeometry(wind_radius=0.25))
+    assert [ca.op for ca in out] == ["transfer", "transfer"]          # each car's transit merged into its transfer
+    for ca in out:
+        (car, comp), = ca.scripts.items()
+        pts = C.trace(poses[car], comp.script)
+        assert all(abs(x) < 2.05 and abs(y) < 2.05 for x, y, _ in pts), car     # FENCE_Y is 2.135 m
+        wind = next(s for s in comp.script.segments if s.kind == S.WIND)
+        obj = next(o for o in sc.objects if math.dist(o.pose[:2], (wind.x, wind.y)) < 1e-6)
+        assert ca.scripts[car].script.segments[-1].kind == S.LINE and obj.id in ("o1", "o2")
+
+
+def test_pair_step_docks_before_it_sweeps():
+    sc = load_scenario("paper_f2")
+    plan = plan_multi(sc)
+    step = plan.steps[1]
+    poses = {"r1": (0.2, 0.3, 0.0), "r2": (-0.3, -0.2, 0.0), **{o.id: o.pose for o in sc.objects}}
+    out = compile_step(step, {"r1": poses["r1"], "r2": poses["r2"]}, {"r1": 1, "r2": 2}, ScriptIds(50),
+                       _ctx(sc, poses))
+    ops = [ca.op for ca in out]
+    assert ops == ["transit", "transit", "dock", "transfer"]
+    dock = out[2]
+    assert dock.group is not None and set(dock.scripts) == {"r1", "r2"}
+    kinds = {c: [s.end for s in comp.script.segments] for c, comp in dock.scripts.items()}
+    assert all(C.END_DOCKED in ends for ends in kinds.values())
+    for ca in out:
+        for comp in ca.scripts.values():
+            assert S.from_mission_items(S.to_mission_items(comp.script)) == comp.script
+
+
+def test_replan_from_tracked_world_counts_delivered_objects():
+    sc = load_scenario("paper_f2")
+    plan = plan_multi(sc)
+    moved = {**{o.id: o.pose for o in sc.objects}, **{r.id: r.pose for r in sc.robots}}
+    moved["o1"] = (0.05, -0.05, 0.0)          # o1 already delivered, o4 pushed somewhere else
+    moved["o4"] = (1.0, -1.2, 0.0)
+    new = replan_from(sc, moved, plan)
+    assert new.satisfied and new.steps
+    assert math.dist(new.sites["o1"], (0.05, -0.05)) < 1e-6 and math.dist(new.sites["o4"], (1.0, -1.2)) < 1e-6
+    assert not formula_holds(sc, moved)                 # 1 of 4 at g1: the new plan still has work to do
+    with pytest.raises(Exception, match="formula|reach|plan"):
+        bad = parse_scenario(ONE.replace('formula = "forall o. PINK(o) -> AT(o, g1)"', 'formula = "NUM(g1) = 3"'))
+        replan_from(bad, {}, plan)

@@ -1,0 +1,40 @@
+"""Single-object task with a static obstacle between object and goal (hil/scenarios/paper_obstacle.toml,
+safety preference high): the run completes and the object never touches the obstacle."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from groundstation.fleet.records import read_events
+from groundstation.report import tracks_from_events
+from groundstation.scenario import load_scenario
+
+
+def _clearance(track: np.ndarray, polygon, radius: float) -> float:
+    """Smallest distance between the object's edge and the (convex, axis-aligned here) obstacle."""
+    xs, ys = [p[0] for p in polygon], [p[1] for p in polygon]
+    cx, cy = (min(xs) + max(xs)) / 2, (min(ys) + max(ys)) / 2
+    hx, hy = (max(xs) - min(xs)) / 2, (max(ys) - min(ys)) / 2
+    dx = np.maximum(np.abs(track[:, 0] - cx) - hx, 0.0)
+    dy = np.maximum(np.abs(track[:, 1] - cy) - hy, 0.0)
+    return float(np.hypot(dx, dy).min() - radius)
+
+
+def test_obstacle_scenario_has_a_block_on_the_direct_line():
+    sc = load_scenario("paper_obstacle")
+    (ob,) = sc.arena.obstacles
+    o, g = np.array(sc.objects[0].pose[:2]), np.array(sc.goals[0].position)
+    line = o + np.linspace(0, 1, 200)[:, None] * (g - o)
+    assert _clearance(line, ob.polygon, sc.objects[0].size) < 0.0       # the straight push would hit it
+    assert sc.planner.preferences.safety >= 1.0
+
+
+def test_safest_plan_goes_round_the_obstacle_in_the_hil(tmp_path):
+    from hil.simrun import SimOptions, run_scenario
+
+    sc = load_scenario("paper_obstacle")
+    res = run_scenario(sc, SimOptions(out=str(tmp_path / "run"), camera=False, max_time=300.0, progress=False))
+    assert res["success"], res["reason"]
+    track = tracks_from_events(read_events(tmp_path / "run" / "events.jsonl"))["o1"]
+    assert len(track) > 100
+    assert _clearance(track, sc.arena.obstacles[0].polygon, sc.objects[0].size) > 0.02
