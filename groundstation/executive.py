@@ -210,7 +210,8 @@ class SingleObjectExecutive:
             self._finish(now, False, "the plan is exhausted and the object is not at the goal")
             return self.out
         sid = self.ids()
-        compiled = C.compile_robot_motion(step.motion, car_pose, sid, self.lim, target=self.target_tag)
+        compiled = C.compile_robot_motion(step.motion, car_pose, sid, self.lim, target=self.target_tag,
+                                          clear=self._clearance(obj_pose, step.motion))
         self._job = self.fleet.dispatcher.dispatch(self.car, compiled.script, label=step.name)
         self._current = step
         self._faults_before, self._link_lost_seen = len(session.faults), session.lost
@@ -220,6 +221,12 @@ class SingleObjectExecutive:
                    object_before=list(obj_pose), predicted=list(step.object_after),
                    segments=len(compiled.script.segments))
         return self.out
+
+    def _clearance(self, obj_pose: Pose, motion: Any) -> C.Clearance:
+        """u- keeps inside the arena and clear of the object (the tail would push it before u)."""
+        r = float((getattr(motion, "geometry", {}) or {}).get("clearance", 0.25))
+        half = (self.sc.arena.size[0] / 2, self.sc.arena.size[1] / 2)
+        return C.Clearance(half, margin=0.2, avoid=((obj_pose[0], obj_pose[1], r),))
 
     def _watch(self, now: float) -> None:
         job = self._job

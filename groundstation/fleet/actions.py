@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 from typing import Protocol
 
 from groundstation.fleet import compile as C
+from protocol import script as S
 
 Pose = tuple[float, float, float]
 Point = tuple[float, float]
@@ -98,8 +99,10 @@ class StepContext:
     wall_margin: float = 0.45        # the cars' geofence (FENCE_Y 2.135 m) lies inside a 5 m arena's walls
 
 
-def _clearance(ctx: StepContext, skip: Sequence[str]) -> C.Clearance:
+def _clearance(ctx: StepContext, skip: Sequence[str], cars: Sequence[Pose] = ()) -> C.Clearance:
+    """Stay inside the fence, off every object but `skip`, and off the (parked) `cars`."""
     avoid = tuple((p[0], p[1], ctx.object_radius + 0.2) for o, p in ctx.objects.items() if o not in skip)
+    avoid += tuple((c[0], c[1], 0.4) for c in cars)
     return C.Clearance(ctx.arena_half, margin=ctx.wall_margin, avoid=avoid)
 
 
@@ -138,16 +141,28 @@ def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: 
             if nxt is None:
                 out.append(compile_action(a, cur, sysids, new_id, lim, geo, target_tags, ctx.object_radius, label))
             else:
-                sw = _sweep(nxt, ctx, geo, robots)
                 anchor, foll = robots
+                sw = _sweep(nxt, ctx, geo, robots, (cur[anchor], cur[foll]))
                 g = replace(geo, tail_length=ctx.tail_length.get(anchor, geo.tail_length))
                 tr = C.dock_transits(cur[anchor], cur[foll], sw, (new_id(), new_id()), lim, g,
-                                     _clearance(ctx, ()))
+                                     _clearance(ctx, (), [cur[foll]]))
+                # lay the follower's run along where the anchor's tail will really lie
+                end = C.predict_tail_end(C.sample_script(cur[anchor], tr["anchor"].script), g.tail_length)
+                sw = C.with_tail(sw, C.tail_frame(sw.anchor, end, g.tail_length), g.tail_length, g)
+                tr = C.dock_transits(cur[anchor], cur[foll], sw, (tr["anchor"].script.script_id, new_id()), lim,
+                                     g, _clearance(ctx, (), [cur[foll]]))
                 out.append(CompiledAction("transit", {anchor: tr["anchor"]}, None))
-                out.append(CompiledAction("transit", {foll: tr["follower"]}, None))
+                # the follower sets off once the anchor waits in place (one group: no head-on meeting)
                 dk = C.dock_run(sw, (new_id(), new_id()), lim, g)
+                fsegs = list(tr["follower"].script.segments) + list(dk["follower"].script.segments)
+                hold = S.Segment(S.HOLD, 0.0, C.END_DOCKED, sum(s.timeout for s in fsegs) + 5.0)
+                a_c = C.Compiled(S.Script(dk["anchor"].script.script_id, [hold], role=C.ROLE_ANCHOR),
+                                 dk["anchor"].poses, 0.0, ("dock",))
+                f_c = C.Compiled(S.Script(dk["follower"].script.script_id, fsegs, role=C.ROLE_FOLLOWER),
+                                 tr["follower"].poses + dk["follower"].poses,
+                                 tr["follower"].approach_length, tr["follower"].phases + dk["follower"].phases)
                 grp = f"{label or op}:{'+'.join(robots)}:{a.from_site}->{a.to_site}"
-                out.append(CompiledAction(op, {anchor: dk["anchor"], foll: dk["follower"]}, grp))
+                out.append(CompiledAction(op, {anchor: a_c, foll: f_c}, grp))
         elif op == "transfer" and len(robots) == 2:
             sw = _sweep(a, ctx, geo, robots)
             anchor, foll = robots
@@ -174,8 +189,13 @@ def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: 
     return out
 
 
-def _sweep(a: ActionLike, ctx: StepContext, geo: C.TowGeometry, robots: tuple[str, ...]) -> C.PairSweep:
+def _sweep(a: ActionLike, ctx: StepContext, geo: C.TowGeometry, robots: tuple[str, ...],
+           cars: tuple[Pose, Pose] | None = None) -> C.PairSweep:
     pts = [ctx.objects[o] for o in a.objects if o in ctx.objects] or [tuple(p) for p in a.path[:-1]]
     goal = (float(a.path[-1][0]), float(a.path[-1][1]))
     tail = ctx.tail_length.get(robots[0], geo.tail_length)
-    return C.pair_sweep(pts, goal, tail, ctx.object_radius, geo, ctx.arena_half)
+    others = tuple(p for o, p in ctx.objects.items() if o not in a.objects)
+    if cars is not None:
+        others += (cars[1][:2],)                # the follower waits parked while the anchor gets in place
+    return C.pair_sweep(pts, goal, tail, ctx.object_radius, geo, ctx.arena_half, cars=cars, others=others,
+                        free_dock=True)

@@ -258,7 +258,8 @@ class TowGeometry:
     hook_extra: float = 1.0          # rad of circling beyond one turn until the end buckles
     wind_margin: float = 0.5         # extra turns allowed before the wind segment times out
     lead_in: float = 0.6             # straight drive onto the wind circle (tail straight behind)
-    tow_lag: float = 0.33            # the hooked bundle trails this far behind the car
+    tow_lag: float = 0.33            # the hooked bundle trails this far behind the car (0.70 m tail) ...
+    tow_lag_per_m: float = 0.73      # ... plus this much per metre of extra tail (0.55 m for a 1 m tail)
     tow_speed: float = 0.4
     release_speed: float = 0.2
     release_back: float = 0.2        # reverse after disarming: the buckle opens (hall 0)
@@ -267,17 +268,22 @@ class TowGeometry:
     # docking and pair sweep (hil/README "Dock", "Pair tow", "Split")
     dock_clear: float = 0.8          # anchor car to the cluster's near edge
     dock_ahead: float = 0.3          # follower starts this far ahead of the anchor ...
-    dock_side: float = 0.2           # ... and this far to its left, facing the other way
+    dock_side: float = 0.2           # ... and runs this far to its left along its tail, facing the other way
+    dock_side_start: float = 0.60    # it starts further out (its own tail clear of the anchor's) and converges
     dock_past: float = 0.4           # follower runs this far past the anchor's tail end
     dock_back: float = 1.5           # return leg length allowed until the magnets join
     dock_speed: float = 0.3
-    straighten: float = 0.8          # the anchor's final straight run (its tail lies straight)
+    straighten: float = 1.0          # the anchor's final straight run (its tail lies straight)
     wall_margin: float = 0.45        # docking manoeuvre keeps this far inside the walls
+    max_spread: float = 0.75         # half the cars' spacing while sweeping <= this * (tail + 0.11)
     pass_clear: float = 0.2          # car centre to the cluster's side while passing it
     spread_before: float = 0.1       # cars are fully spread this far before the cluster's near edge
     close_half: float = 0.3          # half the cars' spacing at the goal (bunches the cluster)
     apex_pack: float = 0.15          # the bunched cluster's centre sits this far inside the apex
     pair_speed: float = 0.3
+    entry_gap: float = 0.7           # the formation ends this far before the cluster's near edge
+    formation_radius: float = 0.7    # midline turning radius of the docked pair (inner car >= lock)
+    dock_keep: float = 0.4           # docking footprint keeps this far from every object
 
 
 def _heading_to(a: Point, b: Point) -> float:
@@ -358,8 +364,9 @@ def transfer(robot: Pose, bundle: Point, goal: Point, script_id: int, lim: CarLi
     phases.append("hook")
     d = math.dist(pose[:2], goal)
     tdir = _heading_to(pose[:2], goal) if d > 1e-6 else th
-    tow_end = (goal[0] + geo.tow_lag * math.cos(tdir), goal[1] + geo.tow_lag * math.sin(tdir), tdir)
-    tow_len = d + geo.tow_lag
+    lag = max(0.1, geo.tow_lag + geo.tow_lag_per_m * (geo.tail_length - 0.70))
+    tow_end = (goal[0] + lag * math.cos(tdir), goal[1] + lag * math.sin(tdir), tdir)
+    tow_len = d + lag
     segs.append(S.Segment(S.LINE, geo.tow_speed, END_DISTANCE, _timeout(tow_len, geo.tow_speed, lim), 0.0,
                           tow_end[0], tow_end[1]))
     poses.append(tow_end)
@@ -436,15 +443,20 @@ class PairSweep:
     spread: tuple[Point, Point]                    # (anchor car, follower car) waypoints beside the cluster
     final: tuple[Point, Point]                     # where each car stops near the goal
     past: tuple[Point, Point] = ((0.0, 0.0), (0.0, 0.0))   # cars abreast just past the cluster
+    entry: Pose = (0.0, 0.0, 0.0)                  # the pair's midpoint where the sweep starts
 
 
 def pair_sweep(points: list[Point], goal: Point, tail_length: float, object_radius: float,
-               geo: TowGeometry | None = None, arena_half: tuple[float, float] | None = None) -> PairSweep:
+               geo: TowGeometry | None = None, arena_half: tuple[float, float] | None = None,
+               cars: tuple[Pose, Pose] | None = None, others: tuple[Point, ...] = (),
+               free_dock: bool = False) -> PairSweep:
     """The dock + sweep geometry for a cluster of objects at `points` to `goal`.
 
-    The sweep heads for the goal when the docking manoeuvre fits inside the arena that way; otherwise
-    the heading is turned (up to 80 degrees either way) until it fits, and the cars turn for the goal
-    once they are past the cluster.
+    The sweep heads for the goal when the V of chain behind the pair fits inside the arena that way;
+    otherwise the heading is turned (up to 80 degrees either way) until it fits, and the cars turn for
+    the goal once they are past the cluster. With `cars` the docking spot is searched in free space
+    (clear of `points` and `others`) near the cars when `free_dock`, and the docked pair drives to the
+    sweep's entry in formation; otherwise the pair docks just upstream of the cluster.
     """
     geo = geo or TowGeometry()
     if not points:
@@ -456,21 +468,83 @@ def pair_sweep(points: list[Point], goal: Point, tail_length: float, object_radi
     for k in (0, 1, -1, 2, -2, 3, -3, 4, -4, 5, -5, 6, -6, 7, -7, 8, -8):
         sw = _sweep_at(points, (cx, cy), goal, th0 + k * math.radians(10.0), tail_length, object_radius, geo)
         if arena_half is None:
-            return sw
-        pts = [sw.anchor[:2], _back(sw.anchor, geo.straighten), sw.follower_start[:2], *sw.follower_run,
-               *sw.spread]
+            best = (0.0, sw)
+            break
+        e = sw.entry
+        apex = _back(e, tail_length + 0.11 + 0.2)
+        pts = [e[:2], apex, *sw.spread]
+        if not free_dock:
+            pts += [sw.anchor[:2], _back(sw.anchor, geo.straighten), sw.follower_start[:2], *sw.follower_run]
         out = max(max(abs(x) - (arena_half[0] - geo.wall_margin), abs(y) - (arena_half[1] - geo.wall_margin))
                   for x, y in pts)
         if out <= 0.0:
-            return sw
+            best = (0.0, sw)
+            break
         if best is None or out < best[0]:
             best = (out, sw)
     assert best is not None
-    return best[1]
+    sw = best[1]
+    if free_dock and cars is not None and arena_half is not None:
+        anchor = choose_dock(cars, sw.entry, tuple(points) + tuple(others), arena_half, tail_length, geo)
+        f_start, run = _dock_frame(anchor, tail_length, geo)
+        sw = replace(sw, anchor=anchor, follower_start=f_start, follower_run=run)
+    return sw
 
 
 def _back(p: Pose, d: float) -> Point:
     return (p[0] - d * math.cos(p[2]), p[1] - d * math.sin(p[2]))
+
+
+def _dock_frame(anchor: Pose, tail_length: float, geo: TowGeometry) -> tuple[Pose, tuple[Point, Point, Point]]:
+    """Follower start and run (run end, turn centre, end of the return leg) for an anchor pose."""
+    th = anchor[2]
+    u, n = (math.cos(th), math.sin(th)), (-math.sin(th), math.cos(th))
+
+    def at(along: float, side: float) -> Point:
+        return (anchor[0] + along * u[0] + side * n[0], anchor[1] + along * u[1] + side * n[1])
+
+    f_start = (*at(geo.dock_ahead, geo.dock_side_start), _wrap(th + math.pi))
+    run = -(tail_length + 0.11 + geo.dock_past)
+    return f_start, (at(run, geo.dock_side), at(run, geo.dock_side - geo.lock_radius),
+                     at(run + geo.dock_back, geo.dock_side - 2 * geo.lock_radius))
+
+
+def dock_footprint(anchor: Pose, tail_length: float, geo: TowGeometry) -> np.ndarray:
+    """Points the docking manoeuvre sweeps (both cars' lead-ins, the anchor's tail, the run and turn)."""
+    f, (run_end, centre, back) = _dock_frame(anchor, tail_length, geo)
+    segs = [(_back(anchor, geo.straighten), anchor[:2]), (_back(f, geo.straighten), f[:2]), (f[:2], run_end),
+            (anchor[:2], _back(anchor, tail_length + 0.11)), (centre, back)]
+    pts = [np.linspace(a, b, 12) for a, b in segs]
+    ang = np.linspace(0, TWO_PI, 16, endpoint=False)
+    pts.append(np.stack([centre[0] + geo.lock_radius * np.cos(ang), centre[1] + geo.lock_radius * np.sin(ang)], -1))
+    return np.concatenate(pts)
+
+
+def choose_dock(cars: tuple[Pose, Pose], entry: Pose, objects: tuple[Point, ...], arena_half: tuple[float, float],
+                tail_length: float, geo: TowGeometry) -> Pose:
+    """A docking spot in free space: footprint inside the fence and `dock_keep` from every object,
+    as close as possible to the cars and to the sweep's entry."""
+    hx, hy = arena_half[0] - geo.wall_margin, arena_half[1] - geo.wall_margin
+    obj = np.asarray(objects, float).reshape(-1, 2)
+    mid = ((cars[0][0] + cars[1][0]) / 2, (cars[0][1] + cars[1][1]) / 2)
+    best: tuple[float, Pose] | None = None
+    for x in np.arange(-hx, hx + 1e-9, 0.25):
+        for y in np.arange(-hy, hy + 1e-9, 0.25):
+            for th in np.arange(0.0, TWO_PI, math.pi / 6):
+                a = (float(x), float(y), _wrap(float(th)))
+                fp = dock_footprint(a, tail_length, geo)
+                if np.any(np.abs(fp[:, 0]) > hx) or np.any(np.abs(fp[:, 1]) > hy):
+                    continue
+                if len(obj) and float(np.min(np.hypot(fp[:, None, 0] - obj[None, :, 0],
+                                                       fp[:, None, 1] - obj[None, :, 1]))) < geo.dock_keep:
+                    continue
+                cost = math.dist(a[:2], mid) + math.dist(a[:2], entry[:2]) + 0.3 * abs(_wrap(a[2] - entry[2]))
+                if best is None or cost < best[0]:
+                    best = (cost, a)
+    if best is None:
+        raise ValueError("no free space for docking (every spot is within "
+                         f"{geo.dock_keep} m of an object or outside the fence)")
+    return best[1]
 
 
 def _sweep_at(points: list[Point], c: Point, goal: Point, th: float, tail_length: float, object_radius: float,
@@ -480,7 +554,8 @@ def _sweep_at(points: list[Point], c: Point, goal: Point, th: float, tail_length
     s = [(p[0] - cx) * u[0] + (p[1] - cy) * u[1] for p in points]
     lat = [(p[0] - cx) * n[0] + (p[1] - cy) * n[1] for p in points]
     lc = (min(lat) + max(lat)) / 2
-    half_w = (max(lat) - min(lat)) / 2 + object_radius + geo.pass_clear
+    # the cars pass either side of the cluster, but no wider than the joined chain allows with some sag
+    half_w = min((max(lat) - min(lat)) / 2 + object_radius + geo.pass_clear, geo.max_spread * (tail_length + 0.11))
     s0 = min(s) - object_radius
 
     def at(along: float, side: float) -> Point:
@@ -489,11 +564,8 @@ def _sweep_at(points: list[Point], c: Point, goal: Point, th: float, tail_length
     # after docking the follower is 2 R - dock_side to the anchor's right: centre the pair on the cluster
     a_along, a_side = s0 - geo.dock_clear, lc + (2 * geo.lock_radius - geo.dock_side) / 2
     anchor = (*at(a_along, a_side), th)
-    f_start = (*at(a_along + geo.dock_ahead, a_side + geo.dock_side), _wrap(th + math.pi))
-    run = a_along + geo.dock_ahead - (geo.dock_ahead + tail_length + 0.11 + geo.dock_past)
-    run_end = at(run, a_side + geo.dock_side)
-    centre = at(run, a_side + geo.dock_side - geo.lock_radius)
-    back = at(run + geo.dock_back, a_side + geo.dock_side - 2 * geo.lock_radius)
+    f_start, run = _dock_frame(anchor, tail_length, geo)
+    entry = (*at(s0 - geo.entry_gap, lc), th)
     spread = (at(s0 - geo.spread_before, lc + half_w), at(s0 - geo.spread_before, lc - half_w))
     depth = math.sqrt(max((tail_length + 0.11) ** 2 - geo.close_half ** 2, 0.0))
     lag = depth + 0.11 - geo.apex_pack
@@ -502,7 +574,36 @@ def _sweep_at(points: list[Point], c: Point, goal: Point, th: float, tail_length
     ug, ng = (math.cos(tg), math.sin(tg)), (-math.sin(tg), math.cos(tg))
     final = tuple((goal[0] + lag * ug[0] + sd * ng[0], goal[1] + lag * ug[1] + sd * ng[1])
                   for sd in (geo.close_half, -geo.close_half))
-    return PairSweep(th, anchor, f_start, (run_end, centre, back), spread, (final[0], final[1]), past)
+    return PairSweep(th, anchor, f_start, run, spread, (final[0], final[1]), past, entry)
+
+
+def formation(cars: tuple[Pose, Pose], target: Pose, lim: CarLimits, geo: TowGeometry,
+              speed: float) -> tuple[list[S.Segment], list[S.Segment]]:
+    """Both docked cars drive abreast to `target` (the pair's midpoint and heading): a Dubins path of the
+    midpoint with radius `formation_radius`, each car on its offset curve (same arc centres and sweeps,
+    speed scaled by its radius so both take the same time)."""
+    mid = ((cars[0][0] + cars[1][0]) / 2, (cars[0][1] + cars[1][1]) / 2)
+    h = math.atan2(math.sin(cars[0][2]) + math.sin(cars[1][2]), math.cos(cars[0][2]) + math.cos(cars[1][2]))
+    n = (-math.sin(h), math.cos(h))
+    offs = [(c[0] - mid[0]) * n[0] + (c[1] - mid[1]) * n[1] for c in cars]
+    rho = geo.formation_radius
+    out: tuple[list[S.Segment], list[S.Segment]] = ([], [])
+    for p in dubins.pieces((mid[0], mid[1], h), target, rho):
+        ph = p.end[2]
+        pn = (-math.sin(ph), math.cos(ph))
+        for i, o in enumerate(offs):
+            if p.kind == "LINE":
+                ex, ey = p.end[0] + o * pn[0], p.end[1] + o * pn[1]
+                out[i].append(S.Segment(S.LINE, speed, END_DISTANCE, _timeout(p.length, speed, lim) + 5.0, 0.0,
+                                        ex, ey))
+            else:
+                assert p.centre is not None
+                k = 1.0 if p.sweep > 0 else -1.0
+                r = max(rho - k * o, 0.05)
+                v = speed * r / rho
+                out[i].append(S.Segment(S.ARC, v, END_DISTANCE, _timeout(abs(p.sweep) * r, v, lim) + 5.0, p.sweep,
+                                        p.centre[0], p.centre[1]))
+    return out
 
 
 def dock_transits(anchor_car: Pose, follower_car: Pose, sweep: PairSweep, ids: tuple[int, int],
@@ -522,13 +623,73 @@ def dock_transits(anchor_car: Pose, follower_car: Pose, sweep: PairSweep, ids: t
     f = sweep.follower_start
     fc = clear
     if clear is not None:      # keep off the anchor's car and tail
-        tail = [(a[0] - d * math.cos(a[2]), a[1] - d * math.sin(a[2]), 0.25) for d in (0.0, 0.4, 0.8, 1.2)]
+        vh = f[2] - math.pi                        # the (virtual) anchor heading the run is laid out for
+        run_end = sweep.follower_run[0]
+        tip = (run_end[0] + geo.dock_side * math.sin(vh), run_end[1] - geo.dock_side * math.cos(vh))
+        tail = [(a[0] + t * (tip[0] - a[0]), a[1] + t * (tip[1] - a[1]), 0.22) for t in (0.0, 0.25, 0.5, 0.75)]
         fc = replace(clear, avoid=clear.avoid + tuple(tail))
-    segs, poses, length = approach(follower_car, f, lim, clear=fc)
-    if not segs:
-        segs, poses = [S.Segment(S.HOLD, 0.0, END_TIME, 0.1)], [follower_car]
-    follower_c = Compiled(S.Script(ids[1], segs), tuple(poses), length, ("transit",) * len(segs))
+    # a straight lead-in so the follower's own tail lies straight behind it (a curled tail drags the
+    # anchor's tail along during the run and the ends never meet)
+    fpre = (f[0] - geo.straighten * math.cos(f[2]), f[1] - geo.straighten * math.sin(f[2]), f[2])
+    segs, poses, length = approach(follower_car, fpre, lim, clear=fc)
+    segs.append(S.Segment(S.LINE, lim.speed, END_DISTANCE, _timeout(geo.straighten, lim.speed, lim), 0.0,
+                          f[0], f[1]))
+    poses.append(f)
+    follower_c = Compiled(S.Script(ids[1], segs), tuple(poses), length + geo.straighten, ("transit",) * len(segs))
     return {"anchor": anchor_c, "follower": follower_c}
+
+
+def sample_script(start: Pose, script: S.Script, step: float = 0.02) -> np.ndarray:
+    """Dense nominal (x, y, heading) samples of the LINE/ARC segments of a script (others do not move)."""
+    x, y, h = start
+    out = [(x, y, h)]
+    for s in script.segments:
+        if s.kind == S.LINE:
+            d = math.hypot(s.x - x, s.y - y)
+            if d < 1e-9:
+                continue
+            nh = math.atan2(s.y - y, s.x - x) if s.speed >= 0 else _wrap(math.atan2(s.y - y, s.x - x) + math.pi)
+            for t in np.linspace(0, 1, max(2, int(d / step)))[1:]:
+                out.append((x + t * (s.x - x), y + t * (s.y - y), nh))
+            x, y, h = s.x, s.y, nh
+        elif s.kind == S.ARC:
+            r = math.hypot(x - s.x, y - s.y)
+            a0 = math.atan2(y - s.y, x - s.x)
+            sweep = s.arg if s.speed >= 0 else s.arg
+            for t in np.linspace(0, 1, max(2, int(abs(sweep) * r / step)))[1:]:
+                a = a0 + t * sweep
+                out.append((s.x + r * math.cos(a), s.y + r * math.sin(a), _wrap(h + t * sweep)))
+            x, y, h = out[-1]
+    return np.asarray(out, float)
+
+
+def predict_tail_end(path: np.ndarray, tail_length: float, rear_offset: float = 0.11) -> Point:
+    """Where the tail end lies after the car drove `path` (rows x, y, heading): follow-the-leader at the
+    tail's length (a dragged chain's end cuts corners like a tractrix), starting straight behind."""
+    x, y, h = path[0]
+    rx, ry = x - rear_offset * math.cos(h), y - rear_offset * math.sin(h)
+    ex, ey = rx - tail_length * math.cos(h), ry - tail_length * math.sin(h)
+    for x, y, h in path[1:]:
+        rx, ry = x - rear_offset * math.cos(h), y - rear_offset * math.sin(h)
+        d = math.hypot(rx - ex, ry - ey)
+        if d > tail_length:
+            ex, ey = rx - tail_length * (rx - ex) / d, ry - tail_length * (ry - ey) / d
+    return (float(ex), float(ey))
+
+
+def tail_frame(anchor: Pose, tail_end: Point, tail_length: float, rear_offset: float = 0.11) -> Pose:
+    """A virtual anchor pose whose straight tail ends at `tail_end` (the follower's run is laid out
+    along the anchor's actual tail, not along its heading)."""
+    rx, ry = anchor[0] - rear_offset * math.cos(anchor[2]), anchor[1] - rear_offset * math.sin(anchor[2])
+    w = _heading_to(tail_end, (rx, ry))
+    d = tail_length + rear_offset
+    return (tail_end[0] + d * math.cos(w), tail_end[1] + d * math.sin(w), w)
+
+
+def with_tail(sweep: PairSweep, frame: Pose, tail_length: float, geo: TowGeometry) -> PairSweep:
+    """The sweep with the follower's start and run laid out for the virtual anchor `frame`."""
+    f_start, run = _dock_frame(frame, tail_length, geo)
+    return replace(sweep, follower_start=f_start, follower_run=run)
 
 
 def dock_run(sweep: PairSweep, ids: tuple[int, int], lim: CarLimits | None = None,
@@ -559,14 +720,25 @@ def pair_transfer(cars: tuple[Pose, Pose], sweep: PairSweep, ids: tuple[int, int
     lim, geo = lim or CarLimits(), geo or TowGeometry()
     v = geo.pair_speed
     out = {}
+    form = formation(cars, sweep.entry, lim, geo, v)
+    th = sweep.heading
+    qs = tuple((*q, th) for q in sweep.past)
+    fmid = ((sweep.final[0][0] + sweep.final[1][0]) / 2, (sweep.final[0][1] + sweep.final[1][1]) / 2)
+    pmid = ((sweep.past[0][0] + sweep.past[1][0]) / 2, (sweep.past[0][1] + sweep.past[1][1]) / 2)
+    turn = formation((qs[0], qs[1]), (*fmid, _heading_to(pmid, fmid)), lim, geo, v)   # loaded: turn gently
+    n = (-math.sin(sweep.entry[2]), math.cos(sweep.entry[2]))
     for i, (role, rl) in enumerate((("anchor", ROLE_LEADER), ("follower", ROLE_FOLLOWER))):
-        p0, w, q, e = cars[i], sweep.spread[i], sweep.past[i], sweep.final[i]
-        legs = [(p0[:2], w), (w, q), (q, e)]
-        segs = [S.Segment(S.LINE, v, END_DISTANCE, _timeout(math.dist(a, b), v, lim) + 5.0, 0.0, b[0], b[1])
-                for a, b in legs]
-        poses = tuple((*b, _heading_to(a, b)) for a, b in legs)
+        off = (cars[i][0] - cars[1 - i][0]) * n[0] + (cars[i][1] - cars[1 - i][1]) * n[1]
+        side = 0.5 * abs(off) if i == 0 else -0.5 * abs(off)
+        p0 = (sweep.entry[0] + side * n[0], sweep.entry[1] + side * n[1])
+        w, q = sweep.spread[i], sweep.past[i]
+        legs = [(p0, w), (w, q)]
+        segs = list(form[i]) + [S.Segment(S.LINE, v, END_DISTANCE, _timeout(math.dist(a, b), v, lim) + 5.0, 0.0,
+                                          b[0], b[1]) for a, b in legs] + list(turn[i])
+        poses = tuple([(*p0, sweep.entry[2])] * len(form[i]) + [(*b, _heading_to(a, b)) for a, b in legs]
+                      + [(*sweep.final[i], _heading_to(pmid, fmid))] * len(turn[i]))
         out[role] = Compiled(S.Script(ids[i], segs, target=target, role=rl), poses,
-                             sum(math.dist(a, b) for a, b in legs), ("pair",) * 3)
+                             sum(math.dist(a, b) for a, b in legs), ("pair",) * len(segs))
     return out
 
 
@@ -638,12 +810,12 @@ def segment_from_motion(seg: MotionSegment) -> S.Segment:
 
 
 def compile_robot_motion(rm: RobotMotion, robot: Pose, script_id: int, lim: CarLimits | None = None,
-                         target: int = -1) -> Compiled:
-    """A planner `RobotMotion` (approach_pose + arena-frame segments): Dubins u- to the approach pose,
-    then its segments as they are."""
+                         target: int = -1, clear: Clearance | None = None) -> Compiled:
+    """A planner `RobotMotion` (approach_pose + arena-frame segments): Dubins u- to the approach pose
+    (keeping `clear` when given), then its segments as they are."""
     lim = lim or CarLimits()
     appr = tuple(float(v) for v in rm.approach_pose)
-    segs, poses, length = approach(robot, (appr[0], appr[1], appr[2]), lim)
+    segs, poses, length = approach(robot, (appr[0], appr[1], appr[2]), lim, clear=clear)
     phases = ["u-"] * len(segs)
     end = tuple(float(v) for v in rm.end_pose)
     for ms in rm.segments:

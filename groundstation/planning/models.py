@@ -134,7 +134,8 @@ class Primitive:
         s = np.broadcast_to(np.asarray(sense, float), phi.shape)
         g = self.geometry
         if self.motion in ("drag_fine", "drag"):
-            return self.start_pose(obj, phi, sense)
+            # a straight lead-in on the wrap tangent lays the tail out behind the car
+            return _compose(obj, phi, np.full_like(phi, -g.get("lead_in", 0.6)), -s * g["wrap_radius"], phi)
         if self.motion == "strike":
             return _compose(obj, phi, np.full_like(phi, -g["strike_radius"]),
                             s * (g["strike_reach"] + g.get("strike_runup", 0.5)), phi - s * math.pi / 2)
@@ -156,7 +157,7 @@ class Primitive:
         """Path length of u- after the Dubins approach (the drags' wrap circles, the strike run-up)."""
         g = self.geometry
         if self.motion in ("drag_fine", "drag"):
-            return 2.0 * math.pi * g["wrap_radius"] * g.get("wind_turns", 1.0)
+            return g.get("lead_in", 0.6) + 2.0 * math.pi * g["wrap_radius"] * g.get("wind_turns", 1.0)
         if self.motion == "strike":
             return g.get("strike_runup", 0.5)
         return 0.0
@@ -422,7 +423,7 @@ def parse_model(doc: Any, where: str = "<model>", *, tail_length: float | None =
 
 
 _GEOMETRY_KEYS = ("wrap_radius_cm", "reverse_cm", "strike_radius_cm", "strike_reach_cm", "strike_runup_cm",
-                  "wind_radius_cm", "tow_cm", "min_drag_cm")
+                  "wind_radius_cm", "tow_cm", "min_drag_cm", "lead_in_cm")
 
 
 def _parse_primitive(r: _Reader, name: str, p: Any, L: float, rad: float) -> Primitive:

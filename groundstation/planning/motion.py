@@ -53,6 +53,9 @@ def _pose(a: np.ndarray) -> Pose:
 
 
 WRAP_TURNS = 1.0        # drag wrap: turns round the object before the pull
+APPROACH_CLEARANCE = 0.30   # m, car centre to object centre along u- (tail ~ on the car's path)
+DRAG_CLEARANCE = 0.20       # the drags' approach pose itself lies wrap_radius (0.24 m) from the object
+DRAG_LEAD_IN = 0.6          # m of straight approach on the wrap tangent before the wrap circle
 STRIKE_RUNUP = 0.5      # m of straight run-up at strike speed before the lock circle (hil/README.md)
 STRIKE_STANDING_START = True   # stop at the approach pose, then accelerate on the run-up from rest
 STRIKE_HOLD = 0.3       # s standing still before the run-up (the tail settles behind the car)
@@ -85,7 +88,11 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
     v = prim.speed
     tmo = prim.timeout
     segs: list[MotionSegment] = []
-    geo: dict[str, float] = {"phi": float(phi), "sense": float(sense)}
+    # clearance: how far u- (Dubins) should keep the car from the object (fleet compile.Clearance):
+    # the tail follows the car's path and would push the object before u starts
+    geo: dict[str, float] = {"phi": float(phi), "sense": float(sense), "object_x": float(obj[0]),
+                             "object_y": float(obj[1]),
+                             "clearance": DRAG_CLEARANCE if prim.motion in ("drag", "drag_fine") else APPROACH_CLEARANCE}
     ox, oy = float(obj[0]), float(obj[1])
     if prim.motion in ("drag_fine", "drag"):
         # Wrap (hil/README.md "car motion recipes"): the Dubins u- ends beside the object heading
@@ -93,7 +100,9 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
         # (just above the steering-lock radius) lays the tail round it; then u pulls straight on.
         rw = g["wrap_radius"]
         turns = g.get("wind_turns", WRAP_TURNS)
-        appr = _pose(start)
+        # a straight lead-in lays the tail out behind the car (the Dubins path may end on an arc)
+        appr = _frame(obj, phi, -DRAG_LEAD_IN, -sense * rw, phi)
+        segs.append(MotionSegment("LINE", v, "DISTANCE", tmo, float(start[0]), float(start[1]), phase="u-"))
         segs.append(MotionSegment("ARC", v, "DISTANCE", tmo, ox, oy, sweep=sense * turns * 2 * math.pi, radius=rw,
                                   phase="u-"))
         geo.update(wrap_radius=rw, wrap_turns=turns)
@@ -202,3 +211,4 @@ def trace(start: Pose, segments: tuple[MotionSegment, ...], step: float = 0.03) 
             continue
         out.append((sg.phase, pts))
     return out
+

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from groundstation.executive_multi import formula_holds, replan_from
@@ -86,14 +87,41 @@ def test_pair_step_docks_before_it_sweeps():
     out = compile_step(step, {"r1": poses["r1"], "r2": poses["r2"]}, {"r1": 1, "r2": 2}, ScriptIds(50),
                        _ctx(sc, poses))
     ops = [ca.op for ca in out]
-    assert ops == ["transit", "transit", "dock", "transfer"]
-    dock = out[2]
+    # the anchor drives in first; the follower's approach and its run along the anchor's tail form one
+    # group with the anchor's wait, so the follower only sets off once the anchor is in place
+    assert ops == ["transit", "dock", "transfer"]
+    assert set(out[0].scripts) == {"r1"}
+    dock = out[1]
     assert dock.group is not None and set(dock.scripts) == {"r1", "r2"}
-    kinds = {c: [s.end for s in comp.script.segments] for c, comp in dock.scripts.items()}
-    assert all(C.END_DOCKED in ends for ends in kinds.values())
+    anchor, foll = dock.scripts["r1"].script, dock.scripts["r2"].script
+    assert [s.kind for s in anchor.segments] == [S.HOLD] and anchor.segments[0].end == C.END_DOCKED
+    assert foll.segments[-1].end == C.END_DOCKED
+    assert anchor.segments[0].timeout > sum(s.timeout for s in foll.segments)     # waits out the follower
+    # the docking spot keeps off every object, inside the fence
+    sw_pts = C.sample_script(poses["r1"], out[0].scripts["r1"].script)
+    assert all(abs(x) < 2.1 and abs(y) < 2.1 for x, y, _ in sw_pts)
+    pair = out[2]
+    assert pair.group is not None and all(len(c.script.segments) >= 3 for c in pair.scripts.values())
     for ca in out:
         for comp in ca.scripts.values():
             assert S.from_mission_items(S.to_mission_items(comp.script)) == comp.script
+
+
+def test_dock_spot_and_tail_prediction():
+    geo = C.TowGeometry(tail_length=0.7)
+    objs = ((0.0, 0.0), (0.3, 0.2))
+    a = C.choose_dock(((-1.5, -1.0, 0.0), (1.5, -1.0, 0.0)), (1.0, 1.0, 0.0), objs, (2.5, 2.5), 0.7, geo)
+    fp = C.dock_footprint(a, 0.7, geo)
+    d = min(math.dist(p, o) for p in fp for o in objs)
+    assert d >= geo.dock_keep and abs(fp).max() <= 2.5 - geo.wall_margin + 1e-9
+    # a straight drive leaves the tail straight behind; after a quarter turn its end cuts the corner
+    straight = C.predict_tail_end(np.array([(x, 0.0, 0.0) for x in np.linspace(0, 2, 100)]), 0.7)
+    assert math.dist(straight, (2.0 - 0.11 - 0.7, 0.0)) < 1e-6
+    turn = [(0.3 * math.sin(t), 0.3 - 0.3 * math.cos(t), t) for t in np.linspace(0, math.pi / 2, 50)]
+    bent = C.predict_tail_end(np.array(turn + [(0.3, 0.3 + y, math.pi / 2) for y in np.linspace(0, 0.3, 20)]), 0.7)
+    # a straight tail would end at (0.3, -0.21); the dragged end cut the corner, towards where the car came from
+    assert bent[0] < 0.0 and bent[1] > -0.21 + 0.1
+    assert math.dist(bent, (0.3, 0.6 - 0.11)) <= 0.7 + 1e-9
 
 
 def test_replan_from_tracked_world_counts_delivered_objects():

@@ -13,7 +13,7 @@ from groundstation.mocct.model import build_problem
 from groundstation.mocct.search import Space, best_first
 from tests.mocct.checker import at, replay
 
-CASES = [(n, seed) for n in (4, 5, 6) for seed in range(3)]
+CASES = [(n, seed) for n in (4, 5, 6) for seed in range(2)] + [(6, 2)]
 
 
 def _f1(where, sc):

@@ -21,16 +21,17 @@ obj_pose = st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(0, 6.
 def test_u0_wrap_drag_reverse(obj, phi, sense, d):
     u0 = MODEL.primitive("U0")
     m = describe(u0, obj, phi, sense, d, MODEL)
-    arc, drag, back = m.segments
-    assert (arc.kind, drag.kind, back.kind) == ("ARC", "LINE", "LINE")
+    pre = [sg for sg in m.segments if sg.phase == "u-"]
+    (drag,) = [sg for sg in m.segments if sg.phase == "u"]
+    (back,) = [sg for sg in m.segments if sg.phase == "u+"]
+    arc = pre[-1]
+    assert arc.kind == "ARC" and drag.kind == "LINE" and back.kind == "LINE"
     assert (arc.x, arc.y) == pytest.approx(obj[:2]) and arc.radius == pytest.approx(u0.geometry["wrap_radius"])
     assert arc.sweep == pytest.approx(sense * u0.geometry.get("wind_turns", 1.0) * 2 * math.pi)
-    # the wrap circles the object from the approach pose (a whole number of turns ends where the drag starts)
-    end = trace(m.approach_pose, (arc,))[-1][1][-1]
-    assert math.dist(end, obj[:2]) == pytest.approx(arc.radius)
-    turns = u0.geometry.get("wind_turns", 1.0)
-    if abs(turns - round(turns)) < 1e-9:
-        assert math.dist(end, m.start_pose[:2]) < 1e-9
+    # u- from the approach pose reaches the start pose on the wrap circle, then wraps round the object
+    pts = trace(m.approach_pose, tuple(pre))
+    assert math.dist(pts[-1][1][0], m.start_pose[:2]) < 1e-9
+    assert math.dist(pts[-1][1][-1], obj[:2]) == pytest.approx(arc.radius)
     # the drag is 2d along phi at the drag speed, then u0+ reverses over the tail
     assert math.dist((drag.x, drag.y), m.start_pose[:2]) == pytest.approx(2 * d)
     heading = math.atan2(drag.y - m.start_pose[1], drag.x - m.start_pose[0])
@@ -48,8 +49,8 @@ def test_u0_wrap_drag_reverse(obj, phi, sense, d):
 def test_u1_drags_until_the_object_stops(sense):
     m = describe(MODEL.primitive("U1"), (0.0, 0.0, 0.0), 0.5, sense, 0.0, MODEL)
     kinds = [(s.kind, s.end) for s in m.segments]
-    assert kinds == [("ARC", "DISTANCE"), ("LINE", "OBJECT_STOPPED")]
-    assert m.segments[1].end_arg > 0 and m.segments[1].timeout > 0
+    assert kinds[-2:] == [("ARC", "DISTANCE"), ("LINE", "OBJECT_STOPPED")]
+    assert m.segments[-1].end_arg > 0 and m.segments[-1].timeout > 0 and m.segments[-1].phase == "u"
 
 
 @pytest.mark.parametrize("sense", [-1, 1])

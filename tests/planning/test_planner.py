@@ -20,8 +20,8 @@ ALPHAS = tuple(np.geomspace(1e-7, 1e-3, 25))
 # The dissertation's statistics and timings from the shipped model, with the executor geometry pinned,
 # so that tuning the geometry to the HIL physics does not move these experiments' regimes.
 PINNED_GEOMETRY = {
-    "U0": {"wrap_radius_cm": 25.0, "wind_turns": 1.0, "reverse_cm": 25.0},
-    "U1": {"wrap_radius_cm": 25.0, "wind_turns": 1.0, "min_drag_cm": 60.0},
+    "U0": {"wrap_radius_cm": 25.0, "wind_turns": 1.0, "reverse_cm": 25.0, "lead_in_cm": 60.0},
+    "U1": {"wrap_radius_cm": 25.0, "wind_turns": 1.0, "min_drag_cm": 60.0, "lead_in_cm": 60.0},
     "U2": {"strike_radius_cm": 23.3, "strike_reach_cm": 63.3, "strike_turns": 1.5},
 }
 
@@ -197,3 +197,36 @@ def test_extended_portfolio_plans():
             assert names[:2] == ["HOOK", "WIND"] and "UNWIND" in names
         if s.motion.motion == "hook_strike":
             assert "STRIKE" in names and "WIND" in names
+
+
+def test_replanning_reuses_the_tree_near_a_node_and_regrows_elsewhere():
+    sc = load_scenario("paper_fig3_9")
+    planner = Planner(sc, seed=7, nodes=6000, particles=20, variant="adjustable+replanning",
+                      weights=Weights(1.5e-5, 1, 0))
+    plan = planner.plan()
+    tree = planner.tree
+    # an observed state that is off plan but sits on an existing tree node whose subtree reaches the goal
+    from groundstation.planning.search import in_goal
+
+    on_plan = {tuple(s.object_after) for s in plan.steps}
+    node = None
+    for g in np.flatnonzero(in_goal(tree.state[: tree.n], planner.s.goal)):
+        chain = [int(g)]
+        while tree.parent[chain[-1]] > 0:
+            chain.append(int(tree.parent[chain[-1]]))
+        off = [i for i in chain if tuple(tree.state[i]) not in on_plan]
+        if off and tuple(tree.state[chain[-1]]) not in on_plan and \
+                math.dist(tree.state[chain[-1], :2], plan.start[:2]) > 0.15:
+            node = chain[-1]
+            break
+    assert node is not None
+    obs = tuple(float(v) for v in tree.state[node])
+    step = planner.next_step(obs, plan.robot_start)
+    assert planner.replans == 1 and planner.tree is tree
+    assert step is not None and step.object_before == obs
+    # far from every node (beyond reuse_radius): a fresh tree is grown from the observed state
+    planner.reset()
+    d = np.hypot(tree.state[: tree.n, 0] - 2.2, tree.state[: tree.n, 1] - 1.8)
+    if d.min() > planner.reuse_radius:
+        step = planner.next_step((2.2, 1.8, 0.0), plan.robot_start)
+        assert planner.replans == 1 and planner.tree is not tree and planner.tree.state[0, 0] == 2.2

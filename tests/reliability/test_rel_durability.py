@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -24,6 +25,19 @@ def _children(pid: int) -> list[int]:
             out += [int(c) for c in (task / "children").read_text().split()]
         except OSError:
             pass
+    return out
+
+
+def _data_dirs(pids: list[int]) -> list[Path]:
+    """The orchestrator's temp folder, from the firmware processes' `--data DIR/<car>` arguments."""
+    out = []
+    for pid in pids:
+        try:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"--data" in argv:
+            out.append(Path(argv[argv.index(b"--data") + 1].decode()).parent)
     return out
 
 
@@ -56,6 +70,7 @@ def test_kill_9_leaves_readable_records(tmp_path: Path, micropython: str) -> Non
                              "--out", str(out), "--link-loss", "0.1"], cwd=str(ROOT),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     kids: list[int] = []
+    data_dirs: list[Path] = []
     try:
         end = time.monotonic() + 60
         events = out / "events.jsonl"
@@ -68,6 +83,7 @@ def test_kill_9_leaves_readable_records(tmp_path: Path, micropython: str) -> Non
         else:
             raise AssertionError("no script running within 60 s")
         kids = _children(proc.pid)
+        data_dirs = _data_dirs(kids)
         os.kill(proc.pid, signal.SIGKILL)           # mid-write, no clean-up of any kind
         proc.wait(10)
     finally:
@@ -82,6 +98,9 @@ def test_kill_9_leaves_readable_records(tmp_path: Path, micropython: str) -> Non
     for k in left:                                  # never leave them behind, but fail the test
         os.kill(k, signal.SIGKILL)
     assert kids and not left, f"firmware processes {left} outlived the killed run"
+    for d in data_dirs:                             # the rig's temp dir outlives a kill -9: remove it
+        if d.name.startswith("tailbot-hil-"):
+            shutil.rmtree(d, ignore_errors=True)
 
     lines = (out / "events.jsonl").read_text().splitlines()
     recs = [json.loads(x) for x in lines]           # every line is a whole record: no torn write

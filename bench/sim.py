@@ -1,0 +1,72 @@
+"""Bench: the default `tailbot sim` scenario over many seeds (success rate, wall time, final errors).
+
+    .venv/bin/python bench/sim.py [--seeds 10] [--jobs 1] [--no-camera] [--max-time 300] [--scenario NAME]
+
+Each seed is one whole HIL run (MicroPython firmware, radio, pty, physics, camera -> tracking,
+planner/executive). Prints one line per seed and the summary: success rate, median/max wall time,
+median sim time and real-time factor, median/max final goal error. --jobs > 1 runs seeds in
+parallel (their wall times then include the competition for the cores; use --jobs 1 for the
+per-run wall-time figure).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+
+def one(args: tuple[str, int, bool, float, str]) -> dict:
+    from groundstation.scenario import load_scenario
+    from hil.simrun import SimOptions, run_scenario
+
+    scenario, seed, camera, max_time, out = args
+    sc = load_scenario(scenario)
+    t0 = time.process_time()
+    res = run_scenario(sc, SimOptions(seed=seed, out=f"{out}/s{seed}", camera=camera, max_time=max_time,
+                                      progress=False))
+    res["cpu_s"] = time.process_time() - t0
+    return res
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="paper_fig3_9")
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--first-seed", type=int, default=1)
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--no-camera", action="store_true")
+    ap.add_argument("--max-time", type=float, default=300.0)
+    a = ap.parse_args()
+    seeds = list(range(a.first_seed, a.first_seed + a.seeds))
+    with tempfile.TemporaryDirectory(prefix="bench-sim-") as out:
+        jobs = [(a.scenario, s, not a.no_camera, a.max_time, out) for s in seeds]
+        t0 = time.perf_counter()
+        with ProcessPoolExecutor(max(1, a.jobs)) as pool:
+            results = list(pool.map(one, jobs))
+        total = time.perf_counter() - t0
+    print(f"{'seed':>4} {'ok':>3} {'err m':>6} {'prims':>5} {'sim s':>6} {'wall s':>6} {'rtf':>5} {'cpu s':>6}  reason")
+    for s, r in zip(seeds, results, strict=True):
+        err = max(r["goal_errors"].values())
+        print(f"{s:4d} {'yes' if r['success'] else 'NO':>3} {err:6.3f} {r['primitives_executed']:5d} "
+              f"{r['sim_time_s']:6.1f} {r['wall_time_s']:6.1f} {r['real_time_factor'] or 0:5.2f} {r['cpu_s']:6.1f}  "
+              f"{r['reason']}")
+    ok = sum(r["success"] for r in results)
+    walls = [r["wall_time_s"] for r in results]
+    errs = [max(r["goal_errors"].values()) for r in results]
+    print(f"success {ok}/{len(results)} ({'camera' if not a.no_camera else 'no camera'}, jobs {a.jobs}); "
+          f"wall median {statistics.median(walls):.1f} s, max {max(walls):.1f} s; "
+          f"sim median {statistics.median(r['sim_time_s'] for r in results):.1f} s; "
+          f"rtf median {statistics.median(r['real_time_factor'] or 0 for r in results):.2f}; "
+          f"final error median {statistics.median(errs):.3f} m, max {max(errs):.3f} m; total {total:.1f} s")
+    return 0 if ok == len(results) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
