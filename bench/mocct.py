@@ -65,7 +65,7 @@ def growth(args) -> None:
 
 def algorithms(args) -> None:
     print(f"\n## Algorithms on random instances (median of {args.seeds} seeds; budget {args.budget:g} s per run)")
-    print(f"{'n':>3} {'m':>2} | " + " | ".join(f"{a:>22}" for a in ALGOS) + " | basic/exact exp | ons/opt cost")
+    print(f"{'n':>3} {'m':>2} | " + " | ".join(f"{a:>22}" for a in ALGOS) + " | basic/exact exp | ons/opt cost | anytime gap")
     print(f"{'':>6} | " + " | ".join(f"{'time s':>9} {'expanded':>12}" for _ in ALGOS) + " |")
     skip: dict[str, tuple[int, int]] = {}
     ms = (2,) if args.quick else tuple(args.robots)
@@ -78,7 +78,7 @@ def algorithms(args) -> None:
                 if s and (n >= s[0] and m >= s[1]):
                     cells.append(f"{'skipped':>22}")
                     continue
-                times, exps, costs, over = [], [], [], False
+                times, exps, costs, gaps, over = [], [], [], [], False
                 for seed in range(args.seeds):
                     sc = random_scenario(n, m, seed=seed)
                     t0 = time.perf_counter()
@@ -90,11 +90,12 @@ def algorithms(args) -> None:
                     times.append(time.perf_counter() - t0)
                     exps.append(plan.expanded_states)
                     costs.append(plan.cost)
+                    gaps.append((plan.cost - (plan.lower_bound or 0.0)) / plan.cost if plan.cost else 0.0)
                 if over:
                     cells.append(f"{'> budget':>22}")
                     skip[algo] = (n, m)
                     continue
-                meds[algo] = (statistics.median(times), statistics.median(exps), costs)
+                meds[algo] = (statistics.median(times), statistics.median(exps), costs, statistics.median(gaps))
                 cells.append(f"{meds[algo][0]:>9.3f} {meds[algo][1]:>12.0f}")
             ratio = gap = ""
             if "exact" in meds and "basic" in meds:
@@ -102,7 +103,8 @@ def algorithms(args) -> None:
             opt = meds.get("exact") or meds.get("basic")
             if opt and "ons" in meds:
                 gap = f"{statistics.median(o / b for o, b in zip(meds['ons'][2], opt[2], strict=True)):.3f}"
-            print(f"{n:>3} {m:>2} | " + " | ".join(cells) + f" | {ratio:>15} | {gap:>12}")
+            agap = f"{100 * meds['anytime'][3]:.1f}%" if "anytime" in meds else ""
+            print(f"{n:>3} {m:>2} | " + " | ".join(cells) + f" | {ratio:>15} | {gap:>12} | {agap:>12}")
             sys.stdout.flush()
     if skip:
         print("skipped: once an algorithm exceeds the budget at (n, m), larger n at that m or more robots are "

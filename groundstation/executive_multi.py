@@ -213,6 +213,13 @@ class MultiObjectExecutive:
 
     def _watch(self, now: float) -> None:
         open_jobs = [j for j in self.jobs if j.state not in ("finished", "failed", "stopped")]
+        if any(j.state == "failed" for j in self.jobs):
+            # the rest of the step was planned for a world where that job succeeded: drop what has not
+            # started yet and re-plan from the tracked world once the running jobs are done
+            for j in open_jobs:
+                if j.start is None:
+                    j.state, j.reason, j.finished_at = "stopped", "an earlier job of the step failed", now
+            open_jobs = [j for j in open_jobs if j.state != "stopped"]
         if open_jobs and now > self._deadline:
             for j in open_jobs:               # e.g. a group whose partner failed before it started
                 if j.start is not None:

@@ -2,7 +2,8 @@
 
 Why: lets any MAVLink GCS (pymavlink, MAVProxy, QGroundControl) or our own ground station talk
 to the real firmware (under MicroPython) driving a simulated car, with no hardware. The car is
-a FirmwareProcess on the sim HAL plus a KinematicWorld; the vehicle also plays the tracker and
+a FirmwareProcess on the sim HAL plus the pymunk physics world (car, chain tail, the scenario's
+objects; `--world kinematic` for a bare bicycle model); the vehicle also plays the tracker and
 feeds the firmware its own pose (TAILBOT_POSE, entity 0) at --pose-hz, since no camera runs here.
 
     python -m hil.vehicle --link tcpin:127.0.0.1:5760 [--id 1] [--python cpython] [--realtime|--fast]
@@ -226,6 +227,63 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=0.0, help="stop after this much simulated time (s, 0 = run)")
     p.add_argument("--trace", default=None, help="write one JSON line per tick (t, speed, steer, gcs_rx bytes)")
     p.add_argument("--baud", type=int, default=57600, help="serial baud rate (serial links only)")
+    p.add_argument("--world", default="physics", choices=("physics", "kinematic"),
+                   help="physics: pymunk car with its chain tail and the scenario's objects (default); "
+                        "kinematic: a bicycle model without tail or objects")
+    p.add_argument("--scenario", default=None,
+                   help="scenario whose arena and objects surround the car (physics world; default: an empty "
+                        "5 m x 5 m arena); the car takes --pose")
+    p.add_argument("--seed", type=int, default=1, help="physics seed")
+
+
+class PhysicsCar:
+    """One car of the pymunk world (hil.world.World) behind the KinematicWorld calls this module makes."""
+
+    ROBOT = "car"
+
+    def __init__(self, car_id: int, pose: tuple[float, float, float], scenario_ref: str | None, seed: int) -> None:
+        from dataclasses import replace
+
+        from groundstation.scenario import Arena, Robot, Scenario, Task, load_scenario
+        from hil.world import World
+
+        if scenario_ref is not None:
+            sc = load_scenario(scenario_ref)
+            base = sc.robots[0] if sc.robots else Robot(self.ROBOT, pose)
+            sc = replace(sc, robots=(replace(base, id=self.ROBOT, pose=tuple(pose)),))
+        else:
+            sc = Scenario(name="vehicle", arena=Arena(size=(5.0, 5.0)), robots=(Robot(self.ROBOT, tuple(pose)),),
+                          objects=(), goals=(), task=Task(kind="multi", formula="true"))
+        self.world = World.from_scenario(sc, seed)
+        self.car_id = car_id
+        self.cars = {car_id: self}
+
+    # KinematicWorld-compatible surface used by run()
+    @property
+    def x(self) -> float:
+        return self.world.poses()[self.ROBOT][0]
+
+    @property
+    def y(self) -> float:
+        return self.world.poses()[self.ROBOT][1]
+
+    @property
+    def theta(self) -> float:
+        return self.world.poses()[self.ROBOT][2]
+
+    def velocity(self, car_id: int) -> tuple[float, float, float]:
+        return self.world.velocities()[self.ROBOT]
+
+    def sensors(self, car_id: int) -> dict:
+        return self.world.sensors(self.ROBOT)
+
+    def set_command(self, car_id: int, speed: float, steer: float, hook: int = 0) -> None:
+        self.world.set_command(self.ROBOT, speed, steer, hook)
+
+    def step(self, dt: float) -> None:
+        sub = max(1, int(round(dt / self.world.params.dt)))
+        for _ in range(sub):
+            self.world.step(dt / sub)
 
 
 class _Stop:
@@ -252,9 +310,12 @@ def run(args: argparse.Namespace) -> int:
         raise BadInput(str(exc)) from None
     tmp = None if args.data else tempfile.TemporaryDirectory(prefix="tailbot-vehicle-")
     data_dir = Path(args.data) if args.data else Path(tmp.name)
-    world = KinematicWorld()
     x, y, th = args.pose
-    world.add_car(args.id, x, y, th)
+    if args.world == "physics":
+        world = PhysicsCar(args.id, (x, y, th), args.scenario, args.seed)
+    else:
+        world = KinematicWorld()
+        world.add_car(args.id, x, y, th)
     fw = FirmwareProcess(args.id, data_dir, python=args.python)
     stop = _Stop()
 

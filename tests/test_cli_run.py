@@ -75,6 +75,7 @@ def test_run_against_sim_vehicle_stops_when_camera_ends(tmp_path):
         car.terminate()
         car.wait(10)
     assert res.returncode == 1, res.stderr[-800:]
+    assert res.stdout.strip(), res.stderr[-800:]
     doc = json.loads(res.stdout)
     assert "camera stream ended" in doc["reason"]
     assert set(doc["objects"]) == {"o1"}

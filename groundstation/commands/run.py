@@ -14,7 +14,7 @@ import time
 from collections.abc import Iterator, Mapping
 from typing import Any
 
-from groundstation.errors import BadInput, CameraError
+from groundstation.errors import BadInput, CameraError, LinkError
 from groundstation.fleet.link import CarLink, check_url, read_key_file
 from groundstation.fleet.loop import Fleet
 from groundstation.fleet.records import RunRecorder, new_run_dir
@@ -34,8 +34,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--out", default=None, help="output folder (new or empty; default runs/<timestamp>)")
     p.add_argument("--max-time", type=float, default=1800.0, help="wall-clock budget in seconds")
+    p.add_argument("--connect-timeout", type=float, default=15.0,
+                   help="seconds to wait for every car's first heartbeat (default 15)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON document")
     p.set_defaults(func=run)
+
+
+def wait_for_cars(fleet: Fleet, urls: Mapping[str, str], t0: float, timeout: float) -> None:
+    """Poll the links until every car has been heard (its system id adopted), else LinkError."""
+    deadline = time.monotonic() + timeout
+
+    def heard(link: CarLink) -> bool:          # a car HEARTBEAT seen and its system id adopted
+        return link.session.connected and not link.discover
+
+    while not all(heard(link) for link in fleet.links.values()):
+        if time.monotonic() > deadline:
+            silent = [c for c, link in fleet.links.items() if not heard(link)]
+            fleet.close()
+            raise LinkError(f"no heartbeat within {timeout:.0f} s from {', '.join(silent)} "
+                            f"({', '.join(urls[c] for c in silent)}): check the radio, the URL and that the car "
+                            "is powered")
+        fleet.poll(time.monotonic() - t0)
+        time.sleep(0.02)
 
 
 class LiveSysids(Mapping[str, int]):
@@ -90,6 +110,7 @@ def run(args: argparse.Namespace) -> int:
         rec.event(0.0, "plan", scenario=sc.name, seed=seed, plan=plan.to_json())
         links = {car: CarLink.open(car, url, sysid=None, recorder=rec, key=key) for car, url in urls.items()}
         fleet = Fleet(links, recorder=rec)
+        wait_for_cars(fleet, urls, t0, args.connect_timeout)
         tracker = Tracker(sc, None, backend=args.backend)
         execu = make(fleet, LiveSysids(links),
                      lambda t, kind, **kw: rec.event(t, kind, **kw))

@@ -167,7 +167,8 @@ def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: 
             sw = _sweep(a, ctx, geo, robots)
             anchor, foll = robots
             g = replace(geo, tail_length=ctx.tail_length.get(anchor, geo.tail_length))
-            pt = C.pair_transfer((cur[anchor], cur[foll]), sw, (new_id(), new_id()), lim, g, target=tag)
+            fence = C.Clearance(ctx.arena_half, margin=ctx.wall_margin)
+            pt = C.pair_transfer((cur[anchor], cur[foll]), sw, (new_id(), new_id()), lim, g, target=tag, clear=fence)
             grp = f"{label or op}:{'+'.join(robots)}:{a.from_site}->{a.to_site}"
             out.append(CompiledAction(op, {anchor: pt["anchor"], foll: pt["follower"]}, grp))
         elif op == "split" and len(robots) == 2:

@@ -273,17 +273,19 @@ class TowGeometry:
     dock_past: float = 0.4           # follower runs this far past the anchor's tail end
     dock_back: float = 1.5           # return leg length allowed until the magnets join
     dock_speed: float = 0.3
-    straighten: float = 1.0          # the anchor's final straight run (its tail lies straight)
+    straighten: float = 1.2          # the anchor's final straight run (its tail lies straight)
     wall_margin: float = 0.45        # docking manoeuvre keeps this far inside the walls
     max_spread: float = 0.75         # half the cars' spacing while sweeping <= this * (tail + 0.11)
     pass_clear: float = 0.2          # car centre to the cluster's side while passing it
     spread_before: float = 0.1       # cars are fully spread this far before the cluster's near edge
     close_half: float = 0.3          # half the cars' spacing at the goal (bunches the cluster)
-    apex_pack: float = 0.15          # the bunched cluster's centre sits this far inside the apex
+    apex_pack: float = 0.45          # the bunched cluster's centre sits this far inside the apex
     pair_speed: float = 0.3
     entry_gap: float = 0.7           # the formation ends this far before the cluster's near edge
-    formation_radius: float = 0.7    # midline turning radius of the docked pair (inner car >= lock)
+    formation_radius: float = 0.55   # midline turning radius of the docked pair (inner car >= lock)
     dock_keep: float = 0.4           # docking footprint keeps this far from every object
+    goal_run: float = 0.8            # the loaded pair's straight run into the goal
+    formation_slack: float = 0.25    # extra fence margin for the pair's midline (tracking overshoot)
 
 
 def _heading_to(a: Point, b: Point) -> float:
@@ -444,6 +446,7 @@ class PairSweep:
     final: tuple[Point, Point]                     # where each car stops near the goal
     past: tuple[Point, Point] = ((0.0, 0.0), (0.0, 0.0))   # cars abreast just past the cluster
     entry: Pose = (0.0, 0.0, 0.0)                  # the pair's midpoint where the sweep starts
+    goal: Point = (0.0, 0.0)
 
 
 def pair_sweep(points: list[Point], goal: Point, tail_length: float, object_radius: float,
@@ -472,7 +475,10 @@ def pair_sweep(points: list[Point], goal: Point, tail_length: float, object_radi
             break
         e = sw.entry
         apex = _back(e, tail_length + 0.11 + 0.2)
-        pts = [e[:2], apex, *sw.spread]
+        pmid = ((sw.past[0][0] + sw.past[1][0]) / 2, (sw.past[0][1] + sw.past[1][1]) / 2)
+        ahead = geo.formation_radius + geo.close_half + geo.formation_slack   # room to turn for the goal
+        turn_room = (pmid[0] + ahead * math.cos(sw.heading), pmid[1] + ahead * math.sin(sw.heading))
+        pts = [e[:2], apex, *sw.spread, *sw.past, turn_room]
         if not free_dock:
             pts += [sw.anchor[:2], _back(sw.anchor, geo.straighten), sw.follower_start[:2], *sw.follower_run]
         out = max(max(abs(x) - (arena_half[0] - geo.wall_margin), abs(y) - (arena_half[1] - geo.wall_margin))
@@ -517,6 +523,8 @@ def dock_footprint(anchor: Pose, tail_length: float, geo: TowGeometry) -> np.nda
     pts = [np.linspace(a, b, 12) for a, b in segs]
     ang = np.linspace(0, TWO_PI, 16, endpoint=False)
     pts.append(np.stack([centre[0] + geo.lock_radius * np.cos(ang), centre[1] + geo.lock_radius * np.sin(ang)], -1))
+    for p in (_back(anchor, geo.straighten), _back(f, geo.straighten)):   # room to turn onto each lead-in
+        pts.append(np.stack([p[0] + 0.35 * np.cos(ang), p[1] + 0.35 * np.sin(ang)], -1))
     return np.concatenate(pts)
 
 
@@ -526,8 +534,7 @@ def choose_dock(cars: tuple[Pose, Pose], entry: Pose, objects: tuple[Point, ...]
     as close as possible to the cars and to the sweep's entry."""
     hx, hy = arena_half[0] - geo.wall_margin, arena_half[1] - geo.wall_margin
     obj = np.asarray(objects, float).reshape(-1, 2)
-    mid = ((cars[0][0] + cars[1][0]) / 2, (cars[0][1] + cars[1][1]) / 2)
-    best: tuple[float, Pose] | None = None
+    cands: list[Pose] = []
     for x in np.arange(-hx, hx + 1e-9, 0.25):
         for y in np.arange(-hy, hy + 1e-9, 0.25):
             for th in np.arange(0.0, TWO_PI, math.pi / 6):
@@ -538,13 +545,35 @@ def choose_dock(cars: tuple[Pose, Pose], entry: Pose, objects: tuple[Point, ...]
                 if len(obj) and float(np.min(np.hypot(fp[:, None, 0] - obj[None, :, 0],
                                                        fp[:, None, 1] - obj[None, :, 1]))) < geo.dock_keep:
                     continue
-                cost = math.dist(a[:2], mid) + math.dist(a[:2], entry[:2]) + 0.3 * abs(_wrap(a[2] - entry[2]))
-                if best is None or cost < best[0]:
-                    best = (cost, a)
-    if best is None:
+                cands.append(a)
+    if not cands:
         raise ValueError("no free space for docking (every spot is within "
                          f"{geo.dock_keep} m of an object or outside the fence)")
-    return best[1]
+    # score each spot by the paths that use it: both cars' approaches (shortest Dubins words) and the
+    # docked pair's formation drive to the sweep's entry; every one must stay inside the fence (the
+    # formation midline by half the spacing more) and should be short
+    n = len(cands)
+    half = (2 * geo.lock_radius - geo.dock_side) / 2
+    rho = geo.formation_radius
+    q_mid = np.array([(a[0] + half * math.sin(a[2]), a[1] - half * math.cos(a[2]), a[2]) for a in cands])
+    a_pre = np.array([(*_back(a, geo.straighten), a[2]) for a in cands])
+    f_pre = []
+    for a in cands:
+        f, _ = _dock_frame(a, tail_length, geo)
+        f_pre.append((*_back(f, geo.straighten), f[2]))
+    lim_x, lim_y = hx + geo.wall_margin - 0.4, hy + geo.wall_margin - 0.4     # the cars' geofence, roughly
+
+    def score(q0: np.ndarray, q1: np.ndarray, r: float, extra: float) -> np.ndarray:
+        paths = dubins.shortest(q0, q1, r)
+        pts = dubins.sample_poses(paths, 48)
+        out = (np.maximum(np.abs(pts[..., 0]) - (lim_x - extra), 0.0).sum(1)
+               + np.maximum(np.abs(pts[..., 1]) - (lim_y - extra), 0.0).sum(1))
+        return paths.length + 100.0 * out
+
+    cost = score(q_mid, np.repeat(np.asarray(entry, float)[None], n, 0), rho, half + geo.formation_slack)
+    cost += score(np.repeat(np.asarray(cars[0], float)[None], n, 0), a_pre, 0.3, 0.1)
+    cost += score(np.repeat(np.asarray(cars[1], float)[None], n, 0), np.asarray(f_pre), 0.3, 0.1)
+    return cands[int(np.argmin(cost))]
 
 
 def _sweep_at(points: list[Point], c: Point, goal: Point, th: float, tail_length: float, object_radius: float,
@@ -574,11 +603,11 @@ def _sweep_at(points: list[Point], c: Point, goal: Point, th: float, tail_length
     ug, ng = (math.cos(tg), math.sin(tg)), (-math.sin(tg), math.cos(tg))
     final = tuple((goal[0] + lag * ug[0] + sd * ng[0], goal[1] + lag * ug[1] + sd * ng[1])
                   for sd in (geo.close_half, -geo.close_half))
-    return PairSweep(th, anchor, f_start, run, spread, (final[0], final[1]), past, entry)
+    return PairSweep(th, anchor, f_start, run, spread, (final[0], final[1]), past, entry, goal)
 
 
 def formation(cars: tuple[Pose, Pose], target: Pose, lim: CarLimits, geo: TowGeometry,
-              speed: float) -> tuple[list[S.Segment], list[S.Segment]]:
+              speed: float, clear: Clearance | None = None) -> tuple[list[S.Segment], list[S.Segment]]:
     """Both docked cars drive abreast to `target` (the pair's midpoint and heading): a Dubins path of the
     midpoint with radius `formation_radius`, each car on its offset curve (same arc centres and sweeps,
     speed scaled by its radius so both take the same time)."""
@@ -588,7 +617,11 @@ def formation(cars: tuple[Pose, Pose], target: Pose, lim: CarLimits, geo: TowGeo
     offs = [(c[0] - mid[0]) * n[0] + (c[1] - mid[1]) * n[1] for c in cars]
     rho = geo.formation_radius
     out: tuple[list[S.Segment], list[S.Segment]] = ([], [])
-    for p in dubins.pieces((mid[0], mid[1], h), target, rho):
+    q0 = (mid[0], mid[1], h)
+    if clear is not None:                      # the outer car runs half the spacing outside the midline
+        clear = replace(clear, margin=clear.margin + max(abs(o) for o in offs) + geo.formation_slack)
+    ps = dubins.pieces(q0, target, rho) if clear is None else clear_pieces(q0, target, rho, clear)
+    for p in ps:
         ph = p.end[2]
         pn = (-math.sin(ph), math.cos(ph))
         for i, o in enumerate(offs):
@@ -714,29 +747,35 @@ def dock_run(sweep: PairSweep, ids: tuple[int, int], lim: CarLimits | None = Non
 
 
 def pair_transfer(cars: tuple[Pose, Pose], sweep: PairSweep, ids: tuple[int, int], lim: CarLimits | None = None,
-                  geo: TowGeometry | None = None, target: int = -1) -> dict[str, Compiled]:
+                  geo: TowGeometry | None = None, target: int = -1,
+                  clear: Clearance | None = None) -> dict[str, Compiled]:
     """Pair TRANSFER of the docked pair: each car spreads past its side of the cluster, then closes in
     near the goal (LINE, LINE at the same speed so the cars stay abreast)."""
     lim, geo = lim or CarLimits(), geo or TowGeometry()
     v = geo.pair_speed
     out = {}
-    form = formation(cars, sweep.entry, lim, geo, v)
+    form = formation(cars, sweep.entry, lim, geo, v, clear)
     th = sweep.heading
     qs = tuple((*q, th) for q in sweep.past)
     fmid = ((sweep.final[0][0] + sweep.final[1][0]) / 2, (sweep.final[0][1] + sweep.final[1][1]) / 2)
-    pmid = ((sweep.past[0][0] + sweep.past[1][0]) / 2, (sweep.past[0][1] + sweep.past[1][1]) / 2)
-    turn = formation((qs[0], qs[1]), (*fmid, _heading_to(pmid, fmid)), lim, geo, v)   # loaded: turn gently
+    ug = _heading_to(sweep.goal, fmid)             # the last leg runs straight through the goal
+    lead = (sweep.goal[0] - geo.goal_run * math.cos(ug), sweep.goal[1] - geo.goal_run * math.sin(ug), ug)
+    turn = formation((qs[0], qs[1]), lead, lim, geo, v, clear)            # loaded: turn gently
     n = (-math.sin(sweep.entry[2]), math.cos(sweep.entry[2]))
+    ng = (-math.sin(ug), math.cos(ug))
     for i, (role, rl) in enumerate((("anchor", ROLE_LEADER), ("follower", ROLE_FOLLOWER))):
         off = (cars[i][0] - cars[1 - i][0]) * n[0] + (cars[i][1] - cars[1 - i][1]) * n[1]
         side = 0.5 * abs(off) if i == 0 else -0.5 * abs(off)
         p0 = (sweep.entry[0] + side * n[0], sweep.entry[1] + side * n[1])
         w, q = sweep.spread[i], sweep.past[i]
+        sd = geo.close_half if i == 0 else -geo.close_half
+        e = (fmid[0] + sd * ng[0], fmid[1] + sd * ng[1])
         legs = [(p0, w), (w, q)]
         segs = list(form[i]) + [S.Segment(S.LINE, v, END_DISTANCE, _timeout(math.dist(a, b), v, lim) + 5.0, 0.0,
                                           b[0], b[1]) for a, b in legs] + list(turn[i])
+        segs.append(S.Segment(S.LINE, v, END_DISTANCE, _timeout(geo.goal_run + 1.0, v, lim) + 5.0, 0.0, e[0], e[1]))
         poses = tuple([(*p0, sweep.entry[2])] * len(form[i]) + [(*b, _heading_to(a, b)) for a, b in legs]
-                      + [(*sweep.final[i], _heading_to(pmid, fmid))] * len(turn[i]))
+                      + [(*lead[:2], ug)] * len(turn[i]) + [(*e, ug)])
         out[role] = Compiled(S.Script(ids[i], segs, target=target, role=rl), poses,
                              sum(math.dist(a, b) for a, b in legs), ("pair",) * len(segs))
     return out

@@ -12,6 +12,7 @@ from groundstation.executive_multi import formula_holds, replan_from
 from groundstation.fleet import compile as C
 from groundstation.fleet.actions import StepContext, compile_step
 from groundstation.fleet.dispatch import ScriptIds
+from groundstation.fleet.records import read_events
 from groundstation.mocct import plan_multi
 from groundstation.scenario import load_scenario, parse_scenario
 from protocol import script as S
@@ -45,6 +46,90 @@ formula = "forall o. PINK(o) -> AT(o, g1)"
 capacity = { single = 1, pair = 5 }
 mode = "both"
 """
+
+
+FIVE = """
+schema = 1
+name = "multi-pair-five"
+seed = 1
+[arena]
+size = [5.0, 5.0]
+[[robots]]
+id = "r1"
+pose = [-0.6, 1.3, 2.5]
+tail = { length = 1.00, mass = 0.050 }
+tag = { id = 20, size = 0.10, height = 0.12 }
+[[robots]]
+id = "r2"
+pose = [0.1, -1.6, -2.3]
+tail = { length = 1.00, mass = 0.050 }
+tag = { id = 21, size = 0.10, height = 0.12 }
+[[objects]]
+id = "o1"
+pose = [-0.2, 0.6, 0.0]
+shape = "cylinder"
+size = 0.075
+mass = 0.030
+labels = ["PINK"]
+tag = { id = 40, size = 0.10, height = 0.05 }
+[[objects]]
+id = "o2"
+pose = [0.2, 0.6, 0.0]
+shape = "cylinder"
+size = 0.075
+mass = 0.030
+labels = ["PINK"]
+tag = { id = 41, size = 0.10, height = 0.05 }
+[[objects]]
+id = "o3"
+pose = [0.0, 0.25, 0.0]
+shape = "cylinder"
+size = 0.075
+mass = 0.030
+labels = ["PINK"]
+tag = { id = 42, size = 0.10, height = 0.05 }
+[[objects]]
+id = "o4"
+pose = [-0.2, -0.1, 0.0]
+shape = "cylinder"
+size = 0.075
+mass = 0.030
+labels = ["PINK"]
+tag = { id = 43, size = 0.10, height = 0.05 }
+[[objects]]
+id = "o5"
+pose = [0.2, -0.1, 0.0]
+shape = "cylinder"
+size = 0.075
+mass = 0.030
+labels = ["PINK"]
+tag = { id = 44, size = 0.10, height = 0.05 }
+[[goals]]
+id = "g1"
+position = [-1.5, 0.0]
+radius = 0.30
+[task]
+kind = "multi"
+formula = "forall o. PINK(o) -> AT(o, g1)"
+capacity = { single = 1, pair = 5 }
+mode = "both"
+"""
+
+
+def test_docked_pair_sweeps_a_five_object_cluster_into_the_goal_in_the_hil(tmp_path):
+    """MOCCT plans dock + pair transfer (C1 = 1, C2 = 5); the pair docks in free space, drives abreast
+    to the cluster, scoops it with the joined chain and tows it into the goal."""
+    from hil.simrun import SimOptions, run_scenario
+
+    sc = parse_scenario(FIVE)
+    plan = plan_multi(sc)
+    assert [a.op for a in plan.steps[0]] == ["transit", "transit", "dock", "transfer"]
+    res = run_scenario(sc, SimOptions(out=str(tmp_path / "run"), camera=False, max_time=200.0, progress=False))
+    assert res["success"], (res["reason"], res["goal_errors"])
+    assert all(e < 0.3 for e in res["goal_errors"].values())
+    assert res["replans"] == 0 and res["failures"] == 0
+    runs = [e for e in read_events(tmp_path / "run" / "events.jsonl") if e.get("kind") == "script_done"]
+    assert {e["label"] for e in runs} >= {"dock", "transfer"}
 
 
 def test_one_car_transfer_moves_the_object_into_the_goal_in_the_hil(tmp_path):
