@@ -101,6 +101,7 @@ class MultiObjectExecutive:
         self._param_ops: dict[str, Any] = {}
         self._t0: float | None = None
         self._deadline = math.inf
+        self._waves: list[list[Any]] = []
         self._idle_since = 0.0
         self._faults_before: dict[str, int] = {}
         self._link_lost_seen: set[str] = set()
@@ -179,8 +180,16 @@ class MultiObjectExecutive:
                 self.fleet.assign(a.robots[1], partner=a.robots[0])
             self.event(now, "dispatch", step=self.k, op=a.op, robots=list(a.robots), objects=list(a.objects),
                        from_site=a.from_site, to_site=a.to_site)
-        for ca in compile_step(step, cur, self.sysids, self.ids, ctx, self.lim, self.geo, self.tags,
-                               label=f"s{self.k}"):
+        acts = compile_step(step, cur, self.sysids, self.ids, ctx, self.lim, self.geo, self.tags, label=f"s{self.k}")
+        waves = sorted({ca.wave for ca in acts})
+        self._waves = [[ca for ca in acts if ca.wave == w] for w in waves]
+        self._dispatch_wave(now)
+        self.state = "running"
+
+    def _dispatch_wave(self, now: float) -> None:
+        """Dispatch the step's next wave (actions of one car queue in order; groups start together)."""
+        wave = self._waves.pop(0)
+        for ca in wave:
             if ca.group is not None:
                 self.jobs += self.fleet.dispatcher.dispatch_group({c: comp.script for c, comp in ca.scripts.items()},
                                                                   ca.group, label=ca.op)
@@ -189,10 +198,10 @@ class MultiObjectExecutive:
                     self.jobs.append(self.fleet.dispatcher.dispatch(c, comp.script, label=ca.op))
             self.out.primitives_executed += 1
         per_car: dict[str, float] = {}
-        for j in self.jobs:
-            per_car[j.car] = per_car.get(j.car, 0.0) + sum(s.timeout for s in j.script.segments)
+        for ca in wave:
+            for c, comp in ca.scripts.items():
+                per_car[c] = per_car.get(c, 0.0) + sum(s.timeout for s in comp.script.segments)
         self._deadline = now + max(per_car.values(), default=0.0) + self.cfg.step_slack
-        self.state = "running"
 
     def _diverged(self, poses: Mapping[str, Pose]) -> bool:
         """True when the tracked arrangement after step k differs from the plan's bundles."""
@@ -230,6 +239,9 @@ class MultiObjectExecutive:
         if open_jobs:
             return
         failed = [j for j in self.jobs if j.state != "finished"]
+        if not failed and self._waves:
+            self._dispatch_wave(now)
+            return
         hit = {j.car: why for j in failed
                if (why := interruption(j, self.fleet.links[j.car].session, self._faults_before.get(j.car, 0),
                                        j.car in self._link_lost_seen)) is not None}

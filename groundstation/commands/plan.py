@@ -3,24 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import importlib
 
-# (sub-subcommand, module exposing register(subparsers))
-PLANNERS = [
-    ("single", "groundstation.planning.cli"),
-    ("multi", "groundstation.mocct.cli"),
-]
+from groundstation.commands import add_group
+
+PLANNERS = ["groundstation.planning.cli", "groundstation.mocct.cli"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("plan", help="plan a single-object or multi-object task (JSON with --json)")
-    psub = p.add_subparsers(dest="planner", metavar="KIND")
-    psub.required = True
-    for _, module in PLANNERS:
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if not (exc.name and module.startswith(exc.name)):
-                raise
-            continue
-        mod.register(psub)
+    add_group(sub, "plan", "plan a single-object or multi-object task (JSON with --json)", PLANNERS)

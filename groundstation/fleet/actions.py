@@ -35,6 +35,7 @@ class CompiledAction:
     op: str
     scripts: dict[str, C.Compiled]
     group: str | None
+    wave: int = 0                    # dispatched once every action of the earlier waves has finished
 
 
 def bundle_circle(points: Sequence[Point], object_radius: float, geo: C.TowGeometry) -> tuple[Point, float]:
@@ -133,9 +134,22 @@ def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: 
             centre, radius = bundle_circle(pts, ctx.object_radius, geo)
             g = replace(geo, wind_radius=radius, tail_length=ctx.tail_length.get(robots[0], geo.tail_length))
             goal = (float(a.path[-1][0]), float(a.path[-1][1]))
+            same = [b for b in acts if b.op.lower() == "transfer" and len(b.robots) == 1 and b.to_site == a.to_site]
+            if len(same) == 2:
+                # two cars deliver to one goal: both hook, then they tow in turn, each on its own side
+                # of the goal (so the second car passes the first object instead of ramming it)
+                first = same.index(a) == 0
+                ref = _heading_to(_centre_of(same[0], ctx), goal)
+                sd = geo.deliver_offset * (1.0 if first else -1.0)
+                goal = (goal[0] - sd * math.sin(ref), goal[1] + sd * math.cos(ref))
             comp = C.transfer(cur[robots[0]], centre, goal, new_id(), lim, g, target=tag,
-                              clear=_clearance(ctx, a.objects))
-            out.append(CompiledAction(op, {robots[0]: comp}, None))
+                              clear=_clearance(ctx, a.objects, [cur[r] for r in cur if r != robots[0]]))
+            if len(same) == 2:
+                hook, deliver = _split_at_tow(comp, new_id())
+                out.append(CompiledAction(op, {robots[0]: hook}, None, 0))
+                out.append(CompiledAction(op, {robots[0]: deliver}, None, 1 + same.index(a)))
+            else:
+                out.append(CompiledAction(op, {robots[0]: comp}, None))
         elif op == "dock" and len(robots) == 2:
             nxt = next((b for b in later if b.op.lower() == "transfer" and tuple(b.robots) == robots), None)
             if nxt is None:
@@ -200,3 +214,23 @@ def _sweep(a: ActionLike, ctx: StepContext, geo: C.TowGeometry, robots: tuple[st
         others += (cars[1][:2],)                # the follower waits parked while the anchor gets in place
     return C.pair_sweep(pts, goal, tail, ctx.object_radius, geo, ctx.arena_half, cars=cars, others=others,
                         free_dock=True)
+
+
+def _heading_to(a: Point, b: Point) -> float:
+    return math.atan2(b[1] - a[1], b[0] - a[0])
+
+
+def _centre_of(a: ActionLike, ctx: StepContext) -> Point:
+    pts = [ctx.objects[o] for o in a.objects if o in ctx.objects] or [tuple(p) for p in a.path[:-1]]
+    return (sum(p[0] for p in pts) / len(pts), sum(p[1] for p in pts) / len(pts))
+
+
+def _split_at_tow(comp: C.Compiled, second_id: int) -> tuple[C.Compiled, C.Compiled]:
+    """A transfer as two scripts: approach + hook, then tow + release (so deliveries can take turns)."""
+    k = comp.phases.index("tow")
+    s = comp.script
+    one = C.Compiled(S.Script(s.script_id, list(s.segments[:k]), target=s.target, role=s.role),
+                     comp.poses[:k], comp.approach_length, comp.phases[:k])
+    two = C.Compiled(S.Script(second_id, list(s.segments[k:]), target=s.target, role=s.role),
+                     comp.poses[k:], 0.0, comp.phases[k:])
+    return one, two

@@ -265,6 +265,7 @@ class TowGeometry:
     release_back: float = 0.2        # reverse after disarming: the buckle opens (hall 0)
     unwind_speed: float = 0.3
     drive_off: float = 0.6
+    deliver_offset: float = 0.13     # two deliveries into one goal land this far either side of its centre
     # docking and pair sweep (hil/README "Dock", "Pair tow", "Split")
     dock_clear: float = 0.8          # anchor car to the cluster's near edge
     dock_ahead: float = 0.3          # follower starts this far ahead of the anchor ...
