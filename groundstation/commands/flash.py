@@ -42,6 +42,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bundle", default=None, help="build the bundle in this directory (default: a temp dir)")
     p.add_argument("--keep-params", action="store_true", help="do not overwrite the car's stored parameters")
     p.add_argument("--dry-run", action="store_true", help="build the bundle, print it and the commands, copy nothing")
+    p.add_argument("--key-file", default=None,
+                   help="signing key to provision (default ~/.config/tailbot/signing.key when it exists)")
+    p.add_argument("--no-key", action="store_true", help="do not provision a signing key")
     p.add_argument("--no-reset", action="store_true",
                    help="do not soft-reset the board before/after copying (needed for the MicroPython unix port REPL)")
     p.set_defaults(func=run)
@@ -77,8 +80,10 @@ def runtime_sources() -> list[tuple[Path, str]]:
     return out
 
 
-def build_bundle(dest: Path, sysid: int, board: str, keep_params: bool = False, mpy_cross: str | None = None) -> Bundle:
-    """Compile every runtime module to .mpy under dest; write board.json and data/params.json."""
+def build_bundle(dest: Path, sysid: int, board: str, keep_params: bool = False, mpy_cross: str | None = None,
+                 key: bytes | None = None) -> Bundle:
+    """Compile every runtime module to .mpy under dest; write board.json, data/params.json and, with a
+    signing key, data/signing.key (provisioned over USB here, never over the radio)."""
     if not 1 <= sysid <= 250:
         raise BadInput(f"--id must be 1..250 (a MAVLink system id), got {sysid}")
     board_file = FIRMWARE / "boards" / f"{board}.json"
@@ -111,6 +116,13 @@ def build_bundle(dest: Path, sysid: int, board: str, keep_params: bool = False, 
         data.mkdir(parents=True, exist_ok=True)
         (data / "params.json").write_text(json.dumps({"SYSID_THISMAV": sysid}))
         files.append((data / "params.json").relative_to(dest).as_posix())
+    if key is not None:
+        data = dest / board_cfg.get("data", "/data").strip("/")
+        data.mkdir(parents=True, exist_ok=True)
+        kf = data / "signing.key"
+        kf.write_text(key.hex() + "\n")
+        kf.chmod(0o600)
+        files.append(kf.relative_to(dest).as_posix())
     return Bundle(dest, tuple(files))
 
 
@@ -133,7 +145,8 @@ def copy_commands(bundle: Bundle, port: str, mpremote: str = "mpremote", reset: 
 
 def run(args: argparse.Namespace) -> int:
     dest = Path(args.bundle) if args.bundle else Path(tempfile.mkdtemp(prefix="tailbot-flash-"))
-    bundle = build_bundle(dest, args.id, args.board, keep_params=args.keep_params)
+    key = _signing_key(args)
+    bundle = build_bundle(dest, args.id, args.board, keep_params=args.keep_params, key=key)
     size = sum((bundle.path / f).stat().st_size for f in bundle.files)
     mpremote = "mpremote" if args.dry_run else _tool("mpremote")
     cmds = copy_commands(bundle, args.port, mpremote, reset=not args.no_reset)
@@ -152,6 +165,23 @@ def run(args: argparse.Namespace) -> int:
                             "no other program (e.g. a serial console) holds it")
     print(f"flashed car {args.id} on {args.port}", file=sys.stderr)
     return 0
+
+
+def _signing_key(args: argparse.Namespace) -> bytes | None:
+    """The lab's signing key to provision (default ~/.config/tailbot/signing.key when it exists)."""
+    from groundstation.commands.keys import DEFAULT_KEY
+    from groundstation.fleet.link import read_key_file
+
+    if args.no_key:
+        return None
+    path = Path(args.key_file).expanduser() if args.key_file else DEFAULT_KEY.expanduser()
+    if not path.exists():
+        if args.key_file:
+            raise BadInput(f"--key-file {path} does not exist; create one with `tailbot keys new --key-file {path}`")
+        print("tailbot flash: no signing key (run `tailbot keys new` to make one); this car will accept unsigned "
+              "commands", file=sys.stderr)
+        return None
+    return read_key_file(path)
 
 
 def _quote(a: str) -> str:

@@ -30,7 +30,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="a car's link, e.g. r1=/dev/ttyUSB0,57600 or r1=udpin:127.0.0.1:14550 (repeat per car)")
     p.add_argument("--source", required=True, help="camera index, video file, image folder or stream URL")
     p.add_argument("--backend", default="aruco", choices=("aruco", "apriltag"), help="tag detector")
-    p.add_argument("--key-file", default=None, help="MAVLink signing key file (see `tailbot keys`)")
+    p.add_argument("--key-file", default=None,
+                   help="MAVLink signing key (default ~/.config/tailbot/signing.key when it exists; see `tailbot keys`)")
+    p.add_argument("--no-sign", action="store_true", help="run unsigned even when a key exists (not recommended)")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--out", default=None, help="output folder (new or empty; default runs/<timestamp>)")
     p.add_argument("--max-time", type=float, default=1800.0, help="wall-clock budget in seconds")
@@ -74,6 +76,22 @@ class LiveSysids(Mapping[str, int]):
         return len(self.links)
 
 
+def lab_key(args: argparse.Namespace) -> bytes | None:
+    """Signing is on by default for lab runs: the given key file, else the default one if it exists."""
+    from groundstation.commands.keys import DEFAULT_KEY
+
+    if args.no_sign:
+        return None
+    if args.key_file:
+        return read_key_file(args.key_file)
+    path = DEFAULT_KEY.expanduser()
+    if path.exists():
+        return read_key_file(path)
+    print("tailbot run: no signing key (run `tailbot keys new` and reflash the cars); the links are unsigned",
+          file=sys.stderr)
+    return None
+
+
 def parse_links(sc: Scenario, specs: list[str]) -> dict[str, str]:
     """`ID=URL` pairs, checked against the scenario's robots and the URL grammar (BadInput)."""
     links: dict[str, str] = {}
@@ -97,7 +115,7 @@ def parse_links(sc: Scenario, specs: list[str]) -> dict[str, str]:
 def run(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     urls = parse_links(sc, args.link)
-    key = read_key_file(args.key_file) if args.key_file else None
+    key = lab_key(args)
     from groundstation.tracking import Tracker, open_source
 
     source = open_source(args.source)

@@ -134,9 +134,10 @@ class Clearance:
     avoid: tuple[tuple[float, float, float], ...] = ()     # (x, y, clearance radius)
 
     def cost(self, pts: np.ndarray) -> float:
-        """0 when every sampled point keeps clear; otherwise the total depth of intrusion (m)."""
+        """0 when every sampled point keeps clear; otherwise the summed depth of intrusion (fence x 100)."""
         hx, hy = self.half_size[0] - self.margin, self.half_size[1] - self.margin
-        bad = np.maximum(np.abs(pts[:, 0]) - hx, 0.0).sum() + np.maximum(np.abs(pts[:, 1]) - hy, 0.0).sum()
+        # leaving the fence stops the car (geofence failsafe), brushing an object only nudges it
+        bad = 100.0 * (np.maximum(np.abs(pts[:, 0]) - hx, 0.0).sum() + np.maximum(np.abs(pts[:, 1]) - hy, 0.0).sum())
         for x, y, r in self.avoid:
             bad += np.maximum(r - np.hypot(pts[:, 0] - x, pts[:, 1] - y), 0.0).sum()
         return float(bad)

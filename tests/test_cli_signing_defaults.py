@@ -1,0 +1,44 @@
+"""Signing is on by default for the lab: `tailbot flash` provisions the lab key over USB, `tailbot run`
+uses it; both say so when there is no key."""
+
+from __future__ import annotations
+
+import stat
+
+from groundstation.cli import main
+
+
+def _flash(tmp_path, *extra):
+    bundle = tmp_path / "bundle"
+    rc = main(["flash", "--port", "/dev/null", "--id", "3", "--dry-run", "--bundle", str(bundle), *extra])
+    return rc, bundle
+
+
+def test_flash_provisions_the_default_key(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("HOME", str(tmp_path))
+    assert main(["keys", "new"]) == 0
+    rc, bundle = _flash(tmp_path)
+    assert rc == 0
+    keys = list(bundle.rglob("signing.key"))
+    assert len(keys) == 1
+    assert stat.S_IMODE(keys[0].stat().st_mode) == 0o600
+    home_key = (tmp_path / ".config" / "tailbot" / "signing.key").read_text().strip()
+    assert keys[0].read_text().strip() == home_key
+    assert "signing.key" in capsys.readouterr().out          # listed in the dry-run bundle
+
+
+def test_flash_without_key_warns_and_no_key_skips(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("HOME", str(tmp_path))
+    rc, bundle = _flash(tmp_path)
+    assert rc == 0 and not list(bundle.rglob("signing.key"))
+    assert "no signing key" in capsys.readouterr().err
+    rc = main(["flash", "--port", "/dev/null", "--dry-run", "--key-file", str(tmp_path / "missing.key")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "does not exist" in err
+
+
+def test_run_says_when_links_are_unsigned(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("HOME", str(tmp_path))
+    rc = main(["run", "paper_fig3_9", "--link", "r1=tcp:127.0.0.1:9", "--source", str(tmp_path / "none")])
+    err = capsys.readouterr().err
+    assert rc == 1 and "links are unsigned" in err
