@@ -110,14 +110,11 @@ class Resync:
                 return False
             self.step = "arm"                    # a failed fetch is not fatal: the car's values stand
         if self.step == "arm":
-            if s.health.heartbeat.armed and (self.arm_op is None or self.arm_op.done):
-                self.step = "done"
-                return True
+            # always (re-)arm: the last heartbeat may predate a reboot, and arming is idempotent
             if self.arm_op is None or (self.arm_op.done and not self.arm_op.ok):
                 self.arm_op = s.arm(now)
-            elif self.arm_op.done and self.arm_op.ok:
+            elif self.arm_op.ok:
                 self.step = "done"
-                return True
         return self.step == "done"
 
 

@@ -35,6 +35,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--link-loss", type=float, default=None, metavar="P", help="radio packet loss probability 0..1")
     f.add_argument("--link-corrupt", type=float, default=None, metavar="P",
                    help="probability 0..1 that a radio packet has a flipped bit")
+    f.add_argument("--link-duplicate", type=float, default=None, metavar="P",
+                   help="probability 0..1 that a radio packet arrives twice")
     f.add_argument("--link-outage", action="append", default=[], metavar="START:DURATION",
                    help="radio outage in sim seconds, e.g. 20:5 (repeatable)")
     f.add_argument("--camera-dropout", default=None, metavar="P|START:DURATION",

@@ -11,6 +11,7 @@ Scenario form (every key optional):
     [hil.faults]
     link_loss = 0.2                 # probability an air packet is lost (both directions)
     link_corrupt = 0.01             # probability an air packet has a flipped bit
+    link_duplicate = 0.05           # probability an air packet arrives twice
     link_outages = [[20.0, 5.0]]    # [start s, duration s]: nothing gets through
     camera_dropout = 0.1            # probability a camera frame is dropped, or [[start, duration], ...]
     reboots = ["r1@30"]             # power-cycle car r1 at t = 30 s
@@ -32,7 +33,7 @@ from groundstation.errors import BadInput
 from hil.radio import RadioParams
 
 DEFAULT_STALL_S = 5.0
-KNOWN_KEYS = ("link_loss", "link_corrupt", "link_outages", "camera_dropout", "reboots", "stalls")
+KNOWN_KEYS = ("link_loss", "link_corrupt", "link_duplicate", "link_outages", "camera_dropout", "reboots", "stalls")
 Notify = Callable[[str], None]
 
 
@@ -63,6 +64,7 @@ class FaultPlan:
 
     link_loss: float = 0.0
     link_corrupt: float = 0.0
+    link_duplicate: float = 0.0
     link_outages: tuple[Window, ...] = ()
     camera_dropout: float = 0.0
     camera_outages: tuple[Window, ...] = ()
@@ -72,7 +74,7 @@ class FaultPlan:
 
     @property
     def empty(self) -> bool:
-        return not (self.link_loss or self.link_corrupt or self.link_outages or self.camera_dropout
+        return not (self.link_loss or self.link_corrupt or self.link_duplicate or self.link_outages or self.camera_dropout
                     or self.camera_outages or self.reboots or self.stalls)
 
     def merged(self, other: FaultPlan) -> FaultPlan:
@@ -80,6 +82,7 @@ class FaultPlan:
         return FaultPlan(
             link_loss=other.link_loss or self.link_loss,
             link_corrupt=other.link_corrupt or self.link_corrupt,
+            link_duplicate=other.link_duplicate or self.link_duplicate,
             link_outages=self.link_outages + other.link_outages,
             camera_dropout=other.camera_dropout or self.camera_dropout,
             camera_outages=self.camera_outages + other.camera_outages,
@@ -105,6 +108,8 @@ class FaultPlan:
             # a per-packet probability P becomes the bit error rate that flips >= 1 bit with probability P
             bits = 8 * min(base.packet_bytes, 32)       # a typical short MAVLink frame
             kw["bit_error_rate"] = 1.0 - (1.0 - self.link_corrupt) ** (1.0 / bits)
+        if self.link_duplicate:
+            kw["duplicate"] = self.link_duplicate
         if self.link_outages:
             kw["outages"] = tuple(base.outages) + tuple((w.start, w.duration) for w in self.link_outages)
         return replace(base, **kw).validate() if kw else base
@@ -116,6 +121,8 @@ class FaultPlan:
             out.append(f"radio packet loss {self.link_loss:.1%}")
         if self.link_corrupt:
             out.append(f"radio packet corruption {self.link_corrupt:.1%}")
+        if self.link_duplicate:
+            out.append(f"radio packet duplication {self.link_duplicate:.1%}")
         out += [f"radio outage at {w.start:g} s for {w.duration:g} s" for w in self.link_outages]
         if self.camera_dropout:
             out.append(f"camera frame dropout {self.camera_dropout:.1%}")
@@ -241,6 +248,8 @@ def plan_from_table(table: Any, source: Path | None = None, seed: int = 0) -> Fa
                 kw["link_loss"] = _prob(v, pre)
             elif key == "link_corrupt":
                 kw["link_corrupt"] = _prob(v, pre)
+            elif key == "link_duplicate":
+                kw["link_duplicate"] = _prob(v, pre)
             elif key == "link_outages":
                 kw["link_outages"] = _windows(v, pre)
             elif key == "camera_dropout":
@@ -262,7 +271,8 @@ def plan_from_table(table: Any, source: Path | None = None, seed: int = 0) -> Fa
 
 def plan_from_args(link_loss: float | None = None, link_corrupt: float | None = None,
                    link_outage: Sequence[str] = (), camera_dropout: str | None = None,
-                   reboot: Sequence[str] = (), stall: Sequence[str] = (), seed: int = 0) -> FaultPlan:
+                   reboot: Sequence[str] = (), stall: Sequence[str] = (), seed: int = 0,
+                   link_duplicate: float | None = None) -> FaultPlan:
     """The `tailbot sim` fault flags -> FaultPlan (each error names the flag)."""
     cam_p, cam_w = 0.0, ()
     if camera_dropout is not None:
@@ -276,6 +286,7 @@ def plan_from_args(link_loss: float | None = None, link_corrupt: float | None = 
     return FaultPlan(
         link_loss=_prob(link_loss, "--link-loss") if link_loss is not None else 0.0,
         link_corrupt=_prob(link_corrupt, "--link-corrupt") if link_corrupt is not None else 0.0,
+        link_duplicate=_prob(link_duplicate, "--link-duplicate") if link_duplicate is not None else 0.0,
         link_outages=tuple(parse_window(w, "--link-outage") for w in link_outage),
         camera_dropout=cam_p, camera_outages=cam_w,
         reboots=tuple(parse_car_fault(r, "--reboot", False) for r in reboot),

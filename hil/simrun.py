@@ -354,7 +354,8 @@ def main(args: argparse.Namespace) -> int:
     seed = sc.seed if args.seed is None else args.seed
     faults = plan_from_args(getattr(args, "link_loss", None), getattr(args, "link_corrupt", None),
                             getattr(args, "link_outage", None) or (), getattr(args, "camera_dropout", None),
-                            getattr(args, "reboot", None) or (), getattr(args, "stall", None) or (), seed=seed)
+                            getattr(args, "reboot", None) or (), getattr(args, "stall", None) or (), seed=seed,
+                            link_duplicate=getattr(args, "link_duplicate", None))
     opts = SimOptions(seed=args.seed, out=args.out, python=args.python, camera=not args.no_camera,
                       realtime=args.realtime, max_time=args.max_time, model=args.model, progress=True,
                       faults=faults, sign=bool(getattr(args, "sign", False)))

@@ -139,7 +139,7 @@ def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: 
                 # two cars deliver to one goal: both hook, then they tow in turn, each on its own side
                 # of the goal (so the second car passes the first object instead of ramming it)
                 first = same.index(a) == 0
-                ref = _heading_to(_centre_of(same[0], ctx), goal)
+                ref = _heading_to(_centre_of(same[1], ctx), goal)    # offsets across the second car's line
                 sd = geo.deliver_offset * (1.0 if first else -1.0)
                 goal = (goal[0] - sd * math.sin(ref), goal[1] + sd * math.cos(ref))
             comp = C.transfer(cur[robots[0]], centre, goal, new_id(), lim, g, target=tag,
@@ -181,7 +181,9 @@ def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: 
             sw = _sweep(a, ctx, geo, robots)
             anchor, foll = robots
             g = replace(geo, tail_length=ctx.tail_length.get(anchor, geo.tail_length))
-            fence = C.Clearance(ctx.arena_half, margin=ctx.wall_margin)
+            # the docked pair's formation keeps its V of chain off every object it is not sweeping
+            keep = tuple((p[0], p[1], 0.45) for o, p in ctx.objects.items() if o not in a.objects)
+            fence = C.Clearance(ctx.arena_half, margin=ctx.wall_margin, avoid=keep)
             pt = C.pair_transfer((cur[anchor], cur[foll]), sw, (new_id(), new_id()), lim, g, target=tag, clear=fence)
             grp = f"{label or op}:{'+'.join(robots)}:{a.from_site}->{a.to_site}"
             out.append(CompiledAction(op, {anchor: pt["anchor"], foll: pt["follower"]}, grp))

@@ -166,7 +166,12 @@ def clear_pieces(robot: Pose, start: Pose, rho: float, clear: Clearance) -> list
 
 
 def clear_path(robot: Pose, start: Pose, rho: float, clear: Clearance) -> tuple[list[dubins.Piece], float, float]:
-    """`clear_pieces` plus how deep the chosen path intrudes (0 = clear) and its length."""
+    """`clear_pieces` plus how deep the chosen path intrudes (0 = clear) and its length.
+
+    Discs that already hold the car's start are ignored (it has to drive out of them anyway)."""
+    own = tuple(d for d in clear.avoid if math.hypot(robot[0] - d[0], robot[1] - d[1]) < d[2])
+    if own:
+        clear = replace(clear, avoid=tuple(d for d in clear.avoid if d not in own))
     words = dubins.all_words(np.asarray(robot, float), np.asarray(start, float), rho)[:, 0, :]   # (6, 3)
     best: tuple[float, float, int] | None = None
     for w in np.argsort(words.sum(axis=1)):
@@ -380,7 +385,16 @@ def transfer(robot: Pose, bundle: Point, goal: Point, script_id: int, lim: CarLi
                      lim, "unhook")
     pose = _seg_pose(segs, poses, phases, pose, Move("arc", speed=geo.unwind_speed, sweep=-math.pi,
                                                      radius=geo.lock_radius), lim, "unhook")
-    pose = _seg_pose(segs, poses, phases, pose, Move("line", length=geo.drive_off), lim, "unhook")
+    # drive off until the tail end is well clear of the delivered bundle (a tail left lying against it
+    # catches it on the car's next turn), but not out of the fence
+    off = max(geo.drive_off, geo.tail_length + 0.4)
+    if clear is not None:
+        for d in np.linspace(off, geo.drive_off, 6):
+            off = float(d)
+            end = (pose[0] + off * math.cos(pose[2]), pose[1] + off * math.sin(pose[2]))
+            if replace(clear, avoid=()).cost(np.array([end])) == 0.0:
+                break
+    pose = _seg_pose(segs, poses, phases, pose, Move("line", length=float(off)), lim, "unhook")
     return Compiled(S.Script(script_id, segs, target=target), tuple(poses), length + tow_len, tuple(phases))
 
 
@@ -483,8 +497,8 @@ def pair_sweep(points: list[Point], goal: Point, tail_length: float, object_radi
         pts = [e[:2], apex, *sw.spread, *sw.past, turn_room]
         if not free_dock:
             pts += [sw.anchor[:2], _back(sw.anchor, geo.straighten), sw.follower_start[:2], *sw.follower_run]
-        out = max(max(abs(x) - (arena_half[0] - geo.wall_margin), abs(y) - (arena_half[1] - geo.wall_margin))
-                  for x, y in pts)
+        lim_x, lim_y = arena_half[0] - geo.wall_margin, arena_half[1] - geo.wall_margin
+        out = max(max(abs(x) - lim_x, abs(y) - lim_y) for x, y in pts)
         if out <= 0.0:
             best = (0.0, sw)
             break
@@ -665,12 +679,20 @@ def dock_transits(anchor_car: Pose, follower_car: Pose, sweep: PairSweep, ids: t
         fc = replace(clear, avoid=clear.avoid + tuple(tail))
     # a straight lead-in so the follower's own tail lies straight behind it (a curled tail drags the
     # anchor's tail along during the run and the ends never meet)
-    fpre = (f[0] - geo.straighten * math.cos(f[2]), f[1] - geo.straighten * math.sin(f[2]), f[2])
+    lead = geo.straighten
+    if clear is not None:      # shorten the lead-in until its start (and room to turn onto it) is inside the fence
+        ring = np.linspace(0, TWO_PI, 12, endpoint=False)
+        for lead in np.linspace(geo.straighten, 0.3, 10):
+            b = _back(f, float(lead))
+            pts = np.stack([b[0] + 0.35 * np.cos(ring), b[1] + 0.35 * np.sin(ring)], -1)
+            if replace(clear, avoid=()).cost(pts) == 0.0:
+                break
+        lead = float(lead)
+    fpre = (f[0] - lead * math.cos(f[2]), f[1] - lead * math.sin(f[2]), f[2])
     segs, poses, length = approach(follower_car, fpre, lim, clear=fc)
-    segs.append(S.Segment(S.LINE, lim.speed, END_DISTANCE, _timeout(geo.straighten, lim.speed, lim), 0.0,
-                          f[0], f[1]))
+    segs.append(S.Segment(S.LINE, lim.speed, END_DISTANCE, _timeout(lead, lim.speed, lim), 0.0, f[0], f[1]))
     poses.append(f)
-    follower_c = Compiled(S.Script(ids[1], segs), tuple(poses), length + geo.straighten, ("transit",) * len(segs))
+    follower_c = Compiled(S.Script(ids[1], segs), tuple(poses), length + lead, ("transit",) * len(segs))
     return {"anchor": anchor_c, "follower": follower_c}
 
 

@@ -62,6 +62,7 @@ class TreeConfig:
     batch_frac: float = 0.25
     batch_max: int = 25000
     max_rounds: int = 100000
+    max_stale_rounds: int = 300         # consecutive rounds that add no node: give up growing
     check_robot: bool = True
     dtype: type = np.float32
 
@@ -163,7 +164,7 @@ def build_tree(start: np.ndarray, robot_pose: np.ndarray, ws: Workspace, model: 
     rho = model.robot.turning_radius
     half = np.array(ws.half) - r_obj
     n_act = len(actions)
-    rounds = 0
+    rounds = stale = 0
     while tree.n < cfg.nodes and rounds < cfg.max_rounds:
         rounds += 1
         want = int(min(max(cfg.batch_min, tree.n * cfg.batch_frac), cfg.batch_max, cfg.nodes - tree.n))
@@ -243,7 +244,11 @@ def build_tree(start: np.ndarray, robot_pose: np.ndarray, ws: Workspace, model: 
                 ok[idx] &= ws.points_free(pts, r_bot).all(axis=1)
         idx = np.flatnonzero(ok)[:want]
         if idx.size == 0:
+            stale += 1
+            if stale >= cfg.max_stale_rounds:
+                break           # nothing can grow (e.g. the object is pressed against a wall): no hang
             continue
+        stale = 0
         k = idx.size
         # PROPAGATE (Algorithm 3): particles of the parent + sampled displacements
         par = near[idx]

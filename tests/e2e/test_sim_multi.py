@@ -154,14 +154,24 @@ def test_step_compiler_merges_transits_and_keeps_inside_the_fence():
     poses = {**{r.id: r.pose for r in sc.robots}, **{o.id: o.pose for o in sc.objects}}
     out = compile_step(plan.steps[0], {r.id: r.pose for r in sc.robots}, {"r1": 1, "r2": 2}, ScriptIds(7),
                        _ctx(sc, poses), geo=C.TowGeometry(wind_radius=0.25))
-    assert [ca.op for ca in out] == ["transfer", "transfer"]          # each car's transit merged into its transfer
+    # each car's transit is merged into its transfer; two deliveries into one goal take turns: both
+    # hook (wave 0), then one tows in (wave 1), then the other (wave 2), on either side of the centre
+    assert [(ca.op, ca.wave) for ca in out] == [("transfer", 0), ("transfer", 1), ("transfer", 0), ("transfer", 2)]
     for ca in out:
         (car, comp), = ca.scripts.items()
-        pts = C.trace(poses[car], comp.script)
+        start = poses[car] if ca.wave == 0 else next(c for c in out if c.wave == 0 and car in c.scripts
+                                                     ).scripts[car].poses[-1]
+        pts = C.trace(start, comp.script)
         assert all(abs(x) < 2.05 and abs(y) < 2.05 for x, y, _ in pts), car     # FENCE_Y is 2.135 m
-        wind = next(s for s in comp.script.segments if s.kind == S.WIND)
-        obj = next(o for o in sc.objects if math.dist(o.pose[:2], (wind.x, wind.y)) < 1e-6)
-        assert ca.scripts[car].script.segments[-1].kind == S.LINE and obj.id in ("o1", "o2")
+        kinds = [s.kind for s in comp.script.segments]
+        if ca.wave == 0:
+            wind = comp.script.segments[-1]
+            assert wind.kind == S.WIND and wind.end == C.END_HOOKED
+            assert any(math.dist(o.pose[:2], (wind.x, wind.y)) < 1e-6 for o in sc.objects if o.id in ("o1", "o2"))
+        else:
+            assert kinds[0] == S.LINE and kinds.count(S.HOOK) == 1 and kinds[-1] == S.LINE
+    tows = [ca.scripts[next(iter(ca.scripts))].script.segments[0] for ca in out if ca.wave > 0]
+    assert math.dist((tows[0].x, tows[0].y), (tows[1].x, tows[1].y)) > 0.2          # separate delivery lines
 
 
 def test_pair_step_docks_before_it_sweeps():

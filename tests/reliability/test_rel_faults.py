@@ -23,6 +23,8 @@ def test_args_parse() -> None:
     assert p.link_outages == (Window(20.0, 5.0), Window(40.0, 1.5))
     assert (p.reboots[0].car, p.reboots[0].t) == ("r1", 30.0)
     assert [(s.car, s.t, s.duration) for s in p.stalls] == [("r1", 12.0, 5.0), ("r2", 3.0, 2.0)]
+    d = plan_from_args(link_duplicate=0.3)
+    assert d.radio(RadioParams()).duplicate == 0.3 and plan_from_table({"link_duplicate": 0.1}).link_duplicate == 0.1
     w = plan_from_args(camera_dropout="10:3")
     assert w.camera_outages == (Window(10.0, 3.0),) and w.camera_dropout == 0.0
     assert FaultPlan().empty and not p.empty

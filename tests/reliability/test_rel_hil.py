@@ -79,6 +79,19 @@ def test_lossy_corrupting_radio_progresses_without_duplicates(tmp_mod: Path, mic
     assert resent_cmds + sum(n - 1 for n in items.values()) > 0, "no retransmission at 20 % loss?"
 
 
+def test_duplicated_packets_are_suppressed(tmp_mod: Path, micropython: str) -> None:
+    """30 % of air packets arrive twice (both directions): duplicated commands, mission items and
+    ACKs must neither start a script twice nor confuse the ground station's request/ack matching."""
+    res, ev = _run(tmp_mod, "dup", 24.0, link_duplicate=0.3)
+    st = res["faults"]["radio"]["r1"]
+    assert st["to_car"]["duplicated"] > 50 and st["to_ground"]["duplicated"] > 50
+    _no_duplicates(res)
+    assert len(res["exec_runs"]["r1"]) >= 2 and _kinds(ev, "script_done")
+    proto = [e for e in _kinds(ev, "script_failed")
+             if any(w in e["reason"] for w in ("start failed", "upload failed", "COMMAND_ACK", "never"))]
+    assert not proto, f"protocol-level failures under duplication: {proto}"
+
+
 def test_outage_mid_primitive_stops_then_resumes_and_reboot_resyncs(tmp_mod: Path, micropython: str) -> None:
     res, ev = _run(tmp_mod, "outage", 40.0, link_outage=["8:5"], reboot=["r1@25"])
     stop = [s for s in res["faults"]["outage_stops"] if s["car"] == "r1"][0]
@@ -102,6 +115,17 @@ def test_outage_mid_primitive_stops_then_resumes_and_reboot_resyncs(tmp_mod: Pat
     assert rb and rb[0]["why"] == "car rebooted"
     rs2 = _kinds(ev, "resynced", 25.0)
     assert rs2 and _kinds(ev, "dispatch", rs2[0]["t"]), "no dispatch after the reboot"
+    rearmed = [e for e in _kinds(ev, "statustext", 25.0) if e["text"] == "armed" and e["t"] <= rs2[0]["t"]]
+    assert rearmed, "the rebooted car was not re-armed before the run went on"
+    from pymavlink import mavutil
+
+    from groundstation.fleet.link import dialect_name
+
+    conn = mavutil.mavlink_connection(str(Path(res["out_dir"]) / "run.tlog"), dialect=dialect_name())
+    n_list = 0
+    while conn.recv_match(type="PARAM_REQUEST_LIST") is not None:
+        n_list += 1
+    assert n_list >= 2, "parameters were not re-read after the outage and the reboot"
     assert _kinds(ev, "armed", 0.0)
     _no_duplicates(res)
     assert res["recoveries"] == 2
@@ -140,3 +164,17 @@ def test_long_tracking_loss_stops_every_car(tmp_mod: Path, micropython: str) -> 
     assert not res["success"] and "tracking" in res["reason"]
     summary = json.loads((Path(res["out_dir"]) / "summary.json").read_text())
     assert summary["reason"] == res["reason"]
+
+
+def test_multi_object_run_redoes_the_step_after_a_reboot(tmp_mod: Path, micropython: str) -> None:
+    sc = load_scenario("paper_fig4_6")
+    res = run_scenario(sc, SimOptions(seed=1, out=str(tmp_mod / "multi"), camera=False, max_time=30.0,
+                                      progress=False, faults=plan_from_args(reboot=["r1@8"], seed=1)))
+    ev = read_events(Path(res["out_dir"]) / "events.jsonl")
+    inter = _kinds(ev, "step_interrupted", 8.0)
+    assert inter and inter[0]["cars"] == {"r1": "car rebooted"}
+    rs = _kinds(ev, "resynced", inter[0]["t"])
+    assert rs and rs[0]["cars"] == ["r1"]
+    redo = [e for e in _kinds(ev, "dispatch", rs[0]["t"]) if e.get("step") == inter[0]["step"]]
+    assert redo, "the interrupted step was not dispatched again"
+    assert res["duplicate_runs"] == [] and all(n == 1 for j in res["exec_runs"].values() for n in j.values())
