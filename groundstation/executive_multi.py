@@ -102,6 +102,7 @@ class MultiObjectExecutive:
         self._t0: float | None = None
         self._deadline = math.inf
         self._waves: list[list[Any]] = []
+        self._poses: dict[str, Pose] = {}
         self._idle_since = 0.0
         self._faults_before: dict[str, int] = {}
         self._link_lost_seen: set[str] = set()
@@ -116,6 +117,8 @@ class MultiObjectExecutive:
     def update(self, now: float, poses: Mapping[str, Pose], stopped: Mapping[str, bool]) -> Outcome:
         if self.out.done:
             return self.out
+        if poses:
+            self._poses = dict(poses)
         if self.state == "arming":
             self._arm(now)
         elif self.state == "running":
@@ -171,9 +174,7 @@ class MultiObjectExecutive:
         self.jobs = []
         self._faults_before = {c: len(self.fleet.links[c].session.faults) for c in self.cars}
         self._link_lost_seen = {c for c in self.cars if self.fleet.links[c].session.lost}
-        ctx = StepContext({o.id: (poses[o.id][0], poses[o.id][1]) for o in self.sc.objects if o.id in poses},
-                          (self.sc.arena.size[0] / 2, self.sc.arena.size[1] / 2),
-                          {r.id: r.tail.length for r in self.sc.robots})
+        ctx = self._ctx(poses)
         for a in step:
             if a.op == "dock":
                 self.fleet.assign(a.robots[0], partner=a.robots[1])
@@ -189,6 +190,11 @@ class MultiObjectExecutive:
     def _dispatch_wave(self, now: float) -> None:
         """Dispatch the step's next wave (actions of one car queue in order; groups start together)."""
         wave = self._waves.pop(0)
+        if any(ca.source is not None for ca in wave):
+            ctx = self._ctx(self._poses)
+            cur = {c: self._poses[c] for c in self.cars if c in self._poses}
+            wave = [compile_step([ca.source], cur, self.sysids, self.ids, ctx, self.lim, self.geo, self.tags,
+                                 label=f"s{self.k}")[0] if ca.source is not None else ca for ca in wave]
         for ca in wave:
             if ca.group is not None:
                 self.jobs += self.fleet.dispatcher.dispatch_group({c: comp.script for c, comp in ca.scripts.items()},
@@ -219,6 +225,11 @@ class MultiObjectExecutive:
                 if p is not None and math.hypot(p[0] - pos[0], p[1] - pos[1]) > 0.35:
                     return True
         return False
+
+    def _ctx(self, poses: Mapping[str, Pose]) -> StepContext:
+        return StepContext({o.id: (poses[o.id][0], poses[o.id][1]) for o in self.sc.objects if o.id in poses},
+                           (self.sc.arena.size[0] / 2, self.sc.arena.size[1] / 2),
+                           {r.id: r.tail.length for r in self.sc.robots})
 
     def _watch(self, now: float) -> None:
         open_jobs = [j for j in self.jobs if j.state not in ("finished", "failed", "stopped")]

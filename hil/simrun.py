@@ -260,7 +260,8 @@ def _planner_for(sc: Scenario, seed: int, opts: SimOptions):
     if sc.task.kind == "single":
         from groundstation.planning.planner import Planner
 
-        planner = Planner(sc, seed=seed, model=opts.model, nodes=opts.nodes)
+        # replanning reuses the tree (Planner.reuse_radius); allow one replan per primitive of the executive
+        planner = Planner(sc, seed=seed, model=opts.model, nodes=opts.nodes, max_replans=ExecConfig().max_primitives)
         plan = planner.plan()
 
         def make(fleet, sysids, event):

@@ -325,7 +325,13 @@ def run(args: argparse.Namespace) -> int:
     old = signal.signal(signal.SIGTERM, _on_signal)
     trace = open(args.trace, "w", buffering=1) if args.trace else None
     splitter = MavFrameSplitter()
-    packer = codec.Packer(TRACKER_SYSID, TRACKER_COMPID)
+    key_file = data_dir / "signing.key"       # a provisioned car only obeys signed poses too
+    signing = None
+    if key_file.exists():
+        from groundstation.fleet.link import read_key_file
+
+        signing = codec.Signing(read_key_file(key_file), link_id=1)
+    packer = codec.Packer(TRACKER_SYSID, TRACKER_COMPID, signing=signing)
     try:
         try:
             fw.start()

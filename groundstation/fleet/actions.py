@@ -36,6 +36,7 @@ class CompiledAction:
     scripts: dict[str, C.Compiled]
     group: str | None
     wave: int = 0                    # dispatched once every action of the earlier waves has finished
+    source: ActionLike | None = None  # set: compile this action again from the poses at dispatch time
 
 
 def bundle_circle(points: Sequence[Point], object_radius: float, geo: C.TowGeometry) -> tuple[Point, float]:
@@ -178,15 +179,18 @@ def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: 
                 grp = f"{label or op}:{'+'.join(robots)}:{a.from_site}->{a.to_site}"
                 out.append(CompiledAction(op, {anchor: a_c, foll: f_c}, grp))
         elif op == "transfer" and len(robots) == 2:
-            sw = _sweep(a, ctx, geo, robots)
             anchor, foll = robots
             g = replace(geo, tail_length=ctx.tail_length.get(anchor, geo.tail_length))
             # the docked pair's formation keeps its V of chain off every object it is not sweeping
             keep = tuple((p[0], p[1], 0.45) for o, p in ctx.objects.items() if o not in a.objects)
             fence = C.Clearance(ctx.arena_half, margin=ctx.wall_margin, avoid=keep)
-            pt = C.pair_transfer((cur[anchor], cur[foll]), sw, (new_id(), new_id()), lim, g, target=tag, clear=fence)
+            ids = (new_id(), new_id())
+            pt = _pair_transfer(a, ctx, g, lim, (cur[anchor], cur[foll]), ids, tag, fence)
             grp = f"{label or op}:{'+'.join(robots)}:{a.from_site}->{a.to_site}"
-            out.append(CompiledAction(op, {anchor: pt["anchor"], foll: pt["follower"]}, grp))
+            docked_here = any(b.op.lower() == "dock" and tuple(b.robots) == robots for b in acts[:i])
+            # after a dock of this step it is compiled again from where the docked cars really are
+            out.append(CompiledAction(op, {anchor: pt["anchor"], foll: pt["follower"]}, grp,
+                                      1 if docked_here else 0, a if docked_here else None))
         elif op == "split" and len(robots) == 2:
             leaving, staying = robots
             sp = C.split_run(cur[staying], cur[leaving], (new_id(), new_id()), lim, geo)
@@ -236,3 +240,23 @@ def _split_at_tow(comp: C.Compiled, second_id: int) -> tuple[C.Compiled, C.Compi
     two = C.Compiled(S.Script(second_id, list(s.segments[k:]), target=s.target, role=s.role),
                      comp.poses[k:], 0.0, comp.phases[k:])
     return one, two
+
+
+def _pair_transfer(a: ActionLike, ctx: StepContext, geo: C.TowGeometry, lim: C.CarLimits, cars: tuple[Pose, Pose],
+                   ids: tuple[int, int], tag: int, fence: C.Clearance) -> dict[str, C.Compiled]:
+    """The pair transfer at the first sweep heading whose whole drive (formation to the cluster, sweep,
+    turn for the goal) keeps inside the fence from where the cars are; else the least bad one."""
+    pts = [ctx.objects[o] for o in a.objects if o in ctx.objects] or [tuple(p) for p in a.path[:-1]]
+    goal = (float(a.path[-1][0]), float(a.path[-1][1]))
+    best: tuple[float, dict[str, C.Compiled]] | None = None
+    bare = replace(fence, avoid=())
+    for _, sw in C.sweep_candidates(pts, goal, geo.tail_length, ctx.object_radius, geo, ctx.arena_half, True):
+        pt = C.pair_transfer(cars, sw, ids, lim, geo, target=tag, clear=fence)
+        bad = sum(bare.cost(C.sample_script(cars[i], pt[r].script)[:, :2])
+                  for i, r in enumerate(("anchor", "follower")))
+        if best is None or bad < best[0]:
+            best = (bad, pt)
+        if bad == 0.0:
+            break
+    assert best is not None
+    return best[1]

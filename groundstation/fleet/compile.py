@@ -478,17 +478,31 @@ def pair_sweep(points: list[Point], goal: Point, tail_length: float, object_radi
     sweep's entry in formation; otherwise the pair docks just upstream of the cluster.
     """
     geo = geo or TowGeometry()
+    ranked = sweep_candidates(points, goal, tail_length, object_radius, geo, arena_half, free_dock)
+    sw = ranked[0][1]
+    if free_dock and cars is not None and arena_half is not None:
+        anchor = choose_dock(cars, sw.entry, tuple(points) + tuple(others), arena_half, tail_length, geo)
+        f_start, run = _dock_frame(anchor, tail_length, geo)
+        sw = replace(sw, anchor=anchor, follower_start=f_start, follower_run=run)
+    return sw
+
+
+def sweep_candidates(points: list[Point], goal: Point, tail_length: float, object_radius: float,
+                     geo: TowGeometry, arena_half: tuple[float, float] | None = None,
+                     free_dock: bool = False) -> list[tuple[float, PairSweep]]:
+    """Sweeps at headings turned 0, +-10, ... +-80 degrees from the goal direction, as (how far the
+    manoeuvre leaves the fence box, sweep), those that fit first (in that order), then the rest."""
     if not points:
         raise ValueError("pair transfer needs at least one object position")
     cx = sum(p[0] for p in points) / len(points)
     cy = sum(p[1] for p in points) / len(points)
     th0 = _heading_to((cx, cy), goal) if math.dist((cx, cy), goal) > 1e-6 else 0.0
-    best: tuple[float, PairSweep] | None = None
+    fit: list[tuple[float, PairSweep]] = []
+    rest: list[tuple[float, PairSweep]] = []
     for k in (0, 1, -1, 2, -2, 3, -3, 4, -4, 5, -5, 6, -6, 7, -7, 8, -8):
         sw = _sweep_at(points, (cx, cy), goal, th0 + k * math.radians(10.0), tail_length, object_radius, geo)
         if arena_half is None:
-            best = (0.0, sw)
-            break
+            return [(0.0, sw)]
         e = sw.entry
         apex = _back(e, tail_length + 0.11 + 0.2)
         pmid = ((sw.past[0][0] + sw.past[1][0]) / 2, (sw.past[0][1] + sw.past[1][1]) / 2)
@@ -499,18 +513,8 @@ def pair_sweep(points: list[Point], goal: Point, tail_length: float, object_radi
             pts += [sw.anchor[:2], _back(sw.anchor, geo.straighten), sw.follower_start[:2], *sw.follower_run]
         lim_x, lim_y = arena_half[0] - geo.wall_margin, arena_half[1] - geo.wall_margin
         out = max(max(abs(x) - lim_x, abs(y) - lim_y) for x, y in pts)
-        if out <= 0.0:
-            best = (0.0, sw)
-            break
-        if best is None or out < best[0]:
-            best = (out, sw)
-    assert best is not None
-    sw = best[1]
-    if free_dock and cars is not None and arena_half is not None:
-        anchor = choose_dock(cars, sw.entry, tuple(points) + tuple(others), arena_half, tail_length, geo)
-        f_start, run = _dock_frame(anchor, tail_length, geo)
-        sw = replace(sw, anchor=anchor, follower_start=f_start, follower_run=run)
-    return sw
+        (fit if out <= 0.0 else rest).append((max(out, 0.0), sw))
+    return fit + sorted(rest, key=lambda t: t[0])
 
 
 def _back(p: Pose, d: float) -> Point:
@@ -878,7 +882,9 @@ def compile_robot_motion(rm: RobotMotion, robot: Pose, script_id: int, lim: CarL
     (keeping `clear` when given), then its segments as they are."""
     lim = lim or CarLimits()
     appr = tuple(float(v) for v in rm.approach_pose)
+    pre, robot = _back_off(robot, clear, lim)
     segs, poses, length = approach(robot, (appr[0], appr[1], appr[2]), lim, clear=clear)
+    segs, poses = pre + segs, [robot] * len(pre) + poses
     phases = ["u-"] * len(segs)
     end = tuple(float(v) for v in rm.end_pose)
     for ms in rm.segments:
@@ -886,3 +892,27 @@ def compile_robot_motion(rm: RobotMotion, robot: Pose, script_id: int, lim: CarL
         poses.append((end[0], end[1], end[2]))     # the planner predicts only the rest pose
         phases.append(str(getattr(ms, "phase", "u")))
     return Compiled(S.Script(script_id, segs, target=target), tuple(poses), length, tuple(phases))
+
+
+def _back_off(robot: Pose, clear: Clearance | None, lim: CarLimits, dist: float = 0.35,
+              cone: float = math.radians(70)) -> tuple[list[S.Segment], Pose]:
+    """A straight move away from an avoid disc the car starts inside of (in front: reverse; behind: forward).
+
+    Why: after a strike the car can stop with the object just ahead of its bumper; every Dubins word
+    then starts by pushing the object with the car body.
+    """
+    if clear is None:
+        return [], robot
+    x, y, h = robot
+    for ax, ay, r in clear.avoid:
+        d = math.hypot(ax - x, ay - y)
+        if d >= r + 0.1:
+            continue
+        bearing = abs(_wrap(math.atan2(ay - y, ax - x) - h))
+        if bearing < cone or bearing > math.pi - cone:
+            sgn = -1.0 if bearing < cone else 1.0
+            nx, ny = x + sgn * dist * math.cos(h), y + sgn * dist * math.sin(h)
+            v = sgn * min(lim.speed, 0.3)
+            return [S.Segment(S.LINE, v, END_DISTANCE, _timeout(dist, v, lim), 0.0, nx, ny)], (nx, ny, h)
+    return [], robot
+

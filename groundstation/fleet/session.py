@@ -102,6 +102,7 @@ class CarSession:
     def __init__(self, car: str, target: tuple[int, int] = (1, 1), config: SessionConfig | None = None) -> None:
         self.car = car
         self.target = target
+        self._arm_requested = False          # heartbeats go fast from the arm request on
         self.config = cfg = config or SessionConfig()
         self.health = Health(cfg.lost_after)
         self.params = ParamSync(target, cfg.param_retry)
@@ -199,7 +200,7 @@ class CarSession:
             return min(period, fs.value / 5.0)
         hb = self.health.heartbeat
         starting = any(not op.done for op in self._starts.values())
-        if starting or (hb is not None and hb.armed) or (self.progress is not None
+        if starting or self._arm_requested or (hb is not None and hb.armed) or (self.progress is not None
                                                           and self.progress.state == SCRIPT_RUNNING):
             return min(period, 1.0 / 5.0)        # the car's failsafe applies while armed or running
         return period
@@ -249,9 +250,11 @@ class CarSession:
                                   key=("abort", script_id))
 
     def arm(self, now: float) -> Op:
+        self._arm_requested = True
         return self.commands.send(now, MAV_CMD_COMPONENT_ARM_DISARM, 1.0, key="arm")
 
     def disarm(self, now: float, force: bool = False) -> Op:
+        self._arm_requested = False
         return self.commands.send(now, MAV_CMD_COMPONENT_ARM_DISARM, 0.0,
                                   float(ARM_FORCE_MAGIC) if force else 0.0, key="disarm")
 
