@@ -20,7 +20,8 @@ def prepare(sc: Scenario, seed: int, *, model: str | None = None, nodes: int | N
     if sc.task.kind == "single":
         from groundstation.planning.planner import Planner
 
-        planner = Planner(sc, seed=seed, model=model, nodes=nodes)
+        # replanning reuses the tree (Planner.reuse_radius); allow one replan per primitive of the executive
+        planner = Planner(sc, seed=seed, model=model, nodes=nodes, max_replans=ExecConfig().max_primitives)
         plan = planner.plan()
 
         def make(fleet: Fleet, sysids: Mapping[str, int], event: EventSink) -> SingleObjectExecutive:

@@ -19,10 +19,11 @@ from pathlib import Path
 from typing import Any
 
 from groundstation.errors import BadInput
-from groundstation.executive import ExecConfig, SingleObjectExecutive, TrackingGuard
+from groundstation.executive import TrackingGuard
 from groundstation.fleet.link import CarLink
 from groundstation.fleet.loop import Fleet
 from groundstation.fleet.records import RunRecorder, new_run_dir
+from groundstation.mission import goal_errors, plan_summary, prepare, task_success
 from groundstation.scenario import Scenario, load_scenario
 from hil.faults import FaultInjector, FaultPlan, plan_from_args, plan_from_table
 from hil.inproc import loop_pose_lag, provision_firmware_params
@@ -148,7 +149,7 @@ def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
     seed = sc.seed if opts.seed is None else opts.seed
     wall0 = time.perf_counter()
     folder = new_run_dir(opts.out, base="runs", label=sc.name)
-    plan, make_exec = _planner_for(sc, seed, opts)
+    plan, make_exec = prepare(sc, seed, model=opts.model, nodes=opts.nodes)
     max_time = opts.max_time or (600.0 if sc.task.kind == "single" else 1200.0)
     faults = _fault_plan(sc, seed, opts)
     radio = faults.radio(RadioParams.from_table((sc.hil or {}).get("radio")))
@@ -225,12 +226,12 @@ def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
             "scenario": sc.name,
             "seed": seed,
             "objects": {o.id: [round(v, 4) for v in truth[o.id]] for o in sc.objects},
-            "goal_errors": _goal_errors(sc, truth),
+            "goal_errors": goal_errors(sc, truth),
             "primitives_executed": out.primitives_executed,
             "primitives": [h.get("primitive", "") for h in out.history if "primitive" in h],
             "replans": out.replans,
             "failures": out.failures,
-            "planned": _plan_summary(sc, plan),
+            "planned": plan_summary(sc, plan),
             "sim_time_s": round(sim_time, 3),
             "wall_time_s": round(wall, 3),
             "real_time_factor": round(sim_time / wall, 3) if wall > 0 else None,
@@ -242,62 +243,11 @@ def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
             "recoveries": getattr(execu, "recoveries", 0),
             "signed": key is not None,
         }
-        if sc.task.kind == "single":
-            oid = sc.task.object
-            result["success"] = bool(out.success and result["goal_errors"][oid] <= sc.goal(sc.task.goal).radius)
-        else:
-            from groundstation.executive_multi import formula_holds
-
-            result["satisfied"] = formula_holds(sc, truth)
-            result["success"] = bool(out.success and result["satisfied"])
+        result["success"], extra = task_success(sc, out, truth)
+        result.update(extra)
         rec.summary(result)
     _write_report(folder, sc, plan)
     return result
-
-
-def _planner_for(sc: Scenario, seed: int, opts: SimOptions):
-    """The plan and a factory for the executive that runs it (single- or multi-object task)."""
-    if sc.task.kind == "single":
-        from groundstation.planning.planner import Planner
-
-        # replanning reuses the tree (Planner.reuse_radius); allow one replan per primitive of the executive
-        planner = Planner(sc, seed=seed, model=opts.model, nodes=opts.nodes, max_replans=ExecConfig().max_primitives)
-        plan = planner.plan()
-
-        def make(fleet, sysids, event):
-            return SingleObjectExecutive(sc, fleet, planner, config=ExecConfig(), event=event)
-
-        return plan, make
-    from groundstation.executive_multi import MultiObjectExecutive
-    from groundstation.mocct import plan_multi
-
-    mplan = plan_multi(sc, algo="basic" if len(sc.objects) <= 8 else "ons")
-
-    def make_multi(fleet, sysids, event):
-        return MultiObjectExecutive(sc, fleet, mplan, sysids, event=event)
-
-    return mplan, make_multi
-
-
-def _goal_errors(sc: Scenario, truth: dict[str, Pose]) -> dict[str, float]:
-    """Single task: the object's distance to its goal. Multi: each object's distance to the nearest goal."""
-    if sc.task.kind == "single":
-        g = sc.goal(sc.task.goal)
-        p = truth[sc.task.object]
-        return {sc.task.object: round(math.hypot(p[0] - g.position[0], p[1] - g.position[1]), 4)}
-    out = {}
-    for o in sc.objects:
-        p = truth[o.id]
-        out[o.id] = round(min(math.hypot(p[0] - g.position[0], p[1] - g.position[1]) for g in sc.goals), 4)
-    return out
-
-
-def _plan_summary(sc: Scenario, plan: Any) -> dict[str, Any]:
-    if sc.task.kind == "single":
-        return {"primitives": [s.name for s in plan.steps], "costs": plan.to_json()["costs"],
-                "planning_time_s": plan.planning_time_s}
-    return {"cost": plan.cost, "steps": len(plan.steps), "planning_time_s": plan.planning_time_s,
-            "algo": getattr(plan, "algo", None)}
 
 
 class _PoseSource:

@@ -285,7 +285,7 @@ class TowGeometry:
     max_spread: float = 0.75         # half the cars' spacing while sweeping <= this * (tail + 0.11)
     pass_clear: float = 0.2          # car centre to the cluster's side while passing it
     spread_before: float = 0.1       # cars are fully spread this far before the cluster's near edge
-    close_half: float = 0.3          # half the cars' spacing at the goal (bunches the cluster)
+    close_half: float = 0.25          # half the cars' spacing at the goal (bunches the cluster)
     apex_pack: float = 0.45          # the bunched cluster's centre sits this far inside the apex
     pair_speed: float = 0.3
     entry_gap: float = 0.7           # the formation ends this far before the cluster's near edge

@@ -4,6 +4,15 @@
 pose the u- Dubins path must reach, then u- tail (wrap/wind), u (object-moving) and u+ as segments
 named after docs/interfaces.md §3 (LINE / ARC / STRIKE / WIND / UNWIND / HOOK), in arena coordinates.
 Angles: sweep in rad, + CCW; turns, + CCW. Speeds m/s, negative = reverse.
+
+This is the one definition of each primitive's robot motion: `tailbot sim` compiles it
+(fleet/compile.compile_robot_motion) for the firmware executor, and the calibration campaign
+(calibration/runner.WorldExecutor) runs the very same compiled script, so the measured model and
+the executed motion agree. Recipes (primitive frame: object at the origin, x along phi, sense s):
+drag (U0/U1) = lead-in LINE on y = -s*wrap_radius, ARC round the object (`wind_turns`), LINE
+along phi; strike (U2) = stop on the tangent of the lock circle centred (0, s*strike_reach), HOLD,
+run-up LINE at strike speed, STRIKE at lock for `strike_turns`. Numbers: calibration/models/paper.json
+and calibration/README.md ("Fidelity").
 """
 
 from __future__ import annotations
@@ -95,9 +104,9 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
                              "clearance": DRAG_CLEARANCE if prim.motion in ("drag", "drag_fine") else APPROACH_CLEARANCE}
     ox, oy = float(obj[0]), float(obj[1])
     if prim.motion in ("drag_fine", "drag"):
-        # Wrap (hil/README.md "car motion recipes"): the Dubins u- ends beside the object heading
-        # along phi, where u starts; `wind_turns` (one) full circle round the object on `wrap_radius`
-        # (just above the steering-lock radius) lays the tail round it; then u pulls straight on.
+        # Wrap (hil/README.md "car motion recipes"): u- ends on the wrap tangent before the object,
+        # heading phi; `wind_turns` (0.9) of a circle round the object on `wrap_radius` (just above
+        # the steering-lock radius) lays the tail round it; then u pulls straight on along phi.
         rw = g["wrap_radius"]
         turns = g.get("wind_turns", WRAP_TURNS)
         # a straight lead-in lays the tail out behind the car (the Dubins path may end on an arc)
