@@ -223,7 +223,8 @@ class SingleObjectExecutive:
         """u- keeps inside the arena and clear of the object (the tail would push it before u)."""
         r = float((getattr(motion, "geometry", {}) or {}).get("clearance", 0.25))
         half = (self.sc.arena.size[0] / 2, self.sc.arena.size[1] / 2)
-        return C.Clearance(half, margin=0.2, avoid=((obj_pose[0], obj_pose[1], r),))
+        return C.Clearance(half, margin=0.2, avoid=((obj_pose[0], obj_pose[1], r),),
+                           obstacles=tuple(ob.polygon for ob in self.sc.arena.obstacles))
 
     def _watch(self, now: float) -> None:
         job = self._job

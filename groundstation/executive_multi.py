@@ -229,7 +229,8 @@ class MultiObjectExecutive:
     def _ctx(self, poses: Mapping[str, Pose]) -> StepContext:
         return StepContext({o.id: (poses[o.id][0], poses[o.id][1]) for o in self.sc.objects if o.id in poses},
                            (self.sc.arena.size[0] / 2, self.sc.arena.size[1] / 2),
-                           {r.id: r.tail.length for r in self.sc.robots})
+                           {r.id: r.tail.length for r in self.sc.robots},
+                           obstacles=tuple(ob.polygon for ob in self.sc.arena.obstacles))
 
     def _watch(self, now: float) -> None:
         open_jobs = [j for j in self.jobs if j.state not in ("finished", "failed", "stopped")]

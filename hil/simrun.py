@@ -43,7 +43,8 @@ class SimOptions:
     max_time: float | None = None     # simulated seconds; default from the task size
     model: str | None = None
     cycle: float = 0.02               # ground-station cycle (s of sim time)
-    camera_hz: float = 15.0           # virtual camera rate (cost: render + AprilTag tracking per frame)
+    camera_hz: float = 10.0           # virtual camera rate: render + AprilTag tracking per frame is most of
+    #                                   the wall time; 10 Hz = the pose feed rate to the cars (pose_hz)
     progress: bool = True
     nodes: int | None = None
     faults: FaultPlan | None = None   # on top of the scenario's [hil.faults] table

@@ -99,13 +99,15 @@ class StepContext:
     tail_length: Mapping[str, float]
     object_radius: float = 0.075
     wall_margin: float = 0.45        # the cars' geofence (FENCE_Y 2.135 m) lies inside a 5 m arena's walls
+    recompile_pair: bool = False     # compile a pair transfer after its dock from the real poses (experimental)
+    obstacles: tuple[tuple[Point, ...], ...] = ()      # static polygons every approach keeps clear of
 
 
 def _clearance(ctx: StepContext, skip: Sequence[str], cars: Sequence[Pose] = ()) -> C.Clearance:
     """Stay inside the fence, off every object but `skip`, and off the (parked) `cars`."""
     avoid = tuple((p[0], p[1], ctx.object_radius + 0.2) for o, p in ctx.objects.items() if o not in skip)
     avoid += tuple((c[0], c[1], 0.4) for c in cars)
-    return C.Clearance(ctx.arena_half, margin=ctx.wall_margin, avoid=avoid)
+    return C.Clearance(ctx.arena_half, margin=ctx.wall_margin, avoid=avoid, obstacles=ctx.obstacles)
 
 
 def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: Mapping[str, int],
@@ -188,9 +190,11 @@ def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: 
             pt = _pair_transfer(a, ctx, g, lim, (cur[anchor], cur[foll]), ids, tag, fence)
             grp = f"{label or op}:{'+'.join(robots)}:{a.from_site}->{a.to_site}"
             docked_here = any(b.op.lower() == "dock" and tuple(b.robots) == robots for b in acts[:i])
-            # after a dock of this step it is compiled again from where the docked cars really are
+            # after a dock of this step it may be compiled again from where the docked cars really are
+            # (StepContext.recompile_pair); by default it runs as compiled from the predicted poses
+            defer = docked_here and ctx.recompile_pair
             out.append(CompiledAction(op, {anchor: pt["anchor"], foll: pt["follower"]}, grp,
-                                      1 if docked_here else 0, a if docked_here else None))
+                                      1 if defer else 0, a if defer else None))
         elif op == "split" and len(robots) == 2:
             leaving, staying = robots
             sp = C.split_run(cur[staying], cur[leaving], (new_id(), new_id()), lim, geo)
@@ -250,7 +254,10 @@ def _pair_transfer(a: ActionLike, ctx: StepContext, geo: C.TowGeometry, lim: C.C
     goal = (float(a.path[-1][0]), float(a.path[-1][1]))
     best: tuple[float, dict[str, C.Compiled]] | None = None
     bare = replace(fence, avoid=())
-    for _, sw in C.sweep_candidates(pts, goal, geo.tail_length, ctx.object_radius, geo, ctx.arena_half, True):
+    ranked = C.sweep_candidates(pts, goal, geo.tail_length, ctx.object_radius, geo, ctx.arena_half, True)
+    if not ctx.recompile_pair:          # predicted poses: keep the preferred heading (measured 3/3 in the HIL)
+        ranked = ranked[:1]
+    for _, sw in ranked:
         pt = C.pair_transfer(cars, sw, ids, lim, geo, target=tag, clear=fence)
         bad = sum(bare.cost(C.sample_script(cars[i], pt[r].script)[:, :2])
                   for i, r in enumerate(("anchor", "follower")))

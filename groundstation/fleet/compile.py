@@ -132,6 +132,8 @@ class Clearance:
     half_size: tuple[float, float] = (math.inf, math.inf)
     margin: float = 0.25
     avoid: tuple[tuple[float, float, float], ...] = ()     # (x, y, clearance radius)
+    obstacles: tuple[tuple[Point, ...], ...] = ()           # static polygons (arena.obstacles), kept ...
+    obstacle_margin: float = 0.2                            # ... this far from (car half length + slack)
 
     def cost(self, pts: np.ndarray) -> float:
         """0 when every sampled point keeps clear; otherwise the summed depth of intrusion (fence x 100)."""
@@ -140,7 +142,27 @@ class Clearance:
         bad = 100.0 * (np.maximum(np.abs(pts[:, 0]) - hx, 0.0).sum() + np.maximum(np.abs(pts[:, 1]) - hy, 0.0).sum())
         for x, y, r in self.avoid:
             bad += np.maximum(r - np.hypot(pts[:, 0] - x, pts[:, 1] - y), 0.0).sum()
+        for poly in self.obstacles:             # driving into a block stalls the car: weigh it like the fence
+            d = polygon_distance(pts, poly)
+            bad += 100.0 * np.maximum(self.obstacle_margin - d, 0.0).sum()
         return float(bad)
+
+
+def polygon_distance(pts: np.ndarray, poly: tuple[Point, ...]) -> np.ndarray:
+    """Signed distance of each point to a polygon's boundary (negative inside)."""
+    pts = np.asarray(pts, float)[:, :2]
+    v = np.asarray(poly, float)
+    a, b = v, np.roll(v, -1, axis=0)
+    ab = b - a
+    t = np.clip(((pts[:, None, :] - a[None]) * ab[None]).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0, 1.0)
+    near = a[None] + t[..., None] * ab[None]
+    dist = np.hypot(*(pts[:, None, :] - near).transpose(2, 0, 1)).min(1)
+    # even-odd rule for inside
+    x, y = pts[:, 0:1], pts[:, 1:2]
+    cond = (a[None, :, 1] > y) != (b[None, :, 1] > y)
+    xint = a[None, :, 0] + (y - a[None, :, 1]) * ab[None, :, 0] / np.where(ab[None, :, 1] == 0, 1e-12, ab[None, :, 1])
+    inside = (cond & (x < xint)).sum(1) % 2 == 1
+    return np.where(inside, -dist, dist)
 
 
 def _word_pieces(q0: Pose, types: np.ndarray, seg: np.ndarray, rho: float) -> list[dubins.Piece]:
@@ -285,7 +307,7 @@ class TowGeometry:
     max_spread: float = 0.75         # half the cars' spacing while sweeping <= this * (tail + 0.11)
     pass_clear: float = 0.2          # car centre to the cluster's side while passing it
     spread_before: float = 0.1       # cars are fully spread this far before the cluster's near edge
-    close_half: float = 0.25          # half the cars' spacing at the goal (bunches the cluster)
+    close_half: float = 0.3          # half the cars' spacing at the goal (bunches the cluster)
     apex_pack: float = 0.45          # the bunched cluster's centre sits this far inside the apex
     pair_speed: float = 0.3
     entry_gap: float = 0.7           # the formation ends this far before the cluster's near edge
