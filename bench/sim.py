@@ -1,6 +1,7 @@
 """Bench: the default `tailbot sim` scenario over many seeds (success rate, wall time, final errors).
 
     .venv/bin/python bench/sim.py [--seeds 10] [--jobs 1] [--no-camera] [--max-time 300] [--scenario NAME]
+        [--model paper|hil|PATH]
 
 Each seed is one whole HIL run (MicroPython firmware, radio, pty, physics, camera -> tracking,
 planner/executive). Prints one line per seed and the summary: success rate, median/max wall time,
@@ -22,15 +23,15 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
-def one(args: tuple[str, int, bool, float, str]) -> dict:
+def one(args: tuple[str, int, bool, float, str, str | None]) -> dict:
     from groundstation.scenario import load_scenario
     from hil.simrun import SimOptions, run_scenario
 
-    scenario, seed, camera, max_time, out = args
+    scenario, seed, camera, max_time, out, model = args
     sc = load_scenario(scenario)
     t0 = time.process_time()
     res = run_scenario(sc, SimOptions(seed=seed, out=f"{out}/s{seed}", camera=camera, max_time=max_time,
-                                      progress=False))
+                                      model=model, progress=False))
     res["cpu_s"] = time.process_time() - t0
     return res
 
@@ -43,10 +44,11 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--no-camera", action="store_true")
     ap.add_argument("--max-time", type=float, default=300.0)
+    ap.add_argument("--model", default=None, help="planner model file or shipped name (default: the scenario's)")
     a = ap.parse_args()
     seeds = list(range(a.first_seed, a.first_seed + a.seeds))
     with tempfile.TemporaryDirectory(prefix="bench-sim-") as out:
-        jobs = [(a.scenario, s, not a.no_camera, a.max_time, out) for s in seeds]
+        jobs = [(a.scenario, s, not a.no_camera, a.max_time, out, a.model) for s in seeds]
         t0 = time.perf_counter()
         with ProcessPoolExecutor(max(1, a.jobs)) as pool:
             results = list(pool.map(one, jobs))
@@ -60,7 +62,8 @@ def main() -> int:
     ok = sum(r["success"] for r in results)
     walls = [r["wall_time_s"] for r in results]
     errs = [max(r["goal_errors"].values()) for r in results]
-    print(f"success {ok}/{len(results)} ({'camera' if not a.no_camera else 'no camera'}, jobs {a.jobs}); "
+    print(f"success {ok}/{len(results)} ({'camera' if not a.no_camera else 'no camera'}, jobs {a.jobs}, "
+          f"model {a.model or 'default'}); "
           f"wall median {statistics.median(walls):.1f} s, max {max(walls):.1f} s; "
           f"sim median {statistics.median(r['sim_time_s'] for r in results):.1f} s; "
           f"rtf median {statistics.median(r['real_time_factor'] or 0 for r in results):.2f}; "

@@ -5,7 +5,9 @@ the Bhattacharyya distance
 
     D_B = 1/8 d^T S^-1 d + 1/2 ln( det S / sqrt(det S_a det S_b) ),  S = (S_a + S_b) / 2,
 
-and the two Kullback-Leibler divergences.  Angle components of d are wrapped to [-pi, pi).
+and the two Kullback-Leibler divergences.  The displacement's rotation is continuous (a full turn
+is a real difference, calibration/README.md "Rotation convention"), so its d is a plain difference;
+the robot's end heading is a pose and its d is wrapped to [-pi, pi).
 Covariances may be singular (the dissertation's Sigma_2 = diag(3, 0.1, 0)): the distance is then
 taken on the subspace where S has support; a mean shift along a direction both models hold
 exactly fixed is an infinite distance (reported as null with "singular": true).
@@ -38,16 +40,18 @@ def _logdet(s: np.ndarray) -> float:
     return ld if sign > 0 else -math.inf
 
 
-def mean_diff(a: Gaussian, b: Gaussian, units: tuple[str, ...] = DEFAULT_UNITS) -> np.ndarray:
+def mean_diff(a: Gaussian, b: Gaussian, units: tuple[str, ...] = DEFAULT_UNITS, wrap: bool = False) -> np.ndarray:
     d = b.mean - a.mean
+    if not wrap:
+        return d
     ang = angle_dims(units)
     d[ang] = wrap_pi(d[ang])
     return d
 
 
-def bhattacharyya(a: Gaussian, b: Gaussian, units: tuple[str, ...] = DEFAULT_UNITS) -> float:
+def bhattacharyya(a: Gaussian, b: Gaussian, units: tuple[str, ...] = DEFAULT_UNITS, wrap: bool = False) -> float:
     """D_B between two Gaussians (math.inf when they live on disjoint affine subspaces)."""
-    d = mean_diff(a, b, units)
+    d = mean_diff(a, b, units, wrap)
     s = (a.cov + b.cov) / 2
     u = _support(s)
     if u.shape[1] == 0:
@@ -62,9 +66,9 @@ def bhattacharyya(a: Gaussian, b: Gaussian, units: tuple[str, ...] = DEFAULT_UNI
     return max(0.0, maha / 8 + 0.5 * (_logdet(sp) - 0.5 * (la + lb)))
 
 
-def kl(a: Gaussian, b: Gaussian, units: tuple[str, ...] = DEFAULT_UNITS) -> float:
+def kl(a: Gaussian, b: Gaussian, units: tuple[str, ...] = DEFAULT_UNITS, wrap: bool = False) -> float:
     """KL(a || b) on the support of b (math.inf when a has mass where b has none)."""
-    d = mean_diff(a, b, units)
+    d = mean_diff(a, b, units, wrap)
     u = _support(b.cov)
     if u.shape[1] == 0:
         return 0.0 if np.allclose(d, 0) and np.allclose(a.cov, 0) else math.inf
@@ -85,12 +89,12 @@ def _num(x: float) -> float | None:
     return None if not math.isfinite(x) else round(x, 6)
 
 
-def _gauss_cmp(a: Gaussian, b: Gaussian, units: tuple[str, ...]) -> dict[str, Any]:
-    db = bhattacharyya(a, b, units)
+def _gauss_cmp(a: Gaussian, b: Gaussian, units: tuple[str, ...], wrap: bool = False) -> dict[str, Any]:
+    db = bhattacharyya(a, b, units, wrap)
     return {"a": {"mean": a.mean.tolist(), "cov": a.cov.tolist(), "samples": a.samples},
             "b": {"mean": b.mean.tolist(), "cov": b.cov.tolist(), "samples": b.samples},
-            "mean_diff": mean_diff(a, b, units).tolist(), "bhattacharyya": _num(db),
-            "kl_ab": _num(kl(a, b, units)), "kl_ba": _num(kl(b, a, units)), "singular": not math.isfinite(db)}
+            "mean_diff": mean_diff(a, b, units, wrap).tolist(), "bhattacharyya": _num(db),
+            "kl_ab": _num(kl(a, b, units, wrap)), "kl_ba": _num(kl(b, a, units, wrap)), "singular": not math.isfinite(db)}
 
 
 def _displacement(p: PrimitiveModel) -> Gaussian | None:
@@ -115,7 +119,7 @@ def compare_models(path_a: str, path_b: str) -> dict[str, Any]:
         if ga is not None and gb is not None:
             e["displacement"] = _gauss_cmp(ga, gb, pa.units)
         if pa.robot_end is not None and pb.robot_end is not None:
-            e["robot_end"] = _gauss_cmp(pa.robot_end, pb.robot_end, DEFAULT_UNITS)
+            e["robot_end"] = _gauss_cmp(pa.robot_end, pb.robot_end, DEFAULT_UNITS, wrap=True)
         if pa.l_min is not None or pb.l_min is not None:
             e["L_min"] = [pa.l_min, pb.l_min]
         out["primitives"][name] = e

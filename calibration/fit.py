@@ -4,14 +4,18 @@ Each run gives the object's displacement in the primitive frame (the object star
 and the primitive is executed with phi = 0, Figure 3.4) and the robot's end pose relative to the
 object's end pose.  Runs whose tracking failed are rejected and counted, never silently averaged.
 
-Rotation convention (documented in calibration/README.md): a displacement angle is only known
-modulo 2 pi, and the dissertation writes U1's clockwise turn of about 79 degrees as 4.899 rad,
-i.e. in [0, 2 pi).  `angles="circular"` (the default) takes the circular mean (atan2 of the mean
-sine and cosine), reports it in [0, 2 pi), and measures every sample as mean + wrap(theta - mean)
-with wrap into [-pi, pi), so a spread that straddles 0 / 2 pi is not torn apart and a
-clockwise-only primitive gets exactly the dissertation's [0, 2 pi) numbers.  `angles="unwrapped"`
-uses the recorded angles as they are, for executors that report net multi-turn rotation.
-The robot's end heading is fitted the same way but reported in [-pi, pi).
+Rotation convention (one for the whole project, documented in calibration/README.md): a run
+records the object's *continuous* rotation, counter-clockwise positive, as the physics world and
+the tracker report it (several turns stay several turns).  A model file stores theta as a
+magnitude in the primitive's measured rotation sense, file theta = sense * measured rotation
+(sense -1 for "rotation": "cw"), which is exactly how the planner's loader
+(groundstation/planning/models.py) reads it back: internal theta = sense * file theta.  The
+dissertation's U1 "cw" 4.899 rad is a 4.899 rad clockwise turn; Table 3.1 even lists 6.6 rad.
+`angles="unwrapped"` (the default) takes plain sample statistics of those continuous angles.
+`angles="circular"` is for external data known only modulo 2 pi: the circular mean (atan2 of
+the mean sine and cosine) reported in [0, 2 pi), each sample taken as mean + wrap(theta - mean).
+The robot's end heading is a pose, not a rotation: it is always fitted circularly, in [-pi, pi),
+and not multiplied by the sense (the planner reads it as is).
 """
 
 from __future__ import annotations
@@ -27,14 +31,16 @@ import numpy as np
 from calibration.models import DEFAULT_UNITS, Gaussian, PrimitiveModel, today, wrap_pi
 from groundstation.errors import BadInput
 
-ANGLE_MODES = ("circular", "unwrapped")
+ANGLE_MODES = ("unwrapped", "circular")
+ROTATION_SENSES = {"cw": -1, "ccw": 1}
 
 
 @dataclass(frozen=True)
 class RunRecord:
     """One executed calibration run.
 
-    displacement: object (dx cm, dy cm, dtheta rad) in the primitive frame.
+    displacement: object (dx cm, dy cm, dtheta rad) in the primitive frame; dtheta is the measured
+        continuous rotation, counter-clockwise positive (not yet signed for the primitive's sense).
     robot_end: robot position minus object position (cm, cm) in the primitive frame and the robot's
         heading in that frame (rad), as in eq 3.9's X_r = X_o + omega_2; fitted in [-pi, pi).
     ok: False when tracking failed (lost tag, jump, timeout): the run is rejected by the fit.
@@ -114,7 +120,7 @@ def circular_mean(theta: np.ndarray) -> float:
     return float(math.atan2(np.mean(np.sin(theta)), np.mean(np.cos(theta))) % (2 * math.pi))
 
 
-def fit_gaussian(samples: np.ndarray, units: tuple[str, ...] = DEFAULT_UNITS, angles: str = "circular",
+def fit_gaussian(samples: np.ndarray, units: tuple[str, ...] = DEFAULT_UNITS, angles: str = "unwrapped",
                  angle_low: float = 0.0) -> Gaussian:
     """Sample mean and unbiased (n-1) covariance of an (n, 3) array, angles per the module docstring.
 
@@ -141,20 +147,35 @@ def fit_gaussian(samples: np.ndarray, units: tuple[str, ...] = DEFAULT_UNITS, an
     return Gaussian(mean=mean, cov=(cov + cov.T) / 2, samples=int(x.shape[0]))
 
 
-def fit_primitive(name: str, records: Iterable[RunRecord], angles: str = "circular",
-                  source: str = "tailbot calibrate primitives") -> FitResult:
-    """Fit a gaussian entry (U1, U2, ...) or, for U0, the analytic entry's L_min and its variance."""
+def rotation_sign(rotation: str) -> int:
+    """-1 for a clockwise primitive ("cw"), +1 for "ccw": file theta = sign * measured rotation."""
+    if rotation not in ROTATION_SENSES:
+        raise BadInput(f"rotation sense {rotation!r} is unknown; use 'cw' or 'ccw' (the model's 'rotation' key)")
+    return ROTATION_SENSES[rotation]
+
+
+def fit_primitive(name: str, records: Iterable[RunRecord], angles: str = "unwrapped",
+                  source: str = "tailbot calibrate primitives", rotation: str = "cw") -> FitResult:
+    """Fit a gaussian entry (U1, U2, ...) or, for U0, the analytic entry's L_min and its variance.
+
+    rotation: the primitive's measured sense; the entry's theta is sign * measured rotation and the
+    entry states `"rotation"` so the planner reads the same turn back (module docstring).
+    """
+    sign = rotation_sign(rotation)
     good, bad = split_runs(records)
     if name == "U0":
         return _fit_u0(good, bad, angles, source)
     if len(good) < 2:
         raise BadInput(f"primitive {name}: only {len(good)} good run(s) ({sum(bad.values())} rejected: "
                        f"{dict(bad)}); a covariance needs at least 2, record more runs")
-    disp = fit_gaussian(np.array([r.displacement for r in good]), DEFAULT_UNITS, angles)
+    x = np.array([r.displacement for r in good], dtype=float)
+    x[:, 2] *= sign
+    disp = fit_gaussian(x, DEFAULT_UNITS, angles)
     rob = [r.robot_end for r in good if r.robot_end is not None]
-    robot_end = fit_gaussian(np.array(rob), DEFAULT_UNITS, angles, angle_low=-math.pi) if len(rob) >= 2 else None
+    robot_end = fit_gaussian(np.array(rob), DEFAULT_UNITS, "circular", angle_low=-math.pi) if len(rob) >= 2 else None
+    extra = {"rotation": rotation, "angles": angles, **_rejected_extra(bad)}
     model = PrimitiveModel(name=name, kind="gaussian", displacement=disp, robot_end=robot_end, samples=len(good),
-                           source=source, created=today(), extra=_rejected_extra(bad))
+                           source=source, created=today(), extra=extra)
     return FitResult(model=model, used=len(good), rejected=sum(bad.values()), rejected_reasons=dict(bad))
 
 

@@ -222,7 +222,21 @@ def check_cov(cov: np.ndarray, at: str) -> None:
 
 
 def _g_dict(g: Gaussian) -> dict[str, Any]:
-    return {"mean": [round(float(x), 6) for x in g.mean], "cov": [[round(float(x), 6) for x in row] for row in g.cov]}
+    return {"mean": [round(float(x), 6) for x in g.mean], "cov": cov_to_json(g.cov)}
+
+
+def cov_to_json(cov: np.ndarray) -> list[list[float]]:
+    """Printed digits that stay positive semi-definite: a fit from few runs is singular (rank < 3) and
+    rounding to fixed decimals made its zero eigenvalue slightly negative, which loaders reject."""
+    c = (np.asarray(cov, float) + np.asarray(cov, float).T) / 2
+    w, v = np.linalg.eigh(c)
+    c = (v * np.clip(w, 0.0, None)) @ v.T
+    c = (c + c.T) / 2
+    out = np.array([[float(f"{x:.12g}") for x in row] for row in c])
+    lift = -float(np.linalg.eigvalsh(out)[0])
+    if lift > 0:
+        out = out + np.eye(len(out)) * float(f"{2 * lift:.3g}")
+    return [[float(x) for x in row] for row in out]
 
 
 def primitive_to_dict(p: PrimitiveModel) -> dict[str, Any]:
@@ -280,12 +294,13 @@ def wrap_pi(a: np.ndarray | float) -> np.ndarray | float:
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
-def pool(a: Gaussian, b: Gaussian, units: tuple[str, ...] = DEFAULT_UNITS) -> Gaussian:
+def pool(a: Gaussian, b: Gaussian, units: tuple[str, ...] = DEFAULT_UNITS, wrap: bool = False) -> Gaussian:
     """Pooled mean and unbiased covariance of two sample sets known only by (n, mean, cov).
 
     (n-1) S = (na-1) Sa + (nb-1) Sb + na nb / n (ma-mb)(ma-mb)^T, the exact covariance of the union.
-    Angle components differ by their wrapped difference, so 6.2 rad and 0.1 rad pool near 0, and
-    the pooled mean keeps the first model's angle convention (its branch of 2 pi).
+    Displacement rotations are continuous (calibration/README.md), so they pool as plain numbers;
+    wrap=True (the robot's end heading, a pose) uses the wrapped difference, so 6.2 rad and 0.1 rad
+    pool near 0 and the pooled mean keeps the first model's branch of 2 pi.
     """
     if a.samples is None or b.samples is None:
         raise BadInput("cannot pool models without 'samples' counts; use merge mode 'replace' or add the counts")
@@ -293,7 +308,8 @@ def pool(a: Gaussian, b: Gaussian, units: tuple[str, ...] = DEFAULT_UNITS) -> Ga
     n = na + nb
     d = b.mean - a.mean
     ang = angle_dims(units)
-    d[ang] = wrap_pi(d[ang])
+    if wrap:
+        d[ang] = wrap_pi(d[ang])
     mean = a.mean + d * (nb / n)
     cov = ((na - 1) * a.cov + (nb - 1) * b.cov + np.outer(d, d) * (na * nb / n)) / (n - 1)
     return Gaussian(mean=mean, cov=(cov + cov.T) / 2, samples=n)
@@ -315,7 +331,7 @@ def merge_primitive(a: PrimitiveModel, b: PrimitiveModel, mode: str = "pool",
         raise BadInput(f"primitive {a.name}: cannot pool kind {a.kind} {list(a.units)} with kind {b.kind} "
                        f"{list(b.units)}; use merge mode 'replace'")
     disp = pool(a.displacement, b.displacement, a.units) if a.displacement and b.displacement else None
-    rob = pool(a.robot_end, b.robot_end, ("cm", "cm", "rad")) if a.robot_end and b.robot_end else None
+    rob = pool(a.robot_end, b.robot_end, ("cm", "cm", "rad"), wrap=True) if a.robot_end and b.robot_end else None
     if (a.displacement is None) != (b.displacement is None):
         raise BadInput(f"primitive {a.name}: only one model has a displacement mean/cov; use merge mode 'replace'")
     l_min, l_var = a.l_min, a.l_min_var

@@ -132,7 +132,7 @@ class RunFile:
         if not isinstance(got, dict):
             raise BadInput(f"{self.path}: not a tailbot run file (no header line); move it away or choose "
                            f"another --out")
-        for key in ("primitive", "base_seed", "executor"):
+        for key in ("primitive", "base_seed", "executor", "object"):
             if got.get(key) != self.header.get(key):
                 raise BadInput(f"{self.path}: recorded with {key}={got.get(key)!r}, this campaign has "
                                f"{self.header.get(key)!r}; use the same options to resume, or delete the run "
@@ -279,16 +279,20 @@ class CampaignResult:
 def run_campaign(executor: RunExecutor, runs: int, run_file: str | Path, *, primitive: str,
                  base_seed: int = 1, executor_name: str = "custom", jobs: int | None = 1,
                  scheduler: str | None = None, progress: TextIO | None = None,
-                 stop_after: int | None = None) -> CampaignResult:
+                 stop_after: int | None = None, object_override: dict[str, Any] | None = None) -> CampaignResult:
     """Execute the missing runs of 0..runs-1 and return all of them.
 
     jobs: 1 = in this process, None = all cores, J = J worker processes; scheduler: a dask
     address (tcp://HOST:PORT), which takes precedence.  stop_after: stop once that many new runs
     are recorded (what a Ctrl-C does, for tests and for splitting a lab session).
+    object_override: the --shape/--mass of a simulated campaign, kept in the run file's header so a
+    resume with another object is refused rather than mixing two objects' runs.
     """
     if runs < 1:
         raise BadInput(f"--runs is {runs}; it must be at least 1 (the dissertation used 20)")
-    header = {"primitive": primitive, "base_seed": base_seed, "executor": executor_name}
+    header: dict[str, Any] = {"primitive": primitive, "base_seed": base_seed, "executor": executor_name}
+    if object_override:
+        header["object"] = dict(object_override)
     rf = RunFile(Path(run_file), header)
     extra = sorted(i for i in rf.records if i >= runs)
     todo = [(i, run_seed(base_seed, i)) for i in range(runs) if i not in rf.records]
@@ -340,6 +344,7 @@ class ModelExecutor:
     robot_mean: tuple[float, ...] = (0.0, 0.0, 0.0)
     robot_cov: tuple[tuple[float, ...], ...] = ((0.0,) * 3,) * 3
     failure_rate: float = 0.0
+    rotation: str = "cw"        # the model's sense: a run records sign * file theta (calibration/fit.py)
 
     def __call__(self, run_index: int, seed: int) -> RunRecord:
         rng = np.random.default_rng(seed)
@@ -347,7 +352,7 @@ class ModelExecutor:
             return RunRecord(run_index, seed, None, ok=False, reason="tracking failure (simulated)")
         d = rng.multivariate_normal(self.mean, self.cov, method="eigh")
         r = rng.multivariate_normal(self.robot_mean, self.robot_cov, method="eigh")
-        d[2] %= 2 * np.pi
+        d[2] *= -1.0 if self.rotation == "cw" else 1.0     # continuous, counter-clockwise positive
         return RunRecord(run_index, seed, (float(d[0]), float(d[1]), float(d[2])),
                          (float(r[0]), float(r[1]), float(r[2])))
 
@@ -364,7 +369,7 @@ def _model_factory(opts: ExecutorOptions) -> RunExecutor:
     return ModelExecutor(opts.primitive, tuple(p.displacement.mean), tuple(map(tuple, p.displacement.cov)),
                          tuple(rob.mean) if rob else (0.0, 0.0, 0.0),
                          tuple(map(tuple, rob.cov)) if rob else ((0.0,) * 3,) * 3,
-                         float(opts.params.get("failure_rate", 0.0)))
+                         float(opts.params.get("failure_rate", 0.0)), rotation=str(p.extra.get("rotation", "cw")))
 
 
 register_executor("model", _model_factory)
@@ -402,6 +407,7 @@ class WorldExecutor:
     timeout_s: float = 40.0
     settle_s: float = 4.0
     fix_delay: float = 0.0      # s: age of the pose fixes the car gets (tracking + radio latency)
+    rotation: str = "cw"        # the model primitive's measured sense (what the fit signs theta with)
 
     def __call__(self, run_index: int, seed: int) -> RunRecord:
         from dataclasses import replace as dc_replace
@@ -485,7 +491,32 @@ def _world_factory(opts: ExecutorOptions) -> RunExecutor:
         raise BadInput(f"scenario {sc.name}: calibration needs one robot and one object to copy (tail, shape, mass)")
     physics = PhysicsParams.from_table(sc.hil.get("physics") if sc.hil else None)
     kw: dict[str, Any] = {k: float(v) for k, v in opts.params.items() if k in ("tail_bend", "lead_in", "fix_delay")}
-    return WorldExecutor(opts.primitive, sc.robots[0], sc.objects[0], physics, model=opts.model or "paper", **kw)
+    obj = _object_override(sc.objects[0], opts.params.get("shape"), opts.params.get("mass"))
+    from groundstation.planning.models import load_model as load_planner_model
+
+    model = opts.model or "paper"
+    pm = load_planner_model(model, tail_length=sc.robots[0].tail.length, object_radius=obj.size)
+    if opts.primitive not in pm.primitives:
+        raise BadInput(f"model {model} has no primitive {opts.primitive}; choose another --model")
+    rotation = "cw" if pm.primitive(opts.primitive).measured_sense < 0 else "ccw"
+    return WorldExecutor(opts.primitive, sc.robots[0], obj, physics, model=model, rotation=rotation, **kw)
+
+
+def _object_override(obj: Any, shape: str | None, mass: float | None) -> Any:
+    """The scenario's first object with --shape / --mass applied (same size: Table 3.1's shape study)."""
+    from dataclasses import replace as dc_replace
+
+    from groundstation.scenario import SHAPES
+
+    if shape is not None:
+        if shape not in SHAPES:
+            raise BadInput(f"--shape {shape!r} is unknown; use one of {', '.join(SHAPES)}")
+        obj = dc_replace(obj, shape=shape)
+    if mass is not None:
+        if not (math.isfinite(mass) and mass > 0):
+            raise BadInput(f"--mass {mass} must be a positive number of grams (the dissertation's objects: 23-30)")
+        obj = dc_replace(obj, mass=mass / 1000.0)
+    return obj
 
 
 register_executor("world", _world_factory)
@@ -518,8 +549,11 @@ def register(sub: Any) -> None:
                         "paper); ignored when --out exists, which is then the base")
     p.add_argument("--merge", choices=("replace", "pool"), default="replace",
                    help="if --out already has this primitive: replace it (default) or pool the statistics")
-    p.add_argument("--angles", choices=("circular", "unwrapped"), default="circular",
-                   help="rotation convention for the fit (see calibration/README.md)")
+    p.add_argument("--angles", choices=("unwrapped", "circular"), default="unwrapped",
+                   help="angle statistics: unwrapped (default; continuous rotation as the executors report it) "
+                        "or circular (external data known only modulo 2 pi); see calibration/README.md")
+    p.add_argument("--shape", help="--sim: object shape (cylinder, square, triangle, star; default: the scenario's)")
+    p.add_argument("--mass", type=float, metavar="GRAMS", help="--sim: object mass in grams (default: the scenario's)")
     p.add_argument("--seed", type=int, default=1, help="base seed; run k uses SeedSequence([seed, k])")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on a dask.distributed scheduler")
@@ -545,9 +579,24 @@ def _choose_executor(args: Any) -> tuple[str, RunExecutor]:
     factory = EXECUTORS.get(name)
     if factory is None:
         raise BadInput(f"unknown --executor {name!r}; registered: {', '.join(sorted(EXECUTORS))}")
+    params: dict[str, Any] = {}
+    if getattr(args, "shape", None) is not None:
+        params["shape"] = args.shape
+    if getattr(args, "mass", None) is not None:
+        params["mass"] = args.mass
+    if params and args.sim is None:
+        raise BadInput("--shape and --mass choose the simulated object; add --sim (lab runs use the real object)")
     opts = ExecutorOptions(primitive=args.primitive, scenario=args.sim or None, links=tuple(args.link or ()),
-                           source=args.source, model=args.model)
+                           source=args.source, model=args.model, params=params)
     return name, factory(opts)
+
+
+def _model_rotation(model: str, primitive: str) -> str:
+    """The rotation sense the model file states for the primitive (default cw, the dissertation's)."""
+    from calibration.models import load_model
+
+    p = load_model(model).primitives.get(primitive)
+    return str(p.extra.get("rotation", "cw")) if p is not None else "cw"
 
 
 def _cmd_primitives(args: Any) -> int:
@@ -560,9 +609,14 @@ def _cmd_primitives(args: Any) -> int:
     name, executor = _choose_executor(args)
     rf = run_file_for(out, args.primitive, args.seed)
     res = run_campaign(executor, args.runs, rf, primitive=args.primitive, base_seed=args.seed,
-                       executor_name=name, jobs=args.jobs, scheduler=args.scheduler, progress=sys.stderr)
-    fit = fit_primitive(args.primitive, res.records, angles=args.angles,
-                        source=f"tailbot calibrate primitives ({name}, {args.runs} runs, seed {args.seed})")
+                       executor_name=name, jobs=args.jobs, scheduler=args.scheduler, progress=sys.stderr,
+                       object_override={k: v for k, v in (("shape", getattr(args, "shape", None)),
+                                                          ("mass_g", getattr(args, "mass", None))) if v is not None})
+    rotation = getattr(executor, "rotation", None) or _model_rotation(args.model or args.base or "paper", args.primitive)
+    what = "".join(f", {k} {v}" for k, v in (("shape", getattr(args, "shape", None)),
+                                               ("mass g", getattr(args, "mass", None))) if v is not None)
+    fit = fit_primitive(args.primitive, res.records, angles=args.angles, rotation=rotation,
+                        source=f"tailbot calibrate primitives ({name}, {args.runs} runs, seed {args.seed}{what})")
     run_id = {"run_file": rf.name, "base_seed": args.seed}
     model_entry = dataclasses.replace(fit.model, extra={**fit.model.extra, **run_id})
     new = ModelFile(primitives={args.primitive: model_entry}, source=model_entry.source or "", created=today())

@@ -268,8 +268,9 @@ class SingleObjectExecutive:
         self.event(now, "finished", success=success, reason=reason)
 
     def progress_line(self, poses: Mapping[str, Pose]) -> str:
-        d = _dist(poses[self.obj.id], self.goal.position) if self.obj.id in poses else float("nan")
-        return f"primitive {self.out.primitives_executed} ({self.state}), {self.obj.id} {d:.2f} m from {self.goal.id}"
+        where = (f"{_dist(poses[self.obj.id], self.goal.position):.2f} m from {self.goal.id}"
+                 if self.obj.id in poses else "not tracked this frame")
+        return f"primitive {self.out.primitives_executed} ({self.state}), {self.obj.id} {where}"
 
 
 class TrackingGuard:

@@ -219,11 +219,12 @@ def _sweep(a: ActionLike, ctx: StepContext, geo: C.TowGeometry, robots: tuple[st
     pts = [ctx.objects[o] for o in a.objects if o in ctx.objects] or [tuple(p) for p in a.path[:-1]]
     goal = (float(a.path[-1][0]), float(a.path[-1][1]))
     tail = ctx.tail_length.get(robots[0], geo.tail_length)
-    others = tuple(p for o, p in ctx.objects.items() if o not in a.objects)
+    keep = tuple(p for o, p in ctx.objects.items() if o not in a.objects)
+    others = keep
     if cars is not None:
         others += (cars[1][:2],)                # the follower waits parked while the anchor gets in place
     return C.pair_sweep(pts, goal, tail, ctx.object_radius, geo, ctx.arena_half, cars=cars, others=others,
-                        free_dock=True)
+                        free_dock=True, keep_off=keep)
 
 
 def _heading_to(a: Point, b: Point) -> float:

@@ -315,6 +315,7 @@ class TowGeometry:
     dock_keep: float = 0.4           # docking footprint keeps this far from every object
     goal_run: float = 0.8            # the loaded pair's straight run into the goal
     formation_slack: float = 0.25    # extra fence margin for the pair's midline (tracking overshoot)
+    formation_keep: float = 0.8      # the docked pair's midline keeps this far from objects it must not sweep
 
 
 def _heading_to(a: Point, b: Point) -> float:
@@ -490,7 +491,7 @@ class PairSweep:
 def pair_sweep(points: list[Point], goal: Point, tail_length: float, object_radius: float,
                geo: TowGeometry | None = None, arena_half: tuple[float, float] | None = None,
                cars: tuple[Pose, Pose] | None = None, others: tuple[Point, ...] = (),
-               free_dock: bool = False) -> PairSweep:
+               free_dock: bool = False, keep_off: tuple[Point, ...] = ()) -> PairSweep:
     """The dock + sweep geometry for a cluster of objects at `points` to `goal`.
 
     The sweep heads for the goal when the V of chain behind the pair fits inside the arena that way;
@@ -503,7 +504,8 @@ def pair_sweep(points: list[Point], goal: Point, tail_length: float, object_radi
     ranked = sweep_candidates(points, goal, tail_length, object_radius, geo, arena_half, free_dock)
     sw = ranked[0][1]
     if free_dock and cars is not None and arena_half is not None:
-        anchor = choose_dock(cars, sw.entry, tuple(points) + tuple(others), arena_half, tail_length, geo)
+        anchor = choose_dock(cars, sw.entry, tuple(points) + tuple(others), arena_half, tail_length, geo,
+                             tuple(keep_off))
         f_start, run = _dock_frame(anchor, tail_length, geo)
         sw = replace(sw, anchor=anchor, follower_start=f_start, follower_run=run)
     return sw
@@ -571,9 +573,10 @@ def dock_footprint(anchor: Pose, tail_length: float, geo: TowGeometry) -> np.nda
 
 
 def choose_dock(cars: tuple[Pose, Pose], entry: Pose, objects: tuple[Point, ...], arena_half: tuple[float, float],
-                tail_length: float, geo: TowGeometry) -> Pose:
+                tail_length: float, geo: TowGeometry, keep_off: tuple[Point, ...] = ()) -> Pose:
     """A docking spot in free space: footprint inside the fence and `dock_keep` from every object,
-    as close as possible to the cars and to the sweep's entry."""
+    as close as possible to the cars and to the sweep's entry, and with the docked pair's drive to the
+    entry passing `formation_keep` clear of the objects `keep_off` (e.g. those already delivered)."""
     hx, hy = arena_half[0] - geo.wall_margin, arena_half[1] - geo.wall_margin
     obj = np.asarray(objects, float).reshape(-1, 2)
     cands: list[Pose] = []
@@ -605,14 +608,21 @@ def choose_dock(cars: tuple[Pose, Pose], entry: Pose, objects: tuple[Point, ...]
         f_pre.append((*_back(f, geo.straighten), f[2]))
     lim_x, lim_y = hx + geo.wall_margin - 0.4, hy + geo.wall_margin - 0.4     # the cars' geofence, roughly
 
-    def score(q0: np.ndarray, q1: np.ndarray, r: float, extra: float) -> np.ndarray:
+    keep = np.asarray(keep_off, float).reshape(-1, 2)
+
+    def score(q0: np.ndarray, q1: np.ndarray, r: float, extra: float, off: float = 0.0) -> np.ndarray:
         paths = dubins.shortest(q0, q1, r)
         pts = dubins.sample_poses(paths, 48)
         out = (np.maximum(np.abs(pts[..., 0]) - (lim_x - extra), 0.0).sum(1)
                + np.maximum(np.abs(pts[..., 1]) - (lim_y - extra), 0.0).sum(1))
-        return paths.length + 100.0 * out
+        near = np.zeros(len(q0))
+        if off > 0.0 and len(keep):      # the docked pair's V of chain sweeps what it passes close by
+            d = np.hypot(pts[..., None, 0] - keep[None, None, :, 0], pts[..., None, 1] - keep[None, None, :, 1])
+            near = np.maximum(off - d, 0.0).sum((1, 2))
+        return paths.length + 100.0 * out + 10.0 * near
 
-    cost = score(q_mid, np.repeat(np.asarray(entry, float)[None], n, 0), rho, half + geo.formation_slack)
+    cost = score(q_mid, np.repeat(np.asarray(entry, float)[None], n, 0), rho, half + geo.formation_slack,
+                 geo.formation_keep)
     cost += score(np.repeat(np.asarray(cars[0], float)[None], n, 0), a_pre, 0.3, 0.1)
     cost += score(np.repeat(np.asarray(cars[1], float)[None], n, 0), np.asarray(f_pre), 0.3, 0.1)
     return cands[int(np.argmin(cost))]
@@ -788,12 +798,36 @@ def dock_run(sweep: PairSweep, ids: tuple[int, int], lim: CarLimits | None = Non
             S.Segment(S.ARC, v, END_DISTANCE, _timeout(math.pi * geo.lock_radius, v, lim), math.pi,
                       centre[0], centre[1]),
             S.Segment(S.LINE, v, END_DOCKED, _timeout(geo.dock_back, v, lim), 0.0, back[0], back[1])]
-    fposes = ((*run_end, _wrap(sweep.heading + math.pi)), (*centre, sweep.heading), (*back, sweep.heading))
+    th = _wrap(f[2] - math.pi)          # the (virtual) anchor heading the run is laid out for (not the sweep's)
+    fposes = ((*run_end, f[2]), (*centre, th), (*back, th))
     total = sum(s.timeout for s in segs)
     a_seg = S.Segment(S.HOLD, 0.0, END_DOCKED, total + 5.0)
     return {"anchor": Compiled(S.Script(ids[0], [a_seg], role=ROLE_ANCHOR), (sweep.anchor,), 0.0, ("dock",)),
             "follower": Compiled(S.Script(ids[1], segs, role=ROLE_FOLLOWER), fposes,
                                  l1 + math.pi * geo.lock_radius + geo.dock_back, ("dock",) * 3)}
+
+
+def goal_lead(sweep: PairSweep, geo: TowGeometry, clear: Clearance | None = None) -> Pose:
+    """Where the loaded pair starts its straight run through the goal: the heading (and run length, at
+    most `goal_run`) whose turn from just past the cluster is shortest and keeps inside the fence.
+
+    Why: a fixed approach heading (goal to the sweep's end) often leaves too little room to turn at
+    the formation radius, and the Dubins path then loops round in a full circle with the cluster.
+    """
+    pm = ((sweep.past[0][0] + sweep.past[1][0]) / 2, (sweep.past[0][1] + sweep.past[1][1]) / 2)
+    q0 = np.array([pm[0], pm[1], sweep.heading])
+    psi = np.arange(0.0, TWO_PI, math.radians(5.0))
+    runs = [r for r in (geo.goal_run, 0.6 * geo.goal_run, 0.35 * geo.goal_run)]
+    q1 = np.array([(sweep.goal[0] - r * math.cos(a), sweep.goal[1] - r * math.sin(a), a) for r in runs for a in psi])
+    paths = dubins.shortest(np.repeat(q0[None], len(q1), 0), q1, geo.formation_radius)
+    cost = np.asarray(paths.length, float) + 0.5 * np.repeat(geo.goal_run - np.asarray(runs), len(psi))
+    if clear is not None:
+        half = (2 * geo.lock_radius - geo.dock_side) / 2
+        fence = replace(clear, avoid=(), margin=clear.margin + half)     # the outer car inside the fence
+        pts = dubins.sample_poses(paths, 48)
+        cost = cost + np.array([fence.cost(p) for p in pts])
+    k = int(np.argmin(cost))
+    return (float(q1[k, 0]), float(q1[k, 1]), _wrap(float(q1[k, 2])))
 
 
 def pair_transfer(cars: tuple[Pose, Pose], sweep: PairSweep, ids: tuple[int, int], lim: CarLimits | None = None,
@@ -808,9 +842,13 @@ def pair_transfer(cars: tuple[Pose, Pose], sweep: PairSweep, ids: tuple[int, int
     th = sweep.heading
     qs = tuple((*q, th) for q in sweep.past)
     fmid = ((sweep.final[0][0] + sweep.final[1][0]) / 2, (sweep.final[0][1] + sweep.final[1][1]) / 2)
-    ug = _heading_to(sweep.goal, fmid)             # the last leg runs straight through the goal
-    lead = (sweep.goal[0] - geo.goal_run * math.cos(ug), sweep.goal[1] - geo.goal_run * math.sin(ug), ug)
-    turn = formation((qs[0], qs[1]), lead, lim, geo, v, clear)            # loaded: turn gently
+    lead = goal_lead(sweep, geo, clear)            # the last leg runs straight through the goal
+    ug = lead[2]
+    lag = math.dist(sweep.goal, fmid)
+    fmid = (sweep.goal[0] + lag * math.cos(ug), sweep.goal[1] + lag * math.sin(ug))
+    # loaded: turn gently; objects already at the goal end up in the V with the cluster, so only the
+    # fence (not the discs round them) shapes this turn
+    turn = formation((qs[0], qs[1]), lead, lim, geo, v, None if clear is None else replace(clear, avoid=()))
     n = (-math.sin(sweep.entry[2]), math.cos(sweep.entry[2]))
     ng = (-math.sin(ug), math.cos(ug))
     for i, (role, rl) in enumerate((("anchor", ROLE_LEADER), ("follower", ROLE_FOLLOWER))):

@@ -4,7 +4,9 @@ A primitive moves the object by a displacement given in the *primitive frame*: x
 direction phi, y to its left, theta the object's rotation. The model file states the displacement in
 cm/cm/rad for the rotation sense it was measured in (`rotation`, "cw" in the dissertation, §3.5.3);
 the mirrored sense flips y and theta. Internally everything is metres and radians, and a *sense*
-is -1 (clockwise) or +1 (counter-clockwise).
+is -1 (clockwise) or +1 (counter-clockwise). The file's theta is the continuous rotation as a
+magnitude in that sense (never wrapped: "cw" 4.899 is a 4.899 rad clockwise turn, internal
+theta = sense * file theta); `tailbot calibrate primitives` writes exactly that (calibration/fit.py).
 
 Kinds: `analytic` (U0, the pulley model of eq 3.8, with a small added variance), `gaussian` (U1/U2,
 eqs 3.9/3.10: mean + covariance) and `table` (a set of recorded/simulated displacement samples,

@@ -33,7 +33,8 @@ def test_angles_wrap_and_singular_covariances():
     a = Gaussian(np.array([0, 0, 6.25]), np.diag([1, 1, 0.01]))
     b = Gaussian(np.array([0, 0, 0.02]), np.diag([1, 1, 0.01]))
     d = 0.02 + 2 * np.pi - 6.25                                 # 6.25 and 0.02 rad are 0.053 apart, not 6.23
-    assert bhattacharyya(a, b) == pytest.approx(d**2 / 0.01 / 8)
+    assert bhattacharyya(a, b, wrap=True) == pytest.approx(d**2 / 0.01 / 8)       # headings wrap
+    assert bhattacharyya(a, b) == pytest.approx(6.23**2 / 0.01 / 8)               # rotations do not
     s2 = np.diag([3, 0.1, 0.0])                                 # the dissertation's Sigma_2
     r = Gaussian(np.array([60, 0, 0]), s2)
     assert bhattacharyya(r, r) == 0

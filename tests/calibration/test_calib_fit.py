@@ -12,10 +12,11 @@ MEAN = np.array([26.9, 5.23, 4.899])
 COV = np.array([[5.1673, 1.6611, 0.2215], [1.6611, 1.4337, 0.1414], [0.2215, 0.1414, 0.0183]])
 
 
-def _records(n: int, seed: int = 0, mean=MEAN, cov=COV) -> list[RunRecord]:
+def _records(n: int, seed: int = 0, mean=MEAN, cov=COV, sign: float = -1.0) -> list[RunRecord]:
+    """Runs of a clockwise primitive: the executor records the continuous ccw-positive rotation."""
     rng = np.random.default_rng(seed)
     x = rng.multivariate_normal(mean, cov, size=n)
-    x[:, 2] %= 2 * np.pi
+    x[:, 2] *= sign
     r = rng.multivariate_normal([0, 0, 0], np.diag([3, 0.1, 0.01]), size=n)
     return [RunRecord(i, 1000 + i, tuple(x[i]), tuple(r[i])) for i in range(n)]
 
@@ -64,19 +65,32 @@ def test_rotation_wraparound_straddling_zero():
     rng = np.random.default_rng(2)
     th = rng.normal(-0.02, 0.05, size=500)
     x = np.column_stack([rng.normal(size=500), rng.normal(size=500), th % (2 * np.pi)])
-    g = fit_gaussian(x)
+    g = fit_gaussian(x, angles="circular")
     assert g.mean[2] == pytest.approx((-0.02) % (2 * np.pi), abs=0.01)
     assert g.cov[2, 2] == pytest.approx(0.05**2, rel=0.2)      # not ~ (pi)^2
-    raw = fit_gaussian(x, angles="unwrapped")
+    raw = fit_gaussian(x)                                      # the default: unwrapped statistics
     assert raw.cov[2, 2] > 1.0                                 # the naive fit is torn apart
 
 
-def test_paper_convention_for_clockwise_primitive():
-    # U1 turns the object clockwise by ~79 degrees: reported as 4.899 rad in [0, 2pi)
-    recs = _records(2000, seed=9, mean=np.array([26.9, 5.23, 4.899 - 2 * np.pi]))
-    g = fit_primitive("U1", recs).model.displacement
-    assert 0 <= g.mean[2] < 2 * np.pi
+def test_file_theta_is_sense_times_continuous_rotation():
+    # U1 turns the object clockwise by 4.899 rad (continuous, as the world reports it: -4.899)
+    recs = _records(2000, seed=9)
+    res = fit_primitive("U1", recs)
+    g = res.model.displacement
     assert g.mean[2] == pytest.approx(4.899, abs=0.02)
+    assert res.model.extra["rotation"] == "cw"
+    # more than a turn stays more than a turn (Table 3.1: U1 6.6 rad)
+    big = fit_primitive("U1", _records(500, seed=3, mean=np.array([41.1, -1.2, 6.6]))).model.displacement
+    assert big.mean[2] == pytest.approx(6.6, abs=0.05)
+    # a counter-clockwise primitive keeps the sign of the measurement
+    ccw = fit_primitive("U1", _records(500, seed=4, sign=1.0), rotation="ccw").model.displacement
+    assert ccw.mean[2] == pytest.approx(4.899, abs=0.05)
+    with pytest.raises(BadInput, match="rotation sense"):
+        fit_primitive("U1", recs, rotation="left")
+    # circular statistics remain an explicit option (external data known modulo 2 pi)
+    circ = fit_primitive("U1", _records(2000, seed=9, mean=np.array([26.9, 5.23, 4.899 + 2 * np.pi])),
+                         angles="circular").model.displacement
+    assert circ.mean[2] == pytest.approx(4.899, abs=0.02)
     assert circular_mean(np.array([6.0, 0.2])) == pytest.approx((6.0 + 0.2 + 2 * np.pi) / 2 % (2 * np.pi))
 
 

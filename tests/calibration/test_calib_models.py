@@ -104,10 +104,12 @@ def test_pool_equals_union_statistics():
     assert np.allclose(g.cov, np.cov(both.T))
 
 
-def test_pool_wraps_angles():
+def test_pool_wraps_headings_not_rotations():
     a = Gaussian(np.array([0, 0, 6.2]), np.eye(3) * 0.01, 10)
     b = Gaussian(np.array([0, 0, 0.1]), np.eye(3) * 0.01, 10)
-    g = pool(a, b)
+    plain = pool(a, b)                                   # continuous rotations: a turn more is a real difference
+    assert plain.mean[2] == pytest.approx(3.15) and plain.cov[2, 2] > 5
+    g = pool(a, b, wrap=True)                            # headings (the robot's end pose)
     # mean of 6.2 and 0.1+2pi = 6.3416 -> ~6.2708 (keeps a's branch), not ~3.15
     assert g.mean[2] == pytest.approx((6.2 + 0.1 + 2 * np.pi) / 2)
     assert g.cov[2, 2] < 0.05
