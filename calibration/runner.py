@@ -613,7 +613,7 @@ def _cmd_primitives(args: Any) -> int:
                        object_override={k: v for k, v in (("shape", getattr(args, "shape", None)),
                                                           ("mass_g", getattr(args, "mass", None))) if v is not None})
     rotation = getattr(executor, "rotation", None) or _model_rotation(args.model or args.base or "paper", args.primitive)
-    what = "".join(f", {k} {v}" for k, v in (("shape", getattr(args, "shape", None)),
+    what = "".join(f", {k} {v}" for k, v in (("scenario", args.sim or None), ("shape", getattr(args, "shape", None)),
                                                ("mass g", getattr(args, "mass", None))) if v is not None)
     fit = fit_primitive(args.primitive, res.records, angles=args.angles, rotation=rotation,
                         source=f"tailbot calibrate primitives ({name}, {args.runs} runs, seed {args.seed}{what})")

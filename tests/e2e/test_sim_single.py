@@ -22,6 +22,20 @@ def _check_run(res: dict, sc) -> None:
     assert res["success"], (res["reason"], res["goal_errors"], res["primitives"])
     assert err <= goal.radius
     assert res["failures"] == 0
+    # the run's tlog opens with pymavlink and holds the uploads, their acks and the progress reports
+    from pathlib import Path
+
+    from pymavlink import mavutil
+
+    from protocol.dialect import ensure_dialect
+
+    ensure_dialect()
+    log = mavutil.mavlink_connection(str(Path(res["out_dir"]) / "run.tlog"), dialect="tailbot")
+    names = set()
+    while (m := log.recv_match()) is not None:
+        names.add(m.get_type())
+    assert {"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK", "COMMAND_LONG", "COMMAND_ACK",
+            "TAILBOT_SCRIPT_STATUS", "HEARTBEAT"} <= names, names
     # the whole-run figures the CLI reports
     assert res["sim_time_s"] > 0 and res["wall_time_s"] > 0
     assert res["real_time_factor"] == pytest.approx(res["sim_time_s"] / res["wall_time_s"], rel=1e-2)
