@@ -132,6 +132,23 @@ def test_docked_pair_sweeps_a_five_object_cluster_into_the_goal_in_the_hil(tmp_p
     assert {e["label"] for e in runs} >= {"dock", "transfer"}
 
 
+def test_paper_fig4_6_seven_objects_two_solo_hooks_then_a_docked_pair_in_the_hil(tmp_path):
+    """The dissertation's seven-object run (Figures 4.6-4.11): two solo transfers into the central goal,
+    then the pair docks and sweeps the five-object cluster in without knocking the delivered two out
+    (its drive to the cluster keeps off them, it turns for the goal without looping)."""
+    from hil.simrun import SimOptions, run_scenario
+
+    sc = load_scenario("paper_fig4_6")
+    res = run_scenario(sc, SimOptions(out=str(tmp_path / "run"), camera=False, max_time=200.0, progress=False))
+    assert res["success"], (res["reason"], res["goal_errors"])
+    assert res["satisfied"] and res["replans"] == 0 and res["failures"] == 0
+    assert all(e < 0.3 for e in res["goal_errors"].values()), res["goal_errors"]
+    events = read_events(tmp_path / "run" / "events.jsonl")
+    docks = [e for e in events if e.get("kind") == "script_done" and e.get("label") == "dock"]
+    assert len(docks) == 2                          # anchor and follower of one dock
+    assert res["sim_time_s"] < 200.0
+
+
 def test_one_car_transfer_moves_the_object_into_the_goal_in_the_hil(tmp_path):
     from hil.simrun import SimOptions, run_scenario
 
