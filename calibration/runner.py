@@ -392,7 +392,9 @@ class WorldExecutor:
     in-process, ticked at 100 Hz with 10 Hz truth pose fixes and the object's 'stopped' flag).
     After the script the car stops and the run ends when the object is at rest.
     Each seed randomises the initial tail configuration (a random-walk bend of every link, Kim 2017
-    §3.3.4 "random initial configurations") and the start pose by a few cm / degrees. A run whose
+    §3.3.4 "random initial configurations") and the start pose by a few cm / degrees. The recorded
+    rotation is the world's continuous, counter-clockwise positive object angle (the fit signs it
+    with `rotation`, the model primitive's sense, for the model file). A run whose
     script fails, whose object leaves the arena or never stops is recorded as failed.
     """
 

@@ -4,7 +4,9 @@ Each joint step's actions are compiled from the cars' current (tracked) poses; a
 are queued in order on the dispatcher (a car's predicted end pose seeds its next action), two-car
 actions are coordinated groups started together. When a step is done and the objects have come to
 rest, the tracked arrangement is compared with the plan; a step that ended differently makes the
-executive re-plan from the tracked world (objects then count as being where they are).
+executive re-plan from the tracked world (objects then count as being where they are), unless
+the goal formula already holds in the tracked world (then the run is done: moving delivered objects
+again could only undo it).
 """
 
 from __future__ import annotations
@@ -154,6 +156,11 @@ class MultiObjectExecutive:
             return
         moving = [o.id for o in self.sc.objects if o.id in poses and not stopped.get(o.id, False)]
         if moving and now - self._idle_since < self.cfg.settle_timeout:
+            return
+        if self.k > 0 and self._diverged(poses) and formula_holds(self.sc, poses):
+            # the step ended differently from the plan (e.g. a bystander object nudged) but the goal
+            # formula already holds: re-planning would only move delivered objects again
+            self._finish(now, True, "goal formula satisfied")
             return
         if self.k > 0 and self._diverged(poses) and self.replan is not None and self.out.replans < self.cfg.max_replans:
             self.out.replans += 1

@@ -315,6 +315,7 @@ class TowGeometry:
     dock_keep: float = 0.4           # docking footprint keeps this far from every object
     goal_run: float = 0.8            # the loaded pair's straight run into the goal
     formation_slack: float = 0.25    # extra fence margin for the pair's midline (tracking overshoot)
+    apex_wall: float = 0.2           # the V of chain behind the entering pair keeps this far off the walls
     formation_keep: float = 0.8      # the docked pair's midline keeps this far from objects it must not sweep
 
 
@@ -495,7 +496,7 @@ def pair_sweep(points: list[Point], goal: Point, tail_length: float, object_radi
     """The dock + sweep geometry for a cluster of objects at `points` to `goal`.
 
     The sweep heads for the goal when the V of chain behind the pair fits inside the arena that way;
-    otherwise the heading is turned (up to 80 degrees either way) until it fits, and the cars turn for
+    otherwise the heading is turned (up to 120 degrees either way) until it fits, and the cars turn for
     the goal once they are past the cluster. With `cars` the docking spot is searched in free space
     (clear of `points` and `others`) near the cars when `free_dock`, and the docked pair drives to the
     sweep's entry in formation; otherwise the pair docks just upstream of the cluster.
@@ -514,7 +515,8 @@ def pair_sweep(points: list[Point], goal: Point, tail_length: float, object_radi
 def sweep_candidates(points: list[Point], goal: Point, tail_length: float, object_radius: float,
                      geo: TowGeometry, arena_half: tuple[float, float] | None = None,
                      free_dock: bool = False) -> list[tuple[float, PairSweep]]:
-    """Sweeps at headings turned 0, +-10, ... +-80 degrees from the goal direction, as (how far the
+    """Sweeps at headings turned 0, +-10, ... +-120 degrees from the goal direction (a cluster near a
+    wall is swept along or away from it and the loaded pair turns for the goal), as (how far the
     manoeuvre leaves the fence box, sweep), those that fit first (in that order), then the rest."""
     if not points:
         raise ValueError("pair transfer needs at least one object position")
@@ -523,22 +525,35 @@ def sweep_candidates(points: list[Point], goal: Point, tail_length: float, objec
     th0 = _heading_to((cx, cy), goal) if math.dist((cx, cy), goal) > 1e-6 else 0.0
     fit: list[tuple[float, PairSweep]] = []
     rest: list[tuple[float, PairSweep]] = []
-    for k in (0, 1, -1, 2, -2, 3, -3, 4, -4, 5, -5, 6, -6, 7, -7, 8, -8):
+    for k in (0, 1, -1, 2, -2, 3, -3, 4, -4, 5, -5, 6, -6, 7, -7, 8, -8, 9, -9, 10, -10, 11, -11, 12, -12):
         sw = _sweep_at(points, (cx, cy), goal, th0 + k * math.radians(10.0), tail_length, object_radius, geo)
         if arena_half is None:
             return [(0.0, sw)]
         e = sw.entry
         apex = _back(e, tail_length + 0.11 + 0.2)
-        pmid = ((sw.past[0][0] + sw.past[1][0]) / 2, (sw.past[0][1] + sw.past[1][1]) / 2)
-        ahead = geo.formation_radius + geo.close_half + geo.formation_slack   # room to turn for the goal
-        turn_room = (pmid[0] + ahead * math.cos(sw.heading), pmid[1] + ahead * math.sin(sw.heading))
-        pts = [e[:2], apex, *sw.spread, *sw.past, turn_room]
+        pts = [e[:2], *sw.spread, *sw.past, *_turn_points(sw, geo, arena_half)]    # + room to turn for the goal
         if not free_dock:
             pts += [sw.anchor[:2], _back(sw.anchor, geo.straighten), sw.follower_start[:2], *sw.follower_run]
         lim_x, lim_y = arena_half[0] - geo.wall_margin, arena_half[1] - geo.wall_margin
         out = max(max(abs(x) - lim_x, abs(y) - lim_y) for x, y in pts)
+        # the chain's apex only has to stay off the walls (the fence bounds the cars, not their tails)
+        out = max(out, abs(apex[0]) - arena_half[0] + geo.apex_wall, abs(apex[1]) - arena_half[1] + geo.apex_wall)
         (fit if out <= 0.0 else rest).append((max(out, 0.0), sw))
     return fit + sorted(rest, key=lambda t: t[0])
+
+
+def _turn_points(sw: PairSweep, geo: TowGeometry, arena_half: tuple[float, float]) -> list[Point]:
+    """Where the outer car runs on the loaded pair's turn for the goal (`goal_lead`): the midline
+    samples pushed out by half the cars' spacing plus the tracking slack."""
+    lead = goal_lead(sw, geo, Clearance(arena_half, margin=geo.wall_margin))
+    pm = ((sw.past[0][0] + sw.past[1][0]) / 2, (sw.past[0][1] + sw.past[1][1]) / 2, sw.heading)
+    paths = dubins.shortest(np.asarray(pm, float)[None], np.asarray(lead, float)[None], geo.formation_radius)
+    q = dubins.sample_poses(paths, 32)[0]
+    grow = (2 * geo.lock_radius - geo.dock_side) / 2 + geo.formation_slack
+    out: list[Point] = []
+    for x, y, _ in q:            # push each sample outwards (towards the nearer wall) by `grow`
+        out.append((x + math.copysign(grow, x), y + math.copysign(grow, y)))
+    return out
 
 
 def _back(p: Pose, d: float) -> Point:

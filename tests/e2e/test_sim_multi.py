@@ -149,6 +149,22 @@ def test_paper_fig4_6_seven_objects_two_solo_hooks_then_a_docked_pair_in_the_hil
     assert res["sim_time_s"] < 200.0
 
 
+def test_paper_f2_two_solo_hooks_then_a_pair_sweep_off_the_top_wall_in_the_hil(tmp_path):
+    """Scenario 2 (eq 4.11, Figure 4.12(a)): F2 holds after one dock; the pair's cluster lies near the
+    top wall, so the sweep turns away from it and its drive stays inside the cars' fence."""
+    from hil.simrun import SimOptions, run_scenario
+
+    sc = load_scenario("paper_f2")
+    res = run_scenario(sc, SimOptions(out=str(tmp_path / "run"), camera=False, max_time=200.0, progress=False))
+    assert res["success"] and res["satisfied"], (res["reason"], res["goal_errors"])
+    assert res["replans"] == 0 and res["failures"] == 0
+    at_goal = {o for o, e in res["goal_errors"].items() if e <= 0.3}
+    assert len(at_goal) == 4 and len(at_goal & {"o1", "o2", "o4"}) >= 2, res["goal_errors"]
+    events = read_events(tmp_path / "run" / "events.jsonl")
+    assert not [e for e in events if e.get("kind") == "fault"]          # no geofence stop
+    assert len([e for e in events if e.get("kind") == "script_done" and e.get("label") == "dock"]) == 2
+
+
 def test_one_car_transfer_moves_the_object_into_the_goal_in_the_hil(tmp_path):
     from hil.simrun import SimOptions, run_scenario
 
