@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 TWO_PI = 2.0 * math.pi
+ARC_EPS = 1e-7          # rad: arc angles this close to a full turn are rounding noise
 WORDS = ("LSL", "RSR", "LSR", "RSL", "RLR", "LRL")
 WORD_TYPES = np.array([[1, 0, 1], [-1, 0, -1], [1, 0, -1], [-1, 0, 1], [-1, 1, -1], [1, -1, 1]], dtype=np.int8)
 
@@ -85,6 +86,13 @@ def all_words(q0: np.ndarray, q1: np.ndarray, rho: float) -> np.ndarray:
         p = _mod(TWO_PI - np.arccos(np.clip(c, -1, 1)))
         t = _mod(-a - ph + p / 2)
         out[5, ok] = np.stack([t, p, _mod(_mod(b) - a - t + _mod(p))], -1)[ok]
+    # an arc of 2pi - eps is rounding of an arc of ~0 (start and end nearly coincide): not a full loop
+    arcs = out[:, :, [0, 2]]
+    arcs[(arcs > TWO_PI - ARC_EPS) & (arcs < TWO_PI)] = 0.0         # inf marks a missing word
+    out[:, :, [0, 2]] = arcs
+    mid = out[4:, :, 1]
+    mid[(mid > TWO_PI - ARC_EPS) & (mid < TWO_PI)] = 0.0
+    out[4:, :, 1] = mid
     return out
 
 

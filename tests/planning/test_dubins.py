@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -100,3 +101,11 @@ def test_pieces_chain_up():
     for a, b in zip(ps, ps[1:], strict=False):
         assert math.hypot(a.end[0] - b.start[0], a.end[1] - b.start[1]) < 1e-9
     assert abs(sum(p.length for p in ps) - dubins.length(np.array([q0]), np.array([q1]), RHO)[0]) < 1e-9
+
+
+@pytest.mark.parametrize("dx", [0.0, 6.6e-10, -6.6e-10, 1e-8])
+def test_nearly_coincident_poses_give_an_empty_path_not_a_loop(dx):
+    """Rounding must not turn 'already there' into a full 2*pi loop (found by hypothesis)."""
+    q0, q1 = np.array([[0.0, 0.0, 0.3]]), np.array([[dx, 0.0, 0.3]])
+    p = dubins.shortest(q0, q1, RHO)
+    assert float(p.length[0]) < 1e-6
