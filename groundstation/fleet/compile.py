@@ -315,6 +315,7 @@ class TowGeometry:
     dock_keep: float = 0.4           # docking footprint keeps this far from every object
     goal_run: float = 0.8            # the loaded pair's straight run into the goal
     formation_slack: float = 0.25    # extra fence margin for the pair's midline (tracking overshoot)
+    straight_cone: float = 0.7       # rad: the goal this close to the sweep's heading is run at without a turn
     apex_wall: float = 0.2           # the V of chain behind the entering pair keeps this far off the walls
     formation_keep: float = 0.8      # the docked pair's midline keeps this far from objects it must not sweep
 
@@ -547,8 +548,11 @@ def _turn_points(sw: PairSweep, geo: TowGeometry, arena_half: tuple[float, float
     samples pushed out by half the cars' spacing plus the tracking slack."""
     lead = goal_lead(sw, geo, Clearance(arena_half, margin=geo.wall_margin))
     pm = ((sw.past[0][0] + sw.past[1][0]) / 2, (sw.past[0][1] + sw.past[1][1]) / 2, sw.heading)
-    paths = dubins.shortest(np.asarray(pm, float)[None], np.asarray(lead, float)[None], geo.formation_radius)
-    q = dubins.sample_poses(paths, 32)[0]
+    if math.dist(pm[:2], lead[:2]) < 1e-6:       # no turn: the run goes straight on through the goal
+        q = np.linspace((*pm[:2], 0.0), (*sw.goal, 0.0), 16)
+    else:
+        paths = dubins.shortest(np.asarray(pm, float)[None], np.asarray(lead, float)[None], geo.formation_radius)
+        q = dubins.sample_poses(paths, 32)[0]
     grow = (2 * geo.lock_radius - geo.dock_side) / 2 + geo.formation_slack
     out: list[Point] = []
     for x, y, _ in q:            # push each sample outwards (towards the nearer wall) by `grow`
@@ -842,6 +846,17 @@ def goal_lead(sweep: PairSweep, geo: TowGeometry, clear: Clearance | None = None
         pts = dubins.sample_poses(paths, 48)
         cost = cost + np.array([fence.cost(p) for p in pts])
     k = int(np.argmin(cost))
+    # the goal lies (nearly) straight ahead: no turn at all, the run starts where the sweep ends
+    to_goal = _heading_to(pm, sweep.goal)
+    if math.dist(pm, sweep.goal) > 0.1 and abs(_wrap(to_goal - sweep.heading)) < geo.straight_cone:
+        straight = float(cost[k]) if clear is None else 0.0
+        if clear is not None:
+            half = (2 * geo.lock_radius - geo.dock_side) / 2
+            fence = replace(clear, avoid=(), margin=clear.margin + half)
+            line = np.linspace(pm, sweep.goal, 16)
+            straight = fence.cost(line)
+        if straight <= float(cost[k]) - float(paths.length[k]) + 1e-9:
+            return (pm[0], pm[1], to_goal)
     return (float(q1[k, 0]), float(q1[k, 1]), _wrap(float(q1[k, 2])))
 
 
@@ -863,7 +878,10 @@ def pair_transfer(cars: tuple[Pose, Pose], sweep: PairSweep, ids: tuple[int, int
     fmid = (sweep.goal[0] + lag * math.cos(ug), sweep.goal[1] + lag * math.sin(ug))
     # loaded: turn gently; objects already at the goal end up in the V with the cluster, so only the
     # fence (not the discs round them) shapes this turn
-    turn = formation((qs[0], qs[1]), lead, lim, geo, v, None if clear is None else replace(clear, avoid=()))
+    turn: tuple[list[S.Segment], list[S.Segment]] = ([], [])
+    pm = ((qs[0][0] + qs[1][0]) / 2, (qs[0][1] + qs[1][1]) / 2)
+    if math.dist(pm, lead[:2]) > 1e-6:      # else the goal lies straight ahead: no turn
+        turn = formation((qs[0], qs[1]), lead, lim, geo, v, None if clear is None else replace(clear, avoid=()))
     n = (-math.sin(sweep.entry[2]), math.cos(sweep.entry[2]))
     ng = (-math.sin(ug), math.cos(ug))
     for i, (role, rl) in enumerate((("anchor", ROLE_LEADER), ("follower", ROLE_FOLLOWER))):
@@ -876,7 +894,8 @@ def pair_transfer(cars: tuple[Pose, Pose], sweep: PairSweep, ids: tuple[int, int
         legs = [(p0, w), (w, q)]
         segs = list(form[i]) + [S.Segment(S.LINE, v, END_DISTANCE, _timeout(math.dist(a, b), v, lim) + 5.0, 0.0,
                                           b[0], b[1]) for a, b in legs] + list(turn[i])
-        segs.append(S.Segment(S.LINE, v, END_DISTANCE, _timeout(geo.goal_run + 1.0, v, lim) + 5.0, 0.0, e[0], e[1]))
+        run = max(geo.goal_run, math.dist(lead[:2], e))
+        segs.append(S.Segment(S.LINE, v, END_DISTANCE, _timeout(run + 1.0, v, lim) + 5.0, 0.0, e[0], e[1]))
         poses = tuple([(*p0, sweep.entry[2])] * len(form[i]) + [(*b, _heading_to(a, b)) for a, b in legs]
                       + [(*lead[:2], ug)] * len(turn[i]) + [(*e, ug)])
         out[role] = Compiled(S.Script(ids[i], segs, target=target, role=rl), poses,

@@ -28,6 +28,7 @@ def _miss(q0, q1, k1, k3, t):
     """Lateral miss, straight length and last-arc angle of the CSC path whose first arc is t."""
     x1, y1, h1 = _advance(q0[0], q0[1], q0[2], k1, t)
     q = np.mod((q1[2] - h1) * k3, 2 * math.pi)
+    q = np.where(q > 2 * math.pi - 1e-7, 0.0, q)              # a last arc of 2pi - eps is rounding of ~0
     x2, y2, _ = _advance(q1[0], q1[1], q1[2], k3, -q)          # start of the last arc
     dx, dy = x2 - x1, y2 - y1
     return np.cos(h1) * dy - np.sin(h1) * dx, np.cos(h1) * dx + np.sin(h1) * dy, q
@@ -105,7 +106,8 @@ def test_pieces_chain_up():
 
 @pytest.mark.parametrize("dx", [0.0, 6.6e-10, -6.6e-10, 1e-8])
 def test_nearly_coincident_poses_give_an_empty_path_not_a_loop(dx):
-    """Rounding must not turn 'already there' into a full 2*pi loop (found by hypothesis)."""
-    q0, q1 = np.array([[0.0, 0.0, 0.3]]), np.array([[dx, 0.0, 0.3]])
+    """Rounding must not turn 'already there' (within 1e-7 rad of arc) into a full 2*pi loop (found by
+    hypothesis: q1 = q0 moved 6.6e-10 m along the heading)."""
+    q0, q1 = np.array([[0.0, 0.0, 0.0]]), np.array([[dx, 0.0, 0.0]])
     p = dubins.shortest(q0, q1, RHO)
     assert float(p.length[0]) < 1e-6
