@@ -488,6 +488,7 @@ class PairSweep:
     past: tuple[Point, Point] = ((0.0, 0.0), (0.0, 0.0))   # cars abreast just past the cluster
     entry: Pose = (0.0, 0.0, 0.0)                  # the pair's midpoint where the sweep starts
     goal: Point = (0.0, 0.0)
+    free_turn: bool = False        # turned off the goal line (near a wall): `goal_lead` may also run straight on
 
 
 def pair_sweep(points: list[Point], goal: Point, tail_length: float, object_radius: float,
@@ -518,29 +519,45 @@ def sweep_candidates(points: list[Point], goal: Point, tail_length: float, objec
                      free_dock: bool = False) -> list[tuple[float, PairSweep]]:
     """Sweeps at headings turned 0, +-10, ... +-120 degrees from the goal direction (a cluster near a
     wall is swept along or away from it and the loaded pair turns for the goal), as (how far the
-    manoeuvre leaves the fence box, sweep), those that fit first (in that order), then the rest."""
+    manoeuvre leaves the fence box, sweep): those that fit with room to run on straight past the cluster
+    first (in that order), then those whose real turn for the goal fits, then the rest."""
     if not points:
         raise ValueError("pair transfer needs at least one object position")
     cx = sum(p[0] for p in points) / len(points)
     cy = sum(p[1] for p in points) / len(points)
     th0 = _heading_to((cx, cy), goal) if math.dist((cx, cy), goal) > 1e-6 else 0.0
     fit: list[tuple[float, PairSweep]] = []
+    loose: list[tuple[float, PairSweep]] = []
     rest: list[tuple[float, PairSweep]] = []
+    half = arena_half or (math.inf, math.inf)
+    lim_x, lim_y = half[0] - geo.wall_margin, half[1] - geo.wall_margin
+
+    def beyond(pts: list[Point]) -> float:
+        return max(max(abs(x) - lim_x, abs(y) - lim_y) for x, y in pts)
+
     for k in (0, 1, -1, 2, -2, 3, -3, 4, -4, 5, -5, 6, -6, 7, -7, 8, -8, 9, -9, 10, -10, 11, -11, 12, -12):
         sw = _sweep_at(points, (cx, cy), goal, th0 + k * math.radians(10.0), tail_length, object_radius, geo)
         if arena_half is None:
             return [(0.0, sw)]
         e = sw.entry
         apex = _back(e, tail_length + 0.11 + 0.2)
-        pts = [e[:2], *sw.spread, *sw.past, *_turn_points(sw, geo, arena_half)]    # + room to turn for the goal
+        pmid = ((sw.past[0][0] + sw.past[1][0]) / 2, (sw.past[0][1] + sw.past[1][1]) / 2)
+        ahead = geo.formation_radius + geo.close_half + geo.formation_slack
+        turn_room = (pmid[0] + ahead * math.cos(sw.heading), pmid[1] + ahead * math.sin(sw.heading))
+        base = [e[:2], *sw.spread, *sw.past]
         if not free_dock:
-            pts += [sw.anchor[:2], _back(sw.anchor, geo.straighten), sw.follower_start[:2], *sw.follower_run]
-        lim_x, lim_y = arena_half[0] - geo.wall_margin, arena_half[1] - geo.wall_margin
-        out = max(max(abs(x) - lim_x, abs(y) - lim_y) for x, y in pts)
-        # the chain's apex only has to stay off the walls (the fence bounds the cars, not their tails)
+            base += [sw.anchor[:2], _back(sw.anchor, geo.straighten), sw.follower_start[:2], *sw.follower_run]
+        # strict first: the whole V (apex included) and a straight run-on past the cluster inside the fence
+        if abs(k) <= 8 and beyond(base + [apex, turn_room]) <= 0.0:
+            fit.append((0.0, sw))
+            continue
+        # else measured as driven: the loaded pair's real turn for the goal must keep inside the fence,
+        # and the chain's apex only has to stay off the walls (the fence bounds the cars, not their tails)
+        sw = replace(sw, free_turn=True)
+        out = beyond(base + _turn_points(sw, geo, arena_half))
         out = max(out, abs(apex[0]) - arena_half[0] + geo.apex_wall, abs(apex[1]) - arena_half[1] + geo.apex_wall)
-        (fit if out <= 0.0 else rest).append((max(out, 0.0), sw))
-    return fit + sorted(rest, key=lambda t: t[0])
+        (loose if out <= 0.0 else rest).append((max(out, 0.0), sw))
+    return fit + loose + sorted(rest, key=lambda t: t[0])
 
 
 def _turn_points(sw: PairSweep, geo: TowGeometry, arena_half: tuple[float, float]) -> list[Point]:
@@ -638,7 +655,7 @@ def choose_dock(cars: tuple[Pose, Pose], entry: Pose, objects: tuple[Point, ...]
         if off > 0.0 and len(keep):      # the docked pair's V of chain sweeps what it passes close by
             d = np.hypot(pts[..., None, 0] - keep[None, None, :, 0], pts[..., None, 1] - keep[None, None, :, 1])
             near = np.maximum(off - d, 0.0).sum((1, 2))
-        return paths.length + 100.0 * out + 10.0 * near
+        return paths.length + 100.0 * out + 40.0 * near
 
     cost = score(q_mid, np.repeat(np.asarray(entry, float)[None], n, 0), rho, half + geo.formation_slack,
                  geo.formation_keep)
@@ -836,26 +853,20 @@ def goal_lead(sweep: PairSweep, geo: TowGeometry, clear: Clearance | None = None
     pm = ((sweep.past[0][0] + sweep.past[1][0]) / 2, (sweep.past[0][1] + sweep.past[1][1]) / 2)
     q0 = np.array([pm[0], pm[1], sweep.heading])
     psi = np.arange(0.0, TWO_PI, math.radians(5.0))
-    runs = [r for r in (geo.goal_run, 0.6 * geo.goal_run, 0.35 * geo.goal_run)]
+    runs = (geo.goal_run, 0.6 * geo.goal_run, 0.35 * geo.goal_run)
     q1 = np.array([(sweep.goal[0] - r * math.cos(a), sweep.goal[1] - r * math.sin(a), a) for r in runs for a in psi])
     paths = dubins.shortest(np.repeat(q0[None], len(q1), 0), q1, geo.formation_radius)
-    cost = np.asarray(paths.length, float) + 0.5 * np.repeat(geo.goal_run - np.asarray(runs), len(psi))
-    if clear is not None:
-        half = (2 * geo.lock_radius - geo.dock_side) / 2
-        fence = replace(clear, avoid=(), margin=clear.margin + half)     # the outer car inside the fence
-        pts = dubins.sample_poses(paths, 48)
-        cost = cost + np.array([fence.cost(p) for p in pts])
+    half = (2 * geo.lock_radius - geo.dock_side) / 2
+    fence = None if clear is None else replace(clear, avoid=(), margin=clear.margin + half)   # outer car inside
+    out = np.zeros(len(q1)) if fence is None else np.array([fence.cost(p) for p in dubins.sample_poses(paths, 48)])
+    cost = np.asarray(paths.length, float) + 0.5 * np.repeat(geo.goal_run - np.asarray(runs), len(psi)) + out
     k = int(np.argmin(cost))
-    # the goal lies (nearly) straight ahead: no turn at all, the run starts where the sweep ends
+    # a turned sweep that ends with the goal (nearly) straight ahead: no turn, run on from where it ends
     to_goal = _heading_to(pm, sweep.goal)
-    if math.dist(pm, sweep.goal) > 0.1 and abs(_wrap(to_goal - sweep.heading)) < geo.straight_cone:
-        straight = float(cost[k]) if clear is None else 0.0
-        if clear is not None:
-            half = (2 * geo.lock_radius - geo.dock_side) / 2
-            fence = replace(clear, avoid=(), margin=clear.margin + half)
-            line = np.linspace(pm, sweep.goal, 16)
-            straight = fence.cost(line)
-        if straight <= float(cost[k]) - float(paths.length[k]) + 1e-9:
+    if (sweep.free_turn and math.dist(pm, sweep.goal) > 0.1
+            and abs(_wrap(to_goal - sweep.heading)) < geo.straight_cone):
+        straight = 0.0 if fence is None else fence.cost(np.linspace(pm, sweep.goal, 16))
+        if straight <= float(out[k]) + 1e-9:
             return (pm[0], pm[1], to_goal)
     return (float(q1[k, 0]), float(q1[k, 1]), _wrap(float(q1[k, 2])))
 

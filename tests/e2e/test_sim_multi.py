@@ -4,6 +4,7 @@ step compiler / re-planner the MultiObjectExecutive relies on."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ from groundstation.fleet.actions import StepContext, compile_step
 from groundstation.fleet.dispatch import ScriptIds
 from groundstation.fleet.records import read_events
 from groundstation.mocct import plan_multi
+from groundstation.planning import dubins
 from groundstation.scenario import load_scenario, parse_scenario
 from protocol import script as S
 
@@ -250,6 +252,40 @@ def test_dock_spot_and_tail_prediction():
     # a straight tail would end at (0.3, -0.21); the dragged end cut the corner, towards where the car came from
     assert bent[0] < 0.0 and bent[1] > -0.21 + 0.1
     assert math.dist(bent, (0.3, 0.6 - 0.11)) <= 0.7 + 1e-9
+
+
+def test_pair_route_near_a_wall_and_past_delivered_objects():
+    """The compile-time fixes behind paper_fig4_6 / paper_f2: a cluster near the top wall is swept
+    on a heading turned off the goal line, with a loaded turn that keeps the outer car inside the
+    fence (no full loop); the dock's predicted follower pose faces the way it really docks; the dock
+    spot keeps the docked pair's drive off objects already delivered."""
+    geo = C.TowGeometry(tail_length=0.7, wind_radius=0.25)
+    cluster = [(0.9, 1.1), (1.3, 1.4)]
+    (out, sw), *_ = C.sweep_candidates(cluster, (0.0, 0.0), 0.7, 0.075, geo, (2.5, 2.5), True)
+    assert sw.free_turn and out < 0.2
+    fence = C.Clearance((2.5, 2.5), margin=geo.wall_margin)
+    lead = C.goal_lead(sw, geo, fence)
+    pm = ((sw.past[0][0] + sw.past[1][0]) / 2, (sw.past[0][1] + sw.past[1][1]) / 2, sw.heading)
+    turn = sum(abs(p.sweep) for p in dubins.pieces(pm, lead, geo.formation_radius) if p.kind == "ARC")
+    assert turn < 1.5 * math.pi                        # one turn for the goal, never a loop
+    # the straight run from the lead passes through the goal
+    d = abs(-math.sin(lead[2]) * (0.0 - lead[0]) + math.cos(lead[2]) * (0.0 - lead[1]))
+    assert d < 1e-6 and math.dist(lead[:2], (0.0, 0.0)) <= geo.goal_run + 1e-9
+    pt = C.pair_transfer(((0.3, 1.2, sw.heading), (0.6, 1.0, sw.heading)), sw, (1, 2), geo=geo, clear=fence)
+    assert not [s for c in pt.values() for s in c.script.segments if s.kind == S.ARC and abs(s.arg) > 1.5 * math.pi]
+    # the follower's predicted end pose: facing the anchor's (virtual) heading, not the sweep's
+    a = (-1.0, 0.5, 2.0)
+    sw2 = C.with_tail(replace(sw, anchor=a), a, 0.7, geo)
+    dk = C.dock_run(sw2, (3, 4), geo=geo)
+    assert abs(C._wrap(dk["follower"].poses[-1][2] - a[2])) < 1e-9
+    # a delivered object at the goal: the dock is chosen so the pair's drive to the entry keeps off it
+    delivered = ((0.0, 0.0),)
+    cars = ((-1.1, 0.6, 2.5), (1.1, 0.05, -0.5))
+    anchor = C.choose_dock(cars, sw.entry, tuple(cluster) + delivered, (2.5, 2.5), 0.7, geo, delivered)
+    half = (2 * geo.lock_radius - geo.dock_side) / 2
+    q = (anchor[0] + half * math.sin(anchor[2]), anchor[1] - half * math.cos(anchor[2]), anchor[2])
+    path = dubins.sample_poses(dubins.shortest(np.array([q]), np.array([sw.entry]), geo.formation_radius), 64)[0]
+    assert np.hypot(path[:, 0], path[:, 1]).min() > 0.35
 
 
 def test_replan_from_tracked_world_counts_delivered_objects():
