@@ -189,6 +189,10 @@ class FirmwareProcess:
             return
         self.proc.kill()
         self.proc.wait()
+        self._reap()
+
+    def _reap(self) -> None:
+        """After the process has exited: close its pipes and join the stderr reader."""
         self._close_pipes()
         if self._stderr_thread:
             self._stderr_thread.join(timeout=1)
@@ -211,10 +215,7 @@ class FirmwareProcess:
         except (BrokenPipeError, OSError, subprocess.TimeoutExpired):
             self.proc.kill()
             self.proc.wait()
-        self._close_pipes()
-        if self._stderr_thread:
-            self._stderr_thread.join(timeout=1)
-        self.proc = None
+        self._reap()
 
     def __enter__(self) -> FirmwareProcess:
         self.start()

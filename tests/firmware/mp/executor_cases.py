@@ -263,14 +263,4 @@ def test_reboot_mid_script_reports_interrupt():
     check(hb.drive.speed == 0.0 and b.executor.state != M.TAILBOT_SCRIPT_RUNNING, "moving after reboot")
 
 
-def main():
-    names = sys.argv[3:]
-    g = globals()
-    if not names:
-        names = [k for k in g if k.startswith("test_")]
-    for name in names:
-        g[name]()
-        print("PASS", name)
-
-
-main()
+fakehal.run_cases(globals(), sys.argv[3:])

@@ -165,3 +165,12 @@ class Ground:
 def check(cond, what):
     if not cond:
         raise AssertionError(what)
+
+
+def run_cases(g, names):
+    """Run the named test_* functions of a case module (all of them when none are named)."""
+    if not names:
+        names = [k for k in g if k.startswith("test_")]
+    for name in names:
+        g[name]()
+        print("PASS", name)

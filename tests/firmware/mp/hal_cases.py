@@ -206,14 +206,4 @@ def test_can_vesc_frames_and_odometry():
     check(h.esc.frames == 2, "frames from the wrong controller counted")
 
 
-def main():
-    names = sys.argv[3:]
-    g = globals()
-    if not names:
-        names = [k for k in g if k.startswith("test_")]
-    for name in names:
-        g[name]()
-        print("PASS", name)
-
-
-main()
+fakehal.run_cases(globals(), sys.argv[3:])

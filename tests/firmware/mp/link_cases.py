@@ -269,14 +269,4 @@ def test_signing_rejects_unsigned():
     check(c.link.parser.stats["replay"] >= 1, "replay not counted: %r" % c.link.parser.stats)
 
 
-def main():
-    names = sys.argv[3:]
-    g = globals()
-    if not names:
-        names = [k for k in g if k.startswith("test_")]
-    for name in names:
-        g[name]()
-        print("PASS", name)
-
-
-main()
+fakehal.run_cases(globals(), sys.argv[3:])
