@@ -77,7 +77,9 @@ class FirmwareProcess:
         cmd = interpreter(self.python) + [str(FIRMWARE_MAIN), "--board", self.board, "--data", str(self.data_dir),
                                           "--sysid", str(self.sysid)]
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True, bufsize=1, cwd=str(ROOT))
+                                     text=True, bufsize=1, cwd=str(ROOT),
+                                     start_new_session=True)   # a terminal Ctrl-C reaches the harness only;
+        # the harness then stops the cars through this firmware, so the firmware must outlive the signal.
         self._stderr_thread = threading.Thread(target=self._drain_stderr, args=(self.proc,), daemon=True)
         self._stderr_thread.start()
         line = self._readline(HELLO_TIMEOUT_S)
@@ -147,6 +149,8 @@ class FirmwareProcess:
         except BrokenPipeError:
             raise FirmwareError("firmware process is gone%s" % self._tail()) from None
         out = json.loads(self._readline())
+        while isinstance(out.get("t"), int) and out["t"] < msg["t"]:
+            out = json.loads(self._readline())   # a stale answer left by an interrupted exchange: skip it
         if out.get("t") != msg["t"]:
             raise FirmwareError("firmware answered tick %r for tick %r" % (out.get("t"), msg["t"]))
         tx = bytes.fromhex(out.get("tx", ""))

@@ -24,6 +24,7 @@ from groundstation.fleet.link import CarLink
 from groundstation.fleet.loop import Fleet
 from groundstation.fleet.records import RunRecorder, new_run_dir
 from groundstation.mission import goal_errors, plan_summary, prepare, task_success
+from groundstation.operator_stop import OperatorStop
 from groundstation.scenario import Scenario, load_scenario
 from hil.faults import FaultInjector, FaultPlan, plan_from_args, plan_from_table
 from hil.inproc import loop_pose_lag, provision_firmware_params
@@ -184,8 +185,8 @@ def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
             guard = TrackingGuard([r.id for r in sc.robots] + [o.id for o in sc.objects], opts.tracking_stop_after)
             out = execu.out
             next_report = 0.0
-            try:
-                while not out.done and orch.clock.now() < max_time:
+            with OperatorStop() as ctrl_c:
+                while not out.done and orch.clock.now() < max_time and not ctrl_c.requested:
                     injector.before_step(orch.clock.now())
                     orch.step_until(orch.clock.now() + opts.cycle)
                     now = orch.clock.now()
@@ -202,15 +203,15 @@ def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
                     if opts.progress and now >= next_report:
                         next_report = now + 5.0
                         _stderr(f"[{now:7.1f} s sim] {execu.progress_line(poses)}")
-                if not out.done:
+                if ctrl_c.requested and not out.done:
+                    now = orch.clock.now()
+                    fleet.interrupt(now)
+                    rec.event(now, "interrupted", reason="operator interrupt (Ctrl-C): every car stopped")
+                    orch.step_until(now + 0.5)        # let the stop reach the cars
+                    fleet.poll(orch.clock.now())
+                    execu._finish(orch.clock.now(), False, "interrupted by the operator")
+                elif not out.done:
                     execu._finish(orch.clock.now(), False, f"simulated-time budget of {max_time:.0f} s used up")
-            except KeyboardInterrupt:
-                now = orch.clock.now()
-                fleet.interrupt(now)
-                rec.event(now, "interrupted", reason="operator interrupt (Ctrl-C): every car stopped")
-                orch.step_until(now + 0.5)            # let the stop reach the cars
-                fleet.poll(orch.clock.now())
-                execu._finish(orch.clock.now(), False, "interrupted by the operator")
             truth = orch.world.poses()
             sim_time = orch.clock.now()
             journals = _exec_journals(orch)

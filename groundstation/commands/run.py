@@ -19,6 +19,7 @@ from groundstation.fleet.link import CarLink, check_url, read_key_file
 from groundstation.fleet.loop import Fleet
 from groundstation.fleet.records import RunRecorder, new_run_dir
 from groundstation.mission import goal_errors, plan_summary, prepare, task_success
+from groundstation.operator_stop import OperatorStop
 from groundstation.scenario import Scenario, load_scenario
 
 
@@ -135,33 +136,13 @@ def run(args: argparse.Namespace) -> int:
         out = execu.out
         poses: dict = {}
         try:
-            while not out.done:
-                now = time.monotonic() - t0
-                if now > args.max_time:
-                    execu._finish(now, False, f"wall-clock budget of {args.max_time:.0f} s used up")
-                    break
-                frame = source.read()
-                now = time.monotonic() - t0
-                if frame is None:
-                    fleet.interrupt(now, "camera stream ended")
-                    execu._finish(now, False, "the camera stream ended; every car was stopped")
-                    break
-                st = tracker.update(frame.image, frame.t)
-                poses = st.poses()
-                stopped = {k: bool(e.stopped) for k, e in st.entities.items() if k in poses}
-                fleet.feed_poses(now, poses, stopped)
-                fleet.poll(now)
-                execu.update(now, poses, stopped)
+            with OperatorStop() as ctrl_c:
+                _drive(args, t0, source, tracker, fleet, execu, ctrl_c, rec, poses)
         except CameraError as exc:
             now = time.monotonic() - t0
             fleet.interrupt(now, "camera lost")
             execu._finish(now, False, f"camera lost ({exc}); every car was stopped")
             print(f"tailbot run: camera lost: {exc}; every car was stopped", file=sys.stderr)
-        except KeyboardInterrupt:
-            now = time.monotonic() - t0
-            fleet.interrupt(now)
-            rec.event(now, "interrupted", reason="operator interrupt (Ctrl-C): every car stopped")
-            execu._finish(now, False, "interrupted by the operator")
         finally:
             fleet.close()
             source.close()
@@ -175,3 +156,34 @@ def run(args: argparse.Namespace) -> int:
     print(json.dumps(res) if args.json else f"{sc.name}: {'SUCCESS' if ok else 'FAILED'} - {out.reason}; "
           f"records in {folder}")
     return 0 if ok else 1
+
+
+def _drive(args: argparse.Namespace, t0: float, source: Any, tracker: Any, fleet: Any, execu: Any,
+           ctrl_c: OperatorStop, rec: Any, poses: dict) -> None:
+    """The wall-clock loop: frame -> tracker -> fleet -> executive, until done, a budget, or Ctrl-C.
+
+    `poses` is updated in place so the caller keeps the last tracked poses even if the camera fails."""
+    out = execu.out
+    while not out.done:
+        now = time.monotonic() - t0
+        if ctrl_c.requested:
+            fleet.interrupt(now)
+            rec.event(now, "interrupted", reason="operator interrupt (Ctrl-C): every car stopped")
+            execu._finish(now, False, "interrupted by the operator")
+            break
+        if now > args.max_time:
+            execu._finish(now, False, f"wall-clock budget of {args.max_time:.0f} s used up")
+            break
+        frame = source.read()
+        now = time.monotonic() - t0
+        if frame is None:
+            fleet.interrupt(now, "camera stream ended")
+            execu._finish(now, False, "the camera stream ended; every car was stopped")
+            break
+        st = tracker.update(frame.image, frame.t)
+        poses.clear()
+        poses.update(st.poses())
+        stopped = {k: bool(e.stopped) for k, e in st.entities.items() if k in poses}
+        fleet.feed_poses(now, poses, stopped)
+        fleet.poll(now)
+        execu.update(now, poses, stopped)

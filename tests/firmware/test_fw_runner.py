@@ -57,3 +57,34 @@ def test_bad_arguments(tmp_path: Path) -> None:
     fw = FirmwareProcess(1, tmp_path, python="cpython")
     with pytest.raises(FirmwareError, match="not started"):
         fw.tick(0, SENS, b"")
+
+
+def test_an_interrupted_exchange_does_not_desynchronise_the_lockstep(tmp_path: Path) -> None:
+    """A tick written but never read (Ctrl-C between write and read) leaves a stale answer; the next
+    tick skips it instead of failing with 'answered tick X for tick Y'."""
+    import json
+
+    fw = FirmwareProcess(2, tmp_path / "d", python="cpython")
+    fw.start()
+    try:
+        fw.tick(0, SENS, b"")
+        assert fw.proc is not None and fw.proc.stdin is not None
+        fw.proc.stdin.write(json.dumps({"t": 10000, "odo": 0.0, "gyro": 0.0, "hall": 0, "rx": ""}) + "\n")
+        fw.proc.stdin.flush()                          # the answer to t=10000 is never read
+        act, _ = fw.tick(20000, SENS, b"")
+        assert set(act) == {"speed", "steer", "hook", "led"}
+        fw.tick(30000, SENS, b"")                       # and the exchange stays in step afterwards
+    finally:
+        fw.close()
+
+
+def test_firmware_runs_in_its_own_session_so_a_terminal_ctrl_c_does_not_kill_it(tmp_path: Path) -> None:
+    import os
+
+    fw = FirmwareProcess(3, tmp_path / "d", python="cpython")
+    fw.start()
+    try:
+        assert fw.proc is not None
+        assert os.getpgid(fw.proc.pid) != os.getpgid(0)
+    finally:
+        fw.close()
