@@ -89,7 +89,8 @@ class Tracker:
     `camera_model`: intrinsics (default: the scenario's calibration file, else the default model);
     `backend`: "aruco" (default) or "apriltag"; `roi`: track in windows around predictions, with a
     full-frame pass every `full_every` frames, and every `search_every` frames while an entity is
-    missing.
+    missing; a tracked tag that leaves its window triggers a full search in the same frame (at most
+    once per `search_every` frames, so an occluded tag cannot make every frame a full pass).
     """
 
     def __init__(self, scenario: Scenario, camera_model: CameraModel | None = None, backend: str = DEFAULT_BACKEND,
@@ -121,6 +122,7 @@ class Tracker:
         self.marker_window = marker_window
         self._frame = -1
         self._since_full = 10**9
+        self._last_rescue = -(10**9)      # frame of the last same-frame full search after a window miss
         self._last_t: float | None = None
         self._models: dict[tuple[int, int], CameraModel] = {(self.model.width, self.model.height): self.model}
         self._current = self.model
@@ -175,6 +177,13 @@ class Tracker:
             dets.update(self._detect_rois(gray, model, t, skip=set(dets)))
         else:
             dets = self._detect_rois(gray, model, t)
+            if self._missed(dets, t) and self._frame - self._last_rescue >= self.search_every:
+                # a tracked tag left its window (a strike accelerates an object from rest to 1.5 m/s
+                # between two frames): search the whole frame now rather than lose it for a while
+                self._last_rescue = self._frame
+                full = True
+                for i, d in self._detect_full(gray).items():
+                    dets.setdefault(i, d)
         if self.refine and dets:
             ids = list(dets)
             refined = refine_many(gray, np.stack([dets[i].corners for i in ids]))
@@ -224,6 +233,10 @@ class Tracker:
             return True
         missing = any(e.filt.lost(t) for e in self.entities.values())
         return missing and self._since_full + 1 >= self.search_every
+
+    def _missed(self, dets: dict[int, Detection], t: float) -> bool:
+        """A tracked (initialised, not yet lost) entity whose tag the window search did not find."""
+        return any(e.filt.initialised and not e.filt.lost(t) and i not in dets for i, e in self.entities.items())
 
     def _detect_full(self, gray: np.ndarray) -> dict[int, Detection]:
         return _by_id(self.detector.detect(gray))

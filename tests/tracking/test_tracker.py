@@ -143,3 +143,22 @@ def test_motion_blur_still_tracked(scene):
         st = tr.update(cam.render(truth, extras={"velocities": vel}), k / FPS)
         d, h = pose_error(st.entities["r1"].measured, truth["r1"])
         assert d < 0.01 and h < 1.0
+
+
+def test_a_tag_that_jumps_out_of_its_window_is_found_in_the_same_frame(scene, cam):
+    """A strike takes an object from rest to 1.5 m/s between frames: the window around the predicted
+    (resting) pose misses it, so the tracker searches the full frame at once instead of losing it."""
+    tr = Tracker(scene, cam.intrinsics)
+    for k in range(8):
+        tr.update(cam.render(moving(k)), k / FPS)
+    truth = moving(8)
+    truth["o1"] = (truth["o1"][0] + 0.35, truth["o1"][1] + 0.10, truth["o1"][2] + 1.0)
+    st = tr.update(cam.render(truth), 8 / FPS)
+    o1 = st.entities["o1"]
+    assert o1.visible and st.full_frame
+    d, _ = pose_error(o1.measured, truth["o1"])
+    assert d < 0.01
+    truth = moving(9)
+    truth["o1"] = (truth["o1"][0] + 0.40, truth["o1"][1] + 0.10, truth["o1"][2] + 1.0)
+    st = tr.update(cam.render(truth), 9 / FPS)
+    assert st.entities["o1"].visible and not st.full_frame     # back in its (re-centred) window
