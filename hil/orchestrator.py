@@ -14,7 +14,6 @@ the radio); a camera frame is rendered at 30 Hz and handed to the callbacks; the
 from __future__ import annotations
 
 import shutil
-import tempfile
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -27,6 +26,7 @@ from groundstation.errors import BadInput
 from groundstation.scenario import Scenario, load_scenario
 from hil.params import PhysicsParams
 from hil.radio import PtyEndpoint, RadioLink, RadioParams
+from hil.tempdirs import owned_tempdir
 from hil.world import World
 
 
@@ -101,7 +101,7 @@ class Orchestrator:
                        for rid, s in zip(ids, seeds[:-1], strict=True)}
         self.ptys = {rid: PtyEndpoint() for rid in ids} if pty else {}
         self._own_dir = data_dir is None
-        self.data_dir = Path(tempfile.mkdtemp(prefix="tailbot-hil-")) if data_dir is None else Path(data_dir)
+        self.data_dir = owned_tempdir("tailbot-hil-") if data_dir is None else Path(data_dir)
         factory = firmware_factory or _real_firmware(python)
         self.sysids = {rid: i + 1 for i, rid in enumerate(ids)}
         self.firmware = {rid: factory(rid, self.sysids[rid], self.data_dir / rid) for rid in ids}
