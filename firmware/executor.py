@@ -356,6 +356,9 @@ class Executor:
                 self.cmd_speed = 0.0
                 self.cmd_steer = 0.0
                 self.geom_done = True
+                # report the wait like HOLD does, so the ground station sees a live (not stalled) script
+                if self.seg.timeout > 0:
+                    self.progress = min(1.0, elapsed / self.seg.timeout)
                 return
             s = line_progress(est, self.ax, self.ay, self.ux, self.uy)
             if self.length > 1e-6:

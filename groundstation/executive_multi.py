@@ -2,8 +2,11 @@
 
 Each joint step's actions are compiled from the cars' current (tracked) poses; actions of one car
 are queued in order on the dispatcher (a car's predicted end pose seeds its next action), two-car
-actions are coordinated groups started together. When a step is done and the objects have come to
-rest, the tracked arrangement is compared with the plan; a step that ended differently makes the
+actions are coordinated groups started together. A step that SPLITs a docked pair runs the split
+first (one group: one car holds, the other reverses until the hall sensors read undocked) and
+compiles the rest of the step only then, from where the cars really are (a split ends wherever the
+magnets parted); hall-sensor changes reported by the cars are logged as `hall` events. When a step
+is done and the objects have come to rest, the tracked arrangement is compared with the plan; a step that ended differently makes the
 executive re-plan from the tracked world (objects then count as being where they are), unless
 the goal formula already holds in the tracked world (then the run is done: moving delivered objects
 again could only undo it).
@@ -12,19 +15,20 @@ again could only undo it).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
 from groundstation.executive import EventSink, Outcome, Resync, interruption
 from groundstation.fleet import compile as C
-from groundstation.fleet.actions import StepContext, compile_step
+from groundstation.fleet.actions import CompiledAction, StepContext, compile_step
 from groundstation.fleet.dispatch import Job, ScriptIds
 from groundstation.fleet.loop import Fleet
 from groundstation.mocct.formula import START, parse_formula
 from groundstation.scenario import Scenario
 
 Pose = tuple[float, float, float]
+HALL_NAMES = {0: "free", 1: "hooked", 2: "docked"}
 
 
 @dataclass(frozen=True)
@@ -59,6 +63,53 @@ def arrangement(sc: Scenario, poses: Mapping[str, Pose]) -> dict[str, int]:
 def formula_holds(sc: Scenario, poses: Mapping[str, Pose]) -> bool:
     f = parse_formula(sc.task.formula or "", {o.id: o.labels for o in sc.objects}, tuple(g.id for g in sc.goals))
     return f.holds(arrangement(sc, poses))
+
+
+def split_groups(step: Any, poses: Mapping[str, Pose], ctx: StepContext, ids: ScriptIds,
+                 lim: C.CarLimits, geo: C.TowGeometry, label: str = "") -> list[CompiledAction]:
+    """One coordinated SPLIT group per docked pair that parts in `step`.
+
+    Why: the planner emits a split action per robot leaving its partner (both, when both go on solo),
+    but a pair parts once: one car holds, the other (`C.split_pick`: the one whose reverse keeps off
+    the objects and inside the fence) reverses until undocked.
+    """
+    out: list[CompiledAction] = []
+    seen: set[frozenset[str]] = set()
+    for a in step:
+        if a.op.lower() != "split":
+            continue
+        pair = tuple(a.robots)
+        if len(pair) != 2 or frozenset(pair) in seen:
+            continue
+        seen.add(frozenset(pair))
+        cars = (poses[pair[0]], poses[pair[1]])
+        fence = C.Clearance(ctx.arena_half, margin=ctx.wall_margin)
+        d = C.split_pick(cars, tuple(ctx.objects.values()), fence, geo, ctx.object_radius)
+        drive, hold = pair[d], pair[1 - d]
+        sp = C.split_run(poses[hold], poses[drive], (ids(), ids()), lim, geo)
+        grp = f"{label or 'split'}:{'+'.join(pair)}:{a.from_site}->{a.to_site}"
+        out.append(CompiledAction("split", {hold: sp["hold"], drive: sp["drive"]}, grp))
+    return out
+
+
+def missing_splits(step: Any, docked: Sequence[tuple[str, str]]) -> list[Any]:
+    """SPLIT actions a step needs but does not have: a docked pair of which a car acts alone (or docks
+    again) in `step` without the step splitting that pair first.
+
+    Why: `replan_from` plans from the tracked world, where every car starts solo; after a step that left
+    a pair docked, its solo actions would drag the partner along (the magnets hold up to 3 N).
+    """
+    from groundstation.mocct.plan import Action
+
+    out = []
+    for pair in docked:
+        both = set(pair)
+        if any(a.op.lower() == "split" and set(a.robots) == both for a in step):
+            continue
+        together = ("transit", "transfer")
+        if any(both & set(a.robots) and not (set(a.robots) == both and a.op.lower() in together) for a in step):
+            out.append(Action(tuple(pair), "split", "here", "here", (), [(0.0, 0.0)], 0.0))
+    return out
 
 
 def replan_from(sc: Scenario, poses: Mapping[str, Pose], plan: Any) -> Any:
@@ -110,6 +161,8 @@ class MultiObjectExecutive:
         self._link_lost_seen: set[str] = set()
         self._resync: dict[str, Resync] = {}
         self._resync_t0 = 0.0
+        self._after_split: list[Any] = []     # the rest of a splitting step, compiled once the split is done
+        self._hall: dict[str, int] = {}
         self.recoveries = 0
 
     @staticmethod
@@ -121,6 +174,7 @@ class MultiObjectExecutive:
             return self.out
         if poses:
             self._poses = dict(poses)
+        self._log_hall(now)
         if self.state == "arming":
             self._arm(now)
         elif self.state == "running":
@@ -182,20 +236,63 @@ class MultiObjectExecutive:
         self._faults_before = {c: len(self.fleet.links[c].session.faults) for c in self.cars}
         self._link_lost_seen = {c for c in self.cars if self.fleet.links[c].session.lost}
         ctx = self._ctx(poses)
+        # a step redone after an interruption may repeat a split that already happened
+        step = [a for a in step if not (a.op.lower() == "split" and self._undocked(a.robots))]
         for a in step:
             if a.op == "dock":
                 self.fleet.assign(a.robots[0], partner=a.robots[1])
                 self.fleet.assign(a.robots[1], partner=a.robots[0])
             self.event(now, "dispatch", step=self.k, op=a.op, robots=list(a.robots), objects=list(a.objects),
                        from_site=a.from_site, to_site=a.to_site)
-        acts = compile_step(step, cur, self.sysids, self.ids, ctx, self.lim, self.geo, self.tags, label=f"s{self.k}")
-        waves = sorted({ca.wave for ca in acts})
-        self._waves = [[ca for ca in acts if ca.wave == w] for w in waves]
+        extra = missing_splits(step, self._docked_pairs())
+        if extra:                   # e.g. a re-plan from the tracked world, which knows no docked pairs
+            self.event(now, "split_inserted", step=self.k, pairs=[list(a.robots) for a in extra])
+            step = extra + list(step)
+        splits = split_groups(step, cur, ctx, self.ids, self.lim, self.geo, label=f"s{self.k}")
+        if splits:
+            self._after_split = [a for a in step if a.op.lower() != "split"]
+            self._waves = [splits]
+        else:
+            self._after_split = []
+            self._waves = self._compile_waves(list(step), cur, ctx)
         self._dispatch_wave(now)
         self.state = "running"
 
+    def _compile_waves(self, acts: list[Any], cur: Mapping[str, Pose], ctx: StepContext) -> list[list[Any]]:
+        out = compile_step(acts, cur, self.sysids, self.ids, ctx, self.lim, self.geo, self.tags, label=f"s{self.k}")
+        return [[ca for ca in out if ca.wave == w] for w in sorted({ca.wave for ca in out})]
+
+    def _docked_pairs(self) -> list[tuple[str, str]]:
+        """Pairs whose cars both report hall = docked and were docked to each other (last DOCK)."""
+        out: list[tuple[str, str]] = []
+        for car in self.cars:
+            partner = self.fleet.assignments[car].partner
+            if (partner in self.fleet.assignments and car < partner and self.fleet.assignments[partner].partner == car
+                    and self._hall.get(car) == 2 and self._hall.get(partner) == 2):
+                out.append((car, partner))
+        return out
+
+    def _undocked(self, robots: Sequence[str]) -> bool:
+        """True when every car's hall sensor has been heard and at least one reads not docked."""
+        halls = [self._hall.get(r) for r in robots]
+        return all(h is not None for h in halls) and any(h != 2 for h in halls)
+
+    def _log_hall(self, now: float) -> None:
+        """A `hall` event whenever a car's reported hall sensor (TAILBOT_DOCK_STATUS) changes."""
+        for car in self.cars:
+            dock = self.fleet.links[car].session.dock
+            if dock is None:
+                continue
+            h = int(dock.get("hall", 0))
+            if self._hall.get(car) != h:
+                self._hall[car] = h
+                self.event(now, "hall", car=car, hall=h, state=HALL_NAMES.get(h, str(h)))
+
     def _dispatch_wave(self, now: float) -> None:
         """Dispatch the step's next wave (actions of one car queue in order; groups start together)."""
+        if not self._waves:                 # nothing left to run (e.g. a split-only step already split)
+            self._deadline = now
+            return
         wave = self._waves.pop(0)
         if any(ca.source is not None for ca in wave):
             ctx = self._ctx(self._poses)
@@ -258,9 +355,16 @@ class MultiObjectExecutive:
         if open_jobs:
             return
         failed = [j for j in self.jobs if j.state != "finished"]
+        if not failed and not self._waves and self._after_split:
+            # the pair has parted: the rest of the step from the cars' tracked poses
+            rest, self._after_split = self._after_split, []
+            cur = {c: self._poses[c] for c in self.cars if c in self._poses}
+            self.event(now, "split_done", step=self.k, poses={c: [round(v, 3) for v in p] for c, p in cur.items()})
+            self._waves = self._compile_waves(rest, cur, self._ctx(self._poses)) if rest else []
         if not failed and self._waves:
             self._dispatch_wave(now)
             return
+        self._after_split = []
         hit = {j.car: why for j in failed
                if (why := interruption(j, self.fleet.links[j.car].session, self._faults_before.get(j.car, 0),
                                        j.car in self._link_lost_seen)) is not None}

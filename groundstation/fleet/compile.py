@@ -280,7 +280,10 @@ class TowGeometry:
     tail_length: float = 0.70
     dock_radius: float = 0.40
     pair_offset: float = 0.40        # lateral spacing of the follower behind the leader while towing
-    split_distance: float = 0.50
+    split_distance: float = 0.50     # split(): SPLIT-segment drive distance (firmware recipe, unused by the HIL)
+    split_speed: float = 0.3         # split_run(): the drive car reverses at this speed ...
+    split_reach: float = 1.6         # ... at most this far until the magnets part (END_UNDOCKED) ...
+    split_after: float = 0.3         # ... then this much further (ends apart past the re-arm distance)
     # hook / tow / release (hil/README "Hook"): measured in the HIL world
     lock_radius: float = 0.233       # turning radius at steering lock
     hook_extra: float = 1.0          # rad of circling beyond one turn until the end buckles
@@ -916,20 +919,56 @@ def pair_transfer(cars: tuple[Pose, Pose], sweep: PairSweep, ids: tuple[int, int
 
 def split_run(hold: Pose, drive: Pose, ids: tuple[int, int], lim: CarLimits | None = None,
               geo: TowGeometry | None = None) -> dict[str, Compiled]:
-    """SPLIT (hil/README): one car holds until undocked, the other drives straight on until the magnets
-    part (END_UNDOCKED), then `split_distance` further so the ends separate past the re-arm distance."""
+    """SPLIT (§3.5: one robot stops while the other moves until the tails' length is exceeded).
+
+    The hold car waits (SPLIT role 0, END_UNDOCKED); the drive car reverses straight back (SPLIT role 1 at
+    -`split_speed`, END_UNDOCKED, at most `split_reach`), then `split_after` further so the ends
+    separate past the magnets' re-arm distance. Why reverse: after a pair transfer the cluster lies
+    in the V of chain just ahead of the joined ends; driving on (or turning outwards) pulls the chain
+    taut across the cluster and drags it out of the goal (measured in the HIL world: 0.3-1.0 m),
+    while reversing pulls the joined ends back along the hold car's tail, away from the cluster
+    (0.1 m). SPLIT segments run relative to where the car is when they start, so the second one
+    measures its distance from wherever the magnets actually parted.
+    """
     lim, geo = lim or CarLimits(), geo or TowGeometry()
-    v = geo.dock_speed
-    far = geo.split_distance + 1.0
-    end = (drive[0] + far * math.cos(drive[2]), drive[1] + far * math.sin(drive[2]))
-    off = (drive[0] + (far + geo.split_distance) * math.cos(drive[2]),
-           drive[1] + (far + geo.split_distance) * math.sin(drive[2]))
-    d_segs = [S.Segment(S.LINE, v, END_UNDOCKED, _timeout(far, v, lim), 0.0, end[0], end[1]),
-              S.Segment(S.LINE, v, END_DISTANCE, _timeout(far + geo.split_distance, v, lim), 0.0, off[0], off[1])]
-    h = S.Segment(S.HOLD, 0.0, END_UNDOCKED, d_segs[0].timeout + 2.0)
+    v = -abs(geo.split_speed)
+    d_segs = [S.Segment(S.SPLIT, v, END_UNDOCKED, _timeout(geo.split_reach, v, lim), 1.0, z=geo.split_reach),
+              S.Segment(S.SPLIT, v, END_DISTANCE, _timeout(geo.split_after, v, lim), 1.0, z=geo.split_after)]
+    h = S.Segment(S.SPLIT, 0.0, END_UNDOCKED, d_segs[0].timeout + 2.0, 0.0)     # role 0: hold
+    back = split_reach_end(drive, geo)
     return {"hold": Compiled(S.Script(ids[0], [h], role=ROLE_ANCHOR), (hold,), 0.0, ("split",)),
-            "drive": Compiled(S.Script(ids[1], d_segs, role=ROLE_FOLLOWER), ((*end, drive[2]), (*off, drive[2])),
-                              far + geo.split_distance, ("split",) * 2)}
+            "drive": Compiled(S.Script(ids[1], d_segs, role=ROLE_FOLLOWER), (back, back),
+                              geo.split_reach + geo.split_after, ("split",) * 2)}
+
+
+def split_reach_end(drive: Pose, geo: TowGeometry) -> Pose:
+    """Farthest the reversing car can get (undocking at the very end of `split_reach`)."""
+    d = geo.split_reach + geo.split_after
+    return (drive[0] - d * math.cos(drive[2]), drive[1] - d * math.sin(drive[2]), drive[2])
+
+
+def split_pick(cars: tuple[Pose, Pose], objects: tuple[Point, ...] = (), clear: Clearance | None = None,
+               geo: TowGeometry | None = None, object_radius: float = 0.075) -> int:
+    """Which car of a docked pair reverses in a SPLIT (index 0 or 1): the one whose reverse line keeps
+    inside the fence and farthest off the objects (object radius + 0.12 m: half a car and slack), ties
+    going to car 1.
+
+    Why: the reversing car passes the delivered cluster; a car body that hits an object shoves it out of
+    the goal (cars collide with objects, not with tails)."""
+    geo = geo or TowGeometry()
+    fence = replace(clear, avoid=()) if clear is not None else None
+    obj = np.asarray(objects, float).reshape(-1, 2)
+    keep = object_radius + 0.12
+    cost = []
+    for car in cars:
+        end = split_reach_end(car, geo)
+        pts = np.linspace(car[:2], end[:2], 24)
+        bad = 0.0 if fence is None else fence.cost(pts)
+        if len(obj):
+            d = np.hypot(pts[:, None, 0] - obj[None, :, 0], pts[:, None, 1] - obj[None, :, 1])
+            bad += float(np.maximum(keep - d, 0.0).sum())
+        cost.append(bad)
+    return 0 if cost[0] < cost[1] - 1e-9 else 1
 
 
 def trace(start: Pose, script: S.Script, lim: CarLimits | None = None, step: float = 0.01) -> list[Pose]:
