@@ -41,7 +41,7 @@ class ExecutorOptions:
     """What an executor factory may need; each factory uses the fields that apply to it."""
 
     primitive: str
-    scenario: str | None = None          # --sim SCENARIO
+    scenario: str | None = None          # --sim SCENARIO, or the lab's --scenario FILE
     links: tuple[str, ...] = ()          # --link ID=URL (lab runs)
     source: str | None = None            # --source camera (lab runs)
     model: str | None = None             # model executor: file or shipped name to sample from
@@ -50,6 +50,11 @@ class ExecutorOptions:
 
 ExecutorFactory = Callable[[ExecutorOptions], RunExecutor]
 EXECUTORS: dict[str, ExecutorFactory] = {}
+
+
+class CampaignStop(BadInput):
+    """Raised by an executor when the campaign cannot go on (operator timeout, car lost): unlike other
+    executor errors it is not recorded as a rejected run; the runs recorded so far are kept."""
 
 
 def register_executor(name: str, factory: ExecutorFactory) -> None:
@@ -214,6 +219,8 @@ def _safe_call(executor: RunExecutor, index: int, seed: int) -> RunRecord:
     """An executor crash becomes a rejected run (recorded with its reason), not a lost campaign."""
     try:
         rec = executor(index, seed)
+    except CampaignStop:
+        raise
     except Exception as exc:  # noqa: BLE001 - any failure of one physical/simulated run
         return RunRecord(run_index=index, seed=seed, displacement=None, ok=False,
                          reason=f"executor error: {type(exc).__name__}: {exc}")
@@ -290,6 +297,15 @@ def run_campaign(executor: RunExecutor, runs: int, run_file: str | Path, *, prim
     """
     if runs < 1:
         raise BadInput(f"--runs is {runs}; it must be at least 1 (the dissertation used 20)")
+    if getattr(executor, "serial_only", False):
+        # one physical car over one connection: runs happen one after another in this process
+        if scheduler:
+            raise BadInput(f"the {executor_name} executor drives one car over one link and cannot run on a dask "
+                           f"scheduler; drop --scheduler")
+        if jobs not in (None, 1):
+            raise BadInput(f"the {executor_name} executor drives one car over one link, so its runs are sequential; "
+                           f"drop --jobs {jobs} (or use --jobs 1)")
+        jobs = 1
     header: dict[str, Any] = {"primitive": primitive, "base_seed": base_seed, "executor": executor_name}
     if object_override:
         header["object"] = dict(object_override)
@@ -435,7 +451,7 @@ class WorldExecutor:
         sc = Scenario(name="calibration", arena=Arena(size=(2 * half, 2 * half)), robots=(robot,), objects=(obj,),
                       goals=(), task=Task(kind="single"))
         w = World.from_scenario(sc, seed, self.physics)
-        _bend_tail(w, "r", rng, self.tail_bend)
+        bend_tail(w, "r", rng, self.tail_bend)
         comp = compile_robot_motion(rm, start, 1, CarLimits(turning_radius=model.robot.turning_radius))
         car = InProcessCar(w, "r", target="o", fix_delay=self.fix_delay)
         res = car.run(comp.script, max_time=self.timeout_s)
@@ -460,7 +476,7 @@ class WorldExecutor:
         return RunRecord(run_index, seed, disp, rel, duration_s=round(car.now, 3))
 
 
-def _bend_tail(w: Any, rid: str, rng: np.random.Generator, sigma: float) -> None:
+def bend_tail(w: Any, rid: str, rng: np.random.Generator, sigma: float) -> None:
     """Lay the chain as a random walk from its pin (the world builds it straight behind the car)."""
     car = w.cars[rid]
     p = w.params
@@ -541,6 +557,19 @@ def register(sub: Any) -> None:
                      help="run in the simulated world (optional scenario name or path)")
     src.add_argument("--link", action="append", metavar="ID=URL", help="lab run: the car's MAVLink link")
     p.add_argument("--source", help="lab run: camera source for tracking")
+    p.add_argument("--scenario", metavar="FILE",
+                   help="lab run: scenario file (or shipped name) with the arena, floor tags, camera, the car "
+                        "(its id is the --link ID) and the object to calibrate with")
+    p.add_argument("--connect-timeout", type=float, default=None, metavar="S",
+                   help="lab run: seconds to wait for the car's first heartbeat (default 15)")
+    p.add_argument("--wait-timeout", type=float, default=None, metavar="S",
+                   help="lab run: seconds to wait for the object to be put back in the working area (default 300)")
+    p.add_argument("--record", metavar="DIR", help="lab run: write the session's run.tlog and events.jsonl to DIR "
+                                                   "(a new or empty folder)")
+    p.add_argument("--no-camera", action="store_true",
+                   help="hil executor: feed physics truth poses instead of the virtual camera + tracker")
+    p.add_argument("--python", choices=("micropython", "cpython"), default=None,
+                   help="hil executor: firmware interpreter (default micropython)")
     p.add_argument("--executor", help="executor: world (physics only, U1/U2), model (samples a model file), or "
                                       "one a plugin registers (hil, lab); default: hil if registered, else world "
                                       "with --sim; lab with --link")
@@ -578,6 +607,11 @@ def _choose_executor(args: Any) -> tuple[str, RunExecutor]:
                        "does not register; use --sim or --executor model")
     if name == "lab" and not (args.link and args.source):
         raise BadInput("lab runs need both --link ID=URL and --source CAMERA")
+    lab_scenario = getattr(args, "scenario", None)
+    if lab_scenario is not None and args.sim is not None:
+        raise BadInput("--scenario is the lab's arena file and --sim SCENARIO the simulated one; give only one")
+    if name == "lab" and lab_scenario is None:
+        raise BadInput("lab runs need --scenario FILE: the arena, floor tags, camera, car and object of the lab")
     factory = EXECUTORS.get(name)
     if factory is None:
         raise BadInput(f"unknown --executor {name!r}; registered: {', '.join(sorted(EXECUTORS))}")
@@ -588,7 +622,31 @@ def _choose_executor(args: Any) -> tuple[str, RunExecutor]:
         params["mass"] = args.mass
     if params and args.sim is None:
         raise BadInput("--shape and --mass choose the simulated object; add --sim (lab runs use the real object)")
-    opts = ExecutorOptions(primitive=args.primitive, scenario=args.sim or None, links=tuple(args.link or ()),
+    hil_only = [f for f, v in (("--no-camera", getattr(args, "no_camera", False)),
+                               ("--python", getattr(args, "python", None))) if v]
+    if hil_only and name != "hil":
+        raise BadInput(f"{' and '.join(hil_only)}: only for the hil executor (this campaign uses {name}); drop "
+                       f"them or use --executor hil")
+    lab_only = [f for f, v in (("--record", getattr(args, "record", None)),
+                               ("--connect-timeout", getattr(args, "connect_timeout", None)),
+                               ("--wait-timeout", getattr(args, "wait_timeout", None))) if v is not None]
+    if lab_only and name != "lab":
+        raise BadInput(f"{' and '.join(lab_only)}: only for lab runs with --link (this campaign uses {name}); "
+                       f"drop them")
+    if getattr(args, "no_camera", False):
+        params["camera"] = False
+    if getattr(args, "python", None):
+        params["python"] = args.python
+    if getattr(args, "record", None):
+        params["record"] = args.record
+    for key in ("connect_timeout", "wait_timeout"):
+        v = getattr(args, key, None)
+        if v is not None:
+            if not (math.isfinite(v) and v > 0):
+                raise BadInput(f"--{key.replace('_', '-')} must be a positive number of seconds, got {v}")
+            params["object_timeout" if key == "wait_timeout" else key] = v
+    opts = ExecutorOptions(primitive=args.primitive, scenario=args.sim or lab_scenario or None,
+                           links=tuple(args.link or ()),
                            source=args.source, model=args.model, params=params)
     return name, factory(opts)
 
@@ -610,10 +668,16 @@ def _cmd_primitives(args: Any) -> int:
     out = Path(args.out)
     name, executor = _choose_executor(args)
     rf = run_file_for(out, args.primitive, args.seed)
-    res = run_campaign(executor, args.runs, rf, primitive=args.primitive, base_seed=args.seed,
-                       executor_name=name, jobs=args.jobs, scheduler=args.scheduler, progress=sys.stderr,
-                       object_override={k: v for k, v in (("shape", getattr(args, "shape", None)),
-                                                          ("mass_g", getattr(args, "mass", None))) if v is not None})
+    try:
+        res = run_campaign(executor, args.runs, rf, primitive=args.primitive, base_seed=args.seed,
+                           executor_name=name, jobs=args.jobs, scheduler=args.scheduler, progress=sys.stderr,
+                           object_override={k: v for k, v in (("shape", getattr(args, "shape", None)),
+                                                              ("mass_g", getattr(args, "mass", None)))
+                                            if v is not None})
+    finally:
+        close = getattr(executor, "close", None)      # the lab executor's live link and camera
+        if callable(close):
+            close()
     rotation = getattr(executor, "rotation", None) or _model_rotation(args.model or args.base or "paper", args.primitive)
     what = "".join(f", {k} {v}" for k, v in (("scenario", args.sim or None), ("shape", getattr(args, "shape", None)),
                                                ("mass g", getattr(args, "mass", None))) if v is not None)

@@ -51,6 +51,22 @@ def _dist(a: Pose | tuple[float, float], b: tuple[float, float]) -> float:
     return math.hypot(a[0] - b[0], a[1] - b[1])
 
 
+def u_minus_clearance(sc: Scenario, obj_pose: Pose, motion: Any) -> C.Clearance:
+    """u- keeps inside the arena and clear of the object (the tail would push it before u)."""
+    r = float((getattr(motion, "geometry", {}) or {}).get("clearance", 0.25))
+    half = (sc.arena.size[0] / 2, sc.arena.size[1] / 2)
+    return C.Clearance(half, margin=0.2, avoid=((obj_pose[0], obj_pose[1], r),),
+                       obstacles=tuple(ob.polygon for ob in sc.arena.obstacles))
+
+
+def compile_motion(sc: Scenario, motion: Any, car_pose: Pose, obj_pose: Pose, script_id: int,
+                   lim: C.CarLimits, target_tag: int = -1) -> C.Compiled:
+    """A primitive's robot motion as the script the car runs: Dubins u- from the tracked car pose with
+    the clearance above, then the primitive's segments (one definition for the executive and calibration)."""
+    return C.compile_robot_motion(motion, car_pose, script_id, lim, target=target_tag,
+                                  clear=u_minus_clearance(sc, obj_pose, motion))
+
+
 RECOVERABLE_FAULTS = (M.TAILBOT_FAULT_LINK_LOST, M.TAILBOT_FAULT_REBOOT, M.TAILBOT_FAULT_POSE_LOST)
 
 
@@ -207,8 +223,7 @@ class SingleObjectExecutive:
             self._finish(now, False, "the plan is exhausted and the object is not at the goal")
             return self.out
         sid = self.ids()
-        compiled = C.compile_robot_motion(step.motion, car_pose, sid, self.lim, target=self.target_tag,
-                                          clear=self._clearance(obj_pose, step.motion))
+        compiled = compile_motion(self.sc, step.motion, car_pose, obj_pose, sid, self.lim, self.target_tag)
         self._job = self.fleet.dispatcher.dispatch(self.car, compiled.script, label=step.name)
         self._current = step
         self._faults_before, self._link_lost_seen = len(session.faults), session.lost
@@ -220,11 +235,7 @@ class SingleObjectExecutive:
         return self.out
 
     def _clearance(self, obj_pose: Pose, motion: Any) -> C.Clearance:
-        """u- keeps inside the arena and clear of the object (the tail would push it before u)."""
-        r = float((getattr(motion, "geometry", {}) or {}).get("clearance", 0.25))
-        half = (self.sc.arena.size[0] / 2, self.sc.arena.size[1] / 2)
-        return C.Clearance(half, margin=0.2, avoid=((obj_pose[0], obj_pose[1], r),),
-                           obstacles=tuple(ob.polygon for ob in self.sc.arena.obstacles))
+        return u_minus_clearance(self.sc, obj_pose, motion)
 
     def _watch(self, now: float) -> None:
         job = self._job

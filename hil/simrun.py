@@ -179,7 +179,7 @@ def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
             links = {r.id: CarLink.open(r.id, orch.pty_path(r.id), sysid=orch.sysid(r.id), recorder=rec, key=key)
                      for r in sc.robots}
             fleet = Fleet(links, recorder=rec)
-            state = _PoseSource(sc, orch, opts.camera, injector)
+            state = PoseSource(sc, orch, opts.camera, injector)
             execu = make_exec(fleet, {r.id: orch.sysid(r.id) for r in sc.robots},
                               lambda t, kind, **kw: rec.event(t, kind, **kw))
             guard = TrackingGuard([r.id for r in sc.robots] + [o.id for o in sc.objects], opts.tracking_stop_after)
@@ -252,8 +252,10 @@ def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
     return result
 
 
-class _PoseSource:
-    """Poses the ground station sees: tracked from rendered frames, or physics truth with --no-camera."""
+class PoseSource:
+    """Poses the ground station sees: tracked from rendered frames, or physics truth with --no-camera.
+
+    Also used by the `hil` calibration executor (hil/calibration.py)."""
 
     def __init__(self, sc: Scenario, orch: Orchestrator, camera: bool, faults: FaultInjector | None = None) -> None:
         self.orch = orch
@@ -287,6 +289,9 @@ class _PoseSource:
         poses = st.poses()
         stopped = {k: bool(e.stopped) for k, e in st.entities.items() if k in poses}
         return poses, stopped
+
+
+_PoseSource = PoseSource        # the old private name
 
 
 def _write_report(folder: Path, sc: Scenario, plan: Any) -> None:

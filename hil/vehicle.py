@@ -234,6 +234,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="scenario whose arena and objects surround the car (physics world; default: an empty "
                         "5 m x 5 m arena); the car takes --pose")
     p.add_argument("--seed", type=int, default=1, help="physics seed")
+    p.add_argument("--publish-poses", default=None, metavar="FILE",
+                   help="append the world's truth poses as JSON lines {t, poses: {id: [x, y, theta]}} at "
+                        "--publish-hz (a stand-in for an overhead camera: render them with hil.camera)")
+    p.add_argument("--publish-hz", type=float, default=30.0, help="rate of --publish-poses (default 30)")
 
 
 class PhysicsCar:
@@ -247,9 +251,11 @@ class PhysicsCar:
         from groundstation.scenario import Arena, Robot, Scenario, Task, load_scenario
         from hil.world import World
 
+        self.name = self.ROBOT                # the car's id in published poses
         if scenario_ref is not None:
             sc = load_scenario(scenario_ref)
             base = sc.robots[0] if sc.robots else Robot(self.ROBOT, pose)
+            self.name = base.id
             sc = replace(sc, robots=(replace(base, id=self.ROBOT, pose=tuple(pose)),))
         else:
             sc = Scenario(name="vehicle", arena=Arena(size=(5.0, 5.0)), robots=(Robot(self.ROBOT, tuple(pose)),),
@@ -279,6 +285,10 @@ class PhysicsCar:
 
     def set_command(self, car_id: int, speed: float, steer: float, hook: int = 0) -> None:
         self.world.set_command(self.ROBOT, speed, steer, hook)
+
+    def truth(self) -> dict[str, list[float]]:
+        """Every body's pose, the car under its scenario id (what --publish-poses writes)."""
+        return {(self.name if k == self.ROBOT else k): [round(v, 5) for v in p] for k, p in self.world.poses().items()}
 
     def step(self, dt: float) -> None:
         sub = max(1, int(round(dt / self.world.params.dt)))
@@ -324,6 +334,9 @@ def run(args: argparse.Namespace) -> int:
 
     old = signal.signal(signal.SIGTERM, _on_signal)
     trace = open(args.trace, "w", buffering=1) if args.trace else None
+    publish = open(args.publish_poses, "a", buffering=1) if args.publish_poses else None
+    publish_us = int(1e6 / args.publish_hz) if args.publish_hz > 0 else 0
+    next_publish = 0
     splitter = MavFrameSplitter()
     key_file = data_dir / "signing.key"       # a provisioned car only obeys signed poses too
     signing = None
@@ -366,6 +379,11 @@ def run(args: argparse.Namespace) -> int:
             world.step(dt)
             if tx:
                 link.write(tx)
+            if publish and publish_us and t_us >= next_publish:
+                next_publish = t_us + publish_us
+                c = world.cars[args.id]
+                truth = world.truth() if hasattr(world, "truth") else {"car": [c.x, c.y, c.theta]}
+                publish.write(json.dumps({"t": round(t_us * 1e-6, 4), "poses": truth}) + "\n")
             if trace:
                 trace.write(json.dumps({"t": t_us, "speed": act["speed"], "steer": act["steer"],
                                         "gcs_rx": len(frames), "x": round(world.cars[args.id].x, 4),
@@ -385,6 +403,8 @@ def run(args: argparse.Namespace) -> int:
         link.close()
         if trace:
             trace.close()
+        if publish:
+            publish.close()
         if tmp is not None:
             tmp.cleanup()
     return 0

@@ -1,0 +1,219 @@
+"""The `lab` calibration executor: runs one primitive again and again on a real car with the camera.
+
+Why: a lab calibrates on the real floor, tail and objects (Kim 2017 §3.3.4). The loop is
+`calibration.loop.CalibrationExecutive` (the same one the `hil` executor drives in simulation), here
+on the wall clock with a CarLink per `--link` and the Tracker on `--source`'s frames, as in
+`tailbot run`. Runs are sequential on one car over one connection (`serial_only`: the run engine
+refuses --jobs > 1 and --scheduler). Between runs the object stays where it came to rest; when it is
+outside the working area the operator is asked on stderr to move it back and the run waits.
+Ctrl-C sends an emergency stop (as `tailbot run` does) and ends the campaign; recorded runs stay.
+
+    tailbot calibrate primitives --primitive U1 --runs 20 --link r1=/dev/ttyUSB0,57600 --source 0
+            --scenario lab.toml --out lab.json
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any, TextIO
+
+from calibration.fit import RunRecord
+from calibration.loop import CalibrationExecutive, LoopConfig
+from calibration.runner import CampaignStop, ExecutorOptions, register_executor
+from groundstation.errors import BadInput, CameraError, LinkError
+from groundstation.operator_stop import OperatorStop
+
+
+def open_source(spec: str) -> Any:
+    """The camera (a module-level name so tests can substitute a rendered source)."""
+    from groundstation.tracking import open_source as _open
+
+    return _open(spec)
+
+
+@dataclass
+class _Rig:
+    links: dict[str, Any]
+    fleet: Any
+    tracker: Any
+    source: Any
+    execu: CalibrationExecutive
+    t0: float
+    recorder: Any = None
+
+
+@dataclass(eq=False)
+class LabExecutor:
+    """`(run_index, seed) -> RunRecord` on the lab's car; connects on the first run, keeps the link open."""
+
+    primitive: str
+    scenario: Any                      # groundstation.scenario.Scenario (arena, tags, camera, car, object)
+    car: str
+    url: str
+    source_spec: str
+    model: str = "paper"
+    rotation: str = "cw"
+    key: bytes | None = None
+    connect_timeout: float = 15.0
+    config: LoopConfig = field(default_factory=LoopConfig)
+    backend: str = "aruco"
+    stream: TextIO | None = None       # where operator requests go (default stderr)
+    record_dir: str | None = None      # the session's run.tlog + events.jsonl (a new or empty folder)
+    serial_only: bool = True           # one car, one link: the run engine runs these one at a time
+    _rig: _Rig | None = field(default=None, repr=False)
+
+    def _say(self, msg: str) -> None:
+        out = self.stream or sys.stderr
+        print(f"tailbot calibrate: {msg}", file=out, flush=True)
+
+    def _open(self) -> _Rig:
+        if self._rig is not None:
+            return self._rig
+        from groundstation.commands.run import wait_for_cars
+        from groundstation.fleet.dispatch import ScriptIds
+        from groundstation.fleet.link import CarLink
+        from groundstation.fleet.loop import Fleet
+        from groundstation.planning.models import load_model
+        from groundstation.tracking import Tracker
+
+        sc = self.scenario
+        robot = sc.robot(self.car)
+        obj = sc.objects[0]
+        model = load_model(self.model, tail_length=robot.tail.length, object_radius=obj.size)
+        try:
+            source = open_source(self.source_spec)
+        except CameraError as exc:
+            raise CampaignStop(f"camera: {exc}") from exc
+        rec = None
+        if self.record_dir is not None:
+            from groundstation.fleet.records import RunRecorder, new_run_dir
+
+            rec = RunRecorder(new_run_dir(self.record_dir))
+        t0 = time.monotonic()
+        try:
+            links = {self.car: CarLink.open(self.car, self.url, sysid=None, key=self.key, recorder=rec)}
+            fleet = Fleet(links, recorder=rec)
+            wait_for_cars(fleet, {self.car: self.url}, t0, self.connect_timeout)
+        except LinkError as exc:
+            source.close()
+            if rec is not None:
+                rec.close()
+            raise CampaignStop(f"{exc}") from exc
+        tracker = Tracker(sc, None, backend=self.backend)
+        # script ids from the clock: the car's exactly-once journal refuses an id it has run before
+        ids = ScriptIds(int(time.time()) % (1 << 23) + 1)
+        execu = CalibrationExecutive(sc, fleet, self.primitive, model, car=self.car, obj=obj.id, ids=ids,
+                                     config=self.config, event=rec.event if rec is not None else None)
+        self._rig = _Rig(links, fleet, tracker, source, execu, t0, rec)
+        return self._rig
+
+    def __call__(self, run_index: int, seed: int) -> RunRecord:
+        rig = self._open()
+        execu, fleet = rig.execu, rig.fleet
+        now = time.monotonic() - rig.t0
+        execu.start_run(run_index, seed, now)
+        asked: str | None = None
+        lost_since: float | None = None
+        last_poll, slowest = now, 0.0
+        with OperatorStop() as ctrl_c:
+            while True:
+                now = time.monotonic() - rig.t0
+                if ctrl_c.requested:
+                    fleet.interrupt(now, "operator interrupt (Ctrl-C)")
+                    self._say(f"interrupted: emergency stop sent to {self.car}; recorded runs are kept")
+                    self.close()
+                    raise KeyboardInterrupt
+                try:
+                    frame = rig.source.read()
+                except CameraError as exc:
+                    self._stop(now, f"camera lost ({exc}); {self.car} was stopped")
+                if frame is None:
+                    self._stop(now, f"the camera stream ended; {self.car} was stopped")
+                st = rig.tracker.update(frame.image, frame.t)
+                poses = st.poses()
+                stopped = {k: bool(e.stopped) for k, e in st.entities.items() if k in poses}
+                now = time.monotonic() - rig.t0
+                fleet.feed_poses(now, poses, stopped)
+                fleet.poll(now)
+                slowest, last_poll = max(slowest, now - last_poll), now
+                rec = execu.update(now, poses, stopped)
+                if execu.request is not None and execu.request != asked:
+                    asked = execu.request
+                    self._say(asked)
+                if rec is not None:      # the slowest cycle: above FS_GCS_TIMEOUT the car's failsafe trips
+                    return replace(rec, extra={**rec.extra, "slowest_cycle_s": round(slowest, 3)})
+                if execu.fatal is not None:
+                    self._stop(now, execu.fatal)
+                lost = fleet.links[self.car].session.lost
+                lost_since = (lost_since if lost_since is not None else now) if lost else None
+                if lost_since is not None and now - lost_since > self.connect_timeout:
+                    self._stop(now, f"link to {self.car} ({self.url}) lost for {self.connect_timeout:.0f} s")
+
+    def _stop(self, now: float, reason: str) -> None:
+        """Stop the car, close the rig and end the campaign (the runs so far are in the run file)."""
+        if self._rig is not None:
+            self._rig.fleet.interrupt(now, reason)
+        self.close()
+        raise CampaignStop(f"{reason}; the runs recorded so far are kept, rerun the same command to resume")
+
+    def close(self) -> None:
+        rig, self._rig = self._rig, None
+        if rig is None:
+            return
+        try:
+            rig.fleet.close()
+        finally:
+            rig.source.close()
+            if rig.recorder is not None:
+                rig.recorder.close()
+
+    def __getstate__(self) -> dict[str, Any]:
+        raise TypeError("the lab executor holds one car's live link and cannot be sent to another process")
+
+
+def _lab_key() -> bytes | None:
+    """The default signing key when it exists (as `tailbot run`), else unsigned."""
+    from groundstation.commands.keys import DEFAULT_KEY
+    from groundstation.fleet.link import read_key_file
+
+    path = DEFAULT_KEY.expanduser()
+    return read_key_file(path) if path.exists() else None
+
+
+def _lab_factory(opts: ExecutorOptions) -> LabExecutor:
+    from groundstation.commands.run import parse_links
+    from groundstation.planning.models import load_model
+    from groundstation.scenario import load_scenario
+
+    if not opts.source:
+        raise BadInput("lab runs need --source CAMERA (a camera index, video file, image folder or stream URL)")
+    if not opts.scenario:
+        raise BadInput("lab runs need --scenario FILE: the arena, floor tags, camera, car and object of the lab")
+    sc = load_scenario(opts.scenario)
+    if len(sc.robots) != 1 or not sc.objects:
+        raise BadInput(f"scenario {sc.name}: a lab calibration needs exactly one robot and an object (it has "
+                       f"{len(sc.robots)} robot(s), {len(sc.objects)} object(s)); write a one-car scenario")
+    if sc.objects[0].tag is None or sc.robots[0].tag is None:
+        raise BadInput(f"scenario {sc.name}: the car and the object need tags to be tracked; add tag = {{ id = ... }}")
+    urls = parse_links(sc, list(opts.links))
+    car, url = next(iter(urls.items()))
+    model = opts.model or "paper"
+    pm = load_model(model, tail_length=sc.robots[0].tail.length, object_radius=sc.objects[0].size)
+    if opts.primitive not in pm.primitives or pm.primitive(opts.primitive).kind == "analytic":
+        raise BadInput(f"model {model} has no gaussian primitive {opts.primitive}; the lab executor calibrates "
+                       f"primitives such as U1 and U2")
+    prim = pm.primitive(opts.primitive)
+    kw: dict[str, Any] = {}
+    if "connect_timeout" in opts.params:
+        kw["connect_timeout"] = float(opts.params["connect_timeout"])
+    if "record" in opts.params:
+        kw["record_dir"] = str(opts.params["record"])
+    if "object_timeout" in opts.params:
+        kw["config"] = LoopConfig(object_timeout=float(opts.params["object_timeout"]))
+    return LabExecutor(opts.primitive, sc, car, url, opts.source, model=model,
+                       rotation="cw" if prim.measured_sense < 0 else "ccw", key=_lab_key(), **kw)
+
+
+register_executor("lab", _lab_factory)
