@@ -197,9 +197,25 @@ def test_split_drive_and_hold():
     start(b, gb, Script(23, [Segment("SPLIT", 0.0, 3, 10.0, 0.0, 0.0, 0.0, 0.0)]))
     gb.run(0.5)
     check(b.executor.state == M.TAILBOT_SCRIPT_RUNNING and hb.drive.speed == 0.0, "hold role moved/ended")
+    p1 = b.executor.progress
+    gb.run(0.5)
+    check(0.0 < p1 < b.executor.progress < 1.0, "hold reports no progress (%r, %r): looks stalled"
+          % (p1, b.executor.progress))
     hb.hall.value = 0
     gb.run(0.1)
     check(b.executor.state == M.TAILBOT_SCRIPT_DONE, "undocked did not end the split")
+
+
+def test_split_reverse_until_undocked():
+    # the ground station's split: the driving car backs straight up until its hall sensor reads free
+    a, h, g, _ = new_app(th=0.0)
+    h.hall.value = 2
+    start(a, g, Script(24, [Segment("SPLIT", -0.3, 3, 10.0, 1.0, 0.0, 0.0, 1.6)]))
+    g.run(1.0)
+    check(a.executor.state == M.TAILBOT_SCRIPT_RUNNING and h.car.x < -0.1, "split did not reverse (x %.3f)" % h.car.x)
+    h.hall.value = 0
+    g.run(0.2)
+    check(a.executor.state == M.TAILBOT_SCRIPT_DONE, "undocked did not end the reversing split")
 
 
 def test_pair_follower_keeps_offset():
