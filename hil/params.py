@@ -22,6 +22,17 @@ class PhysicsParams:
     mu_tail: float = 0.5952              # tail–floor Coulomb friction (dissertation μ_t)
     mu_object: float = 0.6655            # object–floor friction (dissertation μ_o)
     mu_robot: float = 0.8                # tyre traction: caps the car's drive/lateral force at μ_r·m·g
+    # floor friction is not uniform (dust, wear, humidity, the chain's lie): every body's μ is scaled by
+    # 1 + floor_mu_run_sd·z_run + floor_mu_body_sd·z_body (z standard normal, clipped at ±3, drawn per
+    # world from its seed on a stream of their own: a run is still reproducible and the sensor noise
+    # sequences are unchanged). 0 = a uniform floor.
+    # Off by default (0): with 5 % per run and 10 % per body, 20 U1 runs spread σ (1.5 cm, 0.3 cm, 0.07 rad)
+    # and U2 (3.3 cm, 5.3 cm, 0.19 rad) instead of (0.2, 0.1, 0.04) / (0.4, 1.0, 0.03) (lab: U1
+    # (2.3, 1.2, 0.14), U2 (11, 2.6, 0.65)), means within 2.1 cm; but the perturbed e2e obstacle run then
+    # grazes the block and the 4-run U2 rotation check misses, so a campaign that wants meaningful
+    # covariances sets them in its scenario's [hil.physics] (calibration/README.md "Fidelity").
+    floor_mu_run_sd: float = 0.0         # relative σ shared by every body of one run (the floor patch)
+    floor_mu_body_sd: float = 0.0        # relative σ of each body on its own (link, object)
     # -- contact (Chipmunk multiplies the two shapes' values)
     tail_surface_friction: float = 0.8   # tail–object friction μ_ot = 0.8 × 0.8 = 0.64 (tuned: U1 rotation, §3.3.4)
     object_surface_friction: float = 0.8
@@ -31,6 +42,18 @@ class PhysicsParams:
     tail_elasticity: float = 0.2
     object_elasticity: float = 0.5
     wall_elasticity: float = 0.3
+    # -- objects: how their mass sits on the floor. Kim's objects weigh 23-30 g at 7.5 cm radius and carry a
+    # tag 5 cm up: light hollow bodies (a cup, a printed outline), not solid plates, so part of the mass
+    # and of the floor contact is on the outline. The moment of inertia blends pymunk's plate moment with
+    # the wall's (m r² for a ring vs m r²/2 for a disc) and the floor-friction torque arm (the radius of
+    # gyration, as for every body) grows with it: a drag then rolls the object less and slides it more.
+    # Tuned on the 30 g cylinder (20 runs, calibration/README.md "Fidelity", dissertation U1 26.9 cm /
+    # 4.90 rad, U2 θ 4.51 cw = 1.77 ccw modulo 2π): shell 0 (solid disc) U1 22.0 cm / 5.27 rad, 0.2 24.1 /
+    # 5.00, 0.3 24.9 / 4.92; but the heavier inertia spins a struck object less: U2 1.60 rad ccw at 0,
+    # 1.39 at 0.2, 1.31 at 0.3 (0.46 from the must-show's 0.5 rad limit). 0.2 (a cup with a thick base)
+    # keeps both well inside the must-show and every e2e scenario and bench/sim seed passing (a 0.3 variant
+    # with the mean contact radius as torque arm lost one of 10 bench/sim seeds: object caught in the loop).
+    object_shell: float = 0.2            # mass fraction on the outline wall (1 thin shell ... 0 solid plate)
     # -- car geometry and drive (small RC car, 700 g, steering lock radius ≈ 0.23 m)
     car_length: float = 0.22
     car_width: float = 0.13
@@ -81,6 +104,13 @@ class PhysicsParams:
             raise BadInput(f"[hil.physics] dt = {self.dt} s is outside 0.0002..0.005; use 0.001 or 0.002")
         if not 0 < self.max_steer < 1.4:
             raise BadInput(f"[hil.physics] max_steer = {self.max_steer} rad must be in (0, 1.4)")
+        if self.object_shell > 1:
+            raise BadInput(f"[hil.physics] object_shell = {self.object_shell} is a mass fraction; use 0 (solid "
+                           "plate) .. 1 (thin-walled shell)")
+        for name in ("floor_mu_run_sd", "floor_mu_body_sd"):
+            if getattr(self, name) > 0.3:
+                raise BadInput(f"[hil.physics] {name} = {getattr(self, name)} is a relative spread; use 0..0.3 "
+                               "(a few per cent, e.g. 0.05)")
         if self.iterations < 1:
             raise BadInput("[hil.physics] iterations must be >= 1")
         return self

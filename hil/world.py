@@ -6,6 +6,8 @@ Design (why):
   a Coulomb friction: it holds the body still until the applied force exceeds the limit, then it
   slides with that force opposing it. This gives the stick/slip transitions the dissertation's
   primitives rely on (the tail's free side staying put while the other side slides, §3.3.2).
+  μ may vary per run and per body (PhysicsParams.floor_mu_*, seeded: real floors are not uniform); an
+  object's inertia and torque arm follow PhysicsParams.object_shell (light objects are partly hollow).
 - A car is a force-limited velocity servo: a kinematic "control" body moves with the bicycle model
   (speed along the heading, yaw rate v·tan δ / wheelbase) and drags the car body through a pivot +
   gear joint with max_force = min(motor, μ_r·m·g). So the car has no sideways slip at drag speeds
@@ -20,6 +22,7 @@ Design (why):
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -58,6 +61,33 @@ def shape_vertices(shape: str, size: float) -> list[list[tuple[float, float]]]:
             pieces.append([pent[k - 1], tip, pent[k]])
         return pieces
     raise BadInput(f"unknown object shape {shape!r}; use cylinder, square, triangle or star")
+
+
+def outline(shape: str, size: float, n: int = 96) -> np.ndarray:
+    """Closed outline (k, 2) of an object's footprint, body frame, first point not repeated."""
+    if shape == "cylinder":
+        a = np.arange(n) * 2 * math.pi / n
+        return np.column_stack([size * np.cos(a), size * np.sin(a)])
+    if shape == "star":
+        a = np.arange(10) * math.pi / 5 + math.pi / 2
+        rad = np.where(np.arange(10) % 2 == 0, size, size * 0.5)
+        return np.column_stack([rad * np.cos(a), rad * np.sin(a)])
+    return np.asarray(shape_vertices(shape, size)[0], float)
+
+
+@functools.lru_cache(maxsize=64)
+def wall_radii(shape: str, size: float) -> tuple[float, float]:
+    """(mean, RMS) distance from the centre of a thin wall along the object's outline, where a shell's
+    mass and floor contact are: its moment of inertia is m·RMS² (the mean is its exact Coulomb torque arm;
+    the world uses the radius of gyration for every body, which for a ring is the same)."""
+    poly = outline(shape, size)
+    nxt = np.roll(poly, -1, axis=0)
+    seg = np.linalg.norm(nxt - poly, axis=1)
+    t = (np.arange(256) + 0.5) / 256
+    pts = (poly[:, None, :] + t[None, :, None] * (nxt - poly)[:, None, :]).reshape(-1, 2)
+    w = np.repeat(seg, 256)
+    rho = np.linalg.norm(pts, axis=1)
+    return float(np.sum(w * rho) / w.sum()), float(math.sqrt(np.sum(w * rho ** 2) / w.sum()))
 
 
 def _add_floor_friction(space: pymunk.Space, static: pymunk.Body, body: pymunk.Body, mu: float,
@@ -109,6 +139,10 @@ class World:
         self.scenario = scenario
         self.params = p = params
         self.rng = np.random.default_rng(seed)
+        # floor-friction variation (PhysicsParams.floor_mu_*): its own stream, so it does not shift
+        # the sensor-noise draws of self.rng
+        self._floor_rng = np.random.default_rng([int(seed) & 0xFFFFFFFFFFFFFFFF, 0xF100])
+        self._floor_run = self._floor_draw(p.floor_mu_run_sd)
         self.time = 0.0
         self._steps = 0
         self._since_check = 0.0
@@ -136,6 +170,17 @@ class World:
             self._add_object(o)
 
     # ------------------------------------------------------------------------------------ building
+
+    def _floor_draw(self, sd: float) -> float:
+        """One clipped relative deviation (0 when sd is 0, so a uniform floor draws nothing)."""
+        if sd <= 0:
+            return 0.0
+        return sd * float(np.clip(self._floor_rng.standard_normal(), -3.0, 3.0))
+
+    def floor_mu(self, mu: float) -> float:
+        """μ of the floor under one more body: μ·(1 + the run's shared deviation + this body's own)."""
+        f = 1.0 + self._floor_run + self._floor_draw(self.params.floor_mu_body_sd)
+        return mu * max(0.05, f)
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, seed: int, params: PhysicsParams | None = None) -> World:
@@ -210,7 +255,7 @@ class World:
             seg.collision_type = CT_TAIL
             sp.add(lb, seg)
             sp.add(pymunk.PivotJoint(prev, lb, prev_anchor, (-ll / 2, 0)))
-            _add_floor_friction(sp, self._static, lb, p.mu_tail, p.g, rg)
+            _add_floor_friction(sp, self._static, lb, self.floor_mu(p.mu_tail), p.g, rg)
             links.append(lb)
             prev, prev_anchor = lb, (ll / 2, 0.0)
         self.cars[r.id] = _Car(robot=r, index=index, body=body, control=control, links=links, link_len=ll)
@@ -231,8 +276,15 @@ class World:
             s.mass = o.mass * a / sum(areas)
             s.friction, s.elasticity, s.filter = p.object_surface_friction, p.object_elasticity, flt
         sp.add(body, *shapes)
+        # mass on the outline (PhysicsParams.object_shell): the moment of inertia blends the plate's (pymunk's,
+        # from the shapes) with the wall's; the floor-friction torque arm is the radius of gyration, as for
+        # every body here (module doc; exact for a ring, 6 % above a disc's mean contact radius 2r/3).
+        # object_shell 0 is the solid plate, bit for bit the world before the parameter existed.
+        if p.object_shell > 0:
+            _, wall_rms = wall_radii(o.shape, o.size)
+            body.moment = (1 - p.object_shell) * body.moment + p.object_shell * o.mass * wall_rms ** 2
         rg = math.sqrt(body.moment / body.mass)
-        _add_floor_friction(sp, self._static, body, p.mu_object, p.g, rg)
+        _add_floor_friction(sp, self._static, body, self.floor_mu(p.mu_object), p.g, rg)
         self.objects[o.id] = body
 
     # ------------------------------------------------------------------------------------ commands
