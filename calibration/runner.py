@@ -566,6 +566,10 @@ def register(sub: Any) -> None:
                    help="lab run: seconds to wait for the object to be put back in the working area (default 300)")
     p.add_argument("--record", metavar="DIR", help="lab run: write the session's run.tlog and events.jsonl to DIR "
                                                    "(a new or empty folder)")
+    p.add_argument("--key-file", default=None,
+                   help="lab run: MAVLink signing key (default ~/.config/tailbot/signing.key when it exists; "
+                        "see `tailbot keys`)")
+    p.add_argument("--no-sign", action="store_true", help="lab run: unsigned even when a key exists (not recommended)")
     p.add_argument("--no-camera", action="store_true",
                    help="hil executor: feed physics truth poses instead of the virtual camera + tracker")
     p.add_argument("--python", choices=("micropython", "cpython"), default=None,
@@ -629,7 +633,9 @@ def _choose_executor(args: Any) -> tuple[str, RunExecutor]:
                        f"them or use --executor hil")
     lab_only = [f for f, v in (("--record", getattr(args, "record", None)),
                                ("--connect-timeout", getattr(args, "connect_timeout", None)),
-                               ("--wait-timeout", getattr(args, "wait_timeout", None))) if v is not None]
+                               ("--wait-timeout", getattr(args, "wait_timeout", None)),
+                               ("--key-file", getattr(args, "key_file", None)),
+                               ("--no-sign", getattr(args, "no_sign", False) or None)) if v is not None]
     if lab_only and name != "lab":
         raise BadInput(f"{' and '.join(lab_only)}: only for lab runs with --link (this campaign uses {name}); "
                        f"drop them")
@@ -639,6 +645,8 @@ def _choose_executor(args: Any) -> tuple[str, RunExecutor]:
         params["python"] = args.python
     if getattr(args, "record", None):
         params["record"] = args.record
+    if name == "lab":
+        params["signing"] = {"key_file": getattr(args, "key_file", None), "no_sign": bool(getattr(args, "no_sign", False))}
     for key in ("connect_timeout", "wait_timeout"):
         v = getattr(args, key, None)
         if v is not None:

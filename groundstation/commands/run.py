@@ -77,7 +77,7 @@ class LiveSysids(Mapping[str, int]):
         return len(self.links)
 
 
-def lab_key(args: argparse.Namespace) -> bytes | None:
+def lab_key(args: argparse.Namespace, who: str = "tailbot run") -> bytes | None:
     """Signing is on by default for lab runs: the given key file, else the default one if it exists."""
     from groundstation.commands.keys import DEFAULT_KEY
 
@@ -88,7 +88,7 @@ def lab_key(args: argparse.Namespace) -> bytes | None:
     path = DEFAULT_KEY.expanduser()
     if path.exists():
         return read_key_file(path)
-    print("tailbot run: no signing key (run `tailbot keys new` and reflash the cars); the links are unsigned",
+    print(f"{who}: no signing key (run `tailbot keys new` and reflash the cars); the links are unsigned",
           file=sys.stderr)
     return None
 

@@ -173,13 +173,15 @@ class LabExecutor:
         raise TypeError("the lab executor holds one car's live link and cannot be sent to another process")
 
 
-def _lab_key() -> bytes | None:
-    """The default signing key when it exists (as `tailbot run`), else unsigned."""
-    from groundstation.commands.keys import DEFAULT_KEY
-    from groundstation.fleet.link import read_key_file
+def _lab_key(signing: dict[str, Any] | None) -> bytes | None:
+    """Signed by default, as `tailbot run`: --key-file, else the default key if it exists; --no-sign opts out."""
+    import argparse
 
-    path = DEFAULT_KEY.expanduser()
-    return read_key_file(path) if path.exists() else None
+    from groundstation.commands.run import lab_key
+
+    sg = signing or {}
+    return lab_key(argparse.Namespace(key_file=sg.get("key_file"), no_sign=bool(sg.get("no_sign"))),
+                   who="tailbot calibrate primitives")
 
 
 def _lab_factory(opts: ExecutorOptions) -> LabExecutor:
@@ -213,7 +215,7 @@ def _lab_factory(opts: ExecutorOptions) -> LabExecutor:
     if "object_timeout" in opts.params:
         kw["config"] = LoopConfig(object_timeout=float(opts.params["object_timeout"]))
     return LabExecutor(opts.primitive, sc, car, url, opts.source, model=model,
-                       rotation="cw" if prim.measured_sense < 0 else "ccw", key=_lab_key(), **kw)
+                       rotation="cw" if prim.measured_sense < 0 else "ccw", key=_lab_key(opts.params.get("signing")), **kw)
 
 
 register_executor("lab", _lab_factory)

@@ -82,7 +82,8 @@ def _cli(capsys, *argv: str) -> tuple[int, str, str]:
 def test_lab_refuses_parallel_runs(capsys, tmp_path):
     rc, _, err = _cli(capsys, "--primitive", "U1", "--runs", "2", "--link", "r1=tcp:127.0.0.1:9", "--source", "0",
                       "--scenario", SCENARIO, "--out", str(tmp_path / "m.json"), "--jobs", "2")
-    assert rc == 2 and "one car over one link" in err and "--jobs 2" in err and "\n" not in err.strip()
+    last = err.strip().splitlines()[-1]              # (a line before it may note that no signing key exists)
+    assert rc == 2 and "one car over one link" in last and "--jobs 2" in last
     assert not (tmp_path / "m.U1.s1.runs.jsonl").exists()
     rc, _, err = _cli(capsys, "--primitive", "U1", "--runs", "2", "--link", "r1=tcp:127.0.0.1:9", "--source", "0",
                       "--scenario", SCENARIO, "--out", str(tmp_path / "m.json"), "--scheduler", "tcp://127.0.0.1:1")
@@ -93,6 +94,8 @@ def test_lab_refuses_parallel_runs(capsys, tmp_path):
     (["--link", "r1=tcp:127.0.0.1:9", "--scenario", SCENARIO], "--source"),
     (["--link", "r1=tcp:127.0.0.1:9", "--source", "0"], "--scenario FILE"),
     (["--link", "r9=tcp:127.0.0.1:9", "--source", "0", "--scenario", SCENARIO], "not in the scenario"),
+    (["--link", "r1=tcp:127.0.0.1:9", "--source", "0", "--scenario", SCENARIO, "--key-file", "/nonexistent/k"],
+     "cannot read signing key"),
 ])
 def test_lab_bad_input(capsys, tmp_path, argv, words):
     rc, _, err = _cli(capsys, "--primitive", "U1", "--runs", "2", *argv, "--out", str(tmp_path / "m.json"))
@@ -180,8 +183,26 @@ def test_lab_campaign_against_sim_vehicle(capsys, tmp_path, monkeypatch):
 @pytest.mark.parametrize("argv, words", [
     (["--sim", "--executor", "world", "--no-camera"], "--no-camera: only for the hil executor"),
     (["--sim", "--record", "x"], "--record: only for lab runs"),
+    (["--sim", "--no-sign"], "--no-sign: only for lab runs"),
+    (["--sim", "--key-file", "k"], "--key-file: only for lab runs"),
     (["--sim", "x", "--scenario", SCENARIO], "give only one"),
 ])
 def test_executor_specific_options_are_checked(capsys, tmp_path, argv, words):
     rc, _, err = _cli(capsys, "--primitive", "U1", "--runs", "2", *argv, "--out", str(tmp_path / "m.json"))
     assert rc == 2 and words in err
+
+
+def test_lab_signing_follows_tailbot_run(tmp_path, monkeypatch):
+    """Signed by default like `tailbot run`: --key-file, else the default key; --no-sign opts out."""
+    import groundstation.commands.keys as keys
+    from groundstation.fleet.calibration import _lab_key
+
+    key = bytes(range(32))
+    kf = tmp_path / "lab.key"
+    kf.write_text(key.hex())
+    monkeypatch.setattr(keys, "DEFAULT_KEY", tmp_path / "missing.key")
+    assert _lab_key({"key_file": str(kf), "no_sign": False}) == key
+    assert _lab_key({"key_file": str(kf), "no_sign": True}) is None
+    assert _lab_key(None) is None                                   # no default key: unsigned (and says so)
+    monkeypatch.setattr(keys, "DEFAULT_KEY", kf)
+    assert _lab_key(None) == key
