@@ -77,14 +77,19 @@ class LiveSysids(Mapping[str, int]):
         return len(self.links)
 
 
-def lab_key(args: argparse.Namespace, who: str = "tailbot run") -> bytes | None:
+def lab_key(args: argparse.Namespace) -> bytes | None:
+    """`tailbot run`'s --key-file / --no-sign (see signing_key)."""
+    return signing_key(args.key_file, args.no_sign)
+
+
+def signing_key(key_file: str | None, no_sign: bool, who: str = "tailbot run") -> bytes | None:
     """Signing is on by default for lab runs: the given key file, else the default one if it exists."""
     from groundstation.commands.keys import DEFAULT_KEY
 
-    if args.no_sign:
+    if no_sign:
         return None
-    if args.key_file:
-        return read_key_file(args.key_file)
+    if key_file:
+        return read_key_file(key_file)
     path = DEFAULT_KEY.expanduser()
     if path.exists():
         return read_key_file(path)

@@ -175,13 +175,10 @@ class LabExecutor:
 
 def _lab_key(signing: dict[str, Any] | None) -> bytes | None:
     """Signed by default, as `tailbot run`: --key-file, else the default key if it exists; --no-sign opts out."""
-    import argparse
-
-    from groundstation.commands.run import lab_key
+    from groundstation.commands.run import signing_key
 
     sg = signing or {}
-    return lab_key(argparse.Namespace(key_file=sg.get("key_file"), no_sign=bool(sg.get("no_sign"))),
-                   who="tailbot calibrate primitives")
+    return signing_key(sg.get("key_file"), bool(sg.get("no_sign")), who="tailbot calibrate primitives")
 
 
 def _lab_factory(opts: ExecutorOptions) -> LabExecutor:
