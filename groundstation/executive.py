@@ -53,10 +53,12 @@ def _dist(a: Pose | tuple[float, float], b: tuple[float, float]) -> float:
 
 def u_minus_clearance(sc: Scenario, obj_pose: Pose, motion: Any) -> C.Clearance:
     """u- keeps inside the arena and clear of the object (the tail would push it before u)."""
-    r = float((getattr(motion, "geometry", {}) or {}).get("clearance", 0.25))
+    geo = getattr(motion, "geometry", {}) or {}
+    r = float(geo.get("clearance", 0.25))
     half = (sc.arena.size[0] / 2, sc.arena.size[1] / 2)
     return C.Clearance(half, margin=0.2, avoid=((obj_pose[0], obj_pose[1], r),),
-                       obstacles=tuple(ob.polygon for ob in sc.arena.obstacles))
+                       obstacles=tuple(ob.polygon for ob in sc.arena.obstacles),
+                       final_turn=int(geo.get("final_turn", 0)))
 
 
 def compile_motion(sc: Scenario, motion: Any, car_pose: Pose, obj_pose: Pose, script_id: int,

@@ -121,6 +121,9 @@ class Preferences:
     safety: float = 0.0
 
 
+GOAL_TERMS = ("closeness", "inside")
+
+
 @dataclass(frozen=True)
 class Planner:
     variant: str = "adjustable+replanning"
@@ -130,6 +133,7 @@ class Planner:
     particles: int = 50
     model: str = "paper"
     replan_threshold: float = 0.10
+    goal_term: str = "closeness"     # J2's goal part: "closeness" (nearer the centre is better) | "inside"
 
 
 @dataclass(frozen=True)
@@ -494,7 +498,7 @@ class _Parser:
 
         pl = self.table(doc, "planner")
         self.check_keys(pl, {"variant", "primitives", "preferences", "nodes", "particles", "model",
-                             "replan_threshold"}, "planner.")
+                             "replan_threshold", "goal_term"}, "planner.")
         prims = pl.get("primitives", list(Planner.primitives))
         if not isinstance(prims, list) or not prims or not all(isinstance(x, str) for x in prims):
             self.fail("planner.primitives", "must be a non-empty list of primitive names such as [\"U0\", \"U1\"]")
@@ -515,6 +519,7 @@ class _Parser:
             particles=self.int_(pl, "particles", "planner.", Planner.particles, lo=1),
             model=self.str_(pl, "model", "planner.", Planner.model),
             replan_threshold=self.num(pl, "replan_threshold", "planner.", Planner.replan_threshold, positive=True),
+            goal_term=self.str_(pl, "goal_term", "planner.", Planner.goal_term, choices=GOAL_TERMS),
         )
 
         hil = self.table(doc, "hil")

@@ -92,7 +92,7 @@ class HilExecutor:
                 orch.step_until(orch.clock.now() + self.cycle)
                 now = orch.clock.now()
                 poses, stopped = source.read(now)
-                fleet.feed_poses(now, poses, stopped)
+                fleet.feed_poses(now, poses, stopped, captured=source.captured(now))
                 fleet.poll(now)
                 rec = execu.update(now, poses, stopped)
                 if rec is None and execu.fatal is not None:

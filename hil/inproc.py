@@ -188,12 +188,13 @@ def provision_firmware_params(orch: Any, pose_lag: float = 0.0) -> None:
 def loop_pose_lag(orch: Any, cycle: float) -> float:
     """Mean age (s) of a pose fix when the firmware applies it in the HIL loop.
 
-    The ground station sends the newest pose in the cycle it reads it; then radio latency, one
-    TAILBOT_POSE (~48 bytes) on the air and half a firmware tick. The camera path adds capture ->
-    delivery (camera_latency) and half a frame period (the newest frame at a cycle).
-    `cycle` is accepted for rigs that read poses once per cycle without a fresh frame.
+    The ground station forwards each pose once, in the cycle it reads it (fleet session); then
+    radio latency, one TAILBOT_POSE (~48 bytes) on the air and half a firmware tick. The camera path
+    adds capture -> delivery (camera_latency) and half a ground-station `cycle` (the wait for the
+    cycle that reads the delivered frame).
     """
     age = orch.radio_params.latency + 48 / (orch.radio_params.baud / 10) + 0.005
     if getattr(orch, "_camera", None) is not None:
-        age += orch._cam_latency_us * 1e-6 + 0.5 * orch.camera_period_us * 1e-6
+        # a frame's poses go out in the first ground-station cycle after its delivery
+        age += orch._cam_latency_us * 1e-6 + 0.5 * cycle
     return age

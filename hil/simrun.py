@@ -191,7 +191,7 @@ def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
                     orch.step_until(orch.clock.now() + opts.cycle)
                     now = orch.clock.now()
                     poses, stopped = state.read(now)
-                    fleet.feed_poses(now, poses, stopped)
+                    fleet.feed_poses(now, poses, stopped, captured=state.captured(now))
                     fleet.poll(now)
                     execu.update(now, poses, stopped)
                     why = guard.check(now, fleet.seen)
@@ -276,6 +276,10 @@ class PoseSource:
             return                                  # dropped frame: the tracker never sees it
         self.latest = self.tracker.update(frame, t)
         self.latest_t = t
+
+    def captured(self, now: float) -> float:
+        """Capture time of the poses `read` returns: the frame's, or `now` for physics truth."""
+        return self.latest_t if self.camera else now
 
     def read(self, now: float) -> tuple[dict[str, Pose], dict[str, bool]]:
         if not self.camera:

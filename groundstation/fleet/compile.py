@@ -134,6 +134,21 @@ class Clearance:
     avoid: tuple[tuple[float, float, float], ...] = ()     # (x, y, clearance radius)
     obstacles: tuple[tuple[Point, ...], ...] = ()           # static polygons (arena.obstacles), kept ...
     obstacle_margin: float = 0.2                            # ... this far from (car half length + slack)
+    final_turn: int = 0         # +1 / -1: prefer words whose last arc turns left / right (0: any)
+    final_turn_penalty: float = 3.0    # m of extra length a word with the wrong last turn counts as
+
+    def wrong_turn(self, types: np.ndarray, seg: np.ndarray, rho: float) -> bool:
+        """True when the word's last arc (> 1 cm) turns against `final_turn`.
+
+        Why: a chain dragged straight by one end straightens like a tractrix (its lateral offset
+        decays as exp(-s / L)), so after a lead-in of about its length it still trails on the inside
+        of the last turn; fixing that side makes a strike repeatable (calibration/README.md)."""
+        if self.final_turn == 0:
+            return False
+        for k, ell in zip(types[::-1], seg[::-1], strict=True):
+            if k != 0 and ell * rho > 0.01:
+                return int(k) != self.final_turn
+        return False
 
     def cost(self, pts: np.ndarray) -> float:
         """0 when every sampled point keeps clear; otherwise the summed depth of intrusion (fence x 100)."""
@@ -195,21 +210,22 @@ def clear_path(robot: Pose, start: Pose, rho: float, clear: Clearance) -> tuple[
     if own:
         clear = replace(clear, avoid=tuple(d for d in clear.avoid if d not in own))
     words = dubins.all_words(np.asarray(robot, float), np.asarray(start, float), rho)[:, 0, :]   # (6, 3)
-    best: tuple[float, float, int] | None = None
+    best: tuple[float, float, float, int] | None = None      # (intrusion, ranked length, length, word)
     for w in np.argsort(words.sum(axis=1)):
         if not np.all(np.isfinite(words[w])):
             continue
         total = float(words[w].sum()) * rho
+        ranked = total + (clear.final_turn_penalty if clear.wrong_turn(dubins.WORD_TYPES[w], words[w], rho) else 0.0)
+        if best is not None and best[0] == 0.0 and ranked >= best[1]:
+            continue
         paths = dubins.DubinsPaths(np.asarray(robot, float)[None], rho, np.array([w]), words[w][None],
                                    np.array([total]))
         pts = dubins.sample_poses(paths, max(8, int(total / 0.05)))[0]
         bad = clear.cost(pts)
-        if best is None or (bad, total) < best[:2]:
-            best = (bad, total, int(w))
-        if bad == 0.0:
-            break
+        if best is None or (bad, ranked) < best[:2]:
+            best = (bad, ranked, total, int(w))
     assert best is not None
-    return _word_pieces(robot, dubins.WORD_TYPES[best[2]], words[best[2]], rho), best[0], best[1]
+    return _word_pieces(robot, dubins.WORD_TYPES[best[3]], words[best[3]], rho), best[0], best[2]
 
 
 def propagate(pose: Pose, m: Move, lim: CarLimits) -> tuple[S.Segment, Pose]:

@@ -46,9 +46,14 @@ class Fleet:
     def assign(self, car: str, target: str | None = None, partner: str | None = None) -> None:
         self.assignments[car] = Assignment(target, partner)
 
-    def feed_poses(self, now: float, poses: Mapping[str, Pose], stopped: Mapping[str, bool] | None = None) -> None:
-        """Tracked poses this cycle (entity id -> x, y, theta) go to every car that needs them."""
+    def feed_poses(self, now: float, poses: Mapping[str, Pose], stopped: Mapping[str, bool] | None = None,
+                   captured: float | None = None) -> None:
+        """Tracked poses this cycle (entity id -> x, y, theta) go to every car that needs them.
+
+        `captured` is the time (same clock as `now`) of the camera frame they come from; default
+        `now`. A pose is forwarded once per capture, so feeding the same frame every cycle is fine."""
         stopped = stopped or {}
+        at = now if captured is None else captured
         for eid in poses:
             self.seen[eid] = now
         for car, link in self.links.items():
@@ -56,7 +61,7 @@ class Fleet:
             for entity, eid in ((ENTITY_OWN, car), (ENTITY_TARGET, a.target), (ENTITY_PARTNER, a.partner)):
                 if eid is not None and eid in poses:
                     x, y, th = poses[eid]
-                    link.session.set_pose(entity, PoseFeed(x, y, th, stopped=bool(stopped.get(eid)), at=now))
+                    link.session.set_pose(entity, PoseFeed(x, y, th, stopped=bool(stopped.get(eid)), at=at))
         if self.recorder is not None and now >= self._next_pose_log:
             self._next_pose_log = now + self._pose_log_period
             self.recorder.event(now, "poses", entities={k: [round(v, 4) for v in p] for k, p in poses.items()})

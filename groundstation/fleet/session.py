@@ -116,7 +116,7 @@ class CarSession:
         self._starts: dict[int, Op] = {}
         self._events: list[Event] = []
         self._next_hb = 0.0
-        self._next_pose = 0.0
+        self._pose_sent: dict[int, float] = {}     # entity -> capture time of the last pose sent
         self.received = 0
 
     # --- inbound --------------------------------------------------------------------------------
@@ -175,16 +175,20 @@ class CarSession:
         ev = self.health.check(now)
         if ev:
             self._emit(now, ev, {"silent_s": round(now - (self.health.last_heard or now), 3)})
-        if self.poses and now >= self._next_pose:
-            self._next_pose = _next_due(self._next_pose, 1.0 / self.config.pose_hz, now)
-            for entity in sorted(self.poses):
-                p = self.poses[entity]
-                if now - p.at > self.config.pose_max_age:
-                    continue
-                out.append(Outgoing("TAILBOT_POSE", {
-                    "time_usec": max(0, int(p.at * 1e6)), "x": p.x, "y": p.y, "theta": p.theta,
-                    "vx": p.vx, "vy": p.vy, "omega": p.omega, "entity": entity,
-                    "flags": 1 | (2 if p.stopped else 0)}))
+        # each pose goes out once, in the first poll after it was captured (at most pose_hz per entity,
+        # spaced by capture time): its age on arrival is then the same every time, which is what
+        # the car's POSE_LAG compensation assumes (a 10 Hz timer beside a 10 Hz camera made it 0-100 ms)
+        spacing = 0.9 / self.config.pose_hz
+        for entity in sorted(self.poses):
+            p = self.poses[entity]
+            last = self._pose_sent.get(entity)
+            if now - p.at > self.config.pose_max_age or (last is not None and 0.0 <= p.at - last < spacing):
+                continue                        # stale, already sent, or too soon (a clock reset resends)
+            self._pose_sent[entity] = p.at
+            out.append(Outgoing("TAILBOT_POSE", {
+                "time_usec": max(0, int(p.at * 1e6)), "x": p.x, "y": p.y, "theta": p.theta,
+                "vx": p.vx, "vy": p.vy, "omega": p.omega, "entity": entity,
+                "flags": 1 | (2 if p.stopped else 0)}))
         out += self.params.poll(now)
         out += self.mission.poll(now)
         out += self.commands.poll(now)

@@ -66,11 +66,13 @@ class Workspace:
         hit = (lo[:, None, :] <= phi[None]) & (hi[:, None, :] >= plo[None])
         return hit.all(axis=2).any(axis=1)
 
-    def points_free(self, pts: np.ndarray, margin: float) -> np.ndarray:
-        """True where a disc of radius `margin` centred at pts touches neither wall nor obstacle."""
+    def points_free(self, pts: np.ndarray, margin: float, extra: float = 0.0) -> np.ndarray:
+        """True where a disc of radius `margin` centred at pts touches neither wall nor obstacle;
+        obstacles (not walls) are kept `extra` further away."""
         ok = self.in_arena(pts, margin)
         if not self.has_obstacles:
             return ok
+        margin = margin + extra
         flat = pts.reshape(-1, 2)
         out = ok.reshape(-1).copy()
         idx = np.flatnonzero(self._near_boxes(flat, flat, margin))
@@ -80,21 +82,33 @@ class Workspace:
             out[idx] &= (d > margin) & ~self.inside_obstacle(sub)
         return out.reshape(pts.shape[:-1])
 
-    def segments_free(self, p: np.ndarray, q: np.ndarray, margin: float) -> np.ndarray:
-        """True where a disc of radius `margin` swept from p to q stays clear (shape p.shape[:-1])."""
+    def segments_free(self, p: np.ndarray, q: np.ndarray, margin: float | np.ndarray,
+                      extra: float | np.ndarray = 0.0) -> np.ndarray:
+        """True where a disc of radius `margin` swept from p to q stays clear (shape p.shape[:-1]);
+        obstacles (not walls) are kept `extra` further away. Both may be arrays of that shape."""
         ok = self.in_arena(p, margin) & self.in_arena(q, margin)
         if not self.has_obstacles:
             return ok
         shape = p.shape[:-1]
+        m = np.broadcast_to(np.asarray(margin, float) + np.asarray(extra, float), shape).reshape(-1)
         fp, fq = p.reshape(-1, 2), q.reshape(-1, 2)
         out = ok.reshape(-1).copy()
-        idx = np.flatnonzero(self._near_boxes(np.minimum(fp, fq), np.maximum(fp, fq), margin))
+        idx = np.flatnonzero(self._near_boxes(np.minimum(fp, fq), np.maximum(fp, fq), float(m.max(initial=0.0))))
         chunk = max(1, 2_000_000 // max(1, len(self.a)))
         for s in range(0, idx.size, chunk):
             sl = idx[s:s + chunk]
             d = _segment_segment_distance(fp[sl, None], fq[sl, None], self.a[None], self.b[None]).min(axis=1)
-            out[sl] &= (d > margin) & ~self.inside_obstacle(fp[sl])
+            out[sl] &= (d > m[sl]) & ~self.inside_obstacle(fp[sl])
         return out.reshape(shape)
+
+    def departure_margins(self, p: np.ndarray, radius: float, extra: float) -> tuple[np.ndarray, np.ndarray]:
+        """(margin, extra) for `segments_free` of discs of `radius` leaving the points p.
+
+        Why: an object pressed against a wall or an obstacle (a strike can put it there) overlaps
+        the inflated boundary, so every move from it would count as a collision and no plan could
+        take it away; a disc may always move as long as it gets no closer than where it starts."""
+        room = self.clearance(p) - 1e-3
+        return np.minimum(radius, room), np.clip(room - radius, 0.0, extra)
 
     def clearance(self, pts: np.ndarray) -> np.ndarray:
         """Distance from each point to the nearest wall or obstacle edge (negative inside obstacles)."""

@@ -139,8 +139,9 @@ class Primitive:
             # a straight lead-in on the wrap tangent lays the tail out behind the car
             return _compose(obj, phi, np.full_like(phi, -g.get("lead_in", 0.6)), -s * g["wrap_radius"], phi)
         if self.motion == "strike":
-            return _compose(obj, phi, np.full_like(phi, -g["strike_radius"]),
-                            s * (g["strike_reach"] + g.get("strike_runup", 0.5)), phi - s * math.pi / 2)
+            # a straight lead-in (`strike_lead_in`) before the standing start lays the tail out behind
+            back = g["strike_reach"] + g.get("strike_runup", 0.5) + g.get("strike_lead_in", 0.0)
+            return _compose(obj, phi, np.full_like(phi, -g["strike_radius"]), s * back, phi - s * math.pi / 2)
         return _compose(obj, phi, np.zeros_like(phi), s * g["wind_radius"], phi + math.pi)
 
     def start_pose(self, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray) -> np.ndarray:
@@ -161,7 +162,7 @@ class Primitive:
         if self.motion in ("drag_fine", "drag"):
             return g.get("lead_in", 0.6) + 2.0 * math.pi * g["wrap_radius"] * g.get("wind_turns", 1.0)
         if self.motion == "strike":
-            return g.get("strike_runup", 0.5)
+            return g.get("strike_lead_in", 0.0) + g.get("strike_runup", 0.5)
         return 0.0
 
     def motion_end_pose(self, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray,
@@ -183,7 +184,7 @@ class Primitive:
 
     def motion_path(self, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray, param: np.ndarray,
                     obj_new: np.ndarray, k: int = 12) -> np.ndarray:
-        """Robot positions (n, k, 2) along u (and the wrap/wind of u-), for collision checks."""
+        """Robot positions (n, 3k, 2) along u, the wrap/wind of u- and its straight lead-in, for collision checks."""
         obj = np.atleast_2d(obj)
         s = np.broadcast_to(np.asarray(sense, float), phi.shape)
         start = self.start_pose(obj, phi, sense)
@@ -200,7 +201,10 @@ class Primitive:
         else:
             c, rad = obj, g["wrap_radius"]
         circle = np.stack([c[:, 0:1] + rad * np.cos(ang), c[:, 1:2] + rad * np.sin(ang)], axis=-1)
-        return np.concatenate([circle, line], axis=1)
+        # the straight part of u- after the Dubins approach (lead-in, run-up) must be free as well
+        appr = self.approach_pose(obj, phi, sense)
+        lead = appr[:, None, :2] + t * (start[:, None, :2] - appr[:, None, :2])
+        return np.concatenate([circle, line, lead], axis=1)
 
     def has_free_termination(self) -> bool:
         """True when u+ is a Dubins path to the rest pose; drags and plain strikes stop where u ends."""
@@ -425,7 +429,8 @@ def parse_model(doc: Any, where: str = "<model>", *, tail_length: float | None =
 
 
 _GEOMETRY_KEYS = ("wrap_radius_cm", "reverse_cm", "strike_radius_cm", "strike_reach_cm", "strike_runup_cm",
-                  "wind_radius_cm", "tow_cm", "min_drag_cm", "lead_in_cm")
+                  "wind_radius_cm", "tow_cm", "min_drag_cm", "lead_in_cm", "strike_lead_in_cm")
+_OPTIONAL_LENGTHS = ("strike_lead_in_cm",)
 
 
 def _parse_primitive(r: _Reader, name: str, p: Any, L: float, rad: float) -> Primitive:
@@ -448,7 +453,10 @@ def _parse_primitive(r: _Reader, name: str, p: Any, L: float, rad: float) -> Pri
     geometry: dict[str, float] = {}
     for key in _GEOMETRY_KEYS:
         if key in p:
-            geometry[key[:-3]] = r.num(p, key, pre, positive=True) * CM
+            if key in _OPTIONAL_LENGTHS:        # 0 = none
+                geometry[key[:-3]] = r.num(p, key, pre, lo=0.0) * CM
+            else:
+                geometry[key[:-3]] = r.num(p, key, pre, positive=True) * CM
     for key in ("strike_turns", "wind_turns"):
         if key in p:
             geometry[key] = r.num(p, key, pre, positive=True)

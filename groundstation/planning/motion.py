@@ -68,6 +68,7 @@ DRAG_LEAD_IN = 0.6          # m of straight approach on the wrap tangent before 
 STRIKE_RUNUP = 0.5      # m of straight run-up at strike speed before the lock circle (hil/README.md)
 STRIKE_STANDING_START = True   # stop at the approach pose, then accelerate on the run-up from rest
 STRIKE_HOLD = 0.3       # s standing still before the run-up (the tail settles behind the car)
+STRIKE_FINAL_TURN = 1   # u- ends turning with (+1) or against (-1) the strike's sense (chain side)
 
 
 def _frame(obj: Pose, phi: float, dx: float, dy: float, heading: float) -> Pose:
@@ -140,7 +141,16 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
             # its point behind the object (primitive frame (-R, sense*reach), heading -sense*pi/2)
             rs = g["strike_radius"]
             entry = _frame(obj, phi, -rs, sense * g["strike_reach"], phi - sense * math.pi / 2)
-            appr = _frame(obj, phi, -rs, sense * (g["strike_reach"] + STRIKE_RUNUP), phi - sense * math.pi / 2)
+            stop = _frame(obj, phi, -rs, sense * (g["strike_reach"] + g.get("strike_runup", STRIKE_RUNUP)),
+                          phi - sense * math.pi / 2)
+            if g.get("strike_lead_in", 0.0) > 0.0:
+                # the Dubins u- usually ends on an arc, which leaves the chain curled beside the car; a
+                # straight lead-in (appr is `strike_lead_in` further out) lays it out behind, so the
+                # strike depends less on what the previous primitive left
+                segs.append(MotionSegment("LINE", model.robot.nav_speed, "DISTANCE", tmo, stop[0], stop[1],
+                                          phase="u-"))
+            else:
+                appr = stop
             if STRIKE_STANDING_START:
                 segs.append(MotionSegment("HOLD", 0.0, "TIME", STRIKE_HOLD, phase="u-"))
             segs.append(MotionSegment("LINE", v, "DISTANCE", tmo, entry[0], entry[1], phase="u-"))
@@ -155,6 +165,9 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
                 segs.append(_piece_segment(piece, model.robot.nav_speed, tmo, "u+"))
         geo.update(strike_radius=g["strike_radius"], strike_centre_x=cx, strike_centre_y=cy,
                    strike_turns=g["strike_turns"], strike_speed=v)
+        if prim.motion == "strike" and g.get("strike_lead_in", 0.0) > 0.0:
+            # u- ends on an arc turning like the strike, so the chain trails on the same side every time
+            geo["final_turn"] = float(STRIKE_FINAL_TURN * sense)
     elif prim.motion == "hook_tow":
         segs.append(MotionSegment("HOOK", 1, "DISTANCE", 1.0, phase="u-"))
         segs.append(MotionSegment("WIND", v, "HOOKED", tmo, ox, oy, sweep=sense * g["wind_turns"],

@@ -176,7 +176,7 @@ def _setup(scenario: Scenario, *, seed: int | None, nodes: int | None, particles
     if ws.clearance(g[None])[0] + goal.radius < r:
         raise BadInput(f"goal {goal.id}: no point within {goal.radius} m of {goal.position} fits the object; "
                        "move the goal or enlarge goals[].radius")
-    region = GoalRegion(goal.position, goal.radius, goal.heading, heading_tolerance)
+    region = GoalRegion(goal.position, goal.radius, goal.heading, heading_tolerance, term=pl.goal_term)
     cfg = TreeConfig(nodes=int(nodes or pl.nodes), particles=int(particles or pl.particles),
                      adjustable=variant != "simple")
     if cfg.nodes < 2:
@@ -194,16 +194,21 @@ class Planner:
                  model: Model | str | None = None, heading_tolerance: float = math.pi / 2,
                  robot_id: str | None = None, senses: tuple[int, ...] | None = None,
                  primitives: tuple[str, ...] | None = None, replan_nodes: int | None = None,
-                 reuse_radius: float = 0.05, max_replans: int = 20):
+                 reuse_radius: float = 0.05, max_replans: int = 20, margins: tuple[float, float] | None = None):
+        """`margins` = (object, robot) clearance from obstacles in m; default TreeConfig's (0.05, 0.10)."""
         self.s = _setup(scenario, seed=seed, nodes=nodes, particles=particles, variant=variant, weights=weights,
                         model=model, heading_tolerance=heading_tolerance, robot_id=robot_id, senses=senses,
                         primitives=primitives)
+        if margins is not None:
+            self.s = replace(self.s, cfg=replace(self.s.cfg, obstacle_margin=float(margins[0]),
+                                                 robot_margin=float(margins[1])))
         self.rng = np.random.default_rng(self.s.seed)
         self.replan_nodes = replan_nodes or max(2000, self.s.cfg.nodes // 4)
         self.reuse_radius = reuse_radius
         self.max_replans = max_replans
         self.replans = 0
         self.tree: Tree | None = None
+        self._last_replan_at: np.ndarray | None = None   # observed object state of the last replan
         self.current: SinglePlan | None = None
         self._first: tuple[Tree, SinglePlan] | None = None
         self._k = 0
@@ -304,9 +309,25 @@ class Planner:
                 steps = self.current.steps
         if self._k >= len(steps):
             return None
-        step = steps[self._k]
+        robot = np.asarray(robot_pose, float)
+        step = self._rebase(steps[self._k], obs, robot)
         self._k += 1
-        return self._rebase(step, obs, np.asarray(robot_pose, float))
+        if self.s.variant == "adjustable+replanning" and not self._clear(step) and self.replans < self.max_replans:
+            # the re-aimed transition (observed object -> planned next state) would graze an obstacle:
+            # plan afresh from here (a fresh tree's first step starts at the observed state)
+            self.replans += 1
+            self._replan(obs, robot, fresh=True)
+            if self._k >= len(self.current.steps):
+                return None
+            step = self._rebase(self.current.steps[self._k], obs, robot)
+            self._k += 1
+        return step
+
+    def _clear(self, step: PlanStep) -> bool:
+        """The step's nominal object transition keeps the tree's clearance from obstacles."""
+        s = self.s
+        a, b = np.asarray(step.object_before[:2])[None], np.asarray(step.object_after[:2])[None]
+        return bool(s.ws.segments_free(a, b, *s.ws.departure_margins(a, s.model.object_radius, s.cfg.obstacle_margin))[0])
 
     def _rebase(self, step: PlanStep, obs: np.ndarray, robot: np.ndarray) -> PlanStep:
         """The step recomputed from where the object and robot really are."""
@@ -335,12 +356,17 @@ class Planner:
                        robot_end_pose=motion.end_pose, navigation=nav, motion=motion, duration=duration,
                        navigation_length=nav_len)
 
-    def _replan(self, obs: np.ndarray, robot: np.ndarray) -> None:
+    def _replan(self, obs: np.ndarray, robot: np.ndarray, fresh: bool = False) -> None:
         s = self.s
         t0 = _time.perf_counter()
         tree = self.tree
         res = None
-        if tree is not None:
+        # replanning again from where the last replan started means its plan's first step did
+        # nothing (e.g. a strike whose chain caught an obstacle): the same tree would give the same
+        # step forever, so grow a fresh one (the rng has moved on)
+        stuck = self._last_replan_at is not None and _pose_error(obs, _pose(self._last_replan_at)) < STUCK_RADIUS
+        self._last_replan_at = obs.copy()
+        if tree is not None and not stuck and not fresh:
             w = s.cfg.theta_weight
             d = np.linalg.norm(embed(tree.state[: tree.n], w) - embed(obs[None], w), axis=1)
             anchor = int(np.argmin(d))
@@ -357,6 +383,9 @@ class Planner:
             self.tree = tree
         self.current = self._extract(tree, res, _time.perf_counter() - t0)
         self._k = 0
+
+
+STUCK_RADIUS = 0.02     # m (heading weighted): a replan from within this of the last one is "stuck"
 
 
 def plan_single(scenario: Scenario, *, seed: int | None = None, nodes: int | None = None,

@@ -64,6 +64,8 @@ class TreeConfig:
     max_rounds: int = 100000
     max_stale_rounds: int = 300         # consecutive rounds that add no node: give up growing
     check_robot: bool = True
+    obstacle_margin: float = 0.05       # m: nominal object transitions keep this clear of obstacles
+    robot_margin: float = 0.10          # m: and the car's paths (a 1.5 m/s strike circle is not exact)
     dtype: type = np.float32
 
 
@@ -198,7 +200,8 @@ def build_tree(start: np.ndarray, robot_pose: np.ndarray, ws: Workspace, model: 
         new = tree.state[near] + dworld
         new[:, 2] = np.mod(new[:, 2], TWO_PI)
         # NEW_STATE: object transition and robot paths collision-free
-        ok = ws.segments_free(tree.state[near, :2], new[:, :2], r_obj)
+        ok = ws.segments_free(tree.state[near, :2], new[:, :2],
+                              *ws.departure_margins(tree.state[near, :2], r_obj, cfg.obstacle_margin))
         appr = np.zeros((m, 3))
         rstart = np.zeros((m, 3))
         rend = np.zeros((m, 3))
@@ -225,17 +228,18 @@ def build_tree(start: np.ndarray, robot_pose: np.ndarray, ws: Workspace, model: 
             term = dubins.shortest(mend[free_term], rend[free_term], rho)
             term_len[free_term] = term.length
         if cfg.check_robot:
-            ok &= ws.points_free(appr[:, :2], r_bot) & ws.points_free(rend[:, :2], r_bot)
+            rm = cfg.robot_margin
+            ok &= ws.points_free(appr[:, :2], r_bot, rm) & ws.points_free(rend[:, :2], r_bot, rm)
             for a_i, a in enumerate(actions):
                 sel = np.flatnonzero(ok & (act == a_i))
                 if sel.size:
                     pts = a.primitive.motion_path(tree.state[near[sel]], phi[sel], sense[sel], param[sel], new[sel])
-                    ok[sel] &= ws.points_free(pts, r_bot).all(axis=1)
+                    ok[sel] &= ws.points_free(pts, r_bot, rm).all(axis=1)
             idx = np.flatnonzero(ok)
             if idx.size:
                 sub = dubins.DubinsPaths(nav.q0[idx], rho, nav.word[idx], nav.seg[idx], nav.length[idx])
                 pts = dubins.sample_poses(sub, cfg.path_samples)[..., :2]
-                ok[idx] &= ws.points_free(pts, r_bot).all(axis=1)
+                ok[idx] &= ws.points_free(pts, r_bot, rm).all(axis=1)
             idx = np.flatnonzero(ok & free_term)
             if idx.size:
                 t_idx = np.searchsorted(np.flatnonzero(free_term), idx)
@@ -273,8 +277,10 @@ def build_tree(start: np.ndarray, robot_pose: np.ndarray, ws: Workspace, model: 
             close[sel] = (np.hypot(e[..., 0], e[..., 1]) < cfg.reliability_radius) & \
                 (np.abs(e[..., 2]) < cfg.reliability_heading)
         newp[..., 2] = np.mod(newp[..., 2], TWO_PI)
-        hit_free = ws.segments_free(old[..., :2], newp[..., :2], r_obj) if ws.has_obstacles else \
-            ws.in_arena(newp[..., :2], r_obj)
+        if ws.has_obstacles:
+            hit_free = ws.segments_free(old[..., :2], newp[..., :2], ws.departure_margins(old[..., :2], r_obj, 0.0)[0])
+        else:
+            hit_free = ws.in_arena(newp[..., :2], np.minimum(r_obj, ws.clearance(old[..., :2]) - 1e-3))
         w = wold * hit_free
         mass_old = wold.sum(axis=1)
         mass = w.sum(axis=1)

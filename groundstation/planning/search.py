@@ -6,8 +6,11 @@ over the whole tree with numpy (same result as popping a priority queue), then c
 nodes whose predicted state lies within the goal tolerance the one minimising
 
   J = alpha_time * J1 + alpha_accuracy * J2 + alpha_safety * J3,
-  J1 = sum of node times (seconds x TIME_SCALE), J2 = sum of (1 - Pr(X_i near X^_i)) + (1 - Pr(X_N near X_G)),
+  J1 = sum of node times (seconds x TIME_SCALE), J2 = sum of (1 - Pr(X_i near X^_i)) + (1 - C(X_N, X_G)),
   J3 = sum of per-transition collision probabilities.
+
+C is the goal closeness E[1 - (d/r)^2] of the final particles (0 outside the goal disc; scenario
+`planner.goal_term = "closeness"`, the default) or Pr(X_N in the goal disc) (`"inside"`).
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ class GoalRegion:
     radius: float = 0.30
     heading: float | None = None
     heading_tolerance: float = math.pi / 4
+    term: str = "closeness"         # J2's goal part: "closeness" (goal_closeness) | "inside" (goal_probability)
 
 
 @dataclass(frozen=True)
@@ -80,6 +84,18 @@ def goal_probability(tree: Tree, nodes: np.ndarray, goal: GoalRegion) -> np.ndar
     return (w * in_goal(p, goal)).sum(axis=1)
 
 
+def goal_closeness(tree: Tree, nodes: np.ndarray, goal: GoalRegion) -> np.ndarray:
+    """E[1 - (d / radius)^2] over each node's weighted particles, 0 for particles outside the region.
+
+    Why: §3.5.2 scores "how close the states are to the goal"; Pr(inside) alone rates a plan that
+    ends on the rim like one that ends at the centre, so a better model could not pay off there."""
+    p = tree.particles[nodes].astype(np.float64)
+    w = tree.weights[nodes].astype(np.float64)
+    d = np.hypot(p[..., 0] - goal.position[0], p[..., 1] - goal.position[1])
+    k = np.clip(1.0 - (d / goal.radius) ** 2, 0.0, None) * in_goal(p, goal)
+    return (w * k).sum(axis=1)
+
+
 def search(tree: Tree, goal: GoalRegion, weights: Weights, *, root: int = 0,
            costs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
            allowed: np.ndarray | None = None) -> SearchResult | None:
@@ -93,8 +109,9 @@ def search(tree: Tree, goal: GoalRegion, weights: Weights, *, root: int = 0,
     if cand.size == 0:
         return None
     pg = goal_probability(tree, cand, goal)
+    pterm = pg if goal.term == "inside" else goal_closeness(tree, cand, goal)
     jt = ct[cand] - ct[root]
-    ja = ca[cand] - ca[root] + (1.0 - pg)
+    ja = ca[cand] - ca[root] + (1.0 - pterm)
     js = cr[cand] - cr[root]
     total = weights.time * jt * TIME_SCALE + weights.accuracy * ja + weights.safety * js
     best = int(np.argmin(total))

@@ -22,7 +22,7 @@ ALPHAS = tuple(np.geomspace(1e-7, 1e-3, 25))
 PINNED_GEOMETRY = {
     "U0": {"wrap_radius_cm": 25.0, "wind_turns": 1.0, "reverse_cm": 25.0, "lead_in_cm": 60.0},
     "U1": {"wrap_radius_cm": 25.0, "wind_turns": 1.0, "min_drag_cm": 60.0, "lead_in_cm": 60.0},
-    "U2": {"strike_radius_cm": 23.3, "strike_reach_cm": 63.3, "strike_turns": 1.5},
+    "U2": {"strike_radius_cm": 23.3, "strike_reach_cm": 63.3, "strike_turns": 1.5, "strike_lead_in_cm": 0.0},
 }
 
 
@@ -115,7 +115,8 @@ def test_plan_steps_chain_up(fig39):
 
 
 def test_obstacle_safety_weight_lowers_collision_probability():
-    planner = Planner(parse_scenario(OBSTACLE), seed=3, nodes=30000, particles=50, model=MODEL)
+    # Figure 3.15 has no clearance margins: the safety weight alone keeps the object off the block
+    planner = Planner(parse_scenario(OBSTACLE), seed=3, nodes=30000, particles=50, model=MODEL, margins=(0.0, 0.0))
     planner.plan()
     plans = [planner.search(Weights(2e-5, 1.0, a3)) for a3 in (0.0, 1.0, 3.0, 10.0, 30.0, 100.0)]
     risk = [p.costs.safety for p in plans]

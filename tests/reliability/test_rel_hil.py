@@ -145,9 +145,11 @@ def test_stall_fails_the_primitive_not_the_run(tmp_mod: Path, micropython: str) 
 
 def test_short_tracking_dropout_aborts_and_retries_the_primitive(tmp_mod: Path, micropython: str) -> None:
     res, ev = _run(tmp_mod, "dropout", 12.0, camera_dropout="5:2")
-    tl = [e for e in _kinds(ev, "script_failed", 5.0) if "tracking" in e["reason"]]
+    # whichever comes first: the ground station's tracking monitor or the car's own pose-loss failsafe
+    # (TAILBOT_FAULT code 3: no fresh pose reaches the car; stale poses are never re-sent)
+    tl = [e for e in _kinds(ev, "script_failed", 5.0) if "tracking" in e["reason"] or "fault code 3 " in e["reason"]]
     assert tl and tl[0]["t"] <= 5.0 + 1.0 + 0.2, "a 2 s tracking dropout did not abort the running primitive"
-    inter = [e for e in _kinds(ev, "primitive_interrupted", 5.0) if e["why"] == "tracking lost"]
+    inter = [e for e in _kinds(ev, "primitive_interrupted", 5.0) if e["why"] in ("tracking lost", "pose feedback lost")]
     assert inter, "the dropout was counted as a plan failure, not an interruption"
     again = _kinds(ev, "dispatch", 7.0)
     assert again and again[0]["primitive"] == inter[0]["primitive"], "the same primitive was not retried"
