@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import random
 
+import numpy as np
 import pytest
 
 from groundstation.fleet import compile as C
@@ -135,3 +136,32 @@ def test_mocct_plan_actions_compile_to_valid_scripts():
     assert wind.z > 0.2 and tr.target == 40                      # the wind circle encloses both objects
     with pytest.raises(ValueError, match="no current pose"):
         compile_action(acts[0], {}, {}, ids)
+
+
+@pytest.mark.parametrize("turn", [-1, 1])
+def test_u_minus_ends_with_the_requested_final_turn(turn):
+    from groundstation.fleet.compile import Clearance, clear_path
+    from groundstation.planning import dubins
+
+    rng = np.random.default_rng(4)
+    rho = 0.3
+    honoured = 0
+    for _ in range(200):
+        a = (*rng.uniform(-1.5, 1.5, 2), rng.uniform(-math.pi, math.pi))
+        b = (*rng.uniform(-1.5, 1.5, 2), rng.uniform(-math.pi, math.pi))
+        free, _, free_len = clear_path(a, b, rho, Clearance())
+        pieces, bad, length = clear_path(a, b, rho, Clearance(final_turn=turn))
+        assert bad == 0.0 and length >= free_len - 1e-9
+        assert length <= free_len + Clearance().final_turn_penalty + 1e-9
+        arcs = [p for p in pieces if p.kind == "ARC" and p.length > 0.01]
+        end = pieces[-1].end
+        assert math.dist(end[:2], b[:2]) < 1e-6            # still a path to the same pose
+        if arcs and math.copysign(1, arcs[-1].sweep) == turn:
+            honoured += 1
+        # a word with the requested last turn is used whenever one exists within the penalty
+        words = dubins.all_words(np.asarray(a, float), np.asarray(b, float), rho)[:, 0, :]
+        ok = [float(words[w].sum()) * rho for w in range(6) if np.all(np.isfinite(words[w]))
+              and not Clearance(final_turn=turn).wrong_turn(dubins.WORD_TYPES[w], words[w], rho)]
+        if ok and min(ok) < free_len + Clearance().final_turn_penalty - 1e-6:
+            assert math.isclose(length, min(ok), abs_tol=1e-6)
+    assert honoured >= 180

@@ -72,3 +72,46 @@ def test_u2_strike_circle(sense):
     # the robot stops where the strike ends: the planner's predicted rest pose
     pts = trace(m.approach_pose, m.segments)
     assert math.dist(pts[-1][1][-1], m.end_pose[:2]) < 0.02
+
+
+@pytest.mark.parametrize("sense", [-1, 1])
+def test_u2_lead_in_lays_the_chain_out_before_the_standing_start(sense):
+    u2 = MODEL.primitive("U2")
+    g = u2.geometry
+    lead = g["strike_lead_in"]
+    assert lead == pytest.approx(0.80)                       # calibration/models/paper.json
+    phi = 0.4
+    m = describe(u2, (0.2, -0.3, 0.0), phi, sense, 0.0, MODEL)
+    kinds = [s.kind for s in m.segments]
+    assert kinds == ["LINE", "HOLD", "LINE", "STRIKE"]
+    lead_line, _, runup, _ = m.segments
+    assert lead_line.speed == pytest.approx(MODEL.robot.nav_speed) and runup.speed >= 1.5
+    # the lead-in is straight, on the run-up's line, and `strike_lead_in` long
+    stop = (lead_line.x, lead_line.y)
+    assert math.dist(m.approach_pose[:2], stop) == pytest.approx(lead)
+    h = m.approach_pose[2]
+    assert math.atan2(stop[1] - m.approach_pose[1], stop[0] - m.approach_pose[0]) == pytest.approx(
+        math.atan2(math.sin(h), math.cos(h)))
+    assert math.dist(stop, (runup.x, runup.y)) == pytest.approx(g.get("strike_runup", 0.5))
+    # u- must end turning like the strike (the chain then trails on the same side every time)
+    assert m.geometry["final_turn"] == sense
+    # the planner's approach pose and init length include the lead-in
+    o, ph, sn = np.array([[0.2, -0.3, 0.0]]), np.array([phi]), np.array([sense])
+    assert np.allclose(u2.approach_pose(o, ph, sn)[0], m.approach_pose)
+    assert u2.extra_init_length() == pytest.approx(lead + g.get("strike_runup", 0.5))
+
+
+def test_u2_without_lead_in_stops_on_the_run_up_line():
+    import json
+
+    from groundstation.planning.models import models_dir, parse_model
+
+    doc = json.loads((models_dir() / "paper.json").read_text())
+    doc["primitives"]["U2"]["strike_lead_in_cm"] = 0.0
+    model = parse_model(doc, "paper.json without lead-in")
+    m = describe(model.primitive("U2"), (0.0, 0.0, 0.0), 0.0, -1, 0.0, model)
+    assert [s.kind for s in m.segments] == ["HOLD", "LINE", "STRIKE"]
+    assert "final_turn" not in m.geometry
+    doc["primitives"]["U2"]["strike_lead_in_cm"] = -5.0
+    with pytest.raises(Exception, match="strike_lead_in_cm"):
+        parse_model(doc, "bad")

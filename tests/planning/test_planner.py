@@ -231,3 +231,36 @@ def test_replanning_reuses_the_tree_near_a_node_and_regrows_elsewhere():
     if d.min() > planner.reuse_radius:
         step = planner.next_step((2.2, 1.8, 0.0), plan.robot_start)
         assert planner.replans == 1 and planner.tree is not tree and planner.tree.state[0, 0] == 2.2
+
+
+def test_replanning_from_the_same_spot_grows_a_fresh_tree():
+    """A first step that did nothing (object where the last replan started) must not be handed out again."""
+    planner = Planner(load_scenario("paper_fig3_9"), seed=2, nodes=3000, particles=10, model=MODEL)
+    plan = planner.plan()
+    obs = np.array(plan.start) + np.array([0.3, -0.2, 0.0])
+    robot = np.array(plan.robot_start)
+    planner._replan(obs, robot)
+    first_tree, first = planner.tree, planner.current.steps[0]
+    planner._replan(obs + np.array([0.005, 0.0, 0.0]), robot)        # "stuck": within 2 cm
+    assert planner.tree is not first_tree
+    assert planner.current.steps[0].object_before != first.object_before or \
+        planner.current.steps[0].phi != first.phi
+
+
+def test_a_re_aimed_step_that_would_cross_the_obstacle_is_replanned():
+    from dataclasses import replace
+
+    planner = Planner(parse_scenario(OBSTACLE), seed=3, nodes=4000, particles=10, model=MODEL)
+    planner.s = replace(planner.s, replan_threshold=100.0)     # only the re-aim check may replan
+    plan = planner.plan()
+    ax, ay = plan.steps[0].object_after[:2]
+    # observe the object on the far side of the block from the planned next state
+    d = math.hypot(ax, ay)
+    obs = (-ax / d * 0.9, -ay / d * 0.9, 0.0)
+    ws = planner.s.ws
+    assert not ws.segments_free(np.array([obs[:2]]), np.array([[ax, ay]]), 0.075)[0]
+    before = planner.replans
+    step = planner.next_step(obs, plan.robot_start)
+    assert step is not None and planner.replans > before
+    a, b = np.array([step.object_before[:2]]), np.array([step.object_after[:2]])
+    assert ws.segments_free(a, b, *ws.departure_margins(a, 0.075, 0.05))[0]
