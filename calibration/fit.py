@@ -173,10 +173,21 @@ def fit_primitive(name: str, records: Iterable[RunRecord], angles: str = "unwrap
     disp = fit_gaussian(x, DEFAULT_UNITS, angles)
     rob = [r.robot_end for r in good if r.robot_end is not None]
     robot_end = fit_gaussian(np.array(rob), DEFAULT_UNITS, "circular", angle_low=-math.pi) if len(rob) >= 2 else None
-    extra = {"rotation": rotation, "angles": angles, **_rejected_extra(bad)}
+    extra = {"rotation": rotation, "angles": angles, **_rejected_extra(bad), **_path_extra(good)}
     model = PrimitiveModel(name=name, kind="gaussian", displacement=disp, robot_end=robot_end, samples=len(good),
                            source=source, created=today(), extra=extra)
     return FitResult(model=model, used=len(good), rejected=sum(bad.values()), rejected_reasons=dict(bad))
+
+
+def _path_extra(good: list[RunRecord]) -> dict[str, Any]:
+    """`path_waypoint` (median over the runs that tracked the path, calibration/loop.path_waypoint):
+    the planner checks obstacles along before -> waypoint -> after instead of the straight chord."""
+    wps = [r.extra["path_waypoint"] for r in good if isinstance(r.extra.get("path_waypoint"), list | tuple)
+           and len(r.extra["path_waypoint"]) == 2]
+    if len(wps) < 2:
+        return {}
+    w = np.median(np.asarray(wps, float), axis=0)
+    return {"path_waypoint": [round(float(w[0]), 3), round(float(w[1]), 3)]}
 
 
 def _rejected_extra(bad: Counter[str]) -> dict[str, Any]:

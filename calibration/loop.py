@@ -16,7 +16,7 @@ the reason (never averaged in, calibration/fit.py).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -81,6 +81,7 @@ class RunState:
     script_done_at: float | None = None
     obj1: Pose | None = None           # the object's rest pose at the end (where the next lab run starts)
     u_minus: tuple[str, ...] = ()      # kinds of the compiled u- segments (the approach the car drove)
+    path: list[tuple[float, float]] = field(default_factory=list)   # tracked object positions since dispatch
 
 
 def primitive_frame(obj0: Pose, phi: float, obj1: Pose, car1: Pose, rotation: float
@@ -93,6 +94,27 @@ def primitive_frame(obj0: Pose, phi: float, obj1: Pose, car1: Pose, rotation: fl
     disp = ((c * dx + s * dy) * 100.0, (-s * dx + c * dy) * 100.0, float(rotation))
     rel = ((c * rx + s * ry) * 100.0, (-s * rx + c * ry) * 100.0, wrap_pi(car1[2] - phi))
     return disp, rel
+
+
+def path_waypoint(obj0: Pose, obj1: Pose, path: Sequence[tuple[float, float]], min_chord: float = 0.05
+                  ) -> tuple[float, float] | None:
+    """Where the object's path strays furthest from its chord obj0 -> obj1: (along, left) as fractions
+    of the chord length (left of the direction of travel positive); None for a short move.
+
+    Why: a strike does not throw the object straight (in the HIL it runs along φ, then hooks right:
+    (0.82, +0.32) of the chord), and the planner checks obstacles along the path it believes in."""
+    dx, dy = obj1[0] - obj0[0], obj1[1] - obj0[1]
+    chord = math.hypot(dx, dy)
+    if chord < min_chord or not path:
+        return None
+    ux, uy = dx / chord, dy / chord
+    best = (0.5, 0.0)
+    for x, y in path:
+        rx, ry = x - obj0[0], y - obj0[1]
+        along, left = (rx * ux + ry * uy) / chord, (-rx * uy + ry * ux) / chord
+        if abs(left) > abs(best[1]):
+            best = (along, left)
+    return (round(min(max(best[0], 0.0), 1.0), 4), round(best[1], 4))
 
 
 def choose_phi(sc: Scenario, prim: Any, model: Any, obj: Pose, car: Pose, *, steps: int = 24,
@@ -356,6 +378,7 @@ class CalibrationExecutive:
                 if abs(dth) > self.cfg.max_turn_step and not run.problem:
                     run.problem = f"tracking failure: {e} heading jumped {dth:.2f} rad in {dt:.2f} s"
                 run.rotation += dth
+                run.path.append((p[0], p[1]))
                 if not self.sc.arena.contains(p[0], p[1], self.cfg.work_margin) and not run.problem:
                     run.problem = f"object left the working area (at {p[0]:.2f}, {p[1]:.2f} m)"
             run.last[e] = (now, p)
@@ -379,6 +402,8 @@ class CalibrationExecutive:
         return {"phi": round(run.phi, 6), "object_start": [round(v, 4) for v in run.obj0] if run.obj0 else None,
                 "object_end": [round(v, 4) for v in run.obj1] if run.obj1 else None,
                 "max_gap_s": {k: round(v, 3) for k, v in run.max_gap.items()}, "u_minus": list(run.u_minus),
+                "path_waypoint": (list(wp) if run.obj0 and run.obj1 and (wp := path_waypoint(run.obj0, run.obj1, run.path))
+                                  else None),
                 "t_dispatch": round(run.t_dispatch, 3) if run.t_dispatch is not None else None}
 
     def _reject(self, now: float, reason: str) -> RunRecord:

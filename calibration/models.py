@@ -360,5 +360,7 @@ def merge_models(a: ModelFile, b: ModelFile, mode: str = "pool") -> ModelFile:
     for name, pb in b.primitives.items():
         prims[name] = (merge_primitive(prims[name], pb, mode, (a.source, a.created), (b.source, b.created))
                        if name in prims else pb)
-    src = a.source if a.source == b.source else f"{a.source} + {b.source} ({mode})"
+    tail = f" + {b.source} ({mode})"
+    # the same campaign merged again (a recalibration) is said once, not once per rerun
+    src = a.source if a.source == b.source or a.source.endswith(tail) else a.source + tail
     return ModelFile(primitives=prims, source=src, created=today(), extra={**a.extra, **b.extra})

@@ -68,6 +68,7 @@ class Primitive:
     timeout: float = 10.0
     description: str = ""
     timing: dict[str, float] = field(default_factory=dict)
+    path_waypoint: tuple[float, float] | None = None   # (along, left) fractions of the chord, measured sense
 
     # ----------------------------------------------------------------------------- object model
     def sample_param(self, rng: np.random.Generator, n: int) -> np.ndarray:
@@ -205,6 +206,19 @@ class Primitive:
         appr = self.approach_pose(obj, phi, sense)
         lead = appr[:, None, :2] + t * (start[:, None, :2] - appr[:, None, :2])
         return np.concatenate([circle, line, lead], axis=1)
+
+    def transition_path(self, before: np.ndarray, after: np.ndarray, sense: np.ndarray | int) -> list[np.ndarray]:
+        """Points (each (..., 2)) of the object's path before -> after for obstacle checks: the chord,
+        or via the calibrated `path_waypoint` (mirrored for the other rotation sense)."""
+        if self.path_waypoint is None:
+            return [before, after]
+        along, left = self.path_waypoint
+        d = after - before
+        sn = np.asarray(sense)
+        sn = sn.reshape(sn.shape + (1,) * (before.ndim - 1 - sn.ndim))      # (n,) senses for (n, P, 2) points
+        lat = (left * np.where(sn == self.measured_sense, 1.0, -1.0))[..., None]
+        w = before + along * d + lat * np.stack([-d[..., 1], d[..., 0]], axis=-1)
+        return [before, w, after]
 
     def has_free_termination(self) -> bool:
         """True when u+ is a Dubins path to the rest pose; drags and plain strikes stop where u ends."""
@@ -500,8 +514,15 @@ def _parse_primitive(r: _Reader, name: str, p: Any, L: float, rad: float) -> Pri
         table = _to_si(r.matrix(p, "samples_table", pre, (-1, 3))) * sign
         mean = table.mean(axis=0)
         cov = np.cov(table.T) if table.shape[0] > 1 else np.zeros((3, 3))
+    waypoint = None
+    if "path_waypoint" in p:
+        wp = r.matrix(p, "path_waypoint", pre, (2,))
+        if not (0.0 <= wp[0] <= 1.0 and -1.0 <= wp[1] <= 1.0):
+            r.fail(pre + "path_waypoint", f"must be [along 0..1, left -1..1] fractions of the chord, got {wp.tolist()}")
+        waypoint = (float(wp[0]), float(wp[1]))
     return Primitive(
         name=name, kind=kind, motion=motion, measured_sense=sense, speed=speed, mean=mean, cov=cov,
         table=table, robot_end_mean=re_mean, robot_end_cov=re_cov, geometry=geometry, d_range=d_range,
         object_radius=rad, timeout=timeout, description=str(p.get("description", "")), timing=timing,
+        path_waypoint=waypoint,
     )

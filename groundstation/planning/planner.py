@@ -23,7 +23,7 @@ from groundstation.planning import dubins
 from groundstation.planning.geometry import Workspace
 from groundstation.planning.models import Model, load_model
 from groundstation.planning.motion import MotionSegment, RobotMotion, describe, navigation
-from groundstation.planning.rrt import Action, Tree, TreeConfig, build_tree, embed, make_actions
+from groundstation.planning.rrt import Action, Tree, TreeConfig, build_tree, embed, make_actions, path_free
 from groundstation.planning.search import TIME_SCALE, GoalRegion, SearchResult, Weights, search, subtree_mask
 from groundstation.scenario import VARIANTS, Scenario
 
@@ -327,7 +327,9 @@ class Planner:
         """The step's nominal object transition keeps the tree's clearance from obstacles."""
         s = self.s
         a, b = np.asarray(step.object_before[:2])[None], np.asarray(step.object_after[:2])[None]
-        return bool(s.ws.segments_free(a, b, *s.ws.departure_margins(a, s.model.object_radius, s.cfg.obstacle_margin))[0])
+        sense = np.array([-1 if step.rotation == "cw" else 1])
+        return bool(path_free(s.ws, s.model.primitive(step.name), a, b, sense, s.model.object_radius,
+                              s.cfg.obstacle_margin)[0])
 
     def _rebase(self, step: PlanStep, obs: np.ndarray, robot: np.ndarray) -> PlanStep:
         """The step recomputed from where the object and robot really are."""

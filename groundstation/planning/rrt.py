@@ -138,6 +138,18 @@ def _nearest(tree: Tree, query: np.ndarray, act: np.ndarray, coherent: np.ndarra
     return near
 
 
+def path_free(ws: Workspace, prim: Primitive, before: np.ndarray, after: np.ndarray, sense: np.ndarray,
+              radius: float, extra: float) -> np.ndarray:
+    """The object's disc clears obstacles along `prim.transition_path` (each leg keeps the clearance
+    the disc had where the move starts: an object against a block may leave it)."""
+    pts = prim.transition_path(before, after, sense)
+    m, e = ws.departure_margins(before, radius, extra)
+    ok = np.ones(before.shape[:-1], bool)
+    for p, q in zip(pts[:-1], pts[1:], strict=True):
+        ok &= ws.segments_free(p, q, m, e)
+    return ok
+
+
 def make_actions(model: Model, names: tuple[str, ...], senses: tuple[int, ...] | None = None) -> tuple[Action, ...]:
     """Actions for primitive names; each in its measured sense unless `senses` lists both."""
     out = []
@@ -202,6 +214,12 @@ def build_tree(start: np.ndarray, robot_pose: np.ndarray, ws: Workspace, model: 
         # NEW_STATE: object transition and robot paths collision-free
         ok = ws.segments_free(tree.state[near, :2], new[:, :2],
                               *ws.departure_margins(tree.state[near, :2], r_obj, cfg.obstacle_margin))
+        if ws.has_obstacles:
+            for a_i, a in enumerate(actions):
+                sel = np.flatnonzero(ok & (act == a_i))
+                if sel.size and a.primitive.path_waypoint is not None:
+                    ok[sel] &= path_free(ws, a.primitive, tree.state[near[sel], :2], new[sel, :2], sense[sel],
+                                         r_obj, cfg.obstacle_margin)
         appr = np.zeros((m, 3))
         rstart = np.zeros((m, 3))
         rend = np.zeros((m, 3))
@@ -278,7 +296,12 @@ def build_tree(start: np.ndarray, robot_pose: np.ndarray, ws: Workspace, model: 
                 (np.abs(e[..., 2]) < cfg.reliability_heading)
         newp[..., 2] = np.mod(newp[..., 2], TWO_PI)
         if ws.has_obstacles:
-            hit_free = ws.segments_free(old[..., :2], newp[..., :2], ws.departure_margins(old[..., :2], r_obj, 0.0)[0])
+            hit_free = np.ones(old.shape[:2], bool)
+            for a_i, a in enumerate(actions):
+                sel = act[idx] == a_i
+                if sel.any():
+                    hit_free[sel] = path_free(ws, a.primitive, old[sel][..., :2], newp[sel][..., :2],
+                                              sense[idx][sel][:, None], r_obj, 0.0)
         else:
             hit_free = ws.in_arena(newp[..., :2], np.minimum(r_obj, ws.clearance(old[..., :2]) - 1e-3))
         w = wold * hit_free

@@ -155,7 +155,32 @@ def test_a_run_records_the_unwrapped_rotation_in_the_primitive_frame():
     assert rec.displacement == pytest.approx((25.0, 10.0, total), abs=1e-4)
     assert rec.robot_end == pytest.approx((80.0, 0.0, 0.0), abs=1e-4)
     assert rec.extra["object_start"] == list(OBJ0) and ex.ready
+    assert rec.extra["path_waypoint"][1] == pytest.approx(0.0, abs=1e-3)     # a straight move
     assert [e[1] for e in events if e[1] == "calibration_run"] == ["calibration_run"]
+
+
+def test_path_waypoint_is_the_furthest_point_from_the_chord():
+    from calibration.loop import path_waypoint
+
+    # along x first, then a hook to the right: the worst point is left of the chord (0,0) -> (0.6, -0.2)
+    path = [(0.1 * k, 0.0) for k in range(6)] + [(0.55, -0.1), (0.6, -0.2)]
+    along, left = path_waypoint((0.0, 0.0, 0.0), (0.6, -0.2, 0.0), path)
+    chord = math.hypot(0.6, 0.2)
+    ux, uy = 0.6 / chord, -0.2 / chord
+    assert left == pytest.approx((-0.5 * uy + 0.0 * ux) / chord, abs=1e-3) and left > 0.2
+    assert along == pytest.approx((0.5 * ux) / chord, abs=1e-3)
+    assert path_waypoint((0.0, 0.0, 0.0), (0.01, 0.0, 0.0), path) is None      # too short to say
+
+
+def test_fit_writes_the_median_path_waypoint():
+    from calibration.fit import RunRecord, fit_primitive
+
+    recs = [RunRecord(i, i, (60.0 + i, -18.0, -1.6), (-27.0, 20.0, -0.5),
+                      extra={"path_waypoint": [0.8 + 0.01 * i, 0.3 + 0.01 * i]}) for i in range(5)]
+    model = fit_primitive("U2", recs).model
+    assert model.extra["path_waypoint"] == [0.82, 0.32]
+    assert "path_waypoint" not in fit_primitive("U2", [RunRecord(i, i, (60.0 + i, 0, 0), None) for i in range(3)]
+                                                ).model.extra
 
 
 def _run_with(ex, fleet, feed, finish_at: int = 20, steps: int = 40):

@@ -69,3 +69,42 @@ def test_the_tree_grows_from_an_object_pressed_against_the_block():
     for t in np.linspace(0, 1, 25):
         pts = tree.state[par, :2] + t * (tree.state[1:tree.n, :2] - tree.state[par, :2])
         assert np.all(_square_distance(pts) >= np.minimum(d0, 0.075 + 0.05) - 2e-3)
+
+
+def _u2_with_waypoint(wp):
+    import json
+
+    from groundstation.planning.models import models_dir, parse_model
+
+    doc = json.loads((models_dir() / "paper.json").read_text())
+    if wp is not None:
+        doc["primitives"]["U2"]["path_waypoint"] = wp
+    return parse_model(doc, "paper.json + path_waypoint").primitive("U2")
+
+
+def test_a_calibrated_path_waypoint_bends_the_obstacle_check():
+    from groundstation.planning.rrt import path_free
+
+    ws = Workspace.from_arena(ARENA)
+    # a throw passing 0.2 m below the block: the chord is clear, a path bulging 0.32 of 0.8 m left is not
+    before, after = np.array([[-0.4, -0.6]]), np.array([[0.4, -0.6]])
+    cw = np.array([-1])
+    straight, bent = _u2_with_waypoint(None), _u2_with_waypoint([0.5, 0.32])
+    assert straight.path_waypoint is None and bent.path_waypoint == (0.5, 0.32)
+    assert path_free(ws, straight, before, after, cw, 0.075, 0.0)[0]
+    assert not path_free(ws, bent, before, after, cw, 0.075, 0.0)[0]
+    # the other sense mirrors the bulge (to the right of travel, away from the block)
+    assert path_free(ws, bent, before, after, np.array([1]), 0.075, 0.0)[0]
+    w = bent.transition_path(before, after, cw)[1]
+    assert w[0] == pytest.approx([0.0, -0.6 + 0.32 * 0.8])
+    # particles: (nodes, P, 2) points with one sense per node
+    pts = np.broadcast_to(before[:, None, :], (1, 4, 2))
+    assert path_free(ws, bent, pts, np.broadcast_to(after[:, None, :], (1, 4, 2)), cw[:, None], 0.075, 0.0).shape == (1, 4)
+
+
+@pytest.mark.parametrize("wp", [[1.5, 0.3], [0.5, 2.0], [0.5]])
+def test_path_waypoint_is_validated(wp):
+    from groundstation.errors import BadInput
+
+    with pytest.raises(BadInput, match="path_waypoint"):
+        _u2_with_waypoint(wp)
