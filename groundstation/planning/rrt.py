@@ -212,14 +212,12 @@ def build_tree(start: np.ndarray, robot_pose: np.ndarray, ws: Workspace, model: 
         new = tree.state[near] + dworld
         new[:, 2] = np.mod(new[:, 2], TWO_PI)
         # NEW_STATE: object transition and robot paths collision-free
-        ok = ws.segments_free(tree.state[near, :2], new[:, :2],
-                              *ws.departure_margins(tree.state[near, :2], r_obj, cfg.obstacle_margin))
-        if ws.has_obstacles:
-            for a_i, a in enumerate(actions):
-                sel = np.flatnonzero(ok & (act == a_i))
-                if sel.size and a.primitive.path_waypoint is not None:
-                    ok[sel] &= path_free(ws, a.primitive, tree.state[near[sel], :2], new[sel, :2], sense[sel],
-                                         r_obj, cfg.obstacle_margin)
+        ok = np.zeros(m, bool)
+        for a_i, a in enumerate(actions):
+            sel = np.flatnonzero(act == a_i)
+            if sel.size:
+                ok[sel] = path_free(ws, a.primitive, tree.state[near[sel], :2], new[sel, :2], sense[sel],
+                                    r_obj, cfg.obstacle_margin)
         appr = np.zeros((m, 3))
         rstart = np.zeros((m, 3))
         rend = np.zeros((m, 3))
