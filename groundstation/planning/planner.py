@@ -316,7 +316,10 @@ class Planner:
             # the re-aimed transition (observed object -> planned next state) would graze an obstacle:
             # plan afresh from here (a fresh tree's first step starts at the observed state)
             self.replans += 1
+            before = self.current
             self._replan(obs, robot, fresh=True)
+            if self.current is before:        # no plan from here: keep the step we had
+                return step
             if self._k >= len(self.current.steps):
                 return None
             step = self._rebase(self.current.steps[self._k], obs, robot)
