@@ -169,9 +169,8 @@ class Primitive:
     def motion_end_pose(self, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray,
                         param: np.ndarray, obj_new: np.ndarray) -> np.ndarray:
         """Robot pose (n, 3) when u ends, before u+."""
-        start = self.start_pose(obj, phi, sense)
         if self.motion == "drag_fine":
-            return _compose(start, phi, 2.0 * param, np.zeros_like(phi), phi)
+            return _compose(obj, phi, 2.0 * param, -self._sense(sense, phi) * self.pull_offset(), phi)
         if self.motion in ("strike", "hook_strike"):
             g = self.geometry
             s = np.broadcast_to(np.asarray(sense, float), phi.shape)
@@ -220,6 +219,15 @@ class Primitive:
         w = before + along * d + lat * np.stack([-d[..., 1], d[..., 0]], axis=-1)
         return [before, w, after]
 
+    def pull_offset(self) -> float:
+        """U0: lateral offset (m) of the line the car pulls along, on the wrap side (default: the wrap
+        radius, i.e. straight on from the wrap tangent; 0 = on the object's own line)."""
+        return self.geometry.get("pull_offset", self.geometry.get("wrap_radius", 0.0))
+
+    @staticmethod
+    def _sense(sense: np.ndarray | int, phi: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(np.asarray(sense, float), np.shape(phi))
+
     def has_free_termination(self) -> bool:
         """True when u+ is a Dubins path to the rest pose; drags and plain strikes stop where u ends."""
         return self.motion in ("hook_strike", "hook_tow")
@@ -231,8 +239,8 @@ class Primitive:
         if self.motion == "strike" and obj is not None:
             return self.motion_end_pose(obj, phi, sense, param, obj_new)
         if self.motion == "drag_fine" and obj is not None:
-            start = self.start_pose(obj, phi, sense)
-            return _compose(start, phi, 2.0 * param - self.geometry["reverse"], np.zeros_like(phi), phi)
+            return _compose(np.atleast_2d(obj), phi, 2.0 * param - self.geometry["reverse"],
+                            -self._sense(sense, phi) * self.pull_offset(), phi)
         obj_new = np.atleast_2d(obj_new)
         rel = np.broadcast_to(self.robot_end_mean, (phi.shape[0], 3)).copy()
         s = np.broadcast_to(np.asarray(sense), phi.shape)
@@ -443,8 +451,8 @@ def parse_model(doc: Any, where: str = "<model>", *, tail_length: float | None =
 
 
 _GEOMETRY_KEYS = ("wrap_radius_cm", "reverse_cm", "strike_radius_cm", "strike_reach_cm", "strike_runup_cm",
-                  "wind_radius_cm", "tow_cm", "min_drag_cm", "lead_in_cm", "strike_lead_in_cm")
-_OPTIONAL_LENGTHS = ("strike_lead_in_cm",)
+                  "wind_radius_cm", "tow_cm", "min_drag_cm", "lead_in_cm", "strike_lead_in_cm", "pull_offset_cm")
+_OPTIONAL_LENGTHS = ("strike_lead_in_cm", "pull_offset_cm")
 
 
 def _parse_primitive(r: _Reader, name: str, p: Any, L: float, rad: float) -> Primitive:

@@ -118,9 +118,11 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
         geo.update(wrap_radius=rw, wrap_turns=turns)
         if prim.motion == "drag_fine":
             d = float(param)
-            segs.append(_line(start, phi, 2.0 * d, v, "DISTANCE", tmo, "u"))
+            # pull along the line `pull_offset` beside the object (calibration/README.md "U0 in the loop")
+            pull = np.asarray(_frame(obj, phi, 0.0, -sense * prim.pull_offset(), phi), float)
+            segs.append(_line(pull, phi, 2.0 * d, v, "DISTANCE", tmo, "u"))
             back = 2.0 * d - g["reverse"]
-            segs.append(_line(start, phi, back, -v, "DISTANCE", tmo, "u+"))
+            segs.append(_line(pull, phi, back, -v, "DISTANCE", tmo, "u+"))
             geo.update(object_distance=d, drag_distance=2.0 * d, reverse_distance=g["reverse"])
         else:
             # drive on until the object has stopped (it slips out of the unrolled tail), but at least

@@ -48,9 +48,11 @@ def test_u0_pulley_kinematics(frac, phi, sense, x, y, th):
     obj = np.array([[x, y, th]])
     start = u0.start_pose(obj, np.array([phi]), np.array([sense]))[0]
     end = u0.motion_end_pose(obj, np.array([phi]), np.array([sense]), np.array([d]), obj)[0]
-    # the robot moves 2d along phi while the object moves d (ideal pulley)
-    assert end[0] - start[0] == pytest.approx(2 * d * math.cos(phi), abs=1e-9)
-    assert end[1] - start[1] == pytest.approx(2 * d * math.sin(phi), abs=1e-9)
+    # the robot pulls 2d along phi (on the line pull_offset beside the object) while the object moves d
+    off = -sense * u0.pull_offset()
+    pull = (x - math.sin(phi) * off, y + math.cos(phi) * off)
+    assert end[0] - pull[0] == pytest.approx(2 * d * math.cos(phi), abs=1e-9)
+    assert end[1] - pull[1] == pytest.approx(2 * d * math.sin(phi), abs=1e-9)
     assert (start[2] - phi) % (2 * math.pi) == pytest.approx(0, abs=1e-9) or \
         (start[2] - phi) % (2 * math.pi) == pytest.approx(2 * math.pi, abs=1e-9)
     # the noise is small (the analytic model "does include a small variance")

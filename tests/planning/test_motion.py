@@ -32,9 +32,12 @@ def test_u0_wrap_drag_reverse(obj, phi, sense, d):
     pts = trace(m.approach_pose, tuple(pre))
     assert math.dist(pts[-1][1][0], m.start_pose[:2]) < 1e-9
     assert math.dist(pts[-1][1][-1], obj[:2]) == pytest.approx(arc.radius)
-    # the drag is 2d along phi at the drag speed, then u0+ reverses over the tail
-    assert math.dist((drag.x, drag.y), m.start_pose[:2]) == pytest.approx(2 * d)
-    heading = math.atan2(drag.y - m.start_pose[1], drag.x - m.start_pose[0])
+    # the drag pulls 2d along phi on the line `pull_offset` beside the object (0: the object's own
+    # line) at the drag speed, then u0+ reverses a little over the tail
+    off = -sense * u0.pull_offset()
+    pull = (obj[0] - math.sin(phi) * off, obj[1] + math.cos(phi) * off)
+    assert math.dist((drag.x, drag.y), pull) == pytest.approx(2 * d)
+    heading = math.atan2(drag.y - pull[1], drag.x - pull[0])
     assert abs((heading - phi + math.pi) % (2 * math.pi) - math.pi) < 1e-6
     assert drag.speed == pytest.approx(0.4) and drag.end == "DISTANCE"
     assert back.speed < 0 and back.phase == "u+"
