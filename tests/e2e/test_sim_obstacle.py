@@ -37,6 +37,7 @@ def test_safest_plan_goes_round_the_obstacle_in_the_hil(tmp_path):
     assert res["success"], res["reason"]
     track = tracks_from_events(read_events(tmp_path / "run" / "events.jsonl"))["o1"]
     assert len(track) > 100
-    # the object never touches the block (measured 0.036 m at this seed; strikes curve up to ~0.2 m
-    # off the predicted line, calibration/README.md "Strike repeatability")
-    assert _clearance(track, sc.arena.obstacles[0].polygon, sc.objects[0].size) > 0.02
+    # the object keeps clear of the block (0.219 m at this seed with hil.json, whose path_waypoint
+    # knows that strikes curve ~0.2 m off their chord; calibration/README.md "Strike repeatability")
+    assert sc.planner.model == "hil"
+    assert _clearance(track, sc.arena.obstacles[0].polygon, sc.objects[0].size) > 0.05
