@@ -8,7 +8,7 @@ import pytest
 from groundstation.errors import BadInput
 from groundstation.planning.rrt import Tree
 from groundstation.planning.search import GoalRegion, Weights, goal_closeness, goal_probability, search
-from groundstation.scenario import parse_scenario
+from groundstation.scenario import parse_scenario, resolve_scenario
 
 
 def _tree(finals):
@@ -41,29 +41,14 @@ def test_particles_outside_count_zero():
     assert goal_closeness(t, np.array([1]), GoalRegion((1.0, 0.0), 0.3))[0] == pytest.approx(0.5)
 
 
-SCEN = """
-schema = 1
-name = "t"
-[arena]
-size = [4.0, 4.0]
-[[robots]]
-id = "r1"
-pose = [-1.0, 0.0, 0.0]
-[[objects]]
-id = "o1"
-pose = [0.0, 0.0, 0.0]
-[[goals]]
-id = "g1"
-position = [1.0, 1.0]
-[task]
-kind = "single"
-[planner]
-goal_term = "%s"
-"""
+def _fig39_with(line: str) -> str:
+    """The shipped default scenario's text with `line` added to its [planner] table."""
+    text = resolve_scenario("paper_fig3_9").read_text()
+    return text.replace("[planner]\n", "[planner]\n" + line, 1)
 
 
 def test_scenario_goal_term_key():
-    assert parse_scenario(SCEN % "inside").planner.goal_term == "inside"
-    assert parse_scenario(SCEN.replace('goal_term = "%s"\n', "")).planner.goal_term == "closeness"
+    assert parse_scenario(_fig39_with('goal_term = "inside"\n')).planner.goal_term == "inside"
+    assert parse_scenario(_fig39_with("")).planner.goal_term == "closeness"
     with pytest.raises(BadInput, match="goal_term"):
-        parse_scenario(SCEN % "nearest")
+        parse_scenario(_fig39_with('goal_term = "nearest"\n'))
