@@ -7,8 +7,13 @@ rotation difference (continuous and modulo 2π), with the must-show verdicts:
 - Table 3.1 (23 g triangle, square, star, cylinder, same 7.5 cm size): x within 20 %.
 θ is in the model-file convention (sense · measured rotation, "cw": calibration/README.md).
 
+The dissertation does not give the 23 g objects' floor friction, and mass alone cannot explain their
+longer drags (calibration/README.md, "Shape study"). So the shapes study first identifies it from ONE
+cell, the cylinder's U1 x = 38.8 cm (`calibration.identify`, Brent's method, 8 runs per evaluation),
+and then predicts the other seven cells with that μ (`--shapes-mu` skips the identification).
+
     .venv/bin/python bench/fidelity.py [--runs 20] [--seed 1] [--jobs 2] [--study main|shapes|all]
-                                       [--physics KEY=VALUE ...] [--model paper|FILE]
+                                       [--physics KEY=VALUE ...] [--model paper|FILE] [--shapes-mu MU]
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from calibration.identify import executor_maker, identify  # noqa: E402
 from calibration.runner import WorldExecutor, run_seed  # noqa: E402
 from groundstation.planning.models import load_model  # noqa: E402
 from groundstation.scenario import load_scenario  # noqa: E402
@@ -54,6 +60,7 @@ class Cell:
     mass_g: float | None
     paper_mean: tuple[float, float, float]
     paper_sd: tuple[float, float, float]
+    mu: float | None = None            # object floor friction (None: the physics default μ_o)
 
 
 def _job(args: tuple) -> tuple[bool, tuple[float, float, float] | None, str]:
@@ -64,12 +71,14 @@ def _job(args: tuple) -> tuple[bool, tuple[float, float, float] | None, str]:
         obj = replace(obj, shape=cell.shape)
     if cell.mass_g is not None:
         obj = replace(obj, mass=cell.mass_g / 1000.0)
+    if cell.mu is not None:
+        obj = replace(obj, mu=cell.mu)
     ex = WorldExecutor(cell.primitive, sc.robots[0], obj, physics, model=model, rotation="cw")
     r = ex(k, run_seed(seed, k))
     return r.ok, r.displacement, r.reason
 
 
-def cells(study: str, model: str) -> list[Cell]:
+def cells(study: str, model: str, shapes_mu: float | None = None) -> list[Cell]:
     out: list[Cell] = []
     if study in ("main", "all"):
         m = load_model(model)
@@ -82,7 +91,7 @@ def cells(study: str, model: str) -> list[Cell]:
         for prim in ("U1", "U2"):
             for shape in SHAPES:
                 mean, sd = TABLE_3_1[(prim, shape)]
-                out.append(Cell("Table 3.1", prim, shape, 23.0, mean, sd))
+                out.append(Cell("Table 3.1", prim, shape, 23.0, mean, sd, shapes_mu))
     return out
 
 
@@ -104,12 +113,17 @@ def main() -> int:
     ap.add_argument("--study", choices=("main", "shapes", "all"), default="all")
     ap.add_argument("--physics", nargs="*", default=[], help="PhysicsParams overrides KEY=VALUE (default: none)")
     ap.add_argument("--model", default="paper", help="model file whose recipes (geometry, speeds) are driven")
+    ap.add_argument("--shapes-mu", type=float, default=None,
+                    help="floor μ of Table 3.1's 23 g objects (default: identified from the U1 cylinder cell)")
     a = ap.parse_args()
     physics = _parse_physics(a.physics)
-    todo = cells(a.study, a.model)
     print(f"fidelity: world executor, {a.runs} runs per cell, seed {a.seed}, {a.jobs} jobs, model {a.model}, "
           f"physics overrides {a.physics or 'none'}")
     t0 = time.perf_counter()
+    mu = a.shapes_mu
+    if a.study in ("shapes", "all") and mu is None:
+        mu = identify_shapes_mu(a, physics)
+    todo = cells(a.study, a.model, mu)
     jobs = [(c, physics, a.model, k, a.seed) for c in todo for k in range(a.runs)]
     with ProcessPoolExecutor(a.jobs) as pool:
         res = list(pool.map(_job, jobs, chunksize=2))
@@ -140,6 +154,22 @@ def main() -> int:
     print(f"must-show cells passed {passed}/{total} (x within 20 %; §3.3.4 also θ within 0.5 rad mod 2π); "
           f"{len(jobs)} runs in {wall:.1f} s wall, {wall / max(len(jobs), 1) * a.jobs:.2f} s per run per job")
     return 0
+
+
+def identify_shapes_mu(a: argparse.Namespace, physics: PhysicsParams) -> float:
+    """μ_o of the 23 g objects such that the cylinder's U1 x is Table 3.1's 38.8 cm (the one fitted cell)."""
+    if a.physics:
+        raise SystemExit("--physics with the shapes study: give --shapes-mu too (identify runs the default physics)")
+    target = TABLE_3_1[("U1", "cylinder")][0][0]
+    make = executor_maker("world", "U1", "mu", scenario="paper_fig3_9", model=a.model,
+                          fixed={"shape": "cylinder", "mass": 23.0})
+    t = time.perf_counter()
+    res = identify(make, param="mu", component="x", target=target, lo=0.05, hi=0.6655, runs=8, seed=a.seed,
+                   jobs=a.jobs)
+    print(f"Table 3.1 objects' floor μ identified from the U1 cylinder cell (x = {target} cm): {res.value:.3f} "
+          f"({len(res.evaluations)} evaluations of 8 runs, {time.perf_counter() - t:.1f} s); the other cells "
+          f"are predictions")
+    return res.value
 
 
 def _fmt(m: tuple[float, ...], s: tuple[float, ...]) -> str:

@@ -21,7 +21,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -271,6 +271,22 @@ def _dask(executor: RunExecutor, todo: list[tuple[int, int]], address: str) -> I
         client.close()
 
 
+def execute_runs(executor: RunExecutor, todo: list[tuple[int, int]], *, jobs: int | None = 1,
+                 scheduler: str | None = None) -> Iterator[RunRecord]:
+    """Run (index, seed) pairs on the chosen backend, yielding records as they finish (any order).
+
+    jobs: 1 = in this process, None = all cores, J = J worker processes; scheduler (a dask address)
+    takes precedence.  Closing the generator cancels what has not started.
+    """
+    if not todo:
+        return iter(())
+    if scheduler:
+        return _dask(executor, todo, scheduler)
+    if jobs == 1 or len(todo) == 1:
+        return _serial(executor, todo)
+    return _processes(executor, todo, jobs or os.cpu_count() or 1)
+
+
 # ------------------------------------------------------------------------------------------ campaign
 
 
@@ -316,15 +332,7 @@ def run_campaign(executor: RunExecutor, runs: int, run_file: str | Path, *, prim
     t0 = time.monotonic()
     bar = Progress(f"calibrate {primitive}", runs, resumed, progress)
     executed = 0
-    gen: Iterable[RunRecord]
-    if not todo:
-        gen = iter(())
-    elif scheduler:
-        gen = _dask(executor, todo, scheduler)
-    elif jobs == 1 or len(todo) == 1:
-        gen = _serial(executor, todo)
-    else:
-        gen = _processes(executor, todo, jobs or os.cpu_count() or 1)
+    gen = execute_runs(executor, todo, jobs=jobs, scheduler=scheduler)
     try:
         for rec in gen:
             rf.append(rec)
@@ -508,8 +516,10 @@ def _world_factory(opts: ExecutorOptions) -> RunExecutor:
     if not sc.robots or not sc.objects:
         raise BadInput(f"scenario {sc.name}: calibration needs one robot and one object to copy (tail, shape, mass)")
     physics = PhysicsParams.from_table(sc.hil.get("physics") if sc.hil else None)
+    if opts.params.get("physics"):               # `tailbot calibrate identify --param physics.NAME`
+        physics = PhysicsParams.from_table(dict(opts.params["physics"]), base=physics)
     kw: dict[str, Any] = {k: float(v) for k, v in opts.params.items() if k in ("tail_bend", "lead_in", "fix_delay")}
-    obj = _object_override(sc.objects[0], opts.params.get("shape"), opts.params.get("mass"))
+    obj = _object_override(sc.objects[0], opts.params.get("shape"), opts.params.get("mass"), opts.params.get("mu"))
     from groundstation.planning.models import load_model as load_planner_model
 
     model = opts.model or "paper"
@@ -520,11 +530,11 @@ def _world_factory(opts: ExecutorOptions) -> RunExecutor:
     return WorldExecutor(opts.primitive, sc.robots[0], obj, physics, model=model, rotation=rotation, **kw)
 
 
-def _object_override(obj: Any, shape: str | None, mass: float | None) -> Any:
-    """The scenario's first object with --shape / --mass applied (same size: Table 3.1's shape study)."""
+def _object_override(obj: Any, shape: str | None, mass: float | None, mu: float | None = None) -> Any:
+    """The scenario's first object with --shape / --mass / --mu applied (same size: Table 3.1's shape study)."""
     from dataclasses import replace as dc_replace
 
-    from groundstation.scenario import SHAPES
+    from groundstation.scenario import MAX_MU, SHAPES
 
     if shape is not None:
         if shape not in SHAPES:
@@ -534,6 +544,11 @@ def _object_override(obj: Any, shape: str | None, mass: float | None) -> Any:
         if not (math.isfinite(mass) and mass > 0):
             raise BadInput(f"--mass {mass} must be a positive number of grams (the dissertation's objects: 23-30)")
         obj = dc_replace(obj, mass=mass / 1000.0)
+    if mu is not None:
+        if not (math.isfinite(mu) and 0 < mu <= MAX_MU):
+            raise BadInput(f"--mu {mu} must be a floor friction coefficient in (0, {MAX_MU}] (the dissertation's "
+                           f"cylinder: 0.6655)")
+        obj = dc_replace(obj, mu=mu)
     return obj
 
 
@@ -589,6 +604,9 @@ def register(sub: Any) -> None:
                         "or circular (external data known only modulo 2 pi); see calibration/README.md")
     p.add_argument("--shape", help="--sim: object shape (cylinder, square, triangle, star; default: the scenario's)")
     p.add_argument("--mass", type=float, metavar="GRAMS", help="--sim: object mass in grams (default: the scenario's)")
+    p.add_argument("--mu", type=float, metavar="MU",
+                   help="--sim: the object's floor friction (default: the scenario's objects[].mu, else "
+                        "[hil.physics] mu_object; `tailbot calibrate identify` finds it from a lab measurement)")
     p.add_argument("--seed", type=int, default=1, help="base seed; run k uses SeedSequence([seed, k])")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on a dask.distributed scheduler")
@@ -624,8 +642,11 @@ def _choose_executor(args: Any) -> tuple[str, RunExecutor]:
         params["shape"] = args.shape
     if getattr(args, "mass", None) is not None:
         params["mass"] = args.mass
+    if getattr(args, "mu", None) is not None:
+        params["mu"] = args.mu
     if params and args.sim is None:
-        raise BadInput("--shape and --mass choose the simulated object; add --sim (lab runs use the real object)")
+        raise BadInput("--shape, --mass and --mu choose the simulated object; add --sim (lab runs use the real "
+                       "object)")
     hil_only = [f for f, v in (("--no-camera", getattr(args, "no_camera", False)),
                                ("--python", getattr(args, "python", None))) if v]
     if hil_only and name != "hil":
@@ -680,7 +701,8 @@ def _cmd_primitives(args: Any) -> int:
         res = run_campaign(executor, args.runs, rf, primitive=args.primitive, base_seed=args.seed,
                            executor_name=name, jobs=args.jobs, scheduler=args.scheduler, progress=sys.stderr,
                            object_override={k: v for k, v in (("shape", getattr(args, "shape", None)),
-                                                              ("mass_g", getattr(args, "mass", None)))
+                                                              ("mass_g", getattr(args, "mass", None)),
+                                                              ("mu", getattr(args, "mu", None)))
                                             if v is not None})
     finally:
         close = getattr(executor, "close", None)      # the lab executor's live link and camera
@@ -688,7 +710,8 @@ def _cmd_primitives(args: Any) -> int:
             close()
     rotation = getattr(executor, "rotation", None) or _model_rotation(args.model or args.base or "paper", args.primitive)
     what = "".join(f", {k} {v}" for k, v in (("scenario", args.sim or None), ("shape", getattr(args, "shape", None)),
-                                               ("mass g", getattr(args, "mass", None))) if v is not None)
+                                               ("mass g", getattr(args, "mass", None)),
+                                               ("mu", getattr(args, "mu", None))) if v is not None)
     fit = fit_primitive(args.primitive, res.records, angles=args.angles, rotation=rotation,
                         source=f"tailbot calibrate primitives ({name}, {args.runs} runs, seed {args.seed}{what})")
     run_id = {"run_file": rf.name, "base_seed": args.seed}

@@ -18,6 +18,7 @@ from groundstation.errors import BadInput
 
 SCHEMA = 1
 SHAPES = ("cylinder", "square", "triangle", "star")
+MAX_MU = 2.0                 # a floor friction coefficient above this is a typo (rubber on concrete ~1)
 VARIANTS = ("simple", "adjustable", "adjustable+replanning")
 DEFAULT_SCENARIO = "paper_fig3_9"
 
@@ -91,6 +92,7 @@ class Object:
     mass: float = 0.030
     labels: tuple[str, ...] = ()
     tag: Tag | None = None
+    mu: float | None = None              # floor friction μ_o; None: the HIL's [hil.physics] mu_object
 
 
 @dataclass(frozen=True)
@@ -423,7 +425,7 @@ class _Parser:
         objects = []
         for i, o in enumerate(self.array_of_tables(doc, "objects")):
             p = f"objects[{i}]."
-            self.check_keys(o, {"id", "pose", "shape", "size", "mass", "labels", "tag"}, p)
+            self.check_keys(o, {"id", "pose", "shape", "size", "mass", "labels", "tag", "mu"}, p)
             labels = o.get("labels", [])
             if not isinstance(labels, list) or not all(isinstance(x, str) and x for x in labels):
                 self.fail(p + "labels", "must be a list of label strings such as [\"PINK\", \"CYLINDER\"]")
@@ -435,6 +437,7 @@ class _Parser:
                 mass=self.num(o, "mass", p, 0.030, positive=True),
                 labels=tuple(labels),
                 tag=self.tag(o.get("tag"), p + "tag"),
+                mu=self.num(o, "mu", p, positive=True, hi=MAX_MU) if "mu" in o else None,
             ))
 
         goals = []

@@ -124,7 +124,7 @@ def _hil_factory(opts: ExecutorOptions) -> HilExecutor:
     sc = load_scenario(opts.scenario or None)
     if not sc.robots or not sc.objects:
         raise BadInput(f"scenario {sc.name}: calibration needs one robot and one object to copy (tail, shape, mass)")
-    obj = _object_override(sc.objects[0], opts.params.get("shape"), opts.params.get("mass"))
+    obj = _object_override(sc.objects[0], opts.params.get("shape"), opts.params.get("mass"), opts.params.get("mu"))
     model = opts.model or "paper"
     pm = load_model(model, tail_length=sc.robots[0].tail.length, object_radius=obj.size)
     if opts.primitive not in pm.primitives:

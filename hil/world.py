@@ -284,7 +284,8 @@ class World:
             _, wall_rms = wall_radii(o.shape, o.size)
             body.moment = (1 - p.object_shell) * body.moment + p.object_shell * o.mass * wall_rms ** 2
         rg = math.sqrt(body.moment / body.mass)
-        _add_floor_friction(sp, self._static, body, self.floor_mu(p.mu_object), p.g, rg)
+        mu = p.mu_object if o.mu is None else o.mu           # scenario objects[].mu: its own material
+        _add_floor_friction(sp, self._static, body, self.floor_mu(mu), p.g, rg)
         self.objects[o.id] = body
 
     # ------------------------------------------------------------------------------------ commands

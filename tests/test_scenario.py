@@ -55,6 +55,9 @@ def test_single_task_fills_in_the_only_object_and_goal():
         (("position = [1.0, 1.0]", "position = [9.0, 1.0]"), ["outside the arena"]),
         (("pose = [0.0, 0.0, 0.0]", "pose = \"here\""), ["robots[0].pose", "list of 3"]),
         (("kind = \"single\"", "kind = \"many\""), ["task.kind", "single, multi"]),
+        (("pose = [0.5, 0.0, 0.0]", "pose = [0.5, 0.0, 0.0]\nmu = 0"), ["objects[0].mu", "> 0"]),
+        (("pose = [0.5, 0.0, 0.0]", "pose = [0.5, 0.0, 0.0]\nmu = 5.0"), ["objects[0].mu", "<= 2.0"]),
+        (("pose = [0.5, 0.0, 0.0]", "pose = [0.5, 0.0, 0.0]\nmu = \"low\""), ["objects[0].mu", "number"]),
     ],
 )
 def test_bad_input_is_named(edit, words):
@@ -63,6 +66,12 @@ def test_bad_input_is_named(edit, words):
         parse_scenario(text)
     for w in words:
         assert w in str(ei.value)
+
+
+def test_object_friction_is_optional_per_object():
+    assert parse_scenario(MINIMAL).objects[0].mu is None           # the HIL's [hil.physics] mu_object
+    sc = parse_scenario(MINIMAL.replace("pose = [0.5, 0.0, 0.0]", "pose = [0.5, 0.0, 0.0]\nmu = 0.17"))
+    assert sc.objects[0].mu == 0.17
 
 
 def test_unknown_scenario_name_lists_the_shipped_ones():

@@ -1,4 +1,4 @@
-"""`tailbot calibrate camera|arena|primitives|tail|compare`: calibration front doors, one module each."""
+"""`tailbot calibrate camera|arena|primitives|tail|compare|identify`: calibration front doors, one module each."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import argparse
 from groundstation.commands import add_group
 
 CALIBRATORS = ["calibration.camera", "calibration.arena", "calibration.runner", "calibration.tail",
-               "calibration.compare"]
+               "calibration.compare", "calibration.identify"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -83,6 +83,11 @@ def test_shape_and_mass_choose_the_simulated_object(tmp_path, capsys):
         _cli(base + ["--mass", "-1"])
     with pytest.raises(BadInput, match="add --sim"):
         _cli(["primitives", "--primitive", "U1", "--executor", "model", "--shape", "star", "--out", str(out)])
+    with pytest.raises(BadInput, match="add --sim"):
+        _cli(["primitives", "--primitive", "U1", "--executor", "model", "--mu", "0.2", "--out", str(out)])
+    for bad in ("0", "nan", "3"):
+        with pytest.raises(BadInput, match="--mu .* must be a floor friction coefficient"):
+            _cli(base + ["--mu", bad])
     assert _cli(base + ["--shape", "triangle", "--mass", "23"]) == 0
     tri = json.loads(capsys.readouterr().out)
     header = json.loads(run_file_for(out, "U1", 1).read_text().splitlines()[0])["header"]
@@ -92,3 +97,8 @@ def test_shape_and_mass_choose_the_simulated_object(tmp_path, capsys):
     assert _cli(base + ["--out", str(tmp_path / "cyl.json")]) == 0
     cyl = json.loads(capsys.readouterr().out)
     assert abs(tri["mean"][2] - cyl["mean"][2]) > 0.5        # a triangle winds differently from a cylinder
+    assert _cli(base + ["--out", str(tmp_path / "slippery.json"), "--mu", "0.17"]) == 0
+    slippery = json.loads(capsys.readouterr().out)
+    header = json.loads(run_file_for(tmp_path / "slippery.json", "U1", 1).read_text().splitlines()[0])["header"]
+    assert header["object"] == {"mu": 0.17}
+    assert slippery["mean"][0] > cyl["mean"][0] + 5           # a slippery object is dragged further

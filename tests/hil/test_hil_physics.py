@@ -60,6 +60,25 @@ def test_released_object_stops_within_a_few_cm_as_coulomb_friction_predicts():
     assert math.hypot(*b.velocity) < 1e-6
 
 
+def test_an_objects_own_floor_friction_overrides_the_physics_default():
+    """objects[].mu (a slippery object): it slides v0²/(2 μ g) on its own μ, the others keep mu_object."""
+    from dataclasses import replace
+
+    sc = scenario([("r1", (-1.5, 1.0, 0.0))], [("o1", (0.0, 0.0, 0.0), "cylinder"), ("o2", (0.0, 1.0, 0.0),
+                                                                                      "cylinder")])
+    sc = replace(sc, objects=(replace(sc.objects[0], mu=0.2), sc.objects[1]))
+    w = World.from_scenario(sc, seed=1)
+    v0 = 0.5
+    for oid in ("o1", "o2"):
+        w.objects[oid].velocity = (v0, 0.0)
+    for _ in range(100):
+        w.step(0.01)
+    g = w.params.g
+    slid = {oid: w.poses()[oid][0] for oid in ("o1", "o2")}
+    assert abs(slid["o1"] - v0 ** 2 / (2 * 0.2 * g)) < 0.25 * v0 ** 2 / (2 * 0.2 * g)       # 6.4 cm
+    assert abs(slid["o2"] - v0 ** 2 / (2 * w.params.mu_object * g)) < 0.25 * 0.019            # 1.9 cm
+
+
 def test_drag_u1_moves_object_then_tail_slips_and_object_stops():
     w, at_stop, car = u1()
     x, y, th = w.poses()["o1"]
