@@ -41,9 +41,9 @@ def test_strike_survives_stale_pose_fixes_with_pose_lag_compensation():
     assert d[:, 0].mean() > 60.0 and abs(d[:, 1].mean()) < 15.0, d
 
 
-def _shape_runs(prim: str, shape: str, mu: float | None, n: int = 4) -> np.ndarray:
-    sc = load_scenario("paper_fig3_9")
-    obj = replace(sc.objects[0], shape=shape, mass=0.023, mu=mu)
+def _shape_runs(prim: str, shape: str, scenario: str = "paper_table3_1", n: int = 4) -> np.ndarray:
+    sc = load_scenario(scenario)
+    obj = replace(sc.objects[0], shape=shape, mass=0.023)
     ex = WorldExecutor(prim, sc.robots[0], obj, PhysicsParams())
     recs = [ex(i, run_seed(1, i)) for i in range(n)]
     assert all(r.ok for r in recs), [r.reason for r in recs if not r.ok]
@@ -51,17 +51,18 @@ def _shape_runs(prim: str, shape: str, mu: float | None, n: int = 4) -> np.ndarr
 
 
 def test_table_3_1_friction_identified_from_one_cell_predicts_the_other_shapes(capsys):
-    """Fit the 23 g objects' floor μ on the U1 cylinder cell (x 38.8 cm), then predict other cells.
+    """Fit the 23 g objects' floor μ on the U1 cylinder cell (x 38.8 cm); the shipped paper_table3_1
+    scenario holds that value, and with it other cells of Table 3.1 come out within 20 %.
 
     Mass alone (the 30 g cylinder's μ_o 0.6655) leaves the 23 g drag far short of Table 3.1."""
-    assert _shape_runs("U1", "cylinder", None)[:, 0].mean() < 0.8 * 38.8
+    assert _shape_runs("U1", "cylinder", scenario="paper_fig3_9")[:, 0].mean() < 0.8 * 38.8
     code = main(["calibrate", "identify", "--primitive", "U1", "--param", "mu", "--target", "x=38.8",
                  "--range", "0.05", "0.6655", "--sim", "paper_fig3_9", "--mass", "23", "--runs", "4",
                  "--jobs", "1", "--json"])
     assert code == 0
     res = json.loads(capsys.readouterr().out)
-    assert abs(res["achieved_mean"][0] - 38.8) < 0.2 and 0.1 < res["value"] < 0.3, res
-    mu = res["value"]
+    assert abs(res["achieved_mean"][0] - 38.8) < 0.2, res
+    assert abs(res["value"] - load_scenario("paper_table3_1").objects[0].mu) < 0.02, res
     for prim, shape, paper_x in (("U1", "star", 44.4), ("U1", "triangle", 41.1), ("U2", "star", 99.1)):
-        x = _shape_runs(prim, shape, mu)[:, 0].mean()
+        x = _shape_runs(prim, shape)[:, 0].mean()
         assert abs(x / paper_x - 1) <= 0.2, (prim, shape, x, paper_x)
