@@ -134,6 +134,7 @@ class Clearance:
     avoid: tuple[tuple[float, float, float], ...] = ()     # (x, y, clearance radius)
     obstacles: tuple[tuple[Point, ...], ...] = ()           # static polygons (arena.obstacles), kept ...
     obstacle_margin: float = 0.2                            # ... this far from (car half length + slack)
+    contact: float = 0.16       # m from a disc's centre where the car body touches it (object 7.5 cm + half a car)
     final_turn: int = 0         # +1 / -1: prefer words whose last arc turns left / right (0: any)
     final_turn_penalty: float = 3.0    # m of extra length a word with the wrong last turn counts as
 
@@ -156,7 +157,10 @@ class Clearance:
         # leaving the fence stops the car (geofence failsafe), brushing an object only nudges it
         bad = 100.0 * (np.maximum(np.abs(pts[:, 0]) - hx, 0.0).sum() + np.maximum(np.abs(pts[:, 1]) - hy, 0.0).sum())
         for x, y, r in self.avoid:
-            bad += np.maximum(r - np.hypot(pts[:, 0] - x, pts[:, 1] - y), 0.0).sum()
+            d = np.hypot(pts[:, 0] - x, pts[:, 1] - y)
+            bad += np.maximum(r - d, 0.0).sum()
+            # driving *into* it pushes the object along (metres, not a nudge): weigh it like a wall
+            bad += 100.0 * np.maximum(min(self.contact, r) - d, 0.0).sum()
         for poly in self.obstacles:             # driving into a block stalls the car: weigh it like the fence
             d = polygon_distance(pts, poly)
             bad += 100.0 * np.maximum(self.obstacle_margin - d, 0.0).sum()
@@ -202,12 +206,14 @@ def clear_pieces(robot: Pose, start: Pose, rho: float, clear: Clearance) -> list
     return clear_path(robot, start, rho, clear)[0]
 
 
-def clear_path(robot: Pose, start: Pose, rho: float, clear: Clearance) -> tuple[list[dubins.Piece], float, float]:
+def clear_path(robot: Pose, start: Pose, rho: float, clear: Clearance,
+               exempt_own: bool = True) -> tuple[list[dubins.Piece], float, float]:
     """`clear_pieces` plus how deep the chosen path intrudes (0 = clear) and its length.
 
-    Discs that already hold the car's start are ignored (it has to drive out of them anyway)."""
+    Discs that already hold the car's start are ignored (it has to drive out of them anyway) unless
+    `exempt_own` is False (comparing starts: one inside a disc must not look better for it)."""
     own = tuple(d for d in clear.avoid if math.hypot(robot[0] - d[0], robot[1] - d[1]) < d[2])
-    if own:
+    if own and exempt_own:
         clear = replace(clear, avoid=tuple(d for d in clear.avoid if d not in own))
     words = dubins.all_words(np.asarray(robot, float), np.asarray(start, float), rho)[:, 0, :]   # (6, 3)
     best: tuple[float, float, float, int] | None = None      # (intrusion, ranked length, length, word)
@@ -1043,6 +1049,8 @@ def compile_robot_motion(rm: RobotMotion, robot: Pose, script_id: int, lim: CarL
     lim = lim or CarLimits()
     appr = tuple(float(v) for v in rm.approach_pose)
     pre, robot = _back_off(robot, clear, lim)
+    if not pre and clear is not None:
+        pre, robot = _make_room(robot, (appr[0], appr[1], appr[2]), clear, lim)
     segs, poses, length = approach(robot, (appr[0], appr[1], appr[2]), lim, clear=clear)
     segs, poses = pre + segs, [robot] * len(pre) + poses
     phases = ["u-"] * len(segs)
@@ -1052,6 +1060,41 @@ def compile_robot_motion(rm: RobotMotion, robot: Pose, script_id: int, lim: CarL
         poses.append((end[0], end[1], end[2]))     # the planner predicts only the rest pose
         phases.append(str(getattr(ms, "phase", "u")))
     return Compiled(S.Script(script_id, segs, target=target), tuple(poses), length, tuple(phases))
+
+
+ROOM_MOVES = (-0.35, 0.35, -0.6, 0.6)      # m: straight moves tried before a u- that cannot keep clear
+
+
+def _make_room(robot: Pose, start: Pose, clear: Clearance, lim: CarLimits) -> tuple[list[S.Segment], Pose]:
+    """A short straight move (reverse or forward) first, when every Dubins word from here intrudes.
+
+    Why: a car that stopped 0.4 m from the object facing it, with a block or wall beside it, has no
+    word that keeps clear; the least-bad one can run straight through the object and push it metres
+    (paper_obstacle with a non-uniform floor). Backing away first usually leaves room to turn. The move
+    is taken only when it lowers the intrusion (the move's own points included)."""
+    rho = lim.turning_radius
+    base = clear_path(robot, start, rho, clear)[1]
+    if base == 0.0:
+        return [], robot
+    x, y, h = robot
+    best: tuple[float, float, float] | None = None         # (intrusion, |move|, move)
+    def nearest(px: float, py: float) -> float:
+        return min((math.hypot(px - a[0], py - a[1]) for a in clear.avoid), default=math.inf)
+
+    for d in ROOM_MOVES:
+        nx, ny = x + d * math.cos(h), y + d * math.sin(h)
+        if nearest(nx, ny) < nearest(x, y):
+            continue                                        # making room means moving away from them
+        line = np.column_stack([np.linspace(x, nx, 16), np.linspace(y, ny, 16)])
+        bad = clear.cost(line[1:]) + clear_path((nx, ny, h), start, rho, clear, exempt_own=False)[1]
+        if bad < base - 1e-6 and (best is None or (bad, abs(d)) < best[:2]):
+            best = (bad, abs(d), d)
+    if best is None:
+        return [], robot
+    d = best[2]
+    nx, ny = x + d * math.cos(h), y + d * math.sin(h)
+    v = math.copysign(min(lim.speed, 0.3), d)
+    return [S.Segment(S.LINE, v, END_DISTANCE, _timeout(abs(d), v, lim), 0.0, nx, ny)], (nx, ny, h)
 
 
 def _back_off(robot: Pose, clear: Clearance | None, lim: CarLimits, dist: float = 0.35,

@@ -165,3 +165,27 @@ def test_u_minus_ends_with_the_requested_final_turn(turn):
         if ok and min(ok) < free_len + Clearance().final_turn_penalty - 1e-6:
             assert math.isclose(length, min(ok), abs_tol=1e-6)
     assert honoured >= 180
+
+
+def test_u_minus_backs_away_first_instead_of_driving_through_the_object():
+    """A car stopped 0.41 m from the object, facing it, with a block beside it (paper_obstacle, non-uniform
+    floor): every Dubins word intrudes, and the least-bad one used to run straight through the object and
+    push it 2 m. The compiled u- now reverses first and keeps the car body off the object."""
+    from groundstation.fleet.compile import CarLimits, Clearance, compile_robot_motion, sample_script
+    from groundstation.planning.motion import RobotMotion
+
+    obj = (0.676, -0.4597)
+    block = ((-0.25, -0.25), (0.25, -0.25), (0.25, 0.25), (-0.25, 0.25))
+    clear = Clearance((2.59, 2.135), margin=0.2, avoid=((*obj, 0.3),), obstacles=(block,))
+    car = (1.09, -0.43, -2.78)
+    q = (-0.757, -1.474, 0.749)
+    rm = RobotMotion("U2", "strike", approach_pose=q, start_pose=q, end_pose=q, segments=())
+    comp = compile_robot_motion(rm, car, 1, CarLimits(turning_radius=0.3), clear=clear)
+    first = comp.script.segments[0]
+    assert first.kind == S.LINE and first.speed < 0                 # made room by reversing
+    pts = sample_script(car, comp.script)
+    assert np.hypot(pts[:, 0] - obj[0], pts[:, 1] - obj[1]).min() > clear.contact
+    assert math.dist(pts[-1][:2], rm.approach_pose[:2]) < 0.01
+    # with room to turn, nothing changes: no extra move
+    far = compile_robot_motion(rm, (1.6, 0.6, 0.0), 1, CarLimits(turning_radius=0.3), clear=clear)
+    assert far.script.segments[0].kind != S.LINE or far.script.segments[0].speed > 0

@@ -115,7 +115,8 @@ def test_outage_mid_primitive_stops_then_resumes_and_reboot_resyncs(tmp_mod: Pat
     assert rb and rb[0]["why"] == "car rebooted"
     rs2 = _kinds(ev, "resynced", 25.0)
     assert rs2 and _kinds(ev, "dispatch", rs2[0]["t"]), "no dispatch after the reboot"
-    rearmed = [e for e in _kinds(ev, "statustext", 25.0) if e["text"] == "armed" and e["t"] <= rs2[0]["t"]]
+    went_on = _kinds(ev, "dispatch", rs2[0]["t"])[0]["t"]          # the first dispatch after the reboot
+    rearmed = [e for e in _kinds(ev, "statustext", 25.0) if e["text"] == "armed" and e["t"] <= went_on]
     assert rearmed, "the rebooted car was not re-armed before the run went on"
     from pymavlink import mavutil
 
