@@ -164,6 +164,8 @@ def fit_primitive(name: str, records: Iterable[RunRecord], angles: str = "unwrap
     sign = rotation_sign(rotation)
     good, bad = split_runs(records)
     if name == "U0":
+        if good and all(r.l_min is None and "d_cm" in r.extra for r in good):
+            return _fit_u0_per_d(good, bad, source, rotation)
         return _fit_u0(good, bad, angles, source)
     if len(good) < 2:
         raise BadInput(f"primitive {name}: only {len(good)} good run(s) ({sum(bad.values())} rejected: "
@@ -192,6 +194,41 @@ def _path_extra(good: list[RunRecord]) -> dict[str, Any]:
 
 def _rejected_extra(bad: Counter[str]) -> dict[str, Any]:
     return {"rejected_runs": sum(bad.values())} if bad else {}
+
+
+MIN_PER_D_RUNS = 3
+
+
+def _fit_u0_per_d(good: list[RunRecord], bad: Counter[str], source: str, rotation: str) -> FitResult:
+    """U0 measured through the loop: the mean displacement per cm of planned travel d, and the scatter.
+
+    Why: eq 3.8 says the object moves (d, 0, 2d/r); the loop's U0 does not (calibration/README.md, "U0 in
+    the loop": about 1.5 d forward, some to the side, little rotation). Runs at several d (the loop
+    executors cycle `u0_d_cm`) give, per component, the least-squares slope through the origin,
+    per_d = Σ d·y / Σ d² (cm/cm, cm/cm, rad/cm; θ signed by the rotation sense like every entry), and
+    the residuals' covariance as the entry's noise_cov. L_min (the tail study) is not measured here:
+    merging keeps the base file's."""
+    sign = rotation_sign(rotation)
+    if len(good) < MIN_PER_D_RUNS:
+        raise BadInput(f"primitive U0: only {len(good)} good run(s) ({sum(bad.values())} rejected: {dict(bad)}); "
+                       f"a per-d fit needs at least {MIN_PER_D_RUNS}, record more runs")
+    d = np.array([float(r.extra["d_cm"]) for r in good])
+    if np.any(~np.isfinite(d)) or np.any(d <= 0):
+        raise BadInput("primitive U0: a run's planned travel d_cm is not a positive number; the executor is wrong")
+    if np.ptp(d) < 1e-9:
+        raise BadInput(f"primitive U0: every run used d = {d[0]:g} cm; cycle several (--u0-d 6 10 14) so the "
+                       f"fit can tell a gain from an offset")
+    y = np.array([r.displacement for r in good], dtype=float)
+    y[:, 2] *= sign
+    per_d = (d @ y) / (d @ d)
+    res = y - d[:, None] * per_d[None, :]
+    cov = np.cov(res.T, ddof=1)
+    noise = Gaussian(np.zeros(3), 0.5 * (cov + cov.T), len(good))
+    extra = {"per_d": [round(float(v), 6) for v in per_d], "per_d_range_cm": [float(d.min()), float(d.max())],
+             "rotation": rotation, **_rejected_extra(bad)}
+    model = PrimitiveModel(name="U0", kind="analytic", samples=len(good), noise=noise, source=source,
+                           created=today(), extra=extra)
+    return FitResult(model=model, used=len(good), rejected=sum(bad.values()), rejected_reasons=dict(bad))
 
 
 def _fit_u0(good: list[RunRecord], bad: Counter[str], angles: str, source: str) -> FitResult:

@@ -60,6 +60,7 @@ class LoopConfig:
     phi_steps: int = 24                # candidate directions φ
     min_move: float = 0.01             # m: an object that moved less was not hit (rejected)
     object_timeout: float = 300.0      # s to wait for the object in the working area (lab: the operator)
+    u0_d_cm: tuple[float, ...] = (6.0, 10.0, 14.0)   # U0's planned object travel d, cycled by run index
 
 
 @dataclass
@@ -70,6 +71,7 @@ class RunState:
     seed: int
     t0: float
     phi: float = 0.0
+    param: float = 0.0                 # the primitive's free parameter (U0: planned d, m)
     obj0: Pose | None = None
     predicted: tuple[float, float, float] | None = None
     t_dispatch: float | None = None
@@ -118,7 +120,8 @@ def path_waypoint(obj0: Pose, obj1: Pose, path: Sequence[tuple[float, float]], m
 
 
 def choose_phi(sc: Scenario, prim: Any, model: Any, obj: Pose, car: Pose, *, steps: int = 24,
-               margin: float = 0.35, lim: C.CarLimits | None = None) -> tuple[float, Any, tuple[float, float, float]] | None:
+               margin: float = 0.35, lim: C.CarLimits | None = None, param: float = 0.0
+               ) -> tuple[float, Any, tuple[float, float, float]] | None:
     """The φ whose predicted object end (model mean), approach pose and robot end keep `margin` inside the
     arena, preferring a u- that keeps the executive's clearance (inside the fence, off the object), then
     ends near the arena centre, then a short u-; None when no φ fits.
@@ -128,13 +131,13 @@ def choose_phi(sc: Scenario, prim: Any, model: Any, obj: Pose, car: Pose, *, ste
 
     lim = lim or C.CarLimits()
     sense = prim.measured_sense
-    nom = prim.nominal(np.zeros(1))[0]
+    nom = prim.nominal(np.array([param]))[0]
     best: tuple[float, float, Any, tuple[float, float, float]] | None = None
     for k in range(steps):
         phi = TWO_PI * k / steps
         c, s = math.cos(phi), math.sin(phi)
         end = (obj[0] + c * nom[0] - s * nom[1], obj[1] + s * nom[0] + c * nom[1], obj[2] + float(nom[2]))
-        rm = describe(prim, obj, phi, sense, 0.0, model, end)
+        rm = describe(prim, obj, phi, sense, param, model, end)
         pts = [end[:2], rm.approach_pose[:2], rm.start_pose[:2], rm.end_pose[:2]]
         if not all(sc.arena.contains(float(p[0]), float(p[1]), margin) for p in pts):
             continue
@@ -258,7 +261,8 @@ class CalibrationExecutive:
             return None
         o, c = poses[self.obj.id], poses[self.car]
         fits = self.sc.arena.contains(o[0], o[1], self.cfg.work_margin) and choose_phi(
-            self.sc, self.prim, self.model, o, c, steps=self.cfg.phi_steps, margin=self.cfg.end_margin, lim=self.lim) is not None
+            self.sc, self.prim, self.model, o, c, steps=self.cfg.phi_steps, margin=self.cfg.end_margin, lim=self.lim,
+            param=self.param_for(self.run.index)) is not None
         if not fits:
             if self.request is None:
                 self.request = (f"move object {self.obj.id} inside the working area (towards the arena centre, "
@@ -309,8 +313,9 @@ class CalibrationExecutive:
         if not rested and now - self._phase_t0 < self.cfg.settle_timeout:
             return None
         o, c = poses[self.obj.id], poses[self.car]
+        run.param = self.param_for(run.index)
         choice = choose_phi(self.sc, self.prim, self.model, o, c, steps=self.cfg.phi_steps,
-                            margin=self.cfg.end_margin, lim=self.lim)
+                            margin=self.cfg.end_margin, lim=self.lim, param=run.param)
         if choice is None:              # the scramble pushed it near a wall: ask again (lab) / reject (hil)
             self._enter("check", now)
             return None
@@ -396,10 +401,20 @@ class CalibrationExecutive:
                         extra=self._extra(now))
         return self._done(now, rec)
 
+    def param_for(self, index: int) -> float:
+        """U0 runs cycle through the planned travels `u0_d_cm` (a fit of displacement per cm of d needs
+        several); the other primitives have no free parameter."""
+        if self.prim.kind != "analytic":
+            return 0.0
+        ds = self.cfg.u0_d_cm
+        lo, hi = self.prim.d_range
+        return float(min(max(ds[index % len(ds)] / 100.0, lo), hi))
+
     def _extra(self, now: float) -> dict[str, Any]:
         run = self.run
         assert run is not None
-        return {"phi": round(run.phi, 6), "object_start": [round(v, 4) for v in run.obj0] if run.obj0 else None,
+        d = {"d_cm": round(run.param * 100.0, 4)} if self.prim.kind == "analytic" else {}
+        return {**d, "phi": round(run.phi, 6), "object_start": [round(v, 4) for v in run.obj0] if run.obj0 else None,
                 "object_end": [round(v, 4) for v in run.obj1] if run.obj1 else None,
                 "max_gap_s": {k: round(v, 3) for k, v in run.max_gap.items()}, "u_minus": list(run.u_minus),
                 "path_waypoint": (list(wp) if run.obj0 and run.obj1 and (wp := path_waypoint(run.obj0, run.obj1, run.path))

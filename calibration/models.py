@@ -324,7 +324,9 @@ def merge_primitive(a: PrimitiveModel, b: PrimitiveModel, mode: str = "pool",
     """Combine two entries of one primitive: 'pool' the sample statistics, or 'replace' a by b."""
     hist = a.history + (_provenance(a, *a_file),) + b.history + (_provenance(b, *b_file),)
     if mode == "replace":       # b's statistics; a's other parameters (speeds, geometry) stay unless b sets them
-        return replace(b, history=hist, created=b.created or today(), extra={**a.extra, **b.extra})
+        # a loop-calibrated U0 (per_d, calibration/fit.py) measures no L_min: the tail study's stays
+        keep = {"l_min": a.l_min, "l_min_var": a.l_min_var} if b.l_min is None else {}
+        return replace(b, history=hist, created=b.created or today(), extra={**a.extra, **b.extra}, **keep)
     if mode != "pool":
         raise BadInput(f"merge mode {mode!r} is unknown; use 'pool' or 'replace'")
     if a.kind != b.kind or a.units != b.units:

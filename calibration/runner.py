@@ -607,6 +607,9 @@ def register(sub: Any) -> None:
     p.add_argument("--mu", type=float, metavar="MU",
                    help="--sim: the object's floor friction (default: the scenario's objects[].mu, else "
                         "[hil.physics] mu_object; `tailbot calibrate identify` finds it from a lab measurement)")
+    p.add_argument("--u0-d", type=float, nargs="+", metavar="CM",
+                   help="U0 with the hil/lab executors: planned object travels d, cycled over the runs (default "
+                        "6 10 14); the fit is the displacement per cm of d (calibration/README.md)")
     p.add_argument("--seed", type=int, default=1, help="base seed; run k uses SeedSequence([seed, k])")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on a dask.distributed scheduler")
@@ -660,6 +663,15 @@ def _choose_executor(args: Any) -> tuple[str, RunExecutor]:
     if lab_only and name != "lab":
         raise BadInput(f"{' and '.join(lab_only)}: only for lab runs with --link (this campaign uses {name}); "
                        f"drop them")
+    u0_d = getattr(args, "u0_d", None)
+    if u0_d is not None:
+        if args.primitive != "U0" or name not in ("hil", "lab"):
+            raise BadInput(f"--u0-d sets U0's planned travels for the hil and lab executors (this campaign: "
+                           f"{args.primitive} with {name}); drop it")
+        if len(u0_d) < 2 or not all(math.isfinite(v) and v > 0 for v in u0_d) or len(set(u0_d)) < 2:
+            raise BadInput(f"--u0-d {' '.join(map(str, u0_d))}: give at least two different positive travels in "
+                           f"cm, e.g. --u0-d 6 10 14")
+        params["u0_d_cm"] = tuple(u0_d)
     if getattr(args, "no_camera", False):
         params["camera"] = False
     if getattr(args, "python", None):

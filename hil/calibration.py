@@ -43,6 +43,7 @@ class HilExecutor:
     scramble: bool = True
     max_time: float = 150.0            # sim seconds per run
     rotation: str = "cw"               # the model primitive's measured sense (the fit signs theta)
+    u0_d_cm: tuple[float, ...] = LoopConfig.u0_d_cm   # U0: planned travels d, cycled by run index
 
     def scenario(self, rng: np.random.Generator) -> Any:
         """The run's one-car-one-object scenario: object at the centre, car at a random pose."""
@@ -84,7 +85,7 @@ class HilExecutor:
             link = CarLink.open(rid, orch.pty_path(rid), sysid=orch.sysid(rid))
             fleet = Fleet({rid: link})
             source = PoseSource(sc, orch, self.camera)
-            cfg = LoopConfig(scramble=self.scramble, object_timeout=10.0)
+            cfg = LoopConfig(scramble=self.scramble, object_timeout=10.0, u0_d_cm=self.u0_d_cm)
             execu = CalibrationExecutive(sc, fleet, self.primitive, model, ids=ScriptIds(1), config=cfg, event=event)
             execu.start_run(run_index, seed, 0.0)
             rec = None
@@ -130,9 +131,6 @@ def _hil_factory(opts: ExecutorOptions) -> HilExecutor:
     if opts.primitive not in pm.primitives:
         raise BadInput(f"model {model} has no primitive {opts.primitive}; choose another --model")
     prim = pm.primitive(opts.primitive)
-    if prim.kind == "analytic":
-        raise BadInput(f"{opts.primitive} is analytic (its L_min is measured by the tail-length study); the hil "
-                       f"executor calibrates gaussian primitives such as U1 and U2")
     kw: dict[str, Any] = {}
     if "camera" in opts.params:
         kw["camera"] = bool(opts.params["camera"])
@@ -143,6 +141,8 @@ def _hil_factory(opts: ExecutorOptions) -> HilExecutor:
             kw[k] = float(opts.params[k])
     if "scramble" in opts.params:
         kw["scramble"] = bool(opts.params["scramble"])
+    if "u0_d_cm" in opts.params:
+        kw["u0_d_cm"] = tuple(float(v) for v in opts.params["u0_d_cm"])
     return HilExecutor(opts.primitive, sc, sc.robots[0], obj, model=model,
                        rotation="cw" if prim.measured_sense < 0 else "ccw", **kw)
 

@@ -200,9 +200,9 @@ def _lab_factory(opts: ExecutorOptions) -> LabExecutor:
     car, url = next(iter(urls.items()))
     model = opts.model or "paper"
     pm = load_model(model, tail_length=sc.robots[0].tail.length, object_radius=sc.objects[0].size)
-    if opts.primitive not in pm.primitives or pm.primitive(opts.primitive).kind == "analytic":
-        raise BadInput(f"model {model} has no gaussian primitive {opts.primitive}; the lab executor calibrates "
-                       f"primitives such as U1 and U2")
+    if opts.primitive not in pm.primitives:
+        raise BadInput(f"model {model} has no primitive {opts.primitive}; the lab executor calibrates the "
+                       f"model's primitives (U0, U1, U2, ...)")
     prim = pm.primitive(opts.primitive)
     kw: dict[str, Any] = {}
     if "connect_timeout" in opts.params:
@@ -211,6 +211,9 @@ def _lab_factory(opts: ExecutorOptions) -> LabExecutor:
         kw["record_dir"] = str(opts.params["record"])
     if "object_timeout" in opts.params:
         kw["config"] = LoopConfig(object_timeout=float(opts.params["object_timeout"]))
+    if "u0_d_cm" in opts.params:
+        base_cfg = kw.get("config", LoopConfig())
+        kw["config"] = replace(base_cfg, u0_d_cm=tuple(float(v) for v in opts.params["u0_d_cm"]))
     return LabExecutor(opts.primitive, sc, car, url, opts.source, model=model,
                        rotation="cw" if prim.measured_sense < 0 else "ccw", key=_lab_key(opts.params.get("signing")), **kw)
 

@@ -69,6 +69,7 @@ class Primitive:
     description: str = ""
     timing: dict[str, float] = field(default_factory=dict)
     path_waypoint: tuple[float, float] | None = None   # (along, left) fractions of the chord, measured sense
+    per_d: np.ndarray | None = None    # analytic, loop-calibrated: mean displacement per m of d (x, y, θ/m)
 
     # ----------------------------------------------------------------------------- object model
     def sample_param(self, rng: np.random.Generator, n: int) -> np.ndarray:
@@ -82,7 +83,10 @@ class Primitive:
         param = np.atleast_1d(np.asarray(param, float))
         if self.kind == "analytic":
             d = param
-            out = np.stack([d, np.zeros_like(d), self.measured_sense * 2.0 * d / self.object_radius], axis=-1)
+            if self.per_d is not None:         # measured through the loop (calibration/fit.py)
+                out = d[:, None] * self.per_d[None, :]
+            else:                              # eq 3.8: the object moves d and turns 2d/r
+                out = np.stack([d, np.zeros_like(d), self.measured_sense * 2.0 * d / self.object_radius], axis=-1)
         else:
             out = np.broadcast_to(self.mean, (param.shape[0], 3)).copy()
         return self._mirror(out, sense)
@@ -515,6 +519,11 @@ def _parse_primitive(r: _Reader, name: str, p: Any, L: float, rad: float) -> Pri
         d_range = (d_min, d_max)
         cov = _cov_to_si(r.cov(p, "noise_cov", pre)) if "noise_cov" in p else np.diag([1e-6, 1e-6, 1e-4])
         mean = zero3
+        if "per_d" in p:
+            g = r.matrix(p, "per_d", pre, (3,))
+            if not 0.05 <= g[0] <= 10.0:
+                r.fail(pre + "per_d", f"x per cm of d must be in 0.05..10 (eq 3.8: 1), got {g[0]:g}; recalibrate U0")
+            per_d = np.array([g[0], g[1], sense * g[2] / CM])
     elif kind == "gaussian":
         mean = _to_si(r.matrix(p, "mean", pre, (3,))) * sign
         cov = _cov_to_si(r.cov(p, "cov", pre)) * np.outer(sign, sign)
@@ -522,6 +531,8 @@ def _parse_primitive(r: _Reader, name: str, p: Any, L: float, rad: float) -> Pri
         table = _to_si(r.matrix(p, "samples_table", pre, (-1, 3))) * sign
         mean = table.mean(axis=0)
         cov = np.cov(table.T) if table.shape[0] > 1 else np.zeros((3, 3))
+    if kind != "analytic" and "per_d" in p:
+        r.fail(pre + "per_d", "only an analytic (U0) entry has a displacement per cm of d; remove it")
     waypoint = None
     if "path_waypoint" in p:
         wp = r.matrix(p, "path_waypoint", pre, (2,))
@@ -532,5 +543,5 @@ def _parse_primitive(r: _Reader, name: str, p: Any, L: float, rad: float) -> Pri
         name=name, kind=kind, motion=motion, measured_sense=sense, speed=speed, mean=mean, cov=cov,
         table=table, robot_end_mean=re_mean, robot_end_cov=re_cov, geometry=geometry, d_range=d_range,
         object_radius=rad, timeout=timeout, description=str(p.get("description", "")), timing=timing,
-        path_waypoint=waypoint,
+        path_waypoint=waypoint, per_d=per_d if kind == "analytic" and "per_d" in p else None,
     )

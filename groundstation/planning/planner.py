@@ -377,13 +377,15 @@ class Planner:
             anchor = int(np.argmin(d))
             if d[anchor] <= self.reuse_radius:
                 res = search(tree, s.goal, s.weights, root=anchor, allowed=subtree_mask(tree, anchor))
+                if res is not None and len(res.path) < 2 and not _at_goal(obs, s.goal):
+                    res = None      # the old subtree's best is to stay put, short of the goal: grow afresh
         if res is None:
             cfg = replace(s.cfg, nodes=self.replan_nodes)
             tree = build_tree(obs, robot, s.ws, s.model, s.actions, cfg, self.rng,
                               goal=np.array([s.goal.position[0], s.goal.position[1], s.goal.heading or 0.0]),
                               goal_heading=s.goal.heading is not None)
             res = search(tree, s.goal, s.weights)
-            if res is None:
+            if res is None or (len(res.path) < 2 and not _at_goal(obs, s.goal) and self.current is not None):
                 return          # keep the old plan; the adjustable re-aiming still applies
             self.tree = tree
         self.current = self._extract(tree, res, _time.perf_counter() - t0)

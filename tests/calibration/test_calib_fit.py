@@ -117,3 +117,29 @@ def test_record_json_roundtrip():
     assert RunRecord.from_json(r.to_json()) == r
     with pytest.raises(BadInput, match="bad run record"):
         RunRecord.from_json({"seed": 1})
+
+
+def test_u0_through_the_loop_fits_displacement_per_cm_of_d():
+    """Runs at several planned d (no L_min in the loop): per-component slope through the origin and the
+    residual covariance; θ is signed by the rotation sense like every entry."""
+    rng = np.random.default_rng(5)
+    recs = []
+    for i in range(300):
+        d = (6.0, 10.0, 14.0)[i % 3]
+        recs.append(RunRecord(i, i, (1.5 * d + rng.normal(0, 0.5), -0.35 * d + rng.normal(0, 0.2),
+                                     -0.05 * d + rng.normal(0, 0.1)), extra={"d_cm": d}))
+    recs.append(RunRecord(300, 300, None, ok=False, reason="object never moved"))
+    res = fit_primitive("U0", recs, rotation="cw")
+    m = res.model
+    assert m.kind == "analytic" and m.l_min is None and res.used == 300 and res.rejected == 1
+    assert m.extra["per_d"] == pytest.approx([1.5, -0.35, 0.05], abs=0.02)      # θ: cw 0.05 rad/cm
+    assert m.extra["per_d_range_cm"] == [6.0, 14.0]
+    assert np.sqrt(np.diag(m.noise.cov)) == pytest.approx([0.5, 0.2, 0.1], rel=0.15)
+
+
+def test_u0_through_the_loop_needs_several_travels():
+    same = [RunRecord(i, i, (15.0, -3.0, -0.5), extra={"d_cm": 10.0}) for i in range(5)]
+    with pytest.raises(BadInput, match="every run used d = 10 cm; cycle several"):
+        fit_primitive("U0", same)
+    with pytest.raises(BadInput, match="at least 3"):
+        fit_primitive("U0", same[:2])

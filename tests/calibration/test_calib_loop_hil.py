@@ -58,7 +58,35 @@ def test_hil_executor_is_picklable_and_checks_its_input():
     assert sc.objects[0].pose[:2] == (0.0, 0.0) and not sc.goals and "faults" not in (sc.hil or {})
     d = np.hypot(*sc.robots[0].pose[:2])
     assert ex.car_distance[0] <= d <= ex.car_distance[1]
-    with pytest.raises(BadInput, match="analytic"):
-        EXECUTORS["hil"](ExecutorOptions("U0"))
+    u0 = EXECUTORS["hil"](ExecutorOptions("U0", params={"u0_d_cm": (5.0, 12.0)}))
+    assert u0.u0_d_cm == (5.0, 12.0) and EXECUTORS["hil"](ExecutorOptions("U0")).u0_d_cm == (6.0, 10.0, 14.0)
     with pytest.raises(BadInput, match="no primitive U9"):
         EXECUTORS["hil"](ExecutorOptions("U9"))
+
+
+@pytest.mark.timeout(240)
+def test_u0_calibrated_through_the_loop_gives_a_per_d_model_the_planner_reads(tmp_path, capsys, micropython):
+    """U0 (analytic, eq 3.8) through the loop: runs cycle the planned travel d, the fit is the displacement
+    per cm of d (session 4: x ≈ 1.56 d, y ≈ −0.35 d), the tail study's L_min is kept."""
+    from groundstation.planning.models import load_model
+
+    out = tmp_path / "u0.json"
+    base = ["calibrate", "primitives", "--primitive", "U0", "--runs", "3", "--sim", "--no-camera", "--out", str(out),
+            "--jobs", "1", "--json"]
+    for bad, words in ((["--u0-d", "10"], "at least two different"), (["--u0-d", "10", "10"], "at least two"),
+                       (["--u0-d", "6", "-1"], "positive")):
+        assert main(base + bad) == 2                          # BadInput: one line, exit 2, nothing run
+        assert words in capsys.readouterr().err
+    world = ["calibrate", "primitives", "--primitive", "U0", "--runs", "3", "--sim", "--executor", "world",
+             "--u0-d", "6", "10", "--out", str(out)]
+    assert main(world) == 2 and "--u0-d sets U0's planned travels" in capsys.readouterr().err
+    assert not out.exists()
+    assert main(base + ["--u0-d", "6", "14"]) == 0
+    capsys.readouterr()
+    lines = run_file_for(out, "U0", 1).read_text().splitlines()[1:]
+    assert [json.loads(x)["extra"]["d_cm"] for x in lines] == [6.0, 14.0, 6.0]
+    entry = json.loads(out.read_text())["primitives"]["U0"]
+    assert 1.0 < entry["per_d"][0] < 2.5 and abs(entry["per_d"][1]) < 1.0, entry["per_d"]
+    assert entry["L_min_cm"] == 20.0 and entry["per_d_range_cm"] == [6.0, 14.0]
+    p = load_model(str(out)).primitive("U0")
+    assert p.nominal(np.array([0.10]))[0][0] == pytest.approx(0.10 * entry["per_d"][0])

@@ -10,6 +10,7 @@ import pytest
 
 from calibration.models import (
     Gaussian,
+    ModelFile,
     load_model,
     merge_models,
     model_to_dict,
@@ -177,3 +178,15 @@ def test_replace_keeps_the_planner_parameters():
                                                         "cov": np.eye(3).tolist(), "samples": 5}}}, "b")
     u1 = merge_models(a, b, "replace").primitives["U1"]
     assert u1.extra["speed"] == 0.4 and u1.displacement.mean.tolist() == [1, 2, 3]
+
+
+def test_replacing_u0_with_a_loop_fit_keeps_the_tail_studys_l_min():
+    from calibration.fit import RunRecord, fit_primitive
+
+    base = load_model("paper")
+    recs = [RunRecord(i, i, (1.5 * d, -0.3 * d, -0.05 * d + 0.01 * i), extra={"d_cm": d})
+            for i, d in enumerate((6.0, 10.0, 14.0, 6.0, 10.0, 14.0))]
+    new = ModelFile(primitives={"U0": fit_primitive("U0", recs).model}, source="loop", created="2026-12-14")
+    merged = merge_models(base, new, mode="replace").primitives["U0"]
+    assert merged.l_min == base.primitives["U0"].l_min and merged.extra["per_d"][0] == pytest.approx(1.5)
+    assert merged.extra["wrap_radius_cm"] == base.primitives["U0"].extra["wrap_radius_cm"]

@@ -107,6 +107,9 @@ def _doc():
     (lambda d: d["primitives"]["U0"].__setitem__("L_min_cm", 90.0), "primitives.U0.L_min_cm"),
     (lambda d: d["primitives"]["U0"].__setitem__("rotation", "left"), "primitives.U0.rotation"),
     (lambda d: d.__setitem__("schema", 2), "schema"),
+    (lambda d: d["primitives"]["U0"].__setitem__("per_d", [0.0, 0.0, 0.0]), "primitives.U0.per_d"),
+    (lambda d: d["primitives"]["U0"].__setitem__("per_d", [1.5, 0.1]), "primitives.U0.per_d"),
+    (lambda d: d["primitives"]["U1"].__setitem__("per_d", [1.5, 0.1, 0.0]), "primitives.U1.per_d"),
 ])
 def test_bad_model_file_names_the_key(mutate, key):
     d = _doc()
@@ -124,3 +127,16 @@ def test_model_by_name_or_path(tmp_path):
     (tmp_path / "bad.json").write_text("{not json")
     with pytest.raises(BadInput, match="not valid JSON"):
         load_model(str(tmp_path / "bad.json"))
+
+
+def test_loop_calibrated_u0_predicts_its_measured_displacement_per_d():
+    """per_d (calibration/fit.py, U0 through the loop) replaces eq 3.8's (d, 0, 2d/r) in the forward model;
+    θ per cm is stored in the entry's rotation sense like every θ, and the other sense mirrors y and θ."""
+    d = _doc()
+    d["primitives"]["U0"]["per_d"] = [1.5, -0.3, 0.05]          # cm/cm, cm/cm, rad/cm ("cw")
+    p = parse_model(d, "m.json").primitive("U0")
+    out = p.nominal(np.array([0.10]))[0]
+    assert out == pytest.approx([0.15, -0.03, -0.5])            # 0.05 rad/cm cw over 10 cm
+    assert p.nominal(np.array([0.10]), sense=1)[0] == pytest.approx([0.15, 0.03, 0.5])
+    assert p.d_range == MODEL.primitive("U0").d_range            # travel limits still from L_min (eq 3.8)
+    assert MODEL.primitive("U0").per_d is None

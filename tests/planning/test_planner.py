@@ -247,6 +247,30 @@ def test_replanning_from_the_same_spot_grows_a_fresh_tree():
         planner.current.steps[0].phi != first.phi
 
 
+def test_an_exhausted_plan_short_of_the_goal_is_replanned_not_ended(monkeypatch):
+    """tailbot sim seed 13 (hil.json) ended 0.311 m from the goal with "the plan is exhausted": the reused
+    subtree's best node was its own anchor (stay put), giving an empty plan. A fresh tree is grown instead."""
+    import groundstation.planning.planner as P
+
+    planner = Planner(load_scenario("paper_fig3_9"), seed=3, nodes=3000, particles=10, model=MODEL)
+    plan = planner.plan()
+    tree = planner.tree
+    node = next(i for i in range(1, tree.n) if math.dist(tree.state[i, :2], planner.s.goal.position) > 0.5)
+    obs = tuple(float(v) for v in tree.state[node])        # on a tree node: the subtree is searched first
+    real = P.search
+
+    def anchor_only(t, goal, weights, root=0, allowed=None):
+        if root:                                            # the reused subtree says "stay here"
+            return P.SearchResult(root, (root,), 0.0, 1.0, 0.0, 1.0, 0.0, 1)
+        return real(t, goal, weights, root=root, allowed=allowed)
+
+    monkeypatch.setattr(P, "search", anchor_only)
+    planner._k = len(plan.steps)                            # every step handed out
+    step = planner.next_step(obs, plan.robot_start)
+    assert step is not None and planner.tree is not tree and planner.tree.state[0, 0] == obs[0]
+    assert step.object_before == obs
+
+
 def test_a_re_aimed_step_that_would_cross_the_obstacle_is_replanned():
     from dataclasses import replace
 
