@@ -30,6 +30,7 @@ from calibration.runner import (
     EXECUTORS,
     ExecutorOptions,
     RunExecutor,
+    add_run_options,
     execute_runs,
     load_executor_plugins,
     run_seed,
@@ -153,10 +154,7 @@ def register(sub: Any) -> None:
     p.add_argument("--mu", type=float, help="object floor friction (unless --param mu)")
     p.add_argument("--runs", type=int, default=8, help="runs per evaluation (default 8, same seeds each time)")
     p.add_argument("--xtol", type=float, default=None, help="parameter tolerance (default range / 500)")
-    p.add_argument("--seed", type=int, default=1, help="base seed; run k uses SeedSequence([seed, k])")
-    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
-    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on a dask.distributed scheduler")
-    p.add_argument("--json", action="store_true", help="print the result as one JSON document")
+    add_run_options(p)
     p.set_defaults(func=_cmd_identify)
 
 

@@ -610,11 +610,16 @@ def register(sub: Any) -> None:
     p.add_argument("--u0-d", type=float, nargs="+", metavar="CM",
                    help="U0 with the hil/lab executors: planned object travels d, cycled over the runs (default "
                         "6 10 14); the fit is the displacement per cm of d (calibration/README.md)")
+    add_run_options(p)
+    p.set_defaults(func=_cmd_primitives)
+
+
+def add_run_options(p: Any) -> None:
+    """--seed, --jobs, --scheduler, --json: how a command's runs are seeded and where they execute."""
     p.add_argument("--seed", type=int, default=1, help="base seed; run k uses SeedSequence([seed, k])")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on a dask.distributed scheduler")
     p.add_argument("--json", action="store_true", help="print the result as one JSON document")
-    p.set_defaults(func=_cmd_primitives)
 
 
 def _choose_executor(args: Any) -> tuple[str, RunExecutor]:
