@@ -137,6 +137,10 @@ class Clearance:
     contact: float = 0.16       # m from a disc's centre where the car body touches it (object 7.5 cm + half a car)
     final_turn: int = 0         # +1 / -1: prefer words whose last arc turns left / right (0: any)
     final_turn_penalty: float = 3.0    # m of extra length a word with the wrong last turn counts as
+    # ... and the intrusion it counts as: a right-turning word that brushes an avoid disc (not the car-body
+    # contact zone, not the fence, both x100) beats a clear one that lays the chain on the wrong side,
+    # which throws the strike into its other mode (20 cm lateral; calibration/README.md "Model A/B")
+    final_turn_intrusion: float = 1.0
 
     def wrong_turn(self, types: np.ndarray, seg: np.ndarray, rho: float) -> bool:
         """True when the word's last arc (> 1 cm) turns against `final_turn`.
@@ -212,26 +216,36 @@ def clear_path(robot: Pose, start: Pose, rho: float, clear: Clearance,
 
     Discs that already hold the car's start are ignored (it has to drive out of them anyway) unless
     `exempt_own` is False (comparing starts: one inside a disc must not look better for it)."""
+    pieces, _, bad, total = _choose_word(robot, start, rho, clear, exempt_own)
+    return pieces, bad, total
+
+
+def _choose_word(robot: Pose, start: Pose, rho: float, clear: Clearance,
+                 exempt_own: bool = True) -> tuple[list[dubins.Piece], float, float, float]:
+    """(pieces, score, intrusion, length) of the best word: lowest score = intrusion plus
+    `final_turn_intrusion` when its last arc turns the wrong way, then shortest ranked length."""
     own = tuple(d for d in clear.avoid if math.hypot(robot[0] - d[0], robot[1] - d[1]) < d[2])
     if own and exempt_own:
         clear = replace(clear, avoid=tuple(d for d in clear.avoid if d not in own))
     words = dubins.all_words(np.asarray(robot, float), np.asarray(start, float), rho)[:, 0, :]   # (6, 3)
-    best: tuple[float, float, float, int] | None = None      # (intrusion, ranked length, length, word)
+    best: tuple[float, float, float, int, float] | None = None   # (score, ranked length, length, word, intrusion)
     for w in np.argsort(words.sum(axis=1)):
         if not np.all(np.isfinite(words[w])):
             continue
         total = float(words[w].sum()) * rho
-        ranked = total + (clear.final_turn_penalty if clear.wrong_turn(dubins.WORD_TYPES[w], words[w], rho) else 0.0)
+        wrong = clear.wrong_turn(dubins.WORD_TYPES[w], words[w], rho)
+        ranked = total + (clear.final_turn_penalty if wrong else 0.0)
         if best is not None and best[0] == 0.0 and ranked >= best[1]:
             continue
         paths = dubins.DubinsPaths(np.asarray(robot, float)[None], rho, np.array([w]), words[w][None],
                                    np.array([total]))
         pts = dubins.sample_poses(paths, max(8, int(total / 0.05)))[0]
         bad = clear.cost(pts)
-        if best is None or (bad, ranked) < best[:2]:
-            best = (bad, ranked, total, int(w))
+        score = bad + (clear.final_turn_intrusion if wrong else 0.0)
+        if best is None or (score, ranked) < best[:2]:
+            best = (score, ranked, total, int(w), bad)
     assert best is not None
-    return _word_pieces(robot, dubins.WORD_TYPES[best[3]], words[best[3]], rho), best[0], best[2]
+    return _word_pieces(robot, dubins.WORD_TYPES[best[3]], words[best[3]], rho), best[0], best[4], best[2]
 
 
 def propagate(pose: Pose, m: Move, lim: CarLimits) -> tuple[S.Segment, Pose]:
@@ -1073,7 +1087,7 @@ def _make_room(robot: Pose, start: Pose, clear: Clearance, lim: CarLimits) -> tu
     (paper_obstacle with a non-uniform floor). Backing away first usually leaves room to turn. The move
     is taken only when it lowers the intrusion (the move's own points included)."""
     rho = lim.turning_radius
-    base = clear_path(robot, start, rho, clear)[1]
+    base = _choose_word(robot, start, rho, clear)[1]
     if base == 0.0:
         return [], robot
     x, y, h = robot
@@ -1086,7 +1100,7 @@ def _make_room(robot: Pose, start: Pose, clear: Clearance, lim: CarLimits) -> tu
         if nearest(nx, ny) < nearest(x, y):
             continue                                        # making room means moving away from them
         line = np.column_stack([np.linspace(x, nx, 16), np.linspace(y, ny, 16)])
-        bad = clear.cost(line[1:]) + clear_path((nx, ny, h), start, rho, clear, exempt_own=False)[1]
+        bad = clear.cost(line[1:]) + _choose_word((nx, ny, h), start, rho, clear, exempt_own=False)[1]
         if bad < base - 1e-6 and (best is None or (bad, abs(d)) < best[:2]):
             best = (bad, abs(d), d)
     if best is None:

@@ -189,3 +189,27 @@ def test_u_minus_backs_away_first_instead_of_driving_through_the_object():
     # with room to turn, nothing changes: no extra move
     far = compile_robot_motion(rm, (1.6, 0.6, 0.0), 1, CarLimits(turning_radius=0.3), clear=clear)
     assert far.script.segments[0].kind != S.LINE or far.script.segments[0].speed > 0
+
+
+def test_a_wrong_final_turn_counts_as_intrusion_so_a_brushing_right_turn_wins():
+    """tailbot sim seed 2, strike 2 (hil.json): the only clear word ended turning left, which lays the chain
+    on the wrong side and throws the strike into its other mode (lateral 0 instead of 20 cm right); the
+    right-turning RSR brushes the object's 0.3 m clearance disc (not the car-body contact zone). The
+    wrong turn now costs `final_turn_intrusion`, so the right turn is driven."""
+    from dataclasses import replace
+
+    from groundstation.fleet.compile import CarLimits, Clearance, compile_robot_motion
+    from groundstation.planning.motion import RobotMotion
+
+    obj = (-0.6845, 0.4274)
+    q = (-0.6862, -1.3281, 1.7029)
+    rm = RobotMotion("U2", "strike", approach_pose=q, start_pose=q, end_pose=q, segments=())
+    car = (-0.72, 0.96, -0.52)
+
+    def last_arc(clear):
+        comp = compile_robot_motion(rm, car, 1, CarLimits(turning_radius=0.3), clear=clear)
+        return [s.arg for s in comp.script.segments if s.kind == S.ARC and abs(s.arg) > 0.03][-1]
+
+    clear = Clearance((2.59, 2.135), margin=0.2, avoid=((*obj, 0.3),), final_turn=-1)
+    assert last_arc(clear) < 0                                                  # right, as the strike wants
+    assert last_arc(replace(clear, final_turn_intrusion=0.0)) > 0               # the old rule: clear but left
