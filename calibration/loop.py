@@ -25,6 +25,7 @@ import numpy as np
 from calibration.fit import RunRecord
 from groundstation.executive import compile_motion, u_minus_clearance
 from groundstation.fleet import compile as C
+from groundstation.fleet.arming import Arming
 from groundstation.fleet.dispatch import Job, ScriptIds
 from groundstation.scenario import Scenario
 from protocol import script as S
@@ -200,8 +201,8 @@ class CalibrationExecutive:
         self.request: str | None = None
         self.run: RunState | None = None
         self.records: list[RunRecord] = []
-        self._arm_op: Any = None
-        self._arm_t0: float | None = None
+        self._arm = Arming({self.car: fleet.links[self.car].session}, self.cfg.arm_timeout)
+        self.finished: RunRecord | None = None      # the record of the run that ended last (until start_run)
         self._phase_t0 = 0.0
         self._rng = np.random.default_rng(0)
         self._scramble_job: Job | None = None
@@ -213,10 +214,26 @@ class CalibrationExecutive:
         """Armed and waiting for `start_run`."""
         return self.state == "idle"
 
+    # the executive interface (groundstation.runtime.Executive): a runtime runs one calibration run
+    @property
+    def done(self) -> bool:
+        """The current run has its record, or the campaign cannot go on (`fatal`)."""
+        return self.finished is not None or self.fatal is not None
+
+    def stop(self, now: float, reason: str) -> None:
+        """The runtime stopped every car (a guard or the operator): the campaign cannot go on."""
+        if self.fatal is None:
+            self.fatal = reason
+
+    def progress_line(self, known: Mapping[str, Pose], ages: Mapping[str, float] | None = None) -> str:
+        run = self.run.index if self.run is not None else "-"
+        return f"calibration run {run} of {self.primitive} ({self.state})"
+
     def start_run(self, index: int, seed: int, now: float) -> None:
         if self.state not in ("idle", "arming"):
             raise RuntimeError(f"a run is in progress (state {self.state})")
         self.run = RunState(index=index, seed=seed, t0=now)
+        self.finished = None
         self._rng = np.random.default_rng(seed)
         if self.state == "idle":
             self._enter("check", now)
@@ -238,17 +255,12 @@ class CalibrationExecutive:
         self.state, self._phase_t0 = state, now
 
     def _arming(self, now: float) -> None:
-        session = self.fleet.links[self.car].session
-        if self._arm_op is None:
-            self._arm_t0, self._arm_op = now, session.arm(now)
-        elif self._arm_op.done:
-            if self._arm_op.ok:
-                self.event(now, "armed", car=self.car)
-                self._enter("check" if self.run is not None else "idle", now)
-            elif now - (self._arm_t0 or now) < self.cfg.arm_timeout:
-                self._arm_op = session.arm(now)
-            else:
-                self.fatal = f"could not arm {self.car}: {self._arm_op.error}"
+        armed = self._arm.update(now)
+        if armed:
+            self.event(now, "armed", car=self.car)
+            self._enter("check" if self.run is not None else "idle", now)
+        elif armed is False:
+            self.fatal = self._arm.error or f"could not arm {self.car}"
 
     def _st_check(self, now: float, poses: Mapping[str, Pose], stopped: Mapping[str, bool]) -> RunRecord | None:
         """Before a run: the object must be in the working area (a φ must fit) and at rest."""
@@ -433,6 +445,7 @@ class CalibrationExecutive:
                    displacement=list(rec.displacement) if rec.displacement else None,
                    robot_end=list(rec.robot_end) if rec.robot_end else None)
         self.records.append(rec)
+        self.finished = rec
         self.run = None
         self._enter("idle", now)
         return rec

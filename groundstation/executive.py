@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from groundstation.fleet import compile as C
+from groundstation.fleet.arming import Arming
 from groundstation.fleet.dispatch import Job, ScriptIds
 from groundstation.fleet.loop import Fleet
 from groundstation.scenario import Scenario
@@ -30,6 +31,7 @@ class ExecConfig:
     max_failures: int = 4             # consecutive failed scripts before giving up
     settle_timeout: float = 4.0       # wait this long for the object to come to rest before planning
     arm_timeout: float = 10.0
+    clear_estop: bool = False         # force-arm: clears a latched emergency stop (an operator's decision)
     max_recoveries: int = 12          # primitives cut off by link loss / reboot / tracking loss, retried
     resync_timeout: float = 60.0      # give up when a car is not back and re-armed within this long
 
@@ -45,6 +47,7 @@ class Outcome:
     failures: int = 0
     replans: int = 0
     history: list[dict[str, Any]] = field(default_factory=list)
+    primitives: list[str] = field(default_factory=list)   # names of the primitives run, in order
 
 
 def _dist(a: Pose | tuple[float, float], b: tuple[float, float]) -> float:
@@ -160,8 +163,8 @@ class SingleObjectExecutive:
         self.target_tag = self.obj.tag.id if self.obj.tag else -1
         self.out = Outcome()
         self.state = "arming"
-        self._arm_op = None
-        self._arm_t0: float | None = None
+        self._arming = Arming({self.car: fleet.links[self.car].session}, self.cfg.arm_timeout,
+                              force=self.cfg.clear_estop)
         self._job: Job | None = None
         self._idle_since: float | None = None
         self._current: Any = None
@@ -180,17 +183,12 @@ class SingleObjectExecutive:
             return self.out
         session = self.fleet.links[self.car].session
         if self.state == "arming":
-            if self._arm_op is None:
-                self._arm_t0 = now
-                self._arm_op = session.arm(now)
-            elif self._arm_op.done:
-                if self._arm_op.ok:
-                    self.event(now, "armed", car=self.car)
-                    self.state, self._idle_since = "idle", now
-                elif now - (self._arm_t0 or now) < self.cfg.arm_timeout:
-                    self._arm_op = session.arm(now)
-                else:
-                    self._finish(now, False, f"could not arm {self.car}: {self._arm_op.error}")
+            armed = self._arming.update(now)
+            if armed:
+                self.event(now, "armed", car=self.car)
+                self.state, self._idle_since = "idle", now
+            elif armed is False:
+                self.finish(now, False, self._arming.error or f"could not arm {self.car}")
             return self.out
         if self.state == "running":
             self._link_lost_seen = self._link_lost_seen or session.lost
@@ -202,7 +200,7 @@ class SingleObjectExecutive:
                 self.event(now, "resynced", car=self.car, after_s=round(now - self._resync.t0, 3))
                 self.state, self._idle_since, self._resync = "idle", now, None
             elif now - self._resync.t0 > self.cfg.resync_timeout:
-                self._finish(now, False, f"{self.car} not back within {self.cfg.resync_timeout:.0f} s "
+                self.finish(now, False, f"{self.car} not back within {self.cfg.resync_timeout:.0f} s "
                                          f"(stuck at: {self._resync.step})")
             return self.out
         # idle: plan the next primitive once the car and object are tracked and the object is at rest
@@ -213,16 +211,16 @@ class SingleObjectExecutive:
         if not rested and now - (self._idle_since or now) < self.cfg.settle_timeout:
             return self.out
         if self.at_goal(obj_pose):
-            self._finish(now, True, f"object within {self.goal.radius:.2f} m of {self.goal.id}")
+            self.finish(now, True, f"object within {self.goal.radius:.2f} m of {self.goal.id}")
             return self.out
         if self.out.primitives_executed >= self.cfg.max_primitives:
-            self._finish(now, False, f"{self.cfg.max_primitives} primitives executed without reaching the goal")
+            self.finish(now, False, f"{self.cfg.max_primitives} primitives executed without reaching the goal")
             return self.out
         replans_before = getattr(self.planner, "replans", 0)
         step = self.planner.next_step(obj_pose, car_pose)
         self.out.replans += getattr(self.planner, "replans", 0) - replans_before
         if step is None:
-            self._finish(now, False, "the plan is exhausted and the object is not at the goal")
+            self.finish(now, False, "the plan is exhausted and the object is not at the goal")
             return self.out
         sid = self.ids()
         compiled = compile_motion(self.sc, step.motion, car_pose, obj_pose, sid, self.lim, self.target_tag)
@@ -248,6 +246,7 @@ class SingleObjectExecutive:
                "predicted": list(step.object_after), "object_before": list(step.object_before),
                "reason": getattr(job, "reason", "")}
         self.out.history.append(rec)
+        self.out.primitives.append(step.name)
         self.out.primitives_executed += 1
         session = self.fleet.links[self.car].session
         why = interruption(job, session, self._faults_before, self._link_lost_seen)
@@ -255,11 +254,7 @@ class SingleObjectExecutive:
             self.recoveries += 1
             rec["interrupted"] = why
             self.event(now, "primitive_interrupted", car=self.car, why=why, recoveries=self.recoveries, **rec)
-            retry = getattr(self.planner, "retry_step", None)
-            if callable(retry):
-                retry()
-            elif isinstance(getattr(self.planner, "_k", None), int) and self.planner._k > 0:
-                self.planner._k -= 1            # the same primitive again, re-based on the tracked state
+            self.planner.retry_step()           # the same primitive again, re-based on the tracked state
             self._job = None
             self.state, self._resync = "resync", Resync(session, now)
             return
@@ -269,43 +264,34 @@ class SingleObjectExecutive:
             self.out.failures += 1
             self.event(now, "primitive_failed", car=self.car, **rec)
             if self.out.failures >= self.cfg.max_failures:
-                self._finish(now, False, f"{self.out.failures} primitives in a row failed (last: {rec['reason']})")
+                self.finish(now, False, f"{self.out.failures} primitives in a row failed (last: {rec['reason']})")
                 return
         self.event(now, "primitive_done", car=self.car, **rec)
         self._job = None
         self.state, self._idle_since = "idle", now
 
-    def _finish(self, now: float, success: bool, reason: str) -> None:
+    # --- the executive interface (runtime.Executive) ----------------------------------------------
+    @property
+    def done(self) -> bool:
+        return self.out.done
+
+    def finish(self, now: float, success: bool, reason: str) -> None:
+        if self.out.done:
+            return
         self.out.done, self.out.success, self.out.reason = True, success, reason
         self.state = "done"
         self.event(now, "finished", success=success, reason=reason)
 
-    def progress_line(self, poses: Mapping[str, Pose]) -> str:
-        where = (f"{_dist(poses[self.obj.id], self.goal.position):.2f} m from {self.goal.id}"
-                 if self.obj.id in poses else "not tracked this frame")
+    def stop(self, now: float, reason: str) -> None:
+        """End the run unsuccessfully (the runtime has already stopped every car)."""
+        self.finish(now, False, reason)
+
+    def progress_line(self, known: Mapping[str, Pose], ages: Mapping[str, float] | None = None) -> str:
+        """`known`: the last tracked pose of each entity; `ages`: how old each is (s)."""
+        if self.obj.id in known:
+            age = (ages or {}).get(self.obj.id)
+            seen = f" (seen {age:.1f} s ago)" if age is not None else ""
+            where = f"{_dist(known[self.obj.id], self.goal.position):.2f} m from {self.goal.id}{seen}"
+        else:
+            where = "not tracked yet"
         return f"primitive {self.out.primitives_executed} ({self.state}), {self.obj.id} {where}"
-
-
-class TrackingGuard:
-    """Stop-all when the tracker has not seen a car or a task object for longer than `after` s.
-
-    Why: a short dropout only aborts the running primitive (the monitor's 1 s tracking check) and
-    the executive retries it; a long one means the ground station is driving blind, so every car
-    gets an emergency stop and the run ends.
-    """
-
-    def __init__(self, entities: list[str], after: float = 5.0) -> None:
-        self.entities = list(entities)
-        self.after = after
-        self.tripped: str | None = None
-
-    def check(self, now: float, seen: Mapping[str, float]) -> str | None:
-        """The stop reason the first time an entity's last sighting is older than `after`, else None."""
-        if self.tripped is not None or self.after <= 0:
-            return None
-        for e in self.entities:
-            t = seen.get(e)
-            if t is not None and now - t > self.after:
-                self.tripped = f"tracking of {e} lost for {now - t:.1f} s (> {self.after:g} s): every car stopped"
-                return self.tripped
-        return None

@@ -22,6 +22,7 @@ from typing import Any
 from groundstation.executive import EventSink, Outcome, Resync, interruption
 from groundstation.fleet import compile as C
 from groundstation.fleet.actions import CompiledAction, StepContext, compile_step
+from groundstation.fleet.arming import Arming
 from groundstation.fleet.dispatch import Job, ScriptIds
 from groundstation.fleet.loop import Fleet
 from groundstation.mocct.formula import START, parse_formula
@@ -35,6 +36,7 @@ HALL_NAMES = {0: "free", 1: "hooked", 2: "docked"}
 class MultiConfig:
     settle_timeout: float = 4.0
     arm_timeout: float = 10.0
+    clear_estop: bool = False         # force-arm: clears a latched emergency stop (an operator's decision)
     max_replans: int = 3
     max_recoveries: int = 12          # steps cut off by link loss / reboot / tracking loss, redone
     resync_timeout: float = 60.0
@@ -150,9 +152,9 @@ class MultiObjectExecutive:
         self.k = 0
         self.jobs: list[Job] = []
         self.docked_ops: list[str] = []
-        self._arm_ops: dict[str, Any] = {}
-        self._param_ops: dict[str, Any] = {}
-        self._t0: float | None = None
+        params = {"STEER_MAX": self.cfg.steer_lock} if self.cfg.steer_lock is not None else {}
+        self._arming = Arming({c: fleet.links[c].session for c in self.cars}, self.cfg.arm_timeout, params=params,
+                              force=self.cfg.clear_estop)
         self._deadline = math.inf
         self._waves: list[list[Any]] = []
         self._poses: dict[str, Pose] = {}
@@ -187,23 +189,12 @@ class MultiObjectExecutive:
         return self.out
 
     def _arm(self, now: float) -> None:
-        if self._t0 is None:
-            self._t0 = now
-        for car in self.cars:
-            if self.cfg.steer_lock is not None and car not in self._param_ops:
-                self._param_ops[car] = self.fleet.links[car].session.set_param(now, "STEER_MAX", self.cfg.steer_lock)
-            op = self._arm_ops.get(car)
-            if op is None or (op.done and not op.ok):
-                self._arm_ops[car] = self.fleet.links[car].session.arm(now)
-        pending = [op for op in self._param_ops.values() if not op.done]
-        if pending and now - self._t0 <= self.cfg.arm_timeout:
-            return
-        if all(op.done and op.ok for op in self._arm_ops.values()):
+        armed = self._arming.update(now)
+        if armed:
             self.event(now, "armed", cars=self.cars)
             self.state, self._idle_since = "idle", now
-        elif now - self._t0 > self.cfg.arm_timeout:
-            self._finish(now, False, "could not arm every car: " + ", ".join(
-                f"{c}: {op.error}" for c, op in self._arm_ops.items() if not op.ok))
+        elif armed is False:
+            self.finish(now, False, self._arming.error or "could not arm every car")
 
     def _next(self, now: float, poses: Mapping[str, Pose], stopped: Mapping[str, bool]) -> None:
         if any(c not in poses for c in self.cars):
@@ -214,7 +205,7 @@ class MultiObjectExecutive:
         if self.k > 0 and self._diverged(poses) and formula_holds(self.sc, poses):
             # the step ended differently from the plan (e.g. a bystander object nudged) but the goal
             # formula already holds: re-planning would only move delivered objects again
-            self._finish(now, True, "goal formula satisfied")
+            self.finish(now, True, "goal formula satisfied")
             return
         if self.k > 0 and self._diverged(poses) and self.replan is not None and self.out.replans < self.cfg.max_replans:
             self.out.replans += 1
@@ -227,7 +218,7 @@ class MultiObjectExecutive:
                 self.plan, self.k = new, 0
         if self.k >= len(self.plan.steps):
             ok = formula_holds(self.sc, poses)
-            self._finish(now, ok, "goal formula satisfied" if ok else "plan finished but the formula does not hold")
+            self.finish(now, ok, "goal formula satisfied" if ok else "plan finished but the formula does not hold")
             return
         step = self.plan.steps[self.k]
         self.k += 1
@@ -307,6 +298,7 @@ class MultiObjectExecutive:
                 for c, comp in ca.scripts.items():
                     self.jobs.append(self.fleet.dispatcher.dispatch(c, comp.script, label=ca.op))
             self.out.primitives_executed += 1
+            self.out.primitives.append(ca.op)
         per_car: dict[str, float] = {}
         for ca in wave:
             for c, comp in ca.scripts.items():
@@ -391,14 +383,28 @@ class MultiObjectExecutive:
             self._resync = {}
             self.state, self._idle_since = "idle", now
         elif now - self._resync_t0 > self.cfg.resync_timeout:
-            self._finish(now, False, f"{', '.join(pending)} not back within {self.cfg.resync_timeout:.0f} s")
+            self.finish(now, False, f"{', '.join(pending)} not back within {self.cfg.resync_timeout:.0f} s")
 
-    def _finish(self, now: float, success: bool, reason: str) -> None:
+    # --- the executive interface (runtime.Executive) ----------------------------------------------
+    @property
+    def done(self) -> bool:
+        return self.out.done
+
+    def finish(self, now: float, success: bool, reason: str) -> None:
+        if self.out.done:
+            return
         self.out.done, self.out.success, self.out.reason = True, success, reason
         self.state = "done"
         self.event(now, "finished", success=success, reason=reason)
 
-    def progress_line(self, poses: Mapping[str, Pose]) -> str:
+    def stop(self, now: float, reason: str) -> None:
+        """End the run unsuccessfully (the runtime has already stopped every car)."""
+        self.finish(now, False, reason)
+
+    def progress_line(self, known: Mapping[str, Pose], ages: Mapping[str, float] | None = None) -> str:
+        """Objects at goals counted on the last tracked pose of each object (not this cycle's frame)."""
         n = len(self.plan.steps)
-        placed = sum(1 for v in arrangement(self.sc, poses).values() if v != START)
-        return f"step {self.k} of {n} ({self.state}), {placed} of {len(self.sc.objects)} objects at goals"
+        placed = sum(1 for v in arrangement(self.sc, known).values() if v != START)
+        unseen = [o.id for o in self.sc.objects if o.id not in known]
+        tail = f"; not tracked yet: {', '.join(unseen)}" if unseen else ""
+        return f"step {self.k} of {n} ({self.state}), {placed} of {len(self.sc.objects)} objects at goals{tail}"

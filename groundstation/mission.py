@@ -15,8 +15,10 @@ ExecutiveFactory = Callable[[Fleet, Mapping[str, int], EventSink], Any]
 
 
 def prepare(sc: Scenario, seed: int, *, model: str | None = None, nodes: int | None = None,
-            algo: str | None = None) -> tuple[Any, ExecutiveFactory]:
-    """The plan of the scenario's task and a factory `make(fleet, sysids, event) -> executive`."""
+            algo: str | None = None, clear_estop: bool = False) -> tuple[Any, ExecutiveFactory]:
+    """The plan of the scenario's task and a factory `make(fleet, sysids, event) -> executive`.
+
+    `clear_estop`: the executive force-arms, clearing a latched emergency stop (an operator's action)."""
     if sc.task.kind == "single":
         from groundstation.planning.planner import Planner
 
@@ -25,16 +27,17 @@ def prepare(sc: Scenario, seed: int, *, model: str | None = None, nodes: int | N
         plan = planner.plan()
 
         def make(fleet: Fleet, sysids: Mapping[str, int], event: EventSink) -> SingleObjectExecutive:
-            return SingleObjectExecutive(sc, fleet, planner, config=ExecConfig(), event=event)
+            return SingleObjectExecutive(sc, fleet, planner, config=ExecConfig(clear_estop=clear_estop), event=event)
 
         return plan, make
-    from groundstation.executive_multi import MultiObjectExecutive
+    from groundstation.executive_multi import MultiConfig, MultiObjectExecutive
     from groundstation.mocct import plan_multi
 
     mplan = plan_multi(sc, algo=algo or ("basic" if len(sc.objects) <= 8 else "ons"))
 
     def make_multi(fleet: Fleet, sysids: Mapping[str, int], event: EventSink) -> MultiObjectExecutive:
-        return MultiObjectExecutive(sc, fleet, mplan, sysids, event=event)
+        return MultiObjectExecutive(sc, fleet, mplan, sysids, event=event,
+                                    config=MultiConfig(clear_estop=clear_estop))
 
     return mplan, make_multi
 

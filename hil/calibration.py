@@ -61,9 +61,11 @@ class HilExecutor:
         from groundstation.fleet.link import CarLink
         from groundstation.fleet.loop import Fleet
         from groundstation.planning.models import load_model
+        from groundstation.runtime import GuardConfig, Guards, Runtime
+        from groundstation.runtime import LoopConfig as RuntimeConfig
+        from hil.backends import LockstepClock, pose_source
         from hil.inproc import loop_pose_lag, provision_firmware_params
         from hil.orchestrator import Orchestrator
-        from hil.simrun import PoseSource
 
         wall0 = time.perf_counter()
         rng = np.random.default_rng(seed)
@@ -84,23 +86,19 @@ class HilExecutor:
             orch.start()
             link = CarLink.open(rid, orch.pty_path(rid), sysid=orch.sysid(rid))
             fleet = Fleet({rid: link})
-            source = PoseSource(sc, orch, self.camera)
             cfg = LoopConfig(scramble=self.scramble, object_timeout=10.0, u0_d_cm=self.u0_d_cm)
             execu = CalibrationExecutive(sc, fleet, self.primitive, model, ids=ScriptIds(1), config=cfg, event=event)
             execu.start_run(run_index, seed, 0.0)
-            rec = None
-            while rec is None and orch.clock.now() < self.max_time:
-                orch.step_until(orch.clock.now() + self.cycle)
-                now = orch.clock.now()
-                poses, stopped = source.read(now)
-                fleet.feed_poses(now, poses, stopped, captured=source.captured(now))
-                fleet.poll(now)
-                rec = execu.update(now, poses, stopped)
-                if rec is None and execu.fatal is not None:
-                    rec = RunRecord(run_index, seed, None, ok=False, reason=execu.fatal)
-            if rec is None:
-                rec = RunRecord(run_index, seed, None, ok=False,
-                                reason=f"simulated-time budget of {self.max_time:.0f} s used up (state {execu.state})")
+            guards = Guards([rid], GuardConfig(max_time=self.max_time, budget_label="simulated-time"))
+            runtime = Runtime(fleet, execu, LockstepClock(orch), pose_source(sc, orch, self.camera), guards,
+                              config=RuntimeConfig(cycle=self.cycle, progress_every=0.0))
+            end = runtime.run()
+            rec = execu.finished
+            if rec is None or execu.fatal is not None:
+                why = execu.fatal or end.reason
+                if end.kind == "budget":
+                    why = f"{why} (state {execu.state})"
+                rec = RunRecord(run_index, seed, None, ok=False, reason=why)
             extra = dict(rec.extra)
             if rec.ok and "obj0" in truth:        # what physics says, to judge the tracked measurement
                 w = orch.world.poses()

@@ -139,6 +139,13 @@ class Orchestrator:
             raise BadInput(f"no radio pty for robot {robot_id!r}; robots: {', '.join(self.ptys) or 'none'}")
         return self.ptys[robot_id].path
 
+    @property
+    def camera_intrinsics(self) -> Any:
+        """The virtual camera's true intrinsics (a CameraModel), for the tracker."""
+        if self._camera is None:
+            raise BadInput("this orchestrator has no camera (camera=False)")
+        return self._camera.intrinsics
+
     def on_frame(self, callback: FrameCallback) -> None:
         """Call `callback(frame, t)` with every camera frame (uint8 image, t = capture time in sim
         seconds); it is called `camera_latency` after the capture, like a real camera's delay."""

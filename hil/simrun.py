@@ -13,23 +13,24 @@ import json
 import math
 import sys
 import time
-from collections import deque
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from groundstation.errors import BadInput
-from groundstation.executive import TrackingGuard
 from groundstation.fleet.link import CarLink
 from groundstation.fleet.loop import Fleet
 from groundstation.fleet.records import RunRecorder, new_run_dir
-from groundstation.mission import goal_errors, plan_summary, prepare, task_success
-from groundstation.operator_stop import OperatorStop
+from groundstation.mission import prepare
+from groundstation.runtime import GuardConfig, Guards, LoopConfig, OperatorLog, Runtime
+from groundstation.runtime.result import run_result, write_run_report
 from groundstation.scenario import Scenario, load_scenario
+from hil.backends import LockstepClock, pose_source
 from hil.faults import FaultInjector, FaultPlan, plan_from_args, plan_from_table
 from hil.inproc import loop_pose_lag, provision_firmware_params
 from hil.orchestrator import Orchestrator
 from hil.radio import RadioParams
+from hil.tags import with_default_tags
 
 Pose = tuple[float, float, float]
 
@@ -53,67 +54,8 @@ class SimOptions:
     tracking_stop_after: float = 5.0  # stop-all when a car/object is untracked this long (0 = never)
 
 
-class RestDetector:
-    """'Object stopped' from a pose history (used when poses come from physics, not the tracker)."""
-
-    def __init__(self, speed: float = 0.02, dwell: float = 0.5) -> None:
-        self.speed, self.dwell = speed, dwell
-        self.hist: dict[str, deque[tuple[float, Pose]]] = {}
-
-    def update(self, now: float, poses: dict[str, Pose]) -> dict[str, bool]:
-        out = {}
-        for k, p in poses.items():
-            h = self.hist.setdefault(k, deque())
-            h.append((now, p))
-            while h and now - h[0][0] > self.dwell:
-                h.popleft()
-            t0, p0 = h[0]
-            span = now - t0
-            moved = math.hypot(p[0] - p0[0], p[1] - p0[1])
-            out[k] = span >= self.dwell * 0.9 and moved <= self.speed * max(span, 1e-9) + 0.002
-        return out
-
-
 def _stderr(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
-
-
-OPERATOR_EVENTS = {
-    "link_lost": "link to {car} lost ({silent_s} s silent): the car's failsafe stops it",
-    "link_restored": "link to {car} restored",
-    "link_error": "link to {car} failed: {error}",
-    "fault": "{car} reported fault code {code} (detail {detail})",
-    "script_failed": "{car} script {script_id} ({label}) failed: {reason}",
-    "paused": "{car} script {script_id} paused: {reason}",
-    "stop_all": "STOP ALL: {reason}",
-    "emergency_stop": "emergency stop sent to {car}",
-    "primitive_interrupted": "{car} primitive {primitive} interrupted ({why}): re-synchronising, then retrying",
-    "step_interrupted": "step {step} interrupted ({cars}): re-synchronising, then redoing it",
-    "resynced": "re-synchronised {car}{cars} after {after_s} s: continuing",
-}
-
-
-class _OperatorTee:
-    """The run recorder, plus one stderr line for every fault-related event (the operator's view)."""
-
-    def __init__(self, rec: RunRecorder) -> None:
-        self.rec = rec
-
-    def packet(self, t: float, raw: bytes) -> None:
-        self.rec.packet(t, raw)
-
-    def summary(self, doc: dict[str, Any]) -> None:
-        self.rec.summary(doc)
-
-    def event(self, t: float, kind: str, **data: Any) -> None:
-        self.rec.event(t, kind, **data)
-        fmt = OPERATOR_EVENTS.get(kind)
-        if fmt is not None:
-            d = {"car": "", "cars": "", **data}
-            try:
-                _stderr(f"[{t:7.1f} s sim] " + fmt.format(**d))
-            except (KeyError, IndexError):
-                _stderr(f"[{t:7.1f} s sim] {kind}: {data}")
 
 
 def _fault_plan(sc: Scenario, seed: int, opts: SimOptions) -> FaultPlan:
@@ -147,19 +89,28 @@ def _exec_journals(orch: Orchestrator) -> dict[str, dict[str, int]]:
 
 
 def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
-    """Run the scenario to the end; returns the CONTRACTS.md `tailbot sim` JSON document."""
+    """Run the scenario to the end; returns the CONTRACTS.md `tailbot sim` JSON document.
+
+    A shell over `groundstation.runtime.Runtime` with the HIL's backends (hil/backends.py): the same
+    loop, guards and stop path as `tailbot run`."""
     seed = sc.seed if opts.seed is None else opts.seed
     wall0 = time.perf_counter()
-    folder = new_run_dir(opts.out, base="runs", label=sc.name)
-    plan, make_exec = prepare(sc, seed, model=opts.model, nodes=opts.nodes)
-    max_time = opts.max_time or (600.0 if sc.task.kind == "single" else 1200.0)
     faults = _fault_plan(sc, seed, opts)
     radio = faults.radio(RadioParams.from_table((sc.hil or {}).get("radio")))
+    sc, assigned = with_default_tags(sc) if opts.camera else (sc, {})
+    plan, make_exec = prepare(sc, seed, model=opts.model, nodes=opts.nodes)
+    max_time = opts.max_time or (600.0 if sc.task.kind == "single" else 1200.0)
+    folder = new_run_dir(opts.out, base="runs", label=sc.name)
     with RunRecorder(folder) as rec0:
-        rec = _OperatorTee(rec0)
-        rec.event(0.0, "plan", scenario=sc.name, seed=seed, plan=plan.to_json())
+        log = OperatorLog(rec0, "sim")
+        log.event(0.0, "plan", scenario=sc.name, seed=seed, plan=plan.to_json())
+        if assigned:
+            log.event(0.0, "tags_assigned", **assigned)
+            _stderr("tailbot sim: the scenario gives no tags for " + ", ".join(
+                sorted(assigned.get("tags", {})) + (["the floor markers"] if "markers" in assigned else []))
+                + "; assigned from the HIL's free ranges (recorded as tags_assigned)")
         if not faults.empty:
-            rec.event(0.0, "faults", faults=faults.describe())
+            log.event(0.0, "faults", faults=faults.describe())
             _stderr("tailbot sim: injected faults: " + "; ".join(faults.describe()))
         orch = Orchestrator(sc, seed, python=opts.python, camera=opts.camera, realtime=opts.realtime,
                             radio_params=radio, camera_hz=opts.camera_hz)
@@ -170,48 +121,23 @@ def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
 
             key = secrets.token_bytes(32)
             _provision_keys(orch, key)
-            rec.event(0.0, "signing", enabled=True)
+            log.event(0.0, "signing", enabled=True)
         fleet = None
         journals: dict[str, dict[str, int]] = {}
         try:
             orch.start()
             injector = FaultInjector(faults, orch, notify=_stderr)
-            links = {r.id: CarLink.open(r.id, orch.pty_path(r.id), sysid=orch.sysid(r.id), recorder=rec, key=key)
+            links = {r.id: CarLink.open(r.id, orch.pty_path(r.id), sysid=orch.sysid(r.id), recorder=log, key=key)
                      for r in sc.robots}
-            fleet = Fleet(links, recorder=rec)
-            state = PoseSource(sc, orch, opts.camera, injector)
-            execu = make_exec(fleet, {r.id: orch.sysid(r.id) for r in sc.robots},
-                              lambda t, kind, **kw: rec.event(t, kind, **kw))
-            guard = TrackingGuard([r.id for r in sc.robots] + [o.id for o in sc.objects], opts.tracking_stop_after)
-            out = execu.out
-            next_report = 0.0
-            with OperatorStop() as ctrl_c:
-                while not out.done and orch.clock.now() < max_time and not ctrl_c.requested:
-                    injector.before_step(orch.clock.now())
-                    orch.step_until(orch.clock.now() + opts.cycle)
-                    now = orch.clock.now()
-                    poses, stopped = state.read(now)
-                    fleet.feed_poses(now, poses, stopped, captured=state.captured(now))
-                    fleet.poll(now)
-                    execu.update(now, poses, stopped)
-                    why = guard.check(now, fleet.seen)
-                    if why is not None and not out.done:
-                        fleet.interrupt(now, why)
-                        orch.step_until(now + 0.5)        # let the stop reach the cars
-                        fleet.poll(orch.clock.now())
-                        execu._finish(orch.clock.now(), False, why)
-                    if opts.progress and now >= next_report:
-                        next_report = now + 5.0
-                        _stderr(f"[{now:7.1f} s sim] {execu.progress_line(poses)}")
-                if ctrl_c.requested and not out.done:
-                    now = orch.clock.now()
-                    fleet.interrupt(now)
-                    rec.event(now, "interrupted", reason="operator interrupt (Ctrl-C): every car stopped")
-                    orch.step_until(now + 0.5)        # let the stop reach the cars
-                    fleet.poll(orch.clock.now())
-                    execu._finish(orch.clock.now(), False, "interrupted by the operator")
-                elif not out.done:
-                    execu._finish(orch.clock.now(), False, f"simulated-time budget of {max_time:.0f} s used up")
+            fleet = Fleet(links, recorder=log)
+            execu = make_exec(fleet, {r.id: orch.sysid(r.id) for r in sc.robots}, log.event)
+            guards = Guards([r.id for r in sc.robots] + [o.id for o in sc.objects],
+                            GuardConfig(tracking_lost_after=opts.tracking_stop_after, max_time=max_time,
+                                        budget_label="simulated-time"))
+            runtime = Runtime(fleet, execu, LockstepClock(orch, injector), pose_source(sc, orch, opts.camera, injector),
+                              guards, log=log, config=LoopConfig(cycle=opts.cycle,
+                                                                 progress_every=5.0 if opts.progress else 0.0))
+            end = runtime.run()
             truth = orch.world.poses()
             sim_time = orch.clock.now()
             journals = _exec_journals(orch)
@@ -222,91 +148,17 @@ def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
                 fleet.close()
             orch.close()
         wall = time.perf_counter() - wall0
-        result = {
-            "success": bool(out.success),
-            "reason": out.reason,
-            "scenario": sc.name,
-            "seed": seed,
-            "objects": {o.id: [round(v, 4) for v in truth[o.id]] for o in sc.objects},
-            "goal_errors": goal_errors(sc, truth),
-            "primitives_executed": out.primitives_executed,
-            "primitives": [h.get("primitive", "") for h in out.history if "primitive" in h],
-            "replans": out.replans,
-            "failures": out.failures,
-            "planned": plan_summary(sc, plan),
-            "sim_time_s": round(sim_time, 3),
-            "wall_time_s": round(wall, 3),
-            "real_time_factor": round(sim_time / wall, 3) if wall > 0 else None,
-            "out_dir": str(folder),
-            "exec_runs": journals,
-            "duplicate_runs": sorted(f"{c}:{sid}" for c, j in journals.items() for sid, n in j.items() if n > 1),
-            "gs_exec_log": gs_exec,
-            "faults": fault_stats,
-            "recoveries": getattr(execu, "recoveries", 0),
-            "signed": key is not None,
-        }
-        result["success"], extra = task_success(sc, out, truth)
-        result.update(extra)
-        rec.summary(result)
-    _write_report(folder, sc, plan)
+        result = run_result(
+            sc, execu, plan, truth, seed=seed, folder=folder, end=end,
+            sim_time_s=round(sim_time, 3), wall_time_s=round(wall, 3),
+            real_time_factor=round(sim_time / wall, 3) if wall > 0 else None,
+            exec_runs=journals,
+            duplicate_runs=sorted(f"{c}:{sid}" for c, j in journals.items() for sid, n in j.items() if n > 1),
+            gs_exec_log=gs_exec, faults=fault_stats, signed=key is not None,
+            tags_assigned=assigned or None)
+        log.summary(result)
+    write_run_report(folder, sc, "tailbot sim")
     return result
-
-
-class PoseSource:
-    """Poses the ground station sees: tracked from rendered frames, or physics truth with --no-camera.
-
-    Also used by the `hil` calibration executor (hil/calibration.py)."""
-
-    def __init__(self, sc: Scenario, orch: Orchestrator, camera: bool, faults: FaultInjector | None = None) -> None:
-        self.orch = orch
-        self.camera = camera
-        self.faults = faults
-        self.rest = RestDetector()
-        self.latest = None
-        self.latest_t = -1.0
-        self.fresh_for = 0.1              # s: a tracked state older than this is not fed (frames dropped)
-        if camera:
-            from groundstation.tracking import Tracker
-
-            self.tracker = Tracker(sc, orch._camera.intrinsics)
-            orch.on_frame(self._frame)
-
-    def _frame(self, frame, t: float) -> None:
-        if self.faults is not None and not self.faults.frame_ok(t):
-            return                                  # dropped frame: the tracker never sees it
-        self.latest = self.tracker.update(frame, t)
-        self.latest_t = t
-
-    def captured(self, now: float) -> float:
-        """Capture time of the poses `read` returns: the frame's, or `now` for physics truth."""
-        return self.latest_t if self.camera else now
-
-    def read(self, now: float) -> tuple[dict[str, Pose], dict[str, bool]]:
-        if not self.camera:
-            if self.faults is not None and not self.faults.frame_ok(now):
-                return {}, {}
-            poses = self.orch.world.poses()
-            return poses, self.rest.update(now, poses)
-        st = self.latest
-        if st is None or now - self.latest_t > self.fresh_for:
-            return {}, {}
-        poses = st.poses()
-        stopped = {k: bool(e.stopped) for k, e in st.entities.items() if k in poses}
-        return poses, stopped
-
-
-_PoseSource = PoseSource        # the old private name
-
-
-def _write_report(folder: Path, sc: Scenario, plan: Any) -> None:
-    try:
-        from groundstation.fleet.records import read_events
-        from groundstation.report import tracks_from_events, write_report
-
-        tracks = tracks_from_events(read_events(folder / "events.jsonl"))
-        write_report(folder, sc, tracks, planned=None)
-    except Exception as exc:  # noqa: BLE001 - a report problem must not lose the run's records
-        _stderr(f"tailbot sim: report PNG not written ({exc})")
 
 
 def main(args: argparse.Namespace) -> int:

@@ -1,26 +1,32 @@
 """`tailbot run SCENARIO --link ID=URL ... --source SRC`: a lab run with real cars and an overhead camera.
 
-The same executive, fleet and records as `tailbot sim`; time is the wall clock and poses come from
-the tracker on the camera's frames. Ctrl-C or a camera that stops delivering frames stops every car
-and still writes the logs.
+A shell over `groundstation.runtime.Runtime` (the loop `tailbot sim` runs too) with the lab's
+backends: the wall clock, and the Tracker on the camera's frames read in a thread. The runtime's
+guards stop every car when tracking is lost, a link stays lost, the wall-clock budget is used up,
+the camera stream ends, or the operator presses Ctrl-C; the records are written in every case.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
-import time
-from collections.abc import Iterator, Mapping
+from pathlib import Path
 from typing import Any
 
 from groundstation.errors import BadInput, CameraError, LinkError
 from groundstation.fleet.link import CarLink, check_url, read_key_file
 from groundstation.fleet.loop import Fleet
 from groundstation.fleet.records import RunRecorder, new_run_dir
-from groundstation.mission import goal_errors, plan_summary, prepare, task_success
-from groundstation.operator_stop import OperatorStop
+from groundstation.mission import prepare
+from groundstation.runtime import CameraPoses, GuardConfig, Guards, OperatorLog, Runtime, WallClock
+from groundstation.runtime.lab import LiveSysids, wait_for_cars
+from groundstation.runtime.loop import RunEnd
+from groundstation.runtime.result import run_result, write_run_report
 from groundstation.scenario import Scenario, load_scenario
+
+__all__ = ["LiveSysids", "lab_key", "parse_links", "register", "require_tags", "run", "signing_key", "wait_for_cars"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -39,42 +45,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-time", type=float, default=1800.0, help="wall-clock budget in seconds")
     p.add_argument("--connect-timeout", type=float, default=15.0,
                    help="seconds to wait for every car's first heartbeat (default 15)")
+    p.add_argument("--clear-estop", action="store_true",
+                   help="clear a car's latched emergency stop when arming (after checking the car is safe)")
+    p.add_argument("--tracking-timeout", type=float, default=5.0,
+                   help="stop every car when a car or task object is untracked this long (s, default 5)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON document")
     p.set_defaults(func=run)
-
-
-def wait_for_cars(fleet: Fleet, urls: Mapping[str, str], t0: float, timeout: float) -> None:
-    """Poll the links until every car has been heard (its system id adopted), else LinkError."""
-    deadline = time.monotonic() + timeout
-
-    def heard(link: CarLink) -> bool:          # a car HEARTBEAT seen and its system id adopted
-        return link.session.connected and not link.discover
-
-    while not all(heard(link) for link in fleet.links.values()):
-        if time.monotonic() > deadline:
-            silent = [c for c, link in fleet.links.items() if not heard(link)]
-            fleet.close()
-            raise LinkError(f"no heartbeat within {timeout:.0f} s from {', '.join(silent)} "
-                            f"({', '.join(urls[c] for c in silent)}): check the radio, the URL and that the car "
-                            "is powered")
-        fleet.poll(time.monotonic() - t0)
-        time.sleep(0.02)
-
-
-class LiveSysids(Mapping[str, int]):
-    """Car id -> MAVLink system id as the sessions know it (adopted from each car's first heartbeat)."""
-
-    def __init__(self, links: Mapping[str, CarLink]) -> None:
-        self.links = links
-
-    def __getitem__(self, car: str) -> int:
-        return int(self.links[car].session.target[0])
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self.links)
-
-    def __len__(self) -> int:
-        return len(self.links)
 
 
 def lab_key(args: argparse.Namespace) -> bytes | None:
@@ -118,77 +94,102 @@ def parse_links(sc: Scenario, specs: list[str]) -> dict[str, str]:
     return links
 
 
+def require_tags(sc: Scenario, who: str = "tailbot run") -> None:
+    """A lab camera sees only what carries a tag: refuse a scenario whose cars or task objects have none."""
+    missing = [e.id for e in (*sc.robots, *sc.objects) if e.tag is None]
+    if missing:
+        raise BadInput(f"{sc.source or sc.name}: {', '.join(missing)} {'has' if len(missing) == 1 else 'have'} no tag, "
+                       f"so {who} cannot track {'it' if len(missing) == 1 else 'them'}; add tag = {{ id = N, size = 0.10 }} "
+                       "to each (the ids printed on the lab's tags)")
+
+
+def check_source(spec: str) -> None:
+    """A camera index, a URL, or a path that exists (BadInput before any car is touched)."""
+    s = str(spec)
+    if not (s.isdigit() or "://" in s) and not Path(s).exists():
+        raise BadInput(f"--source {s!r}: no such file or folder; give a camera index (0), a video file, an image "
+                       "folder or a stream URL (http://..., rtsp://...)")
+
+
 def run(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
+    require_tags(sc)
     urls = parse_links(sc, args.link)
+    for name in ("max_time", "connect_timeout", "tracking_timeout"):
+        v = getattr(args, name, None)
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise BadInput(f"--{name.replace('_', '-')} must be a positive number of seconds, got {v}")
+    check_source(args.source)
     key = lab_key(args)
-    from groundstation.tracking import Tracker, open_source
-
-    source = open_source(args.source)
     seed = sc.seed if args.seed is None else args.seed
-    plan, make = prepare(sc, seed)
+    plan, make = prepare(sc, seed, clear_estop=bool(getattr(args, "clear_estop", False)))
     folder = new_run_dir(args.out, base="runs", label=sc.name)
-    t0 = time.monotonic()
+    clock = WallClock()
     res: dict[str, Any]
     with RunRecorder(folder) as rec:
-        rec.event(0.0, "plan", scenario=sc.name, seed=seed, plan=plan.to_json())
-        links = {car: CarLink.open(car, url, sysid=None, recorder=rec, key=key) for car, url in urls.items()}
-        fleet = Fleet(links, recorder=rec)
-        wait_for_cars(fleet, urls, t0, args.connect_timeout)
-        tracker = Tracker(sc, None, backend=args.backend)
-        execu = make(fleet, LiveSysids(links),
-                     lambda t, kind, **kw: rec.event(t, kind, **kw))
-        out = execu.out
-        poses: dict = {}
+        log = OperatorLog(rec, "wall")
+        log.event(0.0, "plan", scenario=sc.name, seed=seed, plan=plan.to_json())
+        if getattr(args, "clear_estop", False):
+            log.event(0.0, "clear_estop", reason="operator asked to clear latched emergency stops (--clear-estop)")
+        fleet: Fleet | None = None
+        poses: CameraPoses | None = None
         try:
-            with OperatorStop() as ctrl_c:
-                _drive(args, t0, source, tracker, fleet, execu, ctrl_c, rec, poses)
-        except CameraError as exc:
-            now = time.monotonic() - t0
-            fleet.interrupt(now, "camera lost")
-            execu._finish(now, False, f"camera lost ({exc}); every car was stopped")
-            print(f"tailbot run: camera lost: {exc}; every car was stopped", file=sys.stderr)
+            links = {car: CarLink.open(car, url, sysid=None, recorder=log, key=key) for car, url in urls.items()}
+            fleet = Fleet(links, recorder=log)
+            wait_for_cars(fleet, urls, clock.now, args.connect_timeout)
+            from groundstation.tracking import Tracker, open_source
+
+            poses = CameraPoses(open_source(args.source), Tracker(sc, None, backend=args.backend), clock.now)
+            execu = make(fleet, LiveSysids(links), log.event)
+            guards = Guards([r.id for r in sc.robots] + [o.id for o in sc.objects],
+                            GuardConfig(tracking_lost_after=args.tracking_timeout, max_time=args.max_time,
+                                        link_lost_after=max(args.connect_timeout, 5.0), budget_label="wall-clock"),
+                            start=clock.now())
+            runtime = Runtime(fleet, execu, clock, poses, guards, log=log)
+            end = runtime.run()
+            final = dict(runtime.known.poses)
+        except (LinkError, CameraError) as exc:
+            return _failed_start(sc, folder, rec, log, fleet, clock, seed, exc, args.json)
         finally:
-            fleet.close()
-            source.close()
-        ok, extra = task_success(sc, out, poses)
-        res = {"success": ok, "reason": out.reason, "scenario": sc.name, "seed": seed,
-               "objects": {o.id: list(poses[o.id]) for o in sc.objects if o.id in poses},
-               "goal_errors": goal_errors(sc, poses), "primitives_executed": out.primitives_executed,
-               "planned": plan_summary(sc, plan), "wall_time_s": round(time.monotonic() - t0, 3),
-               "out_dir": str(folder), **extra}
+            if poses is not None:
+                poses.close()
+            if fleet is not None:
+                fleet.close()
+        res = run_result(sc, execu, plan, final, seed=seed, folder=folder, end=end,
+                         wall_time_s=round(clock.now(), 3), signed=key is not None, started=True)
         rec.summary(res)
-    print(json.dumps(res) if args.json else f"{sc.name}: {'SUCCESS' if ok else 'FAILED'} - {out.reason}; "
-          f"records in {folder}")
-    return 0 if ok else 1
+    write_run_report(folder, sc, "tailbot run")
+    if end.kind != "done":
+        print(f"tailbot run: {end.reason}", file=sys.stderr)
+    print(json.dumps(res) if args.json else f"{sc.name}: {'SUCCESS' if res['success'] else 'FAILED'} - "
+          f"{res['reason']}; records in {folder}")
+    return 0 if res["success"] else 1
 
 
-def _drive(args: argparse.Namespace, t0: float, source: Any, tracker: Any, fleet: Any, execu: Any,
-           ctrl_c: OperatorStop, rec: Any, poses: dict) -> None:
-    """The wall-clock loop: frame -> tracker -> fleet -> executive, until done, a budget, or Ctrl-C.
-
-    `poses` is updated in place so the caller keeps the last tracked poses even if the camera fails."""
-    out = execu.out
-    while not out.done:
-        now = time.monotonic() - t0
-        if ctrl_c.requested:
-            fleet.interrupt(now)
-            rec.event(now, "interrupted", reason="operator interrupt (Ctrl-C): every car stopped")
-            execu._finish(now, False, "interrupted by the operator")
-            break
-        if now > args.max_time:
-            execu._finish(now, False, f"wall-clock budget of {args.max_time:.0f} s used up")
-            break
-        frame = source.read()
-        now = time.monotonic() - t0
-        if frame is None:
-            fleet.interrupt(now, "camera stream ended")
-            execu._finish(now, False, "the camera stream ended; every car was stopped")
-            break
-        st = tracker.update(frame.image, frame.t)
-        poses.clear()
-        poses.update(st.poses())
-        stopped = {k: bool(e.stopped) for k, e in st.entities.items() if k in poses}
-        fleet.feed_poses(now, poses, stopped)
-        fleet.poll(now)
-        execu.update(now, poses, stopped)
+def _failed_start(sc: Scenario, folder: Path, rec: RunRecorder, log: OperatorLog, fleet: Fleet | None,
+                  clock: WallClock, seed: int, exc: Exception, as_json: bool) -> int:
+    """A link or the camera failed: stop every car reached, keep the records, say why (exit 1)."""
+    now = clock.now()
+    acked: dict[str, bool] = {}
+    if fleet is not None:
+        try:
+            ops = fleet.interrupt(now, str(exc))
+            for _ in range(50):
+                if all(op.done for op in ops.values()):
+                    break
+                clock.advance(0.02)
+                fleet.poll(clock.now())
+            acked = {c: bool(op.done and op.ok) for c, op in ops.items()}
+        except LinkError:
+            pass
+    reason = f"{exc}"
+    log.event(now, "finished", success=False, reason=reason)
+    doc = {"success": False, "reason": reason, "scenario": sc.name, "seed": seed, "started": False,
+           "stopped_by": "link" if isinstance(exc, LinkError) else "camera", "stop_acknowledged": acked,
+           "out_dir": str(folder), "wall_time_s": round(now, 3)}
+    rec.summary(doc)
+    end = RunEnd("link" if isinstance(exc, LinkError) else "camera", reason, acked)
+    print(f"tailbot run: {end.reason}", file=sys.stderr)
+    if as_json:
+        print(json.dumps(doc))
+    return 1

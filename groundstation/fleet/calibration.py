@@ -23,7 +23,6 @@ from calibration.fit import RunRecord
 from calibration.loop import CalibrationExecutive, LoopConfig
 from calibration.runner import CampaignStop, ExecutorOptions, register_executor
 from groundstation.errors import BadInput, CameraError, LinkError
-from groundstation.operator_stop import OperatorStop
 
 
 def open_source(spec: str) -> Any:
@@ -35,12 +34,10 @@ def open_source(spec: str) -> Any:
 
 @dataclass
 class _Rig:
-    links: dict[str, Any]
     fleet: Any
-    tracker: Any
-    source: Any
+    poses: Any                         # groundstation.runtime.CameraPoses
     execu: CalibrationExecutive
-    t0: float
+    runtime: Any                       # groundstation.runtime.Runtime
     recorder: Any = None
 
 
@@ -63,6 +60,9 @@ class LabExecutor:
     record_dir: str | None = None      # the session's run.tlog + events.jsonl (a new or empty folder)
     serial_only: bool = True           # one car, one link: the run engine runs these one at a time
     _rig: _Rig | None = field(default=None, repr=False)
+    _asked: str | None = field(default=None, repr=False)
+    _last_cycle: float | None = field(default=None, repr=False)
+    _slowest: float = field(default=0.0, repr=False)
 
     def _say(self, msg: str) -> None:
         out = self.stream or sys.stderr
@@ -71,11 +71,12 @@ class LabExecutor:
     def _open(self) -> _Rig:
         if self._rig is not None:
             return self._rig
-        from groundstation.commands.run import wait_for_cars
         from groundstation.fleet.dispatch import ScriptIds
         from groundstation.fleet.link import CarLink
         from groundstation.fleet.loop import Fleet
         from groundstation.planning.models import load_model
+        from groundstation.runtime import CameraPoses, GuardConfig, Guards, LoopConfig, Runtime, WallClock
+        from groundstation.runtime.lab import wait_for_cars
         from groundstation.tracking import Tracker
 
         sc = self.scenario
@@ -91,70 +92,57 @@ class LabExecutor:
             from groundstation.fleet.records import RunRecorder, new_run_dir
 
             rec = RunRecorder(new_run_dir(self.record_dir))
-        t0 = time.monotonic()
+        clock = WallClock()
         try:
             links = {self.car: CarLink.open(self.car, self.url, sysid=None, key=self.key, recorder=rec)}
             fleet = Fleet(links, recorder=rec)
-            wait_for_cars(fleet, {self.car: self.url}, t0, self.connect_timeout)
+            wait_for_cars(fleet, {self.car: self.url}, clock.now, self.connect_timeout)
         except LinkError as exc:
             source.close()
             if rec is not None:
                 rec.close()
             raise CampaignStop(f"{exc}") from exc
-        tracker = Tracker(sc, None, backend=self.backend)
+        poses = CameraPoses(source, Tracker(sc, None, backend=self.backend), clock.now)
         # script ids from the clock: the car's exactly-once journal refuses an id it has run before
         ids = ScriptIds(int(time.time()) % (1 << 23) + 1)
         execu = CalibrationExecutive(sc, fleet, self.primitive, model, car=self.car, obj=obj.id, ids=ids,
                                      config=self.config, event=rec.event if rec is not None else None)
-        self._rig = _Rig(links, fleet, tracker, source, execu, t0, rec)
+        # the car must stay tracked; the object may be out of view while the operator brings it back
+        guards = Guards([self.car], GuardConfig(link_lost_after=self.connect_timeout), start=clock.now())
+        runtime = Runtime(fleet, execu, clock, poses, guards, log=rec,
+                          config=LoopConfig(progress_every=0.0), on_cycle=self._on_cycle)
+        self._rig = _Rig(fleet, poses, execu, runtime, rec)
         return self._rig
+
+    def _on_cycle(self, now: float) -> None:
+        """The operator's requests (object outside the working area) and the slowest cycle."""
+        rig = self._rig
+        if rig is None:
+            return
+        req = rig.execu.request
+        if req is not None and req != self._asked:
+            self._asked = req
+            self._say(req)
+        if self._last_cycle is not None:
+            self._slowest = max(self._slowest, now - self._last_cycle)
+        self._last_cycle = now
 
     def __call__(self, run_index: int, seed: int) -> RunRecord:
         rig = self._open()
-        execu, fleet = rig.execu, rig.fleet
-        now = time.monotonic() - rig.t0
-        execu.start_run(run_index, seed, now)
-        asked: str | None = None
-        lost_since: float | None = None
-        last_poll, slowest = now, 0.0
-        with OperatorStop() as ctrl_c:
-            while True:
-                now = time.monotonic() - rig.t0
-                if ctrl_c.requested:
-                    fleet.interrupt(now, "operator interrupt (Ctrl-C)")
-                    self._say(f"interrupted: emergency stop sent to {self.car}; recorded runs are kept")
-                    self.close()
-                    raise KeyboardInterrupt
-                try:
-                    frame = rig.source.read()
-                except CameraError as exc:
-                    self._stop(now, f"camera lost ({exc}); {self.car} was stopped")
-                if frame is None:
-                    self._stop(now, f"the camera stream ended; {self.car} was stopped")
-                st = rig.tracker.update(frame.image, frame.t)
-                poses = st.poses()
-                stopped = {k: bool(e.stopped) for k, e in st.entities.items() if k in poses}
-                now = time.monotonic() - rig.t0
-                fleet.feed_poses(now, poses, stopped)
-                fleet.poll(now)
-                slowest, last_poll = max(slowest, now - last_poll), now
-                rec = execu.update(now, poses, stopped)
-                if execu.request is not None and execu.request != asked:
-                    asked = execu.request
-                    self._say(asked)
-                if rec is not None:      # the slowest cycle: above FS_GCS_TIMEOUT the car's failsafe trips
-                    return replace(rec, extra={**rec.extra, "slowest_cycle_s": round(slowest, 3)})
-                if execu.fatal is not None:
-                    self._stop(now, execu.fatal)
-                lost = fleet.links[self.car].session.lost
-                lost_since = (lost_since if lost_since is not None else now) if lost else None
-                if lost_since is not None and now - lost_since > self.connect_timeout:
-                    self._stop(now, f"link to {self.car} ({self.url}) lost for {self.connect_timeout:.0f} s")
-
-    def _stop(self, now: float, reason: str) -> None:
-        """Stop the car, close the rig and end the campaign (the runs so far are in the run file)."""
-        if self._rig is not None:
-            self._rig.fleet.interrupt(now, reason)
+        execu = rig.execu
+        execu.start_run(run_index, seed, rig.runtime.clock.now())
+        self._asked, self._last_cycle, self._slowest = None, None, 0.0
+        end = rig.runtime.run()
+        if end.kind == "operator":
+            self._say(f"interrupted: emergency stop sent to {self.car}; recorded runs are kept")
+            self.close()
+            raise KeyboardInterrupt
+        rec = execu.finished
+        if rec is not None and execu.fatal is None:   # the slowest cycle: above FS_GCS_TIMEOUT the car's failsafe trips
+            return replace(rec, extra={**rec.extra, "slowest_cycle_s": round(self._slowest, 3)})
+        reason = execu.fatal or end.reason
+        if end.kind == "done":                       # the executive gave up: stop the car, as a guard would
+            rig.runtime.stop_all(reason, kind="executive")
         self.close()
         raise CampaignStop(f"{reason}; the runs recorded so far are kept, rerun the same command to resume")
 
@@ -165,7 +153,7 @@ class LabExecutor:
         try:
             rig.fleet.close()
         finally:
-            rig.source.close()
+            rig.poses.close()
             if rig.recorder is not None:
                 rig.recorder.close()
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from groundstation.errors import LinkError
 from groundstation.fleet.dispatch import Dispatcher
@@ -32,7 +33,7 @@ class Fleet:
     """Links + dispatcher + recorder of one run."""
 
     def __init__(self, links: Mapping[str, CarLink], recorder: RunRecorder | None = None,
-                 monitor: MonitorConfig | None = None, pose_log_hz: float = 10.0) -> None:
+                 monitor: MonitorConfig | None = None, pose_log_hz: float = 0.0) -> None:
         self.links = dict(links)
         self.recorder = recorder
         self.dispatcher = Dispatcher({k: v.session for k, v in self.links.items()}, monitor,
@@ -47,21 +48,30 @@ class Fleet:
         self.assignments[car] = Assignment(target, partner)
 
     def feed_poses(self, now: float, poses: Mapping[str, Pose], stopped: Mapping[str, bool] | None = None,
-                   captured: float | None = None) -> None:
+                   captured: float | Mapping[str, float] | None = None) -> None:
         """Tracked poses this cycle (entity id -> x, y, theta) go to every car that needs them.
 
-        `captured` is the time (same clock as `now`) of the camera frame they come from; default
-        `now`. A pose is forwarded once per capture, so feeding the same frame every cycle is fine."""
+        `captured` is the time (same clock as `now`) of the camera frame they come from, one for all
+        or one per entity; default `now`. `seen` keeps each entity's capture time (the guards and the
+        monitor judge tracking by it). A pose is forwarded once per capture, so feeding the same frame
+        every cycle is fine."""
         stopped = stopped or {}
-        at = now if captured is None else captured
+
+        def at(eid: str) -> float:
+            if captured is None:
+                return now
+            if isinstance(captured, Mapping):
+                return float(captured.get(eid, now))
+            return float(captured)
+
         for eid in poses:
-            self.seen[eid] = now
+            self.seen[eid] = max(self.seen.get(eid, -1e18), at(eid))
         for car, link in self.links.items():
             a = self.assignments.get(car, Assignment())
             for entity, eid in ((ENTITY_OWN, car), (ENTITY_TARGET, a.target), (ENTITY_PARTNER, a.partner)):
                 if eid is not None and eid in poses:
                     x, y, th = poses[eid]
-                    link.session.set_pose(entity, PoseFeed(x, y, th, stopped=bool(stopped.get(eid)), at=at))
+                    link.session.set_pose(entity, PoseFeed(x, y, th, stopped=bool(stopped.get(eid)), at=at(eid)))
         if self.recorder is not None and now >= self._next_pose_log:
             self._next_pose_log = now + self._pose_log_period
             self.recorder.event(now, "poses", entities={k: [round(v, 4) for v in p] for k, p in poses.items()})
@@ -82,13 +92,15 @@ class Fleet:
                     self._event(Event(now, car, "link_error", {"error": str(exc)}))
         self.dispatcher.poll(now)
 
-    def interrupt(self, now: float, reason: str = "operator interrupt") -> None:
-        self.dispatcher.stop_all(now, reason)
+    def interrupt(self, now: float, reason: str = "operator interrupt") -> dict[str, Any]:
+        """Emergency stop to every car now; returns each car's stop Op (done once acknowledged)."""
+        ops = self.dispatcher.stop_all(now, reason)
         for link in self.links.values():            # push the stop out now rather than next cycle
             try:
                 link.poll(now)
             except LinkError:
                 pass
+        return dict(zip(self.links, ops, strict=False))
 
     def close(self) -> None:
         for link in self.links.values():

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 from groundstation.fleet.session import CarSession
 from groundstation.fleet.wire import SCRIPT_ABORTED, SCRIPT_DONE, SCRIPT_FAILED, SCRIPT_RUNNING
+from groundstation.fleet.words import fault_words
 
 WAITING, RUNNING, DONE, FAILED, STALLED, LINK_LOST, TRACKING_LOST = (
     "waiting", "running", "done", "failed", "stalled", "link_lost", "tracking_lost")
@@ -56,7 +57,7 @@ class ScriptWatch:
         mine = p is not None and p.script_id == self.script_id
         if len(session.faults) > self._faults_seen:
             f = session.faults[-1]
-            return self._end(Verdict(FAILED, f"fault code {f['code']} (detail {f['detail']})"))
+            return self._end(Verdict(FAILED, fault_words(int(f['code']), f.get('detail'))))
         if mine and p is not None:
             if p.state == SCRIPT_DONE:
                 return self._end(Verdict(DONE))

@@ -23,6 +23,7 @@ from groundstation.fleet.wire import (
     MAV_CMD_DO_FLIGHTTERMINATION,
     MAV_CMD_DO_SET_MODE,
     MAV_STATE_ACTIVE,
+    MAV_STATE_FLIGHT_TERMINATION,
     MAV_TYPE_GCS,
     MAX_SCRIPT_ID,
     SCRIPT_ABORTED,
@@ -253,9 +254,17 @@ class CarSession:
         return self.commands.send(now, TAILBOT_CMD_SCRIPT_ABORT, float(script_id), urgent=True,
                                   key=("abort", script_id))
 
-    def arm(self, now: float) -> Op:
+    def arm(self, now: float, force: bool = False) -> Op:
+        """Arm; `force` (ArduPilot's 21196) also clears a latched emergency stop: an operator's decision."""
         self._arm_requested = True
-        return self.commands.send(now, MAV_CMD_COMPONENT_ARM_DISARM, 1.0, key="arm")
+        return self.commands.send(now, MAV_CMD_COMPONENT_ARM_DISARM, 1.0,
+                                  float(ARM_FORCE_MAGIC) if force else 0.0, key="arm")
+
+    @property
+    def estop_latched(self) -> bool:
+        """The car reports flight termination (an emergency stop it keeps until a forced arm)."""
+        hb = self.health.heartbeat
+        return hb is not None and hb.system_status == MAV_STATE_FLIGHT_TERMINATION
 
     def disarm(self, now: float, force: bool = False) -> Op:
         self._arm_requested = False

@@ -288,6 +288,14 @@ class Planner:
                           start=_pose(tree.state[root]), goal=s.goal, robot_start=_pose(tree.robot_end[root]))
 
     # ------------------------------------------------------------------------------------ execution
+    def retry_step(self) -> None:
+        """The next `next_step` returns the step just handed out again (re-based on the tracked state).
+
+        Why: a primitive cut off by the environment (link loss, reboot, tracking loss) did not test the
+        plan; the executive retries it once the car is back instead of moving on to the next one."""
+        if self._k > 0:
+            self._k -= 1
+
     def next_step(self, observed_object_state: Pose, robot_pose: Pose) -> PlanStep | None:
         """The step to execute now, given the tracked object and robot; None when the plan is done.
 

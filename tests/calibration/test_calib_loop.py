@@ -307,7 +307,14 @@ def test_lab_ctrl_c_stops_the_car_and_keeps_the_runs(tmp_path):
     fleet.close = lambda: None
     ex = LabExecutor("U1", SC, "r1", "tcp:127.0.0.1:9", "0")
     execu = CalibrationExecutive(SC, fleet, "U1", MODEL, config=LoopConfig(scramble=False))
-    ex._rig = _Rig(fleet.links, fleet, Trk(), Src(), execu, 0.0)
+    from groundstation.runtime import CameraPoses, Guards, Runtime, WallClock
+    from groundstation.runtime import LoopConfig as RuntimeConfig
+
+    clock = WallClock()
+    poses = CameraPoses(Src(), Trk(), clock.now)
+    runtime = Runtime(fleet, execu, clock, poses, Guards([]), config=RuntimeConfig(progress_every=0.0),
+                      on_cycle=ex._on_cycle)
+    ex._rig = _Rig(fleet, poses, execu, runtime)
     done = [RunRecord(0, 1, (1.0, 2.0, -3.0))]
 
     class Exe:                                             # run 0 was recorded earlier, run 1 is interrupted

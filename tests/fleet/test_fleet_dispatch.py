@@ -139,7 +139,7 @@ def test_fleet_loop_feeds_poses_logs_and_detects_tracking_loss(tmp_path):
     cars, links = fleet(2, seg_time=50.0)
     folder = new_run_dir(tmp_path / "run")
     rec = RunRecorder(folder)
-    f = Fleet(links, rec, MonitorConfig(tracking_lost_after=0.5))
+    f = Fleet(links, rec, MonitorConfig(tracking_lost_after=0.5), pose_log_hz=10.0)
     f.assign("r1", target="o1", partner="r2")
     try:
         f.dispatcher.dispatch("r1", C.transit((0, 0, 0), (1.0, 0.0), 61).script)

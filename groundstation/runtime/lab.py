@@ -1,0 +1,65 @@
+"""The lab's side of the runtime: open every car's link and wait until each is heard.
+
+Why: `tailbot run`, the `lab` calibration executor and `tailbot preflight` connect the same way,
+and a car that is not heard must be diagnosed, not only reported: a signing mismatch (the car's
+frames arrive but are dropped for their signature) reads differently from a dead radio.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator, Mapping
+from typing import Any
+
+from groundstation.errors import LinkError
+from groundstation.fleet.link import CarLink
+from groundstation.fleet.loop import Fleet
+
+
+def signing_diagnosis(link: CarLink) -> str | None:
+    """Why a car that sends frames is not heard, when its signing state differs from ours."""
+    signing = getattr(getattr(link.conn, "mav", None), "signing", None)
+    if link.signed and signing is not None:
+        if getattr(signing, "unsigned_count", 0):
+            return (f"the car's frames arrive unsigned ({signing.unsigned_count} dropped): it has no signing key; "
+                    "provision the lab key with `tailbot keys provision` (or `tailbot flash`), or run with --no-sign")
+        if getattr(signing, "badsig_count", 0):
+            return (f"the car signs with another key ({signing.badsig_count} frames failed the check): provision "
+                    "the lab key with `tailbot keys provision`, or give its key with --key-file")
+    return None
+
+
+def wait_for_cars(fleet: Fleet, urls: Mapping[str, str], clock: Any, timeout: float) -> None:
+    """Poll the links until every car has been heard (its system id adopted), else LinkError."""
+    deadline = time.monotonic() + timeout
+
+    def heard(link: CarLink) -> bool:          # a car HEARTBEAT seen and its system id adopted
+        return link.session.connected and not link.discover
+
+    while not all(heard(link) for link in fleet.links.values()):
+        if time.monotonic() > deadline:
+            silent = [c for c, link in fleet.links.items() if not heard(link)]
+            why = [f"{c}: {d}" for c in silent if (d := signing_diagnosis(fleet.links[c])) is not None]
+            if why:
+                raise LinkError("signing mismatch — " + "; ".join(why))
+            raise LinkError(f"no heartbeat within {timeout:.0f} s from {', '.join(silent)} "
+                            f"({', '.join(urls[c] for c in silent)}): check the radio, the URL and that the car "
+                            "is powered")
+        fleet.poll(clock())
+        time.sleep(0.02)
+
+
+class LiveSysids(Mapping[str, int]):
+    """Car id -> MAVLink system id as the sessions know it (adopted from each car's first heartbeat)."""
+
+    def __init__(self, links: Mapping[str, CarLink]) -> None:
+        self.links = links
+
+    def __getitem__(self, car: str) -> int:
+        return int(self.links[car].session.target[0])
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.links)
+
+    def __len__(self) -> int:
+        return len(self.links)

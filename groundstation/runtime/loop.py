@@ -1,0 +1,171 @@
+"""The ground-station runtime: one control cycle, written once for `tailbot sim`, `tailbot run`,
+`tailbot sim serve`'s clients and both loop calibration executors.
+
+One cycle: let the clock move one cycle on (wall clock: sleep; HIL: lockstep) -> read what the pose
+source knows -> feed the fleet the fresh poses -> poll the links -> update the executive -> check
+the guards -> record poses -> report progress. A guard that trips, the time budget and the
+operator's Ctrl-C all end the run the same way (`stop_all`): every car gets an emergency stop, the
+loop keeps polling until each car acknowledged it (or `stop_wait` passed), then the executive is
+stopped with the reason. ArduPilot's model: one vehicle code, SITL is only a backend.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from groundstation.operator_stop import OperatorStop
+from groundstation.runtime.clocks import Clock
+from groundstation.runtime.guards import Guards
+from groundstation.runtime.poses import PoseSample, PoseSource
+
+Pose = tuple[float, float, float]
+
+
+class Executive(Protocol):
+    """Single-object, multi-object and calibration executives: one `update` a cycle, never blocking."""
+
+    @property
+    def done(self) -> bool: ...
+
+    def update(self, now: float, poses: Mapping[str, Pose], stopped: Mapping[str, bool]) -> Any: ...
+
+    def stop(self, now: float, reason: str) -> None: ...
+
+    def progress_line(self, known: Mapping[str, Pose], ages: Mapping[str, float] | None = None) -> str: ...
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    cycle: float = 0.02            # s between cycles (of the runtime clock)
+    fresh_for: float = 0.25        # s: an entity's pose older than this is not acted on (nor fed to cars)
+    stop_wait: float = 1.0         # s to wait for every car to acknowledge an emergency stop
+    progress_every: float = 5.0    # s between progress lines (0: none)
+    pose_log_hz: float = 10.0      # `poses` records per second (only when something new was tracked)
+
+
+@dataclass
+class RunEnd:
+    """How the loop ended: `kind` is "done", a guard's kind, "operator" or "source"."""
+
+    kind: str = "done"
+    reason: str = ""
+    acked: dict[str, bool] = field(default_factory=dict)
+
+
+class Known:
+    """The last tracked pose of every entity and its capture time: what progress and records report."""
+
+    def __init__(self) -> None:
+        self.poses: dict[str, Pose] = {}
+        self.captured: dict[str, float] = {}
+
+    def update(self, sample: PoseSample) -> None:
+        self.poses.update(sample.poses)
+        self.captured.update(sample.captured)
+
+    def ages(self, now: float) -> dict[str, float]:
+        return {k: max(0.0, now - t) for k, t in self.captured.items()}
+
+
+class Runtime:
+    """Runs one executive over a fleet, a clock and a pose source until done, a guard, or Ctrl-C."""
+
+    def __init__(self, fleet: Any, executive: Executive, clock: Clock, poses: PoseSource, guards: Guards, *,
+                 log: Any = None, config: LoopConfig | None = None,
+                 on_cycle: Callable[[float], None] | None = None) -> None:
+        self.fleet = fleet
+        self.executive = executive
+        self.clock = clock
+        self.poses = poses
+        self.guards = guards
+        self.log = log                      # OperatorLog (or any recorder with event/say), or None
+        self.cfg = config or LoopConfig()
+        self.on_cycle = on_cycle
+        self.known = Known()
+        self.cycles = 0
+        self.end: RunEnd | None = None
+        self._next_report = 0.0
+        self._next_pose_log = 0.0
+        self._unlogged = False
+
+    # --------------------------------------------------------------------------------------- loop
+    def run(self) -> RunEnd:
+        """Cycle until the executive is done or the run is stopped; returns how it ended."""
+        self.end = None
+        with OperatorStop() as ctrl_c:
+            while not self.executive.done:
+                if ctrl_c.requested:
+                    self._event(self.clock.now(), "interrupted",
+                                reason="operator interrupt (Ctrl-C): every car stopped")
+                    self.stop_all("interrupted by the operator", kind="operator",
+                                  car_reason="operator interrupt (Ctrl-C)")
+                    break
+                self.cycle()
+        return self.end or RunEnd("done", getattr(getattr(self.executive, "out", None), "reason", ""))
+
+    def cycle(self) -> None:
+        """One control cycle (see the module docstring)."""
+        now = self.clock.advance(self.cfg.cycle)
+        self.cycles += 1
+        sample = self.poses.read(now)
+        self.known.update(sample)
+        fresh = sample.fresh(now, self.cfg.fresh_for)
+        self.fleet.feed_poses(now, fresh.poses, fresh.stopped, captured=fresh.captured)
+        self.fleet.poll(now)
+        self.executive.update(now, fresh.poses, fresh.stopped)
+        if self.on_cycle is not None:
+            self.on_cycle(now)
+        self._record_poses(now, sample.new)
+        if not self.executive.done:
+            if sample.ended is not None:
+                self.stop_all(f"{sample.ended}; every car was stopped", kind="source")
+            else:
+                why = self.guards.check(now, getattr(self.fleet, "seen", {}),
+                                        {c: link.session for c, link in self.fleet.links.items()})
+                if why is not None:
+                    self.stop_all(why, kind=self.guards.kind or "guard")
+        self._progress(now)
+
+    # --------------------------------------------------------------------------------------- stopping
+    def stop_all(self, reason: str, kind: str = "stop", car_reason: str | None = None) -> RunEnd:
+        """Emergency stop to every car, wait for the acknowledgements, then stop the executive."""
+        now = self.clock.now()
+        ops = self.fleet.interrupt(now, car_reason or reason) or {}
+        waited = 0.0
+        while ops and not all(op.done for op in ops.values()) and waited < self.cfg.stop_wait:
+            now = self.clock.advance(self.cfg.cycle)
+            waited += self.cfg.cycle
+            self.fleet.poll(now)
+        acked = {car: bool(op.done and op.ok) for car, op in ops.items()}
+        self._event(now, "stop_acknowledged", acked=", ".join(c for c, ok in acked.items() if ok) or "no car",
+                    unacked=("; no answer from " + ", ".join(c for c, ok in acked.items() if not ok))
+                    if not all(acked.values()) else "", cars=acked)
+        self.executive.stop(now, reason)
+        self.end = RunEnd(kind, reason, acked)
+        return self.end
+
+    # --------------------------------------------------------------------------------------- reporting
+    def _record_poses(self, now: float, new: bool) -> None:
+        """A `poses` record (at most `pose_log_hz`) of what is known, with each entity's capture time."""
+        self._unlogged = self._unlogged or new
+        if self.log is None or not self._unlogged or now < self._next_pose_log or self.cfg.pose_log_hz <= 0:
+            return
+        self._next_pose_log = now + 1.0 / self.cfg.pose_log_hz
+        self._unlogged = False
+        k = self.known
+        self.log.event(now, "poses", entities={e: [round(v, 4) for v in p] for e, p in k.poses.items()},
+                       captured={e: round(t, 4) for e, t in k.captured.items()})
+
+    def _progress(self, now: float) -> None:
+        if self.cfg.progress_every <= 0 or self.log is None or now < self._next_report:
+            return
+        self._next_report = now + self.cfg.progress_every
+        say = getattr(self.log, "say", None)
+        if say is not None:
+            say(now, self.executive.progress_line(self.known.poses, self.known.ages(now)))
+
+    def _event(self, now: float, kind: str, **data: Any) -> None:
+        if self.log is not None:
+            self.log.event(now, kind, **data)

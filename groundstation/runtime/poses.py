@@ -1,0 +1,182 @@
+"""Pose sources of the runtime: what the tracker (or physics) knows, with each entity's capture time.
+
+Why: the loop must not care whether poses come from a camera in the lab, rendered HIL frames or
+physics truth; and what it records and reports must be what is known (the last tracked pose and
+when it was captured), never an empty sample of a cycle that had no new frame.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from groundstation.errors import CameraError
+
+Pose = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class PoseSample:
+    """Every entity the source tracks now, with the capture time (runtime clock) of its pose."""
+
+    poses: dict[str, Pose] = field(default_factory=dict)
+    stopped: dict[str, bool] = field(default_factory=dict)
+    captured: dict[str, float] = field(default_factory=dict)
+    new: bool = False                   # a frame (or physics sample) arrived since the previous read
+    ended: str | None = None            # the source ended or failed: why (the runtime stops every car)
+
+    def fresh(self, now: float, max_age: float) -> PoseSample:
+        """Only the entities whose pose is at most `max_age` s old: what the executive may act on."""
+        keep = [k for k, t in self.captured.items() if now - t <= max_age and k in self.poses]
+        return PoseSample({k: self.poses[k] for k in keep}, {k: self.stopped.get(k, False) for k in keep},
+                          {k: self.captured[k] for k in keep}, self.new, self.ended)
+
+
+class PoseSource(Protocol):
+    """Backends: `TrackerPoses` (frames pushed by the HIL camera), `CameraPoses` (a lab camera read in
+    a thread), `hil.backends.TruthPoses` (physics truth)."""
+
+    def read(self, now: float) -> PoseSample: ...
+
+    def close(self) -> None: ...
+
+
+class RestDetector:
+    """'Object stopped' from a pose history (used when poses come from physics, not the tracker)."""
+
+    def __init__(self, speed: float = 0.02, dwell: float = 0.5) -> None:
+        self.speed, self.dwell = speed, dwell
+        self.hist: dict[str, deque[tuple[float, Pose]]] = {}
+
+    def update(self, now: float, poses: Mapping[str, Pose]) -> dict[str, bool]:
+        out = {}
+        for k, p in poses.items():
+            h = self.hist.setdefault(k, deque())
+            h.append((now, p))
+            while h and now - h[0][0] > self.dwell:
+                h.popleft()
+            t0, p0 = h[0]
+            span = now - t0
+            moved = math.hypot(p[0] - p0[0], p[1] - p0[1])
+            out[k] = span >= self.dwell * 0.9 and moved <= self.speed * max(span, 1e-9) + 0.002
+        return out
+
+
+class TrackerPoses:
+    """The Tracker over frames handed to `frame(image, t)` (t on the runtime clock).
+
+    The sample holds each entity's last tracked pose and the capture time of the frame it was
+    tracked in, so a cycle between frames reports the same knowledge, not an empty one. A dropped
+    frame (`frame_ok(t)` false: an injected camera dropout) never reaches the tracker.
+    """
+
+    def __init__(self, tracker: Any, frame_ok: Callable[[float], bool] | None = None) -> None:
+        self.tracker = tracker
+        self.frame_ok = frame_ok
+        self.frames = 0
+        self._poses: dict[str, Pose] = {}
+        self._stopped: dict[str, bool] = {}
+        self._captured: dict[str, float] = {}
+        self._new = False
+        self.last_state: Any = None
+
+    def frame(self, image: Any, t: float) -> None:
+        if self.frame_ok is not None and not self.frame_ok(t):
+            return
+        st = self.tracker.update(image, t)
+        self.last_state = st
+        self.frames += 1
+        self._new = True
+        for k, p in st.poses().items():
+            self._poses[k] = p
+            self._captured[k] = t
+            e = st.entities.get(k)
+            self._stopped[k] = bool(e.stopped) if e is not None else False
+
+    def read(self, now: float) -> PoseSample:
+        new, self._new = self._new, False
+        return PoseSample(dict(self._poses), dict(self._stopped), dict(self._captured), new)
+
+    def close(self) -> None:
+        pass
+
+
+class CameraPoses(TrackerPoses):
+    """A lab camera (any `FrameSource`) read in a background thread; the newest frame is tracked.
+
+    Why a thread: a camera or network stream blocks in `read()`; the control loop must keep polling
+    the links at its own rate and notice a stream that stopped (the tracking guard then stops every
+    car), and older frames queued by the driver are useless for control.
+    """
+
+    def __init__(self, source: Any, tracker: Any, clock: Callable[[], float]) -> None:
+        super().__init__(tracker)
+        self.source = source
+        self.clock = clock
+        self._lock = threading.Lock()
+        self._latest: tuple[Any, float] | None = None
+        self._ended: str | None = None
+        self._stop = threading.Event()
+        self.frames_read = 0
+        self._thread = threading.Thread(target=self._reader, name="tailbot-camera", daemon=True)
+        self._thread.start()
+
+    def _reader(self) -> None:
+        pace = not getattr(self.source, "live", False)     # a recording plays at its own frame times
+        t_first: float | None = None
+        w_first = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                f = self.source.read()
+            except CameraError as exc:
+                self._ended = f"camera failed: {exc}"
+                return
+            except Exception as exc:  # noqa: BLE001 - a driver error ends the stream, reported by the loop
+                self._ended = f"camera failed: {type(exc).__name__}: {exc}"
+                return
+            if f is None:
+                self._ended = "the camera stream ended"
+                return
+            if pace:
+                if t_first is None:
+                    t_first, w_first = f.t, time.monotonic()
+                delay = (f.t - t_first) - (time.monotonic() - w_first)
+                if delay > 0:
+                    self._stop.wait(delay)
+            with self._lock:
+                self._latest = (f.image, self.clock())
+                self.frames_read += 1
+
+    def wait_first_frame(self, timeout: float) -> bool:
+        """True once a frame has arrived (or False after `timeout` s, or when the stream ended)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self._lock:
+                if self._latest is not None:
+                    return True
+            if self._ended is not None:
+                return False
+            time.sleep(0.01)
+        return False
+
+    def read(self, now: float) -> PoseSample:
+        with self._lock:
+            latest, self._latest = self._latest, None
+        if latest is not None:
+            self.frame(latest[0], latest[1])
+        s = super().read(now)
+        if self._ended is not None and latest is None:
+            return PoseSample(s.poses, s.stopped, s.captured, s.new, self._ended)
+        return s
+
+    def close(self) -> None:
+        self._stop.set()
+        try:
+            self.source.close()
+        finally:
+            self._thread.join(timeout=2.0)
