@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 # Commands with their own parser, reached by their first words (argparse cannot mix an optional
 # positional with a sub-command, e.g. `tailbot sim [SCENARIO]` and `tailbot sim vehicle --link URL`).
-DIRECT: dict[tuple[str, ...], str] = {("sim", "vehicle"): "hil.cli:vehicle_main"}
+DIRECT: dict[tuple[str, ...], str] = {("sim", "vehicle"): "hil.cli:vehicle_main", ("sim", "serve"): "hil.cli:serve_main"}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

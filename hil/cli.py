@@ -31,6 +31,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-camera", action="store_true",
                    help="feed poses from physics instead of rendering frames and tracking tags")
     p.add_argument("--model", default=None, help="primitive model file or name (default: the scenario's)")
+    add_fault_arguments(p)
+    p.add_argument("--sign", action="store_true",
+                   help="MAVLink 2 signing: a fresh key provisioned into every car before boot, all links signed")
+    p.set_defaults(func=run)
+
+
+def add_fault_arguments(p: argparse.ArgumentParser) -> None:
+    """The fault-injection flags, shared by `tailbot sim` and `tailbot sim serve`."""
     f = p.add_argument_group("fault injection (seeded by --seed; adds to the scenario's [hil.faults])")
     f.add_argument("--link-loss", type=float, default=None, metavar="P", help="radio packet loss probability 0..1")
     f.add_argument("--link-corrupt", type=float, default=None, metavar="P",
@@ -44,9 +52,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--reboot", action="append", default=[], metavar="CAR@T", help="power-cycle CAR at T s (repeatable)")
     f.add_argument("--stall", action="append", default=[], metavar="CAR@T[:DURATION]",
                    help="block CAR's wheels at T s for DURATION s (default 5; repeatable)")
-    p.add_argument("--sign", action="store_true",
-                   help="MAVLink 2 signing: a fresh key provisioned into every car before boot, all links signed")
-    p.set_defaults(func=run)
 
 
 def vehicle_main(argv: list[str]) -> int:
@@ -55,6 +60,16 @@ def vehicle_main(argv: list[str]) -> int:
                                  description="One simulated car serving MAVLink on URL (like ArduPilot SITL).")
     vehicle.add_arguments(vp)
     return vehicle.run(vp.parse_args(argv))
+
+
+def serve_main(argv: list[str]) -> int:
+    """`tailbot sim serve ...` (groundstation.cli routes it here before the main parser)."""
+    from hil import serve
+
+    sp = argparse.ArgumentParser(prog="tailbot sim serve", description=serve.__doc__.splitlines()[0])
+    serve.add_arguments(sp)
+    add_fault_arguments(sp)
+    return serve.main(sp.parse_args(argv))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -79,7 +79,8 @@ class Orchestrator:
                  camera: bool = True, realtime: bool = False, radio_params: RadioParams | None = None,
                  physics: PhysicsParams | None = None, data_dir: str | Path | None = None,
                  firmware_factory: FirmwareFactory | None = None, camera_hz: float = 30.0, rate: float = 1.0,
-                 pty: bool = True, radio_period: float = 0.001, camera_latency: float = 0.02):
+                 pty: bool = True, radio_period: float = 0.001, camera_latency: float = 0.02,
+                 endpoints: dict[str, Any] | None = None):
         if not isinstance(scenario, Scenario):
             scenario = load_scenario(scenario)
         self.scenario = scenario
@@ -99,7 +100,12 @@ class Orchestrator:
         seeds = np.random.SeedSequence(self.seed).spawn(len(ids) + 1)
         self.radios = {rid: RadioLink(self.radio_params, int(s.generate_state(1)[0]))
                        for rid, s in zip(ids, seeds[:-1], strict=True)}
-        self.ptys = {rid: PtyEndpoint() for rid in ids} if pty else {}
+        # the ground station's end of each car's radio: a pty (default), or any object with
+        # read() -> bytes / write(bytes) / close(), e.g. a TCP server (`tailbot sim serve`)
+        if endpoints is not None:
+            self.ptys = dict(endpoints)
+        else:
+            self.ptys = {rid: PtyEndpoint() for rid in ids} if pty else {}
         self._own_dir = data_dir is None
         self.data_dir = owned_tempdir("tailbot-hil-") if data_dir is None else Path(data_dir)
         factory = firmware_factory or _real_firmware(python)

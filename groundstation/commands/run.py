@@ -159,8 +159,8 @@ def run(args: argparse.Namespace) -> int:
                          wall_time_s=round(clock.now(), 3), signed=key is not None, started=True)
         rec.summary(res)
     write_run_report(folder, sc, "tailbot run")
-    if end.kind != "done":
-        print(f"tailbot run: {end.reason}", file=sys.stderr)
+    if not res["success"]:
+        print(f"tailbot run: {res['reason']}", file=sys.stderr)
     print(json.dumps(res) if args.json else f"{sc.name}: {'SUCCESS' if res['success'] else 'FAILED'} - "
           f"{res['reason']}; records in {folder}")
     return 0 if res["success"] else 1

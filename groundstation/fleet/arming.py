@@ -42,6 +42,10 @@ class Arming:
                 self._param_ops[car] = [s.set_param(now, k, v) for k, v in self.params.items()]
         for car, s in self.sessions.items():
             op = self._arm_ops.get(car)
+            if op is not None and op.done and not op.ok and not self.force and getattr(s, "estop_latched", False):
+                # retrying cannot help: only the operator can clear the latch (`force`)
+                self.error = f"could not arm {car}: {self.why(car, op)}"
+                return False
             if op is None or (op.done and not op.ok and now - self._t0 < self.timeout):
                 self._arm_ops[car] = s.arm(now, force=self.force) if self.force else s.arm(now)
         pending = any(not op.done for ops in self._param_ops.values() for op in ops)

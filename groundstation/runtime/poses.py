@@ -127,6 +127,15 @@ class CameraPoses(TrackerPoses):
         self._thread.start()
 
     def _reader(self) -> None:
+        try:
+            self._read_frames()
+        finally:                  # the source is released by the thread that reads it (OpenCV is not
+            try:                  # safe against a release() during a blocked read() in another thread)
+                self.source.close()
+            except Exception:  # noqa: BLE001 - closing a dead camera must not raise in a daemon thread
+                pass
+
+    def _read_frames(self) -> None:
         pace = not getattr(self.source, "live", False)     # a recording plays at its own frame times
         t_first: float | None = None
         w_first = time.monotonic()
@@ -175,8 +184,7 @@ class CameraPoses(TrackerPoses):
         return s
 
     def close(self) -> None:
+        """Stop reading; the reader thread releases the source (a stream stalled in read() is left to
+        its own timeout: the thread is a daemon)."""
         self._stop.set()
-        try:
-            self.source.close()
-        finally:
-            self._thread.join(timeout=2.0)
+        self._thread.join(timeout=3.0)

@@ -140,7 +140,8 @@ def test_stall_fails_the_primitive_not_the_run(tmp_mod: Path, micropython: str) 
     assert fails and ("stalled" in fails[0]["reason"] or "fault code 1 " in fails[0]["reason"]), fails
     assert fails[0]["t"] <= 2.0 + 5.0 + 0.5, "stall detected late (monitor stall_after is 5 s)"
     assert _kinds(ev, "dispatch", fails[0]["t"]), "no dispatch after the stall"
-    assert not _kinds(ev, "stop_all")
+    # the only stop-all is the time budget's (the runtime stops every car when the budget is used up)
+    assert all("budget" in e["reason"] for e in _kinds(ev, "stop_all")), _kinds(ev, "stop_all")
     _no_duplicates(res)
 
 
@@ -154,7 +155,7 @@ def test_short_tracking_dropout_aborts_and_retries_the_primitive(tmp_mod: Path, 
     assert inter, "the dropout was counted as a plan failure, not an interruption"
     again = _kinds(ev, "dispatch", 7.0)
     assert again and again[0]["primitive"] == inter[0]["primitive"], "the same primitive was not retried"
-    assert not _kinds(ev, "stop_all")
+    assert all("budget" in e["reason"] for e in _kinds(ev, "stop_all")), _kinds(ev, "stop_all")
     assert res["faults"]["frames_dropped"] == 100        # 2 s of 50 Hz pose reads
     _no_duplicates(res)
 

@@ -1,0 +1,143 @@
+"""`tailbot sim serve [SCENARIO]`: the HIL as a lab stand-in, like ArduPilot's SITL for a whole arena.
+
+One physics world with all of the scenario's cars and objects, each car's firmware under
+MicroPython on its own MAVLink link (TCP, SITL-style ports: car i on BASE_PORT + 10*i), and the
+virtual camera served as an MJPEG stream over HTTP, everything paced to the wall clock. When ready
+it prints one JSON line on stdout, `{"links": {"r1": "tcp:127.0.0.1:5760", ...}, "source": URL}`,
+the arguments `tailbot run` takes; it serves until SIGTERM or Ctrl-C, then exits 0. No ground
+station runs here: poses reach the cars only from whoever connects (`tailbot run` tracks the
+stream and sends them), exactly as in a lab. The fault flags of `tailbot sim` work here too.
+
+    tailbot sim serve paper_fig3_9 --base-port 5760
+    tailbot run paper_fig3_9 --link r1=tcp:127.0.0.1:5760 --source http://127.0.0.1:6760/camera.mjpg --no-sign
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+from typing import Any
+
+from groundstation.errors import BadInput
+from groundstation.scenario import load_scenario
+
+CAMERA_PORT_OFFSET = 1000          # default camera port: BASE_PORT + 1000 (6760 for 5760)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", nargs="?", default=None, help="scenario file or shipped name (default paper_fig3_9)")
+    p.add_argument("--seed", type=int, default=None, help="random seed of the world and faults (default: the scenario's)")
+    p.add_argument("--base-port", type=int, default=5760,
+                   help="TCP port of the first car's MAVLink link; car i listens on BASE_PORT + 10*i (default 5760)")
+    p.add_argument("--camera-port", type=int, default=None,
+                   help=f"HTTP port of the camera stream (default BASE_PORT + {CAMERA_PORT_OFFSET})")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--camera-hz", type=float, default=10.0, help="camera frame rate (default 10)")
+    p.add_argument("--python", default="micropython", choices=("micropython", "cpython"),
+                   help="interpreter for the firmware (default micropython)")
+    p.add_argument("--key-file", default=None,
+                   help="provision this signing key into every car before boot (as `tailbot flash` does)")
+
+
+def _check_port(name: str, port: int) -> None:
+    if not 1 <= port <= 65535:
+        raise BadInput(f"{name} {port} is not a TCP port (1-65535)")
+
+
+def main(args: argparse.Namespace) -> int:
+    from hil.faults import FaultInjector, plan_from_args
+    from hil.simrun import _fault_plan, _provision_keys
+    from hil.tags import with_default_tags
+    from hil.vehicle import LinkURLError, TcpIn
+
+    sc = load_scenario(args.scenario)
+    sc, assigned = with_default_tags(sc)
+    seed = sc.seed if args.seed is None else args.seed
+    if not (args.camera_hz > 0):
+        raise BadInput(f"--camera-hz must be > 0, got {args.camera_hz}")
+    _check_port("--base-port", args.base_port)
+    cam_port = args.base_port + CAMERA_PORT_OFFSET if args.camera_port is None else args.camera_port
+    _check_port("--camera-port", cam_port)
+    ports = {r.id: args.base_port + 10 * i for i, r in enumerate(sc.robots)}
+    for car, port in ports.items():
+        _check_port(f"--base-port (port of {car})", port)
+    extra = plan_from_args(getattr(args, "link_loss", None), getattr(args, "link_corrupt", None),
+                           getattr(args, "link_outage", None) or (), getattr(args, "camera_dropout", None),
+                           getattr(args, "reboot", None) or (), getattr(args, "stall", None) or (), seed=seed,
+                           link_duplicate=getattr(args, "link_duplicate", None))
+    from hil.simrun import SimOptions
+
+    faults = _fault_plan(sc, seed, SimOptions(faults=extra))
+    key = None
+    if args.key_file:
+        from groundstation.fleet.link import read_key_file
+
+        key = read_key_file(args.key_file)
+    endpoints: dict[str, Any] = {}
+    try:
+        for car, port in ports.items():
+            endpoints[car] = TcpIn(args.host, port)
+    except LinkURLError as exc:
+        for e in endpoints.values():
+            e.close()
+        raise BadInput(f"{exc}: is another `tailbot sim serve` or SITL running? choose --base-port") from None
+    try:
+        from hil.mjpeg import FrameHub, MjpegServer
+
+        hub = FrameHub()
+        camera = MjpegServer(hub, args.host, cam_port)
+    except OSError as exc:
+        for e in endpoints.values():
+            e.close()
+        raise BadInput(f"cannot serve the camera on {args.host}:{cam_port}: {exc.strerror}; choose --camera-port") from None
+    return _serve(sc, seed, args, faults, endpoints, hub, camera, key, assigned, _provision_keys, FaultInjector)
+
+
+def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints: dict[str, Any], hub: Any,
+           camera: Any, key: bytes | None, assigned: dict[str, Any], provision: Any, injector_cls: Any) -> int:
+    from hil.inproc import loop_pose_lag, provision_firmware_params
+    from hil.orchestrator import Orchestrator
+    from hil.radio import RadioParams
+
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: Any) -> None:
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    radio = faults.radio(RadioParams.from_table((sc.hil or {}).get("radio")))
+    orch = Orchestrator(sc, seed, python=args.python, camera=True, realtime=True, radio_params=radio,
+                        camera_hz=args.camera_hz, endpoints=endpoints)
+    try:
+        provision_firmware_params(orch, loop_pose_lag(orch, 0.05))
+        if key is not None:
+            provision(orch, key)
+        notes: list[str] = []
+        injector = injector_cls(faults, orch, notify=lambda m: print(f"tailbot sim serve: {m}", file=sys.stderr,
+                                                                      flush=True))
+        orch.on_frame(lambda image, t: hub.publish(image) if injector.frame_ok(t) else None)
+        orch.start()
+        if assigned:
+            notes.append("tags assigned from the HIL's free ranges: " + json.dumps(assigned))
+        if not faults.empty:
+            notes.append("injected faults: " + "; ".join(faults.describe()))
+        for n in notes:
+            print(f"tailbot sim serve: {n}", file=sys.stderr, flush=True)
+        ready = {"links": {car: f"tcp:{args.host}:{e.srv.getsockname()[1]}" for car, e in endpoints.items()},
+                 "source": camera.url, "scenario": sc.name, "seed": seed}
+        print(json.dumps(ready), flush=True)
+        while not stop.is_set():
+            injector.before_step(orch.clock.now())
+            orch.step_until(orch.clock.now() + 0.02)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        camera.close()
+        orch.close()
+    print(f"tailbot sim serve: stopped after {orch.clock.now():.1f} s", file=sys.stderr, flush=True)
+    return 0
+
+

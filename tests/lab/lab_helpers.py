@@ -1,0 +1,104 @@
+"""`tailbot sim serve` as a fixture, and `tailbot run` against it: the lab path end to end."""
+
+from __future__ import annotations
+
+import json
+import os
+import selectors
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def free_base_port() -> int:
+    """A port P with P, P+10 and P+1000 free (car links and the camera)."""
+    for _ in range(50):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            p = s.getsockname()[1]
+        if p + 1000 > 65000:
+            continue
+        ok = True
+        for q in (p, p + 10, p + 1000):
+            with socket.socket() as t:
+                try:
+                    t.bind(("127.0.0.1", q))
+                except OSError:
+                    ok = False
+        if ok:
+            return p
+    raise RuntimeError("no free port range")
+
+
+class Server:
+    def __init__(self, *args: str, python: str = "micropython") -> None:
+        self.base = free_base_port()
+        cmd = [sys.executable, "-m", "groundstation.cli", "sim", "serve", *args, "--base-port", str(self.base),
+               "--python", python]
+        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     start_new_session=True)
+        sel = selectors.DefaultSelector()
+        sel.register(self.proc.stdout, selectors.EVENT_READ)
+        deadline = time.monotonic() + 60
+        line = ""
+        while time.monotonic() < deadline and not line:
+            if self.proc.poll() is not None:
+                raise AssertionError("sim serve exited: " + self.proc.stderr.read()[-800:])
+            if sel.select(timeout=0.5):
+                line = self.proc.stdout.readline()
+        assert line, "sim serve printed no ready line within 60 s"
+        self.ready: dict[str, Any] = json.loads(line)
+
+    def link_args(self) -> list[str]:
+        return [a for car, url in self.ready["links"].items() for a in ("--link", f"{car}={url}")]
+
+    def stop(self) -> tuple[int, str]:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGTERM)
+        try:
+            rc = self.proc.wait(20)
+        except subprocess.TimeoutExpired:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            rc = self.proc.wait(5)
+        return rc, self.proc.stderr.read()
+
+
+def run_lab(server: Server, scenario: str, out: Path, *extra: str, timeout: float = 400) -> tuple[int, dict, str]:
+    """`tailbot run` against the server's links and camera; (exit code, JSON document, stderr)."""
+    cmd = [sys.executable, "-m", "groundstation.cli", "run", scenario, *server.link_args(),
+           "--source", server.ready["source"], "--no-sign", "--out", str(out), "--json", *extra]
+    t0 = time.monotonic()
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    doc = json.loads(res.stdout) if res.stdout.strip() else {}
+    doc["_wall_s"] = round(time.monotonic() - t0, 1)
+    print(f"tailbot run {scenario} {' '.join(extra)}: rc {res.returncode}, {doc['_wall_s']} s wall")
+    return res.returncode, doc, res.stderr
+
+
+def tlog_messages(path: Path) -> list[Any]:
+    from pymavlink import mavutil
+
+    from protocol.dialect import ensure_dialect
+
+    ensure_dialect()
+    mlog = mavutil.mavlink_connection(str(path), dialect="tailbot")
+    out = []
+    while (m := mlog.recv_match()) is not None:
+        out.append(m)
+    return out
+
+
+def stop_acks(path: Path) -> list[Any]:
+    """The cars' COMMAND_ACKs of MAV_CMD_DO_FLIGHTTERMINATION (185), accepted (0)."""
+    return [m for m in tlog_messages(path) if m.get_type() == "COMMAND_ACK" and m.command == 185 and m.result == 0]
+
+
+def arm_commands(path: Path) -> list[Any]:
+    return [m for m in tlog_messages(path) if m.get_type() == "COMMAND_LONG" and m.command == 400
+            and m.param1 == 1.0]
