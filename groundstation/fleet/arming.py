@@ -64,4 +64,7 @@ class Arming:
         s = self.sessions[car]
         if getattr(s, "estop_latched", False):
             return f"car answered denied: {ESTOP_HINT}"
+        if getattr(s, "peer_signed", False) and not getattr(s, "link_signed", True):
+            return (f"{op.error or 'no answer'} — signing mismatch: the car signs its frames (it holds a signing key) "
+                    "and drops this run's unsigned commands; run with the lab key (drop --no-sign, or --key-file)")
         return str(op.error or "no answer")

@@ -97,9 +97,12 @@ class CarLink:
         self.sent = 0
         self.dropped_unsupported: dict[str, int] = {}
         self.signed = key is not None
+        session.link_signed = self.signed
         _check_key(key)
         if key is not None:
-            conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=None)
+            # reject unsigned frames, but through a callback so pymavlink counts them (reject_count):
+            # a car without a key is then diagnosed as such, not as a dead radio
+            conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=_reject_unsigned)
         conn.mav.set_send_callback(self._sent)
 
     @classmethod
@@ -136,6 +139,9 @@ class CarLink:
                 adopt_target(self.session, sysid, compid)
                 self.discover = False
             self.session.receive(now, name, sysid, compid, fields)
+        if n and not self.session.peer_signed:     # frames with a signature block (counted with or without a key)
+            sig = getattr(getattr(self.conn, "mav", None), "signing", None)
+            self.session.peer_signed = bool(getattr(sig, "sig_count", 0))
         for out in self.session.poll(now):
             self.send(out)
         return n
@@ -186,6 +192,10 @@ class CarLink:
             if clock() >= end:
                 return False
             time.sleep(period)
+
+
+def _reject_unsigned(mav: Any, msg_id: int) -> bool:
+    return False
 
 
 def _check_key(key: bytes | None) -> None:

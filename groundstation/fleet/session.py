@@ -119,6 +119,8 @@ class CarSession:
         self._next_hb = 0.0
         self._pose_sent: dict[int, float] = {}     # entity -> capture time of the last pose sent
         self.received = 0
+        self.link_signed = False         # we sign our frames (set by the link)
+        self.peer_signed = False         # the car's frames arrive signed (it holds a key)
 
     # --- inbound --------------------------------------------------------------------------------
     def receive(self, now: float, name: str, sysid: int, compid: int, fields: dict[str, Any]) -> None:

@@ -20,8 +20,9 @@ def signing_diagnosis(link: CarLink) -> str | None:
     """Why a car that sends frames is not heard, when its signing state differs from ours."""
     signing = getattr(getattr(link.conn, "mav", None), "signing", None)
     if link.signed and signing is not None:
-        if getattr(signing, "unsigned_count", 0):
-            return (f"the car's frames arrive unsigned ({signing.unsigned_count} dropped): it has no signing key; "
+        unsigned = getattr(signing, "reject_count", 0) - getattr(signing, "badsig_count", 0)
+        if unsigned > 0:
+            return (f"the car's frames arrive unsigned ({unsigned} dropped): it has no signing key; "
                     "provision the lab key with `tailbot keys provision` (or `tailbot flash`), or run with --no-sign")
         if getattr(signing, "badsig_count", 0):
             return (f"the car signs with another key ({signing.badsig_count} frames failed the check): provision "

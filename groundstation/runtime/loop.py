@@ -150,7 +150,8 @@ class Runtime:
     def _record_poses(self, now: float, new: bool) -> None:
         """A `poses` record (at most `pose_log_hz`) of what is known, with each entity's capture time."""
         self._unlogged = self._unlogged or new
-        if self.log is None or not self._unlogged or now < self._next_pose_log or self.cfg.pose_log_hz <= 0:
+        if (self.log is None or not self._unlogged or not self.known.poses or now < self._next_pose_log
+                or self.cfg.pose_log_hz <= 0):
             return
         self._next_pose_log = now + 1.0 / self.cfg.pose_log_hz
         self._unlogged = False
