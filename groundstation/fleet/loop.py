@@ -72,7 +72,8 @@ class Fleet:
                 if eid is not None and eid in poses:
                     x, y, th = poses[eid]
                     link.session.set_pose(entity, PoseFeed(x, y, th, stopped=bool(stopped.get(eid)), at=at(eid)))
-        if self.recorder is not None and now >= self._next_pose_log:
+        # Why optional (off by default): the runtime records what the tracker knows, with capture times
+        if self.recorder is not None and self._pose_log_period != float("inf") and now >= self._next_pose_log:
             self._next_pose_log = now + self._pose_log_period
             self.recorder.event(now, "poses", entities={k: [round(v, 4) for v in p] for k, p in poses.items()})
 
