@@ -139,7 +139,31 @@ class Resync:
         return self.step == "done"
 
 
-class SingleObjectExecutive:
+class RunExecutive:
+    """What the single- and multi-object executives share of `groundstation.runtime.Executive`: the
+    outcome, `done`, `finish` and the public `stop` the runtime calls after it stopped every car."""
+
+    out: Outcome
+    state: str
+    event: EventSink
+
+    @property
+    def done(self) -> bool:
+        return self.out.done
+
+    def finish(self, now: float, success: bool, reason: str) -> None:
+        if self.out.done:
+            return
+        self.out.done, self.out.success, self.out.reason = True, success, reason
+        self.state = "done"
+        self.event(now, "finished", success=success, reason=reason)
+
+    def stop(self, now: float, reason: str) -> None:
+        """End the run unsuccessfully (the runtime has already stopped every car)."""
+        self.finish(now, False, reason)
+
+
+class SingleObjectExecutive(RunExecutive):
     """Single-object task: the planner's next primitive from the tracked state, dispatched to the car.
 
     simple / adjustable / adjustable+replanning are the planner's variants (`Planner.next_step`
@@ -269,22 +293,6 @@ class SingleObjectExecutive:
         self.event(now, "primitive_done", car=self.car, **rec)
         self._job = None
         self.state, self._idle_since = "idle", now
-
-    # --- the executive interface (runtime.Executive) ----------------------------------------------
-    @property
-    def done(self) -> bool:
-        return self.out.done
-
-    def finish(self, now: float, success: bool, reason: str) -> None:
-        if self.out.done:
-            return
-        self.out.done, self.out.success, self.out.reason = True, success, reason
-        self.state = "done"
-        self.event(now, "finished", success=success, reason=reason)
-
-    def stop(self, now: float, reason: str) -> None:
-        """End the run unsuccessfully (the runtime has already stopped every car)."""
-        self.finish(now, False, reason)
 
     def progress_line(self, known: Mapping[str, Pose], ages: Mapping[str, float] | None = None) -> str:
         """`known`: the last tracked pose of each entity; `ages`: how old each is (s)."""

@@ -19,7 +19,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
-from groundstation.executive import EventSink, Outcome, Resync, interruption
+from groundstation.executive import EventSink, Outcome, Resync, RunExecutive, interruption
 from groundstation.fleet import compile as C
 from groundstation.fleet.actions import CompiledAction, StepContext, compile_step
 from groundstation.fleet.arming import Arming
@@ -130,7 +130,7 @@ def replan_from(sc: Scenario, poses: Mapping[str, Pose], plan: Any) -> Any:
     return plan_multi(replace(sc, objects=objs, robots=robots), algo=getattr(plan, "algo", "basic"))
 
 
-class MultiObjectExecutive:
+class MultiObjectExecutive(RunExecutive):
     def __init__(self, scenario: Scenario, fleet: Fleet, plan: Any, sysids: Mapping[str, int], *,
                  replan: Callable[[Mapping[str, Pose]], Any] | None = None, ids: ScriptIds | None = None,
                  limits: C.CarLimits | None = None, geo: C.TowGeometry | None = None,
@@ -384,22 +384,6 @@ class MultiObjectExecutive:
             self.state, self._idle_since = "idle", now
         elif now - self._resync_t0 > self.cfg.resync_timeout:
             self.finish(now, False, f"{', '.join(pending)} not back within {self.cfg.resync_timeout:.0f} s")
-
-    # --- the executive interface (runtime.Executive) ----------------------------------------------
-    @property
-    def done(self) -> bool:
-        return self.out.done
-
-    def finish(self, now: float, success: bool, reason: str) -> None:
-        if self.out.done:
-            return
-        self.out.done, self.out.success, self.out.reason = True, success, reason
-        self.state = "done"
-        self.event(now, "finished", success=success, reason=reason)
-
-    def stop(self, now: float, reason: str) -> None:
-        """End the run unsuccessfully (the runtime has already stopped every car)."""
-        self.finish(now, False, reason)
 
     def progress_line(self, known: Mapping[str, Pose], ages: Mapping[str, float] | None = None) -> str:
         """Objects at goals counted on the last tracked pose of each object (not this cycle's frame)."""
