@@ -204,7 +204,8 @@ class Progress:
         self._tenth = tenth
         bar = "#" * int(round(frac * self.width))
         ran = self.done - self.start_done
-        rate = f", {(time.monotonic() - self.t0) / ran:.2f} s/run" if ran else ""
+        per = (time.monotonic() - self.t0) / ran if ran else 0.0
+        rate = f", {per:.2f} s/run, ETA {per * (self.total - self.done):.0f} s" if ran else ""
         line = f"{self.label} [{bar:<{self.width}}] {self.done}/{self.total} runs{rate}"
         self.stream.write(f"\r{line}" if tty else line + "\n")
         if tty and self.done >= self.total:

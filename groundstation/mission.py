@@ -73,3 +73,41 @@ def task_success(sc: Scenario, out: Any, poses: Mapping[str, Pose]) -> tuple[boo
 
     sat = formula_holds(sc, poses)
     return bool(out.success and sat), {"satisfied": sat}
+
+
+def with_planner(sc: Scenario, *, variant: str | None = None, primitives: tuple[str, ...] | None = None,
+                 preferences: Mapping[str, float] | None = None) -> Scenario:
+    """The scenario with its planner's variant, primitive set or preferences α overridden
+    (`tailbot sim|plan single --variant/--preferences`, study cells); unset ones keep the file's."""
+    from dataclasses import replace
+
+    pl = sc.planner
+    if variant is not None:
+        pl = replace(pl, variant=variant)
+    if primitives is not None:
+        pl = replace(pl, primitives=tuple(primitives))
+    if preferences:
+        pl = replace(pl, preferences=replace(pl.preferences, **dict(preferences)))
+    return replace(sc, planner=pl)
+
+
+def parse_preferences(text: str) -> dict[str, float]:
+    """`time=0.0002,accuracy=1,safety=0` -> dict; every value finite and >= 0 (BadInput otherwise)."""
+    from groundstation.errors import BadInput
+
+    out: dict[str, float] = {}
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        k, sep, v = part.partition("=")
+        k = k.strip()
+        if not sep or k not in ("time", "accuracy", "safety"):
+            raise BadInput(f"--preferences {text!r}: expected time=A,accuracy=B,safety=C (any of the three)")
+        try:
+            val = float(v)
+        except ValueError:
+            raise BadInput(f"--preferences: {k}={v!r} is not a number") from None
+        if not math.isfinite(val) or val < 0:
+            raise BadInput(f"--preferences: {k} must be a finite number >= 0, got {v.strip()}")
+        out[k] = val
+    if not out:
+        raise BadInput("--preferences: give at least one of time=, accuracy=, safety=")
+    return out

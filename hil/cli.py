@@ -31,6 +31,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-camera", action="store_true",
                    help="feed poses from physics instead of rendering frames and tracking tags")
     p.add_argument("--model", default=None, help="primitive model file or name (default: the scenario's)")
+    p.add_argument("--variant", default=None, choices=("simple", "adjustable", "adjustable+replanning"),
+                   help="single-object planner variant (default: the scenario's planner.variant)")
+    p.add_argument("--preferences", default=None, metavar="time=A,accuracy=B,safety=C",
+                   help="preference vector alpha (any of the three; default: the scenario's planner.preferences)")
     add_fault_arguments(p)
     p.add_argument("--sign", action="store_true",
                    help="MAVLink 2 signing: a fresh key provisioned into every car before boot, all links signed")

@@ -21,7 +21,7 @@ from groundstation.errors import BadInput
 from groundstation.fleet.link import CarLink
 from groundstation.fleet.loop import Fleet
 from groundstation.fleet.records import RunRecorder, new_run_dir
-from groundstation.mission import prepare
+from groundstation.mission import parse_preferences, prepare, with_planner
 from groundstation.runtime import GuardConfig, Guards, LoopConfig, OperatorLog, Runtime
 from groundstation.runtime.result import run_result, write_run_report
 from groundstation.scenario import Scenario, load_scenario
@@ -163,6 +163,10 @@ def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
 
 def main(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
+    prefs = getattr(args, "preferences", None)
+    if prefs is not None or getattr(args, "variant", None) is not None:
+        sc = with_planner(sc, variant=getattr(args, "variant", None),
+                          preferences=parse_preferences(prefs) if prefs is not None else None)
     if args.max_time is not None and not (args.max_time > 0 and math.isfinite(args.max_time)):
         raise BadInput(f"--max-time must be a positive number of seconds, got {args.max_time}")
     seed = sc.seed if args.seed is None else args.seed

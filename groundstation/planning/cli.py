@@ -19,6 +19,8 @@ def register(psub: argparse._SubParsersAction) -> None:
     p.add_argument("--nodes", type=int, default=None, help="tree nodes (default: planner.nodes)")
     p.add_argument("--particles", type=int, default=None, help="particles per node (default: planner.particles)")
     p.add_argument("--variant", choices=VARIANTS, default=None, help="planner variant (default: planner.variant)")
+    p.add_argument("--preferences", default=None, metavar="time=A,accuracy=B,safety=C",
+                   help="preference vector alpha (any of the three; default: the scenario's planner.preferences)")
     p.add_argument("--plot", metavar="PNG", default=None, help="write a plot of tree, object and robot paths")
     p.set_defaults(func=run)
 
@@ -31,6 +33,10 @@ def run(args: argparse.Namespace) -> int:
     if args.particles is not None and args.particles < 1:
         raise BadInput(f"--particles must be >= 1, got {args.particles}")
     scenario = load_scenario(args.scenario)
+    if getattr(args, "preferences", None) is not None:
+        from groundstation.mission import parse_preferences, with_planner
+
+        scenario = with_planner(scenario, preferences=parse_preferences(args.preferences))
     planner = Planner(scenario, seed=args.seed, nodes=args.nodes, particles=args.particles, variant=args.variant)
     print(f"planning {scenario.name}: {planner.s.cfg.nodes} nodes x {planner.s.cfg.particles} particles ...",
           file=sys.stderr)
