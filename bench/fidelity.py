@@ -31,9 +31,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from calibration.identify import executor_maker, identify  # noqa: E402
-from calibration.runner import WorldExecutor, run_seed  # noqa: E402
+from calibration.runner import run_seed  # noqa: E402
 from groundstation.planning.models import load_model  # noqa: E402
 from groundstation.scenario import load_scenario  # noqa: E402
+from hil.calibration_world import WorldExecutor  # noqa: E402
 from hil.params import PhysicsParams  # noqa: E402
 
 # Kim 2017 Table 3.1 (chain 35 g / 70 cm, objects 23 ± 2 g): mean and σ of (x cm, y cm, θ rad "cw")

@@ -7,7 +7,7 @@ simulated radio (a pty opened by pymavlink through CarLink), the virtual camera 
 a seeded scramble drive, all driven by `calibration.loop.CalibrationExecutive`. The scenario is
 generated per run from `--sim SCENARIO`'s first robot and object (arena, floor tags, camera and
 [hil] tables kept; obstacles, goals and faults dropped): object at the arena centre, car at a
-seeded random pose. Registered as `--executor hil` (the `--sim` default).
+seeded random pose. Named `hil` in `calibration.runner.EXECUTOR_TABLE` (the `--sim` default).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numpy as np
 
 from calibration.fit import RunRecord
 from calibration.loop import CalibrationExecutive, LoopConfig, primitive_frame
-from calibration.runner import ExecutorOptions, bend_tail, register_executor
+from calibration.runner import ExecutorOptions
 from groundstation.errors import BadInput
 
 
@@ -74,7 +74,7 @@ class HilExecutor:
         model = load_model(self.model, tail_length=self.robot.tail.length, object_radius=self.obj.size)
         orch = Orchestrator(sc, seed, python=self.python, camera=self.camera, camera_hz=self.camera_hz)
         provision_firmware_params(orch, loop_pose_lag(orch, self.cycle))
-        bend_tail(orch.world, rid, rng, self.tail_bend)
+        orch.world.bend_tail(rid, rng, self.tail_bend)
         truth: dict[str, Any] = {}
 
         def event(t: float, kind: str, **kw: Any) -> None:
@@ -115,15 +115,15 @@ class HilExecutor:
             orch.close()
 
 
-def _hil_factory(opts: ExecutorOptions) -> HilExecutor:
-    from calibration.runner import _object_override
+def hil_factory(opts: ExecutorOptions) -> HilExecutor:
+    from calibration.runner import object_override
     from groundstation.planning.models import load_model
     from groundstation.scenario import load_scenario
 
     sc = load_scenario(opts.scenario or None)
     if not sc.robots or not sc.objects:
         raise BadInput(f"scenario {sc.name}: calibration needs one robot and one object to copy (tail, shape, mass)")
-    obj = _object_override(sc.objects[0], opts.params.get("shape"), opts.params.get("mass"), opts.params.get("mu"))
+    obj = object_override(sc.objects[0], opts.params.get("shape"), opts.params.get("mass"), opts.params.get("mu"))
     model = opts.model or "paper"
     pm = load_model(model, tail_length=sc.robots[0].tail.length, object_radius=obj.size)
     if opts.primitive not in pm.primitives:
@@ -144,5 +144,3 @@ def _hil_factory(opts: ExecutorOptions) -> HilExecutor:
     return HilExecutor(opts.primitive, sc, sc.robots[0], obj, model=model,
                        rotation="cw" if prim.measured_sense < 0 else "ccw", **kw)
 
-
-register_executor("hil", _hil_factory)

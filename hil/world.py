@@ -455,6 +455,22 @@ class World:
             return HALL_DOCKED
         return HALL_HOOKED if car.hook_joint is not None else HALL_FREE
 
+    def bend_tail(self, rid: str, rng: Any, sigma: float) -> None:
+        """Lay a car's chain as a random walk from its pin (the world builds it straight behind the car):
+        the random initial tail configurations of calibration runs (Kim 2017 §3.3.4)."""
+        car = self.cars[rid]
+        p = self.params
+        pin = car.body.local_to_world((-(p.car_length / 2 + p.tail_attach_offset), 0))
+        a = car.body.angle + math.pi
+        x, y = pin
+        ll = car.link_len
+        for lb in car.links:
+            a += rng.normal(0, sigma)
+            lb.position = (x + ll / 2 * math.cos(a), y + ll / 2 * math.sin(a))
+            lb.angle = a
+            lb.velocity, lb.angular_velocity = (0, 0), 0
+            x, y = x + ll * math.cos(a), y + ll * math.sin(a)
+
     def poses(self) -> dict[str, tuple[float, float, float]]:
         """{entity id: (x, y, theta)} for every robot and object (theta wrapped to [-π, π))."""
         out: dict[str, tuple[float, float, float]] = {}

@@ -20,9 +20,11 @@ import tempfile
 from pathlib import Path
 
 from groundstation.errors import BadInput
-from groundstation.fleet.link import read_key_file
+from groundstation.fleet.link import (
+    DEFAULT_KEY,  # noqa: E402 - one definition of the lab key path
+    read_key_file,
+)
 
-DEFAULT_KEY = Path("~/.config/tailbot/signing.key")
 BOARD_KEY = "signing.key"
 
 

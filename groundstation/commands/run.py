@@ -16,12 +16,12 @@ from pathlib import Path
 from typing import Any
 
 from groundstation.errors import BadInput, CameraError, LinkError
-from groundstation.fleet.link import CarLink, check_url, read_key_file
+from groundstation.fleet.link import CarLink
 from groundstation.fleet.loop import Fleet
 from groundstation.fleet.records import RunRecorder, new_run_dir
 from groundstation.mission import prepare
 from groundstation.runtime import CameraPoses, GuardConfig, Guards, OperatorLog, Runtime, WallClock
-from groundstation.runtime.lab import LiveSysids, wait_for_cars
+from groundstation.runtime.lab import LiveSysids, parse_links, signing_key, wait_for_cars
 from groundstation.runtime.loop import RunEnd
 from groundstation.runtime.result import run_result, write_run_report
 from groundstation.scenario import Scenario, load_scenario
@@ -56,42 +56,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 def lab_key(args: argparse.Namespace) -> bytes | None:
     """`tailbot run`'s --key-file / --no-sign (see signing_key)."""
     return signing_key(args.key_file, args.no_sign)
-
-
-def signing_key(key_file: str | None, no_sign: bool, who: str = "tailbot run") -> bytes | None:
-    """Signing is on by default for lab runs: the given key file, else the default one if it exists."""
-    from groundstation.commands.keys import DEFAULT_KEY
-
-    if no_sign:
-        return None
-    if key_file:
-        return read_key_file(key_file)
-    path = DEFAULT_KEY.expanduser()
-    if path.exists():
-        return read_key_file(path)
-    print(f"{who}: no signing key (run `tailbot keys new` and reflash the cars); the links are unsigned",
-          file=sys.stderr)
-    return None
-
-
-def parse_links(sc: Scenario, specs: list[str]) -> dict[str, str]:
-    """`ID=URL` pairs, checked against the scenario's robots and the URL grammar (BadInput)."""
-    links: dict[str, str] = {}
-    known = {r.id for r in sc.robots}
-    for spec in specs:
-        car, sep, url = spec.partition("=")
-        if not sep or not car or not url:
-            raise BadInput(f"--link {spec!r}: expected ID=URL, e.g. r1=udpin:127.0.0.1:14550")
-        if car not in known:
-            raise BadInput(f"--link {spec!r}: car {car!r} is not in the scenario (robots: {', '.join(sorted(known))})")
-        if car in links:
-            raise BadInput(f"--link: car {car!r} given twice")
-        check_url(url)
-        links[car] = url
-    missing = known - set(links)
-    if missing:
-        raise BadInput(f"no --link for {', '.join(sorted(missing))}; give one ID=URL per car in the scenario")
-    return links
 
 
 def require_tags(sc: Scenario, who: str = "tailbot run") -> None:

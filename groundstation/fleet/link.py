@@ -194,6 +194,9 @@ class CarLink:
             time.sleep(period)
 
 
+DEFAULT_KEY = Path("~/.config/tailbot/signing.key")   # the lab key (`tailbot keys new`); one definition
+
+
 def _reject_unsigned(mav: Any, msg_id: int) -> bool:
     return False
 

@@ -7,7 +7,7 @@ Angles: sweep in rad, + CCW; turns, + CCW. Speeds m/s, negative = reverse.
 
 This is the one definition of each primitive's robot motion: `tailbot sim` compiles it
 (fleet/compile.compile_robot_motion) for the firmware executor, and the calibration campaign
-(calibration/runner.WorldExecutor) runs the very same compiled script, so the measured model and
+(hil/calibration_world.WorldExecutor) runs the very same compiled script, so the measured model and
 the executed motion agree. Recipes (primitive frame: object at the origin, x along phi, sense s):
 drag (U0/U1) = lead-in LINE on y = -s*wrap_radius, ARC round the object (`wind_turns`), LINE
 along phi; strike (U2) = stop on the tangent of the lock circle centred (0, s*strike_reach), HOLD,

@@ -7,13 +7,15 @@ frames arrive but are dropped for their signature) reads differently from a dead
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Iterator, Mapping
 from typing import Any
 
-from groundstation.errors import LinkError
-from groundstation.fleet.link import CarLink
+from groundstation.errors import BadInput, LinkError
+from groundstation.fleet.link import CarLink, check_url, read_key_file
 from groundstation.fleet.loop import Fleet
+from groundstation.scenario import Scenario
 
 
 def signing_diagnosis(link: CarLink) -> str | None:
@@ -64,3 +66,39 @@ class LiveSysids(Mapping[str, int]):
 
     def __len__(self) -> int:
         return len(self.links)
+
+
+def signing_key(key_file: str | None, no_sign: bool, who: str = "tailbot run") -> bytes | None:
+    """Signing is on by default for lab runs: the given key file, else the default one if it exists."""
+    from groundstation.fleet import link as link_mod
+
+    if no_sign:
+        return None
+    if key_file:
+        return read_key_file(key_file)
+    path = link_mod.DEFAULT_KEY.expanduser()
+    if path.exists():
+        return read_key_file(path)
+    print(f"{who}: no signing key (run `tailbot keys new` and reflash the cars); the links are unsigned",
+          file=sys.stderr)
+    return None
+
+
+def parse_links(sc: Scenario, specs: list[str]) -> dict[str, str]:
+    """`ID=URL` pairs, checked against the scenario's robots and the URL grammar (BadInput)."""
+    links: dict[str, str] = {}
+    known = {r.id for r in sc.robots}
+    for spec in specs:
+        car, sep, url = spec.partition("=")
+        if not sep or not car or not url:
+            raise BadInput(f"--link {spec!r}: expected ID=URL, e.g. r1=udpin:127.0.0.1:14550")
+        if car not in known:
+            raise BadInput(f"--link {spec!r}: car {car!r} is not in the scenario (robots: {', '.join(sorted(known))})")
+        if car in links:
+            raise BadInput(f"--link: car {car!r} given twice")
+        check_url(url)
+        links[car] = url
+    missing = known - set(links)
+    if missing:
+        raise BadInput(f"no --link for {', '.join(sorted(missing))}; give one ID=URL per car in the scenario")
+    return links

@@ -274,8 +274,8 @@ def test_scramble_runs_before_the_primitive():
 
 def test_lab_ctrl_c_stops_the_car_and_keeps_the_runs(tmp_path):
     from calibration.fit import RunRecord
+    from calibration.lab import LabExecutor, _Rig
     from calibration.runner import run_campaign
-    from groundstation.fleet.calibration import LabExecutor, _Rig
 
     class Src:
         def __init__(self) -> None:

@@ -103,7 +103,7 @@ def test_lab_bad_input(capsys, tmp_path, argv, words):
 
 
 def test_lab_unreachable_link_is_a_clear_error(capsys, tmp_path, monkeypatch):
-    import groundstation.fleet.calibration as labmod
+    import calibration.lab as labmod
 
     sc = load_scenario(SCENARIO)
     monkeypatch.setattr(labmod, "open_source", lambda spec: PublishedPoseSource(tmp_path / "none.jsonl", sc))
@@ -118,7 +118,7 @@ def test_lab_unreachable_link_is_a_clear_error(capsys, tmp_path, monkeypatch):
 
 @pytest.mark.timeout(150)
 def test_lab_campaign_against_sim_vehicle(capsys, tmp_path, monkeypatch):
-    import groundstation.fleet.calibration as labmod
+    import calibration.lab as labmod
 
     sc = load_scenario(SCENARIO)
     poses = tmp_path / "truth.jsonl"
@@ -194,8 +194,8 @@ def test_executor_specific_options_are_checked(capsys, tmp_path, argv, words):
 
 def test_lab_signing_follows_tailbot_run(tmp_path, monkeypatch):
     """Signed by default like `tailbot run`: --key-file, else the default key; --no-sign opts out."""
-    import groundstation.commands.keys as keys
-    from groundstation.fleet.calibration import _lab_key
+    import groundstation.fleet.link as keys  # the one DEFAULT_KEY
+    from calibration.lab import _lab_key
 
     key = bytes(range(32))
     kf = tmp_path / "lab.key"

@@ -10,10 +10,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from calibration.runner import WorldExecutor, run_seed
+from calibration.runner import run_seed
 from groundstation.cli import main
 from groundstation.planning.models import load_model
 from groundstation.scenario import load_scenario
+from hil.calibration_world import WorldExecutor
 from hil.params import PhysicsParams
 
 

@@ -21,7 +21,7 @@ from typing import Any, TextIO
 
 from calibration.fit import RunRecord
 from calibration.loop import CalibrationExecutive, LoopConfig
-from calibration.runner import CampaignStop, ExecutorOptions, register_executor
+from calibration.runner import CampaignStop, ExecutorOptions
 from groundstation.errors import BadInput, CameraError, LinkError
 
 
@@ -163,15 +163,15 @@ class LabExecutor:
 
 def _lab_key(signing: dict[str, Any] | None) -> bytes | None:
     """Signed by default, as `tailbot run`: --key-file, else the default key if it exists; --no-sign opts out."""
-    from groundstation.commands.run import signing_key
+    from groundstation.runtime.lab import signing_key
 
     sg = signing or {}
     return signing_key(sg.get("key_file"), bool(sg.get("no_sign")), who="tailbot calibrate primitives")
 
 
-def _lab_factory(opts: ExecutorOptions) -> LabExecutor:
-    from groundstation.commands.run import parse_links
+def lab_factory(opts: ExecutorOptions) -> LabExecutor:
     from groundstation.planning.models import load_model
+    from groundstation.runtime.lab import parse_links
     from groundstation.scenario import load_scenario
 
     if not opts.source:
@@ -205,5 +205,3 @@ def _lab_factory(opts: ExecutorOptions) -> LabExecutor:
     return LabExecutor(opts.primitive, sc, car, url, opts.source, model=model,
                        rotation="cw" if prim.measured_sense < 0 else "ccw", key=_lab_key(opts.params.get("signing")), **kw)
 
-
-register_executor("lab", _lab_factory)
