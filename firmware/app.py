@@ -1,5 +1,11 @@
 # The vehicle: one fixed-rate tick = sensors -> link -> executor -> controller -> failsafe ->
 # actuators (+ telemetry). Board-independent; the HAL supplies devices and time.
+try:
+    from micropython import const
+except ImportError:  # CPython (hil/inproc.py, tests)
+    def const(x):
+        return x
+
 import math
 
 try:
@@ -21,7 +27,32 @@ from failsafe import Failsafe
 from link import Link
 from params import Params
 
-from protocol import messages as M
+# dialect constants (protocol/tailbot.xml; tests/firmware/test_fw_budget.py checks them)
+_MAV_CMD_COMPONENT_ARM_DISARM = const(400)
+_MAV_CMD_DO_FLIGHTTERMINATION = const(185)
+_MAV_CMD_DO_SET_MODE = const(176)
+_MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = const(246)
+_MAV_MODE_FLAG_AUTO_ENABLED = const(4)
+_MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = const(1)
+_MAV_MODE_FLAG_SAFETY_ARMED = const(128)
+_MAV_RESULT_ACCEPTED = const(0)
+_MAV_RESULT_DENIED = const(2)
+_MAV_RESULT_UNSUPPORTED = const(3)
+_MAV_SEVERITY_INFO = const(6)
+_MAV_SEVERITY_WARNING = const(4)
+_MAV_STATE_ACTIVE = const(4)
+_MAV_STATE_CRITICAL = const(5)
+_MAV_STATE_FLIGHT_TERMINATION = const(8)
+_MAV_STATE_STANDBY = const(3)
+_TAILBOT_CMD_SCRIPT_ABORT = const(31051)
+_TAILBOT_CMD_SCRIPT_START = const(31050)
+_TAILBOT_FAULT_ESTOP = const(4)
+_TAILBOT_FAULT_NOT_ARMED = const(6)
+_TAILBOT_FAULT_REBOOT = const(10)
+_TAILBOT_MODE_FAILSAFE = const(3)
+_TAILBOT_MODE_HOLD = const(2)
+_TAILBOT_MODE_IDLE = const(0)
+_TAILBOT_MODE_SCRIPT = const(1)
 
 LED_IDLE = 1
 LED_ARMED = 2
@@ -51,7 +82,7 @@ class App:
         self.link = Link(self)
         self.armed = False
         self.estop = False
-        self.mode = M.TAILBOT_MODE_IDLE
+        self.mode = _TAILBOT_MODE_IDLE
         self.hall = 0
         self.now = 0.0
         self.now_us = 0
@@ -62,11 +93,11 @@ class App:
         self.reboot_pending = False
         self.ticks = 0
         if interrupted:
-            self.event(M.MAV_SEVERITY_WARNING, "script %d was interrupted by a reboot" % interrupted)
-            self._pending_fault = (M.TAILBOT_FAULT_REBOOT, interrupted)
+            self.event(_MAV_SEVERITY_WARNING, "script %d was interrupted by a reboot" % interrupted)
+            self._pending_fault = (_TAILBOT_FAULT_REBOOT, interrupted)
         else:
             self._pending_fault = None
-        self.event(M.MAV_SEVERITY_INFO, "tailbot sysid %d boot %d" % (self.sysid, self.journal.boot))
+        self.event(_MAV_SEVERITY_INFO, "tailbot sysid %d boot %d" % (self.sysid, self.journal.boot))
 
     # ---- callbacks used by link / executor / failsafe ------------------------------------
     def event(self, severity, text):
@@ -97,96 +128,96 @@ class App:
             self.link.signing.accept_unsigned = self.params.get("SIGN_REQUIRE") == 0
 
     def base_mode(self):
-        m = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        m = _MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if self.armed:
-            m |= M.MAV_MODE_FLAG_SAFETY_ARMED
+            m |= _MAV_MODE_FLAG_SAFETY_ARMED
         if self.executor.state == RUNNING:
-            m |= M.MAV_MODE_FLAG_AUTO_ENABLED
+            m |= _MAV_MODE_FLAG_AUTO_ENABLED
         return m
 
     def system_status(self):
         if self.estop:
-            return M.MAV_STATE_FLIGHT_TERMINATION
-        if self.mode == M.TAILBOT_MODE_FAILSAFE:
-            return M.MAV_STATE_CRITICAL
+            return _MAV_STATE_FLIGHT_TERMINATION
+        if self.mode == _TAILBOT_MODE_FAILSAFE:
+            return _MAV_STATE_CRITICAL
         if self.armed:
-            return M.MAV_STATE_ACTIVE
-        return M.MAV_STATE_STANDBY
+            return _MAV_STATE_ACTIVE
+        return _MAV_STATE_STANDBY
 
     def command(self, cmd, ps, now):
         """COMMAND_LONG (params already checked finite) -> (MAV_RESULT, reason or None)."""
         ex = self.executor
-        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+        if cmd == _MAV_CMD_COMPONENT_ARM_DISARM:
             if ps[0] == 1.0:
                 if self.estop and ps[1] != 21196:
-                    return M.MAV_RESULT_DENIED, "arm denied: emergency stop latched (force arm 21196 clears it)"
+                    return _MAV_RESULT_DENIED, "arm denied: emergency stop latched (force arm 21196 clears it)"
                 if now - self.last_gcs > self.params.get("FS_GCS_TIMEOUT"):
-                    return M.MAV_RESULT_DENIED, "arm denied: no GCS heartbeat"
+                    return _MAV_RESULT_DENIED, "arm denied: no GCS heartbeat"
                 self.armed = True
                 self.estop = False
-                return M.MAV_RESULT_ACCEPTED, "armed"
+                return _MAV_RESULT_ACCEPTED, "armed"
             if ps[0] == 0.0:
-                ex.abort(ABORTED, M.TAILBOT_FAULT_NOT_ARMED)
+                ex.abort(ABORTED, _TAILBOT_FAULT_NOT_ARMED)
                 self.armed = False
-                self.mode = M.TAILBOT_MODE_IDLE
-                return M.MAV_RESULT_ACCEPTED, "disarmed"
-            return M.MAV_RESULT_DENIED, "arm/disarm: param1 must be 1 or 0, got %g" % ps[0]
-        if cmd == M.MAV_CMD_DO_FLIGHTTERMINATION:
+                self.mode = _TAILBOT_MODE_IDLE
+                return _MAV_RESULT_ACCEPTED, "disarmed"
+            return _MAV_RESULT_DENIED, "arm/disarm: param1 must be 1 or 0, got %g" % ps[0]
+        if cmd == _MAV_CMD_DO_FLIGHTTERMINATION:
             if ps[0] < 0.5:
-                return M.MAV_RESULT_ACCEPTED, None
+                return _MAV_RESULT_ACCEPTED, None
             self.estop = True
             self.armed = False
             self.out.stop()
-            ex.abort(4, M.TAILBOT_FAULT_ESTOP)
-            self.mode = M.TAILBOT_MODE_FAILSAFE
-            return M.MAV_RESULT_ACCEPTED, "EMERGENCY STOP"
-        if cmd == M.TAILBOT_CMD_SCRIPT_START:
+            ex.abort(4, _TAILBOT_FAULT_ESTOP)
+            self.mode = _TAILBOT_MODE_FAILSAFE
+            return _MAV_RESULT_ACCEPTED, "EMERGENCY STOP"
+        if cmd == _TAILBOT_CMD_SCRIPT_START:
             return self.start_script(ps[0], now)
-        if cmd == M.TAILBOT_CMD_SCRIPT_ABORT:
+        if cmd == _TAILBOT_CMD_SCRIPT_ABORT:
             if ex.abort(ABORTED, 0):
-                self.mode = M.TAILBOT_MODE_IDLE
-                return M.MAV_RESULT_ACCEPTED, "script %d aborted" % ex.script_id()
-            return M.MAV_RESULT_ACCEPTED, None
-        if cmd == M.MAV_CMD_DO_SET_MODE:
+                self.mode = _TAILBOT_MODE_IDLE
+                return _MAV_RESULT_ACCEPTED, "script %d aborted" % ex.script_id()
+            return _MAV_RESULT_ACCEPTED, None
+        if cmd == _MAV_CMD_DO_SET_MODE:
             mode = ps[1]
-            if mode == M.TAILBOT_MODE_IDLE:
+            if mode == _TAILBOT_MODE_IDLE:
                 ex.abort(ABORTED, 0)
-                self.mode = M.TAILBOT_MODE_IDLE
-                return M.MAV_RESULT_ACCEPTED, None
-            if mode == M.TAILBOT_MODE_HOLD:
+                self.mode = _TAILBOT_MODE_IDLE
+                return _MAV_RESULT_ACCEPTED, None
+            if mode == _TAILBOT_MODE_HOLD:
                 ex.abort(ABORTED, 0)
-                self.mode = M.TAILBOT_MODE_HOLD
-                return M.MAV_RESULT_ACCEPTED, None
-            if mode == M.TAILBOT_MODE_SCRIPT:
+                self.mode = _TAILBOT_MODE_HOLD
+                return _MAV_RESULT_ACCEPTED, None
+            if mode == _TAILBOT_MODE_SCRIPT:
                 if ex.state != LOADED:
-                    return M.MAV_RESULT_DENIED, "mode SCRIPT: no script loaded"
+                    return _MAV_RESULT_DENIED, "mode SCRIPT: no script loaded"
                 return self.start_script(ex.script_id(), now)
-            return M.MAV_RESULT_DENIED, "mode %g cannot be set (0 IDLE, 1 SCRIPT, 2 HOLD)" % mode
-        if cmd == M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            return _MAV_RESULT_DENIED, "mode %g cannot be set (0 IDLE, 1 SCRIPT, 2 HOLD)" % mode
+        if cmd == _MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
             if ps[0] != 1.0:
-                return M.MAV_RESULT_UNSUPPORTED, "only param1=1 (reboot) is supported"
+                return _MAV_RESULT_UNSUPPORTED, "only param1=1 (reboot) is supported"
             if self.armed:
-                return M.MAV_RESULT_DENIED, "reboot denied: disarm first"
-            return M.MAV_RESULT_ACCEPTED, "rebooting"
-        return M.MAV_RESULT_UNSUPPORTED, None
+                return _MAV_RESULT_DENIED, "reboot denied: disarm first"
+            return _MAV_RESULT_ACCEPTED, "rebooting"
+        return _MAV_RESULT_UNSUPPORTED, None
 
     def start_script(self, value, now):
         if value != int(value) or value < 1 or value > 4294967295:
-            return M.MAV_RESULT_DENIED, "script start: bad script id %g" % value
+            return _MAV_RESULT_DENIED, "script start: bad script id %g" % value
         sid = int(value)
         if not self.armed:
-            return M.MAV_RESULT_DENIED, "script start denied: not armed"
+            return _MAV_RESULT_DENIED, "script start denied: not armed"
         if self.failsafe.gcs_lost:
-            return M.MAV_RESULT_DENIED, "script start denied: GCS failsafe active"
+            return _MAV_RESULT_DENIED, "script start denied: GCS failsafe active"
         if now - self.est.fix_t > self.params.get("FS_POSE_TIMEOUT"):
-            return M.MAV_RESULT_DENIED, "script start denied: no recent pose feedback"
+            return _MAV_RESULT_DENIED, "script start denied: no recent pose feedback"
         ok, dup, reason = self.executor.start(sid, now)
         if not ok:
-            return M.MAV_RESULT_DENIED, "script start denied: " + reason
+            return _MAV_RESULT_DENIED, "script start denied: " + reason
         if dup:
-            return M.MAV_RESULT_ACCEPTED, None
-        self.mode = M.TAILBOT_MODE_SCRIPT
-        return M.MAV_RESULT_ACCEPTED, "script %d started" % sid
+            return _MAV_RESULT_ACCEPTED, None
+        self.mode = _TAILBOT_MODE_SCRIPT
+        return _MAV_RESULT_ACCEPTED, "script %d started" % sid
 
     # ---- the tick -----------------------------------------------------------------------
     def tick(self):
@@ -225,7 +256,7 @@ class App:
         hal.drive.set(self.out.speed)
         hal.steer.set(self.out.steer)
         hal.hook.set(ex.cmd_hook)
-        if self.estop or self.mode == M.TAILBOT_MODE_FAILSAFE:
+        if self.estop or self.mode == _TAILBOT_MODE_FAILSAFE:
             hal.led.set(LED_FAILSAFE)
         elif ex.state == RUNNING:
             hal.led.set(LED_RUNNING)

@@ -1,37 +1,45 @@
 # Motion-script executor: runs a protocol.script.Script segment by segment on top of control.py.
 # Each tick: step(now, dt) -> sets cmd_speed (m/s), cmd_steer (rad), cmd_hook. Exactly-once
 # execution of script ids is kept in a journal in the data dir (survives reboots).
+try:
+    from micropython import const
+except ImportError:  # CPython (hil/inproc.py, tests)
+    def const(x):
+        return x
+
 import math
 
 from control import TWO_PI, circle_angle, line_progress, pursue_point, steer_for_curvature, wrap
 
-from protocol import messages as M
+# dialect constants (protocol/tailbot.xml; tests/firmware/test_fw_budget.py checks them)
+_TAILBOT_FAULT_TIMEOUT = const(1)
+_TAILBOT_ROLE_LEADER = const(3)
 
-IDLE = M.TAILBOT_SCRIPT_IDLE
-LOADED = M.TAILBOT_SCRIPT_LOADED
-RUNNING = M.TAILBOT_SCRIPT_RUNNING
-DONE = M.TAILBOT_SCRIPT_DONE
-FAILED = M.TAILBOT_SCRIPT_FAILED
-ABORTED = M.TAILBOT_SCRIPT_ABORTED
+IDLE = const(0)
+LOADED = const(1)
+RUNNING = const(2)
+DONE = const(3)
+FAILED = const(4)
+ABORTED = const(5)
 
-SEG_LINE = M.TAILBOT_SEG_LINE
-SEG_ARC = M.TAILBOT_SEG_ARC
-SEG_STRIKE = M.TAILBOT_SEG_STRIKE
-SEG_WIND = M.TAILBOT_SEG_WIND
-SEG_UNWIND = M.TAILBOT_SEG_UNWIND
-SEG_DOCK = M.TAILBOT_SEG_DOCK
-SEG_SPLIT = M.TAILBOT_SEG_SPLIT
-SEG_PAIR = M.TAILBOT_SEG_PAIR
-SEG_HOLD = M.TAILBOT_SEG_HOLD
-SEG_HOOK = M.TAILBOT_SEG_HOOK
+SEG_LINE = const(31000)
+SEG_ARC = const(31001)
+SEG_STRIKE = const(31002)
+SEG_WIND = const(31003)
+SEG_UNWIND = const(31004)
+SEG_DOCK = const(31005)
+SEG_SPLIT = const(31006)
+SEG_PAIR = const(31007)
+SEG_HOLD = const(31008)
+SEG_HOOK = const(31009)
 
-END_DISTANCE = M.TAILBOT_END_DISTANCE
-END_OBJECT_STOPPED = M.TAILBOT_END_OBJECT_STOPPED
-END_DOCKED = M.TAILBOT_END_DOCKED
-END_UNDOCKED = M.TAILBOT_END_UNDOCKED
-END_HOOKED = M.TAILBOT_END_HOOKED
-END_UNHOOKED = M.TAILBOT_END_UNHOOKED
-END_TIME = M.TAILBOT_END_TIME
+END_DISTANCE = const(0)
+END_OBJECT_STOPPED = const(1)
+END_DOCKED = const(2)
+END_UNDOCKED = const(3)
+END_HOOKED = const(4)
+END_UNHOOKED = const(5)
+END_TIME = const(6)
 
 HALL_DEBOUNCE = 3      # ticks a hall end condition must hold
 HOOK_SETTLE = 0.2      # s for the hook arm to move
@@ -231,7 +239,7 @@ class Executor:
             else:
                 bx = seg.x
                 by = seg.y
-                self.follow = int(seg.arg) != self.sysid and self.script.role != M.TAILBOT_ROLE_LEADER
+                self.follow = int(seg.arg) != self.sysid and self.script.role != _TAILBOT_ROLE_LEADER
                 self.pair_d0 = 0.0
             dx = bx - self.ax
             dy = by - self.ay
@@ -342,7 +350,7 @@ class Executor:
         if end != END_TIME and seg.timeout > 0 and elapsed >= seg.timeout:
             if self.notify is not None:
                 self.notify(3, "seg %d timed out after %.1f s" % (self.index + 1, elapsed))
-            self.abort(FAILED, M.TAILBOT_FAULT_TIMEOUT)
+            self.abort(FAILED, _TAILBOT_FAULT_TIMEOUT)
 
     def _pursue(self, px, py):
         k = pursue_point(self.est, px, py, self.reverse)

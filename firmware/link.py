@@ -2,13 +2,42 @@
 # TAILBOT_*), commands (COMMAND_LONG -> COMMAND_ACK), the PARAM protocol, mission upload/download
 # of motion scripts, pose feedback, STATUSTEXT events, optional signing (key file in the data dir,
 # never transmitted).
+try:
+    from micropython import const
+except ImportError:  # CPython (hil/inproc.py, tests)
+    def const(x):
+        return x
+
 import math
 
 from protocol import codec
-from protocol import messages as M
+
+# dialect constants (protocol/tailbot.xml; tests/firmware/test_fw_budget.py checks them)
+_MAV_AUTOPILOT_GENERIC = const(0)
+_MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = const(246)
+_MAV_FRAME_LOCAL_NED = const(1)
+_MAV_MISSION_ACCEPTED = const(0)
+_MAV_MISSION_DENIED = const(14)
+_MAV_MISSION_INVALID = const(5)
+_MAV_MISSION_INVALID_SEQUENCE = const(13)
+_MAV_MISSION_NO_SPACE = const(4)
+_MAV_MISSION_TYPE_MISSION = const(0)
+_MAV_MISSION_UNSUPPORTED = const(3)
+_MAV_PARAM_TYPE_INT32 = const(6)
+_MAV_PARAM_TYPE_REAL32 = const(9)
+_MAV_RESULT_ACCEPTED = const(0)
+_MAV_RESULT_DENIED = const(2)
+_MAV_SEVERITY_ERROR = const(3)
+_MAV_SEVERITY_INFO = const(6)
+_MAV_SEVERITY_NOTICE = const(5)
+_MAV_SEVERITY_WARNING = const(4)
+_MAV_TYPE_GCS = const(6)
+_MAV_TYPE_GROUND_ROVER = const(10)
+_TAILBOT_SEG_DOCK = const(31005)
+_TAILBOT_SEG_PAIR = const(31007)
 
 KEY_FILE = "signing.key"
-COMPID = M.MAV_COMP_ID_AUTOPILOT1
+COMPID = const(1)
 MAX_ITEMS = 65              # header + 64 segments
 MISSION_RETRY_S = 0.5
 MISSION_RETRIES = 6
@@ -16,22 +45,22 @@ PARAMS_PER_TICK = 2
 STATUSTEXT_QUEUE = 10
 FORCE_ARM = 21196
 
-_ID_HEARTBEAT = M.IDS["HEARTBEAT"]
-_ID_POSE = M.IDS["TAILBOT_POSE"]
-_ID_MOCAP = M.IDS["ATT_POS_MOCAP"]
-_ID_CMD = M.IDS["COMMAND_LONG"]
-_ID_PREQ_LIST = M.IDS["PARAM_REQUEST_LIST"]
-_ID_PREQ_READ = M.IDS["PARAM_REQUEST_READ"]
-_ID_PSET = M.IDS["PARAM_SET"]
-_ID_MCOUNT = M.IDS["MISSION_COUNT"]
-_ID_MITEM_INT = M.IDS["MISSION_ITEM_INT"]
-_ID_MREQ_LIST = M.IDS["MISSION_REQUEST_LIST"]
-_ID_MREQ_INT = M.IDS["MISSION_REQUEST_INT"]
-_ID_MREQ = M.IDS["MISSION_REQUEST"]
-_ID_MACK = M.IDS["MISSION_ACK"]
-_ID_MCLEAR = M.IDS["MISSION_CLEAR_ALL"]
-_ID_SETUP_SIGNING = M.IDS.get("SETUP_SIGNING", -1)
-_ID_TIMESYNC = M.IDS.get("TIMESYNC", -1)
+_ID_HEARTBEAT = const(0)
+_ID_POSE = const(53000)
+_ID_MOCAP = const(138)
+_ID_CMD = const(76)
+_ID_PREQ_LIST = const(21)
+_ID_PREQ_READ = const(20)
+_ID_PSET = const(23)
+_ID_MCOUNT = const(44)
+_ID_MITEM_INT = const(73)
+_ID_MREQ_LIST = const(43)
+_ID_MREQ_INT = const(51)
+_ID_MREQ = const(40)
+_ID_MACK = const(47)
+_ID_MCLEAR = const(45)
+_ID_SETUP_SIGNING = const(256)
+_ID_TIMESYNC = const(111)
 _SAVE_TS_ON = (_ID_CMD, _ID_PSET, _ID_MCOUNT, _ID_MITEM_INT, _ID_MCLEAR, _ID_SETUP_SIGNING)
 TS_FILE = "signing.ts"
 TS_SAVE_S = 10.0         # s between saves of the signing timestamp (replay window after a reboot)
@@ -129,12 +158,12 @@ class Link:
         self.send("COMMAND_ACK", command=f["command"], result=result,
                   target_system=m.sysid, target_component=m.compid)
         if reason:
-            self.statustext(M.MAV_SEVERITY_WARNING if result else M.MAV_SEVERITY_INFO, reason)
+            self.statustext(_MAV_SEVERITY_WARNING if result else _MAV_SEVERITY_INFO, reason)
 
     def param_value(self, i):
         p = self.params
         self.send("PARAM_VALUE", param_id=p.name(i), param_value=float(p.values[i]),
-                  param_type=M.MAV_PARAM_TYPE_INT32 if p.is_int(i) else M.MAV_PARAM_TYPE_REAL32,
+                  param_type=_MAV_PARAM_TYPE_INT32 if p.is_int(i) else _MAV_PARAM_TYPE_REAL32,
                   param_count=p.count(), param_index=i)
 
     # ---- input ----------------------------------------------------------------------------
@@ -156,14 +185,14 @@ class Link:
             try:
                 self.handle(m, now)
             except Exception as exc:  # a bad frame must never stop the control loop
-                self.statustext(M.MAV_SEVERITY_ERROR, "link: %s: %s" % (m.name, exc))
+                self.statustext(_MAV_SEVERITY_ERROR, "link: %s: %s" % (m.name, exc))
             if m.signed and self.signing is not None and m.msgid in _SAVE_TS_ON:
                 self.save_ts()
         up = self.up
         if up is not None and now - up[3] > MISSION_RETRY_S:
             if up[4] >= MISSION_RETRIES:
                 self.up = None
-                self.statustext(M.MAV_SEVERITY_WARNING, "mission upload timed out")
+                self.statustext(_MAV_SEVERITY_WARNING, "mission upload timed out")
             else:
                 up[4] += 1
                 self._request_item(now)
@@ -173,7 +202,7 @@ class Link:
         f = m.fields
         app = self.app
         if mid == _ID_HEARTBEAT:
-            if f["type"] == M.MAV_TYPE_GCS:
+            if f["type"] == _MAV_TYPE_GCS:
                 app.gcs_heartbeat(now)
         elif mid == _ID_POSE:
             if m.compid == COMPID:
@@ -198,7 +227,7 @@ class Link:
             if 0 <= i < self.params.count():
                 self.param_value(i)
             else:
-                self.statustext(M.MAV_SEVERITY_WARNING, "no such parameter %s" % _text(f["param_id"]))
+                self.statustext(_MAV_SEVERITY_WARNING, "no such parameter %s" % _text(f["param_id"]))
         elif mid == _ID_PSET:
             self.param_set(f)
         elif mid == _ID_MCOUNT:
@@ -206,7 +235,7 @@ class Link:
         elif mid == _ID_MITEM_INT:
             self.mission_item(m, now)
         elif mid == _ID_MREQ_LIST:
-            if f.get("mission_type", 0) == M.MAV_MISSION_TYPE_MISSION:
+            if f.get("mission_type", 0) == _MAV_MISSION_TYPE_MISSION:
                 n = len(self.items) if self.items else 0
                 self.send("MISSION_COUNT", target_system=m.sysid, target_component=m.compid, count=n,
                           mission_type=0)
@@ -222,10 +251,10 @@ class Link:
             if reason is None:
                 self.items = None
             self.send("MISSION_ACK", target_system=m.sysid, target_component=m.compid,
-                      type=M.MAV_MISSION_DENIED if reason else M.MAV_MISSION_ACCEPTED,
+                      type=_MAV_MISSION_DENIED if reason else _MAV_MISSION_ACCEPTED,
                       mission_type=f.get("mission_type", 0))
             if reason:
-                self.statustext(M.MAV_SEVERITY_WARNING, reason)
+                self.statustext(_MAV_SEVERITY_WARNING, reason)
         elif mid == _ID_SETUP_SIGNING:
             self.setup_signing(m)
         elif mid == _ID_TIMESYNC:
@@ -241,14 +270,14 @@ class Link:
         name = _text(f["param_id"])
         i = self.params_index(name)
         if i < 0:
-            self.statustext(M.MAV_SEVERITY_WARNING, "PARAM_SET: unknown parameter " + name)
+            self.statustext(_MAV_SEVERITY_WARNING, "PARAM_SET: unknown parameter " + name)
             return
         v = f["param_value"]
         if math.isfinite(v):
             v = float("%.7g" % v)   # the wire carries float32: store the short decimal the GCS meant
         err = self.params.set(name, v)
         if err is not None:
-            self.statustext(M.MAV_SEVERITY_WARNING, "PARAM_SET rejected: " + err)
+            self.statustext(_MAV_SEVERITY_WARNING, "PARAM_SET rejected: " + err)
         else:
             self.app.param_changed(name)
         self.param_value(i)   # the current (possibly unchanged) value, as the protocol requires
@@ -256,7 +285,7 @@ class Link:
     def setup_signing(self, m):
         # Accept a key change only over an already-signed link, or on first setup.
         if self.signing is not None and not m.signed:
-            self.statustext(M.MAV_SEVERITY_WARNING, "SETUP_SIGNING must be signed with the current key")
+            self.statustext(_MAV_SEVERITY_WARNING, "SETUP_SIGNING must be signed with the current key")
             return
         key = bytes(m.fields["secret_key"])
         store = self.hal.store
@@ -265,14 +294,14 @@ class Link:
             self.signing = None
             self.parser = codec.Parser(None)
             self.packer = codec.Packer(self.sysid, COMPID, None)
-            self.statustext(M.MAV_SEVERITY_NOTICE, "signing disabled")
+            self.statustext(_MAV_SEVERITY_NOTICE, "signing disabled")
             return
         store.write_bytes(KEY_FILE, key)
         self._set_signing(key)
         ts = m.fields.get("initial_timestamp", 0)
         if ts > self.signing.timestamp:
             self.signing.timestamp = ts
-        self.statustext(M.MAV_SEVERITY_NOTICE, "signing enabled")
+        self.statustext(_MAV_SEVERITY_NOTICE, "signing enabled")
 
     # ---- commands -------------------------------------------------------------------------
     def command(self, m, now):
@@ -282,30 +311,30 @@ class Link:
         for k in range(7):
             v = ps[k]
             if not math.isfinite(v):
-                self.ack(m, M.MAV_RESULT_DENIED, "cmd %d denied: param%d is not finite" % (cmd, k + 1))
+                self.ack(m, _MAV_RESULT_DENIED, "cmd %d denied: param%d is not finite" % (cmd, k + 1))
                 return
         result, reason = self.app.command(cmd, ps, now)
         self.ack(m, result, reason)
-        if cmd == M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and result == M.MAV_RESULT_ACCEPTED:
+        if cmd == _MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and result == _MAV_RESULT_ACCEPTED:
             self.app.reboot_pending = True
 
     # ---- missions (motion scripts) ---------------------------------------------------------
     def mission_ack(self, sysid, compid, result, reason=None):
         self.send("MISSION_ACK", target_system=sysid, target_component=compid, type=result, mission_type=0)
         if reason:
-            self.statustext(M.MAV_SEVERITY_WARNING, reason)
+            self.statustext(_MAV_SEVERITY_WARNING, reason)
 
     def mission_count(self, m, now):
         f = m.fields
-        if f.get("mission_type", 0) != M.MAV_MISSION_TYPE_MISSION:
-            self.mission_ack(m.sysid, m.compid, M.MAV_MISSION_UNSUPPORTED, "only mission_type MISSION is supported")
+        if f.get("mission_type", 0) != _MAV_MISSION_TYPE_MISSION:
+            self.mission_ack(m.sysid, m.compid, _MAV_MISSION_UNSUPPORTED, "only mission_type MISSION is supported")
             return
         n = f["count"]
         if self.app.executor.state == 2:
-            self.mission_ack(m.sysid, m.compid, M.MAV_MISSION_DENIED, "upload denied: a script is running")
+            self.mission_ack(m.sysid, m.compid, _MAV_MISSION_DENIED, "upload denied: a script is running")
             return
         if n < 2 or n > MAX_ITEMS:
-            self.mission_ack(m.sysid, m.compid, M.MAV_MISSION_NO_SPACE if n > MAX_ITEMS else M.MAV_MISSION_INVALID,
+            self.mission_ack(m.sysid, m.compid, _MAV_MISSION_NO_SPACE if n > MAX_ITEMS else _MAV_MISSION_INVALID,
                              "script needs a header and 1..%d segments, got %d items" % (MAX_ITEMS - 1, n))
             return
         self.up = [n, [None] * n, 0, now, 0, m.sysid, m.compid]
@@ -325,7 +354,7 @@ class Link:
         if seq != up[2]:
             if seq < up[2]:
                 return  # a retransmitted duplicate
-            self.mission_ack(up[5], up[6], M.MAV_MISSION_INVALID_SEQUENCE, "mission item %d out of sequence" % seq)
+            self.mission_ack(up[5], up[6], _MAV_MISSION_INVALID_SEQUENCE, "mission item %d out of sequence" % seq)
             self.up = None
             return
         item = {}
@@ -344,26 +373,26 @@ class Link:
         try:
             scr = S.from_mission_items(items)
         except ValueError as exc:
-            self.mission_ack(m.sysid, m.compid, M.MAV_MISSION_INVALID, "script rejected: %s" % exc)
+            self.mission_ack(m.sysid, m.compid, _MAV_MISSION_INVALID, "script rejected: %s" % exc)
             return
         reason = self.app.executor.load(scr)
         if reason is not None:
-            self.mission_ack(m.sysid, m.compid, M.MAV_MISSION_DENIED, reason)
+            self.mission_ack(m.sysid, m.compid, _MAV_MISSION_DENIED, reason)
             return
         self.items = items
-        self.mission_ack(m.sysid, m.compid, M.MAV_MISSION_ACCEPTED)
-        self.statustext(M.MAV_SEVERITY_INFO, "script %d loaded (%d segments)" % (scr.script_id, len(scr.segments)))
+        self.mission_ack(m.sysid, m.compid, _MAV_MISSION_ACCEPTED)
+        self.statustext(_MAV_SEVERITY_INFO, "script %d loaded (%d segments)" % (scr.script_id, len(scr.segments)))
 
     def mission_send_item(self, m):
         f = m.fields
         seq = f["seq"]
         items = self.items
         if not items or seq >= len(items):
-            self.mission_ack(m.sysid, m.compid, M.MAV_MISSION_INVALID_SEQUENCE, "no mission item %d" % seq)
+            self.mission_ack(m.sysid, m.compid, _MAV_MISSION_INVALID_SEQUENCE, "no mission item %d" % seq)
             return
         it = items[seq]
         self.send("MISSION_ITEM_INT", target_system=m.sysid, target_component=m.compid, seq=seq,
-                  frame=it.get("frame", M.MAV_FRAME_LOCAL_NED), command=it["command"], current=it.get("current", 0),
+                  frame=it.get("frame", _MAV_FRAME_LOCAL_NED), command=it["command"], current=it.get("current", 0),
                   autocontinue=it.get("autocontinue", 1), param1=it["param1"], param2=it["param2"],
                   param3=it["param3"], param4=it["param4"], x=it["x"], y=it["y"], z=it["z"], mission_type=0)
 
@@ -373,7 +402,7 @@ class Link:
         p = self.params
         if now >= self.next_hb:
             self.next_hb = now + 1.0
-            self.send("HEARTBEAT", type=M.MAV_TYPE_GROUND_ROVER, autopilot=M.MAV_AUTOPILOT_GENERIC,
+            self.send("HEARTBEAT", type=_MAV_TYPE_GROUND_ROVER, autopilot=_MAV_AUTOPILOT_GENERIC,
                       base_mode=app.base_mode(), custom_mode=app.mode, system_status=app.system_status())
         if now >= self.next_sys:
             self.next_sys = now + 1.0
@@ -414,9 +443,9 @@ class Link:
             self.next_dock = now + 1.0
             scr = ex.script
             partner = 0
-            if ex.state == 2 and ex.seg is not None and ex.seg.kind == M.TAILBOT_SEG_DOCK:
+            if ex.state == 2 and ex.seg is not None and ex.seg.kind == _TAILBOT_SEG_DOCK:
                 partner = int(ex.seg.z)
-            elif ex.state == 2 and ex.seg is not None and ex.seg.kind == M.TAILBOT_SEG_PAIR:
+            elif ex.state == 2 and ex.seg is not None and ex.seg.kind == _TAILBOT_SEG_PAIR:
                 partner = int(ex.seg.arg)
             self.send("TAILBOT_DOCK_STATUS", hall=hall, role=scr.role if scr is not None else 0, partner=partner)
         if self.param_i >= 0:

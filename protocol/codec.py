@@ -2,7 +2,8 @@
 
 Why a hand codec: pymavlink does not run on MicroPython. This one uses only struct, hashlib and
 time, parses from a preallocated buffer (no allocation per byte) and takes its tables from
-protocol/messages.py, which is generated from the same XML as the pymavlink bindings.
+protocol/wire.py (message tables only, so a car does not hold the ids and enum constants of
+protocol/messages.py in RAM), generated from the same XML as the pymavlink bindings.
 
 API (docs/interfaces.md section 1):
     sig = Signing(key, link_id=0, accept_unsigned=False, clock_us=None)
@@ -20,7 +21,7 @@ except ImportError:  # CPython
     def const(x):
         return x
 
-from protocol import messages
+from protocol import wire as messages
 
 STX_V2 = const(0xFD)
 STX_V1 = const(0xFE)
@@ -478,10 +479,14 @@ _pack_header = _packer("<BBBBBBBHB")
 
 
 def _encoder(name):
-    msgid = messages.IDS.get(name)
+    msgid = None
+    for mid in messages.MESSAGES:   # once per message name (then cached): no name -> id dict in RAM
+        if messages.MESSAGES[mid][0] == name:
+            msgid = mid
+            break
     if msgid is None:
-        raise ValueError("unknown message %r (not in protocol/messages.py); known: %s" % (
-            name, ", ".join(sorted(messages.IDS))))
+        raise ValueError("unknown message %r (not in protocol/wire.py); known: %s" % (
+            name, ", ".join(sorted(m[0] for m in messages.MESSAGES.values()))))
     t = _table(msgid)
     e = (msgid, t, frozenset(t[5]))
     _ENC[name] = e

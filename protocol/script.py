@@ -8,19 +8,27 @@ params, x/y on the 1e-4 m grid), so from_mission_items(to_mission_items(s)) == s
 
 import struct
 
-from protocol import messages as _m
+try:
+    from micropython import const
+except ImportError:  # CPython
+    def const(x):
+        return x
 
-HEADER = _m.TAILBOT_SEG_HEADER
-LINE = _m.TAILBOT_SEG_LINE
-ARC = _m.TAILBOT_SEG_ARC
-STRIKE = _m.TAILBOT_SEG_STRIKE
-WIND = _m.TAILBOT_SEG_WIND
-UNWIND = _m.TAILBOT_SEG_UNWIND
-DOCK = _m.TAILBOT_SEG_DOCK
-SPLIT = _m.TAILBOT_SEG_SPLIT
-PAIR = _m.TAILBOT_SEG_PAIR
-HOLD = _m.TAILBOT_SEG_HOLD
-HOOK = _m.TAILBOT_SEG_HOOK
+# TAILBOT_SEG_* (protocol/tailbot.xml) as const(): the car does not load protocol/messages.py.
+# tests/protocol/test_proto_script.py checks them against messages.py.
+HEADER = const(31020)
+LINE = const(31000)
+ARC = const(31001)
+STRIKE = const(31002)
+WIND = const(31003)
+UNWIND = const(31004)
+DOCK = const(31005)
+SPLIT = const(31006)
+PAIR = const(31007)
+HOLD = const(31008)
+HOOK = const(31009)
+_MAV_FRAME_LOCAL_NED = const(1)
+_MAV_MISSION_TYPE_MISSION = const(0)
 
 KINDS = {
     LINE: "LINE", ARC: "ARC", STRIKE: "STRIKE", WIND: "WIND", UNWIND: "UNWIND", DOCK: "DOCK",
@@ -173,9 +181,9 @@ class Script:
 def _item(seq, command, p1, p2, p3, p4, x, y, z, target_system, target_component):
     return {
         "target_system": target_system, "target_component": target_component, "seq": seq,
-        "frame": _m.MAV_FRAME_LOCAL_NED, "command": command, "current": 0, "autocontinue": 1,
+        "frame": _MAV_FRAME_LOCAL_NED, "command": command, "current": 0, "autocontinue": 1,
         "param1": p1, "param2": p2, "param3": p3, "param4": p4, "x": x, "y": y, "z": z,
-        "mission_type": _m.MAV_MISSION_TYPE_MISSION,
+        "mission_type": _MAV_MISSION_TYPE_MISSION,
     }
 
 
@@ -210,10 +218,10 @@ def from_mission_items(items):
         if i not in byseq:
             raise ValueError("mission item seq %d missing (items must be numbered 0..%d)" % (i, len(items) - 1))
     for it in items:
-        if it.get("frame", _m.MAV_FRAME_LOCAL_NED) != _m.MAV_FRAME_LOCAL_NED:
+        if it.get("frame", _MAV_FRAME_LOCAL_NED) != _MAV_FRAME_LOCAL_NED:
             raise ValueError("item %d: frame %r, expected MAV_FRAME_LOCAL_NED (%d, the arena frame)" % (
-                it["seq"], it["frame"], _m.MAV_FRAME_LOCAL_NED))
-        if it.get("mission_type", 0) != _m.MAV_MISSION_TYPE_MISSION:
+                it["seq"], it["frame"], _MAV_FRAME_LOCAL_NED))
+        if it.get("mission_type", 0) != _MAV_MISSION_TYPE_MISSION:
             raise ValueError("item %d: mission_type %r, expected MAV_MISSION_TYPE_MISSION" % (
                 it["seq"], it["mission_type"]))
     h = byseq[0]

@@ -1,14 +1,19 @@
 """`tailbot flash --port PORT [--id N] [--board NAME] [--dry-run]`: put the firmware on a car.
 
 Why: a car runs firmware/ + the runtime part of protocol/ as precompiled .mpy (smaller, faster
-to import, no compile RAM on the board). This builds that bundle with mpy-cross, adds the board
-file and a params JSON carrying the car's system id, and copies it with mpremote.
+to import, no compile RAM on the board), or frozen into its MicroPython image (firmware/manifest.py).
+This builds the .mpy bundle with mpy-cross for the board file's architecture (`"arch"`, mpy-cross
+-march), adds the board file and a params JSON carrying the car's system id, copies it with mpremote
+and then boot-checks it on the board (imports everything, builds the App) so a firmware that does
+not fit or fails to import is reported with the MicroPython traceback's last lines.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -21,9 +26,14 @@ from groundstation.errors import BadInput, LinkError
 ROOT = Path(__file__).resolve().parents[2]
 FIRMWARE = ROOT / "firmware"
 PROTOCOL = ROOT / "protocol"
-# protocol/ modules the firmware imports at run time (generate.py, dialect.py are ground-side tools)
-PROTOCOL_RUNTIME = ("__init__.py", "codec.py", "messages.py", "script.py")
+# protocol/ modules the firmware imports at run time (messages.py, generate.py, dialect.py are ground-side)
+PROTOCOL_RUNTIME = ("__init__.py", "codec.py", "wire.py", "script.py")
 SOURCE_KEEP = ("main.py",)     # MicroPython runs main.py from source at boot
+# mpy-cross -march values (MicroPython 1.22+); "arch" in a board file must be one of these.
+ARCHES = ("x86", "x64", "armv6", "armv6m", "armv7m", "armv7em", "armv7emsp", "armv7emdp", "xtensa", "xtensawin",
+          "rv32imc", "rv64imc")
+BOOT_OK = "TAILBOT BOOTCHECK OK"
+BOOT_LINES = 4
 
 
 @dataclass(frozen=True)
@@ -32,6 +42,13 @@ class Bundle:
 
     path: Path
     files: tuple[str, ...]
+    sources: dict[str, Path] | None = None     # files kept outside path (the signing key's private dir)
+
+    def source(self, f: str) -> Path:
+        """Where bundle file f (its path on the board) is on this machine."""
+        if self.sources and f in self.sources:
+            return self.sources[f]
+        return self.path / f
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -47,6 +64,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-key", action="store_true", help="do not provision a signing key")
     p.add_argument("--no-reset", action="store_true",
                    help="do not soft-reset the board before/after copying (needed for the MicroPython unix port REPL)")
+    p.add_argument("--no-check", action="store_true",
+                   help="skip the boot check on the board after copying (import + App construction)")
     p.set_defaults(func=run)
 
 
@@ -80,21 +99,29 @@ def runtime_sources() -> list[tuple[Path, str]]:
     return out
 
 
-def build_bundle(dest: Path, sysid: int, board: str, keep_params: bool = False, mpy_cross: str | None = None,
-                 key: bytes | None = None) -> Bundle:
-    """Compile every runtime module to .mpy under dest; write board.json, data/params.json and, with a
-    signing key, data/signing.key (provisioned over USB here, never over the radio)."""
-    if not 1 <= sysid <= 250:
-        raise BadInput(f"--id must be 1..250 (a MAVLink system id), got {sysid}")
+def load_board(board: str) -> dict:
+    """firmware/boards/BOARD.json, checked: a JSON object with a known "arch" when it has one."""
     board_file = FIRMWARE / "boards" / f"{board}.json"
     if not board_file.exists():
         raise BadInput(f"unknown board {board!r}: choose one of {', '.join(boards())} (files in firmware/boards/)")
     try:
-        board_cfg = json.loads(board_file.read_text())
+        cfg = json.loads(board_file.read_text())
     except ValueError as exc:
         raise BadInput(f"{board_file}: not valid JSON ({exc}); fix the board file") from None
+    if not isinstance(cfg, dict):
+        raise BadInput(f"{board_file}: must hold a JSON object")
+    arch = cfg.get("arch")
+    if arch is not None and arch not in ARCHES:
+        raise BadInput(f"{board_file}: \"arch\" {arch!r} is not an mpy-cross -march value; use one of "
+                       f"{', '.join(ARCHES)}")
+    return cfg
+
+
+def compile_tree(dest: Path, march: str | None = None, mpy_cross: str | None = None,
+                 board_files: bool = False) -> list[str]:
+    """Every runtime module as .mpy under dest (main.py as source); with board_files, firmware/boards/*.json
+    too (for `--board NAME` lookups, as the HIL runs it). Returns the written paths, relative to dest."""
     exe = mpy_cross or _tool("mpy-cross")
-    dest.mkdir(parents=True, exist_ok=True)
     files: list[str] = []
     for src, rel in runtime_sources():
         if rel in SOURCE_KEEP:
@@ -105,31 +132,99 @@ def build_bundle(dest: Path, sysid: int, board: str, keep_params: bool = False, 
             out_rel = rel[:-3] + ".mpy"
             out = dest / out_rel
             out.parent.mkdir(parents=True, exist_ok=True)
-            r = subprocess.run([exe, "-o", str(out), "-s", rel, str(src)], capture_output=True, text=True)
+            cmd = [exe, "-o", str(out), "-s", rel] + ([f"-march={march}"] if march else []) + [str(src)]
+            r = subprocess.run(cmd, capture_output=True, text=True)
             if r.returncode != 0:
                 raise BadInput(f"mpy-cross failed on {src.relative_to(ROOT)}: {r.stderr.strip() or r.stdout.strip()}")
         files.append(out_rel)
+    if board_files:
+        for bf in sorted((FIRMWARE / "boards").glob("*.json")):
+            shutil.copyfile(bf, dest / "boards" / bf.name)
+            files.append("boards/" + bf.name)
+    return files
+
+
+def cached_build() -> Path:
+    """The firmware compiled for the unix port (board files included), cached by a hash of the sources
+    and the mpy-cross version under $TAILBOT_CACHE (default ~/.cache/tailbot, else the temp dir)."""
+    exe = _tool("mpy-cross")
+    h = hashlib.sha256()
+    h.update(subprocess.run([exe, "--version"], capture_output=True, text=True).stdout.encode())
+    for src, rel in runtime_sources():
+        h.update(rel.encode() + b"\0" + src.read_bytes())
+    for bf in sorted((FIRMWARE / "boards").glob("*.json")):
+        h.update(bf.name.encode() + b"\0" + bf.read_bytes())
+    name = "fw-" + h.hexdigest()[:16]
+    env = os.environ.get("TAILBOT_CACHE")
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    bases = [Path(env) if env else (Path(xdg) if xdg else Path.home() / ".cache") / "tailbot",
+             Path(tempfile.gettempdir()) / f"tailbot-cache-{os.getuid()}"]
+    for base in bases:
+        final = base / name
+        if (final / "main.py").exists():
+            return final
+        try:
+            base.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(prefix=name + ".", dir=base))
+        except OSError:
+            continue
+        try:
+            compile_tree(tmp, mpy_cross=exe, board_files=True)
+            try:
+                os.replace(tmp, final)
+            except OSError:          # another process finished the same build first
+                shutil.rmtree(tmp, ignore_errors=True)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        if (final / "main.py").exists():
+            return final
+    raise BadInput(f"cannot write the firmware build cache under {bases[0]} or {bases[1]}; set TAILBOT_CACHE "
+                   "to a writable folder")
+
+
+def build_bundle(dest: Path, sysid: int, board: str, keep_params: bool = False, mpy_cross: str | None = None,
+                 key: bytes | None = None, key_dir: Path | None = None) -> Bundle:
+    """Compile every runtime module to .mpy under dest (for the board's "arch"); write board.json,
+    data/params.json and, with a signing key, data/signing.key (provisioned over USB here, never
+    over the radio). The key file is written under key_dir (a private temp dir the caller removes)
+    when given, else under dest; Bundle.files names it by its path on the board either way."""
+    if not 1 <= sysid <= 250:
+        raise BadInput(f"--id must be 1..250 (a MAVLink system id), got {sysid}")
+    board_cfg = load_board(board)
+    dest.mkdir(parents=True, exist_ok=True)
+    files = compile_tree(dest, board_cfg.get("arch"), mpy_cross)
     (dest / "board.json").write_text(json.dumps(board_cfg))
     files.append("board.json")
+    data_rel = board_cfg.get("data", "/data").strip("/")
     if not keep_params:
-        data = dest / board_cfg.get("data", "/data").strip("/")
+        data = dest / data_rel
         data.mkdir(parents=True, exist_ok=True)
         (data / "params.json").write_text(json.dumps({"SYSID_THISMAV": sysid}))
         files.append((data / "params.json").relative_to(dest).as_posix())
+    sources: dict[str, Path] = {}
     if key is not None:
-        data = dest / board_cfg.get("data", "/data").strip("/")
-        data.mkdir(parents=True, exist_ok=True)
+        root = key_dir if key_dir is not None else dest
+        data = root / data_rel
+        data.mkdir(parents=True, exist_ok=True, mode=0o700)
         kf = data / "signing.key"
-        kf.write_text(key.hex() + "\n")
-        kf.chmod(0o600)
-        files.append(kf.relative_to(dest).as_posix())
-    return Bundle(dest, tuple(files))
+        fd = os.open(kf, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w") as f:
+            f.write(key.hex() + "\n")
+        rel = f"{data_rel}/signing.key" if data_rel else "signing.key"
+        files.append(rel)
+        if key_dir is not None:
+            sources[rel] = kf
+    return Bundle(dest, tuple(files), sources)
 
 
-def copy_commands(bundle: Bundle, port: str, mpremote: str = "mpremote", reset: bool = True) -> list[list[str]]:
-    """One mpremote invocation: make the directories, copy every file, soft-reset the board.
+def copy_commands(bundle: Bundle, port: str, mpremote: str = "mpremote", reset: bool = True,
+                  check: bool = False) -> list[list[str]]:
+    """One mpremote invocation: make the directories, copy every file, (boot-check,) soft-reset the board.
 
-    Paths are relative to the board's working directory (the filesystem root after boot)."""
+    Paths are relative to the board's working directory (the filesystem root after boot). The boot
+    check imports main.py and runs main.check(): every module imported and the App built on a null
+    HAL, which prints BOOT_OK and the heap figures, or a traceback (mpremote then stops, exit 1)."""
     cmd = [mpremote, "connect", port]
     if not reset:
         cmd.append("resume")
@@ -137,34 +232,61 @@ def copy_commands(bundle: Bundle, port: str, mpremote: str = "mpremote", reset: 
     for d in dirs:
         cmd += ["+", "exec", f"import os\ntry:\n os.mkdir('{d}')\nexcept OSError:\n pass"]
     for f in bundle.files:
-        cmd += ["+", "fs", "cp", str(bundle.path / f), ":" + f]
+        cmd += ["+", "fs", "cp", str(bundle.source(f)), ":" + f]
+    if check:
+        cmd += ["+", "exec", "import main\nmain.check()"]
     if reset:
         cmd += ["+", "soft-reset"]
     return [cmd]
 
 
 def run(args: argparse.Namespace) -> int:
-    dest = Path(args.bundle) if args.bundle else Path(tempfile.mkdtemp(prefix="tailbot-flash-"))
     key = _signing_key(args)
-    bundle = build_bundle(dest, args.id, args.board, keep_params=args.keep_params, key=key)
-    size = sum((bundle.path / f).stat().st_size for f in bundle.files)
-    mpremote = "mpremote" if args.dry_run else _tool("mpremote")
-    cmds = copy_commands(bundle, args.port, mpremote, reset=not args.no_reset)
-    print(f"bundle {bundle.path}: {len(bundle.files)} files, {size} bytes (board {args.board}, sysid {args.id})",
-          file=sys.stderr)
-    if args.dry_run:
-        for f in bundle.files:
-            print(f"  {f}")
+    # Everything temporary lives in private (0700) temp dirs removed on every path out; the signing
+    # key never goes into a user-visible bundle folder.
+    with tempfile.TemporaryDirectory(prefix="tailbot-flash-") as tmp:
+        dest = Path(args.bundle) if args.bundle else Path(tmp) / "bundle"
+        key_dir = Path(tmp) / "key" if key is not None else None
+        bundle = build_bundle(dest, args.id, args.board, keep_params=args.keep_params, key=key, key_dir=key_dir)
+        size = sum(bundle.source(f).stat().st_size for f in bundle.files)
+        mpremote = "mpremote" if args.dry_run else _tool("mpremote")
+        cmds = copy_commands(bundle, args.port, mpremote, reset=not args.no_reset, check=not args.no_check)
+        where = bundle.path if args.bundle else "(temporary; --bundle DIR keeps it)"
+        print(f"bundle {where}: {len(bundle.files)} files, {size} bytes (board {args.board}, sysid {args.id})",
+              file=sys.stderr)
+        if args.dry_run:
+            for f in bundle.files:
+                print(f"  {f}")
+            for c in cmds:
+                print(" ".join(_quote(a) for a in c))
+            return 0
         for c in cmds:
-            print(" ".join(_quote(a) for a in c))
-        return 0
-    for c in cmds:
-        r = subprocess.run(c)
-        if r.returncode != 0:
-            raise LinkError(f"mpremote failed (exit {r.returncode}) talking to {args.port}; check the port and that "
-                            "no other program (e.g. a serial console) holds it")
+            r = subprocess.run(c, capture_output=True, text=True)
+            out = r.stdout + r.stderr
+            sys.stderr.write(out)
+            if r.returncode != 0 or (not args.no_check and BOOT_OK not in out):
+                failure = boot_failure(out)
+                if failure:
+                    raise LinkError(f"the firmware failed its boot check on {args.port}: {failure}")
+                raise LinkError(f"mpremote failed (exit {r.returncode}) talking to {args.port}; check the port and "
+                                "that no other program (e.g. a serial console) holds it")
     print(f"flashed car {args.id} on {args.port}", file=sys.stderr)
     return 0
+
+
+def boot_failure(output: str) -> str | None:
+    """The last lines of a MicroPython traceback in mpremote's output, with a hint for MemoryError."""
+    lines = [ln.strip() for ln in output.splitlines() if ln.strip()]
+    if not any(ln.startswith("Traceback") for ln in lines):
+        return None
+    start = max(i for i, ln in enumerate(lines) if ln.startswith("Traceback"))
+    tb = lines[start + 1:]
+    err = next((ln for ln in reversed(tb) if not ln.startswith("File ")), tb[-1] if tb else "?")
+    hint = ""
+    if err.startswith("MemoryError"):
+        hint = ("; the firmware does not fit the board's heap: freeze it into the MicroPython image "
+                "(firmware/manifest.py) or use a board with more RAM")
+    return f"{err}{hint} (traceback: {' | '.join(tb[-BOOT_LINES:])})"
 
 
 def _signing_key(args: argparse.Namespace) -> bytes | None:
