@@ -13,7 +13,6 @@ from control import TWO_PI, circle_angle, line_progress, pursue_point, steer_for
 
 # dialect constants (protocol/tailbot.xml; tests/firmware/test_fw_budget.py checks them)
 _TAILBOT_FAULT_TIMEOUT = const(1)
-_TAILBOT_ROLE_LEADER = const(3)
 
 IDLE = const(0)
 LOADED = const(1)
@@ -27,9 +26,7 @@ SEG_ARC = const(31001)
 SEG_STRIKE = const(31002)
 SEG_WIND = const(31003)
 SEG_UNWIND = const(31004)
-SEG_DOCK = const(31005)
 SEG_SPLIT = const(31006)
-SEG_PAIR = const(31007)
 SEG_HOLD = const(31008)
 SEG_HOOK = const(31009)
 
@@ -43,7 +40,6 @@ END_TIME = const(6)
 
 HALL_DEBOUNCE = 3      # ticks a hall end condition must hold
 HOOK_SETTLE = 0.2      # s for the hook arm to move
-PAIR_TOL = 0.10        # m: pair target reached
 APPROACH_GAIN = 3.0    # 1/s: speed limit near a stop point = gain * remaining distance ...
 APPROACH_MIN = 0.05    # m/s  ... but never below this
 JOURNAL = "exec.json"
@@ -51,7 +47,7 @@ JOURNAL_KEEP = 64
 
 KIND_NAMES = {
     SEG_LINE: "line", SEG_ARC: "arc", SEG_STRIKE: "strike", SEG_WIND: "wind", SEG_UNWIND: "unwind",
-    SEG_DOCK: "dock", SEG_SPLIT: "split", SEG_PAIR: "pair", SEG_HOLD: "hold", SEG_HOOK: "hook",
+    SEG_SPLIT: "split", SEG_HOLD: "hold", SEG_HOOK: "hook",
 }
 
 
@@ -128,6 +124,23 @@ class Executor:
         self.hall = 0
         self.hall_count = 0
         self.t0 = 0.0
+        # every per-segment attribute exists from boot: the instance dict is sized once, so starting
+        # a segment never has to grow it (a ~1 kB allocation that can fail on a fragmented board heap)
+        self.kind = 0
+        self.last_odo = None
+        self.geom_done = False
+        self.ld = 0.0
+        self.wheelbase = 0.0
+        self.speed = 0.0
+        self.reverse = False
+        self.approach = False
+        self.ax = self.ay = self.bx = self.by = 0.0
+        self.ux = self.uy = self.length = 0.0
+        self.cx = self.cy = self.sweep = self.radius = 0.0
+        self.dir = 1.0
+        self.swept = 0.0
+        self.last_ang = 0.0
+        self.last_th = 0.0
 
     # ---- commands -------------------------------------------------------------------------
     def script_id(self):
@@ -146,6 +159,10 @@ class Executor:
             return "script %d is running; abort it first" % self.script_id()
         if self.journal.has(script.script_id):
             return "script id %d already executed; use a new id" % script.script_id
+        for i in range(len(script.segments)):
+            if script.segments[i].kind not in KIND_NAMES:
+                return ("segment %d: kind %d (DOCK/PAIR) is not run by this firmware; dock with LINE/ARC "
+                        "segments ending DOCKED and a HOLD on the anchor" % (i + 1, script.segments[i].kind))
         self.script = script
         self.state = LOADED
         self.reason = 0
@@ -222,25 +239,20 @@ class Executor:
         k = seg.kind
         self.speed = 0.0
         self.reverse = False
-        if k == SEG_LINE or k == SEG_SPLIT or k == SEG_PAIR:
+        if k == SEG_LINE or k == SEG_SPLIT:
             self.speed = self._speed(seg, p.get("SPD_DRAG"))
             self.ax = est.x
             self.ay = est.y
             if k == SEG_LINE:
                 bx = seg.x
                 by = seg.y
-            elif k == SEG_SPLIT:
+            else:
                 d = seg.z
                 if int(seg.arg) == 0:
                     d = 0.0
                 s = -1.0 if self.speed < 0 else 1.0
                 bx = est.x + s * d * math.cos(est.theta)
                 by = est.y + s * d * math.sin(est.theta)
-            else:
-                bx = seg.x
-                by = seg.y
-                self.follow = int(seg.arg) != self.sysid and self.script.role != _TAILBOT_ROLE_LEADER
-                self.pair_d0 = 0.0
             dx = bx - self.ax
             dy = by - self.ay
             self.length = math.sqrt(dx * dx + dy * dy)
@@ -252,20 +264,13 @@ class Executor:
                 self.uy = math.sin(est.theta)
             self.bx = bx
             self.by = by
-        elif k == SEG_ARC or k == SEG_WIND or k == SEG_UNWIND or k == SEG_DOCK:
+        elif k == SEG_ARC or k == SEG_WIND or k == SEG_UNWIND:
             self.cx = seg.x
             self.cy = seg.y
             if k == SEG_ARC:
                 self.speed = self._speed(seg, p.get("SPD_DRAG"))
                 self.sweep = seg.arg
                 self.radius = math.sqrt((est.x - self.cx) ** 2 + (est.y - self.cy) ** 2)
-            elif k == SEG_DOCK:
-                self.speed = self._speed(seg, p.get("SPD_DRAG"))
-                self.anchor = int(seg.arg) == 0
-                self.sweep = TWO_PI
-                self.radius = p.get("DOCK_RADIUS")
-                if self.anchor:
-                    self.speed = 0.0
             else:
                 self.speed = self._speed(seg, p.get("SPD_DRAG"))
                 self.sweep = TWO_PI * seg.arg
@@ -387,16 +392,7 @@ class Executor:
                     self.cmd_speed = lim
                 elif self.speed < -lim:
                     self.cmd_speed = -lim
-        elif k == SEG_ARC or k == SEG_WIND or k == SEG_UNWIND or k == SEG_DOCK:
-            if k == SEG_DOCK:
-                if self.anchor:
-                    self.cmd_speed = 0.0
-                    self.cmd_steer = 0.0
-                    self.geom_done = True
-                    return
-                if self.partner.fresh(now, self.p.get("FS_POSE_TIMEOUT")):
-                    self.cx = self.partner.x
-                    self.cy = self.partner.y
+        elif k == SEG_ARC or k == SEG_WIND or k == SEG_UNWIND:
             ang = circle_angle(est, self.cx, self.cy)
             self.swept += wrap(ang - self.last_ang) * self.dir
             self.last_ang = ang
@@ -420,8 +416,6 @@ class Executor:
             lock = self.p.get("STEER_MAX")
             self.cmd_steer = lock * self.dir * (-1.0 if self.reverse else 1.0)
             self.cmd_speed = self.speed
-        elif k == SEG_PAIR:
-            self._pair(now)
         elif k == SEG_HOOK:
             self.cmd_speed = 0.0
             self.cmd_steer = 0.0
@@ -433,44 +427,3 @@ class Executor:
             self.geom_done = True
             if self.seg.timeout > 0:
                 self.progress = min(1.0, elapsed / self.seg.timeout)
-
-    def _pair(self, now):
-        est = self.est
-        if not self.follow:
-            dx = self.bx - est.x
-            dy = self.by - est.y
-            d = math.sqrt(dx * dx + dy * dy)
-            self.geom_done = d <= PAIR_TOL
-            if self.length > 1e-6:
-                self.progress = max(0.0, min(1.0, 1.0 - d / self.length))
-            self._pursue(self.bx, self.by)
-            self.cmd_speed = 0.0 if self.geom_done else self.speed
-            return
-        lead = self.partner
-        if not lead.fresh(now, self.p.get("FS_POSE_TIMEOUT")):
-            self.cmd_speed = 0.0   # wait for the leader's pose; the segment timeout bounds this
-            return
-        off = self.seg.z
-        c = math.cos(lead.theta)
-        s = math.sin(lead.theta)
-        gx = lead.x - off * c
-        gy = lead.y - off * s
-        # leader distance to the target point
-        ldx = self.bx - lead.x
-        ldy = self.by - lead.y
-        ld = math.sqrt(ldx * ldx + ldy * ldy)
-        if self.pair_d0 <= 0.0:
-            self.pair_d0 = ld if ld > 1e-3 else 1e-3
-        self.progress = max(0.0, min(1.0, 1.0 - ld / self.pair_d0))
-        self.geom_done = ld <= PAIR_TOL
-        ex = (gx - est.x) * c + (gy - est.y) * s     # along-track error (+: we lag behind)
-        vlead = lead.vx * c + lead.vy * s
-        vmax = self.speed if self.speed >= 0 else -self.speed
-        v = vlead + self.p.get("PAIR_KP") * ex
-        if v < 0.0:
-            v = 0.0
-        if v > vmax:
-            v = vmax
-        self.cmd_speed = v
-        # aim at a point ahead of the slot along the leader's heading
-        self._pursue(gx + self.ld * c, gy + self.ld * s)

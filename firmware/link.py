@@ -15,7 +15,6 @@ from protocol import codec
 # dialect constants (protocol/tailbot.xml; tests/firmware/test_fw_budget.py checks them)
 _MAV_AUTOPILOT_GENERIC = const(0)
 _MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = const(246)
-_MAV_FRAME_LOCAL_NED = const(1)
 _MAV_MISSION_ACCEPTED = const(0)
 _MAV_MISSION_DENIED = const(14)
 _MAV_MISSION_INVALID = const(5)
@@ -33,8 +32,6 @@ _MAV_SEVERITY_NOTICE = const(5)
 _MAV_SEVERITY_WARNING = const(4)
 _MAV_TYPE_GCS = const(6)
 _MAV_TYPE_GROUND_ROVER = const(10)
-_TAILBOT_SEG_DOCK = const(31005)
-_TAILBOT_SEG_PAIR = const(31007)
 
 KEY_FILE = "signing.key"
 COMPID = const(1)
@@ -107,6 +104,7 @@ class Link:
         self.params = app.params
         self.sysid = app.sysid
         self.signing = None
+        self.next_ts_save = 0.0
         key = load_key(self.hal.store, self.hal.name not in ("sim", "fake", "base"))
         if key is not None:
             self._set_signing(key)
@@ -120,8 +118,8 @@ class Link:
         self.next_dock = 0.0
         self.param_i = -1          # next index of a PARAM_REQUEST_LIST stream (-1: none)
         self.texts = []
-        self.up = None             # mission upload state: [count, items, next, t_req, retries, sys, comp]
-        self.items = None          # last accepted upload (list of MISSION_ITEM_INT field dicts)
+        self.up = None             # mission upload state: [count, segments, next, t_req, retries, sys, comp, header]
+        self.items = None          # last accepted upload, as its Script (items are rebuilt for a download)
         self.last_hall = -1
         self.rx_bytes = 0
         self.tx_bytes = 0
@@ -236,7 +234,7 @@ class Link:
             self.mission_item(m, now)
         elif mid == _ID_MREQ_LIST:
             if f.get("mission_type", 0) == _MAV_MISSION_TYPE_MISSION:
-                n = len(self.items) if self.items else 0
+                n = len(self.items.segments) + 1 if self.items else 0
                 self.send("MISSION_COUNT", target_system=m.sysid, target_component=m.compid, count=n,
                           mission_type=0)
             else:
@@ -337,7 +335,7 @@ class Link:
             self.mission_ack(m.sysid, m.compid, _MAV_MISSION_NO_SPACE if n > MAX_ITEMS else _MAV_MISSION_INVALID,
                              "script needs a header and 1..%d segments, got %d items" % (MAX_ITEMS - 1, n))
             return
-        self.up = [n, [None] * n, 0, now, 0, m.sysid, m.compid]
+        self.up = [n, [], 0, now, 0, m.sysid, m.compid, None]
         self._request_item(now)
 
     def _request_item(self, now):
@@ -346,6 +344,7 @@ class Link:
         self.send("MISSION_REQUEST_INT", target_system=up[5], target_component=up[6], seq=up[2], mission_type=0)
 
     def mission_item(self, m, now):
+        """One item of an upload, validated as it arrives (only Segments are kept, not the items)."""
         up = self.up
         f = m.fields
         if up is None or f.get("mission_type", 0) != 0:
@@ -357,21 +356,29 @@ class Link:
             self.mission_ack(up[5], up[6], _MAV_MISSION_INVALID_SEQUENCE, "mission item %d out of sequence" % seq)
             self.up = None
             return
-        item = {}
-        for k in f:
-            item[k] = f[k]
-        up[1][seq] = item
+        from protocol import script as S
+
+        try:
+            if seq == 0:
+                h = S.header_of(f)
+                if h[1] != up[0] - 1:
+                    raise ValueError("header says %d segments but the mission has %d items" % (h[1], up[0]))
+                up[7] = h
+            else:
+                up[1].append(S.segment_of(f))
+        except ValueError as exc:
+            self.up = None
+            self.mission_ack(m.sysid, m.compid, _MAV_MISSION_INVALID, "script rejected: %s" % exc)
+            return
         up[2] += 1
         up[4] = 0
         if up[2] < up[0]:
             self._request_item(now)
             return
-        items = up[1]
         self.up = None
-        from protocol import script as S
-
+        h = up[7]
         try:
-            scr = S.from_mission_items(items)
+            scr = S.Script(h[0], up[1], target=h[2], role=h[3])
         except ValueError as exc:
             self.mission_ack(m.sysid, m.compid, _MAV_MISSION_INVALID, "script rejected: %s" % exc)
             return
@@ -379,22 +386,21 @@ class Link:
         if reason is not None:
             self.mission_ack(m.sysid, m.compid, _MAV_MISSION_DENIED, reason)
             return
-        self.items = items
+        self.items = scr
         self.mission_ack(m.sysid, m.compid, _MAV_MISSION_ACCEPTED)
         self.statustext(_MAV_SEVERITY_INFO, "script %d loaded (%d segments)" % (scr.script_id, len(scr.segments)))
 
     def mission_send_item(self, m):
         f = m.fields
         seq = f["seq"]
-        items = self.items
-        if not items or seq >= len(items):
+        scr = self.items
+        if scr is None or seq > len(scr.segments):
             self.mission_ack(m.sysid, m.compid, _MAV_MISSION_INVALID_SEQUENCE, "no mission item %d" % seq)
             return
-        it = items[seq]
-        self.send("MISSION_ITEM_INT", target_system=m.sysid, target_component=m.compid, seq=seq,
-                  frame=it.get("frame", _MAV_FRAME_LOCAL_NED), command=it["command"], current=it.get("current", 0),
-                  autocontinue=it.get("autocontinue", 1), param1=it["param1"], param2=it["param2"],
-                  param3=it["param3"], param4=it["param4"], x=it["x"], y=it["y"], z=it["z"], mission_type=0)
+        from protocol import script as S
+
+        it = S.mission_item(scr, seq, m.sysid, m.compid)
+        self.send("MISSION_ITEM_INT", **it)
 
     # ---- periodic telemetry ---------------------------------------------------------------
     def service(self, now):
@@ -442,12 +448,7 @@ class Link:
             self.last_hall = hall
             self.next_dock = now + 1.0
             scr = ex.script
-            partner = 0
-            if ex.state == 2 and ex.seg is not None and ex.seg.kind == _TAILBOT_SEG_DOCK:
-                partner = int(ex.seg.z)
-            elif ex.state == 2 and ex.seg is not None and ex.seg.kind == _TAILBOT_SEG_PAIR:
-                partner = int(ex.seg.arg)
-            self.send("TAILBOT_DOCK_STATUS", hall=hall, role=scr.role if scr is not None else 0, partner=partner)
+            self.send("TAILBOT_DOCK_STATUS", hall=hall, role=scr.role if scr is not None else 0, partner=0)
         if self.param_i >= 0:
             n = p.count()
             for _ in range(PARAMS_PER_TICK):

@@ -1,8 +1,7 @@
 # Tailbot firmware entry point.
 #   micropython firmware/main.py --board sim --data DIR [--sysid N]     (HIL / tests)
 #   on a board: main.py runs at boot, reads /board.json and keeps data in /data
-#   `import main; main.check()` (tailbot flash's boot check): import everything, build the App on a
-#   null HAL, print the heap figures; a MemoryError / ImportError shows as the traceback.
+#   `import bootcheck; bootcheck.run()` is tailbot flash's boot check (firmware/bootcheck.py).
 import sys
 
 
@@ -75,54 +74,6 @@ def main(argv=None):
         sys.stderr.write("main.py: error: %s\n" % exc)
         raise SystemExit(2) from None
     app.run()
-
-
-def check(board=None):
-    """Boot check without touching hardware or the car's journal: the board's backend module and the
-    App are imported, the App is built on the base HAL over a scratch store, then the heap is reported."""
-    import gc
-
-    _setup_path()
-    import boards
-    import hal
-
-    cfg = boards.load(board, _here())
-    backend = cfg.get("backend", "sim")
-    mod = hal.BACKENDS.get(backend)
-    if mod is None:
-        raise ValueError("board.json: unknown HAL backend %r (choose one of %s)" % (
-            backend, ", ".join(sorted(hal.BACKENDS))))
-    if backend == "sim" or _has_machine():   # machine/can backends need a board's `machine` module
-        __import__(mod, None, None, ["make"])
-    from app import App
-
-    scratch = cfg.get("data", "/data").rstrip("/") + "/bootcheck"
-    store = hal.Store(scratch)
-    h = hal.Hal(store)
-    h.log = _quiet
-    App(h, None)
-    for name in ("exec.json", "params.json"):
-        store.remove(name)
-    try:
-        import os
-
-        os.rmdir(scratch)
-    except OSError:
-        pass
-    gc.collect()
-    print("TAILBOT BOOTCHECK OK alloc=%d free=%d" % (gc.mem_alloc(), gc.mem_free()))
-
-
-def _has_machine():
-    try:
-        import machine  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-def _quiet(text):
-    pass
 
 
 if __name__ == "__main__":

@@ -1,37 +1,38 @@
-# Declared parameter table (ArduPilot style): name, default, min, max, units, is_int, doc.
+# Declared parameter table (ArduPilot style): name, default, min, max, is_int. Units and meanings
+# are documented in firmware/README.md (not carried in the car's RAM).
 # Persisted as JSON (only the values) in the data dir; served over the MAVLink PARAM protocol.
 # MicroPython-compatible: no typing/dataclasses.
 import math
 
 FILE = "params.json"
 
-# name (<= 16 chars), default, min, max, units, is_int, description
+# name (<= 16 chars), default, min, max, is_int
 TABLE = (
-    ("SYSID_THISMAV", 1, 1, 250, "", 1, "MAVLink system id of this car (takes effect on reboot)"),
-    ("FS_GCS_TIMEOUT", 1.0, 0.1, 30.0, "s", 0, "no GCS heartbeat for this long -> stop and report"),
-    ("FS_POSE_TIMEOUT", 1.0, 0.05, 10.0, "s", 0, "no pose feedback while running for this long -> stop"),
-    ("SPD_DRAG", 0.4, 0.05, 3.0, "m/s", 0, "default speed for drag/line/arc segments (speed 0)"),
-    ("SPD_STRIKE", 1.5, 0.1, 4.0, "m/s", 0, "default speed for strike segments (speed 0)"),
-    ("SPD_MAX", 2.0, 0.1, 5.0, "m/s", 0, "hard limit on commanded speed"),
-    ("SPD_ACCEL", 3.0, 0.1, 20.0, "m/s/s", 0, "slew limit on the speed command"),
-    ("STEER_MAX", 0.45, 0.05, 1.2, "rad", 0, "steering lock (limit on the steering command)"),
-    ("STEER_RATE", 6.0, 0.1, 50.0, "rad/s", 0, "slew limit on the steering command"),
-    ("WHEELBASE", 0.16, 0.03, 1.0, "m", 0, "axle distance for the bicycle model"),
-    ("TAIL_LEN", 0.70, 0.05, 3.0, "m", 0, "chain tail length"),
-    ("DOCK_RADIUS", 0.40, 0.05, 3.0, "m", 0, "follower circle radius around the anchor while docking"),
-    ("FENCE_ENABLE", 1, 0, 1, "", 1, "1: leaving the fence box stops the script"),
-    ("FENCE_X", 2.59, 0.1, 50.0, "m", 0, "fence half-width (arena centred on the origin)"),
-    ("FENCE_Y", 2.135, 0.1, 50.0, "m", 0, "fence half-height"),
-    ("PP_LOOKAHEAD", 0.15, 0.02, 2.0, "m", 0, "pure-pursuit look-ahead distance"),
-    ("PAIR_KP", 1.0, 0.0, 10.0, "1/s", 0, "pair driving: speed gain on the along-track offset error"),
-    ("POSE_BLEND", 1.0, 0.0, 1.0, "", 0, "weight of a pose fix against the dead-reckoned pose"),
-    ("POSE_LAG", 0.0, 0.0, 0.5, "s", 0, "age of a pose fix on arrival; fixes are moved forward by it"),
-    ("OBJ_STOP_MIN", 0.05, 0.0, 5.0, "m", 0, "min segment distance before 'object stopped' counts"),
-    ("SIGN_REQUIRE", 1, 0, 1, "", 1, "with a signing key: 1 rejects unsigned frames"),
-    ("SR_POSE_HZ", 10.0, 0.0, 50.0, "Hz", 0, "rate of TAILBOT_POSE (own estimate) telemetry"),
-    ("SR_STATUS_HZ", 5.0, 0.0, 50.0, "Hz", 0, "rate of TAILBOT_SCRIPT_STATUS while running"),
-    ("TICK_HZ", 100, 10, 500, "Hz", 1, "control loop rate (takes effect on reboot)"),
-    ("WDT_MS", 2000, 0, 60000, "ms", 1, "hardware watchdog timeout (0 off; machine boards only)"),
+    ("SYSID_THISMAV", 1, 1, 250, 1),
+    ("FS_GCS_TIMEOUT", 1.0, 0.1, 30.0, 0),
+    ("FS_POSE_TIMEOUT", 1.0, 0.05, 10.0, 0),
+    ("SPD_DRAG", 0.4, 0.05, 3.0, 0),
+    ("SPD_STRIKE", 1.5, 0.1, 4.0, 0),
+    ("SPD_MAX", 2.0, 0.1, 5.0, 0),
+    ("SPD_ACCEL", 3.0, 0.1, 20.0, 0),
+    ("STEER_MAX", 0.45, 0.05, 1.2, 0),
+    ("STEER_RATE", 6.0, 0.1, 50.0, 0),
+    ("WHEELBASE", 0.16, 0.03, 1.0, 0),
+    ("TAIL_LEN", 0.70, 0.05, 3.0, 0),
+    ("DOCK_RADIUS", 0.40, 0.05, 3.0, 0),
+    ("FENCE_ENABLE", 1, 0, 1, 1),
+    ("FENCE_X", 2.59, 0.1, 50.0, 0),
+    ("FENCE_Y", 2.135, 0.1, 50.0, 0),
+    ("PP_LOOKAHEAD", 0.15, 0.02, 2.0, 0),
+    ("PAIR_KP", 1.0, 0.0, 10.0, 0),
+    ("POSE_BLEND", 1.0, 0.0, 1.0, 0),
+    ("POSE_LAG", 0.0, 0.0, 0.5, 0),
+    ("OBJ_STOP_MIN", 0.05, 0.0, 5.0, 0),
+    ("SIGN_REQUIRE", 1, 0, 1, 1),
+    ("SR_POSE_HZ", 10.0, 0.0, 50.0, 0),
+    ("SR_STATUS_HZ", 5.0, 0.0, 50.0, 0),
+    ("TICK_HZ", 100, 10, 500, 1),
+    ("WDT_MS", 2000, 0, 60000, 1),
 )
 
 INDEX = {}
@@ -53,7 +54,7 @@ def check(name, value):
         return None, name + " must be finite"
     if v < row[2] or v > row[3]:
         return None, "%s=%g out of range [%g, %g]" % (name, v, row[2], row[3])
-    if row[5]:
+    if row[4]:
         if v != int(v):
             return None, name + " must be an integer"
         v = int(v)
@@ -111,4 +112,4 @@ class Params:
         return TABLE[i][0]
 
     def is_int(self, i):
-        return TABLE[i][5]
+        return TABLE[i][4]

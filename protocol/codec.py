@@ -14,6 +14,7 @@ API (docs/interfaces.md section 1):
 import hashlib
 import struct
 import time
+from array import array
 
 try:
     from micropython import const
@@ -39,7 +40,8 @@ _STATS = ("frames_ok", "bad_crc", "bad_signature", "replay", "unsigned_rejected"
 
 
 def _make_table():
-    t = []
+    # array('H'): 512 bytes in one block, where a tuple of 256 ints takes 2 kB on a 64-bit port
+    t = array("H", bytes(512))
     for i in range(256):
         c = i
         for _ in range(8):
@@ -47,8 +49,8 @@ def _make_table():
                 c = (c >> 1) ^ 0x8408
             else:
                 c >>= 1
-        t.append(c)
-    return tuple(t)
+        t[i] = c
+    return t
 
 
 _CRC_TABLE = _make_table()

@@ -191,13 +191,52 @@ def to_mission_items(script, target_system=0, target_component=0):
     """MISSION_ITEM_INT field dicts (seq 0 header, then one per segment) for the MISSION upload."""
     if not isinstance(script, Script):
         raise ValueError("expected a Script, got %r" % (script,))
-    items = [_item(0, HEADER, float(script.script_id), float(len(script.segments)), float(script.target),
-                   float(script.role), 0, 0, 0.0, target_system, target_component)]
-    for i, s in enumerate(script.segments):
-        items.append(_item(i + 1, s.kind, s.speed, float(s.end), s.timeout, s.arg,
-                           int(round(s.x * XY_SCALE)), int(round(s.y * XY_SCALE)), s.z,
-                           target_system, target_component))
-    return items
+    return [mission_item(script, i, target_system, target_component) for i in range(len(script.segments) + 1)]
+
+
+def mission_item(script, seq, target_system=0, target_component=0):
+    """The MISSION_ITEM_INT field dict of item seq (0 = header): what a car sends back on a mission
+    download without keeping the uploaded items (the values survive the wire exactly)."""
+    if seq == 0:
+        return _item(0, HEADER, float(script.script_id), float(len(script.segments)), float(script.target),
+                     float(script.role), 0, 0, 0.0, target_system, target_component)
+    s = script.segments[seq - 1]
+    return _item(seq, s.kind, s.speed, float(s.end), s.timeout, s.arg, int(round(s.x * XY_SCALE)),
+                 int(round(s.y * XY_SCALE)), s.z, target_system, target_component)
+
+
+def _check_item(it):
+    if it.get("frame", _MAV_FRAME_LOCAL_NED) != _MAV_FRAME_LOCAL_NED:
+        raise ValueError("item %d: frame %r, expected MAV_FRAME_LOCAL_NED (%d, the arena frame)" % (
+            it["seq"], it["frame"], _MAV_FRAME_LOCAL_NED))
+    if it.get("mission_type", 0) != _MAV_MISSION_TYPE_MISSION:
+        raise ValueError("item %d: mission_type %r, expected MAV_MISSION_TYPE_MISSION" % (
+            it["seq"], it["mission_type"]))
+
+
+def header_of(item):
+    """(script id, segment count, target, role) from the header item (seq 0), validated; the car
+    checks items one at a time as they arrive instead of keeping them all."""
+    _check_item(item)
+    if item.get("command") != HEADER:
+        raise ValueError("item 0 must be TAILBOT_SEG_HEADER (%d), got command %r" % (HEADER, item.get("command")))
+    n = _int(item.get("param2", 0), 0, MAX_SEGMENTS, "header segment count")
+    sid = _int(item.get("param1", 0.0), 0, MAX_SCRIPT_ID, "script id")
+    target = _int(item.get("param3", -1.0), -1, MAX_SCRIPT_ID, "target tag id")
+    role = _int(item.get("param4", 0.0), 0, 3, "role")
+    return sid, n, target, role
+
+
+def segment_of(item):
+    """The Segment of a segment item (seq >= 1), validated (ValueError names the item)."""
+    _check_item(item)
+    try:
+        return Segment(item.get("command"), item.get("param1", 0.0), item.get("param2", 0.0),
+                       item.get("param3", 0.0), item.get("param4", 0.0),
+                       _num(item.get("x", 0), "x") / XY_SCALE, _num(item.get("y", 0), "y") / XY_SCALE,
+                       item.get("z", 0.0))
+    except ValueError as exc:
+        raise ValueError("item %d: %s" % (item.get("seq", -1), exc)) from None
 
 
 def from_mission_items(items):
@@ -218,26 +257,12 @@ def from_mission_items(items):
         if i not in byseq:
             raise ValueError("mission item seq %d missing (items must be numbered 0..%d)" % (i, len(items) - 1))
     for it in items:
-        if it.get("frame", _MAV_FRAME_LOCAL_NED) != _MAV_FRAME_LOCAL_NED:
-            raise ValueError("item %d: frame %r, expected MAV_FRAME_LOCAL_NED (%d, the arena frame)" % (
-                it["seq"], it["frame"], _MAV_FRAME_LOCAL_NED))
-        if it.get("mission_type", 0) != _MAV_MISSION_TYPE_MISSION:
-            raise ValueError("item %d: mission_type %r, expected MAV_MISSION_TYPE_MISSION" % (
-                it["seq"], it["mission_type"]))
+        _check_item(it)
     h = byseq[0]
     if h.get("command") != HEADER:
         raise ValueError("item 0 must be TAILBOT_SEG_HEADER (%d), got command %r" % (HEADER, h.get("command")))
     n = _int(h.get("param2", 0), 0, MAX_SEGMENTS, "header segment count")
     if n != len(items) - 1:
         raise ValueError("header says %d segments but %d items follow" % (n, len(items) - 1))
-    segs = []
-    for i in range(1, len(items)):
-        it = byseq[i]
-        try:
-            segs.append(Segment(it.get("command"), it.get("param1", 0.0), it.get("param2", 0.0),
-                                it.get("param3", 0.0), it.get("param4", 0.0),
-                                _num(it.get("x", 0), "x") / XY_SCALE, _num(it.get("y", 0), "y") / XY_SCALE,
-                                it.get("z", 0.0)))
-        except ValueError as exc:
-            raise ValueError("item %d: %s" % (i, exc)) from None
+    segs = [segment_of(byseq[i]) for i in range(1, len(items))]
     return Script(h.get("param1", 0.0), segs, target=h.get("param3", -1.0), role=h.get("param4", 0.0))

@@ -62,7 +62,6 @@ class SimHal(hal.Hal):
         self.uart = SimUart()
         self.clock = SimClock()
         self.reboot_requested = False
-        self.out = {"t": 0, "speed": 0.0, "steer": 0.0, "hook": 0, "led": 0, "tx": ""}
 
     def hello(self, sysid, tick_us):
         self._write({"hello": "tailbot", "tick_us": tick_us, "sysid": sysid})
@@ -101,21 +100,22 @@ class SimHal(hal.Hal):
         return True
 
     def end_tick(self):
-        out = self.out
-        out["t"] = self.clock.t
-        out["speed"] = self.drive.speed
-        out["steer"] = self.steer.angle
-        out["hook"] = self.hook.on
-        out["led"] = self.led.value
+        # Written in small pieces, not json.dumps of one dict: a tick line with a few hundred bytes
+        # of radio hex would need one contiguous block, which a fragmented small heap may not have.
+        w = self.stdout.write
+        w('{"t": %d, "speed": %r, "steer": %r, "hook": %d, "led": %d, "tx": "' % (
+            self.clock.t, self.drive.speed, self.steer.angle, self.hook.on, self.led.value))
         tx = self.uart.tx
         if tx:
-            out["tx"] = binascii.hexlify(tx).decode()
+            mv = memoryview(tx)
+            for i in range(0, len(tx), 96):
+                w(binascii.hexlify(mv[i:i + 96]).decode())
             self.uart.tx = bytearray()
-        else:
-            out["tx"] = ""
+        w('"')
         if self.reboot_requested:
-            out["reboot"] = 1
-        self._write(out)
+            w(', "reboot": 1')
+        w("}\n")
+        self.stdout.flush()
 
     def reboot(self):
         # The runner restarts the process with the same data dir when it sees "reboot": 1.

@@ -223,7 +223,7 @@ def copy_commands(bundle: Bundle, port: str, mpremote: str = "mpremote", reset: 
     """One mpremote invocation: make the directories, copy every file, (boot-check,) soft-reset the board.
 
     Paths are relative to the board's working directory (the filesystem root after boot). The boot
-    check imports main.py and runs main.check(): every module imported and the App built on a null
+    check runs firmware/bootcheck.py on the board: every module imported and the App built on a null
     HAL, which prints BOOT_OK and the heap figures, or a traceback (mpremote then stops, exit 1)."""
     cmd = [mpremote, "connect", port]
     if not reset:
@@ -234,7 +234,7 @@ def copy_commands(bundle: Bundle, port: str, mpremote: str = "mpremote", reset: 
     for f in bundle.files:
         cmd += ["+", "fs", "cp", str(bundle.source(f)), ":" + f]
     if check:
-        cmd += ["+", "exec", "import main\nmain.check()"]
+        cmd += ["+", "exec", "import bootcheck\nbootcheck.run()"]
     if reset:
         cmd += ["+", "soft-reset"]
     return [cmd]

@@ -166,25 +166,15 @@ def test_strike_until_object_stopped_keeps_circling_past_sweep():
     g.obj = None
 
 
-def test_dock_anchor_holds_follower_circles():
+def test_dock_and_pair_kinds_are_refused_at_load():
+    # DOCK (circling the anchor) and PAIR (holding behind a leader) do not match the physics; the
+    # ground station docks with LINE/ARC segments ending DOCKED and a HOLD, so the car refuses them
     a, h, g, _ = new_app()
-    start(a, g, Script(20, [Segment("DOCK", 0.0, 2, 10.0, 0.0, 0.0, 0.0, 2.0)], role=1))
-    g.run(1.0)
-    check(h.drive.speed == 0.0 and abs(h.car.x) < 1e-6, "anchor moved")
-    h.hall.value = 2
-    g.run(0.1)
-    check(a.executor.state == M.TAILBOT_SCRIPT_DONE, "anchor not done when docked")
-
-    b, hb, gb, _ = new_app(sysid=2)
-    gb.partner = (0.0, 0.4, 0.0, 0.0, 0.0)
-    start(b, gb, Script(21, [Segment("DOCK", 0.3, 2, 20.0, 1.0, 0.0, 0.4, 1.0)], role=2))
-    gb.run(4.0)
-    d = math.sqrt(hb.car.x ** 2 + (hb.car.y - 0.4) ** 2)
-    near(d, b.params.get("DOCK_RADIUS"), 0.08, "follower circle radius around the anchor")
-    check(b.executor.state == M.TAILBOT_SCRIPT_RUNNING, "follower stopped before docking")
-    hb.hall.value = 2
-    gb.run(0.1)
-    check(b.executor.state == M.TAILBOT_SCRIPT_DONE, "follower not done when docked")
+    for sid, seg in ((20, Segment("DOCK", 0.0, 2, 10.0, 0.0, 0.0, 0.0, 2.0)),
+                     (21, Segment("PAIR", 0.5, 0, 20.0, 1.0, 1.5, 0.0, 0.4))):
+        why = a.executor.load(Script(sid, [Segment("HOLD", 0.0, 6, 0.5), seg], role=2))
+        check(why is not None and "segment 2" in why and "not run by this firmware" in why, "accepted: %r" % why)
+        check(a.executor.state == 0, "a refused script was loaded")
 
 
 def test_split_drive_and_hold():
@@ -216,22 +206,6 @@ def test_split_reverse_until_undocked():
     h.hall.value = 0
     g.run(0.2)
     check(a.executor.state == M.TAILBOT_SCRIPT_DONE, "undocked did not end the reversing split")
-
-
-def test_pair_follower_keeps_offset():
-    a, h, g, _ = new_app(sysid=2)
-    lead = [0.5, 0.0]
-    g.partner = (lead[0], lead[1], 0.0, 0.25, 0.0)
-    start(a, g, Script(24, [Segment("PAIR", 0.5, 0, 20.0, 1.0, 1.5, 0.0, 0.4)], role=2))
-    for _ in range(1000):
-        lead[0] += 0.25 * 0.01
-        g.partner = (lead[0], 0.0, 0.0, 0.25, 0.0)
-        g.tick()
-        if a.executor.state != M.TAILBOT_SCRIPT_RUNNING:
-            break
-    check(a.executor.state == M.TAILBOT_SCRIPT_DONE, "pair segment did not finish (leader at target)")
-    near(lead[0] - h.car.x, 0.4, 0.08, "follow gap")
-    near(h.car.y, 0.0, 0.03, "follower lateral error")
 
 
 def test_hook_arm_and_hold_time():
