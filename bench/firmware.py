@@ -1,11 +1,14 @@
-"""Firmware tick cost under real MicroPython: per-tick time and heap for a running script.
+"""Firmware tick cost and heap under real MicroPython, at the board's heap.
 
-Runs the real App (sensors -> link -> executor -> controller -> failsafe) on an in-process fake HAL
-(kinematic car, GCS heartbeats 2 Hz, tracker pose 20 Hz, telemetry out), times app.tick() with
-time.ticks_us and tracks gc.mem_alloc(). Baseline in the same run: the idle tick (no script).
-Targets: median running tick <= 2 ms; no retained heap growth over 10,000 ticks after warm-up.
+Runs the real App (sensors -> link -> executor -> controller -> failsafe) from the .mpy build (as a
+board loads it) on an in-process fake HAL (kinematic car, GCS heartbeats 2 Hz, tracker pose 20 Hz,
+telemetry out), times app.tick() with time.ticks_us and tracks gc.mem_alloc(). Per heap: live heap
+after boot and after the mission, peak, allocation per tick, GC pause (an explicit gc.collect()
+every 50 ticks) p50/p99/max, tick p50/p99/max. Baselines in the same run: the idle tick, and the
+same run at 4M (the HIL's heap before board budgets). Targets: median running tick <= 2 ms; no
+retained heap growth over the run.
 
-    .venv/bin/python bench/firmware.py [--ticks 10000] [--python micropython|cpython]
+    .venv/bin/python bench/firmware.py [--ticks 10000] [--heap SIZE] [--python micropython|cpython]
 """
 
 from __future__ import annotations
@@ -23,8 +26,11 @@ ROOT = Path(__file__).resolve().parent.parent
 MP_BENCH = r'''
 import sys, gc, math
 ROOT = sys.argv[1]; DATA = sys.argv[2]; N = int(sys.argv[3])
-for p in (ROOT + "/firmware", ROOT):
-    sys.path.insert(0, p)
+sys.path.insert(0, ROOT)
+try:
+    from micropython import mem_peak
+except ImportError:
+    mem_peak = None
 try:
     from time import ticks_us, ticks_diff
 except ImportError:
@@ -68,6 +74,7 @@ class H(hal.Hal):
 
 h = H()
 app = App(h, 1)
+gc.collect(); boot_live = gc.mem_alloc()
 gcs = codec.Packer(255, 190)
 trk = codec.Packer(254, 197)
 st = {"x": 0.0, "y": 0.0, "th": 0.0, "v": 0.0}
@@ -94,8 +101,9 @@ def car():
 from array import array
 NB = 4096
 hist = array("I", [0] * (NB + 1))   # 1 us bins, last bin = overflow (no per-tick list: board-sized heap)
-mx = [0]
-def phase(n, k0):
+ghist = array("I", [0] * (NB + 1))  # gc.collect() pause bins
+mx = [0, 0, 0]                      # max tick, max gc pause, peak gc.mem_alloc()
+def phase(n, k0, gcs=False):
     for i in range(NB + 1):
         hist[i] = 0
     mx[0] = 0
@@ -107,16 +115,26 @@ def phase(n, k0):
         hist[d if d < NB else NB] += 1
         if d > mx[0]:
             mx[0] = d
+        a = gc.mem_alloc()
+        if a > mx[2]:
+            mx[2] = a
         car()
+        if gcs and k % 50 == 49:
+            t0 = ticks_us()
+            gc.collect()
+            d = ticks_diff(ticks_us(), t0)
+            ghist[d if d < NB else NB] += 1
+            if d > mx[1]:
+                mx[1] = d
 
-def pct(q):
+def pct(q, hh=hist):
     total = 0
     for i in range(NB + 1):
-        total += hist[i]
+        total += hh[i]
     want = q * total
     c = 0
     for i in range(NB + 1):
-        c += hist[i]
+        c += hh[i]
         if c >= want:
             return i
     return NB
@@ -132,60 +150,105 @@ r, why = app.start_script(1, app.now)
 assert r == 0, why
 phase(WARM, 2000)
 gc.collect(); m0 = gc.mem_alloc()
+mx[2] = 0
 phase(N, 2000 + WARM)
 running = app.executor.state == 2
 gc.collect(); m1 = gc.mem_alloc()
+peak = mx[2]
 run_med = pct(0.5); run_p95 = pct(0.95); run_p99 = pct(0.99); run_max = mx[0]
+phase(1000, 2000 + WARM + N + 100, True)
+gc_p50 = pct(0.5, ghist); gc_p99 = pct(0.99, ghist); gc_max = mx[1]
 # allocation rate with the collector off
 gc.collect(); gc.disable(); a0 = gc.mem_alloc()
 phase(100, 2000 + WARM + N)
 a1 = gc.mem_alloc(); gc.enable()
 t0 = ticks_us(); gc.collect(); gc_us = ticks_diff(ticks_us(), t0)
-print("RESULT " + repr({"idle_med": idle_med, "run_med": run_med, "run_p95": run_p95,
+print("RESULT " + repr({"boot_live": boot_live, "peak": peak, "gc_p50": gc_p50, "gc_p99": gc_p99, "gc_max": gc_max,
+      "mem_peak": mem_peak() if mem_peak else -1, "idle_med": idle_med, "run_med": run_med, "run_p95": run_p95,
       "run_p99": run_p99, "run_max": run_max, "heap_before": m0, "heap_after": m1,
       "alloc_per_tick": (a1 - a0) / 100.0, "gc_us": gc_us, "heap_total": gc.mem_alloc() + gc.mem_free(), "still_running": running, "tx_bytes": h.uart.n_tx,
       "progress": app.executor.progress, "segment": app.executor.index + 1}).replace("'", '"').replace("True", "true").replace("False", "false"))
 '''
 
 
+def _run(cmd: list[str], build: Path, ticks: int) -> dict | str:
+    """One bench run; its RESULT dict, or the firmware's error (e.g. a MemoryError at this heap)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        script = Path(tmp) / "bench_mp.py"
+        script.write_text(MP_BENCH)
+        r = subprocess.run(cmd + [str(script), str(build), tmp + "/data", str(ticks)], capture_output=True,
+                           text=True, timeout=900)
+    lines = [x for x in r.stdout.splitlines() if x.startswith("RESULT ")]
+    if r.returncode != 0 or not lines:
+        tail = [x for x in (r.stdout + r.stderr).splitlines() if x.strip()][-3:]
+        return " | ".join(x.strip() for x in tail) or f"exit {r.returncode}"
+    return json.loads(lines[0][7:])
+
+
+def _report(label: str, res: dict, ticks: int) -> None:
+    growth = res["heap_after"] - res["heap_before"]
+    print(f"== {label}")
+    print("  live heap after boot %6.1f kB, after the mission %6.1f kB (growth %+d B, target <= 0: %s); peak %6.1f kB "
+          "of %d kB" % (res["boot_live"] / 1024, res["heap_after"] / 1024, growth, "OK" if growth <= 0 else "MISSED",
+                        res["peak"] / 1024, res.get("heap_total", 0) // 1024))
+    print("  idle tick median     %6d us   (baseline)" % res["idle_med"])
+    print("  running tick p50 / p99 / max  %d / %d / %d us   ratio p50 vs idle %.2f   target p50 <= 2000 us: %s" % (
+        res["run_med"], res["run_p99"], res["run_max"], res["run_med"] / max(1, res["idle_med"]),
+        "OK" if res["run_med"] <= 2000 else "MISSED"))
+    print("  allocation %.0f B/tick; gc.collect() pause p50 / p99 / max  %d / %d / %d us" % (
+        res["alloc_per_tick"], res["gc_p50"], res["gc_p99"], res["gc_max"]))
+    print("  script still running at the end: %s (segment %d, progress %.2f); telemetry %d B over %d ticks" % (
+        res["still_running"], res["segment"], res["progress"], res["tx_bytes"], ticks))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--ticks", type=int, default=10000)
     ap.add_argument("--python", default="micropython", choices=["micropython", "cpython"])
-    ap.add_argument("--heap", default="256k", help="MicroPython heap size (-X heapsize), board-like by default")
+    ap.add_argument("--heap", default=None, help="MicroPython heap (-X heapsize), e.g. 128k; default: every "
+                    "board file's declared HIL heap, plus 4M as the baseline")
     args = ap.parse_args()
-    if args.python == "micropython":
-        exe = Path(sys.executable).parent / "micropython"
-        cmd = [str(exe) if exe.exists() else (shutil.which("micropython") or "micropython"), "-X",
-               "heapsize=" + args.heap]
+    sys.path.insert(0, str(ROOT))
+    from hil.firmware_runner import board_heap, find_micropython, parse_heap
+
+    if args.python == "cpython":
+        src = Path(tempfile.mkdtemp(prefix="tailbot-bench-"))
+        try:
+            shutil.copytree(ROOT / "firmware", src, dirs_exist_ok=True)
+            shutil.copytree(ROOT / "protocol", src / "protocol")
+            res = _run([sys.executable], src, args.ticks)
+        finally:
+            shutil.rmtree(src, ignore_errors=True)
+        if isinstance(res, str):
+            print(res, file=sys.stderr)
+            return 1
+        _report("cpython (no heap limit)", res, args.ticks)
+        return 0
+    from groundstation.commands.flash import cached_build
+
+    exe = find_micropython() or "micropython"
+    build = cached_build()
+    if args.heap:
+        try:
+            heaps = [("--heap", args.heap)]
+            parse_heap(args.heap)
+        except ValueError as exc:
+            print(f"bench/firmware.py: --heap: {exc}", file=sys.stderr)
+            return 2
     else:
-        cmd = [sys.executable]
-    with tempfile.TemporaryDirectory() as tmp:
-        script = Path(tmp) / "bench_mp.py"
-        script.write_text(MP_BENCH)
-        r = subprocess.run(cmd + [str(script), str(ROOT), tmp + "/data", str(args.ticks)], capture_output=True,
-                           text=True, timeout=600)
-    if r.returncode != 0:
-        print(r.stdout + r.stderr, file=sys.stderr)
-        return 1
-    line = next(x for x in r.stdout.splitlines() if x.startswith("RESULT "))
-    res = json.loads(line[7:])
-    growth = res["heap_after"] - res["heap_before"]
-    print("firmware tick under %s, %d ticks of a running script (line + wind), 100 Hz lockstep" % (args.python,
-                                                                                                 args.ticks))
-    print("  idle tick median     %6d us   (baseline)" % res["idle_med"])
-    print("  running tick median  %6d us   ratio vs idle %.2f   target <= 2000 us: %s" % (
-        res["run_med"], res["run_med"] / max(1, res["idle_med"]), "OK" if res["run_med"] <= 2000 else "MISSED"))
-    print("  running p95 / p99 / max  %d / %d / %d us" % (res["run_p95"], res["run_p99"], res["run_max"]))
-    print("  heap after warm-up %d B, after %d ticks %d B: growth %+d B   target 0: %s" % (
-        res["heap_before"], args.ticks, res["heap_after"], growth, "OK" if growth <= 0 else "MISSED"))
-    print("  transient allocation  %.0f B/tick (boxed floats; reclaimed by the GC); one gc.collect() %d us "
-          "on a %d kB heap" % (res["alloc_per_tick"], res.get("gc_us", 0), res.get("heap_total", 0) // 1024))
-    print("  script still running at the end: %s (segment %d, progress %.2f); telemetry %d B" % (
-        res["still_running"], res["segment"], res["progress"], res["tx_bytes"]))
-    if args.python == "micropython":
-        _sim_link_figures()
-    return 0
+        heaps = [("board sim (HIL)", board_heap("sim")), ("baseline: the HIL's old heap", "4M")]
+    print("firmware tick under micropython (.mpy build), %d ticks of a running script (line + wind), 100 Hz "
+          "lockstep" % args.ticks)
+    failed = False
+    for label, heap in heaps:
+        res = _run([exe, "-X", f"heapsize={parse_heap(heap)}"], build, args.ticks)
+        if isinstance(res, str):
+            print(f"== {label}, heap {heap}: FAILED: {res}")
+            failed = True
+            continue
+        _report(f"{label}, heap {heap}", res, args.ticks)
+    _sim_link_figures()
+    return 1 if failed else 0
 
 
 def _sim_link_figures(n: int = 2000) -> None:

@@ -30,6 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-time", type=float, default=None, help="simulated-time budget in seconds")
     p.add_argument("--no-camera", action="store_true",
                    help="feed poses from physics instead of rendering frames and tracking tags")
+    p.add_argument("--heap", default=None, metavar="SIZE",
+                   help="firmware MicroPython heap, e.g. 128k (default: the board file's declared heap)")
     p.add_argument("--model", default=None, help="primitive model file or name (default: the scenario's)")
     f = p.add_argument_group("fault injection (seeded by --seed; adds to the scenario's [hil.faults])")
     f.add_argument("--link-loss", type=float, default=None, metavar="P", help="radio packet loss probability 0..1")

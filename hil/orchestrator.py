@@ -63,11 +63,11 @@ class SimClock:
         self._t_us = t_us
 
 
-def _real_firmware(python: str) -> FirmwareFactory:
+def _real_firmware(python: str, heap: str | None = None) -> FirmwareFactory:
     def make(robot_id: str, sysid: int, data_dir: Path) -> Firmware:
         from hil.firmware_runner import FirmwareProcess
 
-        return FirmwareProcess(sysid, data_dir, python=python)
+        return FirmwareProcess(sysid, data_dir, python=python, heap=heap)
 
     return make
 
@@ -79,7 +79,8 @@ class Orchestrator:
                  camera: bool = True, realtime: bool = False, radio_params: RadioParams | None = None,
                  physics: PhysicsParams | None = None, data_dir: str | Path | None = None,
                  firmware_factory: FirmwareFactory | None = None, camera_hz: float = 30.0, rate: float = 1.0,
-                 pty: bool = True, radio_period: float = 0.001, camera_latency: float = 0.02):
+                 pty: bool = True, radio_period: float = 0.001, camera_latency: float = 0.02,
+                 heap: str | None = None):
         if not isinstance(scenario, Scenario):
             scenario = load_scenario(scenario)
         self.scenario = scenario
@@ -102,7 +103,15 @@ class Orchestrator:
         self.ptys = {rid: PtyEndpoint() for rid in ids} if pty else {}
         self._own_dir = data_dir is None
         self.data_dir = owned_tempdir("tailbot-hil-") if data_dir is None else Path(data_dir)
-        factory = firmware_factory or _real_firmware(python)
+        if heap is not None:
+            from hil.firmware_runner import parse_heap
+
+            try:
+                parse_heap(heap)
+            except ValueError as exc:
+                raise BadInput(f"--heap: {exc}") from None
+        # heap: the firmware's MicroPython heap (None: the board file's declared heap)
+        factory = firmware_factory or _real_firmware(python, heap)
         self.sysids = {rid: i + 1 for i, rid in enumerate(ids)}
         self.firmware = {rid: factory(rid, self.sysids[rid], self.data_dir / rid) for rid in ids}
         self.actuators: dict[str, dict] = {rid: {"speed": 0.0, "steer": 0.0, "hook": 0, "led": 0} for rid in ids}

@@ -51,6 +51,7 @@ class SimOptions:
     faults: FaultPlan | None = None   # on top of the scenario's [hil.faults] table
     sign: bool = False                # fresh signing key provisioned into every car before boot
     tracking_stop_after: float = 5.0  # stop-all when a car/object is untracked this long (0 = never)
+    heap: str | None = None           # firmware MicroPython heap (e.g. "128k"); None: the board file's
 
 
 class RestDetector:
@@ -162,7 +163,7 @@ def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
             rec.event(0.0, "faults", faults=faults.describe())
             _stderr("tailbot sim: injected faults: " + "; ".join(faults.describe()))
         orch = Orchestrator(sc, seed, python=opts.python, camera=opts.camera, realtime=opts.realtime,
-                            radio_params=radio, camera_hz=opts.camera_hz)
+                            radio_params=radio, camera_hz=opts.camera_hz, heap=opts.heap)
         provision_firmware_params(orch, loop_pose_lag(orch, opts.cycle))   # STEER_MAX, POSE_LAG of this rig
         key = None
         if opts.sign:
@@ -319,6 +320,7 @@ def main(args: argparse.Namespace) -> int:
                             getattr(args, "reboot", None) or (), getattr(args, "stall", None) or (), seed=seed,
                             link_duplicate=getattr(args, "link_duplicate", None))
     opts = SimOptions(seed=args.seed, out=args.out, python=args.python, camera=not args.no_camera,
+                      heap=getattr(args, "heap", None),
                       realtime=args.realtime, max_time=args.max_time, model=args.model, progress=True,
                       faults=faults, sign=bool(getattr(args, "sign", False)))
     res = run_scenario(sc, opts)

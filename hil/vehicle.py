@@ -213,6 +213,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--link", required=True, help="tcpin:HOST:PORT, udpout:HOST:PORT, udpin:HOST:PORT or a serial device")
     p.add_argument("--id", type=int, default=1, help="MAVLink system id of the car (1..250, default 1)")
     p.add_argument("--python", default="micropython", help="firmware interpreter: micropython (default) or cpython")
+    p.add_argument("--heap", default=None, metavar="SIZE",
+                   help="firmware MicroPython heap, e.g. 128k (default: the board file's declared heap)")
     p.add_argument("--data", default=None, help="firmware data dir (params, journal); default: a fresh temp dir")
     p.add_argument("--pose", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "THETA"),
                    help="start pose in the arena frame (m, m, rad)")
@@ -314,6 +316,13 @@ def run(args: argparse.Namespace) -> int:
         raise BadInput("--id must be 1..250, got %d" % args.id)
     if args.speedup is not None and args.speedup < 0:
         raise BadInput("--speedup must be >= 0")
+    if args.heap is not None:
+        from hil.firmware_runner import parse_heap
+
+        try:
+            parse_heap(args.heap)
+        except ValueError as exc:
+            raise BadInput(f"--heap: {exc}") from None
     try:
         link = open_link(args.link, baud=args.baud)
     except LinkURLError as exc:
@@ -326,7 +335,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         world = KinematicWorld()
         world.add_car(args.id, x, y, th)
-    fw = FirmwareProcess(args.id, data_dir, python=args.python)
+    fw = FirmwareProcess(args.id, data_dir, python=args.python, heap=args.heap)
     stop = _Stop()
 
     def _on_signal(signum: int, frame: object) -> None:
