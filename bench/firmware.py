@@ -26,6 +26,20 @@ ROOT = Path(__file__).resolve().parent.parent
 MP_BENCH = r'''
 import sys, gc, math
 ROOT = sys.argv[1]; DATA = sys.argv[2]; N = int(sys.argv[3])
+from array import array
+FINE = 1024                          # 1 us bins up to 1 ms, then 64 us bins up to ~33 ms
+COARSE = 64
+NBINS = FINE + 512
+hist = array("H", bytes(2 * NBINS))  # preallocated before boot: a board-sized heap has no room for lists
+ghist = array("H", bytes(2 * NBINS))  # gc.collect() pause bins
+
+def _bin(d):
+    if d < FINE:
+        return d
+    b = FINE + (d - FINE) // COARSE
+    return b if b < NBINS else NBINS - 1
+
+gc.collect(); base_live = gc.mem_alloc()   # the interpreter + this bench script, before the firmware
 sys.path.insert(0, ROOT)
 try:
     from micropython import mem_peak
@@ -98,13 +112,10 @@ def car():
     h.odo.odo += st["v"] * dt; h.odo.gyro = om
     h.clock.t += 10000
 
-from array import array
-NB = 4096
-hist = array("I", [0] * (NB + 1))   # 1 us bins, last bin = overflow (no per-tick list: board-sized heap)
-ghist = array("I", [0] * (NB + 1))  # gc.collect() pause bins
-mx = [0, 0, 0]                      # max tick, max gc pause, peak gc.mem_alloc()
+mx = [0, 0, 0]                      # max tick, max gc pause, peak live heap
+
 def phase(n, k0, gcs=False):
-    for i in range(NB + 1):
+    for i in range(NBINS):
         hist[i] = 0
     mx[0] = 0
     for k in range(n):
@@ -112,32 +123,32 @@ def phase(n, k0, gcs=False):
         t0 = ticks_us()
         app.tick()
         d = ticks_diff(ticks_us(), t0)
-        hist[d if d < NB else NB] += 1
+        hist[_bin(d)] += 1
         if d > mx[0]:
             mx[0] = d
-        a = gc.mem_alloc()
-        if a > mx[2]:
-            mx[2] = a
         car()
         if gcs and k % 50 == 49:
             t0 = ticks_us()
             gc.collect()
             d = ticks_diff(ticks_us(), t0)
-            ghist[d if d < NB else NB] += 1
+            ghist[_bin(d)] += 1
             if d > mx[1]:
                 mx[1] = d
+            a = gc.mem_alloc()
+            if a > mx[2]:
+                mx[2] = a
 
 def pct(q, hh=hist):
     total = 0
-    for i in range(NB + 1):
+    for i in range(NBINS):
         total += hh[i]
     want = q * total
     c = 0
-    for i in range(NB + 1):
+    for i in range(NBINS):
         c += hh[i]
         if c >= want:
-            return i
-    return NB
+            return i if i < FINE else FINE + (i - FINE) * COARSE
+    return FINE + (NBINS - FINE) * COARSE
 
 WARM = 500
 phase(2000, 0)
@@ -150,23 +161,34 @@ r, why = app.start_script(1, app.now)
 assert r == 0, why
 phase(WARM, 2000)
 gc.collect(); m0 = gc.mem_alloc()
-mx[2] = 0
 phase(N, 2000 + WARM)
 running = app.executor.state == 2
 gc.collect(); m1 = gc.mem_alloc()
-peak = mx[2]
 run_med = pct(0.5); run_p95 = pct(0.95); run_p99 = pct(0.99); run_max = mx[0]
-phase(1000, 2000 + WARM + N + 100, True)
+phase(1000, 2000 + WARM + N + 100, True)   # GC pauses and peak live heap: gc.collect() every 50 ticks
+peak = mx[2]
 gc_p50 = pct(0.5, ghist); gc_p99 = pct(0.99, ghist); gc_max = mx[1]
-# allocation rate with the collector off
-gc.collect(); gc.disable(); a0 = gc.mem_alloc()
-phase(100, 2000 + WARM + N)
-a1 = gc.mem_alloc(); gc.enable()
+# allocation rate: micropython.mem_total() (bytes allocated so far) where the port has it, with the
+# collector on; else with the collector off over a few ticks that fit the heap
+try:
+    from micropython import mem_total
+except ImportError:
+    mem_total = None
+NA = 1000 if mem_total else max(1, min(100, gc.mem_free() // 8000))
+if mem_total:
+    a0 = mem_total()
+else:
+    gc.collect(); gc.disable(); a0 = gc.mem_alloc()
+phase(NA, 2000 + WARM + N)
+if mem_total:
+    a1 = mem_total()
+else:
+    a1 = gc.mem_alloc(); gc.enable()
 t0 = ticks_us(); gc.collect(); gc_us = ticks_diff(ticks_us(), t0)
-print("RESULT " + repr({"boot_live": boot_live, "peak": peak, "gc_p50": gc_p50, "gc_p99": gc_p99, "gc_max": gc_max,
+print("RESULT " + repr({"bench_live": base_live, "boot_live": boot_live, "peak": peak, "gc_p50": gc_p50, "gc_p99": gc_p99, "gc_max": gc_max,
       "mem_peak": mem_peak() if mem_peak else -1, "idle_med": idle_med, "run_med": run_med, "run_p95": run_p95,
       "run_p99": run_p99, "run_max": run_max, "heap_before": m0, "heap_after": m1,
-      "alloc_per_tick": (a1 - a0) / 100.0, "gc_us": gc_us, "heap_total": gc.mem_alloc() + gc.mem_free(), "still_running": running, "tx_bytes": h.uart.n_tx,
+      "alloc_per_tick": (a1 - a0) / NA, "gc_us": gc_us, "heap_total": gc.mem_alloc() + gc.mem_free(), "still_running": running, "tx_bytes": h.uart.n_tx,
       "progress": app.executor.progress, "segment": app.executor.index + 1}).replace("'", '"').replace("True", "true").replace("False", "false"))
 '''
 
@@ -187,10 +209,13 @@ def _run(cmd: list[str], build: Path, ticks: int) -> dict | str:
 
 def _report(label: str, res: dict, ticks: int) -> None:
     growth = res["heap_after"] - res["heap_before"]
+    base = res["bench_live"]       # interpreter + bench script: not the firmware's
     print(f"== {label}")
-    print("  live heap after boot %6.1f kB, after the mission %6.1f kB (growth %+d B, target <= 0: %s); peak %6.1f kB "
-          "of %d kB" % (res["boot_live"] / 1024, res["heap_after"] / 1024, growth, "OK" if growth <= 0 else "MISSED",
-                        res["peak"] / 1024, res.get("heap_total", 0) // 1024))
+    print("  firmware live heap after boot %.1f kB, after %d mission ticks %.1f kB (growth %+d B, target <= 0: %s); "
+          "peak live %.1f kB (bench harness %.1f kB more; heap %d kB)" % (
+              (res["boot_live"] - base) / 1024, ticks, (res["heap_after"] - base) / 1024, growth,
+              "OK" if growth <= 0 else "MISSED", (res["peak"] - base) / 1024, base / 1024,
+              res.get("heap_total", 0) // 1024))
     print("  idle tick median     %6d us   (baseline)" % res["idle_med"])
     print("  running tick p50 / p99 / max  %d / %d / %d us   ratio p50 vs idle %.2f   target p50 <= 2000 us: %s" % (
         res["run_med"], res["run_p99"], res["run_max"], res["run_med"] / max(1, res["idle_med"]),
