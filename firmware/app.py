@@ -54,10 +54,25 @@ _TAILBOT_MODE_HOLD = const(2)
 _TAILBOT_MODE_IDLE = const(0)
 _TAILBOT_MODE_SCRIPT = const(1)
 
+GC_MIN_THRESHOLD = 4096
 LED_IDLE = 1
 LED_ARMED = 2
 LED_RUNNING = 3
 LED_FAILSAFE = 4
+
+
+def _gc_early():
+    """Collect after every quarter of the free heap is allocated, not only when it is full: the
+    per-tick garbage then stays in the low part of the heap and long-lived objects made mid-run
+    (an uploaded script, journal entries) do not end up scattered over all of it, which on a small
+    board heap leaves no contiguous block for a frame or a line (fragmentation MemoryError)."""
+    try:
+        import gc
+
+        gc.collect()
+        gc.threshold(max(GC_MIN_THRESHOLD, gc.mem_free() // 4))
+    except (ImportError, AttributeError):   # CPython: no gc.threshold (and no need)
+        pass
 
 
 class App:
@@ -273,6 +288,7 @@ class App:
 
     def run(self):
         hal = self.hal
+        _gc_early()
         if hasattr(hal, "hello"):
             hal.hello(self.sysid, self.tick_us)
         while True:
