@@ -121,6 +121,7 @@ class FirmwareProcess:
         self.python = python
         self.board = board
         self.heap = heap
+        self.heap_report: dict[str, int] | None = None
         self.log_path = Path(log_path) if log_path else None
         self.proc: subprocess.Popen[str] | None = None
         self.hello: dict = {}
@@ -316,7 +317,8 @@ class FirmwareProcess:
         return self.start()
 
     def close(self) -> None:
-        """Ask the firmware to quit; kill it if it does not."""
+        """Ask the firmware to quit; kill it if it does not. Under MicroPython its last heap figures
+        land in heap_report: {"live", "free", "peak"} bytes (peak: the most the heap ever held)."""
         if self.proc is None:
             return
         try:
@@ -328,6 +330,11 @@ class FirmwareProcess:
             self.proc.kill()
             self.proc.wait()
         self._reap()
+        for line in reversed(self.log_lines):
+            if line.startswith("heap: live "):
+                v = line.split()
+                self.heap_report = {"live": int(v[2]), "free": int(v[4]), "peak": int(v[6])}
+                break
 
     def __enter__(self) -> FirmwareProcess:
         self.start()

@@ -6,6 +6,15 @@ import sys
 
 import hal
 
+try:
+    import gc as _gc
+
+    _gc.mem_alloc
+except (ImportError, AttributeError):   # CPython: no heap figures
+    _gc = None
+
+HEAP_SAMPLE = 100     # ticks between peak-heap samples (one gc.collect(); HIL figures only)
+
 
 class SimOdometry(hal.Odometry):
     def __init__(self):
@@ -62,6 +71,9 @@ class SimHal(hal.Hal):
         self.uart = SimUart()
         self.clock = SimClock()
         self.reboot_requested = False
+        self.ticks = 0
+        self.heap_live = self.heap_free = 0
+        self.heap_peak = -1 if _gc is None else 0
 
     def hello(self, sysid, tick_us):
         self._write({"hello": "tailbot", "tick_us": tick_us, "sysid": sysid})
@@ -84,6 +96,7 @@ class SimHal(hal.Hal):
         except ValueError:
             raise ValueError("sim link: tick line is not JSON: %r" % line[:80]) from None
         if "quit" in msg:
+            self.heap_report()
             return False
         self.clock.t = int(msg.get("t", self.clock.t))
         self.odo.odo = float(msg.get("odo", self.odo.odo))
@@ -100,6 +113,9 @@ class SimHal(hal.Hal):
         return True
 
     def end_tick(self):
+        self.ticks += 1
+        if self.ticks % HEAP_SAMPLE == 0:
+            self._sample_heap()
         # Written in small pieces, not json.dumps of one dict: a tick line with a few hundred bytes
         # of radio hex would need one contiguous block, which a fragmented small heap may not have.
         w = self.stdout.write
@@ -116,6 +132,22 @@ class SimHal(hal.Hal):
             w(', "reboot": 1')
         w("}\n")
         self.stdout.flush()
+
+    def heap_report(self):
+        """One stderr line at shutdown for the harness: live heap now and the peak live heap, sampled
+        after a collection once per HEAP_SAMPLE ticks."""
+        self._sample_heap()
+        if self.heap_peak >= 0:
+            self.log("heap: live %d free %d peak %d" % (self.heap_live, self.heap_free, self.heap_peak))
+
+    def _sample_heap(self):
+        if _gc is None:
+            return
+        _gc.collect()
+        self.heap_live = _gc.mem_alloc()
+        self.heap_free = _gc.mem_free()
+        if self.heap_live > self.heap_peak:
+            self.heap_peak = self.heap_live
 
     def reboot(self):
         # The runner restarts the process with the same data dir when it sees "reboot": 1.
