@@ -43,22 +43,22 @@ STATUSTEXT_QUEUE = 10
 FORCE_ARM = 21196
 
 _ID_HEARTBEAT = const(0)
-_ID_POSE = const(53000)
-_ID_MOCAP = const(138)
-_ID_CMD = const(76)
-_ID_PREQ_LIST = const(21)
-_ID_PREQ_READ = const(20)
-_ID_PSET = const(23)
-_ID_MCOUNT = const(44)
-_ID_MITEM_INT = const(73)
-_ID_MREQ_LIST = const(43)
-_ID_MREQ_INT = const(51)
-_ID_MREQ = const(40)
-_ID_MACK = const(47)
-_ID_MCLEAR = const(45)
+_ID_TAILBOT_POSE = const(53000)
+_ID_ATT_POS_MOCAP = const(138)
+_ID_COMMAND_LONG = const(76)
+_ID_PARAM_REQUEST_LIST = const(21)
+_ID_PARAM_REQUEST_READ = const(20)
+_ID_PARAM_SET = const(23)
+_ID_MISSION_COUNT = const(44)
+_ID_MISSION_ITEM_INT = const(73)
+_ID_MISSION_REQUEST_LIST = const(43)
+_ID_MISSION_REQUEST_INT = const(51)
+_ID_MISSION_REQUEST = const(40)
+_ID_MISSION_ACK = const(47)
+_ID_MISSION_CLEAR_ALL = const(45)
 _ID_SETUP_SIGNING = const(256)
 _ID_TIMESYNC = const(111)
-_SAVE_TS_ON = (_ID_CMD, _ID_PSET, _ID_MCOUNT, _ID_MITEM_INT, _ID_MCLEAR, _ID_SETUP_SIGNING)
+_SAVE_TS_ON = (_ID_COMMAND_LONG, _ID_PARAM_SET, _ID_MISSION_COUNT, _ID_MISSION_ITEM_INT, _ID_MISSION_CLEAR_ALL, _ID_SETUP_SIGNING)
 TS_FILE = "signing.ts"
 TS_SAVE_S = 10.0         # s between saves of the signing timestamp (replay window after a reboot)
 # After a reboot the signing clock resumes just past the replay window above the last saved
@@ -202,11 +202,11 @@ class Link:
         if mid == _ID_HEARTBEAT:
             if f["type"] == _MAV_TYPE_GCS:
                 app.gcs_heartbeat(now)
-        elif mid == _ID_POSE:
+        elif mid == _ID_TAILBOT_POSE:
             if m.compid == COMPID:
                 return  # another car's own-pose telemetry on a shared radio, not tracker feedback
             app.pose(now, f["entity"], f["x"], f["y"], f["theta"], f["vx"], f["vy"], f["flags"])
-        elif mid == _ID_MOCAP:
+        elif mid == _ID_ATT_POS_MOCAP:
             if m.compid == COMPID:
                 return
             q = f["q"]
@@ -214,11 +214,11 @@ class Link:
             app.pose(now, 0, f["x"], f["y"], yaw, 0.0, 0.0, 1)
         elif not self._for_me(f):
             return
-        elif mid == _ID_CMD:
+        elif mid == _ID_COMMAND_LONG:
             self.command(m, now)
-        elif mid == _ID_PREQ_LIST:
+        elif mid == _ID_PARAM_REQUEST_LIST:
             self.param_i = 0
-        elif mid == _ID_PREQ_READ:
+        elif mid == _ID_PARAM_REQUEST_READ:
             i = f["param_index"]
             if i < 0:
                 i = self.params_index(_text(f["param_id"]))
@@ -226,13 +226,13 @@ class Link:
                 self.param_value(i)
             else:
                 self.statustext(_MAV_SEVERITY_WARNING, "no such parameter %s" % _text(f["param_id"]))
-        elif mid == _ID_PSET:
+        elif mid == _ID_PARAM_SET:
             self.param_set(f)
-        elif mid == _ID_MCOUNT:
+        elif mid == _ID_MISSION_COUNT:
             self.mission_count(m, now)
-        elif mid == _ID_MITEM_INT:
+        elif mid == _ID_MISSION_ITEM_INT:
             self.mission_item(m, now)
-        elif mid == _ID_MREQ_LIST:
+        elif mid == _ID_MISSION_REQUEST_LIST:
             if f.get("mission_type", 0) == _MAV_MISSION_TYPE_MISSION:
                 n = len(self.items.segments) + 1 if self.items else 0
                 self.send("MISSION_COUNT", target_system=m.sysid, target_component=m.compid, count=n,
@@ -240,11 +240,11 @@ class Link:
             else:
                 self.send("MISSION_COUNT", target_system=m.sysid, target_component=m.compid, count=0,
                           mission_type=f.get("mission_type", 0))
-        elif mid == _ID_MREQ_INT or mid == _ID_MREQ:
+        elif mid == _ID_MISSION_REQUEST_INT or mid == _ID_MISSION_REQUEST:
             self.mission_send_item(m)
-        elif mid == _ID_MACK:
+        elif mid == _ID_MISSION_ACK:
             pass
-        elif mid == _ID_MCLEAR:
+        elif mid == _ID_MISSION_CLEAR_ALL:
             reason = app.executor.clear()
             if reason is None:
                 self.items = None

@@ -1,16 +1,13 @@
 # sim backend: docs/interfaces.md section 4. One JSON line in (sensors + radio rx), one JSON line
 # out (actuators + radio tx) per tick; the orchestrator owns time (lockstep).
 import binascii
+import gc as _gc
 import json
 import sys
 
 import hal
 
-try:
-    import gc as _gc
-
-    _gc.mem_alloc
-except (ImportError, AttributeError):   # CPython: no heap figures
+if not hasattr(_gc, "mem_alloc"):   # CPython: no heap figures
     _gc = None
 
 HEAP_SAMPLE = 100     # ticks between peak-heap samples (one gc.collect(); HIL figures only)

@@ -29,6 +29,7 @@ PROTOCOL = ROOT / "protocol"
 # protocol/ modules the firmware imports at run time (messages.py, generate.py, dialect.py are ground-side)
 PROTOCOL_RUNTIME = ("__init__.py", "codec.py", "wire.py", "script.py")
 SOURCE_KEEP = ("main.py",)     # MicroPython runs main.py from source at boot
+BUILD_ONLY = ("manifest.py",)  # the frozen-image manifest: read by MicroPython's build, not run on the car
 # mpy-cross -march values (MicroPython 1.22+); "arch" in a board file must be one of these.
 ARCHES = ("x86", "x64", "armv6", "armv6m", "armv7m", "armv7em", "armv7emsp", "armv7emdp", "xtensa", "xtensawin",
           "rv32imc", "rv64imc")
@@ -88,7 +89,7 @@ def runtime_sources() -> list[tuple[Path, str]]:
     out: list[tuple[Path, str]] = []
     for src in sorted(FIRMWARE.rglob("*.py")):
         rel = src.relative_to(FIRMWARE).as_posix()
-        if "__pycache__" in rel:
+        if "__pycache__" in rel or rel in BUILD_ONLY:
             continue
         out.append((src, rel))
     for name in PROTOCOL_RUNTIME:
@@ -110,6 +111,10 @@ def load_board(board: str) -> dict:
         raise BadInput(f"{board_file}: not valid JSON ({exc}); fix the board file") from None
     if not isinstance(cfg, dict):
         raise BadInput(f"{board_file}: must hold a JSON object")
+    code = cfg.get("code", "files")
+    if code not in ("files", "frozen"):
+        raise BadInput(f"{board_file}: \"code\" must be \"files\" (.mpy copied by tailbot flash) or \"frozen\" "
+                       f"(in the board's image, firmware/manifest.py), got {code!r}")
     arch = cfg.get("arch")
     if arch is not None and arch not in ARCHES:
         raise BadInput(f"{board_file}: \"arch\" {arch!r} is not an mpy-cross -march value; use one of "
@@ -118,12 +123,15 @@ def load_board(board: str) -> dict:
 
 
 def compile_tree(dest: Path, march: str | None = None, mpy_cross: str | None = None,
-                 board_files: bool = False) -> list[str]:
+                 board_files: bool = False, frozen: bool = False) -> list[str]:
     """Every runtime module as .mpy under dest (main.py as source); with board_files, firmware/boards/*.json
-    too (for `--board NAME` lookups, as the HIL runs it). Returns the written paths, relative to dest."""
+    too (for `--board NAME` lookups, as the HIL runs it); with frozen (the modules are in the board's
+    image, firmware/manifest.py), main.py only. Returns the written paths, relative to dest."""
     exe = mpy_cross or _tool("mpy-cross")
     files: list[str] = []
     for src, rel in runtime_sources():
+        if frozen and rel not in SOURCE_KEEP:
+            continue
         if rel in SOURCE_KEEP:
             out_rel = rel
             (dest / out_rel).parent.mkdir(parents=True, exist_ok=True)
@@ -193,7 +201,7 @@ def build_bundle(dest: Path, sysid: int, board: str, keep_params: bool = False, 
         raise BadInput(f"--id must be 1..250 (a MAVLink system id), got {sysid}")
     board_cfg = load_board(board)
     dest.mkdir(parents=True, exist_ok=True)
-    files = compile_tree(dest, board_cfg.get("arch"), mpy_cross)
+    files = compile_tree(dest, board_cfg.get("arch"), mpy_cross, frozen=board_cfg.get("code") == "frozen")
     (dest / "board.json").write_text(json.dumps(board_cfg))
     files.append("board.json")
     data_rel = board_cfg.get("data", "/data").strip("/")
@@ -266,6 +274,9 @@ def run(args: argparse.Namespace) -> int:
             sys.stderr.write(out)
             if r.returncode != 0 or (not args.no_check and BOOT_OK not in out):
                 failure = boot_failure(out)
+                if failure and "ImportError" in failure and load_board(args.board).get("code") == "frozen":
+                    failure += ("; board file says \"code\": \"frozen\": flash the MicroPython image built with "
+                                "firmware/manifest.py first")
                 if failure:
                     raise LinkError(f"the firmware failed its boot check on {args.port}: {failure}")
                 raise LinkError(f"mpremote failed (exit {r.returncode}) talking to {args.port}; check the port and "
