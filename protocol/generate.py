@@ -19,13 +19,13 @@ from protocol.dialect import XML_PATH, DialectError, check_xml, shipped_xml_dir
 OUT_PATH = Path(__file__).resolve().parent / "messages.py"
 WIRE_NAME = "wire.py"    # written beside messages.py: the message tables only (what the codec imports)
 
-# Every message the firmware sends or receives (custom TAILBOT_* messages are added automatically).
+# Every message the firmware sends or accepts, and no other (custom TAILBOT_* messages are added
+# automatically): each one costs the car heap (its table row, field-name qstrs) when loaded from files.
 MESSAGE_NAMES = (
     "HEARTBEAT", "SYS_STATUS", "STATUSTEXT", "COMMAND_LONG", "COMMAND_ACK",
     "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "PARAM_VALUE",
     "MISSION_COUNT", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ITEM_INT", "MISSION_ACK",
-    "MISSION_REQUEST_LIST", "MISSION_CLEAR_ALL", "MISSION_CURRENT", "ATT_POS_MOCAP", "TIMESYNC",
-    "SYSTEM_TIME", "SETUP_SIGNING",
+    "MISSION_REQUEST_LIST", "MISSION_CLEAR_ALL", "ATT_POS_MOCAP", "TIMESYNC", "SETUP_SIGNING",
 )
 # Enums emitted in full (custom TAILBOT_* enums are added automatically).
 FULL_ENUMS = (

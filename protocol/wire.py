@@ -8,13 +8,11 @@
 MESSAGES = {
     0: ('HEARTBEAT', 50, 9, '<IBBBBB', ('custom_mode', 'type', 'autopilot', 'base_mode', 'system_status', 'mavlink_version'), (0, 0, 0, 0, 0, 0)),
     1: ('SYS_STATUS', 124, 43, '<IIIHHhHHHHHHbIII', ('onboard_control_sensors_present', 'onboard_control_sensors_enabled', 'onboard_control_sensors_health', 'load', 'voltage_battery', 'current_battery', 'drop_rate_comm', 'errors_comm', 'errors_count1', 'errors_count2', 'errors_count3', 'errors_count4', 'battery_remaining', 'onboard_control_sensors_present_extended', 'onboard_control_sensors_enabled_extended', 'onboard_control_sensors_health_extended'), (0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)),
-    2: ('SYSTEM_TIME', 137, 12, '<QI', ('time_unix_usec', 'time_boot_ms'), (0, 0)),
     20: ('PARAM_REQUEST_READ', 214, 20, '<hBB16s', ('param_index', 'target_system', 'target_component', 'param_id'), (0, 0, 0, 16)),
     21: ('PARAM_REQUEST_LIST', 159, 2, '<BB', ('target_system', 'target_component'), (0, 0)),
     22: ('PARAM_VALUE', 220, 25, '<fHH16sB', ('param_value', 'param_count', 'param_index', 'param_id', 'param_type'), (0, 0, 0, 16, 0)),
     23: ('PARAM_SET', 168, 23, '<fBB16sB', ('param_value', 'target_system', 'target_component', 'param_id', 'param_type'), (0, 0, 0, 16, 0)),
     40: ('MISSION_REQUEST', 230, 5, '<HBBB', ('seq', 'target_system', 'target_component', 'mission_type'), (0, 0, 0, 0)),
-    42: ('MISSION_CURRENT', 28, 6, '<HHBB', ('seq', 'total', 'mission_state', 'mission_mode'), (0, 0, 0, 0)),
     43: ('MISSION_REQUEST_LIST', 132, 3, '<BBB', ('target_system', 'target_component', 'mission_type'), (0, 0, 0)),
     44: ('MISSION_COUNT', 221, 5, '<HBBB', ('count', 'target_system', 'target_component', 'mission_type'), (0, 0, 0, 0)),
     45: ('MISSION_CLEAR_ALL', 232, 3, '<BBB', ('target_system', 'target_component', 'mission_type'), (0, 0, 0)),
