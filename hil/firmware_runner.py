@@ -24,6 +24,7 @@ FIRMWARE_MAIN = ROOT / "firmware" / "main.py"
 BOARDS = ROOT / "firmware" / "boards"
 HELLO_TIMEOUT_S = 20.0
 BOOT_LINES = 4          # traceback lines quoted when the firmware dies at boot
+RX_CHUNK = 96           # radio bytes per sim-link line (docs/interfaces.md section 4)
 
 
 class FirmwareError(RuntimeError):
@@ -237,17 +238,22 @@ class FirmwareProcess:
         """Run one firmware tick at sim time t_us. sensors: odo, gyro, hall, esc. Returns (actuators, tx)."""
         if self.proc is None:
             raise FirmwareError("firmware not started: call start() first")
+        rx = bytes(rx)
+        # Radio bursts travel in {"rx+": hex} lines of RX_CHUNK bytes ahead of the tick line, so the
+        # firmware never needs one big contiguous block of its small heap for a line.
+        head = "".join('{"rx+": "%s"}\n' % rx[i:i + RX_CHUNK].hex() for i in range(0, len(rx) - RX_CHUNK, RX_CHUNK))
+        tail = rx[len(rx) - (len(rx) - 1) % RX_CHUNK - 1:] if rx else b""
         msg = {
             "t": int(t_us),
             "odo": float(sensors.get("odo", 0.0)),
             "gyro": float(sensors.get("gyro", 0.0)),
             "hall": int(sensors.get("hall", 0)),
             "esc": sensors.get("esc") or {"rpm": 0.0, "volts": 0.0, "amps": 0.0},
-            "rx": bytes(rx).hex(),
+            "rx": tail.hex(),
         }
         assert self.proc.stdin is not None
         try:
-            self.proc.stdin.write(json.dumps(msg) + "\n")
+            self.proc.stdin.write(head + json.dumps(msg) + "\n")
             self.proc.stdin.flush()
         except BrokenPipeError:
             raise FirmwareError("firmware process is gone%s" % self._tail()) from None

@@ -1,5 +1,7 @@
 # sim backend: docs/interfaces.md section 4. One JSON line in (sensors + radio rx), one JSON line
-# out (actuators + radio tx) per tick; the orchestrator owns time (lockstep).
+# out (actuators + radio tx) per tick; the orchestrator owns time (lockstep). Radio bytes may also
+# come ahead of the tick line in {"rx+": "hex"} lines (the runner splits large bursts so that no
+# line needs a large contiguous block of a small heap); they go into one preallocated buffer.
 import binascii
 import gc as _gc
 import json
@@ -11,6 +13,7 @@ if not hasattr(_gc, "mem_alloc"):   # CPython: no heap figures
     _gc = None
 
 HEAP_SAMPLE = 100     # ticks between peak-heap samples (one gc.collect(); HIL figures only)
+RX_BUF = 2048         # radio bytes per tick held without allocating (57600 baud = 576 per 10 ms tick)
 
 
 class SimOdometry(hal.Odometry):
@@ -37,10 +40,29 @@ class SimUart(hal.Uart):
     def __init__(self):
         self.rx = None
         self.tx = bytearray()
+        self.buf = bytearray(RX_BUF)
+        self.mv = memoryview(self.buf)
+        self.n = 0
+
+    def add(self, hexdata):
+        """Append radio bytes given as hex to this tick's receive buffer."""
+        if not hexdata:
+            return
+        data = binascii.unhexlify(hexdata)
+        k = len(data)
+        if self.n + k > len(self.buf):      # a burst bigger than the buffer: grow it once
+            nb = bytearray(2 * (self.n + k))
+            nb[0:self.n] = self.mv[0:self.n]
+            self.buf = nb
+            self.mv = memoryview(nb)
+        self.mv[self.n:self.n + k] = data
+        self.n += k
+        self.rx = self.mv[0:self.n]
 
     def read(self):
         data = self.rx
         self.rx = None
+        self.n = 0
         return data
 
     def write(self, data):
@@ -86,12 +108,16 @@ class SimHal(hal.Hal):
             if not line:
                 return False
             line = line.strip()
-            if line:
+            if not line:
+                continue
+            try:
+                msg = json.loads(line)
+            except ValueError:
+                raise ValueError("sim link: tick line is not JSON: %r" % line[:80]) from None
+            more = msg.get("rx+")
+            if more is None:
                 break
-        try:
-            msg = json.loads(line)
-        except ValueError:
-            raise ValueError("sim link: tick line is not JSON: %r" % line[:80]) from None
+            self.uart.add(more)             # radio bytes ahead of the tick line
         if "quit" in msg:
             self.heap_report()
             return False
@@ -104,9 +130,7 @@ class SimHal(hal.Hal):
             self.esc.rpm = float(esc.get("rpm", 0.0))
             self.esc.volts = float(esc.get("volts", 0.0))
             self.esc.amps = float(esc.get("amps", 0.0))
-        rx = msg.get("rx")
-        if rx:
-            self.uart.rx = binascii.unhexlify(rx)
+        self.uart.add(msg.get("rx"))
         return True
 
     def end_tick(self):
