@@ -15,7 +15,7 @@ except ImportError:  # CPython
         return x
 
 # TAILBOT_SEG_* (protocol/tailbot.xml) as const(): the car does not load protocol/messages.py.
-# tests/protocol/test_proto_script.py checks them against messages.py.
+# tests/firmware/test_fw_budget.py checks them against messages.py.
 HEADER = const(31020)
 LINE = const(31000)
 ARC = const(31001)

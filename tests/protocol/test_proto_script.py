@@ -119,3 +119,22 @@ def test_from_items_rejects_bad_missions():
     bad[0]["param1"] = 1.5
     with pytest.raises(ValueError, match="script id must be an integer"):
         script.from_mission_items(bad)
+
+
+def test_item_at_a_time_helpers_match_the_whole_list_path():
+    """What the car uses instead of keeping the items: header_of / segment_of on arrival, mission_item
+    to rebuild an item for a download; same values and same validation as from_mission_items."""
+    s = sample()
+    items = script.to_mission_items(s, target_system=3, target_component=1)
+    assert script.header_of(items[0]) == (4242, 6, 40, messages.TAILBOT_ROLE_ANCHOR)
+    segs = [script.segment_of(it) for it in items[1:]]
+    assert Script(4242, segs, target=40, role=messages.TAILBOT_ROLE_ANCHOR) == s
+    for seq, it in enumerate(items):
+        assert script.mission_item(s, seq, 3, 1) == it
+    bad = dict(items[2], param1=99.0)
+    with pytest.raises(ValueError, match="item 2: .*speed"):
+        script.segment_of(bad)
+    with pytest.raises(ValueError, match="must be TAILBOT_SEG_HEADER"):
+        script.header_of(items[1])
+    with pytest.raises(ValueError, match="frame"):
+        script.segment_of(dict(items[1], frame=6))
