@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 MP_BENCH = r'''
 import sys, gc, math
-ROOT = sys.argv[1]; DATA = sys.argv[2]; N = int(sys.argv[3])
+ROOT = __ROOT__; DATA = __DATA__; N = __N__
 from array import array
 FINE = 1024                          # 1 us bins up to 1 ms, then 64 us bins up to ~33 ms
 COARSE = 64
@@ -193,13 +193,25 @@ print("RESULT " + repr({"bench_live": base_live, "boot_live": boot_live, "peak":
 '''
 
 
-def _run(cmd: list[str], build: Path, ticks: int) -> dict | str:
-    """One bench run; its RESULT dict, or the firmware's error (e.g. a MemoryError at this heap)."""
+def _run(cmd: list[str], build: Path, ticks: int, mpy: bool = True) -> dict | str:
+    """One bench run; its RESULT dict, or the firmware's error (e.g. a MemoryError at this heap).
+
+    Under MicroPython the bench script itself is compiled with mpy-cross too, so compiling it does
+    not take the board-sized heap the firmware is measured in."""
     with tempfile.TemporaryDirectory() as tmp:
+        text = (MP_BENCH.replace("__ROOT__", repr(str(build))).replace("__DATA__", repr(tmp + "/data"))
+                .replace("__N__", str(int(ticks))))
         script = Path(tmp) / "bench_mp.py"
-        script.write_text(MP_BENCH)
-        r = subprocess.run(cmd + [str(script), str(build), tmp + "/data", str(ticks)], capture_output=True,
-                           text=True, timeout=900)
+        script.write_text(text)
+        if mpy:
+            from groundstation.commands.flash import _tool
+
+            subprocess.run([_tool("mpy-cross"), "-o", str(script.with_suffix(".mpy")), str(script)], check=True)
+            script.unlink()
+            argv = cmd + ["-c", "import sys; sys.path.insert(0, %r); import bench_mp" % tmp]
+        else:
+            argv = cmd + [str(script)]
+        r = subprocess.run(argv, capture_output=True, text=True, timeout=900, cwd=tmp)
     lines = [x for x in r.stdout.splitlines() if x.startswith("RESULT ")]
     if r.returncode != 0 or not lines:
         tail = [x for x in (r.stdout + r.stderr).splitlines() if x.strip()][-3:]
@@ -241,7 +253,7 @@ def main() -> int:
         try:
             shutil.copytree(ROOT / "firmware", src, dirs_exist_ok=True)
             shutil.copytree(ROOT / "protocol", src / "protocol")
-            res = _run([sys.executable], src, args.ticks)
+            res = _run([sys.executable], src, args.ticks, mpy=False)
         finally:
             shutil.rmtree(src, ignore_errors=True)
         if isinstance(res, str):
@@ -255,23 +267,30 @@ def main() -> int:
     build = cached_build()
     if args.heap:
         try:
-            heaps = [("--heap", args.heap)]
             parse_heap(args.heap)
         except ValueError as exc:
             print(f"bench/firmware.py: --heap: {exc}", file=sys.stderr)
             return 2
-    else:
-        heaps = [("board sim (HIL)", board_heap("sim")), ("baseline: the HIL's old heap", "4M")]
     print("firmware tick under micropython (.mpy build), %d ticks of a running script (line + wind), 100 Hz "
           "lockstep" % args.ticks)
+    # The bench harness (its own code, histograms and fake ground station) lives in the same heap as
+    # the firmware: it is measured in the 4M baseline run and added on top of the board's heap, so
+    # the firmware gets the board's heap, as it does in the HIL.
+    base = _run([exe, "-X", "heapsize=4M"], build, args.ticks)
+    if isinstance(base, str):
+        print(f"== baseline 4M: FAILED: {base}")
+        return 1
+    extra = -(-base["bench_live"] // 4096) * 4096
+    heap = args.heap or board_heap("sim")
+    label = "--heap" if args.heap else "board sim (HIL)"
     failed = False
-    for label, heap in heaps:
-        res = _run([exe, "-X", f"heapsize={parse_heap(heap)}"], build, args.ticks)
-        if isinstance(res, str):
-            print(f"== {label}, heap {heap}: FAILED: {res}")
-            failed = True
-            continue
-        _report(f"{label}, heap {heap}", res, args.ticks)
+    res = _run([exe, "-X", f"heapsize={parse_heap(heap) + extra}"], build, args.ticks)
+    if isinstance(res, str):
+        print(f"== {label}, heap {heap} (+{extra // 1024}k for the bench harness): FAILED: {res}")
+        failed = True
+    else:
+        _report(f"{label}, heap {heap} (+{extra // 1024}k for the bench harness)", res, args.ticks)
+    _report("baseline: the HIL's old heap, 4M", base, args.ticks)
     _sim_link_figures()
     return 1 if failed else 0
 

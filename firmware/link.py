@@ -141,7 +141,7 @@ class Link:
 
     # ---- output ---------------------------------------------------------------------------
     def send(self, name, **fields):
-        buf = self.packer.pack(name, **fields)
+        buf = self.packer.pack_view(name, **fields)   # no bytes copy per frame: the UART takes the view
         self.tx_bytes += len(buf)
         self.hal.uart.write(buf)
 

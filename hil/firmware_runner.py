@@ -324,7 +324,8 @@ class FirmwareProcess:
 
     def close(self) -> None:
         """Ask the firmware to quit; kill it if it does not. Under MicroPython its last heap figures
-        land in heap_report: {"live", "free", "peak"} bytes (peak: the most the heap ever held)."""
+        land in heap_report: {"live", "free", "peak", "boot"} bytes (peak: the most live heap seen,
+        sampled once a second; boot: live after the first tick)."""
         if self.proc is None:
             return
         try:
@@ -339,7 +340,7 @@ class FirmwareProcess:
         for line in reversed(self.log_lines):
             if line.startswith("heap: live "):
                 v = line.split()
-                self.heap_report = {"live": int(v[2]), "free": int(v[4]), "peak": int(v[6])}
+                self.heap_report = {"live": int(v[2]), "free": int(v[4]), "peak": int(v[6]), "boot": int(v[8])}
                 break
 
     def __enter__(self) -> FirmwareProcess:

@@ -512,6 +512,11 @@ class Packer:
     def pack(self, name, **fields):
         """A full frame (bytes) for message `name`; missing fields are 0, char fields take str or
         bytes (truncated to their size), array fields take sequences (zero-padded)."""
+        return bytes(self.pack_view(name, **fields))
+
+    def pack_view(self, name, **fields):
+        """As pack(), but a memoryview of the packer's own buffer, valid until the next pack: the
+        car writes it straight to its UART instead of allocating a bytes object per frame."""
         e = _ENC.get(name)
         if e is None:
             e = _encoder(name)
@@ -578,4 +583,4 @@ class Packer:
             struct.pack_into("<IH", buf, flen + 1, ts & 0xFFFFFFFF, ts >> 32)
             buf[flen + 7:flen + 13] = sig.digest(buf, 0, flen + 7)
             flen += SIGNATURE_LEN
-        return bytes(mv[0:flen])
+        return mv[0:flen]

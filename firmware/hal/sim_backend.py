@@ -91,7 +91,7 @@ class SimHal(hal.Hal):
         self.clock = SimClock()
         self.reboot_requested = False
         self.ticks = 0
-        self.heap_live = self.heap_free = 0
+        self.heap_live = self.heap_free = self.heap_boot = 0
         self.heap_peak = -1 if _gc is None else 0
 
     def hello(self, sysid, tick_us):
@@ -135,8 +135,10 @@ class SimHal(hal.Hal):
 
     def end_tick(self):
         self.ticks += 1
-        if self.ticks % HEAP_SAMPLE == 0:
+        if self.ticks % HEAP_SAMPLE == 0 or self.ticks == 1:
             self._sample_heap()
+            if self.ticks == 1:
+                self.heap_boot = self.heap_live
         # Written in small pieces, not json.dumps of one dict: a tick line with a few hundred bytes
         # of radio hex would need one contiguous block, which a fragmented small heap may not have.
         w = self.stdout.write
@@ -155,11 +157,12 @@ class SimHal(hal.Hal):
         self.stdout.flush()
 
     def heap_report(self):
-        """One stderr line at shutdown for the harness: live heap now and the peak live heap, sampled
-        after a collection once per HEAP_SAMPLE ticks."""
+        """One stderr line at shutdown for the harness: live heap now, the peak live heap (sampled
+        after a collection once per HEAP_SAMPLE ticks) and the live heap after the first tick."""
         self._sample_heap()
         if self.heap_peak >= 0:
-            self.log("heap: live %d free %d peak %d" % (self.heap_live, self.heap_free, self.heap_peak))
+            self.log("heap: live %d free %d peak %d boot %d" % (self.heap_live, self.heap_free, self.heap_peak,
+                                                                 self.heap_boot))
 
     def _sample_heap(self):
         if _gc is None:

@@ -241,7 +241,7 @@ def test_the_firmware_boots_and_runs_at_the_declared_board_heap(micropython: str
     finally:
         fw.close()
     rep = fw.heap_report
-    assert rep is not None and 0 < rep["live"] <= rep["peak"] < fw.heap_bytes
+    assert rep is not None and 0 < rep["boot"] <= rep["peak"] and rep["live"] <= rep["peak"] < fw.heap_bytes
     assert rep["live"] + rep["free"] <= fw.heap_bytes
 
 
