@@ -60,6 +60,7 @@ try:
     _Struct = struct.Struct
 except AttributeError:  # MicroPython
     _Struct = None
+_unpack_from = struct.unpack_from
 
 
 def crc_x25(data, crc=0xFFFF):
@@ -156,7 +157,10 @@ def _table(msgid):
                 layout.append((names[k], idx, 0))
                 idx += 1
         layout = tuple(layout)
-    t = (name, crc_extra, wire_len, _unpacker(fmt), _packer(fmt), names, layout)
+    if _Struct is None:   # MicroPython: the format itself, no two closures per message in RAM
+        t = (name, crc_extra, wire_len, fmt, fmt, names, layout)
+    else:
+        t = (name, crc_extra, wire_len, _unpacker(fmt), _packer(fmt), names, layout)
     _TABLES[msgid] = t
     return t
 
@@ -438,9 +442,9 @@ class Parser:
                 pm = self._pmv
                 pm[0:plen] = mv[s + hlen:p]
                 pm[plen:wl] = self._zmv[0:wl - plen]
-                vals = t[3](self._pay, 0)
+                vals = _unpack_from(t[3], self._pay, 0) if _Struct is None else t[3](self._pay, 0)
             else:
-                vals = t[3](buf, s + hlen)
+                vals = _unpack_from(t[3], buf, s + hlen) if _Struct is None else t[3](buf, s + hlen)
             layout = t[6]
             if layout is None:
                 names = t[5]
@@ -490,7 +494,9 @@ def _encoder(name):
         raise ValueError("unknown message %r (not in protocol/wire.py); known: %s" % (
             name, ", ".join(sorted(m[0] for m in messages.MESSAGES.values()))))
     t = _table(msgid)
-    e = (msgid, t, frozenset(t[5]))
+    # the field-name check: a frozenset on CPython (fast subset test), the names tuple on the car
+    # (no set per message in RAM; at most ~16 names, all interned, so `in` is a pointer scan)
+    e = (msgid, t, frozenset(t[5]) if _KEYVIEWS else t[5])
     _ENC[name] = e
     return e
 
@@ -561,7 +567,10 @@ class Packer:
         buf = self._buf
         wl = t[2]
         try:
-            t[4](buf, 10, *vals)
+            if _Struct is None:
+                struct.pack_into(t[4], buf, 10, *vals)
+            else:
+                t[4](buf, 10, *vals)
         except Exception as exc:  # struct.error (CPython) / ValueError, OverflowError (MicroPython)
             raise ValueError("cannot pack %s: %s" % (name, exc)) from None
         plen = wl

@@ -13,7 +13,7 @@ if not hasattr(_gc, "mem_alloc"):   # CPython: no heap figures
     _gc = None
 
 HEAP_SAMPLE = 100     # ticks between peak-heap samples (one gc.collect(); HIL figures only)
-RX_BUF = 2048         # radio bytes per tick held without allocating (57600 baud = 576 per 10 ms tick)
+RX_BUF = 1024         # radio bytes per tick held without allocating (57600 baud = 576 per 10 ms tick)
 
 
 class SimOdometry(hal.Odometry):
