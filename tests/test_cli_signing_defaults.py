@@ -15,15 +15,26 @@ def _flash(tmp_path, *extra):
 
 
 def test_flash_provisions_the_default_key(tmp_path, monkeypatch, capsys):
+    from groundstation.commands import flash
+
     monkeypatch.setenv("HOME", str(tmp_path))
     assert main(["keys", "new"]) == 0
+    seen = {}
+    real = flash.build_bundle
+
+    def spy(*a, **kw):
+        b = real(*a, **kw)
+        f = b.source("data/signing.key")
+        seen.update(path=f, mode=stat.S_IMODE(f.stat().st_mode), text=f.read_text().strip())
+        return b
+
+    monkeypatch.setattr(flash, "build_bundle", spy)
     rc, bundle = _flash(tmp_path)
     assert rc == 0
-    keys = list(bundle.rglob("signing.key"))
-    assert len(keys) == 1
-    assert stat.S_IMODE(keys[0].stat().st_mode) == 0o600
     home_key = (tmp_path / ".config" / "tailbot" / "signing.key").read_text().strip()
-    assert keys[0].read_text().strip() == home_key
+    assert seen["text"] == home_key and seen["mode"] == 0o600
+    # issue 21: the key's copy lives in a private temp dir, removed when flash returns, never in the bundle
+    assert not seen["path"].exists() and not list(bundle.rglob("signing.key"))
     assert "signing.key" in capsys.readouterr().out          # listed in the dry-run bundle
 
 
