@@ -59,7 +59,7 @@ def board_config(board: str) -> dict:
 def board_heap(board: str) -> str:
     """The MicroPython heap the board file declares for the HIL (the unix port's equivalent)."""
     cfg = board_config(board)
-    heap = cfg.get("hil_heap", cfg.get("heap"))
+    heap = cfg.get("heap")
     if heap is None:
         raise FirmwareError(f"board {board!r} declares no heap; add \"heap\": \"128k\" to its board file")
     parse_heap(heap)
@@ -123,6 +123,7 @@ class FirmwareProcess:
         self.board = board
         self.heap = heap
         self.heap_report: dict[str, int] | None = None
+        self.heap_bytes: int | None = None          # the -X heapsize of the running process
         self.log_path = Path(log_path) if log_path else None
         self.proc: subprocess.Popen[str] | None = None
         self.hello: dict = {}
@@ -179,7 +180,7 @@ class FirmwareProcess:
                 log.close()
 
     def _heap_note(self) -> str:
-        return f" (heap {self.heap_bytes // 1024}k)" if getattr(self, "heap_bytes", None) else ""
+        return f" (heap {self.heap_bytes // 1024}k)" if self.heap_bytes else ""
 
     def _failure(self, first: str, what: str) -> str:
         """The firmware printed something other than its hello or tick line (MicroPython writes an

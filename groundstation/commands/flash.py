@@ -279,6 +279,9 @@ def run(args: argparse.Namespace) -> int:
                                 "firmware/manifest.py first")
                 if failure:
                     raise LinkError(f"the firmware failed its boot check on {args.port}: {failure}")
+                if r.returncode == 0:
+                    raise LinkError(f"the boot check on {args.port} printed no result; run `mpremote connect "
+                                    f"{args.port} exec 'import bootcheck; bootcheck.run()'` to see why")
                 raise LinkError(f"mpremote failed (exit {r.returncode}) talking to {args.port}; check the port and "
                                 "that no other program (e.g. a serial console) holds it")
     print(f"flashed car {args.id} on {args.port}", file=sys.stderr)
