@@ -1,6 +1,7 @@
 # Tailbot firmware entry point.
 #   micropython firmware/main.py --board sim --data DIR [--sysid N]     (HIL / tests)
 #   on a board: main.py runs at boot, reads /board.json and keeps data in /data
+#   `import bootcheck; bootcheck.run()` is tailbot flash's boot check (firmware/bootcheck.py).
 import sys
 
 

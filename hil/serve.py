@@ -38,6 +38,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--camera-hz", type=float, default=10.0, help="camera frame rate (default 10)")
     p.add_argument("--python", default="micropython", choices=("micropython", "cpython"),
                    help="interpreter for the firmware (default micropython)")
+    p.add_argument("--heap", default=None, metavar="SIZE",
+                   help="firmware MicroPython heap, e.g. 128k (default: the board file's declared heap)")
     p.add_argument("--key-file", default=None,
                    help="provision this signing key into every car before boot (as `tailbot flash` does)")
 
@@ -110,7 +112,7 @@ def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints:
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
     radio = faults.radio(RadioParams.from_table((sc.hil or {}).get("radio")))
     orch = Orchestrator(sc, seed, python=args.python, camera=True, realtime=True, radio_params=radio,
-                        camera_hz=args.camera_hz, endpoints=endpoints)
+                        camera_hz=args.camera_hz, endpoints=endpoints, heap=args.heap)
     try:
         provision_firmware_params(orch, loop_pose_lag(orch, 0.05))
         if key is not None:

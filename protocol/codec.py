@@ -2,7 +2,8 @@
 
 Why a hand codec: pymavlink does not run on MicroPython. This one uses only struct, hashlib and
 time, parses from a preallocated buffer (no allocation per byte) and takes its tables from
-protocol/messages.py, which is generated from the same XML as the pymavlink bindings.
+protocol/wire.py (message tables only, so a car does not hold the ids and enum constants of
+protocol/messages.py in RAM), generated from the same XML as the pymavlink bindings.
 
 API (docs/interfaces.md section 1):
     sig = Signing(key, link_id=0, accept_unsigned=False, clock_us=None)
@@ -13,6 +14,7 @@ API (docs/interfaces.md section 1):
 import hashlib
 import struct
 import time
+from array import array
 
 try:
     from micropython import const
@@ -20,7 +22,7 @@ except ImportError:  # CPython
     def const(x):
         return x
 
-from protocol import messages
+from protocol import wire as messages
 
 STX_V2 = const(0xFD)
 STX_V1 = const(0xFE)
@@ -38,7 +40,8 @@ _STATS = ("frames_ok", "bad_crc", "bad_signature", "replay", "unsigned_rejected"
 
 
 def _make_table():
-    t = []
+    # array('H'): 512 bytes in one block, where a tuple of 256 ints takes 2 kB on a 64-bit port
+    t = array("H", bytes(512))
     for i in range(256):
         c = i
         for _ in range(8):
@@ -46,8 +49,8 @@ def _make_table():
                 c = (c >> 1) ^ 0x8408
             else:
                 c >>= 1
-        t.append(c)
-    return tuple(t)
+        t[i] = c
+    return t
 
 
 _CRC_TABLE = _make_table()
@@ -57,6 +60,7 @@ try:
     _Struct = struct.Struct
 except AttributeError:  # MicroPython
     _Struct = None
+_unpack_from = struct.unpack_from
 
 
 def crc_x25(data, crc=0xFFFF):
@@ -153,7 +157,10 @@ def _table(msgid):
                 layout.append((names[k], idx, 0))
                 idx += 1
         layout = tuple(layout)
-    t = (name, crc_extra, wire_len, _unpacker(fmt), _packer(fmt), names, layout)
+    if _Struct is None:   # MicroPython: the format itself, no two closures per message in RAM
+        t = (name, crc_extra, wire_len, fmt, fmt, names, layout)
+    else:
+        t = (name, crc_extra, wire_len, _unpacker(fmt), _packer(fmt), names, layout)
     _TABLES[msgid] = t
     return t
 
@@ -435,9 +442,9 @@ class Parser:
                 pm = self._pmv
                 pm[0:plen] = mv[s + hlen:p]
                 pm[plen:wl] = self._zmv[0:wl - plen]
-                vals = t[3](self._pay, 0)
+                vals = _unpack_from(t[3], self._pay, 0) if _Struct is None else t[3](self._pay, 0)
             else:
-                vals = t[3](buf, s + hlen)
+                vals = _unpack_from(t[3], buf, s + hlen) if _Struct is None else t[3](buf, s + hlen)
             layout = t[6]
             if layout is None:
                 names = t[5]
@@ -478,12 +485,18 @@ _pack_header = _packer("<BBBBBBBHB")
 
 
 def _encoder(name):
-    msgid = messages.IDS.get(name)
+    msgid = None
+    for mid in messages.MESSAGES:   # once per message name (then cached): no name -> id dict in RAM
+        if messages.MESSAGES[mid][0] == name:
+            msgid = mid
+            break
     if msgid is None:
-        raise ValueError("unknown message %r (not in protocol/messages.py); known: %s" % (
-            name, ", ".join(sorted(messages.IDS))))
+        raise ValueError("unknown message %r (not in protocol/wire.py); known: %s" % (
+            name, ", ".join(sorted(m[0] for m in messages.MESSAGES.values()))))
     t = _table(msgid)
-    e = (msgid, t, frozenset(t[5]))
+    # the field-name check: a frozenset on CPython (fast subset test), the names tuple on the car
+    # (no set per message in RAM; at most ~16 names, all interned, so `in` is a pointer scan)
+    e = (msgid, t, frozenset(t[5]) if _KEYVIEWS else t[5])
     _ENC[name] = e
     return e
 
@@ -505,6 +518,11 @@ class Packer:
     def pack(self, name, **fields):
         """A full frame (bytes) for message `name`; missing fields are 0, char fields take str or
         bytes (truncated to their size), array fields take sequences (zero-padded)."""
+        return bytes(self.pack_view(name, **fields))
+
+    def pack_view(self, name, **fields):
+        """As pack(), but a memoryview of the packer's own buffer, valid until the next pack: the
+        car writes it straight to its UART instead of allocating a bytes object per frame."""
         e = _ENC.get(name)
         if e is None:
             e = _encoder(name)
@@ -549,7 +567,10 @@ class Packer:
         buf = self._buf
         wl = t[2]
         try:
-            t[4](buf, 10, *vals)
+            if _Struct is None:
+                struct.pack_into(t[4], buf, 10, *vals)
+            else:
+                t[4](buf, 10, *vals)
         except Exception as exc:  # struct.error (CPython) / ValueError, OverflowError (MicroPython)
             raise ValueError("cannot pack %s: %s" % (name, exc)) from None
         plen = wl
@@ -571,4 +592,4 @@ class Packer:
             struct.pack_into("<IH", buf, flen + 1, ts & 0xFFFFFFFF, ts >> 32)
             buf[flen + 7:flen + 13] = sig.digest(buf, 0, flen + 7)
             flen += SIGNATURE_LEN
-        return bytes(mv[0:flen])
+        return mv[0:flen]

@@ -1,10 +1,19 @@
 # sim backend: docs/interfaces.md section 4. One JSON line in (sensors + radio rx), one JSON line
-# out (actuators + radio tx) per tick; the orchestrator owns time (lockstep).
+# out (actuators + radio tx) per tick; the orchestrator owns time (lockstep). Radio bytes may also
+# come ahead of the tick line in {"rx+": "hex"} lines (the runner splits large bursts so that no
+# line needs a large contiguous block of a small heap); they go into one preallocated buffer.
 import binascii
+import gc as _gc
 import json
 import sys
 
 import hal
+
+if not hasattr(_gc, "mem_alloc"):   # CPython: no heap figures
+    _gc = None
+
+HEAP_SAMPLE = 100     # ticks between peak-heap samples (one gc.collect(); HIL figures only)
+RX_BUF = 1024         # radio bytes per tick held without allocating (57600 baud = 576 per 10 ms tick)
 
 
 class SimOdometry(hal.Odometry):
@@ -31,10 +40,29 @@ class SimUart(hal.Uart):
     def __init__(self):
         self.rx = None
         self.tx = bytearray()
+        self.buf = bytearray(RX_BUF)
+        self.mv = memoryview(self.buf)
+        self.n = 0
+
+    def add(self, hexdata):
+        """Append radio bytes given as hex to this tick's receive buffer."""
+        if not hexdata:
+            return
+        data = binascii.unhexlify(hexdata)
+        k = len(data)
+        if self.n + k > len(self.buf):      # a burst bigger than the buffer: grow it once
+            nb = bytearray(2 * (self.n + k))
+            nb[0:self.n] = self.mv[0:self.n]
+            self.buf = nb
+            self.mv = memoryview(nb)
+        self.mv[self.n:self.n + k] = data
+        self.n += k
+        self.rx = self.mv[0:self.n]
 
     def read(self):
         data = self.rx
         self.rx = None
+        self.n = 0
         return data
 
     def write(self, data):
@@ -62,7 +90,9 @@ class SimHal(hal.Hal):
         self.uart = SimUart()
         self.clock = SimClock()
         self.reboot_requested = False
-        self.out = {"t": 0, "speed": 0.0, "steer": 0.0, "hook": 0, "led": 0, "tx": ""}
+        self.ticks = 0
+        self.heap_live = self.heap_free = self.heap_boot = 0
+        self.heap_peak = -1 if _gc is None else 0
 
     def hello(self, sysid, tick_us):
         self._write({"hello": "tailbot", "tick_us": tick_us, "sysid": sysid})
@@ -78,13 +108,18 @@ class SimHal(hal.Hal):
             if not line:
                 return False
             line = line.strip()
-            if line:
+            if not line:
+                continue
+            try:
+                msg = json.loads(line)
+            except ValueError:
+                raise ValueError("sim link: tick line is not JSON: %r" % line[:80]) from None
+            more = msg.get("rx+")
+            if more is None:
                 break
-        try:
-            msg = json.loads(line)
-        except ValueError:
-            raise ValueError("sim link: tick line is not JSON: %r" % line[:80]) from None
+            self.uart.add(more)             # radio bytes ahead of the tick line
         if "quit" in msg:
+            self.heap_report()
             return False
         self.clock.t = int(msg.get("t", self.clock.t))
         self.odo.odo = float(msg.get("odo", self.odo.odo))
@@ -95,27 +130,48 @@ class SimHal(hal.Hal):
             self.esc.rpm = float(esc.get("rpm", 0.0))
             self.esc.volts = float(esc.get("volts", 0.0))
             self.esc.amps = float(esc.get("amps", 0.0))
-        rx = msg.get("rx")
-        if rx:
-            self.uart.rx = binascii.unhexlify(rx)
+        self.uart.add(msg.get("rx"))
         return True
 
     def end_tick(self):
-        out = self.out
-        out["t"] = self.clock.t
-        out["speed"] = self.drive.speed
-        out["steer"] = self.steer.angle
-        out["hook"] = self.hook.on
-        out["led"] = self.led.value
+        self.ticks += 1
+        if self.ticks % HEAP_SAMPLE == 0 or self.ticks == 1:
+            self._sample_heap()
+            if self.ticks == 1:
+                self.heap_boot = self.heap_live
+        # Written in small pieces, not json.dumps of one dict: a tick line with a few hundred bytes
+        # of radio hex would need one contiguous block, which a fragmented small heap may not have.
+        w = self.stdout.write
+        w('{"t": %d, "speed": %r, "steer": %r, "hook": %d, "led": %d, "tx": "' % (
+            self.clock.t, self.drive.speed, self.steer.angle, self.hook.on, self.led.value))
         tx = self.uart.tx
         if tx:
-            out["tx"] = binascii.hexlify(tx).decode()
+            mv = memoryview(tx)
+            for i in range(0, len(tx), 96):
+                w(binascii.hexlify(mv[i:i + 96]).decode())
             self.uart.tx = bytearray()
-        else:
-            out["tx"] = ""
+        w('"')
         if self.reboot_requested:
-            out["reboot"] = 1
-        self._write(out)
+            w(', "reboot": 1')
+        w("}\n")
+        self.stdout.flush()
+
+    def heap_report(self):
+        """One stderr line at shutdown for the harness: live heap now, the peak live heap (sampled
+        after a collection once per HEAP_SAMPLE ticks) and the live heap after the first tick."""
+        self._sample_heap()
+        if self.heap_peak >= 0:
+            self.log("heap: live %d free %d peak %d boot %d" % (self.heap_live, self.heap_free, self.heap_peak,
+                                                                 self.heap_boot))
+
+    def _sample_heap(self):
+        if _gc is None:
+            return
+        _gc.collect()
+        self.heap_live = _gc.mem_alloc()
+        self.heap_free = _gc.mem_free()
+        if self.heap_live > self.heap_peak:
+            self.heap_peak = self.heap_live
 
     def reboot(self):
         # The runner restarts the process with the same data dir when it sees "reboot": 1.
