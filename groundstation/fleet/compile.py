@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from groundstation.planning import dubins
+from protocol import messages as M
 from protocol import script as S
 
 if TYPE_CHECKING:
@@ -25,8 +26,11 @@ if TYPE_CHECKING:
 Pose = tuple[float, float, float]
 Point = tuple[float, float]
 
-END_DISTANCE, END_OBJECT_STOPPED, END_DOCKED, END_UNDOCKED, END_HOOKED, END_UNHOOKED, END_TIME = range(7)
-ROLE_SOLO, ROLE_ANCHOR, ROLE_FOLLOWER, ROLE_LEADER = range(4)
+END_DISTANCE, END_OBJECT_STOPPED, END_DOCKED = M.TAILBOT_END_DISTANCE, M.TAILBOT_END_OBJECT_STOPPED, M.TAILBOT_END_DOCKED
+END_UNDOCKED, END_HOOKED, END_UNHOOKED, END_TIME = (M.TAILBOT_END_UNDOCKED, M.TAILBOT_END_HOOKED,
+                                                    M.TAILBOT_END_UNHOOKED, M.TAILBOT_END_TIME)
+ROLE_SOLO, ROLE_ANCHOR, ROLE_FOLLOWER, ROLE_LEADER = (M.TAILBOT_ROLE_SOLO, M.TAILBOT_ROLE_ANCHOR,
+                                                      M.TAILBOT_ROLE_FOLLOWER, M.TAILBOT_ROLE_LEADER)
 TWO_PI = 2.0 * math.pi
 
 

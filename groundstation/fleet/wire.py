@@ -1,7 +1,7 @@
 """What the sans-IO cores exchange with the I/O shell: outgoing message requests and the ids they use.
 
-Numbers are the MAVLink common ones and the Tailbot dialect's (docs/interfaces.md §2, §3); they are
-fixed by the dialect, so the cores do not need a generated module to run.
+Numbers are the MAVLink common ones and the Tailbot dialect's (docs/interfaces.md §2, §3), imported
+from the generated protocol/messages.py: one source per fact.
 """
 
 from __future__ import annotations
@@ -9,32 +9,38 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-# MAVLink common
-MAV_TYPE_GCS = 6
-MAV_TYPE_GROUND_ROVER = 10
-MAV_AUTOPILOT_INVALID = 8
-MAV_STATE_ACTIVE = 4
-MAV_STATE_FLIGHT_TERMINATION = 8
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-MAV_FRAME_LOCAL_NED = 1
-MAV_MISSION_TYPE_MISSION = 0
-MAV_MISSION_ACCEPTED = 0
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_TEMPORARILY_REJECTED = 1
-MAV_RESULT_IN_PROGRESS = 5
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
-MAV_CMD_DO_FLIGHTTERMINATION = 185
-ARM_FORCE_MAGIC = 21196
+# Every number below comes from the generated dialect (protocol/messages.py, made from tailbot.xml
+# and common.xml): no hand copies (tests/fleet/test_fleet_wire.py fails on one).
+from protocol import messages as _M  # noqa: E402
+from protocol.script import MAX_SCRIPT_ID as _MAX_ID  # noqa: E402
+
+MAV_TYPE_GCS = _M.MAV_TYPE_GCS
+MAV_TYPE_GROUND_ROVER = _M.MAV_TYPE_GROUND_ROVER
+MAV_AUTOPILOT_INVALID = _M.MAV_AUTOPILOT_INVALID
+MAV_STATE_ACTIVE = _M.MAV_STATE_ACTIVE
+MAV_STATE_FLIGHT_TERMINATION = _M.MAV_STATE_FLIGHT_TERMINATION
+MAV_MODE_FLAG_SAFETY_ARMED = _M.MAV_MODE_FLAG_SAFETY_ARMED
+MAV_FRAME_LOCAL_NED = _M.MAV_FRAME_LOCAL_NED
+MAV_MISSION_TYPE_MISSION = _M.MAV_MISSION_TYPE_MISSION
+MAV_MISSION_ACCEPTED = _M.MAV_MISSION_ACCEPTED
+MAV_RESULT_ACCEPTED = _M.MAV_RESULT_ACCEPTED
+MAV_RESULT_TEMPORARILY_REJECTED = _M.MAV_RESULT_TEMPORARILY_REJECTED
+MAV_RESULT_IN_PROGRESS = _M.MAV_RESULT_IN_PROGRESS
+MAV_CMD_COMPONENT_ARM_DISARM = _M.MAV_CMD_COMPONENT_ARM_DISARM
+MAV_CMD_DO_SET_MODE = _M.MAV_CMD_DO_SET_MODE
+MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = _M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+MAV_CMD_DO_FLIGHTTERMINATION = _M.MAV_CMD_DO_FLIGHTTERMINATION
+ARM_FORCE_MAGIC = 21196   # ArduPilot's force-arm magic (param2 of COMPONENT_ARM_DISARM): not in the XML
 
 # Tailbot dialect
-TAILBOT_CMD_SCRIPT_START = 31050
-TAILBOT_CMD_SCRIPT_ABORT = 31051
-SCRIPT_IDLE, SCRIPT_LOADED, SCRIPT_RUNNING, SCRIPT_DONE, SCRIPT_FAILED, SCRIPT_ABORTED = range(6)
-SCRIPT_STATES = ("idle", "loaded", "running", "done", "failed", "aborted")
-ENTITY_OWN, ENTITY_TARGET, ENTITY_PARTNER = 0, 1, 2
-MAX_SCRIPT_ID = 1 << 24   # script ids travel in a float32 command parameter: keep them exact
+TAILBOT_CMD_SCRIPT_START = _M.TAILBOT_CMD_SCRIPT_START
+TAILBOT_CMD_SCRIPT_ABORT = _M.TAILBOT_CMD_SCRIPT_ABORT
+SCRIPT_IDLE, SCRIPT_LOADED, SCRIPT_RUNNING = _M.TAILBOT_SCRIPT_IDLE, _M.TAILBOT_SCRIPT_LOADED, _M.TAILBOT_SCRIPT_RUNNING
+SCRIPT_DONE, SCRIPT_FAILED, SCRIPT_ABORTED = _M.TAILBOT_SCRIPT_DONE, _M.TAILBOT_SCRIPT_FAILED, _M.TAILBOT_SCRIPT_ABORTED
+SCRIPT_STATES = ("idle", "loaded", "running", "done", "failed", "aborted")      # by TAILBOT_SCRIPT_STATE value
+ENTITY_OWN, ENTITY_TARGET, ENTITY_PARTNER = (_M.TAILBOT_ENTITY_SELF, _M.TAILBOT_ENTITY_OBJECT,
+                                             _M.TAILBOT_ENTITY_PARTNER)
+MAX_SCRIPT_ID = _MAX_ID + 1   # exclusive bound: ids 1..2**24-1 travel exactly in a float32 parameter
 
 MISSION_RESULTS = {
     0: "accepted", 1: "error", 2: "unsupported frame", 3: "unsupported command", 4: "no space",
