@@ -204,7 +204,7 @@ def _run(cmd: list[str], build: Path, ticks: int, mpy: bool = True) -> dict | st
         script = Path(tmp) / "bench_mp.py"
         script.write_text(text)
         if mpy:
-            from groundstation.commands.flash import _tool
+            from groundstation.fleet.firmware_build import _tool
 
             subprocess.run([_tool("mpy-cross"), "-o", str(script.with_suffix(".mpy")), str(script)], check=True)
             script.unlink()
@@ -261,7 +261,7 @@ def main() -> int:
             return 1
         _report("cpython (no heap limit)", res, args.ticks)
         return 0
-    from groundstation.commands.flash import cached_build
+    from groundstation.fleet.firmware_build import cached_build
 
     exe = find_micropython() or "micropython"
     build = cached_build()

@@ -99,8 +99,8 @@ def interpreter(python: str, heap: str | None = None, board: str = "sim") -> lis
 def firmware_build() -> Path:
     """The firmware compiled with mpy-cross (as `tailbot flash` builds it, plus the board files),
     cached per source hash in $TAILBOT_CACHE (default ~/.cache/tailbot), built once."""
-    from groundstation.commands import flash
     from groundstation.errors import BadInput
+    from groundstation.fleet import firmware_build as flash
 
     try:
         return flash.cached_build()
