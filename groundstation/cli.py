@@ -2,7 +2,8 @@
 
 Each module in COMMAND_MODULES exposes `register(subparsers)`; it adds its parser(s) and sets
 `func=handler` where `handler(args) -> int`. `BadInput` anywhere becomes exit code 2 with a
-one-line reason on stderr (CONTRACTS.md).
+one-line reason on stderr (docs/cli.md); argument errors are one line too (cli_args.Parser, whose
+class every sub-parser inherits, and cli_args.harden, which range-checks values at parse time).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import os
 import sys
 from collections.abc import Sequence
 
+from groundstation.cli_args import Parser, harden
 from groundstation.errors import BadInput, CameraError, LinkError
 
 # Modules that contribute subcommands, in `--help` order. Add yours here.
@@ -31,7 +33,7 @@ COMMAND_MODULES: list[str] = [
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="tailbot",
         description="Tailbot: plan, dispatch, track and simulate robot cars that move objects with a chain tail.",
     )
@@ -39,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
-    return parser
+    return harden(parser)
 
 
 # Commands with their own parser, reached by their first words (argparse cannot mix an optional

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 
+from groundstation import cli_args as ca
 from hil import vehicle
 
 
@@ -21,39 +22,59 @@ def register(sub: argparse._SubParsersAction) -> None:
         "car over MAVLink for a GCS (see `tailbot sim vehicle --help`).",
     )
     p.add_argument("scenario", nargs="?", default=None, help="scenario file or shipped name, or `vehicle`")
-    p.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
+    p.add_argument("--seed", type=ca.seed, default=None, help="random seed (default: the scenario's)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON document")
-    p.add_argument("--out", default=None, help="output folder (new or empty; default runs/<timestamp>)")
+    p.add_argument("--out", type=ca.output_dir, default=None, help="output folder (new or empty; default runs/<timestamp>)")
     p.add_argument("--python", default="micropython", choices=("micropython", "cpython"),
                    help="interpreter for the firmware (default micropython)")
     p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
-    p.add_argument("--max-time", type=float, default=None, help="simulated-time budget in seconds")
+    p.add_argument("--max-time", type=ca.positive, default=None, help="simulated-time budget in seconds")
     p.add_argument("--no-camera", action="store_true",
                    help="feed poses from physics instead of rendering frames and tracking tags")
     p.add_argument("--model", default=None, help="primitive model file or name (default: the scenario's)")
     f = p.add_argument_group("fault injection (seeded by --seed; adds to the scenario's [hil.faults])")
-    f.add_argument("--link-loss", type=float, default=None, metavar="P", help="radio packet loss probability 0..1")
-    f.add_argument("--link-corrupt", type=float, default=None, metavar="P",
+    f.add_argument("--link-loss", type=ca.probability, default=None, metavar="P", help="radio packet loss probability 0..1")
+    f.add_argument("--link-corrupt", type=ca.probability, default=None, metavar="P",
                    help="probability 0..1 that a radio packet has a flipped bit")
-    f.add_argument("--link-duplicate", type=float, default=None, metavar="P",
+    f.add_argument("--link-duplicate", type=ca.probability, default=None, metavar="P",
                    help="probability 0..1 that a radio packet arrives twice")
-    f.add_argument("--link-outage", action="append", default=[], metavar="START:DURATION",
+    f.add_argument("--link-outage", action="append", type=_window("--link-outage"), default=[], metavar="START:DURATION",
                    help="radio outage in sim seconds, e.g. 20:5 (repeatable)")
-    f.add_argument("--camera-dropout", default=None, metavar="P|START:DURATION",
+    f.add_argument("--camera-dropout", type=_dropout, default=None, metavar="P|START:DURATION",
                    help="drop camera frames with probability P, or all frames in a window")
-    f.add_argument("--reboot", action="append", default=[], metavar="CAR@T", help="power-cycle CAR at T s (repeatable)")
-    f.add_argument("--stall", action="append", default=[], metavar="CAR@T[:DURATION]",
+    f.add_argument("--reboot", action="append", type=_car_fault("--reboot", False), default=[], metavar="CAR@T", help="power-cycle CAR at T s (repeatable)")
+    f.add_argument("--stall", action="append", type=_car_fault("--stall", True), default=[], metavar="CAR@T[:DURATION]",
                    help="block CAR's wheels at T s for DURATION s (default 5; repeatable)")
     p.add_argument("--sign", action="store_true",
                    help="MAVLink 2 signing: a fresh key provisioned into every car before boot, all links signed")
     p.set_defaults(func=run)
 
 
+def _window(flag: str):
+    from hil.faults import parse_window
+
+    return ca.checked_by(lambda text: parse_window(text, flag), "START:DURATION")
+
+
+def _car_fault(flag: str, with_duration: bool):
+    from hil.faults import parse_car_fault
+
+    return ca.checked_by(lambda text: parse_car_fault(text, flag, with_duration), "CAR@T")
+
+
+def _dropout(text: str) -> str:
+    """--camera-dropout: a probability P or a START:DURATION window."""
+    from hil.faults import plan_from_args
+
+    return ca.checked_by(lambda t: plan_from_args(camera_dropout=t), "P|START:DURATION")(text)
+
+
 def vehicle_main(argv: list[str]) -> int:
     """`tailbot sim vehicle ...` (groundstation.cli routes it here before the main parser)."""
-    vp = argparse.ArgumentParser(prog="tailbot sim vehicle",
+    vp = ca.Parser(prog="tailbot sim vehicle",
                                  description="One simulated car serving MAVLink on URL (like ArduPilot SITL).")
     vehicle.add_arguments(vp)
+    ca.harden(vp)
     return vehicle.run(vp.parse_args(argv))
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import socket
 import sys
@@ -305,6 +306,24 @@ def _pose_frame(packer: object, t_us: int, x: float, y: float, th: float, vx: fl
                        entity=0, flags=1)
 
 
+def _check_pose(args: argparse.Namespace) -> None:
+    """--pose must put the whole car inside the arena (the scenario's, or the default 5 m x 5 m one)."""
+    from groundstation.errors import BadInput
+    from groundstation.scenario import Arena, load_scenario
+    from hil.params import PhysicsParams
+
+    if args.world != "physics" and args.scenario is None:
+        return                                 # a bare kinematic car has no walls
+    arena = load_scenario(args.scenario).arena if args.scenario else Arena(size=(5.0, 5.0))
+    pp = PhysicsParams()
+    margin = math.hypot(pp.car_length, pp.car_width) / 2
+    x, y, _ = args.pose
+    if not arena.contains(x, y, margin=margin):
+        raise BadInput(f"--pose {x:g} {y:g}: the car would not fit inside the {arena.size[0]:g} m x "
+                       f"{arena.size[1]:g} m arena (centred on 0, 0); give X within +-{arena.size[0] / 2 - margin:.2f} "
+                       f"and Y within +-{arena.size[1] / 2 - margin:.2f}")
+
+
 def run(args: argparse.Namespace) -> int:
     """Serve one car until interrupted (or --duration of simulated time); returns an exit code."""
     from groundstation.errors import BadInput
@@ -314,6 +333,7 @@ def run(args: argparse.Namespace) -> int:
         raise BadInput("--id must be 1..250, got %d" % args.id)
     if args.speedup is not None and args.speedup < 0:
         raise BadInput("--speedup must be >= 0")
+    _check_pose(args)
     try:
         link = open_link(args.link, baud=args.baud)
     except LinkURLError as exc:

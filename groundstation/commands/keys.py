@@ -19,7 +19,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from groundstation.errors import BadInput
+from groundstation.errors import BadInput, LinkError
 from groundstation.fleet.link import read_key_file
 
 DEFAULT_KEY = Path("~/.config/tailbot/signing.key")
@@ -35,9 +35,12 @@ def new_key(path: Path, force: bool = False) -> bytes:
     path = path.expanduser()
     if path.exists() and not force:
         raise BadInput(f"{path} already exists; use --force to replace it (cars keep the old key until re-provisioned)")
-    path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
     key = secrets.token_bytes(32)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".signing-")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".signing-")
+    except OSError as exc:
+        raise BadInput(f"cannot write {path}: {exc.strerror}; choose another --key-file") from None
     try:
         os.fchmod(fd, 0o600)
         os.write(fd, key.hex().encode() + b"\n")
@@ -93,8 +96,12 @@ def provision(key: bytes, port: str, dest: str) -> int:
         local = Path(tmp) / BOARD_KEY
         local.write_bytes(key.hex().encode() + b"\n")
         os.chmod(local, 0o600)
-        r = subprocess.run([exe, "connect", port, "fs", "cp", str(local), dest],
-                           capture_output=True, text=True, timeout=60)
+        try:
+            r = subprocess.run([exe, "connect", port, "fs", "cp", str(local), dest],
+                               capture_output=True, text=True, timeout=60)
+        except subprocess.TimeoutExpired:
+            raise LinkError(f"mpremote did not finish within 60 s on {port}; check that no other program holds "
+                            "the port, then retry") from None
     if r.returncode != 0:
         why = (r.stderr or r.stdout).strip().splitlines()
         raise BadInput(f"mpremote could not write the key to {port}: {why[-1] if why else 'exit ' + str(r.returncode)}")

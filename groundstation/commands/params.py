@@ -7,6 +7,7 @@ import json
 import math
 import time
 
+from groundstation import cli_args as ca
 from groundstation.errors import BadInput, LinkError
 from groundstation.fleet.link import CarLink, check_url, read_key_file
 
@@ -14,10 +15,10 @@ from groundstation.fleet.link import CarLink, check_url, read_key_file
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("params", help="list, get or set a car's parameters over MAVLink (sets are verified)")
     p.add_argument("--link", required=True, help="tcp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT or a serial device")
-    p.add_argument("--sysid", type=int, default=None, help="car system id (default: the first car heard)")
-    p.add_argument("--baud", type=int, default=57600, help="serial baud rate (default 57600)")
-    p.add_argument("--key-file", default=None, help="sign the link with this key (see `tailbot keys`)")
-    p.add_argument("--timeout", type=float, default=15.0, help="seconds to wait for the car (default 15)")
+    p.add_argument("--sysid", type=ca.sysid, default=None, help="car system id (default: the first car heard)")
+    p.add_argument("--baud", type=ca.positive_int, default=57600, help="serial baud rate (default 57600)")
+    p.add_argument("--key-file", type=ca.existing_file, default=None, help="sign the link with this key (see `tailbot keys`)")
+    p.add_argument("--timeout", type=ca.positive, default=15.0, help="seconds to wait for the car (default 15)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.add_argument("action", nargs="?", default="list", choices=["list", "get", "set"])
     p.add_argument("name", nargs="?", help="parameter name (get, set)")

@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 
+from groundstation import cli_args as ca
 from groundstation.errors import BadInput
 from groundstation.scenario import VARIANTS, load_scenario
 
@@ -15,11 +16,11 @@ def register(psub: argparse._SubParsersAction) -> None:
                         description="Build a particle RRT over the scenario's primitives and print the best plan.")
     p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML path or shipped scenario name")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
-    p.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
-    p.add_argument("--nodes", type=int, default=None, help="tree nodes (default: planner.nodes)")
-    p.add_argument("--particles", type=int, default=None, help="particles per node (default: planner.particles)")
+    p.add_argument("--seed", type=ca.seed, default=None, help="random seed (default: the scenario's)")
+    p.add_argument("--nodes", type=ca.int_range(2), default=None, help="tree nodes (default: planner.nodes)")
+    p.add_argument("--particles", type=ca.positive_int, default=None, help="particles per node (default: planner.particles)")
     p.add_argument("--variant", choices=VARIANTS, default=None, help="planner variant (default: planner.variant)")
-    p.add_argument("--plot", metavar="PNG", default=None, help="write a plot of tree, object and robot paths")
+    p.add_argument("--plot", metavar="PNG", type=ca.output_file, default=None, help="write a plot of tree, object and robot paths")
     p.set_defaults(func=run)
 
 
