@@ -57,7 +57,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 mod, fn = target.split(":")
                 return int(getattr(importlib.import_module(mod), fn)(argv[len(words):]) or 0)
         parser = build_parser()
-        args = parser.parse_args(argv)
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exc:           # argparse: --help (0) or a one-line argument error (2)
+            return exc.code if isinstance(exc.code, int) else 2
         return int(args.func(args) or 0)
     except BadInput as exc:
         print(f"tailbot: error: {_one_line(exc)}", file=sys.stderr)

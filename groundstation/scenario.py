@@ -1,4 +1,4 @@
-"""Scenario files (CONTRACTS.md, schema 1): load, validate and expose as frozen dataclasses.
+"""Scenario files (docs/scenario.md, schema 1): load, validate and expose as frozen dataclasses.
 
 Every error names the file, the line (where the TOML text shows it), the key and the fix, and is a
 `BadInput` so the CLI exits 2 with a one-line reason.
@@ -198,13 +198,22 @@ def resolve_scenario(ref: str | Path | None) -> Path:
     )
 
 
-def load_scenario(ref: str | Path | None = None) -> Scenario:
+def load_scenario(ref: str | Path | None = None, *, check: bool = True) -> Scenario:
+    """Read, parse and (with `check`, the default) run the semantic pass of scenario_check on a file.
+
+    Every command loads its scenario here, so "valid" for `tailbot scenarios FILE` is what `plan`,
+    `sim`, `run` and `track` accept. `check=False` gives the structural parse only."""
     path = resolve_scenario(ref)
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise BadInput(f"{path}: cannot read scenario file ({exc}); check the path and permissions") from exc
-    return parse_scenario(text, path)
+    sc = parse_scenario(text, path)
+    if check:
+        from groundstation.scenario_check import check_scenario
+
+        check_scenario(sc, text)
+    return sc
 
 
 def parse_scenario(text: str, path: Path | None = None) -> Scenario:

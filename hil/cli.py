@@ -75,7 +75,11 @@ def vehicle_main(argv: list[str]) -> int:
                                  description="One simulated car serving MAVLink on URL (like ArduPilot SITL).")
     vehicle.add_arguments(vp)
     ca.harden(vp)
-    return vehicle.run(vp.parse_args(argv))
+    try:
+        args = vp.parse_args(argv)
+    except SystemExit as exc:               # --help (0) or a one-line argument error (2)
+        return exc.code if isinstance(exc.code, int) else 2
+    return vehicle.run(args)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -32,7 +32,7 @@ def test_bad_links_exit_2(capsys, tmp_path, link, words):
 def test_missing_camera_is_a_clear_error(capsys, tmp_path):
     rc = main(["run", "paper_fig3_9", "--link", "r1=tcp:127.0.0.1:5760", "--source", str(tmp_path / "nope")])
     err = capsys.readouterr().err
-    assert rc == 1 and "camera source" in err
+    assert rc == 2 and "does not exist" in err and err.count("\n") == 1    # bad input, caught at parse time
 
 
 def _free_port() -> int:

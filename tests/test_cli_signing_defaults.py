@@ -39,6 +39,7 @@ def test_flash_without_key_warns_and_no_key_skips(tmp_path, monkeypatch, capsys)
 
 def test_run_says_when_links_are_unsigned(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("HOME", str(tmp_path))
+    (tmp_path / "none").mkdir()                      # an existing but empty image folder: the camera fails
     rc = main(["run", "paper_fig3_9", "--link", "r1=tcp:127.0.0.1:9", "--source", str(tmp_path / "none")])
     err = capsys.readouterr().err
     assert rc == 1 and "links are unsigned" in err

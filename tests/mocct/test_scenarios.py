@@ -157,11 +157,13 @@ pose = [-1.0, 0.0, 0.0]
 labels = ["PINK"]
 [[objects]]
 id = "o2"
-pose = [-1.05, 0.05, 0.0]
+pose = [-1.13, 0.0, 0.0]
+size = 0.04
 labels = ["YELLOW"]
 """
     path = _scenario(tmp_path, "AT(o1, g1) & !AT(o2, g1)", objects=objs)
-    # o2 sits inside o1's working boundary and must not come along: no feasible transfer
+    # o2 sits inside o1's working boundary (0.15 m) without touching it and must not come along: no
+    # feasible transfer
     with pytest.raises(BadInput):
         plan_multi(path, "basic")
     both = plan_multi(_scenario(tmp_path, "AT(o1, g1)", objects=objs), "basic")

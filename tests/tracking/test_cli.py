@@ -78,8 +78,9 @@ def test_track_apriltag_backend_text_output(recorded, capsys):
 
 
 def test_track_errors(recorded, capsys):
-    assert main(["track", "--source", str(recorded / "nothing"), "--scenario", str(recorded / "s.toml")]) == 1
-    assert "not found" in capsys.readouterr().err
+    # a missing --source path is bad input (exit 2), caught when the arguments are parsed
+    assert main(["track", "--source", str(recorded / "nothing"), "--scenario", str(recorded / "s.toml")]) == 2
+    assert "does not exist" in capsys.readouterr().err
     assert main(["track", "--source", str(recorded / "frames"), "--scenario", "no_such_scenario"]) == 2
     assert main(["track", "--source", str(recorded / "frames"), "--scenario", str(recorded / "s.toml"),
                  "--calibration", str(recorded / "missing.yaml")]) == 2

@@ -1,0 +1,326 @@
+"""The semantic pass over a parsed scenario: what `plan`, `sim`, `run` and `track` would reject later.
+
+Why: `tailbot scenarios FILE` saying "valid" must mean every later step accepts the file. The
+structural parser (scenario.py) checks keys and types one table at a time; this pass checks what
+needs the whole file or another component's rules: ids unique across robots, objects and goals,
+tag ids unique across markers, robots and objects, every body inside the walls and clear of
+obstacles and of each other at the start, the goal formula (MOCCT's parser), the planner's model
+file and primitives, and the `[hil]` tables (the HIL's own physics, radio, fault and camera
+readers). Every error names the file, the line, the key and the fix (a BadInput).
+
+Robots given the *same* start pose are accepted: the dissertation's scenario 3 starts four robots
+"at g1" (a shared depot for the MOCCT plan); distinct poses that overlap are rejected.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+from groundstation.errors import BadInput
+from groundstation.scenario import Scenario
+
+HIL_TABLES = ("physics", "radio", "faults", "camera")
+Point = tuple[float, float]
+
+
+class Locator:
+    """file:line of a dotted key such as `objects[1].pose` or `hil.physics.mu_object` in the TOML text."""
+
+    def __init__(self, text: str, where: str) -> None:
+        self.lines = text.splitlines()
+        self.where = where
+
+    def _section(self, name: str, index: int) -> tuple[int, int] | None:
+        hdr = re.compile(rf"^\s*\[\[?\s*{re.escape(name)}\s*\]\]?\s*(#.*)?$")
+        hits = [i for i, line in enumerate(self.lines) if hdr.match(line)]
+        if index >= len(hits):
+            return None
+        start = hits[index]
+        nxt = [i for i in range(start + 1, len(self.lines)) if re.match(r"^\s*\[", self.lines[i])]
+        return start, nxt[0] if nxt else len(self.lines)
+
+    def line(self, key: str) -> int | None:
+        parts = key.split(".")
+        span: tuple[int, int] | None = None
+        rest = parts
+        for n in range(len(parts), 0, -1):             # the longest table header that exists: [hil.physics]
+            m = re.fullmatch(r"(.+?)(?:\[(\d+)\])?", ".".join(parts[:n]))
+            assert m is not None
+            span = self._section(m.group(1), int(m.group(2) or 0))
+            if span is not None:
+                rest = parts[n:]
+                break
+        start, end = span if span is not None else (0, len(self.lines))
+        for leaf in reversed(rest):                    # the leaf key, else its inline-table parent
+            pat = re.compile(rf"^\s*{re.escape(leaf.split('[')[0])}\s*=|[{{,]\s*{re.escape(leaf.split('[')[0])}\s*=")
+            for i in range(start, end):
+                if pat.search(self.lines[i]):
+                    return i + 1
+        return start + 1 if span is not None else None
+
+    def fail(self, key: str, msg: str) -> BadInput:
+        n = self.line(key)
+        return BadInput(f"{self.where}{f':{n}' if n else ''}: {key}: {msg}")
+
+
+def check_scenario(sc: Scenario, text: str | None = None) -> Scenario:
+    """Raise BadInput for the first semantic problem of `sc` (parsed from `text`); returns sc."""
+    if text is None:
+        text = sc.source.read_text(encoding="utf-8") if sc.source is not None and sc.source.is_file() else ""
+    loc = Locator(text, str(sc.source) if sc.source else "<scenario>")
+    _ids(sc, loc)
+    _tags(sc, loc)
+    _placement(sc, loc)
+    _task(sc, loc)
+    _planner(sc, loc)
+    _hil(sc, loc)
+    return sc
+
+
+# ------------------------------------------------------------------------------------------ ids
+
+
+def _ids(sc: Scenario, loc: Locator) -> None:
+    owner: dict[str, str] = {}
+    for what, items in (("robots", sc.robots), ("objects", sc.objects), ("goals", sc.goals)):
+        for i, it in enumerate(items):
+            key = f"{what}[{i}].id"
+            if it.id in owner:
+                raise loc.fail(key, f"id {it.id!r} is already used by {owner[it.id]}; robot, object and goal ids "
+                                    "share one namespace (formulas, --link and JSON name them): rename one")
+            owner[it.id] = key.removesuffix(".id")
+
+
+def _tags(sc: Scenario, loc: Locator) -> None:
+    owner: dict[int, str] = {}
+    entries: list[tuple[int, str]] = [(m.id, f"markers[{i}].id") for i, m in enumerate(sc.markers)]
+    entries += [(r.tag.id, f"robots[{i}].tag.id") for i, r in enumerate(sc.robots) if r.tag is not None]
+    entries += [(o.tag.id, f"objects[{i}].tag.id") for i, o in enumerate(sc.objects) if o.tag is not None]
+    for tag_id, key in entries:
+        if tag_id in owner:
+            raise loc.fail(key, f"tag id {tag_id} is already used by {owner[tag_id]}; the tracker could not tell "
+                                "them apart: give every marker and entity its own AprilTag id")
+        owner[tag_id] = key
+
+
+# ------------------------------------------------------------------------------------- placement
+
+
+def _car_corners(pose: Sequence[float], length: float, width: float) -> list[Point]:
+    x, y, th = pose
+    c, s = math.cos(th), math.sin(th)
+    return [(x + c * dx - s * dy, y + s * dx + c * dy)
+            for dx, dy in ((length / 2, width / 2), (-length / 2, width / 2),
+                           (-length / 2, -width / 2), (length / 2, -width / 2))]
+
+
+def _seg_dist(p: Point, a: Point, b: Point) -> float:
+    ax, ay = b[0] - a[0], b[1] - a[1]
+    L2 = ax * ax + ay * ay
+    t = 0.0 if L2 == 0 else max(0.0, min(1.0, ((p[0] - a[0]) * ax + (p[1] - a[1]) * ay) / L2))
+    return math.hypot(p[0] - a[0] - t * ax, p[1] - a[1] - t * ay)
+
+
+def _inside(p: Point, poly: Sequence[Point]) -> bool:
+    """Even-odd rule: is p inside the simple polygon?"""
+    x, y = p
+    inside = False
+    for (x1, y1), (x2, y2) in zip(poly, [*poly[1:], poly[0]], strict=True):
+        if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
+            inside = not inside
+    return inside
+
+
+def _edges(poly: Sequence[Point]) -> Iterable[tuple[Point, Point]]:
+    return zip(poly, [*poly[1:], poly[0]], strict=True)
+
+
+def _cross(a: Point, b: Point, c: Point, d: Point) -> bool:
+    def orient(p: Point, q: Point, r: Point) -> float:
+        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+    return (orient(a, b, c) * orient(a, b, d) < 0) and (orient(c, d, a) * orient(c, d, b) < 0)
+
+
+def _polys_overlap(p: Sequence[Point], q: Sequence[Point]) -> bool:
+    if any(_cross(a, b, c, d) for a, b in _edges(p) for c, d in _edges(q)):
+        return True
+    return _inside(p[0], q) or _inside(q[0], p)
+
+
+def _disc_poly(c: Point, r: float, poly: Sequence[Point]) -> bool:
+    return _inside(c, poly) or min(_seg_dist(c, a, b) for a, b in _edges(poly)) < r
+
+
+class _Body:
+    """A start footprint: a car rectangle or an object disc (polygons by their circumradius)."""
+
+    def __init__(self, key: str, label: str, centre: Point, radius: float = 0.0,
+                 poly: list[Point] | None = None) -> None:
+        self.key, self.label, self.centre, self.radius, self.poly = key, label, centre, radius, poly
+
+    def points(self) -> list[Point]:
+        if self.poly is not None:
+            return self.poly
+        x, y = self.centre
+        return [(x + self.radius * math.cos(a), y + self.radius * math.sin(a))
+                for a in (k * math.pi / 8 for k in range(16))]
+
+    def overlaps(self, other: _Body) -> bool:
+        if self.poly is None and other.poly is None:
+            return math.dist(self.centre, other.centre) < self.radius + other.radius
+        if self.poly is not None and other.poly is not None:
+            return _polys_overlap(self.poly, other.poly)
+        disc, rect = (self, other) if self.poly is None else (other, self)
+        assert rect.poly is not None
+        return _disc_poly(disc.centre, disc.radius, rect.poly)
+
+    def hits(self, poly: Sequence[Point]) -> bool:
+        if self.poly is None:
+            return _disc_poly(self.centre, self.radius, poly)
+        return _polys_overlap(self.poly, poly)
+
+
+def _car_size(sc: Scenario) -> tuple[float, float]:
+    from hil.params import PhysicsParams
+
+    phys = sc.hil.get("physics") if isinstance(sc.hil, dict) else None
+    try:
+        pp = PhysicsParams.from_table(phys if isinstance(phys, dict) else None)
+    except BadInput:
+        pp = PhysicsParams()                     # _hil() reports the table's own problem with its line
+    return pp.car_length, pp.car_width
+
+
+def _placement(sc: Scenario, loc: Locator) -> None:
+    length, width = _car_size(sc)
+    bodies = [_Body(f"robots[{i}].pose", f"robot {r.id}", r.pose[:2], poly=_car_corners(r.pose, length, width))
+              for i, r in enumerate(sc.robots)]
+    bodies += [_Body(f"objects[{i}].pose", f"object {o.id}", o.pose[:2], radius=o.size)
+               for i, o in enumerate(sc.objects)]
+    hw, hh = sc.arena.size[0] / 2, sc.arena.size[1] / 2
+    for b in bodies:
+        if any(abs(x) > hw or abs(y) > hh for x, y in b.points()):
+            raise loc.fail(b.key, f"{b.label} at ({b.centre[0]:g}, {b.centre[1]:g}) crosses the arena wall "
+                                  f"(arena {sc.arena.size[0]:g} x {sc.arena.size[1]:g} m centred on 0, 0); "
+                                  "move it inside")
+        for k, ob in enumerate(sc.arena.obstacles):
+            if b.hits(ob.polygon):
+                raise loc.fail(b.key, f"{b.label} at ({b.centre[0]:g}, {b.centre[1]:g}) overlaps "
+                                      f"arena.obstacles[{k}]; move it clear of the obstacle")
+    for i, a in enumerate(bodies):
+        for b in bodies[i + 1:]:
+            if a.poly is not None and b.poly is not None and a.centre == b.centre:
+                continue                          # robots sharing one start pose: a depot (see module doc)
+            if a.overlaps(b):
+                raise loc.fail(b.key, f"{b.label} at ({b.centre[0]:g}, {b.centre[1]:g}) overlaps {a.label} at "
+                                      f"({a.centre[0]:g}, {a.centre[1]:g}) at the start; move one of them apart")
+    for i, g in enumerate(sc.goals):
+        for k, ob in enumerate(sc.arena.obstacles):
+            if _inside(g.position, ob.polygon):
+                raise loc.fail(f"goals[{i}].position", f"goal {g.id} at {g.position} lies inside "
+                                                       f"arena.obstacles[{k}]; no object can reach it: move it")
+    for i, m in enumerate(sc.markers):
+        if not sc.arena.contains(m.position[0], m.position[1]):
+            raise loc.fail(f"markers[{i}].position", f"marker {m.id} at {m.position} lies outside the arena "
+                                                     f"{sc.arena.size}; floor markers must be inside it")
+
+
+# ------------------------------------------------------------------------------------- task, planner
+
+
+def _task(sc: Scenario, loc: Locator) -> None:
+    t = sc.task
+    if t.kind == "single":
+        if t.formula is not None:
+            raise loc.fail("task.formula", "a single-object task uses task.object and task.goal, not a formula; "
+                                           "remove it or set task.kind = \"multi\"")
+        return
+    from groundstation.mocct.formula import parse_formula
+
+    try:
+        parse_formula(t.formula or "", {o.id: o.labels for o in sc.objects}, tuple(g.id for g in sc.goals))
+    except BadInput as exc:
+        raise loc.fail("task.formula", f"{' '.join(str(exc).split())}; see docs/goal-formulas.md") from None
+
+
+def _planner(sc: Scenario, loc: Locator) -> None:
+    from groundstation.planning.models import load_model
+
+    try:
+        model = load_model(sc.planner.model)
+    except BadInput as exc:
+        raise loc.fail("planner.model", " ".join(str(exc).split())) from None
+    for name in sc.planner.primitives:
+        if name not in model.primitives:
+            raise loc.fail("planner.primitives", f"primitive {name!r} is not in model {sc.planner.model!r} "
+                                                 f"(it has {', '.join(model.primitives)}); remove it or pick "
+                                                 "another planner.model")
+
+
+# ------------------------------------------------------------------------------------------ [hil]
+
+
+def _hil(sc: Scenario, loc: Locator) -> None:
+    hil = sc.hil or {}
+    for k, v in hil.items():
+        if k not in HIL_TABLES:
+            raise loc.fail(f"hil.{k}", f"unknown [hil] table; allowed: {', '.join(HIL_TABLES)}")
+        if not isinstance(v, dict):
+            raise loc.fail(f"hil.{k}", f"must be a table ([hil.{k}])")
+    if "physics" in hil:
+        from hil.params import PhysicsParams
+
+        _per_key(loc, "physics", hil["physics"], lambda t: PhysicsParams.from_table(t))
+    if "radio" in hil:
+        from hil.radio import RadioParams
+
+        _per_key(loc, "radio", hil["radio"], lambda t: RadioParams.from_table(t))
+    if "faults" in hil:
+        from hil.faults import plan_from_table
+
+        _per_key(loc, "faults", hil["faults"],
+                 lambda t: plan_from_table(t, None, sc.seed).check_cars(r.id for r in sc.robots))
+    if "camera" in hil:
+        _camera(loc, hil["camera"])
+
+
+def _per_key(loc: Locator, table: str, values: dict[str, Any], check: Any) -> None:
+    """Run the HIL's own reader one key at a time (so the error has that key's line), then on the table."""
+    for k, v in values.items():
+        try:
+            check({k: v})
+        except BadInput as exc:
+            raise loc.fail(f"hil.{table}.{k}", _strip(str(exc), table, k)) from None
+    try:
+        check(values)
+    except BadInput as exc:
+        raise loc.fail(f"hil.{table}", _strip(str(exc), table, None)) from None
+
+
+def _strip(msg: str, table: str, key: str | None) -> str:
+    """Drop the reader's own `[hil.x]` / `<scenario>: hil.x.k:` prefix (the locator adds file, line and key)."""
+    msg = " ".join(msg.split())
+    msg = re.sub(rf"^(<scenario>(:\d+)?: )?hil\.{table}(\.{re.escape(key)})?: ", "", msg) if key else msg
+    return re.sub(rf"^\[hil\.{table}\] ", "", msg)
+
+
+def _camera(loc: Locator, opts: dict[str, Any]) -> None:
+    from hil.camera import VirtualCamera
+
+    for k, v in opts.items():
+        want = VirtualCamera.HIL_KEYS.get(k)
+        key = f"hil.camera.{k}"
+        if want is None:
+            raise loc.fail(key, f"unknown key; allowed: {', '.join(sorted(VirtualCamera.HIL_KEYS))}")
+        if want is float and (isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0):
+            raise loc.fail(key, f"must be a number >= 0, got {v!r}")
+        if want is bool and not isinstance(v, bool):
+            raise loc.fail(key, f"must be true or false, got {v!r}")
+        if want is list and (not isinstance(v, list)
+                             or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
+            raise loc.fail(key, f"must be a list of numbers, got {v!r}")
+        if k == "tilt" and len(v) != 2:
+            raise loc.fail(key, f"must be [roll, pitch] in radians, got {v!r}")
