@@ -26,6 +26,7 @@ COMMAND_MODULES: list[str] = [
     "groundstation.commands.calibrate",
     "groundstation.commands.scenarios",
     "groundstation.commands.log",
+    "groundstation.commands.dialect",
     "groundstation.commands.params",
     "groundstation.commands.keys",
     "groundstation.commands.flash",

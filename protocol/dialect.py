@@ -4,6 +4,10 @@ Why: pymavlink only ships the dialects it was built with; ours lives in protocol
 generated module is cached (keyed by the XML and the pymavlink version) outside the source tree
 and registered as ``pymavlink.dialects.v20.tailbot`` (and ``v10.tailbot``) so that
 ``mavutil.mavlink_connection(url, dialect="tailbot")`` works without touching site-packages.
+
+Tools that do not import our code (pymavlink's ``mavlogdump.py``, ``mavgraph.py``, MAVProxy) look a
+dialect up as the module ``pymavlink.dialects.v20.<name>`` inside pymavlink's own folder, so
+``install()`` (``tailbot dialect install``) copies the generated module there once per environment.
 """
 
 from __future__ import annotations
@@ -195,6 +199,86 @@ def ensure_dialect() -> types.ModuleType:
     return mod
 
 
+def pymavlink_dialect_dir() -> Path:
+    """pymavlink's own dialects/v20 folder: where `mavutil.set_dialect(name)` (and so mavlogdump.py,
+    mavgraph.py, MAVProxy's --dialect) imports `pymavlink.dialects.v20.<name>` from."""
+    import pymavlink
+
+    return Path(pymavlink.__file__).resolve().parent / "dialects" / "v20"
+
+
+def generated_path() -> Path:
+    """The cached mavgen output for tailbot.xml (generated when missing)."""
+    ensure_dialect()
+    assert _module is not None and _module.__file__ is not None
+    return Path(_module.__file__)
+
+
+def install_status(target: Path | None = None) -> str:
+    """"installed" (up to date), "stale" (another tailbot.xml) or "missing" in `target`
+    (default pymavlink_dialect_dir())."""
+    dest = (target or pymavlink_dialect_dir()) / (DIALECT + ".py")
+    if not dest.is_file():
+        return "missing"
+    return "installed" if dest.read_bytes() == generated_path().read_bytes() else "stale"
+
+
+def install(target: Path | None = None) -> list[Path]:
+    """Put the generated `tailbot.py` (and the `tailbot.xml` it came from) into pymavlink's dialects/v20
+    folder, or `target`, so that standard tools decode TAILBOT_* messages without our code:
+    ``mavlogdump.py --dialect tailbot run.tlog``. Idempotent; raises DialectError when not writable."""
+    dest_dir = target or pymavlink_dialect_dir()
+    if not dest_dir.is_dir():
+        raise DialectError("%s is not a folder; give pymavlink's dialects/v20 folder (or omit --target)" % dest_dir)
+    src = generated_path()
+    written = []
+    for source, name in ((src, DIALECT + ".py"), (XML_PATH, DIALECT + ".xml")):
+        dest = dest_dir / name
+        tmp = dest.with_name(".%s.%d.tmp" % (name, os.getpid()))
+        try:
+            shutil.copyfile(source, tmp)
+            os.replace(tmp, dest)
+        except OSError as exc:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            raise DialectError("cannot write %s (%s); run as the owner of that Python environment or give "
+                               "--target" % (dest, exc.strerror)) from None
+        written.append(dest)
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m protocol.dialect [install|status] [--target DIR]` (also `tailbot dialect ...`)."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m protocol.dialect",
+                                description="Install the Tailbot dialect where pymavlink's tools look dialects up.")
+    p.add_argument("action", nargs="?", default="status", choices=("install", "status", "path"))
+    p.add_argument("--target", default=None, help="folder to install into (default: pymavlink's dialects/v20)")
+    args = p.parse_args(argv)
+    return run_action(args.action, Path(args.target) if args.target else None)
+
+
+def run_action(action: str, target: Path | None) -> int:
+    where = target or pymavlink_dialect_dir()
+    try:
+        if action == "install":
+            for f in install(target):
+                print("installed %s" % f)
+            print("standard tools now decode TAILBOT_* messages: mavlogdump.py --dialect tailbot run.tlog")
+        elif action == "path":
+            print(where / (DIALECT + ".py"))
+        else:
+            st = install_status(target)
+            print("%s: %s%s" % (where / (DIALECT + ".py"), st,
+                                "" if st == "installed" else " (run `tailbot dialect install`)"))
+            return 0 if st == "installed" else 1
+    except DialectError as exc:
+        print("tailbot dialect: error: %s" % exc, file=sys.stderr)
+        return 2
+    return 0
+
+
 class _Finder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
     """Lets a plain `import pymavlink.dialects.v20.tailbot` (as mavutil.set_dialect does) trigger
     ensure_dialect() once protocol.dialect has been imported."""
@@ -213,3 +297,7 @@ class _Finder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
 
 if not any(isinstance(f, _Finder) for f in sys.meta_path):
     sys.meta_path.insert(0, _Finder())
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -101,6 +102,11 @@ class CarLink:
         if key is not None:
             conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=None)
         conn.mav.set_send_callback(self._sent)
+        self.link_errors: dict[str, int] = {}
+        for hook, what in (("handle_eof", "the peer closed the TCP connection (EOF)"),
+                           ("handle_disconnect", "the peer reset the TCP connection")):
+            if callable(getattr(conn, hook, None)):
+                setattr(conn, hook, self._reporter(what))
 
     @classmethod
     def open(cls, car: str, url: str, *, sysid: int | None = None, compid: int = 1,
@@ -163,12 +169,26 @@ class CarLink:
                                               "x": f["x"], "y": f["y"], "z": 0.0})
         return None
 
+    def _reporter(self, what: str) -> Callable[[], None]:
+        """Replaces pymavlink's per-read print (on stdout, ~1000 lines a run): one stderr line per link
+        and kind, then a count (`link_errors`, and a total line on close)."""
+        def report() -> None:
+            n = self.link_errors[what] = self.link_errors.get(what, 0) + 1
+            if n == 1:
+                print(f"tailbot: link {self.session.car}: {what}; check that the car (or simulator) is running "
+                      "(repeats are counted, not printed)", file=sys.stderr, flush=True)
+        return report
+
     def _sent(self, mavmsg: Any) -> None:
         self.sent += 1
         if self.recorder is not None:
             self.recorder.packet(self._now, bytes(mavmsg.get_msgbuf()))
 
     def close(self) -> None:
+        for what, n in self.link_errors.items():
+            if n > 1:
+                print(f"tailbot: link {self.session.car}: {what} x{n} in all", file=sys.stderr, flush=True)
+        self.link_errors = {}
         try:
             self.conn.close()
         except OSError:
