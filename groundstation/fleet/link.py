@@ -103,10 +103,9 @@ class CarLink:
             conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=None)
         conn.mav.set_send_callback(self._sent)
         self.link_errors: dict[str, int] = {}
-        for hook, what in (("handle_eof", "the peer closed the TCP connection (EOF)"),
-                           ("handle_disconnect", "the peer reset the TCP connection")):
+        for hook in ("handle_eof", "handle_disconnect"):   # EOF on read, reset/EPIPE on write: one report
             if callable(getattr(conn, hook, None)):
-                setattr(conn, hook, self._reporter(what))
+                setattr(conn, hook, self._reporter("the peer closed the TCP connection (EOF or reset)"))
 
     @classmethod
     def open(cls, car: str, url: str, *, sysid: int | None = None, compid: int = 1,
