@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-time", type=ca.positive, default=None, help="simulated-time budget in seconds")
     p.add_argument("--no-camera", action="store_true",
                    help="feed poses from physics instead of rendering frames and tracking tags")
-    p.add_argument("--model", default=None, help="primitive model file or name (default: the scenario's)")
+    p.add_argument("--model", type=_model, default=None, help="primitive model file or name (default: the scenario's)")
     f = p.add_argument_group("fault injection (seeded by --seed; adds to the scenario's [hil.faults])")
     f.add_argument("--link-loss", type=ca.probability, default=None, metavar="P", help="radio packet loss probability 0..1")
     f.add_argument("--link-corrupt", type=ca.probability, default=None, metavar="P",
@@ -60,6 +60,13 @@ def _car_fault(flag: str, with_duration: bool):
     from hil.faults import parse_car_fault
 
     return ca.checked_by(lambda text: parse_car_fault(text, flag, with_duration), "CAR@T")
+
+
+def _model(text: str) -> str:
+    """--model: a model file or name that loads (checked before any run folder exists)."""
+    from groundstation.planning.models import load_model
+
+    return ca.checked_by(load_model, "MODEL")(text)
 
 
 def _dropout(text: str) -> str:
