@@ -22,6 +22,27 @@ MAX_MU = 2.0                 # a floor friction coefficient above this is a typo
 VARIANTS = ("simple", "adjustable", "adjustable+replanning")
 DEFAULT_SCENARIO = "paper_fig3_9"
 
+# Every key the loader accepts, by table ("" = top level, "[]" = each entry of an array of tables).
+# docs/scenario.md documents each one (tests/cli/test_docs.py checks it).
+KEYS: dict[str, frozenset[str]] = {
+    "": frozenset({"schema", "name", "seed", "arena", "camera", "markers", "robots", "objects", "goals", "task",
+                   "planner", "hil", "description"}),
+    "arena": frozenset({"size", "obstacles"}),
+    "arena.obstacles[]": frozenset({"polygon"}),
+    "camera": frozenset({"calibration", "height", "resolution", "position"}),
+    "markers[]": frozenset({"id", "position", "size", "yaw"}),
+    "robots[]": frozenset({"id", "pose", "tail", "tag", "mass"}),
+    "robots[].tail": frozenset({"length", "mass", "links"}),
+    "objects[]": frozenset({"id", "pose", "shape", "size", "mass", "labels", "tag", "mu"}),
+    "tag": frozenset({"id", "size", "height", "offset", "yaw"}),
+    "goals[]": frozenset({"id", "position", "heading", "radius"}),
+    "task": frozenset({"kind", "object", "goal", "formula", "capacity", "combine", "mode"}),
+    "task.capacity": frozenset({"single", "pair", "kind"}),
+    "planner": frozenset({"variant", "primitives", "preferences", "nodes", "particles", "model", "replan_threshold",
+                          "goal_term"}),
+    "planner.preferences": frozenset({"time", "accuracy", "safety"}),
+}
+
 Pose = tuple[float, float, float]
 Point = tuple[float, float]
 
@@ -258,7 +279,7 @@ class _Parser:
     def fail(self, key: str, msg: str):
         raise BadInput(f"{self.where}{self._line(key)}: {key}: {msg}")
 
-    def check_keys(self, table: dict, allowed: set[str], prefix: str):
+    def check_keys(self, table: dict, allowed: frozenset[str], prefix: str):
         for k in table:
             if k not in allowed:
                 self.fail(f"{prefix}{k}", f"unknown key; allowed keys here: {', '.join(sorted(allowed))}")
@@ -341,7 +362,7 @@ class _Parser:
         if not isinstance(t, dict):
             self.fail(prefix, "must be an inline table such as { id = 20, size = 0.10 }")
         p = prefix + "."
-        self.check_keys(t, {"id", "size", "height", "offset", "yaw"}, p)
+        self.check_keys(t, KEYS["tag"], p)
         return Tag(
             id=self.int_(t, "id", p, lo=0),
             size=self.num(t, "size", p, 0.10, positive=True),
@@ -351,12 +372,7 @@ class _Parser:
         )
 
     def scenario(self, doc: dict) -> Scenario:
-        self.check_keys(
-            doc,
-            {"schema", "name", "seed", "arena", "camera", "markers", "robots", "objects", "goals",
-             "task", "planner", "hil", "description"},
-            "",
-        )
+        self.check_keys(doc, KEYS[""], "")
         schema = self.int_(doc, "schema", "", SCHEMA)
         if schema != SCHEMA:
             self.fail("schema", f"unsupported schema {schema}; this Tailbot reads schema {SCHEMA}")
@@ -364,7 +380,7 @@ class _Parser:
         seed = self.int_(doc, "seed", "", 1, lo=0)
 
         a = self.table(doc, "arena")
-        self.check_keys(a, {"size", "obstacles"}, "arena.")
+        self.check_keys(a, KEYS["arena"], "arena.")
         size = self.vec(a, "size", "arena.", 2)
         if size[0] <= 0 or size[1] <= 0:
             self.fail("arena.size", f"must be positive, got {size}")
@@ -373,7 +389,7 @@ class _Parser:
             p = f"arena.obstacles[{i}]."
             if not isinstance(ob, dict):
                 self.fail(p[:-1], "must be an inline table { polygon = [[x, y], ...] }")
-            self.check_keys(ob, {"polygon"}, p)
+            self.check_keys(ob, KEYS["arena.obstacles[]"], p)
             poly = ob.get("polygon")
             if not isinstance(poly, list) or len(poly) < 3:
                 self.fail(p + "polygon", "must list at least 3 [x, y] vertices")
@@ -382,7 +398,7 @@ class _Parser:
         arena = Arena(size=size, obstacles=tuple(obstacles))
 
         c = self.table(doc, "camera")
-        self.check_keys(c, {"calibration", "height", "resolution", "position"}, "camera.")
+        self.check_keys(c, KEYS["camera"], "camera.")
         calib = c.get("calibration")
         calib_path = None
         if calib is not None:
@@ -402,7 +418,7 @@ class _Parser:
         markers = []
         for i, m in enumerate(self.array_of_tables(doc, "markers")):
             p = f"markers[{i}]."
-            self.check_keys(m, {"id", "position", "size", "yaw"}, p)
+            self.check_keys(m, KEYS["markers[]"], p)
             markers.append(Marker(
                 id=self.int_(m, "id", p, lo=0),
                 position=self.vec(m, "position", p, 2),
@@ -413,11 +429,11 @@ class _Parser:
         robots = []
         for i, r in enumerate(self.array_of_tables(doc, "robots")):
             p = f"robots[{i}]."
-            self.check_keys(r, {"id", "pose", "tail", "tag", "mass"}, p)
+            self.check_keys(r, KEYS["robots[]"], p)
             tail_t = r.get("tail", {})
             if not isinstance(tail_t, dict):
                 self.fail(p + "tail", "must be an inline table { length = 0.70, mass = 0.035 }")
-            self.check_keys(tail_t, {"length", "mass", "links"}, p + "tail.")
+            self.check_keys(tail_t, KEYS["robots[].tail"], p + "tail.")
             tail = Tail(
                 length=self.num(tail_t, "length", p + "tail.", 0.70, positive=True),
                 mass=self.num(tail_t, "mass", p + "tail.", 0.035, positive=True),
@@ -434,7 +450,7 @@ class _Parser:
         objects = []
         for i, o in enumerate(self.array_of_tables(doc, "objects")):
             p = f"objects[{i}]."
-            self.check_keys(o, {"id", "pose", "shape", "size", "mass", "labels", "tag", "mu"}, p)
+            self.check_keys(o, KEYS["objects[]"], p)
             labels = o.get("labels", [])
             if not isinstance(labels, list) or not all(isinstance(x, str) and x for x in labels):
                 self.fail(p + "labels", "must be a list of label strings such as [\"PINK\", \"CYLINDER\"]")
@@ -452,7 +468,7 @@ class _Parser:
         goals = []
         for i, g in enumerate(self.array_of_tables(doc, "goals")):
             p = f"goals[{i}]."
-            self.check_keys(g, {"id", "position", "heading", "radius"}, p)
+            self.check_keys(g, KEYS["goals[]"], p)
             heading = g.get("heading")
             goals.append(Goal(
                 id=self.str_(g, "id", p),
@@ -478,11 +494,11 @@ class _Parser:
                           "move it inside")
 
         t = self.table(doc, "task")
-        self.check_keys(t, {"kind", "object", "goal", "formula", "capacity", "combine", "mode"}, "task.")
+        self.check_keys(t, KEYS["task"], "task.")
         cap = t.get("capacity", {})
         if not isinstance(cap, dict):
             self.fail("task.capacity", "must be an inline table { single = 1, pair = 5 }")
-        self.check_keys(cap, {"single", "pair", "kind"}, "task.capacity.")
+        self.check_keys(cap, KEYS["task.capacity"], "task.capacity.")
         task = Task(
             kind=self.str_(t, "kind", "task.", "single", choices=("single", "multi")),
             object=self.str_(t, "object", "task.", None) if "object" in t else None,
@@ -509,15 +525,14 @@ class _Parser:
             self.fail("task.formula", "a multi-object task needs a goal formula, e.g. \"forall o. AT(o, g1)\"")
 
         pl = self.table(doc, "planner")
-        self.check_keys(pl, {"variant", "primitives", "preferences", "nodes", "particles", "model",
-                             "replan_threshold", "goal_term"}, "planner.")
+        self.check_keys(pl, KEYS["planner"], "planner.")
         prims = pl.get("primitives", list(Planner.primitives))
         if not isinstance(prims, list) or not prims or not all(isinstance(x, str) for x in prims):
             self.fail("planner.primitives", "must be a non-empty list of primitive names such as [\"U0\", \"U1\"]")
         pref = pl.get("preferences", {})
         if not isinstance(pref, dict):
             self.fail("planner.preferences", "must be an inline table { time = ..., accuracy = ..., safety = ... }")
-        self.check_keys(pref, {"time", "accuracy", "safety"}, "planner.preferences.")
+        self.check_keys(pref, KEYS["planner.preferences"], "planner.preferences.")
         d = Preferences()
         planner = Planner(
             variant=self.str_(pl, "variant", "planner.", Planner.variant, choices=VARIANTS),

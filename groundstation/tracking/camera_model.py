@@ -94,7 +94,7 @@ def load_calibration(path: str | Path) -> CameraModel:
         missing = [k for k in ("image_width", "image_height", "camera_matrix", "distortion_coefficients")
                    if fs.getNode(k).empty()]
         if missing:
-            raise BadInput(f"{p}: missing {', '.join(missing)}; see CONTRACTS.md 'Camera calibration file'")
+            raise BadInput(f"{p}: missing {', '.join(missing)}; see docs/camera-yaml.md")
         width = int(fs.getNode("image_width").real())
         height = int(fs.getNode("image_height").real())
         K = fs.getNode("camera_matrix").mat()

@@ -13,9 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
-ROOT = Path(__file__).resolve().parents[2]
+from tests.cli.conftest import tailbot as _tailbot
 
 
 def _farm(tmp: Path) -> Path:
@@ -37,22 +35,6 @@ def _farm(tmp: Path) -> Path:
         if entry.name not in ("tailbot.py", "tailbot.xml", "__pycache__"):
             (dst / "dialects" / "v20" / entry.name).symlink_to(entry)
     return dst
-
-
-def _tailbot(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.run([sys.executable, "-m", "groundstation.cli", *args], capture_output=True, text=True,
-                          cwd=cwd, env=env, timeout=600)
-
-
-@pytest.fixture(scope="module")
-def sim_tlog(tmp_path_factory) -> Path:
-    """A real `tailbot sim` run (no camera, CPython firmware: a few seconds)."""
-    tmp = tmp_path_factory.mktemp("sim")
-    r = _tailbot("sim", "--no-camera", "--python", "cpython", "--json", "--out", str(tmp / "run"), cwd=tmp)
-    assert r.returncode in (0, 1), r.stderr[-2000:]
-    assert json.loads(r.stdout)["out_dir"] == str(tmp / "run")
-    return tmp / "run" / "run.tlog"
 
 
 def _mavlogdump(farm: Path, *args: str) -> subprocess.CompletedProcess:
