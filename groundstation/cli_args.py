@@ -4,8 +4,8 @@ Why: a bad flag value must fail at parse time with exit 2 and one line naming th
 and the fix (`tailbot: error: argument --seed: ...`), never later as a numpy traceback, and never
 after a run folder was made or minutes of planning were spent. The types here are plain argparse
 `type=` callables; `harden(parser)` also fits them onto parsers declared with bare `int`/`float`
-(and onto a few flags whose meaning is the same everywhere: `--seed`, `--plot`, `--source`), so
-commands owned by other modules get the same checks.
+(and onto flags whose meaning is the same everywhere: `--seed`, `--plot`, `--source`, time budgets
+and timeouts), so commands owned by other modules get the same checks.
 """
 
 from __future__ import annotations
@@ -121,6 +121,18 @@ def output_file(text: str) -> str:
     return text
 
 
+IMAGE_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg", ".eps", ".ps", ".tif", ".tiff", ".webp")
+
+
+def image_file(text: str) -> str:
+    """A plot to write: an output_file whose suffix matplotlib can save (none means PNG)."""
+    output_file(text)
+    suffix = Path(text).suffix.lower()
+    if suffix and suffix not in IMAGE_SUFFIXES:
+        raise argparse.ArgumentTypeError(f"cannot write a {suffix} image; use one of {', '.join(IMAGE_SUFFIXES)}")
+    return text
+
+
 def output_dir(text: str) -> str:
     """A run folder: new or empty, under a writable existing ancestor (it is created when the run starts)."""
     if not text:
@@ -173,7 +185,11 @@ def checked_by(fn: Callable[[str], Any], name: str = "value") -> Callable[[str],
 # ------------------------------------------------------------------------------------------ harden
 
 # Flags that mean the same in every command, checked wherever they appear.
-BY_DEST: dict[str, Callable[[str], Any]] = {"seed": seed, "plot": output_file, "source": frame_source}
+BY_DEST: dict[str, Callable[[str], Any]] = {
+    "seed": seed, "plot": image_file, "source": frame_source,
+    "max_time": positive, "connect_timeout": positive, "wait_timeout": positive, "time_limit": positive,
+    "timeout": positive,
+}
 _BARE = {int: integer, float: number}
 
 
@@ -190,7 +206,7 @@ def harden(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                 for sp in action.choices.values():
                     walk(sp)
                 continue
-            if action.dest in BY_DEST and action.type in (None, int, str):
+            if action.dest in BY_DEST and action.type in (None, int, float, str):
                 action.type = BY_DEST[action.dest]
             elif action.type in _BARE:
                 action.type = _BARE[action.type]  # type: ignore[index]
