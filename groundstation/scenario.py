@@ -282,7 +282,8 @@ class _Parser:
     def check_keys(self, table: dict, allowed: frozenset[str], prefix: str):
         for k in table:
             if k not in allowed:
-                self.fail(f"{prefix}{k}", f"unknown key; allowed keys here: {', '.join(sorted(allowed))}")
+                self.fail(f"{prefix}{k}", f"unknown key{did_you_mean(k, allowed)}; allowed keys here: "
+                          f"{', '.join(sorted(allowed))}")
 
     # -- typed readers
     def num(self, table, key, prefix, default=None, lo=None, hi=None, positive=False):
@@ -555,6 +556,14 @@ class _Parser:
             task=task, planner=planner, camera=camera, markers=tuple(markers), seed=seed,
             hil=dict(hil), source=self.path, schema=schema,
         )
+
+
+def did_you_mean(word: str, known) -> str:
+    """" (did you mean 'mu_object'?)" for a near miss among `known`, else ""."""
+    import difflib
+
+    close = difflib.get_close_matches(word, sorted(known), n=1, cutoff=0.75)
+    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def _replace(obj, **kw):

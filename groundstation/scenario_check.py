@@ -20,7 +20,7 @@ from collections.abc import Iterable, Sequence
 from typing import Any
 
 from groundstation.errors import BadInput
-from groundstation.scenario import Scenario
+from groundstation.scenario import Scenario, did_you_mean
 
 HIL_TABLES = ("physics", "radio", "faults", "camera")
 Point = tuple[float, float]
@@ -267,7 +267,8 @@ def _hil(sc: Scenario, loc: Locator) -> None:
     hil = sc.hil or {}
     for k, v in hil.items():
         if k not in HIL_TABLES:
-            raise loc.fail(f"hil.{k}", f"unknown [hil] table; allowed: {', '.join(HIL_TABLES)}")
+            raise loc.fail(f"hil.{k}", f"unknown [hil] table{did_you_mean(k, HIL_TABLES)}; allowed: "
+                                       f"{', '.join(HIL_TABLES)}")
         if not isinstance(v, dict):
             raise loc.fail(f"hil.{k}", f"must be a table ([hil.{k}])")
     if "physics" in hil:
@@ -287,13 +288,32 @@ def _hil(sc: Scenario, loc: Locator) -> None:
         _camera(loc, hil["camera"])
 
 
+def _known(table: str) -> list[str]:
+    from dataclasses import fields
+
+    if table == "physics":
+        from hil.params import PhysicsParams
+
+        return [f.name for f in fields(PhysicsParams)]
+    if table == "radio":
+        from hil.radio import RadioParams
+
+        return [f.name for f in fields(RadioParams)]
+    from hil.faults import KNOWN_KEYS
+
+    return list(KNOWN_KEYS)
+
+
 def _per_key(loc: Locator, table: str, values: dict[str, Any], check: Any) -> None:
     """Run the HIL's own reader one key at a time (so the error has that key's line), then on the table."""
     for k, v in values.items():
         try:
             check({k: v})
         except BadInput as exc:
-            raise loc.fail(f"hil.{table}.{k}", _strip(str(exc), table, k)) from None
+            msg = _strip(str(exc), table, k)
+            hint = did_you_mean(k, _known(table)) if k not in _known(table) else ""
+            msg = msg.replace(";", hint + ";", 1) if ";" in msg else msg + hint
+            raise loc.fail(f"hil.{table}.{k}", msg) from None
     try:
         check(values)
     except BadInput as exc:
@@ -314,7 +334,8 @@ def _camera(loc: Locator, opts: dict[str, Any]) -> None:
         want = VirtualCamera.HIL_KEYS.get(k)
         key = f"hil.camera.{k}"
         if want is None:
-            raise loc.fail(key, f"unknown key; allowed: {', '.join(sorted(VirtualCamera.HIL_KEYS))}")
+            raise loc.fail(key, f"unknown key{did_you_mean(k, VirtualCamera.HIL_KEYS)}; allowed: "
+                                f"{', '.join(sorted(VirtualCamera.HIL_KEYS))}")
         if want is float and (isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0):
             raise loc.fail(key, f"must be a number >= 0, got {v!r}")
         if want is bool and not isinstance(v, bool):
