@@ -4,8 +4,8 @@ Why: a bad flag value must fail at parse time with exit 2 and one line naming th
 and the fix (`tailbot: error: argument --seed: ...`), never later as a numpy traceback, and never
 after a run folder was made or minutes of planning were spent. The types here are plain argparse
 `type=` callables; `harden(parser)` also fits them onto parsers declared with bare `int`/`float`
-(and onto flags whose meaning is the same everywhere: `--seed`, `--plot`, `--source`, time budgets
-and timeouts), so commands owned by other modules get the same checks.
+(and onto flags whose meaning is the same everywhere: `--seed`, `--plot`, time budgets and
+timeouts; `tailbot run --source`), so commands owned by other modules get the same checks.
 """
 
 from __future__ import annotations
@@ -94,9 +94,16 @@ positive_int = int_range(1)
 non_negative_int = int_range(0)
 positive = float_range(0.0, lo_open=True)
 non_negative = float_range(0.0)
-probability = float_range(0.0, 1.0)
+def probability(text: str) -> float:
+    """A probability 0..1."""
+    v = number(text)
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"{v:g} is not a probability; use a number in 0..1 (e.g. 0.2)")
+    return v
+
+
+
 sysid = int_range(1, 250)
-port = int_range(1, 65535)
 
 
 # ------------------------------------------------------------------------------------------- paths
@@ -186,10 +193,12 @@ def checked_by(fn: Callable[[str], Any], name: str = "value") -> Callable[[str],
 
 # Flags that mean the same in every command, checked wherever they appear.
 BY_DEST: dict[str, Callable[[str], Any]] = {
-    "seed": seed, "plot": image_file, "source": frame_source,
+    "seed": seed, "plot": image_file,
     "max_time": positive, "connect_timeout": positive, "wait_timeout": positive, "time_limit": positive,
     "timeout": positive,
 }
+# Flags checked in one command only (calibration's --source also takes test stand-ins, so not there).
+BY_COMMAND: dict[tuple[str, str], Callable[[str], Any]] = {("tailbot run", "source"): frame_source}
 _BARE = {int: integer, float: number}
 
 
@@ -206,7 +215,9 @@ def harden(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                 for sp in action.choices.values():
                     walk(sp)
                 continue
-            if action.dest in BY_DEST and action.type in (None, int, float, str):
+            if (p.prog, action.dest) in BY_COMMAND and action.type in (None, str):
+                action.type = BY_COMMAND[p.prog, action.dest]
+            elif action.dest in BY_DEST and action.type in (None, int, float, str):
                 action.type = BY_DEST[action.dest]
             elif action.type in _BARE:
                 action.type = _BARE[action.type]  # type: ignore[index]
