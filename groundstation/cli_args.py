@@ -198,7 +198,11 @@ BY_DEST: dict[str, Callable[[str], Any]] = {
     "timeout": positive,
 }
 # Flags checked in one command only (calibration's --source also takes test stand-ins, so not there).
-BY_COMMAND: dict[tuple[str, str], Callable[[str], Any]] = {("tailbot run", "source"): frame_source}
+BY_COMMAND: dict[tuple[str, str], Callable[[str], Any]] = {
+    ("tailbot run", "source"): frame_source, ("tailbot run", "out"): output_dir,
+    ("tailbot calibrate camera", "out"): output_file, ("tailbot calibrate primitives", "out"): output_file,
+    ("tailbot sim vehicle", "trace"): output_file, ("tailbot sim vehicle", "publish_poses"): output_file,
+}
 _BARE = {int: integer, float: number}
 
 
