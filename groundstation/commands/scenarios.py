@@ -1,4 +1,5 @@
-"""`tailbot scenarios`: list or validate scenario files."""
+"""`tailbot scenarios`: list the shipped scenarios, or validate a file with the checks every command runs
+(docs/scenario.md), so "valid" means `plan`, `sim`, `run` and `track` accept it."""
 
 from __future__ import annotations
 
