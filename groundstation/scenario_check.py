@@ -6,7 +6,8 @@ needs the whole file or another component's rules: ids unique across robots, obj
 tag ids unique across markers, robots and objects, every body inside the walls and clear of
 obstacles and of each other at the start, the goal formula (MOCCT's parser), the planner's model
 file and primitives, and the `[hil]` tables (the HIL's own physics, radio, fault and camera
-readers). Every error names the file, the line, the key and the fix (a BadInput).
+readers, through HOOKS: hil/scenario_checks.py). Every error names the file, the line, the key
+and the fix (a BadInput).
 
 Robots given the *same* start pose are accepted: the dissertation's scenario 3 starts four robots
 "at g1" (a shared depot for the MOCCT plan); distinct poses that overlap are rejected.
@@ -16,14 +17,27 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterable, Sequence
-from typing import Any
+from collections.abc import Callable, Iterable, Sequence
 
 from groundstation.errors import BadInput
-from groundstation.scenario import Scenario, did_you_mean
+from groundstation.scenario import Scenario
 
-HIL_TABLES = ("physics", "radio", "faults", "camera")
 Point = tuple[float, float]
+Hook = Callable[[Scenario, "Locator"], None]
+
+# Checks of tables other layers own, registered by them (the core must not import the HIL; see
+# hil/scenario_checks.py, registered when `hil` is imported, and so by every `tailbot` command).
+HOOKS: list[Hook] = []
+# The start footprint of a car, (length, width) in m; the HIL replaces it with its [hil.physics] values.
+CAR_SIZE: list[Callable[[Scenario], tuple[float, float]]] = [lambda sc: (0.22, 0.13)]
+
+
+def register(hook: Hook | None = None, car_size: Callable[[Scenario], tuple[float, float]] | None = None) -> None:
+    """Add a check run after the core ones, and/or set the car footprint provider (idempotent)."""
+    if hook is not None and hook not in HOOKS:
+        HOOKS.append(hook)
+    if car_size is not None:
+        CAR_SIZE[0] = car_size
 
 
 class Locator:
@@ -76,7 +90,8 @@ def check_scenario(sc: Scenario, text: str | None = None) -> Scenario:
     _placement(sc, loc)
     _task(sc, loc)
     _planner(sc, loc)
-    _hil(sc, loc)
+    for hook in HOOKS:
+        hook(sc, loc)
     return sc
 
 
@@ -183,19 +198,8 @@ class _Body:
         return _polys_overlap(self.poly, poly)
 
 
-def _car_size(sc: Scenario) -> tuple[float, float]:
-    from hil.params import PhysicsParams
-
-    phys = sc.hil.get("physics") if isinstance(sc.hil, dict) else None
-    try:
-        pp = PhysicsParams.from_table(phys if isinstance(phys, dict) else None)
-    except BadInput:
-        pp = PhysicsParams()                     # _hil() reports the table's own problem with its line
-    return pp.car_length, pp.car_width
-
-
 def _placement(sc: Scenario, loc: Locator) -> None:
-    length, width = _car_size(sc)
+    length, width = CAR_SIZE[0](sc)
     bodies = [_Body(f"robots[{i}].pose", f"robot {r.id}", r.pose[:2], poly=_car_corners(r.pose, length, width))
               for i, r in enumerate(sc.robots)]
     bodies += [_Body(f"objects[{i}].pose", f"object {o.id}", o.pose[:2], radius=o.size)
@@ -260,88 +264,3 @@ def _planner(sc: Scenario, loc: Locator) -> None:
                                                  "another planner.model")
 
 
-# ------------------------------------------------------------------------------------------ [hil]
-
-
-def _hil(sc: Scenario, loc: Locator) -> None:
-    hil = sc.hil or {}
-    for k, v in hil.items():
-        if k not in HIL_TABLES:
-            raise loc.fail(f"hil.{k}", f"unknown [hil] table{did_you_mean(k, HIL_TABLES)}; allowed: "
-                                       f"{', '.join(HIL_TABLES)}")
-        if not isinstance(v, dict):
-            raise loc.fail(f"hil.{k}", f"must be a table ([hil.{k}])")
-    if "physics" in hil:
-        from hil.params import PhysicsParams
-
-        _per_key(loc, "physics", hil["physics"], lambda t: PhysicsParams.from_table(t))
-    if "radio" in hil:
-        from hil.radio import RadioParams
-
-        _per_key(loc, "radio", hil["radio"], lambda t: RadioParams.from_table(t))
-    if "faults" in hil:
-        from hil.faults import plan_from_table
-
-        _per_key(loc, "faults", hil["faults"],
-                 lambda t: plan_from_table(t, None, sc.seed).check_cars(r.id for r in sc.robots))
-    if "camera" in hil:
-        _camera(loc, hil["camera"])
-
-
-def _known(table: str) -> list[str]:
-    from dataclasses import fields
-
-    if table == "physics":
-        from hil.params import PhysicsParams
-
-        return [f.name for f in fields(PhysicsParams)]
-    if table == "radio":
-        from hil.radio import RadioParams
-
-        return [f.name for f in fields(RadioParams)]
-    from hil.faults import KNOWN_KEYS
-
-    return list(KNOWN_KEYS)
-
-
-def _per_key(loc: Locator, table: str, values: dict[str, Any], check: Any) -> None:
-    """Run the HIL's own reader one key at a time (so the error has that key's line), then on the table."""
-    for k, v in values.items():
-        try:
-            check({k: v})
-        except BadInput as exc:
-            msg = _strip(str(exc), table, k)
-            hint = did_you_mean(k, _known(table)) if k not in _known(table) else ""
-            msg = msg.replace(";", hint + ";", 1) if ";" in msg else msg + hint
-            raise loc.fail(f"hil.{table}.{k}", msg) from None
-    try:
-        check(values)
-    except BadInput as exc:
-        raise loc.fail(f"hil.{table}", _strip(str(exc), table, None)) from None
-
-
-def _strip(msg: str, table: str, key: str | None) -> str:
-    """Drop the reader's own `[hil.x]` / `<scenario>: hil.x.k:` prefix (the locator adds file, line and key)."""
-    msg = " ".join(msg.split())
-    msg = re.sub(rf"^(<scenario>(:\d+)?: )?hil\.{table}(\.{re.escape(key)})?: ", "", msg) if key else msg
-    return re.sub(rf"^\[hil\.{table}\] ", "", msg)
-
-
-def _camera(loc: Locator, opts: dict[str, Any]) -> None:
-    from hil.camera import VirtualCamera
-
-    for k, v in opts.items():
-        want = VirtualCamera.HIL_KEYS.get(k)
-        key = f"hil.camera.{k}"
-        if want is None:
-            raise loc.fail(key, f"unknown key{did_you_mean(k, VirtualCamera.HIL_KEYS)}; allowed: "
-                                f"{', '.join(sorted(VirtualCamera.HIL_KEYS))}")
-        if want is float and (isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0):
-            raise loc.fail(key, f"must be a number >= 0, got {v!r}")
-        if want is bool and not isinstance(v, bool):
-            raise loc.fail(key, f"must be true or false, got {v!r}")
-        if want is list and (not isinstance(v, list)
-                             or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
-            raise loc.fail(key, f"must be a list of numbers, got {v!r}")
-        if k == "tilt" and len(v) != 2:
-            raise loc.fail(key, f"must be [roll, pitch] in radians, got {v!r}")

@@ -55,7 +55,7 @@ def test_no_documented_scenario_key_is_stale():
 
 
 def test_every_hil_table_is_documented():
-    from groundstation.scenario_check import HIL_TABLES
+    from hil.scenario_checks import HIL_TABLES
 
     text = _doc("scenario.md")
     assert all(f"`hil.{t}`" in text for t in HIL_TABLES)
