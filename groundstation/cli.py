@@ -2,7 +2,8 @@
 
 Each module in COMMAND_MODULES exposes `register(subparsers)`; it adds its parser(s) and sets
 `func=handler` where `handler(args) -> int`. `BadInput` anywhere becomes exit code 2 with a
-one-line reason on stderr (CONTRACTS.md).
+one-line reason on stderr (docs/cli.md); argument errors are one line too (cli_args.Parser, whose
+class every sub-parser inherits, and cli_args.harden, which range-checks values at parse time).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import os
 import sys
 from collections.abc import Sequence
 
+from groundstation.cli_args import Parser, harden
 from groundstation.errors import BadInput, CameraError, LinkError
 
 # Modules that contribute subcommands, in `--help` order. Add yours here.
@@ -24,6 +26,7 @@ COMMAND_MODULES: list[str] = [
     "groundstation.commands.calibrate",
     "groundstation.commands.scenarios",
     "groundstation.commands.log",
+    "groundstation.commands.dialect",
     "groundstation.commands.params",
     "groundstation.commands.keys",
     "groundstation.commands.flash",
@@ -32,7 +35,7 @@ COMMAND_MODULES: list[str] = [
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="tailbot",
         description="Tailbot: plan, dispatch, track and simulate robot cars that move objects with a chain tail.",
     )
@@ -40,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
-    return parser
+    return harden(parser)
 
 
 # Commands with their own parser, reached by their first words (argparse cannot mix an optional
@@ -56,7 +59,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 mod, fn = target.split(":")
                 return int(getattr(importlib.import_module(mod), fn)(argv[len(words):]) or 0)
         parser = build_parser()
-        args = parser.parse_args(argv)
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exc:           # argparse: --help (0) or a one-line argument error (2)
+            return exc.code if isinstance(exc.code, int) else 2
         return int(args.func(args) or 0)
     except BadInput as exc:
         print(f"tailbot: error: {_one_line(exc)}", file=sys.stderr)
