@@ -272,7 +272,6 @@ LATE = [
 ]
 
 
-@pytest.mark.xfail(strict=False, reason="run folder created before the run starts: fixed by the integrator's runtime")
 @pytest.mark.parametrize("name, argv, code", LATE, ids=[c[0] for c in LATE])
 def test_late_failure_leaves_no_half_folder(tmp_path, monkeypatch, capsys, name, argv, code):
     monkeypatch.chdir(tmp_path)
@@ -281,8 +280,6 @@ def test_late_failure_leaves_no_half_folder(tmp_path, monkeypatch, capsys, name,
     _no_run_folder(tmp_path, tmp_path / "o")
 
 
-@pytest.mark.xfail(strict=False, reason="run folder created before the first heartbeat: fixed by the integrator's "
-                                        "runtime (no folder, or summary.json with \"started\": false)")
 def test_run_without_heartbeat_leaves_no_half_folder(tmp_path, monkeypatch, capsys):
     import json
 
