@@ -1,21 +1,34 @@
 """MOCCT benchmark: state-space growth (Fig 4.5a), per-algorithm time/expansions (Fig 4.5b/c),
-and the dissertation's three scenarios beside the published Matlab figures.
+the dissertation's scenarios beside the published Matlab figures, and seeded random families.
 
-Run: .venv/bin/python bench/mocct.py [--budget S] [--seeds K] [--quick]
+Run: .venv/bin/python bench/mocct.py [--budget S] [--seeds K] [--quick] [--parts ...]
 Random instances follow §4.5.1: 3 m x 3 m, F1 (all objects to g1), C1 = 1, C2 = 3, L = 1 m.
 Every case gets a time budget; a case over budget is reported as "> budget" and larger cases
 of that algorithm are skipped (said so in the table).
+
+`--parts families` (issue 17): the F3 family (n objects and 3 goals uniform in 3 m x 3 m, all m
+robots on g1, L = 0.5 m, C1 = 1, C2 = 5, both, max) at 10/4 and 20/6, `--family-seeds` seeds each.
+Per algorithm: median/max time, expanded states, time per state, cost / best known lower bound
+(the larger of the plan's own certified bound and anytime's), and an independent F3 check of the
+final sites.  `--baseline REV` also runs the same instances on the code of git revision REV (a
+`git archive` copy, in a subprocess, capped at `--baseline-budget` s per run) in the same run.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import pickle
 import statistics
+import subprocess
+import tempfile
 import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+if "--worker" not in sys.argv:  # a worker imports the tree its PYTHONPATH names (this one or a baseline copy)
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from groundstation.mocct import SearchLimit, plan_multi  # noqa: E402
 from groundstation.mocct.instances import random_scenario  # noqa: E402
@@ -144,7 +157,106 @@ def scenarios(args) -> None:
         sys.stdout.flush()
 
 
+FAMILIES = ((10, 4), (20, 6))
+
+
+def _worker(path: str, algo: str, budget: float) -> int:
+    """Subprocess mode: plan every pickled scenario in `path` and print one JSON line each."""
+    with open(path, "rb") as fh:
+        scenarios = pickle.load(fh)
+    for sc in scenarios:
+        t0 = time.perf_counter()
+        try:
+            plan = plan_multi(sc, algo, time_limit=budget)
+            rec = {"name": sc.name, "ok": True, "time": time.perf_counter() - t0, "expanded": plan.expanded_states,
+                   "cost": plan.cost, "bound": plan.lower_bound, "final": plan.final_sites}
+        except SearchLimit as exc:
+            rec = {"name": sc.name, "ok": False, "time": time.perf_counter() - t0, "expanded": exc.expanded,
+                   "cost": None, "bound": exc.bound, "final": None}
+        print(json.dumps(rec), flush=True)
+    return 0
+
+
+def _run_batch(scenarios, algo: str, budget: float, root: Path) -> list[dict]:
+    """Run `_worker` under the groundstation package found at `root` (this tree or a baseline copy)."""
+    with tempfile.NamedTemporaryFile(suffix=".pkl", delete=False) as fh:
+        pickle.dump(list(scenarios), fh)
+    env = dict(os.environ, PYTHONPATH=str(root))
+    try:
+        out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--worker", fh.name, algo, str(budget)],
+                             env=env, capture_output=True, text=True, check=True, cwd=str(root))
+    finally:
+        os.unlink(fh.name)
+    return [json.loads(line) for line in out.stdout.splitlines() if line.startswith("{")]
+
+
+def _f3_holds(final: dict[str, str]) -> bool:
+    """F3 from the final sites alone (independent of the planner's formula code)."""
+    n1, n2, n3 = (sum(1 for s in final.values() if s == g) for g in ("g1", "g2", "g3"))
+    return 0 < n2 < n1 and n3 == n1 + n2
+
+
+def _baseline_tree(rev: str) -> Path:
+    here = Path(__file__).resolve().parent.parent
+    dest = Path(tempfile.mkdtemp(prefix="mocct-baseline-"))
+    tar = subprocess.run(["git", "-C", str(here), "archive", rev, "groundstation", "protocol", "calibration", "hil"],
+                         capture_output=True, check=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=tar, check=True)
+    return dest
+
+
+def _summary(label: str, recs: list[dict], bounds: dict[str, float], budget: float) -> str:
+    done = [r for r in recs if r["ok"]]
+    times = [r["time"] for r in recs]
+    per_state = [r["time"] / max(r["expanded"], 1) for r in recs]
+    over = len(recs) - len(done)
+    ratios = [r["cost"] / bounds[r["name"]] for r in done if bounds.get(r["name"], 0) > 0]
+    valid = sum(1 for r in done if _f3_holds(r["final"]))
+    med_t = statistics.median(times)
+    max_t = f"{max(times):.2f}" + ("+" if over else "")
+    ratio = f"{statistics.median(ratios):.3f}/{max(ratios):.3f}" if ratios else "-"
+    return (f"{label:>24} {med_t:>8.2f} {max_t:>8} {statistics.median(r['expanded'] for r in recs):>8.0f} "
+            f"{1000 * statistics.median(per_state):>10.1f} {over:>5} {valid:>3}/{len(done):<3} {ratio:>13}")
+
+
+def families(args) -> None:
+    from groundstation.mocct.instances import f3_family
+
+    here = Path(__file__).resolve().parent.parent
+    base = _baseline_tree(args.baseline) if args.baseline else None
+    for n, m in FAMILIES:
+        seeds = range(args.family_seeds)
+        scs = [f3_family(n, m, seed=s) for s in seeds]
+        print(f"\n## F3 family n={n}, m={m}: {len(scs)} seeds (3 m x 3 m, robots on g1, L=0.5, C1=1, C2=5, both, max)")
+        print(f"{'algorithm':>24} {'med s':>8} {'max s':>8} {'med exp':>8} {'ms/state':>10} {'over':>5} "
+              f"{'F3 ok':>7} {'cost/bound':>13}")
+        ons = _run_batch(scs, "ons", args.budget, here)
+        anyt = _run_batch(scs[: args.anytime_seeds], "anytime", args.anytime_budget, here)
+        bounds = {r["name"]: r["bound"] or 0.0 for r in ons}
+        for r in anyt:
+            bounds[r["name"]] = max(bounds.get(r["name"], 0.0), r["bound"] or 0.0)
+        rows = [("ons (this tree)", ons, args.budget)]
+        rows.append((f"anytime {args.anytime_budget:g}s ({len(anyt)} seeds)", anyt, args.anytime_budget))
+        if base is not None:
+            old = _run_batch(scs, "ons", args.baseline_budget, base)
+            rows.insert(0, (f"ons @ {args.baseline[:10]}", old, args.baseline_budget))
+        for label, recs, budget in rows:
+            print(_summary(label, recs, bounds, budget))
+            sys.stdout.flush()
+        if base is not None:
+            t_old = statistics.median(r["time"] for r in old)
+            t_new = statistics.median(r["time"] for r in ons)
+            common = [(a, b) for a, b in zip(old, ons, strict=True) if a["ok"] and b["ok"]]
+            cost = statistics.median(b["cost"] / a["cost"] for a, b in common) if common else float("nan")
+            print(f"   median time ratio baseline/this tree: {t_old / t_new:.1f}x; median cost ratio this/baseline "
+                  f"(both finished, {len(common)} seeds): {cost:.3f}")
+    print("   'over' = runs that hit the budget (their time counts as the budget; max shown with '+');"
+          " cost/bound = median/max of cost over the best certified lower bound")
+
+
 def main() -> int:
+    if len(sys.argv) == 5 and sys.argv[1] == "--worker":
+        return _worker(sys.argv[2], sys.argv[3], float(sys.argv[4]))
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--budget", type=float, default=20.0, help="seconds per planning run (default 20)")
     ap.add_argument("--seeds", type=int, default=3)
@@ -152,10 +264,17 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="m = 2 and n <= 8 only")
     ap.add_argument("--robots", type=int, nargs="+", default=[2, 3, 4, 5, 6], help="values of m (default 2..6)")
     ap.add_argument("--parts", nargs="+", default=["scenarios", "growth", "algorithms"],
-                    choices=["scenarios", "growth", "algorithms"])
+                    choices=["scenarios", "growth", "algorithms", "families"])
+    ap.add_argument("--family-seeds", type=int, default=50, help="seeds per random F3 family (default 50)")
+    ap.add_argument("--anytime-seeds", type=int, default=10, help="seeds per family that also run anytime")
+    ap.add_argument("--anytime-budget", type=float, default=5.0, help="anytime's budget per family run (s)")
+    ap.add_argument("--baseline", metavar="REV", default=None,
+                    help="also run the families on git revision REV's code (before/after in one run)")
+    ap.add_argument("--baseline-budget", type=float, default=30.0, help="budget per baseline run (s)")
     args = ap.parse_args()
+    parts = {"scenarios": scenarios, "growth": growth, "algorithms": algorithms, "families": families}
     for part in args.parts:
-        {"scenarios": scenarios, "growth": growth, "algorithms": algorithms}[part](args)
+        parts[part](args)
     return 0
 
 

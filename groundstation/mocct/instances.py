@@ -46,3 +46,18 @@ def random_scenario(
     task = Task(kind="multi", formula=formula, capacity_single=c1, capacity_pair=c2, combine=combine, mode=mode)
     return Scenario(name=f"random-n{n}-m{m}-s{seed}", arena=Arena(size=(size, size)), robots=robots,
                     objects=objects, goals=gs, task=task)
+
+
+F3 = "0 < NUM(g2) & NUM(g2) < NUM(g1) & NUM(g3) = NUM(g1) + NUM(g2)"
+
+
+def f3_family(n: int = 10, m: int = 4, seed: int = 0, size: float = 3.0, tail: float = 0.5,
+              c1: int = 1, c2: int = 5) -> Scenario:
+    """Issue 17's family (the dissertation's scenario-3 set-up, §4.5.4, at random): n objects and 3 goals
+    uniformly in a size x size square, all m robots starting together on g1, formula F3, L = 0.5 m,
+    C1 = 1, C2 = 5, mode both, COMBINE max."""
+    sc = random_scenario(n, 1, seed=seed, size=size, c1=c1, c2=c2, tail=tail, formula=F3, goals=3)
+    g1 = sc.goals[0].position
+    robots = tuple(Robot(id=f"r{j + 1}", pose=(g1[0], g1[1], 0.0), tail=Tail(length=tail)) for j in range(m))
+    return Scenario(name=f"f3-n{n}-m{m}-s{seed}", arena=sc.arena, robots=robots, objects=sc.objects,
+                    goals=sc.goals, task=sc.task)
