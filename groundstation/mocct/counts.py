@@ -175,7 +175,7 @@ class CountTable:
     def cheapest(self, cost: dict[str, list[float]], fixed: dict[str, int]) -> dict[str, int] | None:
         """Satisfying arrangement minimising Σ cost[o][loc + 1]: per satisfying count vector, a
         per-class assignment of objects to location slots (linear_sum_assignment); `fixed` pins objects."""
-        C, L = len(self.classes), self.n_loc
+        L = self.n_loc
         big = 1e9
         mats = []
         for objs in self.classes:

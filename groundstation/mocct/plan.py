@@ -3,18 +3,26 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from groundstation.errors import BadInput
 from groundstation.mocct import geometry as geo
 from groundstation.mocct.model import Options, Problem, build_problem
-from groundstation.mocct.search import SearchResult, Space, UnitMove, anytime, best_first
+from groundstation.mocct.search import Progress, SearchResult, Space, UnitMove, anytime, best_first
 from groundstation.scenario import Scenario, load_scenario
 
 ALGOS = ("exact", "basic", "ons", "anytime")
 ANYTIME_DEFAULT_S = 10.0  # anytime's budget when no time_limit is given
 Point = tuple[float, float]
+# (phase, expanded states so far, best plan cost or None, certified lower bound or None)
+PlanProgress = Callable[[str, int, "float | None", "float | None"], None]
+
+
+def ons_dive_after(n: int, m: int) -> int:
+    """ONS's search budget before its greedy dive: linear in objects and robots (a bounded search)."""
+    return 20 + 4 * (n + m)
 
 
 @dataclass(frozen=True)
@@ -75,12 +83,15 @@ def plan_multi(
     time_limit: float | None = None,
     options: Options | None = None,
     max_expansions: int | None = None,
+    progress: PlanProgress | None = None,
 ) -> MultiPlan:
     """Plan a multi-object task.  `exact` = uniform-cost search (optimal baseline), `basic` = A*
-    (optimal: admissible h), `ons` = greedy maximal skimming (fast, may cost more), `anytime` =
-    ONS then branch and bound over the full model within `time_limit` (default 10 s), reporting the bound.
+    (optimal: admissible h), `ons` = greedy commitment with a bounded search (fast, may cost more),
+    `anytime` = ONS then branch and bound over the full model within `time_limit` (default 10 s),
+    reporting the bound.  `progress(phase, expanded, best, bound)` is called once per expansion.
 
-    Raises BadInput for a bad scenario/formula/mode and SearchLimit when the budget runs out."""
+    Raises BadInput for a bad scenario/formula/mode and SearchLimit when the budget runs out before
+    any plan exists (exact/basic: none until the optimum; ons/anytime: ONS's dive did not finish)."""
     if algo not in ALGOS:
         raise BadInput(f"algorithm {algo!r} unknown; use one of {', '.join(ALGOS)}")
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
@@ -93,34 +104,91 @@ def plan_multi(
     if not full.alive(full.root()):
         raise BadInput(f"formula {P.formula.text!r} cannot be reached: some objects it needs cannot be towed "
                        f"(capacities C1={P.c1}, C2={P.c2}, mode {P.mode}); raise the capacities or change the mode")
+    def report(phase: str, best: float | None, offset: int = 0) -> Progress | None:
+        if progress is None:
+            return None
+        return lambda expanded, bound: progress(phase, offset + expanded, best, bound)
+
+    def left() -> float | None:
+        return None if time_limit is None else max(0.0, time_limit - (time.perf_counter() - t0))
+
     if algo == "exact":
-        res = best_first(full, use_h=False, time_limit=time_limit, max_expansions=max_expansions)
+        res = best_first(full, use_h=False, time_limit=time_limit, max_expansions=max_expansions,
+                         progress=report("exact", None))
     elif algo == "basic":
-        res = best_first(full, time_limit=time_limit, max_expansions=max_expansions)
+        res = best_first(full, time_limit=time_limit, max_expansions=max_expansions, progress=report("basic", None))
     else:
-        ons = Space(P, ons=True, target=_target(P, full))
-        res = best_first(ons, weight=opts.ons_weight, time_limit=time_limit, max_expansions=max_expansions)
-        if res is None:  # the committed arrangement is blocked (obstacles, clutter): dissertation ONS
-            ons = Space(P, ons=True)
-            left = None if time_limit is None else max(0.0, time_limit - (time.perf_counter() - t0))
-            res = best_first(ons, weight=opts.ons_weight, time_limit=left, max_expansions=max_expansions)
+        res = _ons(P, full, opts, left, max_expansions, report("ons", None))
         if res is not None:
             res.optimal = False
             res.lower_bound = min(res.cost, full.h_refined(full.root()))  # admissible h of the full model
         if algo == "anytime" and res is not None:
             budget = ANYTIME_DEFAULT_S if time_limit is None else time_limit
-            left = max(0.0, budget - (time.perf_counter() - t0))
-            res = anytime(full, res, left)
+            remaining = max(0.0, budget - (time.perf_counter() - t0))
+            res = anytime(full, res, remaining, report("anytime", res.cost, res.expanded))
     if res is None:
         raise BadInput(f"no plan reaches formula {P.formula.text!r} with the {P.mode!r} mode and capacities "
                        f"C1={P.c1}, C2={P.c2} (transfers blocked by obstacles or clutter?)")
     return _to_plan(P, full, res, algo, time.perf_counter() - t0)
 
 
-def _target(P: Problem, space: Space) -> tuple[int, ...]:
-    """ONS commits to the satisfying arrangement with the least Σ object-to-goal distance (z3 Optimize)."""
-    cost = {o: [0.0] + [float(P.D[i, P.goal_site(k)]) for k in range(len(P.goals))] for i, o in enumerate(P.objects)}
+def _ons(P: Problem, full: Space, opts: Options, left: Callable[[], float | None], max_expansions: int | None,
+         progress: Progress | None) -> SearchResult | None:
+    """ONS (§4.4.2) as a greedy commitment: fix the cheapest satisfying arrangement, then a weighted A*
+    over ONS's restricted successors with a budget linear in n + m, then a greedy dive.  If the
+    arrangement is blocked (obstacles, clutter), commit again avoiding the moves no unit can make
+    from the start; only then fall back to uncommitted ONS (same budget and dive)."""
+    dive = ons_dive_after(P.n, P.m)
+    tried: set[tuple[int, ...]] = set()
+    for avoid in (frozenset(), _infeasible_moves(P, full)):
+        try:
+            target = _target(P, full, avoid)
+        except ValueError:  # every satisfying arrangement needs a move no unit can make
+            continue
+        if target in tried:
+            continue
+        tried.add(target)
+        res = best_first(Space(P, ons=True, target=target), weight=opts.ons_weight, time_limit=left(),
+                         max_expansions=max_expansions, dive_after=dive, progress=progress)
+        if res is not None:
+            return res
+    return best_first(Space(P, ons=True), weight=opts.ons_weight, time_limit=left(), max_expansions=max_expansions,
+                      dive_after=dive, progress=progress)
+
+
+def _infeasible_moves(P: Problem, full: Space) -> frozenset[tuple[int, int]]:
+    """(object, goal index) pairs that no first transfer from the start can realise: the object's hook
+    is cluttered or its segment blocked, and no skimmed group holding it reaches that goal."""
+    root = full.root()
+    bundles = full.bundles(root)
+    sites = list(bundles)
+    ok: set[tuple[int, int]] = set()
+    goals = [P.goal_site(k) for k in range(len(P.goals))]
+    if P.mode != "pair":
+        for site in sites:
+            if not P.working_clear((site,), [x for x in sites if x != site]):
+                continue
+            if not any(P.can_single(r, bundles[site]) for r in range(P.m)):
+                continue
+            ok |= {(i, k) for i in P.members(bundles[site]) for k, g in enumerate(goals) if not P.blocked[site, g]}
+    if P.mode != "single" and P.m >= 2:
+        for grp, g in full._pair_tasks(root, bundles, P.destinations()):
+            if not P.is_goal(g) or all(P.blocked[b, g] for b in full._bases(grp)):
+                continue
+            k = g - P.n - P.m
+            ok |= {(i, k) for x in grp for i in P.members(bundles[x])}
+    return frozenset((i, k) for i in range(P.n) for k in range(len(P.goals)) if (i, k) not in ok)
+
+
+def _target(P: Problem, space: Space, avoid: frozenset[tuple[int, int]] = frozenset()) -> tuple[int, ...]:
+    """ONS commits to the satisfying arrangement with the least Σ object-to-goal distance (count table,
+    else z3 Optimize); `avoid` (object, goal index) pairs get a prohibitive cost."""
+    far = 1e6
+    cost = {o: [0.0] + [far if (i, k) in avoid else float(P.D[i, P.goal_site(k)]) for k in range(len(P.goals))]
+            for i, o in enumerate(P.objects)}
     arr = P.oracle.cheapest_arrangement(cost, space.layout(space.root()))
+    if any((i, arr[o]) in avoid for i, o in enumerate(P.objects)):
+        raise ValueError("every satisfying arrangement needs an infeasible move")
     return tuple(i if arr[o] < 0 else P.goal_site(arr[o]) for i, o in enumerate(P.objects))
 
 

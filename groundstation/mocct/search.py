@@ -32,7 +32,7 @@ import heapq
 import itertools
 import math
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,6 +44,8 @@ from groundstation.mocct.goals import Layout
 from groundstation.mocct.model import Problem
 
 INF = math.inf
+JOINT_CAP = 3000  # ONS: joint-step evaluations per node before the greedy step builder takes over
+GREEDY_LEVELS = 10  # ONS greedy builder: step-cost thresholds tried per node (x 2 orderings)
 
 RobotState = tuple[int, int]  # (site, partner robot index or -1)
 
@@ -147,16 +149,25 @@ class Space:
     P: Problem
     ons: bool = False
     target: tuple[int, ...] | None = None  # commit to this final site per object (ONS)
-    unit_sets: list = field(init=False)
+    joint_cap: int = JOINT_CAP  # ONS: above this many joint evaluations per node, build steps greedily
     _root_must: frozenset = field(init=False)
     generated: int = 0
+    greedy_nodes: int = 0  # ONS nodes expanded with the greedy (polynomial) step builder
     deadline: float | None = None  # perf_counter time at which expansion raises SearchLimit
     _base_cache: dict = field(default_factory=dict)
     _h_cache: dict = field(default_factory=dict)
+    _grp_cache: dict = field(default_factory=dict)
+    _unit_sets: list | None = None
     _cap: int = 1
 
+    @property
+    def unit_sets(self) -> list:
+        """Every set of disjoint units (exponential in m: built only when a full enumeration is asked for)."""
+        if self._unit_sets is None:
+            self._unit_sets = _unit_sets(self.P.m, self.P.mode)
+        return self._unit_sets
+
     def __post_init__(self) -> None:
-        self.unit_sets = _unit_sets(self.P.m, self.P.mode)
         P = self.P
         if P.capacity_kind == "count":
             self._cap = max(P.c1 if P.mode != "pair" else 1, P.c2 if P.mode != "single" and P.m >= 2 else 1)
@@ -219,6 +230,12 @@ class Space:
     def must_move(self, s: State) -> frozenset[int]:
         names = self.P.oracle.must_move(self.layout(s), self.loc_map(s))
         return frozenset(self.P.objects.index(o) for o in names)
+
+    def dive_key(self, s: State) -> float:
+        """Greedy-dive order: objects still off their committed target (ONS), else the cheap h."""
+        if self.target is not None:
+            return float(sum(1 for a, b in zip(s.locs, self.target, strict=True) if a != b))
+        return self.h_cheap(s)
 
     # -- heuristics -------------------------------------------------------------------------
     def h_cheap(self, s: State) -> float:
@@ -293,6 +310,10 @@ class Space:
                         solo_tasks.append(((site,), g))
         if P.mode != "single" and P.m >= 2:
             pair_tasks = self._pair_tasks(s, bundles, goals)
+        if self.ons and self._enumeration_size(len(solo_tasks), len(pair_tasks)) > self.joint_cap:
+            self.greedy_nodes += 1
+            yield from self._greedy_steps(s, bundles, solo_tasks, pair_tasks)
+            return
         seen_shapes: dict[tuple[int, int], list] = {}
         units = self._distinct_unit_sets(s)
         work = len({x for src, _ in solo_tasks + pair_tasks for x in src[:1]})
@@ -307,6 +328,103 @@ class Space:
             if produced:
                 return
         yield from self._expand_units(s, bundles, units, solo_tasks, pair_tasks, seen_shapes)
+
+    def _enumeration_size(self, n_solo: int, n_pair: int) -> int:
+        """Upper bound on the joint steps a full enumeration evaluates: Σ over unit-set shapes (a solos,
+        b pairs) of (#unit sets of that shape) x C(solo tasks, a) x C(pair tasks, b)."""
+        P = self.P
+        m, total = P.m, 0
+        for b in range((m // 2 if P.mode != "single" else 0) + 1):
+            for a in range(0, (m - 2 * b if P.mode != "pair" else 0) + 1):
+                if a + b == 0:
+                    continue
+                sets = math.factorial(m) // (math.factorial(a) * math.factorial(b) * 2 ** b
+                                             * math.factorial(m - a - 2 * b))
+                total += sets * math.comb(n_solo, a) * math.comb(n_pair, b)
+                if total > self.joint_cap:
+                    return total
+        return total
+
+    def _greedy_steps(self, s: State, bundles, solo_tasks, pair_tasks):
+        """ONS's polynomial step builder: every (unit, task) option is costed once — O(m·T_solo +
+        m²·T_pair) — then, for GREEDY_LEVELS step-cost thresholds τ and two orderings (most objects
+        first; cheapest first), disjoint options of cost <= τ are taken greedily.  Each threshold gives
+        one joint step, from a single short transfer up to every robot busy."""
+        P = self.P
+        opts = []  # (cost, n_objects, robots, sites, solo?, task, base)
+        if P.mode != "pair":
+            for r in range(P.m):
+                for t in solo_tasks:
+                    c = self._solo_cost(s, r, t, bundles)
+                    if c < INF:
+                        opts.append((c, bundles[t[0][0]].bit_count(), (r,), frozenset(t[0]), True, t, t[0][0]))
+        if P.mode != "single":
+            for a in range(P.m):
+                for b in range(a + 1, P.m):
+                    for t in pair_tasks:
+                        c, base = self._pair_cost(s, (a, b), t, bundles)
+                        if c < INF:
+                            n = sum(bundles[x].bit_count() for x in t[0])
+                            opts.append((c, n, (a, b), frozenset(t[0]), False, t, base))
+        if not opts:
+            return
+        levels = sorted({o[0] for o in opts})
+        if len(levels) > GREEDY_LEVELS:
+            idx = np.linspace(0, len(levels) - 1, GREEDY_LEVELS).round().astype(int)
+            levels = [levels[i] for i in sorted(set(idx.tolist()))]
+        by_objects = sorted(opts, key=lambda o: (-o[1], o[0], o[2]))
+        by_rate = sorted(opts, key=lambda o: (o[0] / o[1], o[0], o[2]))
+        seen = set()
+        for tau in levels:
+            for order in (by_objects, by_rate):
+                used_r: set[int] = set()
+                used_s: set[int] = set()
+                solo, pair = [], []
+                for o in order:
+                    if o[0] > tau + 1e-12 or used_r.intersection(o[2]) or used_s & o[3]:
+                        continue
+                    used_r.update(o[2])
+                    used_s |= o[3]
+                    (solo if o[4] else pair).append(o)
+                sig = (tuple(sorted((o[2], o[5]) for o in solo + pair)))
+                if not sig or sig in seen:
+                    continue
+                seen.add(sig)
+                self.generated += 1
+                yield self._apply(s, bundles, [(o[2][0], o[5], o[0]) for o in solo],
+                                  [(o[2], o[5], o[0], o[6]) for o in pair])
+
+    def _apply(self, s: State, bundles, solos, pairs) -> tuple[float, State, tuple[UnitMove, ...]]:
+        """The joint step running `solos` [(robot, task, cost)] and `pairs` [((a, b), task, cost, base)]."""
+        P = self.P
+        locs = list(s.locs)
+        robots = list(s.robots)
+        moves = []
+        active: set[int] = set()
+        for r, ((src,), g), c in solos:
+            for i in P.members(bundles[src]):
+                locs[i] = g
+            moves.append(UnitMove((r,), (s.robots[r][0],), (s.robots[r][1],), (src,), g, float(c), bundles[src]))
+            robots[r] = (g, -1)
+            active.add(r)
+        for (a, b), (grp, g), c, base in pairs:
+            carried = 0
+            for x in grp:
+                carried |= bundles[x]
+                for i in P.members(bundles[x]):
+                    locs[i] = g
+            order = (base,) + tuple(x for x in grp if x != base)
+            moves.append(UnitMove((a, b), (s.robots[a][0], s.robots[b][0]),
+                                  (s.robots[a][1], s.robots[b][1]), order, g, float(c), carried))
+            robots[a] = (g, b)
+            robots[b] = (g, a)
+            active |= {a, b}
+        for r, (site, partner) in enumerate(s.robots):
+            if r not in active and partner >= 0 and partner in active:
+                robots[r] = (site, -1)  # the partner left: tails were split
+        costs = [mv.cost for mv in moves]
+        step = max(costs) if P.combine == "max" else sum(costs)
+        return step, State(tuple(locs), tuple(robots)), tuple(moves)
 
     def _expand_units(self, s, bundles, units, solo_tasks, pair_tasks, seen_shapes):
         for solos, pairs in units:
@@ -432,7 +550,7 @@ class Space:
         mask = 0
         for x in grp:
             mask |= bundles[x]
-        perim = geo.hull_perimeter([tuple(P.pos[x]) for x in grp]) if len(grp) > 1 else 0.0
+        perim = self._perimeter(grp)
         if not P.can_pair(a, b, mask, perim):
             return INF, -1
         joined = pa == b
@@ -454,6 +572,14 @@ class Space:
             if c < best:
                 best, best_base = c, base
         return best + perim + extra, best_base
+
+    def _perimeter(self, grp: tuple[int, ...]) -> float:
+        """Skimming tour length of a site group (cached: it depends on the sites only)."""
+        hit = self._grp_cache.get(grp)
+        if hit is None:
+            hit = self._grp_cache[grp] = (
+                geo.hull_perimeter([tuple(self.P.pos[x]) for x in grp]) if len(grp) > 1 else 0.0)
+        return hit
 
     def _bases(self, grp: tuple[int, ...]) -> tuple[int, ...]:
         """Sites a pair may start skimming from: hull vertices (so the tour is exactly the perimeter)
@@ -483,40 +609,13 @@ class Space:
             v2, a2 = _assign(cp, P.combine)
             if v2 == INF:
                 continue
-            step = max(v1, v2) if P.combine == "max" else v1 + v2
-            locs = list(s.locs)
-            robots = list(s.robots)
-            moves = []
-            active = set()
-            for ui, ti in a1:
-                r = solos[ui]
-                (src,), g = st[ti]
-                for i in P.members(bundles[src]):
-                    locs[i] = g
-                moves.append(UnitMove((r,), (s.robots[r][0],), (s.robots[r][1],), (src,), g, float(cs[ui, ti]),
-                                      bundles[src]))
-                robots[r] = (g, -1)
-                active.add(r)
-            for ui, ti in a2:
-                a, b = pairs[ui]
-                grp, g = pt[ti]
-                base = pc[ui][ti][1]
-                carried = 0
-                for x in grp:
-                    carried |= bundles[x]
-                    for i in P.members(bundles[x]):
-                        locs[i] = g
-                order = (base,) + tuple(x for x in grp if x != base)
-                moves.append(UnitMove((a, b), (s.robots[a][0], s.robots[b][0]),
-                                      (s.robots[a][1], s.robots[b][1]), order, g, float(cp[ui, ti]), carried))
-                robots[a] = (g, b)
-                robots[b] = (g, a)
-                active |= {a, b}
-            for r, (site, partner) in enumerate(s.robots):
-                if r not in active and partner >= 0 and partner in active:
-                    robots[r] = (site, -1)  # the partner left: tails were split
+            solo = [(solos[ui], st[ti], float(cs[ui, ti])) for ui, ti in a1]
+            pair = [(pairs[ui], pt[ti], float(cp[ui, ti]), pc[ui][ti][1]) for ui, ti in a2]
             self.generated += 1
-            yield step, State(tuple(locs), tuple(robots)), tuple(moves)
+            yield self._apply(s, bundles, solo, pair)
+
+
+Progress = Callable[[int, float | None], None]  # (expanded states, certified bound or None)
 
 
 def best_first(
@@ -527,33 +626,55 @@ def best_first(
     time_limit: float | None = None,
     max_expansions: int | None = None,
     upper_bound: float = INF,
+    dive_after: int | None = None,
+    progress: Progress | None = None,
 ) -> SearchResult | None:
-    """A* (weight 1), weighted A*, or uniform-cost (use_h False); prunes dead nodes with z3.
+    """A* (weight 1), weighted A*, or uniform-cost (use_h False); prunes dead nodes (count table / z3).
 
-    Nodes with f >= `upper_bound` are dropped (branch and bound).  Returns None when the space
-    is exhausted without a plan below the bound; raises SearchLimit on budget exhaustion.
+    Nodes with f >= `upper_bound` are dropped (branch and bound).  `dive_after` (ONS): after that many
+    expansions — or half the time limit — the open list is re-ordered by progress (objects still off
+    their committed target, then f), a greedy dive that ends in at most n further steps when nothing
+    is blocked.  Returns None when the space is exhausted without a plan below the bound; raises
+    SearchLimit on budget exhaustion.
     """
     t0 = time.perf_counter()
     space.deadline = None if time_limit is None else t0 + time_limit
     try:
-        return _best_first(space, weight, use_h, refine, time_limit, max_expansions, upper_bound, t0)
+        return _best_first(space, weight, use_h, refine, time_limit, max_expansions, upper_bound, t0,
+                           dive_after, progress)
     finally:
         space.deadline = None
 
 
 def _best_first(space: Space, weight: float, use_h: bool, refine: bool, time_limit: float | None,
-                max_expansions: int | None, upper_bound: float, t0: float) -> SearchResult | None:
+                max_expansions: int | None, upper_bound: float, t0: float, dive_after: int | None,
+                progress: Progress | None) -> SearchResult | None:
     root = space.root()
     h0 = space.h_cheap(root) if use_h else 0.0
     counter = itertools.count()
-    open_: list = [(weight * h0, h0, 0.0, next(counter), root, False)]
+    # entries: (dive key, f, h, g, tie, state, refined); the dive key is 0 until the dive starts
+    open_: list = [(0, weight * h0, h0, 0.0, next(counter), root, False)]
     parent: dict = {space.key(root): (None, None, root)}
     best_g: dict = {space.key(root): 0.0}
     closed: dict = {}  # key -> g at expansion; a cheaper path re-opens the node (h may be inconsistent)
     expanded = 0
     eps = 1e-9
+    diving = False
+    dive_time = None if (dive_after is None or time_limit is None) else t0 + 0.5 * time_limit
+
+    def bound(f: float) -> float:
+        return f if weight == 1 else 0.0
+
+    def limit(f: float) -> SearchLimit:
+        return SearchLimit(f"time limit {time_limit:g} s exhausted after {expanded} expansions", expanded, bound(f))
+
     while open_:
-        f, h, g, _, s, refined = heapq.heappop(open_)
+        if dive_after is not None and not diving and (
+                expanded >= dive_after or (dive_time is not None and time.perf_counter() > dive_time)):
+            diving = True
+            open_ = [(space.dive_key(e[5]),) + e[1:] for e in open_]
+            heapq.heapify(open_)
+        _, f, h, g, _, s, refined = heapq.heappop(open_)
         k = space.key(s)
         if g > best_g.get(k, INF) + eps or closed.get(k, INF) <= g + eps:
             continue
@@ -561,29 +682,29 @@ def _best_first(space: Space, weight: float, use_h: bool, refine: bool, time_lim
             continue
         if use_h and refine and not refined:
             if time_limit is not None and time.perf_counter() - t0 > time_limit:
-                raise SearchLimit(f"time limit {time_limit:g} s exhausted after {expanded} expansions",
-                                  expanded, f if weight == 1 else 0.0)
+                raise limit(f)
             h2 = space.h_refined(s)
             if h2 > h + eps:
-                heapq.heappush(open_, (g + weight * h2, h2, g, next(counter), s, True))
+                dk = space.dive_key(s) if diving else 0
+                heapq.heappush(open_, (dk, g + weight * h2, h2, g, next(counter), s, True))
                 continue
         if space.satisfied(s):
-            return _result(space, parent, k, g, expanded, lb=g if weight == 1.0 else 0.0, optimal=weight == 1.0)
+            return _result(space, parent, k, g, expanded, lb=bound(g), optimal=weight == 1.0)
         if not space.alive(s):
             closed[k] = g
             continue
         closed[k] = g
         expanded += 1
+        if progress is not None:
+            progress(expanded, bound(f) if weight == 1 and not diving else None)
         if max_expansions is not None and expanded > max_expansions:
-            raise SearchLimit(f"expansion budget {max_expansions} exhausted", expanded, f if weight == 1 else 0.0)
+            raise SearchLimit(f"expansion budget {max_expansions} exhausted", expanded, bound(f))
         if time_limit is not None and time.perf_counter() - t0 > time_limit:
-            raise SearchLimit(f"time limit {time_limit:g} s exhausted after {expanded} expansions",
-                              expanded, f if weight == 1 else 0.0)
+            raise limit(f)
         try:
             children = list(space.successors(s))
         except SearchLimit:
-            raise SearchLimit(f"time limit {time_limit:g} s exhausted after {expanded} expansions",
-                              expanded, f if weight == 1 else 0.0) from None
+            raise limit(f) from None
         for c, child, moves in children:
             g2 = g + c
             k2 = space.key(child)
@@ -594,7 +715,8 @@ def _best_first(space: Space, weight: float, use_h: bool, refine: bool, time_lim
                 continue
             best_g[k2] = g2
             parent[k2] = (k, moves, child)
-            heapq.heappush(open_, (g2 + weight * h2, h2, g2, next(counter), child, False))
+            dk = space.dive_key(child) if diving else 0
+            heapq.heappush(open_, (dk, g2 + weight * h2, h2, g2, next(counter), child, False))
     return None
 
 
@@ -611,15 +733,17 @@ def _result(space: Space, parent: dict, k, g: float, expanded: int, lb: float, o
     return SearchResult(g, moves, states, expanded, space.generated, lb, optimal)
 
 
-def anytime(space_full: Space, incumbent: SearchResult, time_limit: float | None) -> SearchResult:
+def anytime(space_full: Space, incumbent: SearchResult, time_limit: float | None,
+            progress: Progress | None = None) -> SearchResult:
     """Branch and bound over the full model, seeded with ONS's plan as the upper bound.
 
     The result carries a certified lower bound: the incumbent's cost when the search finishes
     (then it is optimal), else the smallest f = g + h_must left in the open list."""
+    root_bound = incumbent.lower_bound or 0.0
     try:
-        res = best_first(space_full, time_limit=time_limit, upper_bound=incumbent.cost + 1e-9)
+        res = best_first(space_full, time_limit=time_limit, upper_bound=incumbent.cost + 1e-9, progress=progress)
     except SearchLimit as exc:
-        incumbent.lower_bound = min(exc.bound, incumbent.cost)
+        incumbent.lower_bound = min(max(exc.bound, root_bound), incumbent.cost)
         incumbent.optimal = False
         incumbent.expanded += exc.expanded
         return incumbent
