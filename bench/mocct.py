@@ -10,7 +10,8 @@ of that algorithm are skipped (said so in the table).
 robots on g1, L = 0.5 m, C1 = 1, C2 = 5, both, max) at 10/4 and 20/6, `--family-seeds` seeds each.
 Per algorithm: median/max time, expanded states, time per state, cost / best known lower bound
 (the larger of the plan's own certified bound and anytime's), and an independent F3 check of the
-final sites.  `--baseline REV` also runs the same instances on the code of git revision REV (a
+final sites; uncommitted ONS (the fallback when the committed arrangement is blocked) on
+`--fallback-seeds` seeds.  `--baseline REV` also runs the same instances on the code of git revision REV (a
 `git archive` copy, in a subprocess, capped at `--baseline-budget` s per run) in the same run.
 """
 
@@ -165,6 +166,9 @@ def _worker(path: str, algo: str, budget: float) -> int:
     with open(path, "rb") as fh:
         scenarios = pickle.load(fh)
     for sc in scenarios:
+        if algo == "ons-uncommitted":
+            print(json.dumps(_uncommitted(sc, budget)), flush=True)
+            continue
         t0 = time.perf_counter()
         try:
             plan = plan_multi(sc, algo, time_limit=budget)
@@ -175,6 +179,31 @@ def _worker(path: str, algo: str, budget: float) -> int:
                    "cost": None, "bound": exc.bound, "final": None}
         print(json.dumps(rec), flush=True)
     return 0
+
+
+def _uncommitted(sc, budget: float) -> dict:
+    """ONS's last resort (no committed arrangement; the path a blocked arrangement falls back to)."""
+    import inspect
+
+    from groundstation.mocct import plan as plan_mod
+    from groundstation.mocct.search import best_first
+
+    P = build_problem(sc)
+    kw = {}
+    if "dive_after" in inspect.signature(best_first).parameters:
+        kw["dive_after"] = plan_mod.ons_dive_after(P.n, P.m)
+    t0 = time.perf_counter()
+    try:
+        res = best_first(Space(P, ons=True), weight=Options().ons_weight, time_limit=budget, **kw)
+    except SearchLimit as exc:
+        return {"name": sc.name, "ok": False, "time": time.perf_counter() - t0, "expanded": exc.expanded,
+                "cost": None, "bound": None, "final": None}
+    dt = time.perf_counter() - t0
+    if res is None:
+        return {"name": sc.name, "ok": False, "time": dt, "expanded": 0, "cost": None, "bound": None, "final": None}
+    final = {o: P.site_ids[site] for o, site in zip(P.objects, res.states[-1].locs, strict=True)}
+    return {"name": sc.name, "ok": True, "time": dt, "expanded": res.expanded, "cost": res.cost, "bound": None,
+            "final": final}
 
 
 def _run_batch(scenarios, algo: str, budget: float, root: Path) -> list[dict]:
@@ -237,9 +266,16 @@ def families(args) -> None:
             bounds[r["name"]] = max(bounds.get(r["name"], 0.0), r["bound"] or 0.0)
         rows = [("ons (this tree)", ons, args.budget)]
         rows.append((f"anytime {args.anytime_budget:g}s ({len(anyt)} seeds)", anyt, args.anytime_budget))
+        few = scs[: args.fallback_seeds]
+        if few:
+            rows.append((f"uncommitted ({len(few)} seeds)", _run_batch(few, "ons-uncommitted", args.budget, here),
+                         args.budget))
         if base is not None:
             old = _run_batch(scs, "ons", args.baseline_budget, base)
             rows.insert(0, (f"ons @ {args.baseline[:10]}", old, args.baseline_budget))
+            if few and n <= 10:  # the baseline's uncommitted ONS overruns its budget badly at 20/6 (minutes per seed)
+                rows.insert(1, (f"uncommitted @ {args.baseline[:7]}",
+                                _run_batch(few, "ons-uncommitted", args.baseline_budget, base), args.baseline_budget))
         for label, recs, budget in rows:
             print(_summary(label, recs, bounds, budget))
             sys.stdout.flush()
@@ -271,6 +307,8 @@ def main() -> int:
     ap.add_argument("--baseline", metavar="REV", default=None,
                     help="also run the families on git revision REV's code (before/after in one run)")
     ap.add_argument("--baseline-budget", type=float, default=30.0, help="budget per baseline run (s)")
+    ap.add_argument("--fallback-seeds", type=int, default=5,
+                    help="seeds per family that also run uncommitted ONS (the blocked-arrangement fallback)")
     args = ap.parse_args()
     parts = {"scenarios": scenarios, "growth": growth, "algorithms": algorithms, "families": families}
     for part in args.parts:

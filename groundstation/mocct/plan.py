@@ -10,7 +10,15 @@ from pathlib import Path
 from groundstation.errors import BadInput
 from groundstation.mocct import geometry as geo
 from groundstation.mocct.model import Options, Problem, build_problem
-from groundstation.mocct.search import Progress, SearchResult, Space, UnitMove, anytime, best_first
+from groundstation.mocct.search import (
+    Progress,
+    SearchLimit,
+    SearchResult,
+    Space,
+    UnitMove,
+    anytime,
+    best_first,
+)
 from groundstation.scenario import Scenario, load_scenario
 
 ALGOS = ("exact", "basic", "ons", "anytime")
@@ -92,6 +100,17 @@ def plan_multi(
 
     Raises BadInput for a bad scenario/formula/mode and SearchLimit when the budget runs out before
     any plan exists (exact/basic: none until the optimum; ons/anytime: ONS's dive did not finish)."""
+    try:
+        return _plan_multi(scenario, algo, mode, time_limit, options, max_expansions, progress)
+    except SearchLimit as exc:
+        if time_limit is None or not str(exc).startswith("time limit"):
+            raise
+        raise SearchLimit(f"time limit {time_limit:g} s reached after {exc.expanded} expanded states",
+                          exc.expanded, exc.bound) from None
+
+
+def _plan_multi(scenario: Scenario | str | Path, algo: str, mode: str | None, time_limit: float | None,
+                options: Options | None, max_expansions: int | None, progress: PlanProgress | None) -> MultiPlan:
     if algo not in ALGOS:
         raise BadInput(f"algorithm {algo!r} unknown; use one of {', '.join(ALGOS)}")
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
@@ -113,10 +132,10 @@ def plan_multi(
         return None if time_limit is None else max(0.0, time_limit - (time.perf_counter() - t0))
 
     if algo == "exact":
-        res = best_first(full, use_h=False, time_limit=time_limit, max_expansions=max_expansions,
+        res = best_first(full, use_h=False, time_limit=left(), max_expansions=max_expansions,
                          progress=report("exact", None))
     elif algo == "basic":
-        res = best_first(full, time_limit=time_limit, max_expansions=max_expansions, progress=report("basic", None))
+        res = best_first(full, time_limit=left(), max_expansions=max_expansions, progress=report("basic", None))
     else:
         res = _ons(P, full, opts, left, max_expansions, report("ons", None))
         if res is not None:

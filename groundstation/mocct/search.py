@@ -154,6 +154,7 @@ class Space:
     generated: int = 0
     greedy_nodes: int = 0  # ONS nodes expanded with the greedy (polynomial) step builder
     deadline: float | None = None  # perf_counter time at which expansion raises SearchLimit
+    heartbeat: Callable[[], None] | None = None  # called at the deadline checkpoints of a long expansion
     _base_cache: dict = field(default_factory=dict)
     _h_cache: dict = field(default_factory=dict)
     _grp_cache: dict = field(default_factory=dict)
@@ -349,7 +350,8 @@ class Space:
         """ONS's polynomial step builder: every (unit, task) option is costed once — O(m·T_solo +
         m²·T_pair) — then, for GREEDY_LEVELS step-cost thresholds τ and two orderings (most objects
         first; cheapest first), disjoint options of cost <= τ are taken greedily.  Each threshold gives
-        one joint step, from a single short transfer up to every robot busy."""
+        one joint step, from a single short transfer up to every robot busy; each task also appears
+        alone with its cheapest unit, so every sequential plan stays reachable."""
         P = self.P
         opts = []  # (cost, n_objects, robots, sites, solo?, task, base)
         if P.mode != "pair":
@@ -375,6 +377,11 @@ class Space:
         by_objects = sorted(opts, key=lambda o: (-o[1], o[0], o[2]))
         by_rate = sorted(opts, key=lambda o: (o[0] / o[1], o[0], o[2]))
         seen = set()
+        single: dict[tuple, tuple] = {}  # each task once, by its cheapest unit: sequential plans stay reachable
+        for o in opts:
+            if o[5] not in single or o[0] < single[o[5]][0]:
+                single[o[5]] = o
+        candidates = [[o] for o in single.values()]
         for tau in levels:
             for order in (by_objects, by_rate):
                 used_r: set[int] = set()
@@ -386,13 +393,15 @@ class Space:
                     used_r.update(o[2])
                     used_s |= o[3]
                     (solo if o[4] else pair).append(o)
-                sig = (tuple(sorted((o[2], o[5]) for o in solo + pair)))
-                if not sig or sig in seen:
-                    continue
-                seen.add(sig)
-                self.generated += 1
-                yield self._apply(s, bundles, [(o[2][0], o[5], o[0]) for o in solo],
-                                  [(o[2], o[5], o[0], o[6]) for o in pair])
+                candidates.append(solo + pair)
+        for chosen in candidates:
+            sig = tuple(sorted((o[2], o[5]) for o in chosen))
+            if not sig or sig in seen:
+                continue
+            seen.add(sig)
+            self.generated += 1
+            yield self._apply(s, bundles, [(o[2][0], o[5], o[0]) for o in chosen if o[4]],
+                              [(o[2], o[5], o[0], o[6]) for o in chosen if not o[4]])
 
     def _apply(self, s: State, bundles, solos, pairs) -> tuple[float, State, tuple[UnitMove, ...]]:
         """The joint step running `solos` [(robot, task, cost)] and `pairs` [((a, b), task, cost, base)]."""
@@ -433,7 +442,7 @@ class Space:
             if combos is None:
                 if self.deadline is not None and time.perf_counter() > self.deadline:
                     raise SearchLimit("time limit reached while expanding a node")
-                combos = list(self._combos(solo_tasks, pair_tasks, *shape))
+                combos = list(self._combos(solo_tasks, pair_tasks, *shape, deadline=self.deadline))
                 seen_shapes[shape] = combos
             if not combos:
                 continue
@@ -522,13 +531,21 @@ class Space:
         return self.alive(State(tuple(locs), s.robots))
 
     @staticmethod
-    def _combos(solo_tasks, pair_tasks, a: int, b: int):
+    def _combos(solo_tasks, pair_tasks, a: int, b: int, deadline: float | None = None):
+        tick = itertools.count()
+
+        def check() -> None:
+            if deadline is not None and next(tick) % 2048 == 0 and time.perf_counter() > deadline:
+                raise SearchLimit("time limit reached while enumerating joint steps")
+
         for st in itertools.combinations(solo_tasks, a):
+            check()
             used = [x for src, _ in st for x in src]
             if len(set(used)) != len(used):
                 continue
             used_set = set(used)
             for pt in itertools.combinations(pair_tasks, b):
+                check()
                 allsrc = [x for src, _ in pt for x in src]
                 if used_set.intersection(allsrc) or len(set(allsrc)) != len(allsrc):
                     continue
@@ -597,8 +614,11 @@ class Space:
     def _joint(self, s: State, bundles, solos, pairs, combos):
         P = self.P
         for n_combo, (st, pt) in enumerate(combos):
-            if self.deadline is not None and n_combo % 256 == 0 and time.perf_counter() > self.deadline:
-                raise SearchLimit("time limit reached while expanding a node")
+            if n_combo % 256 == 0:
+                if self.heartbeat is not None:
+                    self.heartbeat()
+                if self.deadline is not None and time.perf_counter() > self.deadline:
+                    raise SearchLimit("time limit reached while expanding a node")
             cs = np.array([[self._solo_cost(s, r, t, bundles) for t in st] for r in solos],
                           dtype=float).reshape(len(solos), len(st))
             pc = [[self._pair_cost(s, pr, t, bundles) for t in pt] for pr in pairs]
@@ -644,6 +664,7 @@ def best_first(
                            dive_after, progress)
     finally:
         space.deadline = None
+        space.heartbeat = None
 
 
 def _best_first(space: Space, weight: float, use_h: bool, refine: bool, time_limit: float | None,
@@ -661,6 +682,10 @@ def _best_first(space: Space, weight: float, use_h: bool, refine: bool, time_lim
     eps = 1e-9
     diving = False
     dive_time = None if (dive_after is None or time_limit is None) else t0 + 0.5 * time_limit
+    now = [0.0]  # the f being expanded, for the heartbeat
+
+    if progress is not None:
+        space.heartbeat = lambda: progress(expanded, bound(now[0]) if not diving else None)
 
     def bound(f: float) -> float:
         return f if weight == 1 else 0.0
@@ -695,6 +720,7 @@ def _best_first(space: Space, weight: float, use_h: bool, refine: bool, time_lim
             continue
         closed[k] = g
         expanded += 1
+        now[0] = f
         if progress is not None:
             progress(expanded, bound(f) if weight == 1 and not diving else None)
         if max_expansions is not None and expanded > max_expansions:
