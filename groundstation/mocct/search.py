@@ -89,6 +89,29 @@ class SearchResult:
     optimal: bool
 
 
+_PERMS = {k: list(itertools.permutations(range(k))) for k in range(2, 5)}
+
+
+def _assign_small(cost: list[list[float]], combine: str) -> tuple[float, list[tuple[int, int]]]:
+    """The same assignment for k <= 4 units by enumerating permutations (lexicographic (max, sum) for
+    max: what the thresholded Hungarian returns) — why: numpy/scipy overhead dominates tiny matrices."""
+    k = len(cost)
+    if k == 0:
+        return 0.0, []
+    if k == 1:
+        return cost[0][0], [(0, 0)]
+    best, best_p = (INF, INF), None
+    for perm in _PERMS[k]:
+        vals = [cost[i][perm[i]] for i in range(k)]
+        total = sum(vals)
+        key = (max(vals), total) if combine == "max" else (total, 0.0)
+        if key < best:
+            best, best_p = key, perm
+    if best_p is None or best[0] == INF:
+        return INF, []
+    return best[0], [(i, best_p[i]) for i in range(k)]
+
+
 def _assign(cost: np.ndarray, combine: str) -> tuple[float, list[tuple[int, int]]]:
     """Square assignment (units x tasks): Hungarian for sum; bottleneck (min-max) for max."""
     k = cost.shape[0]
@@ -619,18 +642,17 @@ class Space:
                     self.heartbeat()
                 if self.deadline is not None and time.perf_counter() > self.deadline:
                     raise SearchLimit("time limit reached while expanding a node")
-            cs = np.array([[self._solo_cost(s, r, t, bundles) for t in st] for r in solos],
-                          dtype=float).reshape(len(solos), len(st))
-            pc = [[self._pair_cost(s, pr, t, bundles) for t in pt] for pr in pairs]
-            cp = np.array([[c for c, _ in row] for row in pc], dtype=float).reshape(len(pairs), len(pt))
-            v1, a1 = _assign(cs, P.combine)
+            cs = [[self._solo_cost(s, r, t, bundles) for t in st] for r in solos]
+            v1, a1 = _assign_small(cs, P.combine) if len(solos) <= 4 else _assign(np.array(cs, dtype=float), P.combine)
             if v1 == INF:
                 continue
-            v2, a2 = _assign(cp, P.combine)
+            pc = [[self._pair_cost(s, pr, t, bundles) for t in pt] for pr in pairs]
+            cp = [[c for c, _ in row] for row in pc]
+            v2, a2 = _assign_small(cp, P.combine) if len(pairs) <= 4 else _assign(np.array(cp, dtype=float), P.combine)
             if v2 == INF:
                 continue
-            solo = [(solos[ui], st[ti], float(cs[ui, ti])) for ui, ti in a1]
-            pair = [(pairs[ui], pt[ti], float(cp[ui, ti]), pc[ui][ti][1]) for ui, ti in a2]
+            solo = [(solos[ui], st[ti], float(cs[ui][ti])) for ui, ti in a1]
+            pair = [(pairs[ui], pt[ti], float(cp[ui][ti]), pc[ui][ti][1]) for ui, ti in a2]
             self.generated += 1
             yield self._apply(s, bundles, solo, pair)
 
