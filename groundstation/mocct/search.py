@@ -21,7 +21,10 @@ Heuristics (h, metres):
   must move.
 ONS (§4.4.2) restricts the successors: only the largest skimming prefix per base that keeps F
 satisfiable, a committed target arrangement (plan.py), and no idle robot when a step can keep all
-robots busy while there are at least as many bundles as units.  Its plans are valid in the full model, so their cost is >= the optimum.
+robots busy while there are at least as many bundles as units.  Above JOINT_CAP joint evaluations
+per node its steps come from a polynomial greedy builder (`_greedy_steps`), and `best_first`'s
+`dive_after` turns the weighted A* into a greedy dive after a budget linear in n + m.  Its plans
+are valid in the full model, so their cost is >= the optimum.
 - `h_dissertation` (NOT admissible): Σ over objects still at their start of min_g d(o, g) (§4.4.1);
   it overestimates when one pair skims several objects or when an object need not move.
 """
