@@ -226,6 +226,9 @@ def _f3_holds(final: dict[str, str]) -> bool:
 
 
 def _baseline_tree(rev: str) -> Path:
+    """A copy of revision `rev`'s packages (or `rev` itself when it is a directory holding them)."""
+    if Path(rev).is_dir():
+        return Path(rev).resolve()
     here = Path(__file__).resolve().parent.parent
     dest = Path(tempfile.mkdtemp(prefix="mocct-baseline-"))
     tar = subprocess.run(["git", "-C", str(here), "archive", rev, "groundstation", "protocol", "calibration", "hil"],
@@ -272,9 +275,9 @@ def families(args) -> None:
                          args.budget))
         if base is not None:
             old = _run_batch(scs, "ons", args.baseline_budget, base)
-            rows.insert(0, (f"ons @ {args.baseline[:10]}", old, args.baseline_budget))
+            rows.insert(0, (f"ons @ {Path(args.baseline).name[:10]}", old, args.baseline_budget))
             if few and n <= 10:  # the baseline's uncommitted ONS overruns its budget badly at 20/6 (minutes per seed)
-                rows.insert(1, (f"uncommitted @ {args.baseline[:7]}",
+                rows.insert(1, (f"uncommitted @ {Path(args.baseline).name[:7]}",
                                 _run_batch(few, "ons-uncommitted", args.baseline_budget, base), args.baseline_budget))
         for label, recs, budget in rows:
             print(_summary(label, recs, bounds, budget))
@@ -305,7 +308,8 @@ def main() -> int:
     ap.add_argument("--anytime-seeds", type=int, default=10, help="seeds per family that also run anytime")
     ap.add_argument("--anytime-budget", type=float, default=5.0, help="anytime's budget per family run (s)")
     ap.add_argument("--baseline", metavar="REV", default=None,
-                    help="also run the families on git revision REV's code (before/after in one run)")
+                    help="also run the families on git revision REV's code, or on the tree in directory REV "
+                         "(before/after in one run)")
     ap.add_argument("--baseline-budget", type=float, default=30.0, help="budget per baseline run (s)")
     ap.add_argument("--fallback-seeds", type=int, default=5,
                     help="seeds per family that also run uncommitted ONS (the blocked-arrangement fallback)")

@@ -28,6 +28,9 @@ Point = tuple[float, float]
 PlanProgress = Callable[[str, int, "float | None", "float | None"], None]
 
 
+UNCOMMITTED_BUDGET = 10  # uncommitted ONS (the last resort) stops after this many dive budgets
+
+
 def ons_dive_after(n: int, m: int) -> int:
     """ONS's search budget before its greedy dive: linear in objects and robots (a bounded search)."""
     return 20 + 4 * (n + m)
@@ -137,14 +140,24 @@ def _plan_multi(scenario: Scenario | str | Path, algo: str, mode: str | None, ti
     elif algo == "basic":
         res = best_first(full, time_limit=left(), max_expansions=max_expansions, progress=report("basic", None))
     else:
-        res = _ons(P, full, opts, left, max_expansions, report("ons", None))
-        if res is not None:
-            res.optimal = False
-            res.lower_bound = min(res.cost, full.h_refined(full.root()))  # admissible h of the full model
-        if algo == "anytime" and res is not None:
-            budget = ANYTIME_DEFAULT_S if time_limit is None else time_limit
-            remaining = max(0.0, budget - (time.perf_counter() - t0))
-            res = anytime(full, res, remaining, report("anytime", res.cost, res.expanded))
+        budget = ANYTIME_DEFAULT_S if time_limit is None else time_limit
+        try:
+            res = _ons(P, full, opts, left, max_expansions, report("ons", None))
+        except SearchLimit as exc:
+            if algo != "anytime" or str(exc).startswith("time limit"):
+                raise
+            # ONS's bounded search found nothing: anytime spends its budget on A* without an incumbent
+            res = best_first(full, time_limit=max(0.0, budget - (time.perf_counter() - t0)),
+                             max_expansions=max_expansions, progress=report("anytime", None, exc.expanded))
+            if res is not None:
+                res.expanded += exc.expanded
+        else:
+            if res is not None:
+                res.optimal = False
+                res.lower_bound = min(res.cost, full.h_refined(full.root()))  # admissible h of the full model
+                if algo == "anytime":
+                    remaining = max(0.0, budget - (time.perf_counter() - t0))
+                    res = anytime(full, res, remaining, report("anytime", res.cost, res.expanded))
     if res is None:
         raise BadInput(f"no plan reaches formula {P.formula.text!r} with the {P.mode!r} mode and capacities "
                        f"C1={P.c1}, C2={P.c2} (transfers blocked by obstacles or clutter?)")
@@ -171,8 +184,15 @@ def _ons(P: Problem, full: Space, opts: Options, left: Callable[[], float | None
                          max_expansions=max_expansions, dive_after=dive, progress=progress)
         if res is not None:
             return res
-    return best_first(Space(P, ons=True), weight=opts.ons_weight, time_limit=left(), max_expansions=max_expansions,
-                      dive_after=dive, progress=progress)
+    cap = UNCOMMITTED_BUDGET * dive if max_expansions is None else min(max_expansions, UNCOMMITTED_BUDGET * dive)
+    try:
+        return best_first(Space(P, ons=True), weight=opts.ons_weight, time_limit=left(), max_expansions=cap,
+                          dive_after=dive, progress=progress)
+    except SearchLimit as exc:
+        if str(exc).startswith("time limit") or (max_expansions is not None and cap == max_expansions):
+            raise
+        raise SearchLimit(f"ONS found no plan within its bounded search ({exc.expanded} expanded states): its "
+                          "committed arrangements are blocked; use --algo basic or anytime", exc.expanded) from None
 
 
 def _infeasible_moves(P: Problem, full: Space) -> frozenset[tuple[int, int]]:
