@@ -468,7 +468,8 @@ class Space:
             if combos is None:
                 if self.deadline is not None and time.perf_counter() > self.deadline:
                     raise SearchLimit("time limit reached while expanding a node")
-                combos = list(self._combos(solo_tasks, pair_tasks, *shape, deadline=self.deadline))
+                combos = list(self._combos(solo_tasks, pair_tasks, *shape, deadline=self.deadline,
+                                           heartbeat=self.heartbeat))
                 seen_shapes[shape] = combos
             if not combos:
                 continue
@@ -557,11 +558,16 @@ class Space:
         return self.alive(State(tuple(locs), s.robots))
 
     @staticmethod
-    def _combos(solo_tasks, pair_tasks, a: int, b: int, deadline: float | None = None):
+    def _combos(solo_tasks, pair_tasks, a: int, b: int, deadline: float | None = None,
+                heartbeat: Callable[[], None] | None = None):
         tick = itertools.count()
 
         def check() -> None:
-            if deadline is not None and next(tick) % 2048 == 0 and time.perf_counter() > deadline:
+            if next(tick) % 2048:
+                return
+            if heartbeat is not None:
+                heartbeat()
+            if deadline is not None and time.perf_counter() > deadline:
                 raise SearchLimit("time limit reached while enumerating joint steps")
 
         for st in itertools.combinations(solo_tasks, a):
