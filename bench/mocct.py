@@ -136,6 +136,8 @@ PAPER = [
     ("paper_f2", "both", "basic", "-"),
     ("paper_f3", "both", "ons", "1353 s / 4469 states"),
     ("paper_f3", "both", "anytime", "-"),
+    ("paper_split", "both", "ons", "-"),
+    ("paper_split", "both", "basic", "-"),
 ]
 
 
