@@ -288,9 +288,14 @@ def families(args) -> None:
             t_old = statistics.median(r["time"] for r in old)
             t_new = statistics.median(r["time"] for r in ons)
             common = [(a, b) for a, b in zip(old, ons, strict=True) if a["ok"] and b["ok"]]
-            cost = statistics.median(b["cost"] / a["cost"] for a, b in common) if common else float("nan")
-            print(f"   median time ratio baseline/this tree: {t_old / t_new:.1f}x; median cost ratio this/baseline "
-                  f"(both finished, {len(common)} seeds): {cost:.3f}")
+            ratios = [b["cost"] / a["cost"] for a, b in common]
+            cost = statistics.median(ratios) if common else float("nan")
+            better = sum(1 for r in ratios if r < 1 - 1e-9)
+            worse = sum(1 for r in ratios if r > 1 + 1e-9)
+            spread = f", min {min(ratios):.3f}, max {max(ratios):.3f}" if ratios else ""
+            print(f"   median time ratio baseline/this tree: {t_old / t_new:.1f}x; cost this/baseline (both finished, "
+                  f"{len(common)} seeds): median {cost:.3f}{spread}; {better} cheaper, {worse} dearer, "
+                  f"{len(common) - better - worse} equal")
     print("   'over' = runs that hit the budget (their time counts as the budget; max shown with '+');"
           " cost/bound = median/max of cost over the best certified lower bound")
 
