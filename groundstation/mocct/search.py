@@ -48,7 +48,7 @@ from groundstation.mocct.model import Problem
 
 INF = math.inf
 JOINT_CAP = 3000  # ONS: joint-step evaluations per node before the greedy step builder takes over
-GREEDY_LEVELS = 10  # ONS greedy builder: step-cost thresholds tried per node (x 2 orderings)
+GREEDY_LEVELS = 32  # ONS greedy builder: step-cost thresholds tried per node (x 2 orderings)
 
 RobotState = tuple[int, int]  # (site, partner robot index or -1)
 
