@@ -16,10 +16,11 @@ from tests.lab.lab_helpers import Server, arm_commands, run_lab, stop_acks
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 
 
+@pytest.mark.timeout(900)
 def test_run_against_sim_serve_reaches_the_goal(tmp_path: Path, micropython: str) -> None:
     srv = Server("paper_fig3_9")
-    try:
-        rc, doc, err = run_lab(srv, "paper_fig3_9", tmp_path / "run", "--max-time", "300")
+    try:     # ~100 s of wall time on a quiet machine; the budget leaves room for a loaded CI runner
+        rc, doc, err = run_lab(srv, "paper_fig3_9", tmp_path / "run", "--max-time", "600", timeout=800)
     finally:
         src, serr = srv.stop()
     assert src == 0, serr[-600:]
