@@ -32,6 +32,7 @@ _ID_MACK = M.IDS["MISSION_ACK"]
 _ID_MCLEAR = M.IDS["MISSION_CLEAR_ALL"]
 _ID_SETUP_SIGNING = M.IDS.get("SETUP_SIGNING", -1)
 _ID_TIMESYNC = M.IDS.get("TIMESYNC", -1)
+_ID_VERSION = M.IDS["AUTOPILOT_VERSION"]
 _SAVE_TS_ON = (_ID_CMD, _ID_PSET, _ID_MCOUNT, _ID_MITEM_INT, _ID_MCLEAR, _ID_SETUP_SIGNING)
 TS_FILE = "signing.ts"
 TS_SAVE_S = 10.0         # s between saves of the signing timestamp (replay window after a reboot)
@@ -284,10 +285,24 @@ class Link:
             if not math.isfinite(v):
                 self.ack(m, M.MAV_RESULT_DENIED, "cmd %d denied: param%d is not finite" % (cmd, k + 1))
                 return
+        if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES or (cmd == M.MAV_CMD_REQUEST_MESSAGE
+                                                                and ps[0] == _ID_VERSION):
+            self.ack(m, M.MAV_RESULT_ACCEPTED)
+            self.autopilot_version()
+            return
         result, reason = self.app.command(cmd, ps, now)
         self.ack(m, result, reason)
         if cmd == M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and result == M.MAV_RESULT_ACCEPTED:
             self.app.reboot_pending = True
+
+    def autopilot_version(self):
+        import version
+
+        sw, fw, dia = version.load(self.hal.store)
+        self.send("AUTOPILOT_VERSION", flight_sw_version=sw, flight_custom_version=fw,
+                  middleware_custom_version=dia, uid=self.sysid,
+                  capabilities=M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                  | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
 
     # ---- missions (motion scripts) ---------------------------------------------------------
     def mission_ack(self, sysid, compid, result, reason=None):

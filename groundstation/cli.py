@@ -20,6 +20,7 @@ COMMAND_MODULES: list[str] = [
     "groundstation.commands.sim",
     "groundstation.commands.plan",
     "groundstation.commands.run",
+    "groundstation.commands.preflight",
     "groundstation.commands.track",
     "groundstation.commands.calibrate",
     "groundstation.commands.scenarios",

@@ -8,6 +8,7 @@ orchestrator's end of it: hello, one exchange per tick, reboot (kill + restart, 
 from __future__ import annotations
 
 import collections
+import functools
 import json
 import os
 import shutil
@@ -16,9 +17,17 @@ import sys
 import threading
 from pathlib import Path
 
+from protocol.build import BuildId, build_identity, write_build
+
 ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE_MAIN = ROOT / "firmware" / "main.py"
 HELLO_TIMEOUT_S = 20.0
+
+
+@functools.cache
+def tree_build() -> BuildId:
+    """This tree's build identity, hashed once per process."""
+    return build_identity(ROOT)
 
 
 class FirmwareError(RuntimeError):
@@ -67,6 +76,9 @@ class FirmwareProcess:
         self.boots = 0
         self.log_lines: collections.deque[str] = collections.deque(maxlen=400)
         self._stderr_thread: threading.Thread | None = None
+        # build.json written into the data dir at every start, as `tailbot flash` writes it onto a board:
+        # None = this tree's identity (protocol/build.py); a dict = another build (test fixtures)
+        self.build: dict | None = None
 
     # ---- lifecycle -----------------------------------------------------------------------
     def start(self) -> dict:
@@ -74,6 +86,7 @@ class FirmwareProcess:
         if self.proc is not None:
             raise FirmwareError("firmware already started")
         self.data_dir.mkdir(parents=True, exist_ok=True)
+        write_build(self.data_dir, self.build if self.build is not None else tree_build().to_json())
         cmd = interpreter(self.python) + [str(FIRMWARE_MAIN), "--board", self.board, "--data", str(self.data_dir),
                                           "--sysid", str(self.sysid)]
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,

@@ -40,6 +40,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="interpreter for the firmware (default micropython)")
     p.add_argument("--key-file", default=None,
                    help="provision this signing key into every car before boot (as `tailbot flash` does)")
+    # test-only (hil/README.md): provision this build.json instead of this tree's identity, i.e. serve
+    # cars "flashed from another tree", so `tailbot preflight`'s build check can be proved to fail
+    p.add_argument("--firmware-build", default=None, help=argparse.SUPPRESS)
 
 
 def _check_port(name: str, port: int) -> None:
@@ -76,6 +79,7 @@ def main(args: argparse.Namespace) -> int:
         from groundstation.fleet.link import read_key_file
 
         key = read_key_file(args.key_file)
+    build = _read_build(args.firmware_build) if getattr(args, "firmware_build", None) else None
     endpoints: dict[str, Any] = {}
     try:
         for car, port in ports.items():
@@ -93,11 +97,24 @@ def main(args: argparse.Namespace) -> int:
         for e in endpoints.values():
             e.close()
         raise BadInput(f"cannot serve the camera on {args.host}:{cam_port}: {exc.strerror}; choose --camera-port") from None
-    return _serve(sc, seed, args, faults, endpoints, hub, camera, key, assigned, _provision_keys, FaultInjector)
+    return _serve(sc, seed, args, faults, endpoints, hub, camera, key, assigned, _provision_keys, FaultInjector,
+                  build)
+
+
+def _read_build(path: str) -> dict[str, Any]:
+    """A build.json document (protocol/build.py's `BuildId.to_json()`) for the hidden --firmware-build."""
+    try:
+        doc = json.loads(open(path).read())
+    except (OSError, ValueError) as exc:
+        raise BadInput(f"--firmware-build {path}: {exc}; give a build.json as protocol/build.py writes it") from None
+    if not isinstance(doc, dict) or not {"sw", "dialect", "firmware"} <= set(doc):
+        raise BadInput(f"--firmware-build {path}: expected keys sw, dialect, firmware (protocol/build.py)")
+    return doc
 
 
 def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints: dict[str, Any], hub: Any,
-           camera: Any, key: bytes | None, assigned: dict[str, Any], provision: Any, injector_cls: Any) -> int:
+           camera: Any, key: bytes | None, assigned: dict[str, Any], provision: Any, injector_cls: Any,
+           build: dict[str, Any] | None = None) -> int:
     from hil.inproc import loop_pose_lag, provision_firmware_params
     from hil.orchestrator import Orchestrator
     from hil.radio import RadioParams
@@ -113,6 +130,9 @@ def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints:
                         camera_hz=args.camera_hz, endpoints=endpoints)
     try:
         provision_firmware_params(orch, loop_pose_lag(orch, 0.05))
+        if build is not None:
+            for fw in orch.firmware.values():
+                fw.build = build
         if key is not None:
             provision(orch, key)
         notes: list[str] = []

@@ -17,12 +17,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from groundstation.errors import BadInput, LinkError
+from protocol.build import BUILD_FILE, PROTOCOL_RUNTIME, build_identity
 
 ROOT = Path(__file__).resolve().parents[2]
 FIRMWARE = ROOT / "firmware"
 PROTOCOL = ROOT / "protocol"
-# protocol/ modules the firmware imports at run time (generate.py, dialect.py are ground-side tools)
-PROTOCOL_RUNTIME = ("__init__.py", "codec.py", "messages.py", "script.py")
+# PROTOCOL_RUNTIME: the protocol/ modules the firmware imports at run time (protocol/build.py)
 SOURCE_KEEP = ("main.py",)     # MicroPython runs main.py from source at boot
 
 
@@ -82,8 +82,9 @@ def runtime_sources() -> list[tuple[Path, str]]:
 
 def build_bundle(dest: Path, sysid: int, board: str, keep_params: bool = False, mpy_cross: str | None = None,
                  key: bytes | None = None) -> Bundle:
-    """Compile every runtime module to .mpy under dest; write board.json, data/params.json and, with a
-    signing key, data/signing.key (provisioned over USB here, never over the radio)."""
+    """Compile every runtime module to .mpy under dest; write board.json, data/build.json (the build
+    identity the car reports in AUTOPILOT_VERSION), data/params.json and, with a signing key,
+    data/signing.key (provisioned over USB here, never over the radio)."""
     if not 1 <= sysid <= 250:
         raise BadInput(f"--id must be 1..250 (a MAVLink system id), got {sysid}")
     board_file = FIRMWARE / "boards" / f"{board}.json"
@@ -111,6 +112,10 @@ def build_bundle(dest: Path, sysid: int, board: str, keep_params: bool = False, 
         files.append(out_rel)
     (dest / "board.json").write_text(json.dumps(board_cfg))
     files.append("board.json")
+    data = dest / board_cfg.get("data", "/data").strip("/")
+    data.mkdir(parents=True, exist_ok=True)
+    (data / BUILD_FILE).write_text(json.dumps(build_identity(ROOT).to_json()))
+    files.append((data / BUILD_FILE).relative_to(dest).as_posix())
     if not keep_params:
         data = dest / board_cfg.get("data", "/data").strip("/")
         data.mkdir(parents=True, exist_ok=True)

@@ -1,5 +1,5 @@
 """Every file the board gets compiles with mpy-cross: protocol/ (except host-only generate.py,
-dialect.py and _host* files) and everything under firmware/."""
+dialect.py, build.py and _host* files) and everything under firmware/."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent.parent
-HOST_ONLY = {"generate.py", "dialect.py"}
+HOST_ONLY = {"generate.py", "dialect.py", "build.py"}
 
 
 def board_files() -> list[Path]:
