@@ -69,7 +69,10 @@ def test_run_against_sim_vehicle_stops_when_camera_ends(tmp_path):
                 time.sleep(0.05)
         out = tmp_path / "run"
         res = subprocess.run([sys.executable, "-m", "groundstation.cli", "run", "paper_fig3_9", "--link",
-                              f"r1=tcp:127.0.0.1:{port}", "--source", str(frames), "--out", str(out), "--json"],
+                              f"r1=tcp:127.0.0.1:{port}", "--source", str(frames), "--out", str(out), "--json",
+                              # `sim vehicle` is a factory-default car (STEER_MAX 0.45 turns wider than the
+                              # plan's 0.30 m): the preflight's params check names it; not this test's subject
+                              "--skip-check", "params"],
                              cwd=ROOT, capture_output=True, text=True, timeout=150)
     finally:
         car.terminate()

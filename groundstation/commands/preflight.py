@@ -13,6 +13,7 @@ import argparse
 import json
 import math
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -98,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
     skips = parse_skips(args.skip_check)
     key = signing_key(args.key_file, args.no_sign, "tailbot preflight")
     clock = WallClock()
+    t0 = time.monotonic()
     links: dict[str, CarLink] = {}
     poses: CameraPoses | None = None
     try:
@@ -113,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
             cam_error = str(exc)
         result = preflight(sc, fleet, urls, poses, meter, clock.now, run_plan(sc, key is not None, args.clear_estop),
                            records=Path(args.out or "runs"), max_time=args.max_time, skips=skips,
-                           camera_error=cam_error, lim=limits(args))
+                           camera_error=cam_error, lim=limits(args), started=t0)
     finally:
         if poses is not None:
             poses.close()

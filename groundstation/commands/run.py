@@ -4,6 +4,9 @@ A shell over `groundstation.runtime.Runtime` (the loop `tailbot sim` runs too) w
 backends: the wall clock, and the Tracker on the camera's frames read in a thread. The runtime's
 guards stop every car when tracking is lost, a link stays lost, the wall-clock budget is used up,
 the camera stream ends, or the operator presses Ctrl-C; the records are written in every case.
+Before the executive is built (and so before any car is armed) the preflight checks run on the
+open links and camera (groundstation/preflight/); a failed check refuses the run (exit 1, the
+checklist in summary.json) unless `--skip-check NAME` names it.
 """
 
 from __future__ import annotations
@@ -15,11 +18,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from groundstation.commands.preflight import add_check_arguments, check_numbers, limits, open_camera
 from groundstation.errors import BadInput, CameraError, LinkError
 from groundstation.fleet.link import CarLink, check_url, read_key_file
 from groundstation.fleet.loop import Fleet
 from groundstation.fleet.records import RunRecorder, new_run_dir
 from groundstation.mission import prepare
+from groundstation.preflight import Checklist, parse_skips, preflight, run_plan
 from groundstation.runtime import CameraPoses, GuardConfig, Guards, OperatorLog, Runtime, WallClock
 from groundstation.runtime.lab import LiveSysids, wait_for_cars
 from groundstation.runtime.loop import RunEnd
@@ -49,6 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="clear a car's latched emergency stop when arming (after checking the car is safe)")
     p.add_argument("--tracking-timeout", type=float, default=5.0,
                    help="stop every car when a car or task object is untracked this long (s, default 5)")
+    add_check_arguments(p)
     p.add_argument("--json", action="store_true", help="print the result as one JSON document")
     p.set_defaults(func=run)
 
@@ -119,7 +125,9 @@ def run(args: argparse.Namespace) -> int:
         v = getattr(args, name, None)
         if v is not None and not (math.isfinite(v) and v > 0):
             raise BadInput(f"--{name.replace('_', '-')} must be a positive number of seconds, got {v}")
+    check_numbers(args)
     check_source(args.source)
+    skips = parse_skips(getattr(args, "skip_check", None) or [])
     key = lab_key(args)
     seed = sc.seed if args.seed is None else args.seed
     plan, make = prepare(sc, seed, clear_estop=bool(getattr(args, "clear_estop", False)))
@@ -137,9 +145,16 @@ def run(args: argparse.Namespace) -> int:
             links = {car: CarLink.open(car, url, sysid=None, recorder=log, key=key) for car, url in urls.items()}
             fleet = Fleet(links, recorder=log)
             wait_for_cars(fleet, urls, clock.now, args.connect_timeout)
-            from groundstation.tracking import Tracker, open_source
-
-            poses = CameraPoses(open_source(args.source), Tracker(sc, None, backend=args.backend), clock.now)
+            poses, meter = open_camera(sc, args.source, args.backend, clock.now)
+            # the pre-arm checks: nothing is armed (the executive not even built) unless they pass
+            checks = preflight(sc, fleet, urls, poses, meter, clock.now,
+                               run_plan(sc, key is not None, bool(getattr(args, "clear_estop", False))),
+                               records=folder, max_time=args.max_time, skips=skips, lim=limits(args))
+            log.event(clock.now(), "preflight", **checks.to_json())
+            for line in checks.lines():
+                print(f"tailbot run: {line}", file=sys.stderr)
+            if not checks.passed:
+                return _refused(sc, folder, rec, log, clock, seed, checks, args.json)
             execu = make(fleet, LiveSysids(links), log.event)
             guards = Guards([r.id for r in sc.robots] + [o.id for o in sc.objects],
                             GuardConfig(tracking_lost_after=args.tracking_timeout, max_time=args.max_time,
@@ -156,7 +171,8 @@ def run(args: argparse.Namespace) -> int:
             if fleet is not None:
                 fleet.close()
         res = run_result(sc, execu, plan, final, seed=seed, folder=folder, end=end,
-                         wall_time_s=round(clock.now(), 3), signed=key is not None, started=True)
+                         wall_time_s=round(clock.now(), 3), signed=key is not None, started=True,
+                         preflight=checks.to_json())
         rec.summary(res)
     write_run_report(folder, sc, "tailbot run")
     if not res["success"]:
@@ -164,6 +180,22 @@ def run(args: argparse.Namespace) -> int:
     print(json.dumps(res) if args.json else f"{sc.name}: {'SUCCESS' if res['success'] else 'FAILED'} - "
           f"{res['reason']}; records in {folder}")
     return 0 if res["success"] else 1
+
+
+def _refused(sc: Scenario, folder: Path, rec: RunRecorder, log: OperatorLog, clock: WallClock, seed: int,
+             checks: Checklist, as_json: bool) -> int:
+    """A preflight check failed: nothing was armed; the summary holds the checklist (exit 1)."""
+    now = clock.now()
+    reason = checks.reason()
+    log.event(now, "finished", success=False, reason=reason)
+    doc = {"success": False, "reason": reason, "scenario": sc.name, "seed": seed, "started": False,
+           "stopped_by": "preflight", "stop_acknowledged": {}, "out_dir": str(folder), "wall_time_s": round(now, 3),
+           "preflight": checks.to_json()}
+    rec.summary(doc)
+    print(f"tailbot run: refused to arm: {reason}", file=sys.stderr)
+    if as_json:
+        print(json.dumps(doc))
+    return 1
 
 
 def _failed_start(sc: Scenario, folder: Path, rec: RunRecorder, log: OperatorLog, fleet: Fleet | None,

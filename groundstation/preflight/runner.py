@@ -242,11 +242,12 @@ def judge(sc: Scenario, cars: list[CarObs], cam: CameraObs | None, camera_error:
 
 def preflight(sc: Scenario, fleet: Fleet, urls: Mapping[str, str], poses: Any, meter: FrameMeter | None,
               clock: Callable[[], float], plan: RunPlan, *, records: Path, max_time: float,
-              skips: frozenset[str] = frozenset(), camera_error: str | None = None, lim: Limits | None = None
-              ) -> Checklist:
-    """Gather and judge; the links must be open (silent cars fail the `link` check)."""
+              skips: frozenset[str] = frozenset(), camera_error: str | None = None, lim: Limits | None = None,
+              started: float | None = None) -> Checklist:
+    """Gather and judge; the links must be open (silent cars fail the `link` check). `started`: the
+    monotonic time the preflight began (before connecting), for the checklist's time."""
     lim = lim or Limits()
-    t0 = time.monotonic()
+    t0 = time.monotonic() if started is None else started
     cars, cam = gather(fleet, urls, poses, meter, clock, lim)
     return judge(sc, cars, cam, camera_error, plan, lim, records=records, max_time=max_time, skips=skips,
                  time_s=time.monotonic() - t0)
