@@ -21,7 +21,7 @@ class Limits:
     seen_max_age: float = 0.5        # s: a car or object tracked this recently counts as seen now
     edge_tolerance: float = 0.02     # m: tracking noise allowed at the arena edge and between bodies
     tail_tolerance: float = 0.01     # m: TAIL_LEN against the scenario's tail length
-    max_rtt: float = 0.25            # s: TIMESYNC round trip; poses older than the loop's 0.25 s are not acted on
+    max_rtt: float = 0.5             # s: TIMESYNC round trip: one way (half) within the loop's 0.25 s pose freshness
     timesync_samples: int = 3        # TIMESYNC answers wanted per car (the median is judged)
     disk_base: int = 50_000_000      # bytes: a run folder's fixed part (report PNG, plan, margin)
     disk_per_car_s: int = 10_000     # bytes per car and second of the time budget (tlog + events, ~2x measured)
