@@ -36,7 +36,8 @@ def test_run_against_sim_serve_reaches_the_goal(tmp_path: Path, micropython: str
 def test_guards_and_latched_estop_on_the_lab_path(tmp_path: Path, micropython: str) -> None:
     """A camera dropout longer than the tracking limit stops the car (ACK in the tlog); the next run is
     refused until the operator clears the latch; a run over its --max-time stops the car too."""
-    srv = Server("paper_fig3_9", "--camera-dropout", "6:9")
+    # the dropout starts after the run's preflight (which would otherwise refuse the run: camera stalled)
+    srv = Server("paper_fig3_9", "--camera-dropout", "30:9")
     try:
         rc1, d1, e1 = run_lab(srv, "paper_fig3_9", tmp_path / "blind")
         rc2, d2, e2 = run_lab(srv, "paper_fig3_9", tmp_path / "latched")
