@@ -84,6 +84,17 @@ def open_camera(sc: Scenario, source: str, backend: str, clock: Any) -> tuple[Ca
     return CameraPoses(meter, Tracker(sc, None, backend=backend), clock), meter
 
 
+def warm_up() -> None:
+    """Load OpenCV and the MAVLink dialect (seconds on a loaded machine, once per process) before the
+    preflight's clock starts: module loading is not what the checks cost."""
+    from pymavlink import mavutil
+
+    import groundstation.tracking  # noqa: F401
+    from groundstation.fleet.link import dialect_name
+
+    mavutil.set_dialect(dialect_name())
+
+
 def limits(args: argparse.Namespace) -> Limits:
     return Limits(declared_fps=args.camera_fps) if getattr(args, "camera_fps", None) else Limits()
 
@@ -98,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
     check_source(args.source)
     skips = parse_skips(args.skip_check)
     key = signing_key(args.key_file, args.no_sign, "tailbot preflight")
+    warm_up()
     clock = WallClock()
     t0 = time.monotonic()
     links: dict[str, CarLink] = {}

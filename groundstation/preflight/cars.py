@@ -64,10 +64,18 @@ def car_checks(sc: Scenario, cars: Sequence[CarObs], own: BuildId, plan: RunPlan
         out.append(_link(c))
         if not c.heard:
             continue
+        if drops_unsigned(c, plan):      # the root cause: every request of this run was dropped
+            out += [_signing(c, plan), _estop(c, plan), _hall(c)]
+            continue
         out += [_build(c, own), _signing(c, plan), _params(sc, robots[c.car], c, plan), _estop(c, plan), _hall(c),
                 _timesync(c, lim)]
     out += _unique_sysids([c for c in cars if c.params is not None])
     return out
+
+
+def drops_unsigned(c: CarObs, plan: RunPlan) -> bool:
+    """The car holds a key and this run is unsigned: it drops our requests (unless SIGN_REQUIRE=0)."""
+    return c.peer_signed and not plan.signed and (c.params or {}).get("SIGN_REQUIRE") != 0
 
 
 def _fix_params(c: CarObs, name: str, value: str) -> str:
@@ -115,10 +123,11 @@ def _signing(c: CarObs, plan: RunPlan) -> Result:
                        "`tailbot flash`), or run with --no-sign")
         return check("signing", c.car, require != 0, state, "signed, SIGN_REQUIRE=1",
                      "the car accepts unsigned commands: " + _fix_params(c, "SIGN_REQUIRE", "1"))
-    if c.peer_signed and require != 0:
-        return bad("signing", c.car, state, "unsigned (the run is unsigned: --no-sign or no key)",
-                   "the car holds a signing key and drops unsigned commands: run with the lab key (drop "
-                   "--no-sign, or --key-file)")
+    if drops_unsigned(c, plan):
+        return bad("signing", c.car, "signing mismatch: the car signs its frames (it holds a signing key) and drops "
+                   "this run's unsigned requests (parameters, version, TIMESYNC unanswered)",
+                   "unsigned (the run is unsigned: --no-sign or no key)",
+                   "run with the lab key (drop --no-sign, or --key-file)")
     return ok("signing", c.car, state, "unsigned")
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import shutil
 import time
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,7 +39,7 @@ class FrameMeter:
         self.source = source
         self.name = getattr(source, "name", "camera")
         self.live = getattr(source, "live", False)
-        self.times: list[float] = []
+        self.times: deque[float] = deque(maxlen=4096)     # the run keeps reading through it
         self.size: tuple[int, int] | None = None
 
     def read(self) -> Any:

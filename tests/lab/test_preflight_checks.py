@@ -110,11 +110,19 @@ def test_duplicate_system_ids_fail() -> None:
 @pytest.mark.parametrize(("car", "plan", "words"), [
     (dict(peer_signed=False), RunPlan(signed=True), "has no signing key"),
     (dict(peer_signed=True, params={**HIL_PARAMS, "SIGN_REQUIRE": 0}), RunPlan(signed=True), "SIGN_REQUIRE 1"),
-    (dict(peer_signed=True), RunPlan(signed=False), "drops unsigned commands"),
+    (dict(peer_signed=True), RunPlan(signed=False), "drop --no-sign"),
 ])
 def test_signing_state_must_be_what_the_run_expects(car: dict, plan: RunPlan, words: str) -> None:
     [r] = failed(car_checks(SC, [good_car(**car)], OWN, plan, LIM), "signing")
     assert words in r.fix
+
+
+def test_a_car_that_drops_the_runs_unsigned_requests_fails_on_signing_alone() -> None:
+    """Its parameters, version and TIMESYNC went unanswered: those are consequences, not findings."""
+    car = good_car(peer_signed=True, params=None, version=None, rtts=())
+    res = car_checks(SC, [car], OWN, RunPlan(signed=False), LIM)
+    assert [r.name for r in res if r.failed] == ["signing"]
+    assert "signing mismatch: the car signs its frames" in failed(res, "signing")[0].measured
 
 
 def test_latched_estop_hall_and_timesync() -> None:
