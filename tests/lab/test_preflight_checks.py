@@ -193,3 +193,13 @@ def test_preflight_cli_bad_input_exits_2() -> None:
                           "r1=tcp:127.0.0.1:9", "--source", "0", "--skip-check", "link"], cwd=ROOT,
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and "cannot be skipped" in res.stderr, res.stderr
+
+
+def test_serve_firmware_build_bad_input_exits_2(tmp_path: Path) -> None:
+    bad = tmp_path / "build.json"
+    bad.write_text('{"sw": 1}')
+    for arg, words in ((str(tmp_path / "missing.json"), "--firmware-build"), (str(bad), "expected keys")):
+        res = subprocess.run([sys.executable, "-m", "groundstation.cli", "sim", "serve", "--firmware-build", arg],
+                             cwd=ROOT, capture_output=True, text=True, timeout=60)
+        lines = res.stderr.strip().splitlines()
+        assert res.returncode == 2 and len(lines) == 1 and words in lines[0], res.stderr
