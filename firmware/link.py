@@ -15,6 +15,11 @@ from protocol import codec
 # dialect constants (protocol/tailbot.xml; tests/firmware/test_fw_budget.py checks them)
 _MAV_AUTOPILOT_GENERIC = const(0)
 _MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = const(246)
+_MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = const(520)
+_MAV_CMD_REQUEST_MESSAGE = const(512)
+_MAV_PROTOCOL_CAPABILITY_MAVLINK2 = const(8192)
+_MAV_PROTOCOL_CAPABILITY_MISSION_INT = const(4)
+_MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT = const(2)
 _MAV_MISSION_ACCEPTED = const(0)
 _MAV_MISSION_DENIED = const(14)
 _MAV_MISSION_INVALID = const(5)
@@ -58,6 +63,7 @@ _ID_MISSION_ACK = const(47)
 _ID_MISSION_CLEAR_ALL = const(45)
 _ID_SETUP_SIGNING = const(256)
 _ID_TIMESYNC = const(111)
+_ID_AUTOPILOT_VERSION = const(148)
 _SAVE_TS_ON = (_ID_COMMAND_LONG, _ID_PARAM_SET, _ID_MISSION_COUNT, _ID_MISSION_ITEM_INT, _ID_MISSION_CLEAR_ALL, _ID_SETUP_SIGNING)
 TS_FILE = "signing.ts"
 TS_SAVE_S = 10.0         # s between saves of the signing timestamp (replay window after a reboot)
@@ -311,10 +317,24 @@ class Link:
             if not math.isfinite(v):
                 self.ack(m, _MAV_RESULT_DENIED, "cmd %d denied: param%d is not finite" % (cmd, k + 1))
                 return
+        if cmd == _MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES or (cmd == _MAV_CMD_REQUEST_MESSAGE
+                                                               and ps[0] == _ID_AUTOPILOT_VERSION):
+            self.ack(m, _MAV_RESULT_ACCEPTED)
+            self.autopilot_version()
+            return
         result, reason = self.app.command(cmd, ps, now)
         self.ack(m, result, reason)
         if cmd == _MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and result == _MAV_RESULT_ACCEPTED:
             self.app.reboot_pending = True
+
+    def autopilot_version(self):
+        import version
+
+        sw, fw, dia = version.load(self.hal.store)
+        self.send("AUTOPILOT_VERSION", flight_sw_version=sw, flight_custom_version=fw,
+                  middleware_custom_version=dia, uid=self.sysid,
+                  capabilities=_MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | _MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                  | _MAV_PROTOCOL_CAPABILITY_MAVLINK2)
 
     # ---- missions (motion scripts) ---------------------------------------------------------
     def mission_ack(self, sysid, compid, result, reason=None):

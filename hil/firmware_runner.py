@@ -11,6 +11,7 @@ files, as `tailbot flash` puts them on a board) with the board file's declared h
 from __future__ import annotations
 
 import collections
+import functools
 import json
 import os
 import shutil
@@ -19,12 +20,20 @@ import sys
 import threading
 from pathlib import Path
 
+from protocol.build import BuildId, build_identity, write_build
+
 ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE_MAIN = ROOT / "firmware" / "main.py"
 BOARDS = ROOT / "firmware" / "boards"
 HELLO_TIMEOUT_S = 20.0
 BOOT_LINES = 4          # traceback lines quoted when the firmware dies at boot
 RX_CHUNK = 96           # radio bytes per sim-link line (docs/interfaces.md section 4)
+
+
+@functools.cache
+def tree_build() -> BuildId:
+    """This tree's build identity, hashed once per process."""
+    return build_identity(ROOT)
 
 
 class FirmwareError(RuntimeError):
@@ -131,6 +140,9 @@ class FirmwareProcess:
         self.boots = 0
         self.log_lines: collections.deque[str] = collections.deque(maxlen=400)
         self._stderr_thread: threading.Thread | None = None
+        # build.json written into the data dir at every start, as `tailbot flash` writes it onto a board:
+        # None = this tree's identity (protocol/build.py); a dict = another build (test fixtures)
+        self.build: dict | None = None
 
     # ---- lifecycle -----------------------------------------------------------------------
     def start(self) -> dict:
@@ -138,6 +150,7 @@ class FirmwareProcess:
         if self.proc is not None:
             raise FirmwareError("firmware already started")
         self.data_dir.mkdir(parents=True, exist_ok=True)
+        write_build(self.data_dir, self.build if self.build is not None else tree_build().to_json())
         prefix = interpreter(self.python, self.heap, self.board)
         main = FIRMWARE_MAIN
         if self.python == "micropython":

@@ -17,12 +17,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from groundstation.errors import BadInput
+from protocol.build import BUILD_FILE, PROTOCOL_RUNTIME, build_identity
 
 ROOT = Path(__file__).resolve().parents[2]
 FIRMWARE = ROOT / "firmware"
 PROTOCOL = ROOT / "protocol"
 # protocol/ modules the firmware imports at run time (messages.py, generate.py, dialect.py are ground-side)
-PROTOCOL_RUNTIME = ("__init__.py", "codec.py", "wire.py", "script.py")
 SOURCE_KEEP = ("main.py",)     # MicroPython runs main.py from source at boot
 BUILD_ONLY = ("manifest.py",)  # the frozen-image manifest: read by MicroPython's build, not run on the car
 # mpy-cross -march values (MicroPython 1.22+); "arch" in a board file must be one of these.
@@ -182,6 +182,10 @@ def build_bundle(dest: Path, sysid: int, board: str, keep_params: bool = False, 
     (dest / "board.json").write_text(json.dumps(board_cfg))
     files.append("board.json")
     data_rel = board_cfg.get("data", "/data").strip("/")
+    ident = dest / data_rel           # the build identity the car reports in AUTOPILOT_VERSION (preflight)
+    ident.mkdir(parents=True, exist_ok=True)
+    (ident / BUILD_FILE).write_text(json.dumps(build_identity(ROOT).to_json()))
+    files.append((ident / BUILD_FILE).relative_to(dest).as_posix())
     if not keep_params:
         data = dest / data_rel
         data.mkdir(parents=True, exist_ok=True)
