@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 
+from groundstation.view.options import add_view_arguments
 from hil import vehicle
 
 
@@ -34,6 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_fault_arguments(p)
     p.add_argument("--sign", action="store_true",
                    help="MAVLink 2 signing: a fresh key provisioned into every car before boot, all links signed")
+    add_view_arguments(p)
     p.set_defaults(func=run)
 
 

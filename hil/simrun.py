@@ -13,6 +13,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,8 @@ from groundstation.mission import prepare
 from groundstation.runtime import GuardConfig, Guards, LoopConfig, OperatorLog, Runtime
 from groundstation.runtime.result import run_result, write_run_report
 from groundstation.scenario import Scenario, load_scenario
+from groundstation.view.options import ViewOptions, view_options
+from groundstation.view.scene import scene_json
 from hil.backends import LockstepClock, pose_source
 from hil.faults import FaultInjector, FaultPlan, plan_from_args, plan_from_table
 from hil.inproc import loop_pose_lag, provision_firmware_params
@@ -52,6 +55,7 @@ class SimOptions:
     faults: FaultPlan | None = None   # on top of the scenario's [hil.faults] table
     sign: bool = False                # fresh signing key provisioned into every car before boot
     tracking_stop_after: float = 5.0  # stop-all when a car/object is untracked this long (0 = never)
+    view: ViewOptions | None = None   # --view: serve the live page of the run
 
 
 def _stderr(msg: str) -> None:
@@ -88,11 +92,13 @@ def _exec_journals(orch: Orchestrator) -> dict[str, dict[str, int]]:
     return out
 
 
-def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
+def run_scenario(sc: Scenario, opts: SimOptions,
+                 on_runtime: Callable[[Runtime, Any], None] | None = None) -> dict[str, Any]:
     """Run the scenario to the end; returns the CONTRACTS.md `tailbot sim` JSON document.
 
     A shell over `groundstation.runtime.Runtime` with the HIL's backends (hil/backends.py): the same
-    loop, guards and stop path as `tailbot run`."""
+    loop, guards and stop path as `tailbot run`. `on_runtime(runtime, orch)` is called once the
+    runtime is built, before it runs (benchmarks add observers there)."""
     seed = sc.seed if opts.seed is None else opts.seed
     wall0 = time.perf_counter()
     faults = _fault_plan(sc, seed, opts)
@@ -101,8 +107,15 @@ def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
     plan, make_exec = prepare(sc, seed, model=opts.model, nodes=opts.nodes)
     max_time = opts.max_time or (600.0 if sc.task.kind == "single" else 1200.0)
     folder = new_run_dir(opts.out, base="runs", label=sc.name)
+    scene = scene_json(sc)
+    live = None
+    if opts.view is not None:
+        from groundstation.view.options import LiveView
+
+        live = LiveView(scene, opts.view, "tailbot sim").start()
     with RunRecorder(folder) as rec0:
-        log = OperatorLog(rec0, "sim")
+        log = OperatorLog(live.tap(rec0) if live is not None else rec0, "sim")
+        log.event(0.0, "scene", **scene)
         log.event(0.0, "plan", scenario=sc.name, seed=seed, plan=plan.to_json())
         if assigned:
             log.event(0.0, "tags_assigned", **assigned)
@@ -134,9 +147,17 @@ def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
             guards = Guards([r.id for r in sc.robots] + [o.id for o in sc.objects],
                             GuardConfig(tracking_lost_after=opts.tracking_stop_after, max_time=max_time,
                                         budget_label="simulated-time"))
-            runtime = Runtime(fleet, execu, LockstepClock(orch, injector), pose_source(sc, orch, opts.camera, injector),
+            source = pose_source(sc, orch, opts.camera, injector)
+            runtime = Runtime(fleet, execu, LockstepClock(orch, injector), source,
                               guards, log=log, config=LoopConfig(cycle=opts.cycle,
                                                                  progress_every=5.0 if opts.progress else 0.0))
+            if live is not None:
+                from groundstation.view.state import hil_truth
+
+                live.attach(runtime, truth=hil_truth(orch))
+                live.camera(source)
+            if on_runtime is not None:
+                on_runtime(runtime, orch)
             end = runtime.run()
             truth = orch.world.poses()
             sim_time = orch.clock.now()
@@ -144,6 +165,8 @@ def run_scenario(sc: Scenario, opts: SimOptions) -> dict[str, Any]:
             fault_stats = injector.stats()
             gs_exec = {c: {str(k): v for k, v in link.session.exec_log.items()} for c, link in links.items()}
         finally:
+            if live is not None:
+                live.close()
             if fleet is not None:
                 fleet.close()
             orch.close()
@@ -172,7 +195,7 @@ def main(args: argparse.Namespace) -> int:
                             link_duplicate=getattr(args, "link_duplicate", None))
     opts = SimOptions(seed=args.seed, out=args.out, python=args.python, camera=not args.no_camera,
                       realtime=args.realtime, max_time=args.max_time, model=args.model, progress=True,
-                      faults=faults, sign=bool(getattr(args, "sign", False)))
+                      faults=faults, sign=bool(getattr(args, "sign", False)), view=view_options(args))
     res = run_scenario(sc, opts)
     if args.json:
         print(json.dumps(res))

@@ -11,6 +11,7 @@ stopped with the reason. ArduPilot's model: one vehicle code, SITL is only a bac
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -54,6 +55,32 @@ class RunEnd:
     acked: dict[str, bool] = field(default_factory=dict)
 
 
+class StopRequests:
+    """Stop requests from another thread (the live view's buttons), taken by the loop between cycles.
+
+    Why a queue of flags and not a call: the loop is the only thread that talks to the links, so a
+    request from the web server is handled exactly like Ctrl-C's flag, through `stop_all` (or, for
+    one car, `stop_car`), at the next cycle boundary.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._pending: list[tuple[str | None, str]] = []
+
+    def request(self, car: str | None, reason: str) -> None:
+        """`car` None: stop every car and end the run; else emergency-stop that car only."""
+        with self._lock:
+            self._pending.append((car, reason))
+
+    def take(self) -> list[tuple[str | None, str]]:
+        with self._lock:
+            out, self._pending = self._pending, []
+        return out
+
+
+Observer = Callable[["Runtime", float], None]
+
+
 class Known:
     """The last tracked pose of every entity and its capture time: what progress and records report."""
 
@@ -83,6 +110,9 @@ class Runtime:
         self.log = log                      # OperatorLog (or any recorder with event/say), or None
         self.cfg = config or LoopConfig()
         self.on_cycle = on_cycle
+        self.observers: list[Observer] = []     # called after every cycle (the live view); never block
+        self.stop_requests = StopRequests()
+        self._car_stops: dict[str, Any] = {}    # car -> its pending emergency-stop Op (per-car stops)
         self.known = Known()
         self.cycles = 0
         self.end: RunEnd | None = None
@@ -101,6 +131,8 @@ class Runtime:
                                 reason="operator interrupt (Ctrl-C): every car stopped")
                     self.stop_all("interrupted by the operator", kind="operator",
                                   car_reason="operator interrupt (Ctrl-C)")
+                    break
+                if self._remote_stops():
                     break
                 self.cycle()
         return self.end or RunEnd("done", getattr(getattr(self.executive, "out", None), "reason", ""))
@@ -127,8 +159,41 @@ class Runtime:
                 if why is not None:
                     self.stop_all(why, kind=self.guards.kind or "guard")
         self._progress(now)
+        self._car_stop_acks(now)
+        for obs in self.observers:
+            obs(self, now)
 
     # --------------------------------------------------------------------------------------- stopping
+    def _remote_stops(self) -> bool:
+        """Handle the stop requests of another thread; True when the run was ended (stop all)."""
+        for car, reason in self.stop_requests.take():
+            if car is None:
+                self._event(self.clock.now(), "interrupted", reason=reason)
+                self.stop_all(reason, kind="operator", car_reason=reason)
+                for obs in self.observers:
+                    obs(self, self.clock.now())
+                return True
+            self.stop_car(car, reason)
+        return False
+
+    def stop_car(self, car: str, reason: str) -> None:
+        """Emergency stop to one car (latched in its firmware); the run goes on with the others and
+        `stop_acknowledged` is recorded when the car answers."""
+        link = self.fleet.links.get(car)
+        if link is None:
+            self._event(self.clock.now(), "stop_refused", car=car, reason=f"no car {car!r} in this run")
+            return
+        now = self.clock.now()
+        self._event(now, "stop_car", car=car, reason=reason)
+        self._car_stops[car] = link.session.emergency_stop(now)
+
+    def _car_stop_acks(self, now: float) -> None:
+        for car, op in list(self._car_stops.items()):
+            if op.done:
+                del self._car_stops[car]
+                self._event(now, "stop_acknowledged", acked=car if op.ok else "no car",
+                            unacked="" if op.ok else f"; no answer from {car}", cars={car: bool(op.ok)})
+
     def stop_all(self, reason: str, kind: str = "stop", car_reason: str | None = None) -> RunEnd:
         """Emergency stop to every car, wait for the acknowledgements, then stop the executive."""
         now = self.clock.now()

@@ -84,12 +84,14 @@ class TrackerPoses:
         self._captured: dict[str, float] = {}
         self._new = False
         self.last_state: Any = None
+        self.last_image: Any = None          # the newest tracked frame (the live view shows it on request)
 
     def frame(self, image: Any, t: float) -> None:
         if self.frame_ok is not None and not self.frame_ok(t):
             return
         st = self.tracker.update(image, t)
         self.last_state = st
+        self.last_image = image
         self.frames += 1
         self._new = True
         for k, p in st.poses().items():
