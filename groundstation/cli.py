@@ -27,6 +27,7 @@ COMMAND_MODULES: list[str] = [
     "groundstation.commands.params",
     "groundstation.commands.keys",
     "groundstation.commands.flash",
+    "groundstation.commands.view",
 ]
 
 

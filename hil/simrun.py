@@ -110,7 +110,7 @@ def run_scenario(sc: Scenario, opts: SimOptions,
     scene = scene_json(sc)
     live = None
     if opts.view is not None:
-        from groundstation.view.options import LiveView
+        from groundstation.view.live import LiveView
 
         live = LiveView(scene, opts.view, "tailbot sim").start()
     with RunRecorder(folder) as rec0:

@@ -250,7 +250,7 @@ function connect() {
     else if (msg.type === "refused") addEvents([{ t: view.lastState ? view.lastState.t : 0, kind: "refused", reason: msg.reason }]);
     else if (msg.type === "stop_requested") $("stop-all").textContent = msg.car ? "STOP ALL" : "STOPPING…";
   };
-  ws.onclose = () => { $("access").textContent = "disconnected"; $("stop-all").disabled = true; };
+  ws.onclose = () => { $("access").textContent = "disconnected"; $("access").className = "badge"; $("stop-all").disabled = true; };
 }
 
 // ------------------------------------------------------------------------------------------ replay
