@@ -40,6 +40,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="interpreter for the firmware (default micropython)")
     p.add_argument("--key-file", default=None,
                    help="provision this signing key into every car before boot (as `tailbot flash` does)")
+    from groundstation.view.options import add_view_arguments
+
+    add_view_arguments(p)
 
 
 def _check_port(name: str, port: int) -> None:
@@ -53,6 +56,9 @@ def main(args: argparse.Namespace) -> int:
     from hil.tags import with_default_tags
     from hil.vehicle import LinkURLError, TcpIn
 
+    from groundstation.view.options import view_options
+
+    view_options(args)                      # --view-host without --view: refused before any port is bound
     sc = load_scenario(args.scenario)
     sc, assigned = with_default_tags(sc)
     seed = sc.seed if args.seed is None else args.seed
@@ -107,6 +113,18 @@ def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints:
     def on_signal(signum: int, frame: Any) -> None:
         stop.set()
 
+    from groundstation.view.options import view_options
+
+    live = None
+    opts = view_options(args)
+    if opts is not None:
+        from groundstation.view.live import LiveView
+        from groundstation.view.scene import scene_json
+
+        live = LiveView(scene_json(sc), opts, "tailbot sim serve")
+        # no ground station here: STOP ALL ends the serve as SIGTERM does (every simulated motor stops)
+        live.server.on_stop = lambda car, why: stop.set() if car is None else None
+
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
     radio = faults.radio(RadioParams.from_table((sc.hil or {}).get("radio")))
     orch = Orchestrator(sc, seed, python=args.python, camera=True, realtime=True, radio_params=radio,
@@ -120,6 +138,8 @@ def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints:
                                                                       flush=True))
         orch.on_frame(lambda image, t: hub.publish(image) if injector.frame_ok(t) else None)
         orch.start()
+        if live is not None:
+            live.start()
         if assigned:
             notes.append("tags assigned from the HIL's free ranges: " + json.dumps(assigned))
         if not faults.empty:
@@ -132,9 +152,13 @@ def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints:
         while not stop.is_set():
             injector.before_step(orch.clock.now())
             orch.step_until(orch.clock.now() + 0.02)
+            if live is not None:
+                live.observe_world(orch)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+        if live is not None:
+            live.close()
         camera.close()
         orch.close()
     print(f"tailbot sim serve: stopped after {orch.clock.now():.1f} s", file=sys.stderr, flush=True)

@@ -25,6 +25,8 @@ from groundstation.runtime.lab import LiveSysids, wait_for_cars
 from groundstation.runtime.loop import RunEnd
 from groundstation.runtime.result import run_result, write_run_report
 from groundstation.scenario import Scenario, load_scenario
+from groundstation.view.options import add_view_arguments, view_options
+from groundstation.view.scene import scene_json
 
 __all__ = ["LiveSysids", "lab_key", "parse_links", "register", "require_tags", "run", "signing_key", "wait_for_cars"]
 
@@ -50,6 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tracking-timeout", type=float, default=5.0,
                    help="stop every car when a car or task object is untracked this long (s, default 5)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON document")
+    add_view_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -120,14 +123,22 @@ def run(args: argparse.Namespace) -> int:
         if v is not None and not (math.isfinite(v) and v > 0):
             raise BadInput(f"--{name.replace('_', '-')} must be a positive number of seconds, got {v}")
     check_source(args.source)
+    view = view_options(args)
     key = lab_key(args)
     seed = sc.seed if args.seed is None else args.seed
     plan, make = prepare(sc, seed, clear_estop=bool(getattr(args, "clear_estop", False)))
     folder = new_run_dir(args.out, base="runs", label=sc.name)
     clock = WallClock()
     res: dict[str, Any]
+    scene = scene_json(sc)
+    live = None
+    if view is not None:
+        from groundstation.view.live import LiveView
+
+        live = LiveView(scene, view, "tailbot run").start()
     with RunRecorder(folder) as rec:
-        log = OperatorLog(rec, "wall")
+        log = OperatorLog(live.tap(rec) if live is not None else rec, "wall")
+        log.event(0.0, "scene", **scene)
         log.event(0.0, "plan", scenario=sc.name, seed=seed, plan=plan.to_json())
         if getattr(args, "clear_estop", False):
             log.event(0.0, "clear_estop", reason="operator asked to clear latched emergency stops (--clear-estop)")
@@ -146,11 +157,16 @@ def run(args: argparse.Namespace) -> int:
                                         link_lost_after=max(args.connect_timeout, 5.0), budget_label="wall-clock"),
                             start=clock.now())
             runtime = Runtime(fleet, execu, clock, poses, guards, log=log)
+            if live is not None:
+                live.attach(runtime)
+                live.camera(poses)
             end = runtime.run()
             final = dict(runtime.known.poses)
         except (LinkError, CameraError) as exc:
             return _failed_start(sc, folder, rec, log, fleet, clock, seed, exc, args.json)
         finally:
+            if live is not None:
+                live.close()
             if poses is not None:
                 poses.close()
             if fleet is not None:

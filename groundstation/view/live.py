@@ -74,6 +74,22 @@ class LiveView:
         """The Runtime observer: at most `hz` snapshots a second, never waiting for a page."""
         self.pub.offer(lambda: self.builder.build(runtime, now), force=runtime.end is not None)
 
+    def observe_world(self, orch: Any) -> None:
+        """`tailbot sim serve` has no ground-station loop: the page shows the HIL's physics truth."""
+        if self.builder.truth is None:
+            from groundstation.view.state import hil_truth
+
+            self.builder.truth = hil_truth(orch)
+        truth = self.builder.truth
+
+        def build() -> dict[str, Any]:
+            tr = truth()
+            t = round(orch.clock.now(), 4)
+            return {"t": t, "poses": tr["poses"], "captured": {e: t for e in tr["poses"]}, "truth": tr,
+                    "cars": {}, "executive": "sim serve: physics truth (no ground station runs here)",
+                    "ended": None}
+        self.pub.offer(build)
+
     def close(self) -> None:
         """A last snapshot (how the run ended), a moment for open pages to get it, then stop serving."""
         rt = self.runtime
