@@ -1,8 +1,8 @@
-"""`tailbot view RUN_DIR [--port P] [--export FILE.mp4]`: replay a run folder in the live page.
+"""`tailbot view RUN_DIR [--port P] [--export FILE.mp4|FILE.mcap]`: replay a run folder in the live page.
 
 The same page as `--view`, fed from the folder's records (a finished or a killed run), with a time
 slider, play/pause and speed; nothing runs but the web server. `--export` writes a top-down video
-instead, for sharing.
+or a Foxglove MCAP instead, for sharing.
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("run_dir", metavar="RUN_DIR", help="a folder written by `tailbot sim` or `tailbot run`")
     p.add_argument("--port", type=int, default=8765, help="HTTP port (default 8765; 0 = any free port)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    p.add_argument("--export", default=None, metavar="FILE.mp4",
-                   help="write a top-down video of the run instead of serving the page")
+    p.add_argument("--export", default=None, metavar="FILE.mp4|FILE.mcap",
+                   help="write a top-down video (.mp4) or a Foxglove MCAP (.mcap) of the run instead of serving the page")
     p.set_defaults(func=run)
 
 
@@ -56,4 +56,10 @@ def _export(scene: dict, doc: dict, path: str) -> int:
         n = write_video(scene, doc, path)
         print(f"tailbot view: wrote {path} ({n} frames)", file=sys.stderr)
         return 0
-    raise BadInput(f"--export {path}: unknown format; give a file ending in .mp4")
+    if low.endswith(".mcap"):
+        from groundstation.view.mcap_export import export_mcap
+
+        counts = export_mcap(scene, doc, path)
+        print(f"tailbot view: wrote {path} ({sum(counts.values())} messages on {len(counts)} topics)", file=sys.stderr)
+        return 0
+    raise BadInput(f"--export {path}: unknown format; give a file ending in .mp4 or .mcap")

@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -95,3 +96,29 @@ def page_poses(drv) -> dict[str, dict]:
                                clock: document.getElementById('clock').dataset.t};
         }
         return out;""")
+
+
+def _poses_count(run: Path) -> int:
+    from groundstation.fleet.records import read_events
+
+    return sum(1 for r in read_events(run / "events.jsonl") if r["kind"] == "poses")
+
+
+@pytest.fixture(scope="session")
+def killed_run(tmp_path_factory) -> Path:
+    """The folder of a `tailbot sim` run killed with SIGKILL after ~6 s of pose records, with a torn
+    last line appended (as a kill in the middle of a write leaves it); no summary.json."""
+    tmp = tmp_path_factory.mktemp("killed")
+    run = tmp / "run"
+    sim, _ = spawn(["sim", "paper_fig3_9", "--no-camera", "--out", str(run)], tmp, "sim")
+    try:
+        wait_for(lambda: (run / "events.jsonl").exists() and _poses_count(run) > 60, 200, "6 s of pose records", sim)
+        sim.send_signal(signal.SIGKILL)
+        sim.wait(timeout=30)
+    finally:
+        if sim.poll() is None:
+            sim.kill()
+    assert not (run / "summary.json").exists()
+    with (run / "events.jsonl").open("a") as f:
+        f.write('{"t": 99.0, "kind": "poses", "entit')
+    return run

@@ -21,20 +21,8 @@ def _poses_records(run) -> list[dict]:
 
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-def test_replay_of_a_killed_run(tmp_path, browser, artifacts):
-    run = tmp_path / "killed"
-    sim, _ = spawn(["sim", "paper_fig3_9", "--no-camera", "--out", str(run)], tmp_path, "sim")
-    try:
-        wait_for(lambda: (run / "events.jsonl").exists() and len(_poses_records(run)) > 60, 150,
-                 "6 s of pose records", sim)
-        sim.send_signal(signal.SIGKILL)
-        sim.wait(timeout=30)
-    finally:
-        if sim.poll() is None:
-            sim.kill()
-    assert not (run / "summary.json").exists()
-    with (run / "events.jsonl").open("a") as f:           # a torn last line, as a kill mid-write leaves
-        f.write('{"t": 99.0, "kind": "poses", "entit')
+def test_replay_of_a_killed_run(tmp_path, browser, artifacts, killed_run):
+    run = killed_run
     records = _poses_records(run)
 
     view, err = spawn(["view", str(run), "--port", "0"], tmp_path, "view")
