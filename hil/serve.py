@@ -51,12 +51,11 @@ def _check_port(name: str, port: int) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from groundstation.view.options import view_options
     from hil.faults import FaultInjector, plan_from_args
     from hil.simrun import _fault_plan, _provision_keys
     from hil.tags import with_default_tags
     from hil.vehicle import LinkURLError, TcpIn
-
-    from groundstation.view.options import view_options
 
     view_options(args)                      # --view-host without --view: refused before any port is bound
     sc = load_scenario(args.scenario)

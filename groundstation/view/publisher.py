@@ -1,9 +1,9 @@
 """The hand-over from the control loop to the web server: rate-limited, bounded, drop-oldest.
 
 Why: the loop must never wait for a browser. `offer` is called from the loop each cycle; it builds
-a snapshot only when one is due (≤ `hz`, wall clock), puts it into a deque of fixed length that
-drops its oldest entry, and wakes the server with one thread-safe callback. The server sends each
-client only the newest snapshot (a client that is slow or stalled skips snapshots, never blocks).
+a snapshot only when one is due (≤ `hz`, wall clock) and puts it into a deque of fixed length that
+drops its oldest entry; the server's thread takes from it on its own timer (no wake-up call from the
+loop). The server sends each client only the newest snapshot (a client that is slow or stalled skips snapshots, never blocks).
 Events (faults, replans, stops) go the same way, in a longer bounded deque, all of them kept in
 order for the page's log unless a burst overflows it.
 """
@@ -18,7 +18,7 @@ from typing import Any
 
 
 class Publisher:
-    """Snapshots and events for the server's thread; `wake` is set by the server (thread-safe)."""
+    """Snapshots and events for the server's thread (thread-safe; the server polls `take`)."""
 
     def __init__(self, hz: float = 10.0, depth: int = 4, event_depth: int = 2000) -> None:
         self.period = 1.0 / hz if hz > 0 else 0.0
@@ -27,7 +27,6 @@ class Publisher:
         self.history: deque[dict[str, Any]] = deque(maxlen=event_depth)   # for pages opened later
         self.seq = 0
         self.dropped = 0
-        self.wake: Callable[[], None] | None = None
         self._next = 0.0
         self._lock = threading.Lock()
 
@@ -47,14 +46,12 @@ class Publisher:
             if len(self.states) == self.states.maxlen:
                 self.dropped += 1
             self.states.append(state)
-        self._poke()
         return True
 
     def event(self, rec: dict[str, Any]) -> None:
         with self._lock:
             self.events.append(rec)
             self.history.append(rec)
-        self._poke()
 
     def take(self) -> tuple[dict[str, Any] | None, list[dict[str, Any]]]:
         """The newest snapshot (older ones are dropped) and every event queued since the last take."""
@@ -68,14 +65,6 @@ class Publisher:
     def backlog(self) -> list[dict[str, Any]]:
         with self._lock:
             return list(self.history)
-
-    def _poke(self) -> None:
-        w = self.wake
-        if w is not None:
-            try:
-                w()
-            except RuntimeError:      # the server's event loop already closed
-                self.wake = None
 
 
 class EventTap:

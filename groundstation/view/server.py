@@ -24,6 +24,7 @@ from groundstation.errors import BadInput
 from groundstation.view.publisher import Publisher
 
 STATIC = Path(__file__).with_name("static")
+PUMP = 0.05                         # s between the server's takes from the publisher (20 Hz)
 StopHandler = Callable[[str | None, str], None]
 FrameProvider = Callable[[], bytes | None]
 
@@ -65,7 +66,6 @@ class ViewServer:
         self._started = threading.Event()
         self._error: BaseException | None = None
         self._stopping: asyncio.Event | None = None
-        self._scheduled = False
 
     # ------------------------------------------------------------------------------------- lifecycle
     def start(self) -> ViewServer:
@@ -76,8 +76,6 @@ class ViewServer:
             err = self._error
             raise BadInput(f"cannot serve the view on {self.host}:{self.port}: "
                            f"{getattr(err, 'strerror', None) or err}; choose another --view port") from None
-        if self.pub is not None:
-            self.pub.wake = self._wake
         return self
 
     @property
@@ -101,8 +99,6 @@ class ViewServer:
             time.sleep(0.02)
 
     def close(self) -> None:
-        if self.pub is not None:
-            self.pub.wake = None
         loop = self._loop
         if loop is not None and self._stopping is not None and not loop.is_closed():
             loop.call_soon_threadsafe(self._stopping.set)
@@ -139,7 +135,10 @@ class ViewServer:
         if socks:
             self.port = socks[0].getsockname()[1]
         self._started.set()
+        pump = asyncio.ensure_future(self._pump()) if self.pub is not None else None
         await self._stopping.wait()
+        if pump is not None:
+            pump.cancel()
         for c in list(self.clients):
             await c.ws.close()
         await self._runner.cleanup()
@@ -215,15 +214,14 @@ class ViewServer:
     # ------------------------------------------------------------------------------------- pushing
     _last_state: tuple[str, int] | None = None
 
-    def _wake(self) -> None:
-        """Called from the control loop's thread: schedule one dispatch (coalesced)."""
-        if self._scheduled or self._loop is None:
-            return
-        self._scheduled = True
-        self._loop.call_soon_threadsafe(self._dispatch)
+    async def _pump(self) -> None:
+        """Take from the publisher every PUMP s. Why polling: the control loop then makes no system
+        call and hands the interpreter to no other thread when it publishes (no wake-up pipe)."""
+        while True:
+            await asyncio.sleep(PUMP)
+            self._dispatch()
 
     def _dispatch(self) -> None:
-        self._scheduled = False
         if self.pub is None:
             return
         state, events = self.pub.take()

@@ -58,7 +58,7 @@ def test_event_tap_records_and_forwards(tmp_path):
     assert [e["kind"] for e in pub.take()[1]] == ["fault"]
 
 
-def _ws_client(url: str, token: str | None, send: dict | None, want: int) -> list[dict]:
+def _ws_client(url: str, token: str | None, send: dict | None, want: int, until=None) -> list[dict]:
     import aiohttp
 
     async def go() -> list[dict]:
@@ -68,7 +68,7 @@ def _ws_client(url: str, token: str | None, send: dict | None, want: int) -> lis
             async with s.ws_connect(f"{url}ws{q}") as ws:
                 if send is not None:
                     await ws.send_str(json.dumps(send))
-                while len(got) < want:
+                while len(got) < want and not (until and got and until(got[-1])):
                     msg = await asyncio.wait_for(ws.receive(), 10)
                     got.append(json.loads(msg.data))
         return got
@@ -128,8 +128,10 @@ def test_a_stalled_page_never_holds_up_the_loop_or_the_other_pages(live_server):
     assert worst < 0.05, f"offer() took {worst * 1000:.1f} ms with a stalled page"
     # a healthy page opened now still gets the newest snapshot at once
     pub.offer(lambda: {"final": True})
-    got = _ws_client(srv.url, None, None, 2)
-    assert got[1]["type"] == "state" and got[1]["state"].get("final") is True
+    t0 = time.monotonic()
+    got = _ws_client(srv.url, None, None, 1000, until=lambda m: m.get("state", {}).get("final"))
+    assert got[-1]["type"] == "state" and got[-1]["state"].get("final") is True
+    assert time.monotonic() - t0 < 2.0
     stalled.close()
 
 
