@@ -1,12 +1,14 @@
 """The live view's cost to the control loop: cycle time with the view off, a browser attached, and
 only a stalled client (WebSocket open, never read), measured in one `tailbot sim` run.
 
-The phases rotate every PHASE s of simulated time within the same run (same process, same rig):
-  off      - the view's observer is out of the loop (nothing built or sent); browser on about:blank
-  browser  - observer in, headless Chromium showing the live page (10 Hz snapshots, SVG redraws)
-  stalled  - observer in, browser on about:blank, one client that completed the WebSocket
-             handshake and never reads (its socket buffers fill up)
-The first SETTLE s of each phase are dropped (the browser is navigating). Prints, per phase, the
+The phases take turns every PHASE s of simulated time within the same run (same process, same rig;
+each round of three in a seeded random order, so no phase always follows another):
+  off      - the view's observer is out of the loop (nothing built or sent); the page's socket closed
+  browser  - observer in, headless Chromium's live page connected (10 Hz snapshots, SVG redraws)
+  stalled  - observer in, the page's socket closed; one client that completed the WebSocket
+             handshake and never reads (its socket buffers full) stays connected throughout
+The page stays loaded in Chromium all along (its socket is closed/reopened from JS); the first
+SETTLE s of each phase are dropped. Prints, per phase, the
 median and p95 of the full cycle (lockstep physics + firmware + ground station) and of the ground
 station's own part (the cycle minus the clock's advance), with ratios against `off`.
 
@@ -18,6 +20,7 @@ from __future__ import annotations
 import argparse
 import base64
 import os
+import random
 import socket
 import statistics
 import sys
@@ -33,7 +36,7 @@ from groundstation.view.options import ViewOptions  # noqa: E402
 from hil.simrun import SimOptions, run_scenario  # noqa: E402
 
 PHASES = ("off", "browser", "stalled")
-SETTLE = 0.6
+SETTLE = 0.3
 
 
 def stalled_client(port: int) -> socket.socket:
@@ -59,7 +62,7 @@ def chromium():
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="paper_fig3_9")
-    ap.add_argument("--phase", type=float, default=2.0, help="simulated seconds per phase (default 2)")
+    ap.add_argument("--phase", type=float, default=1.5, help="simulated seconds per phase (default 1.5)")
     args = ap.parse_args()
     sc = load_scenario(args.scenario)
     drv = chromium()
@@ -69,19 +72,30 @@ def main() -> int:
     state = {"adv": 0.0}
     stop = threading.Event()
 
+    rng = random.Random(1)
+    order: list[str] = []
+    for _ in range(2000):
+        rnd = list(PHASES)
+        rng.shuffle(rnd)
+        order += rnd
+
     def phase_at(t: float) -> tuple[str, float]:
         k = int(t // args.phase)
-        return PHASES[k % len(PHASES)], t - k * args.phase
+        return order[k % len(order)], t - k * args.phase
 
     def driver_thread() -> None:                 # selenium never runs in the loop's thread
-        shown = None
+        loaded, connected = False, True
         while not stop.is_set():
-            ph = want["phase"]
-            target = want["url"] if ph == "browser" else "about:blank"
-            if target and target != shown:
-                drv.get(target)
-                shown = target
-            time.sleep(0.05)
+            if not loaded and want["url"]:
+                drv.get(want["url"])
+                loaded = True
+            if loaded:
+                on = want["phase"] == "browser"
+                if on != connected:
+                    drv.execute_script("if (arguments[0]) { if (!view.ws || view.ws.readyState > 1) connect(); }"
+                                       " else if (view.ws) { view.ws.close(); }", on)
+                    connected = on
+            time.sleep(0.02)
 
     def on_runtime(runtime, orch) -> None:
         view_obs = runtime.observers[0]           # the LiveView's observer (simrun attaches it first)

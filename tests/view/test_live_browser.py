@@ -72,6 +72,10 @@ def test_live_page_poses_readonly_and_stop(tmp_path, browser, artifacts):
         assert len(chain.split()) >= 5, "the HIL's true chain links are drawn"
         assert len(browser.find_elements("css selector", "#plan li")) == 5, "the plan's primitive sequence is listed"
         assert "armed" in browser.find_element("css selector", "#cars tr[data-car=r1]").text
+        browser.find_element("id", "frame-btn").click()         # the latest camera frame, on request
+        wait_for(lambda: browser.execute_script(
+            "const i = document.getElementById('frame'); return !i.hidden && i.complete && i.naturalWidth"),
+            30, "the camera frame")
         browser.save_screenshot(str(artifacts / "live.png"))
 
         # a page opened without the token is read-only: its buttons are disabled, and a stop forced
