@@ -145,7 +145,7 @@ def main() -> int:
     th.join(5)
     drv.quit()
     print(f"== live view cost to the loop: {args.scenario}, one run, {res['sim_time_s']} s sim, {wall:.1f} s wall, "
-          f"phases of {args.phase} s sim rotating {'/'.join(PHASES)} (first {SETTLE} s of each dropped)")
+          f"phases of {args.phase} s sim, {'/'.join(PHASES)} in seeded random rounds (first {SETTLE} s of each dropped)")
     base = {}
     print(f"{'phase':<8} {'cycles':>7} {'cycle median':>13} {'p95':>9} {'ratio':>7} {'gs median':>10} {'ratio':>7}")
     for ph in PHASES:

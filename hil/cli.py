@@ -36,6 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sign", action="store_true",
                    help="MAVLink 2 signing: a fresh key provisioned into every car before boot, all links signed")
     add_view_arguments(p)
+    p.add_argument("--video", default=None, metavar="FILE.mp4",
+                   help="also write a top-down video of the run from its records (as `tailbot view --export`)")
     p.set_defaults(func=run)
 
 

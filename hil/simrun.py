@@ -196,7 +196,18 @@ def main(args: argparse.Namespace) -> int:
     opts = SimOptions(seed=args.seed, out=args.out, python=args.python, camera=not args.no_camera,
                       realtime=args.realtime, max_time=args.max_time, model=args.model, progress=True,
                       faults=faults, sign=bool(getattr(args, "sign", False)), view=view_options(args))
+    video = getattr(args, "video", None)
+    if video is not None and not str(video).lower().endswith(".mp4"):
+        raise BadInput(f"--video {video}: give a file ending in .mp4")
+    if video is not None and not Path(video).resolve().parent.is_dir():
+        raise BadInput(f"--video {video}: folder {Path(video).parent} does not exist; create it or choose another path")
     res = run_scenario(sc, opts)
+    if video is not None:
+        from groundstation.view.replay import load_run
+        from groundstation.view.video import write_video
+
+        scene, doc = load_run(res["out_dir"])
+        _stderr(f"tailbot sim: wrote {video} ({write_video(scene, doc, video)} frames)")
     if args.json:
         print(json.dumps(res))
     else:

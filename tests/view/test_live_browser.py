@@ -53,7 +53,9 @@ def _tlog_estop(run: Path) -> tuple[bool, bool]:
 @pytest.mark.timeout(300)
 def test_live_page_poses_readonly_and_stop(tmp_path, browser, artifacts):
     run = tmp_path / "run"
-    proc, err = spawn(["sim", "paper_fig3_9", "--out", str(run), "--view", "0", "--json"], tmp_path, "sim")
+    video = tmp_path / "run.mp4"
+    proc, err = spawn(["sim", "paper_fig3_9", "--out", str(run), "--view", "0", "--json", "--video", str(video)],
+                      tmp_path, "sim")
     try:
         url = read_url(err, proc)
         assert "?token=" in url, "the terminal must print the page URL with its control token"
@@ -117,6 +119,10 @@ def test_live_page_poses_readonly_and_stop(tmp_path, browser, artifacts):
     assert _tlog_estop(run) == (True, True)        # the emergency stop went out and the firmware ACKed it
 
     records = _records(run)
+    import cv2
+
+    frames = int(cv2.VideoCapture(str(video)).get(cv2.CAP_PROP_FRAME_COUNT))   # --video: 10 frames a second
+    assert abs(frames - 10 * (records[-1]["t"] - records[0]["t"])) <= 2
     compared = 0
     for sample in samples:
         for eid, s in sample.items():
