@@ -205,18 +205,38 @@ function render(st) {
   }
 }
 function drawCars(cars) {
-  const rows = Object.entries(cars).map(([c, s]) => {
-    const sc = s.script ? `${s.script.id} ${s.script.state} ${s.script.segment}/${s.script.segments}` +
+  // rows are built once per car and only their cells updated, so a stop button is never replaced
+  // under the operator's pointer by the next snapshot
+  let table = $("cars-table");
+  if (!table) {
+    $("cars").innerHTML = "<h2>Cars</h2><table id=\"cars-table\"><tr><th>car</th><th>armed</th><th>mode</th>" +
+      "<th>script</th><th>link</th><th>signing</th><th>failsafe</th><th></th></tr></table>";
+    table = $("cars-table");
+  }
+  for (const [c, s] of Object.entries(cars)) {
+    let tr = table.querySelector(`tr[data-car="${c}"]`);
+    if (!tr) {
+      tr = document.createElement("tr");
+      tr.dataset.car = c;
+      tr.innerHTML = `<td><b>${c}</b></td><td class="armed"></td><td class="mode"></td><td class="script"></td>` +
+        `<td class="link"></td><td class="signing"></td><td class="failsafe"></td>` +
+        `<td><button class="stop car-stop" data-car="${c}">stop ${c}</button></td>`;
+      table.appendChild(tr);
+    }
+    const cell = (k) => tr.querySelector("td." + k);
+    cell("armed").textContent = s.armed ? "armed" : "disarmed";
+    cell("armed").className = "armed" + (s.armed ? " ok" : "");
+    cell("mode").textContent = `${s.mode}/${s.status}`;
+    cell("script").textContent = s.script ? `${s.script.id} ${s.script.state} ${s.script.segment}/${s.script.segments}` +
       ` ${(100 * s.script.progress).toFixed(0)}%` : "-";
     const l = s.link;
-    const stop = `<button class="stop car-stop" data-car="${c}" ${view.control ? "" : "disabled"}>stop ${c}</button>`;
-    return `<tr data-car="${c}"><td><b>${c}</b></td><td class="${s.armed ? "ok" : ""}">${s.armed ? "armed" : "disarmed"}</td>` +
-      `<td>${s.mode}/${s.status}</td><td>${sc}</td><td>${l.pps} pkt/s, loss ${(100 * l.loss).toFixed(1)}%, ` +
-      `hb ${l.heartbeat_age == null ? "-" : l.heartbeat_age.toFixed(1) + " s"}</td><td>${s.signed ? "signed" : "unsigned"}</td>` +
-      `<td class="${s.failsafe === "ok" ? "ok" : "bad"}">${s.failsafe}</td><td>${stop}</td></tr>`;
-  });
-  $("cars").innerHTML = "<h2>Cars</h2><table><tr><th>car</th><th>armed</th><th>mode</th><th>script</th>" +
-    "<th>link</th><th>signing</th><th>failsafe</th><th></th></tr>" + rows.join("") + "</table>";
+    cell("link").textContent = `${l.pps} pkt/s, loss ${(100 * l.loss).toFixed(1)}%, ` +
+      `hb ${l.heartbeat_age == null ? "-" : l.heartbeat_age.toFixed(1) + " s"}`;
+    cell("signing").textContent = s.signed ? "signed" : "unsigned";
+    cell("failsafe").textContent = s.failsafe;
+    cell("failsafe").className = "failsafe " + (s.failsafe === "ok" ? "ok" : "bad");
+    tr.querySelector("button.car-stop").disabled = !(view.control && view.mode === "live");
+  }
   const pp = $("prim-progress");
   const first = Object.values(cars)[0];
   if (pp && first && first.script) pp.textContent = `${(100 * first.script.progress).toFixed(0)}%`;
@@ -250,7 +270,12 @@ function connect() {
     else if (msg.type === "refused") addEvents([{ t: view.lastState ? view.lastState.t : 0, kind: "refused", reason: msg.reason }]);
     else if (msg.type === "stop_requested") $("stop-all").textContent = msg.car ? "STOP ALL" : "STOPPING…";
   };
-  ws.onclose = () => { $("access").textContent = "disconnected"; $("access").className = "badge"; $("stop-all").disabled = true; };
+  ws.onclose = () => {
+    $("access").textContent = "disconnected";
+    $("access").className = "badge";
+    $("stop-all").disabled = true;
+    for (const b of document.querySelectorAll("button.car-stop")) b.disabled = true;
+  };
 }
 
 // ------------------------------------------------------------------------------------------ replay
