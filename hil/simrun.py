@@ -115,8 +115,8 @@ def run_scenario(sc: Scenario, opts: SimOptions,
         live = LiveView(scene, opts.view, "tailbot sim").start()
     with RunRecorder(folder) as rec0:
         log = OperatorLog(live.tap(rec0) if live is not None else rec0, "sim")
-        log.event(0.0, "scene", **scene)
         log.event(0.0, "plan", scenario=sc.name, seed=seed, plan=plan.to_json())
+        log.event(0.0, "scene", **scene)
         if assigned:
             log.event(0.0, "tags_assigned", **assigned)
             _stderr("tailbot sim: the scenario gives no tags for " + ", ".join(

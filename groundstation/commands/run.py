@@ -138,8 +138,8 @@ def run(args: argparse.Namespace) -> int:
         live = LiveView(scene, view, "tailbot run").start()
     with RunRecorder(folder) as rec:
         log = OperatorLog(live.tap(rec) if live is not None else rec, "wall")
-        log.event(0.0, "scene", **scene)
         log.event(0.0, "plan", scenario=sc.name, seed=seed, plan=plan.to_json())
+        log.event(0.0, "scene", **scene)
         if getattr(args, "clear_estop", False):
             log.event(0.0, "clear_estop", reason="operator asked to clear latched emergency stops (--clear-estop)")
         fleet: Fleet | None = None
