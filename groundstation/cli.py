@@ -32,6 +32,7 @@ COMMAND_MODULES: list[str] = [
     "groundstation.commands.keys",
     "groundstation.commands.flash",
     "hil.study.cli",
+    "groundstation.commands.view",
 ]
 
 

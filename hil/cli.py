@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 
 from groundstation import cli_args as ca
+from groundstation.view.options import add_view_arguments
 from hil import vehicle
 
 
@@ -41,6 +42,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_fault_arguments(p)
     p.add_argument("--sign", action="store_true",
                    help="MAVLink 2 signing: a fresh key provisioned into every car before boot, all links signed")
+    add_view_arguments(p)
+    p.add_argument("--video", default=None, metavar="FILE.mp4",
+                   help="also write a top-down video of the run from its records (as `tailbot view --export`)")
     p.set_defaults(func=run)
 
 

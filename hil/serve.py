@@ -45,6 +45,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     # test-only (hil/README.md): provision this build.json instead of this tree's identity, i.e. serve
     # cars "flashed from another tree", so `tailbot preflight`'s build check can be proved to fail
     p.add_argument("--firmware-build", default=None, help=argparse.SUPPRESS)
+    from groundstation.view.options import add_view_arguments
+
+    add_view_arguments(p)
 
 
 def _check_port(name: str, port: int) -> None:
@@ -53,11 +56,13 @@ def _check_port(name: str, port: int) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from groundstation.view.options import view_options
     from hil.faults import FaultInjector, plan_from_args
     from hil.simrun import _fault_plan, _provision_keys
     from hil.tags import with_default_tags
     from hil.vehicle import LinkURLError, TcpIn
 
+    view_options(args)                      # --view-host without --view: refused before any port is bound
     sc = load_scenario(args.scenario)
     sc, assigned = with_default_tags(sc)
     seed = sc.seed if args.seed is None else args.seed
@@ -126,6 +131,18 @@ def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints:
     def on_signal(signum: int, frame: Any) -> None:
         stop.set()
 
+    from groundstation.view.options import view_options
+
+    live = None
+    opts = view_options(args)
+    if opts is not None:
+        from groundstation.view.live import LiveView
+        from groundstation.view.scene import scene_json
+
+        live = LiveView(scene_json(sc), opts, "tailbot sim serve")
+        # no ground station here: STOP ALL ends the serve as SIGTERM does (every simulated motor stops)
+        live.server.on_stop = lambda car, why: stop.set() if car is None else None
+
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
     radio = faults.radio(RadioParams.from_table((sc.hil or {}).get("radio")))
     orch = Orchestrator(sc, seed, python=args.python, camera=True, realtime=True, radio_params=radio,
@@ -142,6 +159,8 @@ def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints:
                                                                       flush=True))
         orch.on_frame(lambda image, t: hub.publish(image) if injector.frame_ok(t) else None)
         orch.start()
+        if live is not None:
+            live.start()
         if assigned:
             notes.append("tags assigned from the HIL's free ranges: " + json.dumps(assigned))
         if not faults.empty:
@@ -154,9 +173,13 @@ def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints:
         while not stop.is_set():
             injector.before_step(orch.clock.now())
             orch.step_until(orch.clock.now() + 0.02)
+            if live is not None:
+                live.observe_world(orch)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+        if live is not None:
+            live.close()
         camera.close()
         orch.close()
     print(f"tailbot sim serve: stopped after {orch.clock.now():.1f} s", file=sys.stderr, flush=True)

@@ -30,6 +30,8 @@ from groundstation.runtime.lab import LiveSysids, parse_links, signing_key, wait
 from groundstation.runtime.loop import RunEnd
 from groundstation.runtime.result import run_result, write_run_report
 from groundstation.scenario import Scenario, load_scenario
+from groundstation.view.options import add_view_arguments, view_options
+from groundstation.view.scene import scene_json
 
 __all__ = ["LiveSysids", "lab_key", "parse_links", "register", "require_tags", "run", "signing_key", "wait_for_cars"]
 
@@ -56,6 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="stop every car when a car or task object is untracked this long (s, default 5)")
     add_check_arguments(p)
     p.add_argument("--json", action="store_true", help="print the result as one JSON document")
+    add_view_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -92,15 +95,23 @@ def run(args: argparse.Namespace) -> int:
     check_numbers(args)
     check_source(args.source)
     skips = parse_skips(getattr(args, "skip_check", None) or [])
+    view = view_options(args)
     key = lab_key(args)
     seed = sc.seed if args.seed is None else args.seed
     plan, make = prepare(sc, seed, clear_estop=bool(getattr(args, "clear_estop", False)))
     folder = new_run_dir(args.out, base="runs", label=sc.name)
     clock = WallClock()
     res: dict[str, Any]
+    scene = scene_json(sc)
+    live = None
+    if view is not None:
+        from groundstation.view.live import LiveView
+
+        live = LiveView(scene, view, "tailbot run").start()
     with RunRecorder(folder) as rec:
-        log = OperatorLog(rec, "wall")
+        log = OperatorLog(live.tap(rec) if live is not None else rec, "wall")
         log.event(0.0, "plan", scenario=sc.name, seed=seed, plan=plan.to_json())
+        log.event(0.0, "scene", **scene)
         if getattr(args, "clear_estop", False):
             log.event(0.0, "clear_estop", reason="operator asked to clear latched emergency stops (--clear-estop)")
         fleet: Fleet | None = None
@@ -125,11 +136,16 @@ def run(args: argparse.Namespace) -> int:
                                         link_lost_after=max(args.connect_timeout, 5.0), budget_label="wall-clock"),
                             start=clock.now())
             runtime = Runtime(fleet, execu, clock, poses, guards, log=log)
+            if live is not None:
+                live.attach(runtime)
+                live.camera(poses)
             end = runtime.run()
             final = dict(runtime.known.poses)
         except (LinkError, CameraError) as exc:
             return _failed_start(sc, folder, rec, log, fleet, clock, seed, exc, args.json)
         finally:
+            if live is not None:
+                live.close()
             if poses is not None:
                 poses.close()
             if fleet is not None:
