@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from groundstation.errors import CameraError
+from groundstation.tracking.sources import SourceStalled
 
 Pose = tuple[float, float, float]
 
@@ -144,6 +145,10 @@ class CameraPoses(TrackerPoses):
         while not self._stop.is_set():
             try:
                 f = self.source.read()
+            except SourceStalled:
+                # a live camera silent for its stall timeout: not the end of the stream; the loop's
+                # tracking guard decides (the same limit as in the HIL), and this thread stays responsive
+                continue
             except CameraError as exc:
                 self._ended = f"camera failed: {exc}"
                 return

@@ -55,7 +55,12 @@ class VideoCaptureSource:
         if not self.live and not Path(str(spec)).is_file():
             raise CameraError(f"video file {spec} not found; give a camera index, a video file, an image folder "
                               "or a URL")
-        self._cap = cv2.VideoCapture(target)
+        if isinstance(target, str) and "://" in target:
+            # a network stream: bounded open and read (a dead IP camera must not block its reader forever)
+            self._cap = cv2.VideoCapture(target, cv2.CAP_FFMPEG, [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, 5000,
+                                                                  cv2.CAP_PROP_READ_TIMEOUT_MSEC, 1000])
+        else:
+            self._cap = cv2.VideoCapture(target)
         if not self._cap.isOpened():
             raise CameraError(f"cannot open camera source {spec!r}: check that the device is connected and not in "
                               "use, the file is a readable video, or the URL is reachable")
