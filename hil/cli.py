@@ -7,6 +7,7 @@ positional SCENARIO with a sub-command, so `vehicle` is recognised as the first 
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from groundstation import cli_args as ca
 from groundstation.view.options import add_view_arguments
@@ -96,12 +97,7 @@ def vehicle_main(argv: list[str]) -> int:
     vp = ca.Parser(prog="tailbot sim vehicle",
                    description="One simulated car serving MAVLink on URL (like ArduPilot SITL).")
     vehicle.add_arguments(vp)
-    ca.harden(vp)
-    try:
-        args = vp.parse_args(argv)
-    except SystemExit as exc:               # --help (0) or a one-line argument error (2)
-        return exc.code if isinstance(exc.code, int) else 2
-    return vehicle.run(args)
+    return _parse_and_run(vp, argv, vehicle.run)
 
 
 def serve_main(argv: list[str]) -> int:
@@ -111,12 +107,17 @@ def serve_main(argv: list[str]) -> int:
     sp = ca.Parser(prog="tailbot sim serve", description=serve.__doc__.splitlines()[0])
     serve.add_arguments(sp)
     add_fault_arguments(sp)
-    ca.harden(sp)
+    return _parse_and_run(sp, argv, serve.main)
+
+
+def _parse_and_run(parser: argparse.ArgumentParser, argv: list[str], main: Any) -> int:
+    """The checked parse of a directly routed command: --help (0) or a one-line argument error (2)."""
+    ca.harden(parser)
     try:
-        args = sp.parse_args(argv)
-    except SystemExit as exc:               # --help (0) or a one-line argument error (2)
+        args = parser.parse_args(argv)
+    except SystemExit as exc:
         return exc.code if isinstance(exc.code, int) else 2
-    return serve.main(args)
+    return int(main(args) or 0)
 
 
 def run(args: argparse.Namespace) -> int:

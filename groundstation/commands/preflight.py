@@ -34,6 +34,18 @@ from groundstation.runtime import CameraPoses, WallClock
 from groundstation.scenario import Scenario, load_scenario
 
 
+def add_lab_arguments(p: argparse.ArgumentParser, no_sign_help: str) -> None:
+    """SCENARIO, --link, --source, --backend, --key-file, --no-sign: what a lab command connects with."""
+    p.add_argument("scenario", help="scenario file or shipped name")
+    p.add_argument("--link", action="append", default=[], metavar="ID=URL", required=True,
+                   help="a car's link, e.g. r1=/dev/ttyUSB0,57600 or r1=tcp:127.0.0.1:5760 (repeat per car)")
+    p.add_argument("--source", required=True, help="camera index, video file, image folder or stream URL")
+    p.add_argument("--backend", default="aruco", choices=("aruco", "apriltag"), help="tag detector")
+    p.add_argument("--key-file", default=None,
+                   help="MAVLink signing key (default ~/.config/tailbot/signing.key when it exists; see `tailbot keys`)")
+    p.add_argument("--no-sign", action="store_true", help=no_sign_help)
+
+
 def add_check_arguments(p: argparse.ArgumentParser) -> None:
     """--skip-check and --camera-fps, shared with `tailbot run`."""
     names = ", ".join(n for n in CHECKS if n not in NOT_SKIPPABLE)
@@ -49,14 +61,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("preflight", help="the pre-arm checks of a lab run (camera, cars, parameters, build, disk)",
                        description="Run the checks `tailbot run` passes before it arms anything, and print the "
                                    f"checklist. Checks - {checks}.")
-    p.add_argument("scenario", help="scenario file or shipped name")
-    p.add_argument("--link", action="append", default=[], metavar="ID=URL", required=True,
-                   help="a car's link, e.g. r1=/dev/ttyUSB0,57600 or r1=tcp:127.0.0.1:5760 (repeat per car)")
-    p.add_argument("--source", required=True, help="camera index, video file, image folder or stream URL")
-    p.add_argument("--backend", default="aruco", choices=("aruco", "apriltag"), help="tag detector")
-    p.add_argument("--key-file", default=None,
-                   help="MAVLink signing key (default ~/.config/tailbot/signing.key when it exists; see `tailbot keys`)")
-    p.add_argument("--no-sign", action="store_true", help="check for an unsigned run even when a key exists")
+    add_lab_arguments(p, no_sign_help="check for an unsigned run even when a key exists")
     p.add_argument("--connect-timeout", type=float, default=15.0,
                    help="seconds to wait for every car's first heartbeat (default 15)")
     p.add_argument("--clear-estop", action="store_true",

@@ -18,7 +18,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from groundstation.commands.preflight import add_check_arguments, check_numbers, limits, open_camera
+from groundstation.commands.preflight import (
+    add_check_arguments,
+    add_lab_arguments,
+    check_numbers,
+    limits,
+    open_camera,
+)
 from groundstation.errors import BadInput, CameraError, LinkError
 from groundstation.fleet.link import CarLink
 from groundstation.fleet.loop import Fleet
@@ -39,14 +45,7 @@ __all__ = ["LiveSysids", "lab_key", "parse_links", "register", "require_tags", "
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="a lab run: real cars over MAVLink links and an overhead camera",
                        description="Plan the scenario's task, then track, dispatch and monitor real cars.")
-    p.add_argument("scenario", help="scenario file or shipped name")
-    p.add_argument("--link", action="append", default=[], metavar="ID=URL", required=True,
-                   help="a car's link, e.g. r1=/dev/ttyUSB0,57600 or r1=udpin:127.0.0.1:14550 (repeat per car)")
-    p.add_argument("--source", required=True, help="camera index, video file, image folder or stream URL")
-    p.add_argument("--backend", default="aruco", choices=("aruco", "apriltag"), help="tag detector")
-    p.add_argument("--key-file", default=None,
-                   help="MAVLink signing key (default ~/.config/tailbot/signing.key when it exists; see `tailbot keys`)")
-    p.add_argument("--no-sign", action="store_true", help="run unsigned even when a key exists (not recommended)")
+    add_lab_arguments(p, no_sign_help="run unsigned even when a key exists (not recommended)")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--out", default=None, help="output folder (new or empty; default runs/<timestamp>)")
     p.add_argument("--max-time", type=float, default=1800.0, help="wall-clock budget in seconds")

@@ -12,6 +12,7 @@ query, answers memoised).  `use_table=False` forces z3 (tests compare the two).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import z3
@@ -23,6 +24,21 @@ from groundstation.mocct.formula import START, Formula
 # "goal" (at a goal, may move to any goal), or ("fixed", loc) (cannot move again; loc is START or goal index).
 Group = tuple[tuple[str, ...], object]
 Layout = frozenset[Group]
+
+
+def lowest_level(levels: list[float], ok: Callable[[float], bool]) -> float:
+    """The smallest of the sorted `levels` for which the monotone `ok` holds (inf when none does):
+    a bisection, so O(log n) solver or table queries."""
+    if not ok(levels[-1]):
+        return math.inf
+    lo, hi = 0, len(levels) - 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if ok(levels[mid]):
+            hi = mid
+        else:
+            lo = mid + 1
+    return levels[lo]
 
 
 @dataclass
@@ -154,16 +170,7 @@ class GoalOracle:
                 stay = [self._eq(o, current[o]) for o in current if weight[o] > t]
                 return self.solver.check(*stay) == z3.sat
 
-            if not ok(levels[-1]):
-                return math.inf
-            lo, hi = 0, len(levels) - 1
-            while lo < hi:
-                mid = (lo + hi) // 2
-                if ok(levels[mid]):
-                    hi = mid
-                else:
-                    lo = mid + 1
-            return levels[lo]
+            return lowest_level(levels, ok)
         finally:
             self.solver.pop()
 
@@ -172,16 +179,7 @@ class GoalOracle:
         def ok(t: float) -> bool:
             return self._table_sat(layout, {o: current[o] for o in current if weight[o] > t})
 
-        if not ok(levels[-1]):
-            return math.inf
-        lo, hi = 0, len(levels) - 1
-        while lo < hi:
-            mid = (lo + hi) // 2
-            if ok(levels[mid]):
-                hi = mid
-            else:
-                lo = mid + 1
-        return levels[lo]
+        return lowest_level(levels, ok)
 
     def _eq(self, o: str, value: int) -> z3.BoolRef:
         key = (o, value)
