@@ -330,6 +330,7 @@ class Link:
     def autopilot_version(self):
         import version
 
+        version.register()
         sw, fw, dia = version.load(self.hal.store)
         self.send("AUTOPILOT_VERSION", flight_sw_version=sw, flight_custom_version=fw,
                   middleware_custom_version=dia, uid=self.sysid,

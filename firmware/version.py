@@ -8,6 +8,14 @@ def _b8(s):
     return b + bytes(8 - len(b))
 
 
+def register():
+    """Make AUTOPILOT_VERSION packable: its table row joins the codec's on the first request only."""
+    from protocol import wire, wire_request
+
+    for k in wire_request.MESSAGES:
+        wire.MESSAGES[k] = wire_request.MESSAGES[k]
+
+
 def load(store):
     """(flight_sw_version, firmware hash, dialect hash): two 8-byte ASCII values; zeros when absent."""
     doc = store.load(FILE)

@@ -23,7 +23,6 @@ MESSAGES = {
     77: ('COMMAND_ACK', 143, 10, '<HBBiBB', ('command', 'result', 'progress', 'result_param2', 'target_system', 'target_component'), (0, 0, 0, 0, 0, 0)),
     111: ('TIMESYNC', 34, 16, '<qq', ('tc1', 'ts1'), (0, 0)),
     138: ('ATT_POS_MOCAP', 109, 120, '<Q4ffff21f', ('time_usec', 'q', 'x', 'y', 'z', 'covariance'), (0, 4, 0, 0, 0, 21)),
-    148: ('AUTOPILOT_VERSION', 178, 78, '<QQIIIIHH8B8B8B18B', ('capabilities', 'uid', 'flight_sw_version', 'middleware_sw_version', 'os_sw_version', 'board_version', 'vendor_id', 'product_id', 'flight_custom_version', 'middleware_custom_version', 'os_custom_version', 'uid2'), (0, 0, 0, 0, 0, 0, 0, 0, 8, 8, 8, 18)),
     253: ('STATUSTEXT', 83, 54, '<B50sHB', ('severity', 'text', 'id', 'chunk_seq'), (0, 50, 0, 0)),
     256: ('SETUP_SIGNING', 71, 42, '<QBB32B', ('initial_timestamp', 'target_system', 'target_component', 'secret_key'), (0, 0, 0, 32)),
     53000: ('TAILBOT_POSE', 10, 34, '<QffffffBB', ('time_usec', 'x', 'y', 'theta', 'vx', 'vy', 'omega', 'entity', 'flags'), (0, 0, 0, 0, 0, 0, 0, 0, 0)),

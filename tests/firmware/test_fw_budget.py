@@ -92,6 +92,9 @@ def test_const_copies_of_the_dialect_match_messages_py(path: str) -> None:
 
 
 def test_firmware_imports_no_ground_only_protocol_module() -> None:
+    from protocol.build import PROTOCOL_RUNTIME
+
+    bundled = {n.removesuffix(".py") for n in PROTOCOL_RUNTIME} - {"__init__"}
     for path in sorted(FIRMWARE.rglob("*.py")) + [ROOT / "protocol" / "codec.py", ROOT / "protocol" / "script.py"]:
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
@@ -101,7 +104,7 @@ def test_firmware_imports_no_ground_only_protocol_module() -> None:
             elif isinstance(node, ast.Import):
                 names = [a.name.split(".", 1)[1] for a in node.names if a.name.startswith("protocol.")]
             for n in names:
-                assert n in ("codec", "wire", "script"), f"{path.name}: imports protocol.{n} (not in the car's bundle)"
+                assert n in bundled, f"{path.name}: imports protocol.{n} (not in the car's bundle)"
 
 
 # ---- frozen build: firmware/manifest.py --------------------------------------------------------------

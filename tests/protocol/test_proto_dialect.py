@@ -23,7 +23,7 @@ def test_messages_py_is_not_stale():
 
 
 def test_messages_py_matches_pymavlink_bindings(mav_mod):
-    names = set(generate.MESSAGE_NAMES) | {n for n in messages.IDS if n.startswith("TAILBOT_")}
+    names = set(generate.MESSAGE_NAMES) | set(generate.ON_REQUEST_NAMES) | {n for n in messages.IDS if n.startswith("TAILBOT_")}
     assert names == set(messages.IDS)
     assert {"TAILBOT_POSE", "TAILBOT_SCRIPT_STATUS", "TAILBOT_DOCK_STATUS", "TAILBOT_FAULT",
             "TAILBOT_EXEC_LOG"} <= names
