@@ -57,8 +57,8 @@ def _check_port(name: str, port: int) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from groundstation.view.options import view_options
-    from hil.faults import FaultInjector, plan_from_args
-    from hil.simrun import _fault_plan, _provision_keys
+    from hil.faults import plan_from_args
+    from hil.simrun import fault_plan
     from hil.tags import with_default_tags
     from hil.vehicle import LinkURLError, TcpIn
 
@@ -80,7 +80,7 @@ def main(args: argparse.Namespace) -> int:
                            link_duplicate=getattr(args, "link_duplicate", None))
     from hil.simrun import SimOptions
 
-    faults = _fault_plan(sc, seed, SimOptions(faults=extra))
+    faults = fault_plan(sc, seed, SimOptions(faults=extra))
     key = None
     if args.key_file:
         from groundstation.fleet.link import read_key_file
@@ -104,8 +104,7 @@ def main(args: argparse.Namespace) -> int:
         for e in endpoints.values():
             e.close()
         raise BadInput(f"cannot serve the camera on {args.host}:{cam_port}: {exc.strerror}; choose --camera-port") from None
-    return _serve(sc, seed, args, faults, endpoints, hub, camera, key, assigned, _provision_keys, FaultInjector,
-                  build)
+    return _serve(sc, seed, args, faults, endpoints, hub, camera, key, assigned, build)
 
 
 def _read_build(path: str) -> dict[str, Any]:
@@ -120,11 +119,12 @@ def _read_build(path: str) -> dict[str, Any]:
 
 
 def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints: dict[str, Any], hub: Any,
-           camera: Any, key: bytes | None, assigned: dict[str, Any], provision: Any, injector_cls: Any,
-           build: dict[str, Any] | None = None) -> int:
+           camera: Any, key: bytes | None, assigned: dict[str, Any], build: dict[str, Any] | None = None) -> int:
+    from hil.faults import FaultInjector
     from hil.inproc import loop_pose_lag, provision_firmware_params
     from hil.orchestrator import Orchestrator
     from hil.radio import RadioParams
+    from hil.simrun import provision_keys
 
     stop = threading.Event()
 
@@ -153,9 +153,9 @@ def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints:
             for fw in orch.firmware.values():
                 fw.build = build
         if key is not None:
-            provision(orch, key)
+            provision_keys(orch, key)
         notes: list[str] = []
-        injector = injector_cls(faults, orch, notify=lambda m: print(f"tailbot sim serve: {m}", file=sys.stderr,
+        injector = FaultInjector(faults, orch, notify=lambda m: print(f"tailbot sim serve: {m}", file=sys.stderr,
                                                                       flush=True))
         orch.on_frame(lambda image, t: hub.publish(image) if injector.frame_ok(t) else None)
         orch.start()

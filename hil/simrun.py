@@ -63,14 +63,14 @@ def _stderr(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def _fault_plan(sc: Scenario, seed: int, opts: SimOptions) -> FaultPlan:
+def fault_plan(sc: Scenario, seed: int, opts: SimOptions) -> FaultPlan:
     plan = plan_from_table((sc.hil or {}).get("faults"), sc.source, seed)
     if opts.faults is not None:
         plan = plan.merged(opts.faults)
     return replace(plan, seed=seed).check_cars(r.id for r in sc.robots)
 
 
-def _provision_keys(orch: Orchestrator, key: bytes) -> None:
+def provision_keys(orch: Orchestrator, key: bytes) -> None:
     """Write the signing key into every car's data dir before it boots (firmware/link.py loads it)."""
     for rid, fw in orch.firmware.items():
         d = Path(getattr(fw, "data_dir", orch.data_dir / rid))
@@ -102,7 +102,7 @@ def run_scenario(sc: Scenario, opts: SimOptions,
     runtime is built, before it runs (benchmarks add observers there)."""
     seed = sc.seed if opts.seed is None else opts.seed
     wall0 = time.perf_counter()
-    faults = _fault_plan(sc, seed, opts)
+    faults = fault_plan(sc, seed, opts)
     radio = faults.radio(RadioParams.from_table((sc.hil or {}).get("radio")))
     sc, assigned = with_default_tags(sc) if opts.camera else (sc, {})
     plan, make_exec = prepare(sc, seed, model=opts.model, nodes=opts.nodes)
@@ -134,7 +134,7 @@ def run_scenario(sc: Scenario, opts: SimOptions,
             import secrets
 
             key = secrets.token_bytes(32)
-            _provision_keys(orch, key)
+            provision_keys(orch, key)
             log.event(0.0, "signing", enabled=True)
         fleet = None
         journals: dict[str, dict[str, int]] = {}
