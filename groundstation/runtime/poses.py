@@ -7,18 +7,15 @@ when it was captured), never an empty sample of a cycle that had no new frame.
 
 from __future__ import annotations
 
-import math
 import threading
 import time
-from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from groundstation.errors import CameraError
+from groundstation.geometry import Pose
 from groundstation.tracking.sources import SourceStalled
-
-Pose = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -45,27 +42,6 @@ class PoseSource(Protocol):
     def read(self, now: float) -> PoseSample: ...
 
     def close(self) -> None: ...
-
-
-class RestDetector:
-    """'Object stopped' from a pose history (used when poses come from physics, not the tracker)."""
-
-    def __init__(self, speed: float = 0.02, dwell: float = 0.5) -> None:
-        self.speed, self.dwell = speed, dwell
-        self.hist: dict[str, deque[tuple[float, Pose]]] = {}
-
-    def update(self, now: float, poses: Mapping[str, Pose]) -> dict[str, bool]:
-        out = {}
-        for k, p in poses.items():
-            h = self.hist.setdefault(k, deque())
-            h.append((now, p))
-            while h and now - h[0][0] > self.dwell:
-                h.popleft()
-            t0, p0 = h[0]
-            span = now - t0
-            moved = math.hypot(p[0] - p0[0], p[1] - p0[1])
-            out[k] = span >= self.dwell * 0.9 and moved <= self.speed * max(span, 1e-9) + 0.002
-        return out
 
 
 class TrackerPoses:
