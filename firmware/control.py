@@ -3,16 +3,7 @@
 # the per-tick methods keep state in attributes and build no containers.
 import math
 
-TWO_PI = 6.283185307179586
-
-
-def wrap(a):
-    """Angle to (-pi, pi]."""
-    while a > math.pi:
-        a -= TWO_PI
-    while a <= -math.pi:
-        a += TWO_PI
-    return a
+from protocol.geometry import wrap
 
 
 def clamp(v, lo, hi):

@@ -9,7 +9,9 @@ except ImportError:  # CPython (hil/inproc.py, tests)
 
 import math
 
-from control import TWO_PI, circle_angle, line_progress, pursue_point, steer_for_curvature, wrap
+from control import circle_angle, line_progress, pursue_point, steer_for_curvature
+
+from protocol import motion  # segment geometry: the one motion model the ground station predicts with
 
 # dialect constants (protocol/tailbot.xml; tests/firmware/test_fw_budget.py checks them)
 _TAILBOT_FAULT_TIMEOUT = const(1)
@@ -247,12 +249,7 @@ class Executor:
                 bx = seg.x
                 by = seg.y
             else:
-                d = seg.z
-                if int(seg.arg) == 0:
-                    d = 0.0
-                s = -1.0 if self.speed < 0 else 1.0
-                bx = est.x + s * d * math.cos(est.theta)
-                by = est.y + s * d * math.sin(est.theta)
+                bx, by = motion.split_target(est.x, est.y, est.theta, self.speed, seg.arg, seg.z)
             dx = bx - self.ax
             dy = by - self.ay
             self.length = math.sqrt(dx * dx + dy * dy)
@@ -267,23 +264,13 @@ class Executor:
         elif k == SEG_ARC or k == SEG_WIND or k == SEG_UNWIND:
             self.cx = seg.x
             self.cy = seg.y
-            if k == SEG_ARC:
-                self.speed = self._speed(seg, p.get("SPD_DRAG"))
-                self.sweep = seg.arg
-                self.radius = math.sqrt((est.x - self.cx) ** 2 + (est.y - self.cy) ** 2)
-            else:
-                self.speed = self._speed(seg, p.get("SPD_DRAG"))
-                self.sweep = TWO_PI * seg.arg
-                self.radius = seg.z
-                if self.radius <= 0.0:
-                    self.radius = math.sqrt((est.x - self.cx) ** 2 + (est.y - self.cy) ** 2)
-            self.dir = -1.0 if self.sweep < 0 else 1.0
+            self.speed = self._speed(seg, p.get("SPD_DRAG"))
+            self.sweep, self.radius, self.dir = motion.turn(k, seg.arg, seg.z, est.x, est.y, self.cx, self.cy)
             self.swept = 0.0
             self.last_ang = circle_angle(est, self.cx, self.cy)
         elif k == SEG_STRIKE:
             self.speed = self._speed(seg, p.get("SPD_STRIKE"))
-            self.sweep = seg.arg
-            self.dir = -1.0 if self.sweep < 0 else 1.0
+            self.sweep, _, self.dir = motion.turn(k, seg.arg, seg.z, est.x, est.y, est.x, est.y)
             self.swept = 0.0
             self.last_th = est.theta
         elif k == SEG_HOOK:
@@ -374,10 +361,7 @@ class Executor:
                     self.progress = min(1.0, elapsed / self.seg.timeout)
                 return
             s = line_progress(est, self.ax, self.ay, self.ux, self.uy)
-            if self.length > 1e-6:
-                self.progress = max(0.0, min(1.0, s / self.length))
-            else:
-                self.progress = 1.0
+            self.progress = motion.fraction(s, self.length if self.length > 1e-6 else 0.0)
             self.geom_done = s >= self.length
             a = s + self.ld
             if a < self.ld:
@@ -394,11 +378,11 @@ class Executor:
                     self.cmd_speed = -lim
         elif k == SEG_ARC or k == SEG_WIND or k == SEG_UNWIND:
             ang = circle_angle(est, self.cx, self.cy)
-            self.swept += wrap(ang - self.last_ang) * self.dir
+            self.swept += motion.turned(ang, self.last_ang, self.dir)
             self.last_ang = ang
             total = self.sweep if self.sweep >= 0 else -self.sweep
             if total > 0:
-                self.progress = max(0.0, min(1.0, self.swept / total))
+                self.progress = motion.fraction(self.swept, total)
             self.geom_done = self.swept >= total
             r = self.radius
             if r < 0.01:
@@ -407,11 +391,11 @@ class Executor:
             self._pursue(self.cx + r * math.cos(ta), self.cy + r * math.sin(ta))
             self.cmd_speed = self.speed
         elif k == SEG_STRIKE:
-            self.swept += wrap(est.theta - self.last_th) * self.dir
+            self.swept += motion.turned(est.theta, self.last_th, self.dir)
             self.last_th = est.theta
             total = self.sweep if self.sweep >= 0 else -self.sweep
             if total > 0:
-                self.progress = max(0.0, min(1.0, self.swept / total))
+                self.progress = motion.fraction(self.swept, total)
             self.geom_done = self.swept >= total
             lock = self.p.get("STEER_MAX")
             self.cmd_steer = lock * self.dir * (-1.0 if self.reverse else 1.0)

@@ -88,6 +88,36 @@ def test_arc_quarter_turn():
     near(h.car.th, math.pi / 2, 0.2, "theta")
 
 
+def _ends_as_motion_model(seg, sid, tol_xy=0.08, tol_th=0.2, lock_radius=0.233, x=0.0, y=0.0, th=0.0):
+    """Run one segment through the executor and check the car ends where protocol.motion says."""
+    from protocol import motion
+
+    a, h, g, _ = new_app(x, y, th)
+    start(a, g, Script(sid, [seg]))
+    check(g.run(12.0, done(a)), "not finished")
+    check(a.executor.state == M.TAILBOT_SCRIPT_DONE, "state %d (reason %d)" % (a.executor.state, a.executor.reason))
+    ex, ey, eth = motion.end_pose(seg, x, y, th, lock_radius)
+    near(h.car.x, ex, tol_xy, "x")
+    near(h.car.y, ey, tol_xy, "y")
+    near(motion.wrap(h.car.th - eth), 0.0, tol_th, "theta - motion model")
+    return h
+
+
+def test_reversing_arc_ends_where_the_motion_model_says():
+    # reversing round a centre on the car's right: + sweep, heading turns CCW (as does its bearing)
+    _ends_as_motion_model(Segment("ARC", -0.3, 0, 12.0, math.pi / 2, 0.0, -0.5), 41)
+    # centre on the left: what the compiler emits for a reversing Move("arc", sweep=+pi/2) (arg -pi/2)
+    h = _ends_as_motion_model(Segment("ARC", -0.3, 0, 12.0, -math.pi / 2, 0.0, 0.5), 42)
+    near(h.car.x, -0.5, 0.08, "x (behind the start)")
+
+
+def test_reversing_wind_and_strike_end_where_the_motion_model_says():
+    _ends_as_motion_model(Segment("WIND", -0.3, 0, 20.0, -0.5, 0.0, 0.4, 0.4), 43)
+    a, _, _, _ = new_app()
+    lock = 0.16 / math.tan(a.params.get("STEER_MAX"))      # fakehal's wheelbase
+    _ends_as_motion_model(Segment("STRIKE", -0.3, 0, 12.0, math.pi / 2), 44, 0.1, 0.3, lock)
+
+
 def test_strike_at_steering_lock():
     a, h, g, _ = new_app()
     start(a, g, Script(15, [Segment("STRIKE", 0.0, 0, 10.0, -math.pi, 0.0, 0.0)]))
