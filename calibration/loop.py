@@ -24,9 +24,10 @@ import numpy as np
 
 from calibration.fit import RunRecord
 from groundstation.executive import compile_motion, u_minus_clearance
-from groundstation.fleet import compile as C
+from groundstation.fleet import scripts as FS
 from groundstation.fleet.arming import Arming
 from groundstation.fleet.dispatch import Job, ScriptIds
+from groundstation.planning import validity as V
 from groundstation.scenario import Scenario
 from protocol import script as S
 
@@ -121,7 +122,7 @@ def path_waypoint(obj0: Pose, obj1: Pose, path: Sequence[tuple[float, float]], m
 
 
 def choose_phi(sc: Scenario, prim: Any, model: Any, obj: Pose, car: Pose, *, steps: int = 24,
-               margin: float = 0.35, lim: C.CarLimits | None = None, param: float = 0.0
+               margin: float = 0.35, lim: FS.CarLimits | None = None, param: float = 0.0
                ) -> tuple[float, Any, tuple[float, float, float]] | None:
     """The φ whose predicted object end (model mean), approach pose and robot end keep `margin` inside the
     arena, preferring a u- that keeps the executive's clearance (inside the fence, off the object), then
@@ -130,7 +131,7 @@ def choose_phi(sc: Scenario, prim: Any, model: Any, obj: Pose, car: Pose, *, ste
     Returns (φ, the RobotMotion `describe` gives for it, the predicted object end pose)."""
     from groundstation.planning.motion import describe
 
-    lim = lim or C.CarLimits()
+    lim = lim or FS.CarLimits()
     sense = prim.measured_sense
     nom = prim.nominal(np.array([param]))[0]
     best: tuple[float, float, Any, tuple[float, float, float]] | None = None
@@ -142,7 +143,7 @@ def choose_phi(sc: Scenario, prim: Any, model: Any, obj: Pose, car: Pose, *, ste
         pts = [end[:2], rm.approach_pose[:2], rm.start_pose[:2], rm.end_pose[:2]]
         if not all(sc.arena.contains(float(p[0]), float(p[1]), margin) for p in pts):
             continue
-        _, bad, length = C.clear_path(car, rm.approach_pose, lim.turning_radius, u_minus_clearance(sc, obj, rm))
+        _, bad, length = V.clear_path(car, rm.approach_pose, lim.turning_radius, u_minus_clearance(sc, obj, rm))
         score = 100.0 * bad + math.hypot(end[0], end[1]) + 0.1 * length
         if best is None or score < best[0] - 1e-9:
             best = (score, phi, rm, end)
@@ -150,13 +151,13 @@ def choose_phi(sc: Scenario, prim: Any, model: Any, obj: Pose, car: Pose, *, ste
 
 
 def scramble_script(sc: Scenario, car: Pose, obj: Pose, rng: np.random.Generator, script_id: int,
-                    lim: C.CarLimits, cfg: LoopConfig, tries: int = 16) -> S.Script | None:
+                    lim: FS.CarLimits, cfg: LoopConfig, tries: int = 16) -> S.Script | None:
     """A Dubins drive to a random pose near the car that keeps inside the arena and clear of the object.
 
     Why: turning and driving lays the passive chain in a new shape, like the dissertation's random
     initial configurations; the primitive's own u- follows from wherever the car ends."""
     half = (sc.arena.size[0] / 2, sc.arena.size[1] / 2)
-    clear = C.Clearance(half, margin=0.3, avoid=((obj[0], obj[1], cfg.scramble_clearance),),
+    clear = V.Clearance(half, margin=0.3, avoid=((obj[0], obj[1], cfg.scramble_clearance),),
                         obstacles=tuple(ob.polygon for ob in sc.arena.obstacles))
     lo, hi = cfg.scramble_distance
     for _ in range(tries):
@@ -164,10 +165,10 @@ def scramble_script(sc: Scenario, car: Pose, obj: Pose, rng: np.random.Generator
         goal = (car[0] + d * math.cos(car[2] + b), car[1] + d * math.sin(car[2] + b), h % TWO_PI)
         if not sc.arena.contains(goal[0], goal[1], cfg.scramble_margin):
             continue
-        _, bad, _ = C.clear_path(car, goal, lim.turning_radius, clear)
+        _, bad, _ = V.clear_path(car, goal, lim.turning_radius, clear)
         if bad > 0:
             continue
-        segs, _, _ = C.approach(car, goal, lim, clear=clear)
+        segs, _, _ = FS.approach(car, goal, lim, clear=clear)
         if segs:
             return S.Script(script_id, segs)
     return None
@@ -182,7 +183,7 @@ class CalibrationExecutive:
     """
 
     def __init__(self, scenario: Scenario, fleet: Any, primitive: str, model: Any, *, car: str | None = None,
-                 obj: str | None = None, ids: ScriptIds | None = None, limits: C.CarLimits | None = None,
+                 obj: str | None = None, ids: ScriptIds | None = None, limits: FS.CarLimits | None = None,
                  config: LoopConfig | None = None, event: EventSink | None = None) -> None:
         self.sc = scenario
         self.fleet = fleet
@@ -193,7 +194,7 @@ class CalibrationExecutive:
         self.obj = scenario.object(obj or scenario.objects[0].id)
         self.target_tag = self.obj.tag.id if self.obj.tag else -1
         self.ids = ids or ScriptIds(1)
-        self.lim = limits or C.CarLimits()          # the same limits SingleObjectExecutive uses by default
+        self.lim = limits or FS.CarLimits()          # the same limits SingleObjectExecutive uses by default
         self.cfg = config or LoopConfig()
         self.event = event or (lambda *a, **k: None)
         self.state = "arming"

@@ -12,10 +12,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from groundstation.fleet import compile as C
+from groundstation.fleet import scripts as FS
 from groundstation.fleet.arming import Arming
 from groundstation.fleet.dispatch import Job, ScriptIds
 from groundstation.fleet.loop import Fleet
+from groundstation.planning import validity as V
 from groundstation.scenario import Scenario
 from protocol import messages as M
 
@@ -54,21 +55,21 @@ def _dist(a: Pose | tuple[float, float], b: tuple[float, float]) -> float:
     return math.hypot(a[0] - b[0], a[1] - b[1])
 
 
-def u_minus_clearance(sc: Scenario, obj_pose: Pose, motion: Any) -> C.Clearance:
+def u_minus_clearance(sc: Scenario, obj_pose: Pose, motion: Any) -> V.Clearance:
     """u- keeps inside the arena and clear of the object (the tail would push it before u)."""
     geo = getattr(motion, "geometry", {}) or {}
     r = float(geo.get("clearance", 0.25))
     half = (sc.arena.size[0] / 2, sc.arena.size[1] / 2)
-    return C.Clearance(half, margin=0.2, avoid=((obj_pose[0], obj_pose[1], r),),
+    return V.Clearance(half, margin=0.2, avoid=((obj_pose[0], obj_pose[1], r),),
                        obstacles=tuple(ob.polygon for ob in sc.arena.obstacles),
                        final_turn=int(geo.get("final_turn", 0)))
 
 
 def compile_motion(sc: Scenario, motion: Any, car_pose: Pose, obj_pose: Pose, script_id: int,
-                   lim: C.CarLimits, target_tag: int = -1) -> C.Compiled:
+                   lim: FS.CarLimits, target_tag: int = -1) -> FS.Compiled:
     """A primitive's robot motion as the script the car runs: Dubins u- from the tracked car pose with
     the clearance above, then the primitive's segments (one definition for the executive and calibration)."""
-    return C.compile_robot_motion(motion, car_pose, script_id, lim, target=target_tag,
+    return FS.compile_robot_motion(motion, car_pose, script_id, lim, target=target_tag,
                                   clear=u_minus_clearance(sc, obj_pose, motion))
 
 
@@ -172,13 +173,13 @@ class SingleObjectExecutive(RunExecutive):
     """
 
     def __init__(self, scenario: Scenario, fleet: Fleet, planner: Any, *, ids: ScriptIds | None = None,
-                 limits: C.CarLimits | None = None, config: ExecConfig | None = None,
+                 limits: FS.CarLimits | None = None, config: ExecConfig | None = None,
                  event: EventSink | None = None) -> None:
         self.sc = scenario
         self.fleet = fleet
         self.planner = planner
         self.ids = ids or ScriptIds(1)
-        self.lim = limits or C.CarLimits()
+        self.lim = limits or FS.CarLimits()
         self.cfg = config or ExecConfig()
         self.event = event or (lambda *a, **k: None)
         self.car = scenario.robots[0].id
@@ -258,7 +259,7 @@ class SingleObjectExecutive(RunExecutive):
                    segments=len(compiled.script.segments))
         return self.out
 
-    def _clearance(self, obj_pose: Pose, motion: Any) -> C.Clearance:
+    def _clearance(self, obj_pose: Pose, motion: Any) -> V.Clearance:
         return u_minus_clearance(self.sc, obj_pose, motion)
 
     def _watch(self, now: float) -> None:

@@ -20,12 +20,14 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from groundstation.executive import EventSink, Outcome, Resync, RunExecutive, interruption
-from groundstation.fleet import compile as C
+from groundstation.fleet import scripts as FS
 from groundstation.fleet.actions import CompiledAction, StepContext, compile_step
 from groundstation.fleet.arming import Arming
 from groundstation.fleet.dispatch import Job, ScriptIds
 from groundstation.fleet.loop import Fleet
+from groundstation.mocct import recipes as R
 from groundstation.mocct.formula import START, parse_formula
+from groundstation.planning import validity as V
 from groundstation.scenario import Scenario
 
 Pose = tuple[float, float, float]
@@ -68,11 +70,11 @@ def formula_holds(sc: Scenario, poses: Mapping[str, Pose]) -> bool:
 
 
 def split_groups(step: Any, poses: Mapping[str, Pose], ctx: StepContext, ids: ScriptIds,
-                 lim: C.CarLimits, geo: C.TowGeometry, label: str = "") -> list[CompiledAction]:
+                 lim: FS.CarLimits, geo: R.TowGeometry, label: str = "") -> list[CompiledAction]:
     """One coordinated SPLIT group per docked pair that parts in `step`.
 
     Why: the planner emits a split action per robot leaving its partner (both, when both go on solo),
-    but a pair parts once: one car holds, the other (`C.split_pick`: the one whose reverse keeps off
+    but a pair parts once: one car holds, the other (`R.split_pick`: the one whose reverse keeps off
     the objects and inside the fence) reverses until undocked.
     """
     out: list[CompiledAction] = []
@@ -85,10 +87,10 @@ def split_groups(step: Any, poses: Mapping[str, Pose], ctx: StepContext, ids: Sc
             continue
         seen.add(frozenset(pair))
         cars = (poses[pair[0]], poses[pair[1]])
-        fence = C.Clearance(ctx.arena_half, margin=ctx.wall_margin)
-        d = C.split_pick(cars, tuple(ctx.objects.values()), fence, geo, ctx.object_radius)
+        fence = V.Clearance(ctx.arena_half, margin=ctx.wall_margin)
+        d = R.split_pick(cars, tuple(ctx.objects.values()), fence, geo, ctx.object_radius)
         drive, hold = pair[d], pair[1 - d]
-        sp = C.split_run(poses[hold], poses[drive], (ids(), ids()), lim, geo)
+        sp = R.split_run(poses[hold], poses[drive], (ids(), ids()), lim, geo)
         grp = f"{label or 'split'}:{'+'.join(pair)}:{a.from_site}->{a.to_site}"
         out.append(CompiledAction("split", {hold: sp["hold"], drive: sp["drive"]}, grp))
     return out
@@ -133,7 +135,7 @@ def replan_from(sc: Scenario, poses: Mapping[str, Pose], plan: Any) -> Any:
 class MultiObjectExecutive(RunExecutive):
     def __init__(self, scenario: Scenario, fleet: Fleet, plan: Any, sysids: Mapping[str, int], *,
                  replan: Callable[[Mapping[str, Pose]], Any] | None = None, ids: ScriptIds | None = None,
-                 limits: C.CarLimits | None = None, geo: C.TowGeometry | None = None,
+                 limits: FS.CarLimits | None = None, geo: R.TowGeometry | None = None,
                  config: MultiConfig | None = None, event: EventSink | None = None) -> None:
         self.sc = scenario
         self.fleet = fleet
@@ -141,8 +143,8 @@ class MultiObjectExecutive(RunExecutive):
         self.sysids = dict(sysids)
         self.replan = replan if replan is not None else (lambda poses: replan_from(scenario, poses, plan))
         self.ids = ids or ScriptIds(1)
-        self.lim = limits or C.CarLimits()
-        self.geo = geo or C.TowGeometry(wind_radius=self.cfg_wind(config))
+        self.lim = limits or FS.CarLimits()
+        self.geo = geo or R.TowGeometry(wind_radius=self.cfg_wind(config))
         self.cfg = config or MultiConfig()
         self.event = event or (lambda *a, **k: None)
         self.cars = [r.id for r in scenario.robots]

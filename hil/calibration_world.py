@@ -24,7 +24,7 @@ class WorldExecutor:
 
     The robot motion is the one `tailbot sim` drives (one source of truth): the planner's
     `groundstation.planning.motion.describe` for the model's primitive (its measured rotation sense,
-    phi = 0), compiled by `groundstation.fleet.compile.compile_robot_motion` from a start 0.6 m
+    phi = 0), compiled by `groundstation.fleet.scripts.compile_robot_motion` from a start 0.6 m
     behind the approach pose, executed segment by segment by firmware/executor.py (imported
     in-process, ticked at 100 Hz with 10 Hz truth pose fixes and the object's 'stopped' flag).
     After the script the car stops and the run ends when the object is at rest.
@@ -51,7 +51,7 @@ class WorldExecutor:
     def __call__(self, run_index: int, seed: int) -> RunRecord:
         from dataclasses import replace as dc_replace
 
-        from groundstation.fleet.compile import CarLimits, compile_robot_motion
+        from groundstation.fleet.scripts import CarLimits, compile_robot_motion
         from groundstation.planning.models import load_model
         from groundstation.planning.motion import describe
         from groundstation.scenario import Arena, Scenario, Task

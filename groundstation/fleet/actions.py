@@ -12,7 +12,10 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Protocol
 
-from groundstation.fleet import compile as C
+from groundstation.fleet import scripts as FS
+from groundstation.mocct import docking as D
+from groundstation.mocct import recipes as R
+from groundstation.planning import validity as V
 from protocol import script as S
 
 Pose = tuple[float, float, float]
@@ -33,13 +36,13 @@ class CompiledAction:
     """Scripts per car for one action; `group` is set when they must start together."""
 
     op: str
-    scripts: dict[str, C.Compiled]
+    scripts: dict[str, FS.Compiled]
     group: str | None
     wave: int = 0                    # dispatched once every action of the earlier waves has finished
     source: ActionLike | None = None  # set: compile this action again from the poses at dispatch time
 
 
-def bundle_circle(points: Sequence[Point], object_radius: float, geo: C.TowGeometry) -> tuple[Point, float]:
+def bundle_circle(points: Sequence[Point], object_radius: float, geo: R.TowGeometry) -> tuple[Point, float]:
     """Centre and wind radius that encloses a bundle of objects at `points`."""
     cx = sum(p[0] for p in points) / len(points)
     cy = sum(p[1] for p in points) / len(points)
@@ -48,11 +51,11 @@ def bundle_circle(points: Sequence[Point], object_radius: float, geo: C.TowGeome
 
 
 def compile_action(action: ActionLike, poses: Mapping[str, Pose], sysids: Mapping[str, int],
-                   new_id: Callable[[], int], lim: C.CarLimits | None = None, geo: C.TowGeometry | None = None,
+                   new_id: Callable[[], int], lim: FS.CarLimits | None = None, geo: R.TowGeometry | None = None,
                    target_tags: Mapping[str, int] | None = None, object_radius: float = 0.075,
                    label: str = "") -> CompiledAction:
     """Scripts for every car of `action`, from the cars' current `poses`."""
-    lim, geo = lim or C.CarLimits(), geo or C.TowGeometry()
+    lim, geo = lim or FS.CarLimits(), geo or R.TowGeometry()
     robots, op = tuple(action.robots), action.op.lower()
     missing = [r for r in robots if r not in poses]
     if missing:
@@ -66,25 +69,25 @@ def compile_action(action: ActionLike, poses: Mapping[str, Pose], sysids: Mappin
     if target_tags and action.objects:
         tag = int(target_tags.get(action.objects[0], -1))
     if op == "transit" and len(robots) == 1:
-        return CompiledAction(op, {robots[0]: C.transit(poses[robots[0]], goal, new_id(), lim)}, None)
+        return CompiledAction(op, {robots[0]: R.transit(poses[robots[0]], goal, new_id(), lim)}, None)
     if op in ("transit", "transfer") and len(robots) == 2:
         lead, foll = robots
-        out = C.pair_tow(poses[lead], goal, ids=(new_id(), new_id()), leader_sysid=sysids[lead], lim=lim, geo=geo)
+        out = D.pair_tow((poses[lead], poses[foll]), goal, ids=(new_id(), new_id()), lim=lim, geo=geo)
         return CompiledAction(op, {lead: out["leader"], foll: out["follower"]}, group)
     if op == "transfer":
         sources = path[:-1] if len(path) > 1 else path
         centre, radius = bundle_circle(sources, object_radius, geo)
-        g = C.TowGeometry(radius, geo.wind_turns, geo.tail_length, geo.dock_radius, geo.pair_offset,
+        g = R.TowGeometry(radius, geo.wind_turns, geo.tail_length, geo.dock_radius, geo.pair_offset,
                           geo.split_distance)
-        comp = C.transfer(poses[robots[0]], centre, goal, new_id(), lim, g, target=tag)
+        comp = R.transfer(poses[robots[0]], centre, goal, new_id(), lim, g, target=tag)
         return CompiledAction(op, {robots[0]: comp}, None)
     if op == "dock" and len(robots) == 2:
         a, f = robots
-        out = C.dock(poses[a], poses[f], ids=(new_id(), new_id()), sysids=(sysids[a], sysids[f]), lim=lim, geo=geo)
+        out = D.dock(poses[a], poses[f], ids=(new_id(), new_id()), lim=lim, geo=geo)
         return CompiledAction(op, {a: out["anchor"], f: out["follower"]}, group)
     if op == "split" and len(robots) == 2:
         leaving, staying = robots
-        out = C.split(poses[staying], poses[leaving], ids=(new_id(), new_id()), lim=lim, geo=geo)
+        out = R.split(poses[staying], poses[leaving], ids=(new_id(), new_id()), lim=lim, geo=geo)
         return CompiledAction(op, {staying: out["hold"], leaving: out["drive"]}, group)
     raise ValueError(f"cannot compile MOCCT action {op!r} for {len(robots)} robot(s); "
                      "expected transit/transfer (1 or 2), dock (2) or split (2)")
@@ -103,16 +106,16 @@ class StepContext:
     obstacles: tuple[tuple[Point, ...], ...] = ()      # static polygons every approach keeps clear of
 
 
-def _clearance(ctx: StepContext, skip: Sequence[str], cars: Sequence[Pose] = ()) -> C.Clearance:
+def _clearance(ctx: StepContext, skip: Sequence[str], cars: Sequence[Pose] = ()) -> V.Clearance:
     """Stay inside the fence, off every object but `skip`, and off the (parked) `cars`."""
     avoid = tuple((p[0], p[1], ctx.object_radius + 0.2) for o, p in ctx.objects.items() if o not in skip)
     avoid += tuple((c[0], c[1], 0.4) for c in cars)
-    return C.Clearance(ctx.arena_half, margin=ctx.wall_margin, avoid=avoid, obstacles=ctx.obstacles)
+    return V.Clearance(ctx.arena_half, margin=ctx.wall_margin, avoid=avoid, obstacles=ctx.obstacles)
 
 
 def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: Mapping[str, int],
-                 new_id: Callable[[], int], ctx: StepContext, lim: C.CarLimits | None = None,
-                 geo: C.TowGeometry | None = None, target_tags: Mapping[str, int] | None = None,
+                 new_id: Callable[[], int], ctx: StepContext, lim: FS.CarLimits | None = None,
+                 geo: R.TowGeometry | None = None, target_tags: Mapping[str, int] | None = None,
                  label: str = "") -> list[CompiledAction]:
     """One joint step of a MOCCT plan -> scripts, using the tracked world rather than the plan's sites.
 
@@ -120,7 +123,7 @@ def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: 
     its next action (a transfer's own approach, or the drive to its docking pose); transfers wind round
     where the objects are now; a pair transfer docks and sweeps the cluster (hil/README recipes).
     """
-    lim, geo = lim or C.CarLimits(), geo or C.TowGeometry()
+    lim, geo = lim or FS.CarLimits(), geo or R.TowGeometry()
     cur = dict(poses)
     acts = list(step)
     out: list[CompiledAction] = []
@@ -145,7 +148,7 @@ def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: 
                 ref = _heading_to(_centre_of(same[1], ctx), goal)    # offsets across the second car's line
                 sd = geo.deliver_offset * (1.0 if first else -1.0)
                 goal = (goal[0] - sd * math.sin(ref), goal[1] + sd * math.cos(ref))
-            comp = C.transfer(cur[robots[0]], centre, goal, new_id(), lim, g, target=tag,
+            comp = R.transfer(cur[robots[0]], centre, goal, new_id(), lim, g, target=tag,
                               clear=_clearance(ctx, a.objects, [cur[r] for r in cur if r != robots[0]]))
             if len(same) == 2:
                 hook, deliver = _split_at_tow(comp, new_id())
@@ -161,21 +164,21 @@ def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: 
                 anchor, foll = robots
                 sw = _sweep(nxt, ctx, geo, robots, (cur[anchor], cur[foll]))
                 g = replace(geo, tail_length=ctx.tail_length.get(anchor, geo.tail_length))
-                tr = C.dock_transits(cur[anchor], cur[foll], sw, (new_id(), new_id()), lim, g,
+                tr = D.dock_transits(cur[anchor], cur[foll], sw, (new_id(), new_id()), lim, g,
                                      _clearance(ctx, (), [cur[foll]]))
                 # lay the follower's run along where the anchor's tail will really lie
-                end = C.predict_tail_end(C.sample_script(cur[anchor], tr["anchor"].script), g.tail_length)
-                sw = C.with_tail(sw, C.tail_frame(sw.anchor, end, g.tail_length), g.tail_length, g)
-                tr = C.dock_transits(cur[anchor], cur[foll], sw, (tr["anchor"].script.script_id, new_id()), lim,
+                end = D.predict_tail_end(FS.sample_script(cur[anchor], tr["anchor"].script), g.tail_length)
+                sw = D.with_tail(sw, D.tail_frame(sw.anchor, end, g.tail_length), g.tail_length, g)
+                tr = D.dock_transits(cur[anchor], cur[foll], sw, (tr["anchor"].script.script_id, new_id()), lim,
                                      g, _clearance(ctx, (), [cur[foll]]))
                 out.append(CompiledAction("transit", {anchor: tr["anchor"]}, None))
                 # the follower sets off once the anchor waits in place (one group: no head-on meeting)
-                dk = C.dock_run(sw, (new_id(), new_id()), lim, g)
+                dk = D.dock_run(sw, (new_id(), new_id()), lim, g)
                 fsegs = list(tr["follower"].script.segments) + list(dk["follower"].script.segments)
-                hold = S.Segment(S.HOLD, 0.0, C.END_DOCKED, sum(s.timeout for s in fsegs) + 5.0)
-                a_c = C.Compiled(S.Script(dk["anchor"].script.script_id, [hold], role=C.ROLE_ANCHOR),
+                hold = S.Segment(S.HOLD, 0.0, FS.END_DOCKED, sum(s.timeout for s in fsegs) + 5.0)
+                a_c = FS.Compiled(S.Script(dk["anchor"].script.script_id, [hold], role=FS.ROLE_ANCHOR),
                                  dk["anchor"].poses, 0.0, ("dock",))
-                f_c = C.Compiled(S.Script(dk["follower"].script.script_id, fsegs, role=C.ROLE_FOLLOWER),
+                f_c = FS.Compiled(S.Script(dk["follower"].script.script_id, fsegs, role=FS.ROLE_FOLLOWER),
                                  tr["follower"].poses + dk["follower"].poses,
                                  tr["follower"].approach_length, tr["follower"].phases + dk["follower"].phases)
                 grp = f"{label or op}:{'+'.join(robots)}:{a.from_site}->{a.to_site}"
@@ -185,7 +188,7 @@ def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: 
             g = replace(geo, tail_length=ctx.tail_length.get(anchor, geo.tail_length))
             # the docked pair's formation keeps its V of chain off every object it is not sweeping
             keep = tuple((p[0], p[1], 0.45) for o, p in ctx.objects.items() if o not in a.objects)
-            fence = C.Clearance(ctx.arena_half, margin=ctx.wall_margin, avoid=keep)
+            fence = V.Clearance(ctx.arena_half, margin=ctx.wall_margin, avoid=keep)
             ids = (new_id(), new_id())
             pt = _pair_transfer(a, ctx, g, lim, (cur[anchor], cur[foll]), ids, tag, fence)
             grp = f"{label or op}:{'+'.join(robots)}:{a.from_site}->{a.to_site}"
@@ -197,13 +200,13 @@ def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: 
                                       1 if defer else 0, a if defer else None))
         elif op == "split" and len(robots) == 2:
             leaving, staying = robots
-            sp = C.split_run(cur[staying], cur[leaving], (new_id(), new_id()), lim, geo)
+            sp = R.split_run(cur[staying], cur[leaving], (new_id(), new_id()), lim, geo)
             grp = f"{label or op}:{'+'.join(robots)}:{a.from_site}->{a.to_site}"
             out.append(CompiledAction(op, {staying: sp["hold"], leaving: sp["drive"]}, grp))
         else:
             ca = compile_action(a, cur, sysids, new_id, lim, geo, target_tags, ctx.object_radius, label)
             if op == "transit" and len(robots) == 1:
-                ca = CompiledAction(op, {robots[0]: C.transit(cur[robots[0]], (float(a.path[-1][0]),
+                ca = CompiledAction(op, {robots[0]: R.transit(cur[robots[0]], (float(a.path[-1][0]),
                                     float(a.path[-1][1])), ca.scripts[robots[0]].script.script_id, lim,
                                     clear=_clearance(ctx, ()))}, None)
             out.append(ca)
@@ -214,8 +217,8 @@ def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: 
     return out
 
 
-def _sweep(a: ActionLike, ctx: StepContext, geo: C.TowGeometry, robots: tuple[str, ...],
-           cars: tuple[Pose, Pose] | None = None) -> C.PairSweep:
+def _sweep(a: ActionLike, ctx: StepContext, geo: R.TowGeometry, robots: tuple[str, ...],
+           cars: tuple[Pose, Pose] | None = None) -> D.PairSweep:
     pts = [ctx.objects[o] for o in a.objects if o in ctx.objects] or [tuple(p) for p in a.path[:-1]]
     goal = (float(a.path[-1][0]), float(a.path[-1][1]))
     tail = ctx.tail_length.get(robots[0], geo.tail_length)
@@ -223,7 +226,7 @@ def _sweep(a: ActionLike, ctx: StepContext, geo: C.TowGeometry, robots: tuple[st
     others = keep
     if cars is not None:
         others += (cars[1][:2],)                # the follower waits parked while the anchor gets in place
-    return C.pair_sweep(pts, goal, tail, ctx.object_radius, geo, ctx.arena_half, cars=cars, others=others,
+    return D.pair_sweep(pts, goal, tail, ctx.object_radius, geo, ctx.arena_half, cars=cars, others=others,
                         free_dock=True, keep_off=keep)
 
 
@@ -236,31 +239,31 @@ def _centre_of(a: ActionLike, ctx: StepContext) -> Point:
     return (sum(p[0] for p in pts) / len(pts), sum(p[1] for p in pts) / len(pts))
 
 
-def _split_at_tow(comp: C.Compiled, second_id: int) -> tuple[C.Compiled, C.Compiled]:
+def _split_at_tow(comp: FS.Compiled, second_id: int) -> tuple[FS.Compiled, FS.Compiled]:
     """A transfer as two scripts: approach + hook, then tow + release (so deliveries can take turns)."""
     k = comp.phases.index("tow")
     s = comp.script
-    one = C.Compiled(S.Script(s.script_id, list(s.segments[:k]), target=s.target, role=s.role),
+    one = FS.Compiled(S.Script(s.script_id, list(s.segments[:k]), target=s.target, role=s.role),
                      comp.poses[:k], comp.approach_length, comp.phases[:k])
-    two = C.Compiled(S.Script(second_id, list(s.segments[k:]), target=s.target, role=s.role),
+    two = FS.Compiled(S.Script(second_id, list(s.segments[k:]), target=s.target, role=s.role),
                      comp.poses[k:], 0.0, comp.phases[k:])
     return one, two
 
 
-def _pair_transfer(a: ActionLike, ctx: StepContext, geo: C.TowGeometry, lim: C.CarLimits, cars: tuple[Pose, Pose],
-                   ids: tuple[int, int], tag: int, fence: C.Clearance) -> dict[str, C.Compiled]:
+def _pair_transfer(a: ActionLike, ctx: StepContext, geo: R.TowGeometry, lim: FS.CarLimits, cars: tuple[Pose, Pose],
+                   ids: tuple[int, int], tag: int, fence: V.Clearance) -> dict[str, FS.Compiled]:
     """The pair transfer at the first sweep heading whose whole drive (formation to the cluster, sweep,
     turn for the goal) keeps inside the fence from where the cars are; else the least bad one."""
     pts = [ctx.objects[o] for o in a.objects if o in ctx.objects] or [tuple(p) for p in a.path[:-1]]
     goal = (float(a.path[-1][0]), float(a.path[-1][1]))
-    best: tuple[float, dict[str, C.Compiled]] | None = None
+    best: tuple[float, dict[str, FS.Compiled]] | None = None
     bare = replace(fence, avoid=())
-    ranked = C.sweep_candidates(pts, goal, geo.tail_length, ctx.object_radius, geo, ctx.arena_half, True)
+    ranked = D.sweep_candidates(pts, goal, geo.tail_length, ctx.object_radius, geo, ctx.arena_half, True)
     if not ctx.recompile_pair:          # predicted poses: keep the preferred heading (measured 3/3 in the HIL)
         ranked = ranked[:1]
     for _, sw in ranked:
-        pt = C.pair_transfer(cars, sw, ids, lim, geo, target=tag, clear=fence)
-        bad = sum(bare.cost(C.sample_script(cars[i], pt[r].script)[:, :2])
+        pt = D.pair_transfer(cars, sw, ids, lim, geo, target=tag, clear=fence)
+        bad = sum(bare.cost(FS.sample_script(cars[i], pt[r].script)[:, :2])
                   for i, r in enumerate(("anchor", "follower")))
         if best is None or bad < best[0]:
             best = (bad, pt)

@@ -6,7 +6,7 @@ named after docs/interfaces.md §3 (LINE / ARC / STRIKE / WIND / UNWIND / HOOK),
 Angles: sweep in rad, + CCW; turns, + CCW. Speeds m/s, negative = reverse.
 
 This is the one definition of each primitive's robot motion: `tailbot sim` compiles it
-(fleet/compile.compile_robot_motion) for the firmware executor, and the calibration campaign
+(fleet/scripts.compile_robot_motion) for the firmware executor, and the calibration campaign
 (hil/calibration_world.WorldExecutor) runs the very same compiled script, so the measured model and
 the executed motion agree. Recipes (primitive frame: object at the origin, x along phi, sense s):
 drag (U0/U1) = lead-in LINE on y = -s*wrap_radius, ARC round the object (`wind_turns`), LINE
@@ -22,26 +22,47 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from groundstation.geometry import Pose
 from groundstation.planning import dubins
 from groundstation.planning.models import Model, Primitive
-
-Pose = tuple[float, float, float]
+from protocol import motion as PM
+from protocol import script as S
 
 
 @dataclass(frozen=True)
 class MotionSegment:
-    """One closed-loop behaviour of the executor (docs/interfaces.md §3)."""
+    """One planned segment: the wire's `protocol.script.Segment` the car runs, and its phase.
 
-    kind: str                     # LINE | ARC | STRIKE | WIND | UNWIND | HOOK
-    speed: float                  # m/s (< 0 reverse); HOOK: 1 arm / 0 disarm
-    end: str                      # DISTANCE | OBJECT_STOPPED | HOOKED | UNHOOKED | TIME
-    timeout: float                # s
-    x: float = 0.0                # LINE: end point; ARC/WIND/UNWIND/STRIKE: centre
-    y: float = 0.0
-    sweep: float = 0.0            # ARC/STRIKE: rad (+ CCW); WIND/UNWIND: turns (+ CCW)
-    radius: float = 0.0           # ARC/STRIKE/WIND/UNWIND radius
-    end_arg: float = 0.0          # OBJECT_STOPPED: minimum distance before the check (m)
-    phase: str = "u"              # u- | u | u+ (for plots and logs)
+    Why: the planner emits what the car executes (no second segment type to translate); the phase
+    (u- | u | u+) is for plots and logs and stays on the ground."""
+
+    segment: S.Segment
+    phase: str = "u"
+
+    @property
+    def kind(self) -> str:
+        """LINE | ARC | STRIKE | WIND | UNWIND | HOLD | HOOK."""
+        return S.KINDS[self.segment.kind]
+
+    @property
+    def end(self) -> str:
+        """DISTANCE | OBJECT_STOPPED | HOOKED | UNHOOKED | TIME."""
+        return S.END_NAMES[self.segment.end]
+
+
+def segment(kind: str, speed: float, end: str, timeout: float, phase: str, x: float = 0.0, y: float = 0.0,
+            arg: float = 0.0, z: float = 0.0) -> MotionSegment:
+    """A planned segment from names (docs/interfaces.md §3): LINE x, y = end point, arg = OBJECT_STOPPED
+    minimum distance; ARC x, y = centre, arg = sweep rad (+ CCW); STRIKE x, y = strike circle centre,
+    arg = sweep, z = radius; WIND/UNWIND arg = turns, z = radius; HOOK speed 1 arm / 0 disarm. HOLD and
+    HOOK end on TIME unless given another condition (DISTANCE means "when done")."""
+    code = S.kind_of(kind)
+    e = S.END_NAMES.index(end)
+    if code in (S.HOLD, S.HOOK) and e == S.END_NAMES.index("DISTANCE"):
+        e = S.END_NAMES.index("TIME")
+    if code == S.HOOK:
+        speed = 1.0 if speed else 0.0
+    return MotionSegment(S.Segment(code, speed, e, timeout, arg, x, y, z), phase)
 
 
 @dataclass(frozen=True)
@@ -79,8 +100,8 @@ def _frame(obj: Pose, phi: float, dx: float, dy: float, heading: float) -> Pose:
 
 def _line(p: np.ndarray, phi: float, dist: float, speed: float, end: str, timeout: float, phase: str,
           end_arg: float = 0.0) -> MotionSegment:
-    return MotionSegment("LINE", speed, end, timeout, float(p[0] + dist * math.cos(phi)),
-                         float(p[1] + dist * math.sin(phi)), end_arg=end_arg, phase=phase)
+    return segment("LINE", speed, end, timeout, phase, float(p[0] + dist * math.cos(phi)),
+                   float(p[1] + dist * math.sin(phi)), arg=end_arg)
 
 
 def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, model: Model,
@@ -98,7 +119,7 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
     v = prim.speed
     tmo = prim.timeout
     segs: list[MotionSegment] = []
-    # clearance: how far u- (Dubins) should keep the car from the object (fleet compile.Clearance):
+    # clearance: how far u- (Dubins) should keep the car from the object (planning/validity.Clearance):
     # the tail follows the car's path and would push the object before u starts
     geo: dict[str, float] = {"phi": float(phi), "sense": float(sense), "object_x": float(obj[0]),
                              "object_y": float(obj[1]),
@@ -112,9 +133,8 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
         turns = g.get("wind_turns", WRAP_TURNS)
         # a straight lead-in lays the tail out behind the car (the Dubins path may end on an arc)
         appr = _frame(obj, phi, -DRAG_LEAD_IN, -sense * rw, phi)
-        segs.append(MotionSegment("LINE", v, "DISTANCE", tmo, float(start[0]), float(start[1]), phase="u-"))
-        segs.append(MotionSegment("ARC", v, "DISTANCE", tmo, ox, oy, sweep=sense * turns * 2 * math.pi, radius=rw,
-                                  phase="u-"))
+        segs.append(segment("LINE", v, "DISTANCE", tmo, "u-", float(start[0]), float(start[1])))
+        segs.append(segment("ARC", v, "DISTANCE", tmo, "u-", ox, oy, arg=sense * turns * 2 * math.pi))
         geo.update(wrap_radius=rw, wrap_turns=turns)
         if prim.motion == "drag_fine":
             d = float(param)
@@ -133,9 +153,9 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
             geo.update(expected_drag_distance=far - 0.5, min_drag_distance=mind)
     elif prim.motion in ("strike", "hook_strike"):
         if prim.motion == "hook_strike":
-            segs.append(MotionSegment("HOOK", 1, "DISTANCE", 1.0, phase="u-"))
-            segs.append(MotionSegment("WIND", 0.4, "HOOKED", tmo, ox, oy, sweep=sense * g["wind_turns"],
-                                      radius=g["wind_radius"], phase="u-"))
+            segs.append(segment("HOOK", 1, "DISTANCE", 1.0, "u-"))
+            segs.append(segment("WIND", 0.4, "HOOKED", tmo, "u-", ox, oy, arg=sense * g["wind_turns"],
+                                z=g["wind_radius"]))
         cx = ox - math.sin(phi) * sense * g["strike_reach"]
         cy = oy + math.cos(phi) * sense * g["strike_reach"]
         if prim.motion == "strike":
@@ -149,17 +169,16 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
                 # the Dubins u- usually ends on an arc, which leaves the chain curled beside the car; a
                 # straight lead-in (appr is `strike_lead_in` further out) lays it out behind, so the
                 # strike depends less on what the previous primitive left
-                segs.append(MotionSegment("LINE", model.robot.nav_speed, "DISTANCE", tmo, stop[0], stop[1],
-                                          phase="u-"))
+                segs.append(segment("LINE", model.robot.nav_speed, "DISTANCE", tmo, "u-", stop[0], stop[1]))
             else:
                 appr = stop
             if STRIKE_STANDING_START:
-                segs.append(MotionSegment("HOLD", 0.0, "TIME", STRIKE_HOLD, phase="u-"))
-            segs.append(MotionSegment("LINE", v, "DISTANCE", tmo, entry[0], entry[1], phase="u-"))
-        segs.append(MotionSegment("STRIKE", v, "DISTANCE", tmo, cx, cy, sweep=sense * g["strike_turns"] * 2 * math.pi,
-                                  radius=g["strike_radius"], phase="u"))
+                segs.append(segment("HOLD", 0.0, "TIME", STRIKE_HOLD, "u-"))
+            segs.append(segment("LINE", v, "DISTANCE", tmo, "u-", entry[0], entry[1]))
+        segs.append(segment("STRIKE", v, "DISTANCE", tmo, "u", cx, cy, arg=sense * g["strike_turns"] * 2 * math.pi,
+                            z=g["strike_radius"]))
         if prim.motion == "hook_strike":
-            segs.append(MotionSegment("HOOK", 0, "UNHOOKED", 2.0, phase="u"))
+            segs.append(segment("HOOK", 0, "UNHOOKED", 2.0, "u"))
             # u+ of a plain strike is left to the next primitive's u- (the car stops where the strike
             # ends; a Dubins path planned from a predicted pose would drag the tail over the object)
             mend = prim.motion_end_pose(o, ph, s, pa, after)[0]
@@ -171,18 +190,16 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
             # u- ends on an arc turning like the strike, so the chain trails on the same side every time
             geo["final_turn"] = float(STRIKE_FINAL_TURN * sense)
     elif prim.motion == "hook_tow":
-        segs.append(MotionSegment("HOOK", 1, "DISTANCE", 1.0, phase="u-"))
-        segs.append(MotionSegment("WIND", v, "HOOKED", tmo, ox, oy, sweep=sense * g["wind_turns"],
-                                  radius=g["wind_radius"], phase="u-"))
+        segs.append(segment("HOOK", 1, "DISTANCE", 1.0, "u-"))
+        segs.append(segment("WIND", v, "HOOKED", tmo, "u-", ox, oy, arg=sense * g["wind_turns"], z=g["wind_radius"]))
         segs.append(_line(start, phi, g["tow"], v, "DISTANCE", tmo, "u"))
         ax, ay = float(after[0, 0]), float(after[0, 1])
-        segs.append(MotionSegment("UNWIND", v, "UNHOOKED", tmo, ax, ay, sweep=-sense * g["wind_turns"],
-                                  radius=g["wind_radius"], phase="u+"))
-        segs.append(MotionSegment("HOOK", 0, "DISTANCE", 1.0, phase="u+"))
+        segs.append(segment("UNWIND", v, "UNHOOKED", tmo, "u+", ax, ay, arg=-sense * g["wind_turns"],
+                            z=g["wind_radius"]))
+        segs.append(segment("HOOK", 0, "DISTANCE", 1.0, "u+"))
         geo.update(wind_radius=g["wind_radius"], wind_turns=g["wind_turns"], tow_distance=g["tow"])
     else:  # snare_drag
-        segs.append(MotionSegment("WIND", v, "DISTANCE", tmo, ox, oy, sweep=sense * g["wind_turns"],
-                                  radius=g["wind_radius"], phase="u-"))
+        segs.append(segment("WIND", v, "DISTANCE", tmo, "u-", ox, oy, arg=sense * g["wind_turns"], z=g["wind_radius"]))
         reach = float(prim.mean[0] + prim.robot_end_mean[0])
         segs.append(_line(start, phi, reach + 0.5, v, "OBJECT_STOPPED", tmo, "u", end_arg=0.3))
         geo.update(wind_radius=g["wind_radius"], wind_turns=g["wind_turns"], expected_drag_distance=reach)
@@ -192,11 +209,9 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
 
 def _piece_segment(piece: dubins.Piece, speed: float, timeout: float, phase: str) -> MotionSegment:
     if piece.kind == "LINE":
-        return MotionSegment("LINE", speed, "DISTANCE", timeout, piece.end[0], piece.end[1], phase=phase)
+        return segment("LINE", speed, "DISTANCE", timeout, phase, piece.end[0], piece.end[1])
     assert piece.centre is not None
-    r = math.hypot(piece.start[0] - piece.centre[0], piece.start[1] - piece.centre[1])
-    return MotionSegment("ARC", speed, "DISTANCE", timeout, piece.centre[0], piece.centre[1], sweep=piece.sweep,
-                         radius=r, phase=phase)
+    return segment("ARC", speed, "DISTANCE", timeout, phase, piece.centre[0], piece.centre[1], arg=piece.sweep)
 
 
 def navigation(from_pose: Pose, to_pose: Pose, model: Model) -> tuple[MotionSegment, ...]:
@@ -205,34 +220,15 @@ def navigation(from_pose: Pose, to_pose: Pose, model: Model) -> tuple[MotionSegm
                  for p in dubins.pieces(from_pose, to_pose, model.robot.turning_radius))
 
 
-def trace(start: Pose, segments: tuple[MotionSegment, ...], step: float = 0.03) -> list[tuple[str, np.ndarray]]:
-    """Approximate robot positions along segments (for plots): [(phase, points (k, 2))]."""
+def trace(start: Pose, segments: tuple[MotionSegment, ...], step: float = 0.03,
+          lock_radius: float = 0.233) -> list[tuple[str, np.ndarray]]:
+    """Robot positions along segments (for plots; protocol.motion): [(phase, points (k, 2))] for the
+    segments that move the car."""
     x, y, h = start
     out: list[tuple[str, np.ndarray]] = []
     for sg in segments:
-        if sg.kind == "LINE":
-            pts = np.linspace([x, y], [sg.x, sg.y], max(2, int(math.hypot(sg.x - x, sg.y - y) / step) + 1))
-            if math.hypot(sg.x - x, sg.y - y) > 1e-9:
-                h = math.atan2(sg.y - y, sg.x - x) + (math.pi if sg.speed < 0 else 0.0)
-            x, y = sg.x, sg.y
-        elif sg.kind in ("ARC", "STRIKE", "WIND", "UNWIND"):
-            sweep = sg.sweep * (2 * math.pi if sg.kind in ("WIND", "UNWIND") else 1.0)
-            a0 = math.atan2(y - sg.y, x - sg.x)
-            r = sg.radius if sg.kind != "ARC" else math.hypot(x - sg.x, y - sg.y)
-            if sg.kind == "STRIKE":
-                r = sg.radius
-                # the robot circles at steering lock; its circle touches the current position
-                cx, cy = x - math.sin(h) * math.copysign(r, sweep), y + math.cos(h) * math.copysign(r, sweep)
-                a0 = math.atan2(y - cy, x - cx)
-            else:
-                cx, cy = sg.x, sg.y
-            k = max(2, int(abs(sweep) * r / step) + 1)
-            a = a0 + np.linspace(0, sweep, k)
-            pts = np.column_stack([cx + r * np.cos(a), cy + r * np.sin(a)])
-            x, y = float(pts[-1, 0]), float(pts[-1, 1])
-            h = h + sweep
-        else:
-            continue
-        out.append((sg.phase, pts))
+        pts = PM.samples(sg.segment, x, y, h, step, lock_radius)
+        x, y, h = pts[-1]
+        if len(pts) > 1:
+            out.append((sg.phase, np.asarray(pts, float)[:, :2]))
     return out
-

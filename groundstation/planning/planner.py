@@ -68,8 +68,10 @@ class PlanStep:
 
 
 def _seg_json(s: MotionSegment) -> dict:
-    return {k: getattr(s, k) for k in ("kind", "speed", "end", "timeout", "x", "y", "sweep", "radius", "end_arg",
-                                       "phase")}
+    """The wire fields of a planned segment (kind and end by name) and its phase."""
+    g = s.segment
+    return {"kind": s.kind, "speed": g.speed, "end": s.end, "timeout": g.timeout, "arg": g.arg, "x": g.x, "y": g.y,
+            "z": g.z, "phase": s.phase}
 
 
 @dataclass(frozen=True)

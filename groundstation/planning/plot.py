@@ -41,7 +41,8 @@ def plot_plan(plan: SinglePlan, tree: Tree | None, scenario: Scenario, path: str
     for step in plan.steps:
         # u-: Dubins navigation to the approach pose, then the primitive's own segments
         if rho is None:
-            rho = abs(step.navigation[0].radius) if step.navigation and step.navigation[0].kind == "ARC" else 0.3
+            arc = step.navigation[0].segment if step.navigation and step.navigation[0].kind == "ARC" else None
+            rho = math.dist(robot[:2], (arc.x, arc.y)) if arc is not None else 0.3
         nav = dubins.shortest(np.asarray(robot)[None], np.asarray(step.robot_approach_pose)[None], rho)
         pts = dubins.sample_poses(nav, 40)[0]
         ax.plot(pts[:, 0], pts[:, 1], color=PHASE_COLOURS["u-"], lw=1.0, zorder=3)

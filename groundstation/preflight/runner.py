@@ -199,7 +199,7 @@ def _camera_obs(poses: Any, meter: FrameMeter, cam: _Cam, sample: Any, now: floa
 
 def run_plan(sc: Scenario, signed: bool, clear_estop: bool = False) -> RunPlan:
     """What the run's executive will do at arming (multi-object runs set STEER_MAX on every car)."""
-    from groundstation.fleet.compile import CarLimits
+    from groundstation.fleet.scripts import CarLimits
 
     arm: dict[str, float] = {}
     if sc.task.kind != "single":

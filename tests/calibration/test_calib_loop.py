@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from calibration.loop import CalibrationExecutive, LoopConfig, choose_phi, primitive_frame, scramble_script
-from groundstation.fleet import compile as C
+from groundstation.fleet import scripts as FS
 from groundstation.fleet.dispatch import Job
 from groundstation.planning.models import load_model
 from groundstation.scenario import load_scenario
@@ -112,7 +112,7 @@ def test_choose_phi_keeps_the_end_inside_and_prefers_the_centre():
     assert SC.arena.contains(end[0], end[1], 0.35) and SC.arena.contains(*rm.approach_pose[:2], 0.35)
     assert end[0] < 2.1                                 # the drag takes it away from the east wall
     # the same compile as the executive: segments start at the approach pose the Dubins u- reaches
-    comp = C.compile_robot_motion(rm, (1.5, 0.5, 0.0), 1, C.CarLimits())
+    comp = FS.compile_robot_motion(rm, (1.5, 0.5, 0.0), 1, FS.CarLimits())
     assert len(comp.script.segments) >= len(rm.segments)
     tiny = type(SC)(**{**SC.__dict__, "arena": type(SC.arena)(size=(0.8, 0.8))})
     assert choose_phi(tiny, prim, MODEL, (0.0, 0.0, 0.0), (0.3, 0.0, 0.0)) is None
@@ -121,13 +121,13 @@ def test_choose_phi_keeps_the_end_inside_and_prefers_the_centre():
 def test_scramble_stays_inside_and_clear_of_the_object():
     cfg = LoopConfig()
     for seed in range(6):
-        s = scramble_script(SC, CAR0, OBJ0, np.random.default_rng(seed), 9, C.CarLimits(), cfg)
+        s = scramble_script(SC, CAR0, OBJ0, np.random.default_rng(seed), 9, FS.CarLimits(), cfg)
         assert s is not None and s.script_id == 9
-        pts = C.sample_script(CAR0, s)
+        pts = FS.sample_script(CAR0, s)
         assert np.all(np.hypot(pts[:, 0] - OBJ0[0], pts[:, 1] - OBJ0[1]) > cfg.scramble_clearance - 0.02)
         assert np.all(np.abs(pts[:, 0]) < SC.arena.size[0] / 2) and np.all(np.abs(pts[:, 1]) < SC.arena.size[1] / 2)
-    a = scramble_script(SC, CAR0, OBJ0, np.random.default_rng(1), 9, C.CarLimits(), cfg)
-    b = scramble_script(SC, CAR0, OBJ0, np.random.default_rng(1), 9, C.CarLimits(), cfg)
+    a = scramble_script(SC, CAR0, OBJ0, np.random.default_rng(1), 9, FS.CarLimits(), cfg)
+    b = scramble_script(SC, CAR0, OBJ0, np.random.default_rng(1), 9, FS.CarLimits(), cfg)
     assert a == b                                       # seeded
 
 

@@ -9,13 +9,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from groundstation import geometry as G
 from groundstation.executive_multi import formula_holds, replan_from
-from groundstation.fleet import compile as C
+from groundstation.fleet import scripts as FS
 from groundstation.fleet.actions import StepContext, compile_step
 from groundstation.fleet.dispatch import ScriptIds
 from groundstation.fleet.records import read_events
+from groundstation.mocct import docking as D
 from groundstation.mocct import plan_multi
+from groundstation.mocct import recipes as R
 from groundstation.planning import dubins
+from groundstation.planning import validity as V
 from groundstation.scenario import load_scenario, parse_scenario
 from protocol import script as S
 
@@ -188,7 +192,7 @@ def test_step_compiler_merges_transits_and_keeps_inside_the_fence():
     plan = plan_multi(sc)
     poses = {**{r.id: r.pose for r in sc.robots}, **{o.id: o.pose for o in sc.objects}}
     out = compile_step(plan.steps[0], {r.id: r.pose for r in sc.robots}, {"r1": 1, "r2": 2}, ScriptIds(7),
-                       _ctx(sc, poses), geo=C.TowGeometry(wind_radius=0.25))
+                       _ctx(sc, poses), geo=R.TowGeometry(wind_radius=0.25))
     # each car's transit is merged into its transfer; two deliveries into one goal take turns: both
     # hook (wave 0), then one tows in (wave 1), then the other (wave 2), on either side of the centre
     assert [(ca.op, ca.wave) for ca in out] == [("transfer", 0), ("transfer", 1), ("transfer", 0), ("transfer", 2)]
@@ -196,12 +200,12 @@ def test_step_compiler_merges_transits_and_keeps_inside_the_fence():
         (car, comp), = ca.scripts.items()
         start = poses[car] if ca.wave == 0 else next(c for c in out if c.wave == 0 and car in c.scripts
                                                      ).scripts[car].poses[-1]
-        pts = C.trace(start, comp.script)
+        pts = FS.trace(start, comp.script)
         assert all(abs(x) < 2.05 and abs(y) < 2.05 for x, y, _ in pts), car     # FENCE_Y is 2.135 m
         kinds = [s.kind for s in comp.script.segments]
         if ca.wave == 0:
             wind = comp.script.segments[-1]
-            assert wind.kind == S.WIND and wind.end == C.END_HOOKED
+            assert wind.kind == S.WIND and wind.end == FS.END_HOOKED
             assert any(math.dist(o.pose[:2], (wind.x, wind.y)) < 1e-6 for o in sc.objects if o.id in ("o1", "o2"))
         else:
             assert kinds[0] == S.LINE and kinds.count(S.HOOK) == 1 and kinds[-1] == S.LINE
@@ -224,11 +228,11 @@ def test_pair_step_docks_before_it_sweeps():
     dock = out[1]
     assert dock.group is not None and set(dock.scripts) == {"r1", "r2"}
     anchor, foll = dock.scripts["r1"].script, dock.scripts["r2"].script
-    assert [s.kind for s in anchor.segments] == [S.HOLD] and anchor.segments[0].end == C.END_DOCKED
-    assert foll.segments[-1].end == C.END_DOCKED
+    assert [s.kind for s in anchor.segments] == [S.HOLD] and anchor.segments[0].end == FS.END_DOCKED
+    assert foll.segments[-1].end == FS.END_DOCKED
     assert anchor.segments[0].timeout > sum(s.timeout for s in foll.segments)     # waits out the follower
     # the docking spot keeps off every object, inside the fence
-    sw_pts = C.sample_script(poses["r1"], out[0].scripts["r1"].script)
+    sw_pts = FS.sample_script(poses["r1"], out[0].scripts["r1"].script)
     assert all(abs(x) < 2.1 and abs(y) < 2.1 for x, y, _ in sw_pts)
     pair = out[2]
     assert pair.group is not None and all(len(c.script.segments) >= 3 for c in pair.scripts.values())
@@ -238,17 +242,17 @@ def test_pair_step_docks_before_it_sweeps():
 
 
 def test_dock_spot_and_tail_prediction():
-    geo = C.TowGeometry(tail_length=0.7)
+    geo = R.TowGeometry(tail_length=0.7)
     objs = ((0.0, 0.0), (0.3, 0.2))
-    a = C.choose_dock(((-1.5, -1.0, 0.0), (1.5, -1.0, 0.0)), (1.0, 1.0, 0.0), objs, (2.5, 2.5), 0.7, geo)
-    fp = C.dock_footprint(a, 0.7, geo)
+    a = D.choose_dock(((-1.5, -1.0, 0.0), (1.5, -1.0, 0.0)), (1.0, 1.0, 0.0), objs, (2.5, 2.5), 0.7, geo)
+    fp = D.dock_footprint(a, 0.7, geo)
     d = min(math.dist(p, o) for p in fp for o in objs)
     assert d >= geo.dock_keep and abs(fp).max() <= 2.5 - geo.wall_margin + 1e-9
     # a straight drive leaves the tail straight behind; after a quarter turn its end cuts the corner
-    straight = C.predict_tail_end(np.array([(x, 0.0, 0.0) for x in np.linspace(0, 2, 100)]), 0.7)
+    straight = D.predict_tail_end(np.array([(x, 0.0, 0.0) for x in np.linspace(0, 2, 100)]), 0.7)
     assert math.dist(straight, (2.0 - 0.11 - 0.7, 0.0)) < 1e-6
     turn = [(0.3 * math.sin(t), 0.3 - 0.3 * math.cos(t), t) for t in np.linspace(0, math.pi / 2, 50)]
-    bent = C.predict_tail_end(np.array(turn + [(0.3, 0.3 + y, math.pi / 2) for y in np.linspace(0, 0.3, 20)]), 0.7)
+    bent = D.predict_tail_end(np.array(turn + [(0.3, 0.3 + y, math.pi / 2) for y in np.linspace(0, 0.3, 20)]), 0.7)
     # a straight tail would end at (0.3, -0.21); the dragged end cut the corner, towards where the car came from
     assert bent[0] < 0.0 and bent[1] > -0.21 + 0.1
     assert math.dist(bent, (0.3, 0.6 - 0.11)) <= 0.7 + 1e-9
@@ -259,29 +263,29 @@ def test_pair_route_near_a_wall_and_past_delivered_objects():
     on a heading turned off the goal line, with a loaded turn that keeps the outer car inside the
     fence (no full loop); the dock's predicted follower pose faces the way it really docks; the dock
     spot keeps the docked pair's drive off objects already delivered."""
-    geo = C.TowGeometry(tail_length=0.7, wind_radius=0.25)
+    geo = R.TowGeometry(tail_length=0.7, wind_radius=0.25)
     cluster = [(0.9, 1.1), (1.3, 1.4)]
-    (out, sw), *_ = C.sweep_candidates(cluster, (0.0, 0.0), 0.7, 0.075, geo, (2.5, 2.5), True)
+    (out, sw), *_ = D.sweep_candidates(cluster, (0.0, 0.0), 0.7, 0.075, geo, (2.5, 2.5), True)
     assert sw.free_turn and out < 0.2
-    fence = C.Clearance((2.5, 2.5), margin=geo.wall_margin)
-    lead = C.goal_lead(sw, geo, fence)
+    fence = V.Clearance((2.5, 2.5), margin=geo.wall_margin)
+    lead = D.goal_lead(sw, geo, fence)
     pm = ((sw.past[0][0] + sw.past[1][0]) / 2, (sw.past[0][1] + sw.past[1][1]) / 2, sw.heading)
     turn = sum(abs(p.sweep) for p in dubins.pieces(pm, lead, geo.formation_radius) if p.kind == "ARC")
     assert turn < 1.5 * math.pi                        # one turn for the goal, never a loop
     # the straight run from the lead passes through the goal
     d = abs(-math.sin(lead[2]) * (0.0 - lead[0]) + math.cos(lead[2]) * (0.0 - lead[1]))
     assert d < 1e-6 and math.dist(lead[:2], (0.0, 0.0)) <= geo.goal_run + 1e-9
-    pt = C.pair_transfer(((0.3, 1.2, sw.heading), (0.6, 1.0, sw.heading)), sw, (1, 2), geo=geo, clear=fence)
+    pt = D.pair_transfer(((0.3, 1.2, sw.heading), (0.6, 1.0, sw.heading)), sw, (1, 2), geo=geo, clear=fence)
     assert not [s for c in pt.values() for s in c.script.segments if s.kind == S.ARC and abs(s.arg) > 1.5 * math.pi]
     # the follower's predicted end pose: facing the anchor's (virtual) heading, not the sweep's
     a = (-1.0, 0.5, 2.0)
-    sw2 = C.with_tail(replace(sw, anchor=a), a, 0.7, geo)
-    dk = C.dock_run(sw2, (3, 4), geo=geo)
-    assert abs(C._wrap(dk["follower"].poses[-1][2] - a[2])) < 1e-9
+    sw2 = D.with_tail(replace(sw, anchor=a), a, 0.7, geo)
+    dk = D.dock_run(sw2, (3, 4), geo=geo)
+    assert abs(G.wrap(dk["follower"].poses[-1][2] - a[2])) < 1e-9
     # a delivered object at the goal: the dock is chosen so the pair's drive to the entry keeps off it
     delivered = ((0.0, 0.0),)
     cars = ((-1.1, 0.6, 2.5), (1.1, 0.05, -0.5))
-    anchor = C.choose_dock(cars, sw.entry, tuple(cluster) + delivered, (2.5, 2.5), 0.7, geo, delivered)
+    anchor = D.choose_dock(cars, sw.entry, tuple(cluster) + delivered, (2.5, 2.5), 0.7, geo, delivered)
     half = (2 * geo.lock_radius - geo.dock_side) / 2
     q = (anchor[0] + half * math.sin(anchor[2]), anchor[1] - half * math.cos(anchor[2]), anchor[2])
     path = dubins.sample_poses(dubins.shortest(np.array([q]), np.array([sw.entry]), geo.formation_radius), 64)[0]

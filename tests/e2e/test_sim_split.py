@@ -12,13 +12,15 @@ import pytest
 
 from groundstation.cli import main
 from groundstation.executive_multi import missing_splits, split_groups
-from groundstation.fleet import compile as C
+from groundstation.fleet import scripts as FS
 from groundstation.fleet.actions import StepContext
 from groundstation.fleet.dispatch import ScriptIds
 from groundstation.fleet.records import read_events
 from groundstation.mocct import plan_multi
+from groundstation.mocct import recipes as R
 from groundstation.mocct.model import build_problem
 from groundstation.mocct.plan import Action
+from groundstation.planning import validity as V
 from groundstation.scenario import load_scenario
 from protocol import script as S
 from tests.mocct.checker import at, replay
@@ -59,8 +61,8 @@ def test_split_step_compiles_to_one_group_hold_and_reverse():
     # where the pair stands after the pair transfer in the HIL (seed 1), the cluster in the V behind it
     cars = {"r1": (-1.30, 0.13, 2.27), "r2": (-0.84, 0.51, 2.27)}
     objects = {"o1": (-0.57, 0.02), "o2": (-0.70, -0.06), "o3": (-0.82, -0.14), "o4": (-1.1, 1.0), "o5": (-1.1, -1.0)}
-    geo = C.TowGeometry()
-    out = split_groups(plan.steps[1], cars, _ctx(sc, objects), ScriptIds(30), C.CarLimits(), geo, label="s2")
+    geo = R.TowGeometry()
+    out = split_groups(plan.steps[1], cars, _ctx(sc, objects), ScriptIds(30), FS.CarLimits(), geo, label="s2")
     assert len(out) == 1                                # both planner split actions: one physical split
     (ca,) = out
     assert ca.op == "split" and ca.group is not None and set(ca.scripts) == {"r1", "r2"}
@@ -68,9 +70,9 @@ def test_split_step_compiles_to_one_group_hold_and_reverse():
     hold = next(c for c, k in kinds.items() if k == [S.SPLIT])
     drive = "r1" if hold == "r2" else "r2"
     h, d = ca.scripts[hold].script, ca.scripts[drive].script
-    assert h.segments[0].end == C.END_UNDOCKED and h.segments[0].arg == 0.0 and h.segments[0].speed == 0.0
+    assert h.segments[0].end == FS.END_UNDOCKED and h.segments[0].arg == 0.0 and h.segments[0].speed == 0.0
     assert [s.kind for s in d.segments] == [S.SPLIT, S.SPLIT]
-    assert [s.end for s in d.segments] == [C.END_UNDOCKED, C.END_DISTANCE]
+    assert [s.end for s in d.segments] == [FS.END_UNDOCKED, FS.END_DISTANCE]
     assert all(s.speed < 0 and s.arg == 1.0 for s in d.segments)           # role 1 (drive), reversing
     assert d.segments[0].z == pytest.approx(geo.split_reach) and d.segments[1].z == pytest.approx(geo.split_after)
     assert h.segments[0].timeout > d.segments[0].timeout                    # the hold outwaits the reverse
@@ -82,17 +84,17 @@ def test_split_step_compiles_to_one_group_hold_and_reverse():
 
 
 def test_split_pick_reverses_the_car_whose_line_is_clear():
-    geo = C.TowGeometry()
+    geo = R.TowGeometry()
     a, b = (0.0, 0.3, 0.0), (0.0, -0.3, 0.0)            # abreast, facing +x
-    fence = C.Clearance((2.5, 2.5), margin=0.45)
+    fence = V.Clearance((2.5, 2.5), margin=0.45)
     behind_a = ((-0.8, 0.3),)
     behind_b = ((-0.8, -0.3),)
-    assert C.split_pick((a, b), behind_a, fence, geo) == 1
-    assert C.split_pick((a, b), behind_b, fence, geo) == 0
+    assert R.split_pick((a, b), behind_a, fence, geo) == 1
+    assert R.split_pick((a, b), behind_b, fence, geo) == 0
     # near the left wall: the car whose reverse would leave the fence holds
     wall_a, wall_b = (-1.0, 0.3, 0.0), (-1.0, -0.3, math.pi)
-    assert C.split_pick((wall_a, wall_b), (), fence, geo) == 1
-    end = C.split_reach_end(a, geo)
+    assert R.split_pick((wall_a, wall_b), (), fence, geo) == 1
+    end = R.split_reach_end(a, geo)
     assert math.dist(end[:2], (-(geo.split_reach + geo.split_after), 0.3)) < 1e-9
 
 
@@ -145,8 +147,8 @@ def test_a_step_that_uses_a_still_docked_car_alone_gets_a_split_first():
     # the inserted split compiles like a planned one
     sc = load_scenario("paper_split")
     cars = {"r1": (0.0, 0.3, 0.0), "r2": (0.0, -0.3, 0.0)}
-    out = split_groups(missing_splits(solo, [("r1", "r2")]), cars, _ctx(sc, {}), ScriptIds(5), C.CarLimits(),
-                       C.TowGeometry())
+    out = split_groups(missing_splits(solo, [("r1", "r2")]), cars, _ctx(sc, {}), ScriptIds(5), FS.CarLimits(),
+                       R.TowGeometry())
     assert len(out) == 1 and set(out[0].scripts) == {"r1", "r2"}
 
 
@@ -164,13 +166,13 @@ def test_firmware_split_segments_reverse_and_report_the_wait():
     w = World.from_scenario(sc, 1)
     x0, y0, th = w.poses()["r1"]
     car = InProcessCar(w, "r1")
-    res = car.run(S.Script(70, [S.Segment(S.SPLIT, -0.3, C.END_DISTANCE, 10.0, 1.0, z=0.4)], role=2))
+    res = car.run(S.Script(70, [S.Segment(S.SPLIT, -0.3, FS.END_DISTANCE, 10.0, 1.0, z=0.4)], role=2))
     assert res.state == "done"
     x1, y1, _ = w.poses()["r1"]
     along = (x1 - x0) * math.cos(th) + (y1 - y0) * math.sin(th)
     assert along == pytest.approx(-0.4, abs=0.06) and abs(-(x1 - x0) * math.sin(th) + (y1 - y0) * math.cos(th)) < 0.05
     ex = car.ex
-    assert ex.load(S.Script(71, [S.Segment(S.SPLIT, 0.0, C.END_DOCKED, 4.0, 0.0)], role=1)) is None
+    assert ex.load(S.Script(71, [S.Segment(S.SPLIT, 0.0, FS.END_DOCKED, 4.0, 0.0)], role=1)) is None
     ok, _, why = ex.start(71, car.now)
     assert ok, why
     p = w.poses()["r1"]

@@ -8,7 +8,9 @@ import random
 import numpy as np
 import pytest
 
-from groundstation.fleet import compile as C
+from groundstation.fleet import scripts as FS
+from groundstation.mocct import docking as D
+from groundstation.mocct import recipes as R
 from protocol import script as S
 
 
@@ -21,73 +23,129 @@ def test_dubins_approach_ends_at_start_pose(seed):
     rng = random.Random(seed)
     robot = (rng.uniform(-2, 2), rng.uniform(-1.8, 1.8), rng.uniform(-math.pi, math.pi))
     start = (rng.uniform(-2, 2), rng.uniform(-1.8, 1.8), rng.uniform(-math.pi, math.pi))
-    motion = C.PrimitiveMotion("U1", start, (C.Move("line", speed=0.4, length=0.5, end=C.END_OBJECT_STOPPED,
+    motion = FS.PrimitiveMotion("U1", start, (FS.Move("line", speed=0.4, length=0.5, end=FS.END_OBJECT_STOPPED,
                                                     end_arg=0.3),), target=40)
-    out = C.compile_primitive(motion, robot, 7)
+    out = FS.compile_primitive(motion, robot, 7)
     n_pre = out.phases.count("u-")
     assert n_pre >= 1 and all(s.kind in (S.LINE, S.ARC) for s in out.script.segments[:n_pre])
     # integrate the segments alone (independent of the compiler's own bookkeeping)
-    traced = C.trace(robot, out.script)
+    traced = FS.trace(robot, out.script)
     x, y, h = traced[n_pre - 1]
     assert math.hypot(x - start[0], y - start[1]) < 2e-3            # within 2 mm (1e-4 m wire grid)
     assert ang(h, start[2]) < 5e-3                                 # short LINEs on the 1e-4 m grid
     # the object-moving line then heads along the start heading for 0.5 m
     xe, ye, _ = traced[n_pre]
     assert abs(math.hypot(xe - x, ye - y) - 0.5) < 2e-3
-    assert out.script.target == 40 and out.script.segments[n_pre].end == C.END_OBJECT_STOPPED
+    assert out.script.target == 40 and out.script.segments[n_pre].end == FS.END_OBJECT_STOPPED
     assert S.from_mission_items(S.to_mission_items(out.script)) == out.script   # wire round trip
     # u- length is a shortest path: never shorter than the straight distance
     assert out.approach_length >= math.hypot(start[0] - robot[0], start[1] - robot[1]) - 1e-9
 
 
 def test_arc_and_reverse_moves_propagate():
-    lim = C.CarLimits(turning_radius=0.3)
-    seg, end = C.propagate((0.0, 0.0, 0.0), C.Move("arc", sweep=math.pi / 2, radius=0.3), lim)
+    lim = FS.CarLimits(turning_radius=0.3)
+    seg, end = FS.propagate((0.0, 0.0, 0.0), FS.Move("arc", sweep=math.pi / 2, radius=0.3), lim)
     assert seg.kind == S.ARC and (seg.x, seg.y) == (0.0, 0.3)
     assert math.isclose(end[0], 0.3, abs_tol=1e-9) and math.isclose(end[1], 0.3, abs_tol=1e-9)
-    seg, end = C.propagate((1.0, 1.0, 0.0), C.Move("line", speed=-0.3, length=0.25), lim)
+    seg, end = FS.propagate((1.0, 1.0, 0.0), FS.Move("line", speed=-0.3, length=0.25), lim)
     assert seg.speed < 0 and math.isclose(end[0], 0.75) and end[2] == 0.0
     with pytest.raises(ValueError, match="unknown move kind"):
-        C.propagate((0, 0, 0), C.Move("teleport"), lim)
+        FS.propagate((0, 0, 0), FS.Move("teleport"), lim)
 
 
 def test_transfer_hooks_tows_and_unhooks():
     # hil/README "Hook" recipe: straight lead-in, arm, circle until buckled, tow, disarm, reverse, half
     # circle against the winding, drive off
-    out = C.transfer((-1.5, 1.0, 0.0), (-0.5, 0.5), (1.0, -1.0), 11, target=40)
+    out = R.transfer((-1.5, 1.0, 0.0), (-0.5, 0.5), (1.0, -1.0), 11, target=40)
     kinds = [s.kind for s in out.script.segments]
     assert S.WIND in kinds and kinds.count(S.HOOK) == 2
     wind = out.script.segments[kinds.index(S.WIND)]
-    assert (round(wind.x, 3), round(wind.y, 3)) == (-0.5, 0.5) and wind.end == C.END_HOOKED and wind.arg > 1.0
+    assert (round(wind.x, 3), round(wind.y, 3)) == (-0.5, 0.5) and wind.end == FS.END_HOOKED and wind.arg > 1.0
     release = out.script.segments[kinds.index(S.HOOK, kinds.index(S.WIND)) + 1:]
     assert [s.kind for s in release] == [S.LINE, S.ARC, S.LINE] and release[0].speed < 0
     assert release[1].arg < 0                       # against the (CCW) winding
     tow = out.script.segments[kinds.index(S.WIND) + 1]
     assert tow.kind == S.LINE and math.dist((tow.x, tow.y), (1.0, -1.0)) < 0.5
     # u- reaches the wind circle: the robot is wind_radius from the bundle when it starts winding
-    traced = C.trace((-1.5, 1.0, 0.0), out.script)
+    traced = FS.trace((-1.5, 1.0, 0.0), out.script)
     i = kinds.index(S.WIND) - 2            # pose after the last u- segment (HOOK does not move)
     assert abs(math.dist(traced[i][:2], (-0.5, 0.5)) - 0.20) < 2e-3
     assert S.from_mission_items(S.to_mission_items(out.script)) == out.script
 
 
 def test_dock_pair_split_are_coordinated():
-    d = C.dock((0.0, 0.0, 0.0), (1.0, 1.0, math.pi), ids=(21, 22), sysids=(1, 2))
+    d = D.dock((0.0, 0.0, 0.0), (1.0, 1.0, math.pi), ids=(21, 22))
     a, f = d["anchor"].script, d["follower"].script
-    assert a.role == C.ROLE_ANCHOR and f.role == C.ROLE_FOLLOWER
-    assert a.segments[-1].kind == S.DOCK and a.segments[-1].z == 2.0 and a.segments[-1].arg == 0.0
-    assert f.segments[-1].kind == S.DOCK and f.segments[-1].z == 1.0 and f.segments[-1].arg == 1.0
-    p = C.pair_tow((0.0, 0.0, 0.0), (1.5, 0.0), ids=(23, 24), leader_sysid=1)
-    assert {c.script.segments[0].arg for c in p.values()} == {1.0}
-    assert p["follower"].script.segments[0].z > 0 == p["leader"].script.segments[0].z
-    s = C.split((0, 0, 0), (0.4, 0, 0), ids=(25, 26))
+    assert a.role == FS.ROLE_ANCHOR and f.role == FS.ROLE_FOLLOWER
+    # the anchor waits (HOLD until docked) longer than the follower's whole drive; the follower ends with
+    # the docked pair's run: LINE along the anchor's tail, ARC round its end, LINE back until DOCKED
+    assert [s.kind for s in a.segments] == [S.HOLD] and a.segments[0].end == FS.END_DOCKED
+    assert a.segments[0].timeout > sum(s.timeout for s in f.segments)
+    assert [s.kind for s in f.segments[-3:]] == [S.LINE, S.ARC, S.LINE] and f.segments[-1].end == FS.END_DOCKED
+    start, run = D.dock_frame((0.0, 0.0, 0.0), R.TowGeometry().tail_length, R.TowGeometry())
+    x, y, _ = FS.trace((1.0, 1.0, math.pi), f)[-4]
+    assert math.dist((x, y), start[:2]) < 2e-3                   # u- and the lead-in reach the run's start
+    p = D.pair_tow(((0.0, 0.2, 0.0), (0.0, -0.2, 0.0)), (1.5, 0.0), ids=(23, 24))
+    assert p["leader"].script.role == FS.ROLE_LEADER and p["follower"].script.role == FS.ROLE_FOLLOWER
+    for c, lat in ((p["leader"], 0.2), (p["follower"], -0.2)):    # abreast to the goal, each on its side
+        x, y, h = FS.trace((0.0, lat, 0.0), c.script)[-1]
+        assert math.dist((x, y), (1.5, lat)) < 2e-3 and ang(h, 0.0) < 5e-3
+        assert math.dist((x, y), c.end_pose[:2]) < 2e-3
+    s = R.split((0, 0, 0), (0.4, 0, 0), ids=(25, 26))
     assert [c.script.segments[0].arg for c in s.values()] == [0.0, 1.0]
     for c in list(d.values()) + list(p.values()) + list(s.values()):
         assert S.from_mission_items(S.to_mission_items(c.script)) == c.script
 
 
+@pytest.mark.parametrize("kind", ["line", "arc", "strike", "wind", "unwind", "hold", "hook"])
+@pytest.mark.parametrize("speed", [0.3, -0.3])
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_compiled_end_pose_is_the_motion_models(kind, speed, sign):
+    """propagate's predicted pose is where protocol.motion (the car's model) says the emitted segment ends."""
+    from protocol import motion
+
+    lim = FS.CarLimits(turning_radius=0.3)
+    start = (0.4, -0.2, 0.7)
+    m = FS.Move(kind, speed=speed, length=0.5 * sign, sweep=1.2 * sign, radius=0.25, turns=0.75 * sign)
+    seg, end = FS.propagate(start, m, lim)
+    want = motion.end_pose(seg, *start, lock_radius=0.25)
+    assert math.dist(end[:2], want[:2]) < 2e-4 and ang(end[2], want[2]) < 5e-4      # the 1e-4 m wire grid
+    if kind in ("arc", "strike", "wind", "unwind"):
+        # the Move's circle is on the left for sweep > 0 and the car stays on it either way; reversing
+        # turns the heading the other way (the executor counts the wire's arg as the heading change)
+        travel = (1.2 if kind in ("arc", "strike") else 0.75 * 2 * math.pi) * sign * (1.0 if speed > 0 else -1.0)
+        assert ang(end[2], start[2] + travel) < 1e-5
+        centre = (start[0] - sign * 0.25 * math.sin(start[2]), start[1] + sign * 0.25 * math.cos(start[2]))
+        assert abs(math.dist(end[:2], centre) - 0.25) < 2e-4
+        if kind != "strike":
+            assert math.dist((seg.x, seg.y), centre) < 1e-4
+
+
+def test_no_compiled_action_contains_a_dock_or_pair_segment():
+    """The car refuses DOCK/PAIR at upload: every action compiles to segments it runs."""
+    from groundstation.fleet.actions import StepContext, compile_action, compile_step
+    from groundstation.fleet.dispatch import ScriptIds
+    from groundstation.mocct.plan import Action
+
+    poses = {"r1": (-1.5, 1.0, 0.0), "r2": (-1.5, -1.0, 0.0)}
+    ids = ScriptIds(700)
+    acts = [Action(("r1",), "transit", "r1", "o1", (), [(-1.5, 1.0), (-1.0, 0.5)]),
+            Action(("r1",), "transfer", "o1", "g1", ("o1",), [(-1.0, 0.5), (1.0, -1.0)]),
+            Action(("r1", "r2"), "transit", "r1", "g2", (), [(0.0, 0.0), (1.0, 0.5)]),
+            Action(("r1", "r2"), "dock", "o3", "o3", (), [(0.0, 0.0)]),
+            Action(("r1", "r2"), "transfer", "o3", "g2", ("o3",), [(0.0, 0.0), (1.5, 0.5)]),
+            Action(("r1", "r2"), "split", "g2", "g2", (), [(1.5, 0.5)])]
+    ctx = StepContext({"o1": (-1.0, 0.5), "o3": (0.3, 0.0)}, (2.5, 2.5), {"r1": 0.7, "r2": 0.7})
+    compiled = [compile_action(a, poses, {"r1": 1, "r2": 2}, ids) for a in acts]
+    compiled += compile_step(acts[3:5], poses, {"r1": 1, "r2": 2}, ids, ctx)
+    compiled += compile_step(acts[2:4], poses, {"r1": 1, "r2": 2}, ids, ctx)
+    kinds = {s.kind for ca in compiled for c in ca.scripts.values() for s in c.script.segments}
+    assert kinds and S.DOCK not in kinds and S.PAIR not in kinds, kinds
+    assert S.LINE in kinds and S.HOLD in kinds
+
+
 def test_transit_to_own_position_is_a_short_hold():
-    out = C.transit((0.5, 0.5, 0.3), (0.5, 0.5), 30, heading=0.3)
+    out = R.transit((0.5, 0.5, 0.3), (0.5, 0.5), 30, heading=0.3)
     assert [s.kind for s in out.script.segments] == [S.HOLD]
 
 
@@ -101,10 +159,10 @@ def test_every_planner_primitive_compiles_and_u_minus_reaches_its_approach_pose(
     for i, (name, prim) in enumerate(model.primitives.items()):
         param = prim.d_range[1] if prim.kind == "analytic" else 0.0
         rm = describe(prim, obj, -0.6, -1, param, model)
-        out = C.compile_robot_motion(rm, robot, 100 + i, C.CarLimits(model.robot.turning_radius), target=40)
+        out = FS.compile_robot_motion(rm, robot, 100 + i, FS.CarLimits(model.robot.turning_radius), target=40)
         assert S.from_mission_items(S.to_mission_items(out.script)) == out.script, name
         n_pre = sum(1 for p in out.phases if p == "u-") - sum(1 for s in rm.segments if s.phase == "u-")
-        x, y, h = C.trace(robot, out.script)[n_pre - 1]
+        x, y, h = FS.trace(robot, out.script)[n_pre - 1]
         assert math.hypot(x - rm.approach_pose[0], y - rm.approach_pose[1]) < 2e-3, name
         assert ang(h, rm.approach_pose[2]) < 5e-3, name
         assert len(out.script.segments) == n_pre + len(rm.segments)
@@ -140,8 +198,8 @@ def test_mocct_plan_actions_compile_to_valid_scripts():
 
 @pytest.mark.parametrize("turn", [-1, 1])
 def test_u_minus_ends_with_the_requested_final_turn(turn):
-    from groundstation.fleet.compile import Clearance, clear_path
     from groundstation.planning import dubins
+    from groundstation.planning.validity import Clearance, clear_path
 
     rng = np.random.default_rng(4)
     rho = 0.3
@@ -171,8 +229,9 @@ def test_u_minus_backs_away_first_instead_of_driving_through_the_object():
     """A car stopped 0.41 m from the object, facing it, with a block beside it (paper_obstacle, non-uniform
     floor): every Dubins word intrudes, and the least-bad one used to run straight through the object and
     push it 2 m. The compiled u- now reverses first and keeps the car body off the object."""
-    from groundstation.fleet.compile import CarLimits, Clearance, compile_robot_motion, sample_script
+    from groundstation.fleet.scripts import CarLimits, compile_robot_motion, sample_script
     from groundstation.planning.motion import RobotMotion
+    from groundstation.planning.validity import Clearance
 
     obj = (0.676, -0.4597)
     block = ((-0.25, -0.25), (0.25, -0.25), (0.25, 0.25), (-0.25, 0.25))
@@ -198,8 +257,9 @@ def test_a_wrong_final_turn_counts_as_intrusion_so_a_brushing_right_turn_wins():
     wrong turn now costs `final_turn_intrusion`, so the right turn is driven."""
     from dataclasses import replace
 
-    from groundstation.fleet.compile import CarLimits, Clearance, compile_robot_motion
+    from groundstation.fleet.scripts import CarLimits, compile_robot_motion
     from groundstation.planning.motion import RobotMotion
+    from groundstation.planning.validity import Clearance
 
     obj = (-0.6845, 0.4274)
     q = (-0.6862, -1.3281, 1.7029)

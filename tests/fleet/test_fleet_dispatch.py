@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from fleet_fakecar import FakeCar, drive, free_port
 
-from groundstation.fleet import compile as C
 from groundstation.fleet.dispatch import FAILED, FINISHED, STOPPED, Dispatcher, ScriptIds
 from groundstation.fleet.link import CarLink
 from groundstation.fleet.monitor import MonitorConfig, ScriptWatch
 from groundstation.fleet.session import CarSession
+from groundstation.mocct import docking as D
+from groundstation.mocct import recipes as R
 
 
 def fleet(n: int, **kw):
@@ -33,11 +34,11 @@ def test_queue_group_and_completion():
     d = Dispatcher({k: v.session for k, v in links.items()}, on_event=events.append)
     ids = ScriptIds(1000)
     try:
-        a = C.transit((0.0, 0.0, 0.0), (1.0, 0.0), ids())
-        b = C.transit((1.0, 0.0, 0.0), (1.0, 1.0), ids())
+        a = R.transit((0.0, 0.0, 0.0), (1.0, 0.0), ids())
+        b = R.transit((1.0, 0.0, 0.0), (1.0, 1.0), ids())
         j1 = d.dispatch("r1", a.script, label="transit")
         j2 = d.dispatch("r1", b.script, label="transit")
-        dk = C.dock((0, 0, 0), (1, 1, 0), ids=(ids(), ids()), sysids=(1, 2))
+        dk = D.dock((0, 0, 0), (1, 1, 0), ids=(ids(), ids()))
         group = d.dispatch_group({"r2": dk["anchor"].script, "r1": dk["follower"].script}, "dock1")
         parts = cars + list(links.values()) + [d]
         drive(parts, d.idle, limit=30)
@@ -56,7 +57,7 @@ def test_same_script_dispatched_twice_runs_once():
     cars, links = fleet(1)
     d = Dispatcher({"r1": links["r1"].session})
     try:
-        sc = C.transit((0.0, 0.0, 0.0), (0.5, 0.0), 77).script
+        sc = R.transit((0.0, 0.0, 0.0), (0.5, 0.0), 77).script
         j1, j2 = d.dispatch("r1", sc), d.dispatch("r1", sc)
         drive(cars + list(links.values()) + [d], d.idle)
         assert j1.state == j2.state == FINISHED
@@ -70,7 +71,7 @@ def test_stop_all_reaches_every_car_first():
     d = Dispatcher({k: v.session for k, v in links.items()})
     try:
         for i, car in enumerate(("r1", "r2")):
-            d.dispatch(car, C.transit((0, 0, 0), (1.0, 0.5 * i), 500 + i).script)
+            d.dispatch(car, R.transit((0, 0, 0), (1.0, 0.5 * i), 500 + i).script)
         parts = cars + list(links.values()) + [d]
         t = drive(parts, lambda: all(c.running for c in cars))
         ops = d.stop_all(t, "operator interrupt")
@@ -103,7 +104,7 @@ def test_group_member_failure_aborts_partner():
     cars[1].drop_in = {"MISSION_COUNT": 1.0}                     # r2 never takes its script
     d = Dispatcher({k: v.session for k, v in links.items()})
     try:
-        dk = C.dock((0, 0, 0), (1, 1, 0), ids=(41, 42), sysids=(1, 2))
+        dk = D.dock((0, 0, 0), (1, 1, 0), ids=(41, 42))
         g = d.dispatch_group({"r1": dk["anchor"].script, "r2": dk["follower"].script}, "dock")
         drive(cars + list(links.values()) + [d], d.idle, limit=40)
         assert [j.state for j in g] == [FAILED, FAILED]
@@ -120,7 +121,7 @@ def test_lost_car_pauses_its_queue_until_the_link_is_back():
         t = drive(parts, lambda: links["r1"].session.connected)
         cars[0].silent = True
         t = drive(parts, lambda: links["r1"].session.lost, t0=t)
-        job = d.dispatch("r1", C.transit((0, 0, 0), (0.6, 0.0), 88).script)
+        job = d.dispatch("r1", R.transit((0, 0, 0), (0.6, 0.0), 88).script)
         for i in range(100):
             for p in parts:
                 p.poll(t + i * 0.01)
@@ -142,7 +143,7 @@ def test_fleet_loop_feeds_poses_logs_and_detects_tracking_loss(tmp_path):
     f = Fleet(links, rec, MonitorConfig(tracking_lost_after=0.5), pose_log_hz=10.0)
     f.assign("r1", target="o1", partner="r2")
     try:
-        f.dispatcher.dispatch("r1", C.transit((0, 0, 0), (1.0, 0.0), 61).script)
+        f.dispatcher.dispatch("r1", R.transit((0, 0, 0), (1.0, 0.0), 61).script)
         t = 0.0
         while not cars[0].running:
             f.feed_poses(t, {"r1": (0.1 * t, 0.0, 0.0), "r2": (1.0, 1.0, 0.0), "o1": (0.5, 0.5, 0.0)})

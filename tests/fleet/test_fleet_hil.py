@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import math
 
-from groundstation.fleet import compile as C
 from groundstation.fleet.dispatch import FINISHED
 from groundstation.fleet.link import CarLink
 from groundstation.fleet.loop import Fleet
 from groundstation.fleet.records import RunRecorder, new_run_dir
 from groundstation.fleet.tlog import summarize
+from groundstation.mocct import recipes as R
 from hil.orchestrator import Orchestrator
 
 
@@ -33,7 +33,7 @@ def test_transit_through_the_orchestrator_on_sim_time(tmp_path):
         assert arm.ok, arm.error
         pose = orch.world.poses()[rid]
         goal = (pose[0] + 0.6, pose[1] + 0.3)
-        job = fleet.dispatcher.dispatch(rid, C.transit(pose, goal, 77).script)
+        job = fleet.dispatcher.dispatch(rid, R.transit(pose, goal, 77).script)
         t = 2.5
         while not fleet.dispatcher.idle() and t < 20:
             t += 0.25

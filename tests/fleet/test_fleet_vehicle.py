@@ -11,11 +11,11 @@ from pathlib import Path
 import pytest
 from fleet_fakecar import free_port
 
-from groundstation.fleet import compile as C
 from groundstation.fleet.dispatch import FINISHED, Dispatcher
 from groundstation.fleet.link import CarLink
 from groundstation.fleet.records import RunRecorder, new_run_dir
 from groundstation.fleet.tlog import summarize
+from groundstation.mocct import recipes as R
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -73,7 +73,7 @@ def test_session_against_hil_vehicle(vehicle, tmp_path):
             d = Dispatcher({"r1": s})
             arm = s.arm(clock())
             assert link.run_until(lambda: arm.done, 5, clock) and arm.ok, arm.error
-            job = d.dispatch("r1", C.transit((0.0, 0.0, 0.0), (0.4, 0.0), 4242).script, needs_tracking=False)
+            job = d.dispatch("r1", R.transit((0.0, 0.0, 0.0), (0.4, 0.0), 4242).script, needs_tracking=False)
 
             def step() -> bool:
                 d.poll(clock())

@@ -9,7 +9,7 @@ from protocol import messages as M
 
 ROOT = Path(__file__).resolve().parents[2]
 # modules of the ground station that name dialect numbers
-SOURCES = ["groundstation/fleet/wire.py", "groundstation/fleet/compile.py", "groundstation/fleet/session.py",
+SOURCES = ["groundstation/fleet/wire.py", "groundstation/fleet/scripts.py", "groundstation/fleet/session.py",
            "groundstation/fleet/words.py", "groundstation/executive.py"]
 
 
@@ -48,7 +48,7 @@ def test_the_detector_sees_a_hand_copy(tmp_path: Path) -> None:
 
 
 def test_wire_values_are_the_dialect_values() -> None:
-    from groundstation.fleet import compile as C
+    from groundstation.fleet import scripts as C
     from groundstation.fleet import wire as W
 
     assert W.SCRIPT_STATES[W.SCRIPT_ABORTED] == "aborted" and W.SCRIPT_RUNNING == M.TAILBOT_SCRIPT_RUNNING

@@ -1,0 +1,255 @@
+"""MOCCT recipes for one car (chapter 4): TRANSIT, TRANSFER (hook, tow, unhook) and SPLIT, as motion
+scripts in arena frame; the docked pair's recipes (docking, pair sweep, pair tow) are in docking.py.
+
+Why here: a recipe is how MOCCT's actions are carried out with a chain tail (hil/README "Hook",
+"Split"); the fleet layer only encodes the scripts (groundstation/fleet/scripts.py) and sends them,
+and where a car may drive is the validity checker's (groundstation/planning/validity.py).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from groundstation.fleet.scripts import (
+    END_DISTANCE,
+    END_HOOKED,
+    END_TIME,
+    END_UNDOCKED,
+    ROLE_ANCHOR,
+    ROLE_FOLLOWER,
+    CarLimits,
+    Compiled,
+    Move,
+    approach,
+    propagate,
+    segment_timeout,
+)
+from groundstation.geometry import TWO_PI, Point, Pose, wrap
+from groundstation.planning.validity import Clearance, clear_path
+from protocol import script as S
+
+
+@dataclass(frozen=True)
+class TowGeometry:
+    """Hook/tow/unhook and docking geometry (metres, turns)."""
+
+    wind_radius: float = 0.20
+    wind_turns: float = 1.0
+    tail_length: float = 0.70
+    dock_radius: float = 0.40
+    pair_offset: float = 0.40        # lateral spacing of the follower behind the leader while towing
+    split_distance: float = 0.50     # split(): SPLIT-segment drive distance (firmware recipe, unused by the HIL)
+    split_speed: float = 0.3         # split_run(): the drive car reverses at this speed ...
+    split_reach: float = 1.6         # ... at most this far until the magnets part (END_UNDOCKED) ...
+    split_after: float = 0.3         # ... then this much further (ends apart past the re-arm distance)
+    # hook / tow / release (hil/README "Hook"): measured in the HIL world
+    lock_radius: float = 0.233       # turning radius at steering lock
+    hook_extra: float = 1.0          # rad of circling beyond one turn until the end buckles
+    wind_margin: float = 0.5         # extra turns allowed before the wind segment times out
+    lead_in: float = 0.6             # straight drive onto the wind circle (tail straight behind)
+    tow_lag: float = 0.33            # the hooked bundle trails this far behind the car (0.70 m tail) ...
+    tow_lag_per_m: float = 0.73      # ... plus this much per metre of extra tail (0.55 m for a 1 m tail)
+    tow_speed: float = 0.4
+    release_speed: float = 0.2
+    release_back: float = 0.2        # reverse after disarming: the buckle opens (hall 0)
+    unwind_speed: float = 0.3
+    drive_off: float = 0.6
+    deliver_offset: float = 0.13     # two deliveries into one goal land this far either side of its centre
+    # docking and pair sweep (hil/README "Dock", "Pair tow", "Split")
+    dock_clear: float = 0.8          # anchor car to the cluster's near edge
+    dock_ahead: float = 0.3          # follower starts this far ahead of the anchor ...
+    dock_side: float = 0.2           # ... and runs this far to its left along its tail, facing the other way
+    dock_side_start: float = 0.60    # it starts further out (its own tail clear of the anchor's) and converges
+    dock_past: float = 0.4           # follower runs this far past the anchor's tail end
+    dock_back: float = 1.5           # return leg length allowed until the magnets join
+    dock_speed: float = 0.3
+    straighten: float = 1.2          # the anchor's final straight run (its tail lies straight)
+    wall_margin: float = 0.45        # docking manoeuvre keeps this far inside the walls
+    max_spread: float = 0.75         # half the cars' spacing while sweeping <= this * (tail + 0.11)
+    pass_clear: float = 0.2          # car centre to the cluster's side while passing it
+    spread_before: float = 0.1       # cars are fully spread this far before the cluster's near edge
+    close_half: float = 0.3          # half the cars' spacing at the goal (bunches the cluster)
+    apex_pack: float = 0.45          # the bunched cluster's centre sits this far inside the apex
+    pair_speed: float = 0.3
+    entry_gap: float = 0.7           # the formation ends this far before the cluster's near edge
+    formation_radius: float = 0.55   # midline turning radius of the docked pair (inner car >= lock)
+    dock_keep: float = 0.4           # docking footprint keeps this far from every object
+    goal_run: float = 0.8            # the loaded pair's straight run into the goal
+    formation_slack: float = 0.25    # extra fence margin for the pair's midline (tracking overshoot)
+    straight_cone: float = 0.7       # rad: the goal this close to the sweep's heading is run at without a turn
+    apex_wall: float = 0.2           # the V of chain behind the entering pair keeps this far off the walls
+    formation_keep: float = 0.8      # the docked pair's midline keeps this far from objects it must not sweep
+
+
+def heading_to(a: Point, b: Point) -> float:
+    """Bearing (rad) from a to b."""
+    return math.atan2(b[1] - a[1], b[0] - a[0])
+
+
+def transit(robot: Pose, site: Point, script_id: int, lim: CarLimits | None = None,
+            heading: float | None = None, clear: Clearance | None = None) -> Compiled:
+    """TRANSIT: drive (Dubins) to `site`, arriving along the straight line from where the car is."""
+    lim = lim or CarLimits()
+    h = heading if heading is not None else heading_to(robot[:2], site)
+    segs, poses, length = approach(robot, (site[0], site[1], h), lim, clear=clear)
+    if not segs:
+        segs, poses = [S.Segment(S.HOLD, 0.0, END_TIME, 0.1)], [robot]
+    return Compiled(S.Script(script_id, segs), tuple(poses), length, ("transit",) * len(segs))
+
+
+def _seg_pose(segs: list[S.Segment], poses: list[Pose], phases: list[str], pose: Pose, m: Move,
+              lim: CarLimits, phase: str) -> Pose:
+    seg, pose = propagate(pose, m, lim)
+    segs.append(seg)
+    poses.append(pose)
+    phases.append(phase)
+    return pose
+
+
+def transfer(robot: Pose, bundle: Point, goal: Point, script_id: int, lim: CarLimits | None = None,
+             geo: TowGeometry | None = None, target: int = -1, clear: Clearance | None = None) -> Compiled:
+    """TRANSFER by one car (hil/README "Hook" recipe): hook, tow to `goal`, unhook and drive off.
+
+    u-: Dubins to a point `lead_in` before the wind circle, then straight onto it (the tail lies
+    straight behind the car). Hook: arm, circle the bundle CCW at `wind_radius` until the end buckles
+    (END_HOOKED; about 2 pi + 1 rad). The entry angle is chosen so the car faces the goal after that
+    much circling. Tow: straight for the point `tow_lag` beyond the goal (the bundle trails that far
+    behind the car). Unhook: disarm, reverse, half a circle at lock against the winding, drive off.
+    """
+    lim, geo = lim or CarLimits(), geo or TowGeometry()
+    r = geo.wind_radius
+    th = heading_to(bundle, goal) if math.dist(bundle, goal) > 1e-6 else robot[2]
+    wrap_angle = TWO_PI + geo.hook_extra
+    phi0 = th - math.pi / 2 - geo.hook_extra           # start angle on the circle (CCW winding)
+    if clear is not None:                               # keep u- off the bundle too
+        clear = replace(clear, avoid=clear.avoid + ((bundle[0], bundle[1], r + 0.1),))
+    best: tuple[float, float, float] | None = None
+    for k in (0, 1, -1, 2, -2, 3, -3, 4, -4, 5, -5, 6):   # turn the entry until u- and the lead-in keep clear
+        phi = phi0 + k * math.pi / 6
+        h = phi + math.pi / 2
+        start = (bundle[0] + r * math.cos(phi), bundle[1] + r * math.sin(phi), wrap(h))
+        pre = (start[0] - geo.lead_in * math.cos(h), start[1] - geo.lead_in * math.sin(h), start[2])
+        if clear is None:
+            break
+        _, bad, total = clear_path(robot, pre, lim.turning_radius, clear)
+        lead = np.linspace(pre[:2], start[:2], 8)
+        bad += clear.cost(lead[:-2])           # the last points touch the bundle disc by design
+        key = (bad, total + 0.5 * abs(k))
+        if best is None or key < best[:2]:
+            best = (key[0], key[1], phi)
+        if bad == 0.0:
+            break
+    if best is not None:
+        phi = best[2]
+        h = phi + math.pi / 2
+        start = (bundle[0] + r * math.cos(phi), bundle[1] + r * math.sin(phi), wrap(h))
+        pre = (start[0] - geo.lead_in * math.cos(h), start[1] - geo.lead_in * math.sin(h), start[2])
+    segs, poses, length = approach(robot, pre, lim, clear=clear)
+    phases = ["u-"] * len(segs)
+    segs.append(S.Segment(S.LINE, lim.speed, END_DISTANCE, segment_timeout(geo.lead_in, lim.speed, lim), 0.0,
+                          start[0], start[1]))
+    poses.append(start)
+    phases.append("u-")
+    length += geo.lead_in
+    pose: Pose = _seg_pose(segs, poses, phases, start, Move("hook", arm=1), lim, "hook")
+    turns = wrap_angle / TWO_PI + geo.wind_margin
+    to = segment_timeout(turns * TWO_PI * r, lim.speed, lim)
+    segs.append(S.Segment(S.WIND, lim.speed, END_HOOKED, to, turns, bundle[0], bundle[1], r))
+    pose = (bundle[0] + r * math.cos(phi + geo.hook_extra), bundle[1] + r * math.sin(phi + geo.hook_extra), wrap(th))
+    poses.append(pose)
+    phases.append("hook")
+    d = math.dist(pose[:2], goal)
+    tdir = heading_to(pose[:2], goal) if d > 1e-6 else th
+    lag = max(0.1, geo.tow_lag + geo.tow_lag_per_m * (geo.tail_length - 0.70))
+    tow_end = (goal[0] + lag * math.cos(tdir), goal[1] + lag * math.sin(tdir), tdir)
+    tow_len = d + lag
+    segs.append(S.Segment(S.LINE, geo.tow_speed, END_DISTANCE, segment_timeout(tow_len, geo.tow_speed, lim), 0.0,
+                          tow_end[0], tow_end[1]))
+    poses.append(tow_end)
+    phases.append("tow")
+    pose = _seg_pose(segs, poses, phases, tow_end, Move("hook", arm=0), lim, "unhook")
+    pose = _seg_pose(segs, poses, phases, pose, Move("line", speed=-geo.release_speed, length=geo.release_back),
+                     lim, "unhook")
+    pose = _seg_pose(segs, poses, phases, pose, Move("arc", speed=geo.unwind_speed, sweep=-math.pi,
+                                                     radius=geo.lock_radius), lim, "unhook")
+    # drive off until the tail end is well clear of the delivered bundle (a tail left lying against it
+    # catches it on the car's next turn), but not out of the fence
+    off = max(geo.drive_off, geo.tail_length + 0.4)
+    if clear is not None:
+        for d in np.linspace(off, geo.drive_off, 6):
+            off = float(d)
+            end = (pose[0] + off * math.cos(pose[2]), pose[1] + off * math.sin(pose[2]))
+            if replace(clear, avoid=()).cost(np.array([end])) == 0.0:
+                break
+    pose = _seg_pose(segs, poses, phases, pose, Move("line", length=float(off)), lim, "unhook")
+    return Compiled(S.Script(script_id, segs, target=target), tuple(poses), length + tow_len, tuple(phases))
+
+
+def split(hold: Pose, drive: Pose, ids: tuple[int, int], lim: CarLimits | None = None,
+          geo: TowGeometry | None = None) -> dict[str, Compiled]:
+    """SPLIT: one car holds, the other drives `split_distance` away until undocked."""
+    lim, geo = lim or CarLimits(), geo or TowGeometry()
+    to = segment_timeout(geo.split_distance, lim.speed, lim)
+    h = S.Segment(S.SPLIT, 0.0, END_UNDOCKED, to, 0.0, z=geo.split_distance)
+    d = S.Segment(S.SPLIT, lim.speed, END_UNDOCKED, to, 1.0, z=geo.split_distance)
+    end = (drive[0] + geo.split_distance * math.cos(drive[2]), drive[1] + geo.split_distance * math.sin(drive[2]),
+           drive[2])
+    return {"hold": Compiled(S.Script(ids[0], [h], role=ROLE_ANCHOR), (hold,), 0.0, ("split",)),
+            "drive": Compiled(S.Script(ids[1], [d], role=ROLE_FOLLOWER), (end,), geo.split_distance, ("split",))}
+
+
+def split_run(hold: Pose, drive: Pose, ids: tuple[int, int], lim: CarLimits | None = None,
+              geo: TowGeometry | None = None) -> dict[str, Compiled]:
+    """SPLIT (§3.5: one robot stops while the other moves until the tails' length is exceeded).
+
+    The hold car waits (SPLIT role 0, END_UNDOCKED); the drive car reverses straight back (SPLIT role 1 at
+    -`split_speed`, END_UNDOCKED, at most `split_reach`), then `split_after` further so the ends
+    separate past the magnets' re-arm distance. Why reverse: after a pair transfer the cluster lies
+    in the V of chain just ahead of the joined ends; driving on (or turning outwards) pulls the chain
+    taut across the cluster and drags it out of the goal (measured in the HIL world: 0.3-1.0 m),
+    while reversing pulls the joined ends back along the hold car's tail, away from the cluster
+    (0.1 m). SPLIT segments run relative to where the car is when they start, so the second one
+    measures its distance from wherever the magnets actually parted.
+    """
+    lim, geo = lim or CarLimits(), geo or TowGeometry()
+    v = -abs(geo.split_speed)
+    d_segs = [S.Segment(S.SPLIT, v, END_UNDOCKED, segment_timeout(geo.split_reach, v, lim), 1.0, z=geo.split_reach),
+              S.Segment(S.SPLIT, v, END_DISTANCE, segment_timeout(geo.split_after, v, lim), 1.0, z=geo.split_after)]
+    h = S.Segment(S.SPLIT, 0.0, END_UNDOCKED, d_segs[0].timeout + 2.0, 0.0)     # role 0: hold
+    back = split_reach_end(drive, geo)
+    return {"hold": Compiled(S.Script(ids[0], [h], role=ROLE_ANCHOR), (hold,), 0.0, ("split",)),
+            "drive": Compiled(S.Script(ids[1], d_segs, role=ROLE_FOLLOWER), (back, back),
+                              geo.split_reach + geo.split_after, ("split",) * 2)}
+
+
+def split_reach_end(drive: Pose, geo: TowGeometry) -> Pose:
+    """Farthest the reversing car can get (undocking at the very end of `split_reach`)."""
+    d = geo.split_reach + geo.split_after
+    return (drive[0] - d * math.cos(drive[2]), drive[1] - d * math.sin(drive[2]), drive[2])
+
+
+def split_pick(cars: tuple[Pose, Pose], objects: tuple[Point, ...] = (), clear: Clearance | None = None,
+               geo: TowGeometry | None = None, object_radius: float = 0.075) -> int:
+    """Which car of a docked pair reverses in a SPLIT (index 0 or 1): the one whose reverse line keeps
+    inside the fence and farthest off the objects (object radius + 0.12 m: half a car and slack), ties
+    going to car 1.
+
+    Why: the reversing car passes the delivered cluster; a car body that hits an object shoves it out of
+    the goal (cars collide with objects, not with tails)."""
+    geo = geo or TowGeometry()
+    fence = replace(clear, avoid=()) if clear is not None else None
+    obj = np.asarray(objects, float).reshape(-1, 2)
+    keep = object_radius + 0.12
+    cost = []
+    for car in cars:
+        end = split_reach_end(car, geo)
+        pts = np.linspace(car[:2], end[:2], 24)
+        bad = 0.0 if fence is None else fence.cost(pts)
+        if len(obj):
+            d = np.hypot(pts[:, None, 0] - obj[None, :, 0], pts[:, None, 1] - obj[None, :, 1])
+            bad += float(np.maximum(keep - d, 0.0).sum())
+        cost.append(bad)
+    return 0 if cost[0] < cost[1] - 1e-9 else 1
