@@ -11,7 +11,9 @@ import math
 
 from control import circle_angle, line_progress, pursue_point, steer_for_curvature
 
-from protocol import motion  # segment geometry: the one motion model the ground station predicts with
+from protocol import (
+    motion_core as motion,  # segment geometry: the motion model's car part (protocol/motion.py)
+)
 
 # dialect constants (protocol/tailbot.xml; tests/firmware/test_fw_budget.py checks them)
 _TAILBOT_FAULT_TIMEOUT = const(1)

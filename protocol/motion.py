@@ -3,7 +3,8 @@
 Why: the car's executor (firmware/executor.py), the compiler (groundstation/fleet/scripts.py), the
 planner's traces and the plots must agree on what a segment does; this is its one definition,
 tested against the firmware (tests/firmware/mp/executor_cases.py). MicroPython-safe: math only,
-tuples, no typing at run time; the car imports the set-up helpers, the ground station the rest.
+tuples, no typing at run time. The car runs its part, protocol/motion_core.py (turn set-up, SPLIT
+target, progress), which this module builds on and re-exports; end poses and samples stay on the ground.
 
 What the firmware does, per kind (angles rad, + CCW; poses (x, y, heading)):
   LINE    drives (reversing when speed < 0) along the line from its start to (x, y); it ends
@@ -22,6 +23,7 @@ What the firmware does, per kind (angles rad, + CCW; poses (x, y, heading)):
 import math
 
 from protocol.geometry import TWO_PI, wrap
+from protocol.motion_core import fraction, split_target, turn, turned
 
 try:
     from micropython import const
@@ -29,8 +31,7 @@ except ImportError:  # CPython
     def const(x):
         return x
 
-# TAILBOT_SEG_* as const() (not protocol.script: the car loads that only for an upload, and this
-# module at boot); tests/firmware/test_fw_budget.py checks them against protocol/messages.py.
+# TAILBOT_SEG_* as const(); tests/firmware/test_fw_budget.py checks them against protocol/messages.py.
 _LINE = const(31000)
 _ARC = const(31001)
 _STRIKE = const(31002)
@@ -40,41 +41,9 @@ _DOCK = const(31005)
 _SPLIT = const(31006)
 _PAIR = const(31007)
 
+__all__ = ["TWO_PI", "end_pose", "fraction", "samples", "script_samples", "split_target", "turn", "turn_centre",
+           "turned", "wrap"]
 
-def turn(kind, arg, z, x, y, cx, cy):
-    """(sweep rad, radius, direction +1/-1) of a turning segment started at (x, y): ARC sweeps `arg`
-    on its start distance from the centre (cx, cy); WIND/UNWIND `arg` turns on radius z (the start
-    distance when z <= 0); STRIKE `arg` on radius z (0: the car's lock circle)."""
-    sweep = arg
-    r = z
-    if kind == _WIND or kind == _UNWIND:
-        sweep = TWO_PI * arg
-    if (kind == _ARC or r <= 0.0) and kind != _STRIKE:
-        r = math.sqrt((x - cx) * (x - cx) + (y - cy) * (y - cy))
-    return sweep, r, (-1.0 if sweep < 0 else 1.0)
-
-
-def split_target(x, y, h, speed, arg, z):
-    """End point of a SPLIT started at (x, y, h): z along (speed >= 0) or against the heading for
-    role 1 (arg 1), where it is for role 0."""
-    d = z if int(arg) != 0 else 0.0
-    s = -1.0 if speed < 0 else 1.0
-    return x + s * d * math.cos(h), y + s * d * math.sin(h)
-
-
-def turned(angle, last, direction):
-    """How far (rad, > 0 when going the right way) an angle moved since `last` along `direction`."""
-    return wrap(angle - last) * direction
-
-
-def fraction(done, total):
-    """Progress in 0..1 of `done` out of `total` (1 when there is nothing to do)."""
-    if total <= 0.0:
-        return 1.0
-    return max(0.0, min(1.0, done / total))
-
-
-# ---- ground station: where a segment goes (the car only runs the helpers above) ----------------
 
 def turn_centre(x, y, h, sweep, speed, radius):
     """Centre of the circle of `radius` tangent to (x, y, h) that a turn of `sweep` (heading change)

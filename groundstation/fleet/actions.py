@@ -123,98 +123,133 @@ def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: 
     its next action (a transfer's own approach, or the drive to its docking pose); transfers wind round
     where the objects are now; a pair transfer docks and sweeps the cluster (hil/README recipes).
     """
-    lim, geo = lim or FS.CarLimits(), geo or R.TowGeometry()
-    cur = dict(poses)
-    acts = list(step)
+    job = _Step(tuple(step), dict(poses), sysids, new_id, ctx, lim or FS.CarLimits(), geo or R.TowGeometry(),
+                target_tags or {}, label)
     out: list[CompiledAction] = []
-    for i, a in enumerate(acts):
+    for i, a in enumerate(job.acts):
         robots, op = tuple(a.robots), a.op.lower()
-        n0 = len(out)
-        later = acts[i + 1:]
-        tag = int((target_tags or {}).get(a.objects[0], -1)) if a.objects else -1
         if op == "transit" and len(robots) == 1 and any(robots[0] in b.robots and b.op.lower() in ("transfer", "dock")
-                                                        for b in later):
+                                                        for b in job.acts[i + 1:]):
             continue                                   # merged into the car's next action
         if op == "transfer" and len(robots) == 1:
-            pts = [ctx.objects[o] for o in a.objects if o in ctx.objects] or [tuple(p) for p in a.path[:-1]]
-            centre, radius = bundle_circle(pts, ctx.object_radius, geo)
-            g = replace(geo, wind_radius=radius, tail_length=ctx.tail_length.get(robots[0], geo.tail_length))
-            goal = (float(a.path[-1][0]), float(a.path[-1][1]))
-            same = [b for b in acts if b.op.lower() == "transfer" and len(b.robots) == 1 and b.to_site == a.to_site]
-            if len(same) == 2:
-                # two cars deliver to one goal: both hook, then they tow in turn, each on its own side
-                # of the goal (so the second car passes the first object instead of ramming it)
-                first = same.index(a) == 0
-                ref = _heading_to(_centre_of(same[1], ctx), goal)    # offsets across the second car's line
-                sd = geo.deliver_offset * (1.0 if first else -1.0)
-                goal = (goal[0] - sd * math.sin(ref), goal[1] + sd * math.cos(ref))
-            comp = R.transfer(cur[robots[0]], centre, goal, new_id(), lim, g, target=tag,
-                              clear=_clearance(ctx, a.objects, [cur[r] for r in cur if r != robots[0]]))
-            if len(same) == 2:
-                hook, deliver = _split_at_tow(comp, new_id())
-                out.append(CompiledAction(op, {robots[0]: hook}, None, 0))
-                out.append(CompiledAction(op, {robots[0]: deliver}, None, 1 + same.index(a)))
-            else:
-                out.append(CompiledAction(op, {robots[0]: comp}, None))
+            new = job.transfer(a)
         elif op == "dock" and len(robots) == 2:
-            nxt = next((b for b in later if b.op.lower() == "transfer" and tuple(b.robots) == robots), None)
-            if nxt is None:
-                out.append(compile_action(a, cur, sysids, new_id, lim, geo, target_tags, ctx.object_radius, label))
-            else:
-                anchor, foll = robots
-                sw = _sweep(nxt, ctx, geo, robots, (cur[anchor], cur[foll]))
-                g = replace(geo, tail_length=ctx.tail_length.get(anchor, geo.tail_length))
-                tr = D.dock_transits(cur[anchor], cur[foll], sw, (new_id(), new_id()), lim, g,
-                                     _clearance(ctx, (), [cur[foll]]))
-                # lay the follower's run along where the anchor's tail will really lie
-                end = D.predict_tail_end(FS.sample_script(cur[anchor], tr["anchor"].script), g.tail_length)
-                sw = D.with_tail(sw, D.tail_frame(sw.anchor, end, g.tail_length), g.tail_length, g)
-                tr = D.dock_transits(cur[anchor], cur[foll], sw, (tr["anchor"].script.script_id, new_id()), lim,
-                                     g, _clearance(ctx, (), [cur[foll]]))
-                out.append(CompiledAction("transit", {anchor: tr["anchor"]}, None))
-                # the follower sets off once the anchor waits in place (one group: no head-on meeting)
-                dk = D.dock_run(sw, (new_id(), new_id()), lim, g)
-                fsegs = list(tr["follower"].script.segments) + list(dk["follower"].script.segments)
-                hold = S.Segment(S.HOLD, 0.0, FS.END_DOCKED, sum(s.timeout for s in fsegs) + 5.0)
-                a_c = FS.Compiled(S.Script(dk["anchor"].script.script_id, [hold], role=FS.ROLE_ANCHOR),
-                                 dk["anchor"].poses, 0.0, ("dock",))
-                f_c = FS.Compiled(S.Script(dk["follower"].script.script_id, fsegs, role=FS.ROLE_FOLLOWER),
-                                 tr["follower"].poses + dk["follower"].poses,
-                                 tr["follower"].approach_length, tr["follower"].phases + dk["follower"].phases)
-                grp = f"{label or op}:{'+'.join(robots)}:{a.from_site}->{a.to_site}"
-                out.append(CompiledAction(op, {anchor: a_c, foll: f_c}, grp))
+            new = job.dock(a, i)
         elif op == "transfer" and len(robots) == 2:
-            anchor, foll = robots
-            g = replace(geo, tail_length=ctx.tail_length.get(anchor, geo.tail_length))
-            # the docked pair's formation keeps its V of chain off every object it is not sweeping
-            keep = tuple((p[0], p[1], 0.45) for o, p in ctx.objects.items() if o not in a.objects)
-            fence = V.Clearance(ctx.arena_half, margin=ctx.wall_margin, avoid=keep)
-            ids = (new_id(), new_id())
-            pt = _pair_transfer(a, ctx, g, lim, (cur[anchor], cur[foll]), ids, tag, fence)
-            grp = f"{label or op}:{'+'.join(robots)}:{a.from_site}->{a.to_site}"
-            docked_here = any(b.op.lower() == "dock" and tuple(b.robots) == robots for b in acts[:i])
-            # after a dock of this step it may be compiled again from where the docked cars really are
-            # (StepContext.recompile_pair); by default it runs as compiled from the predicted poses
-            defer = docked_here and ctx.recompile_pair
-            out.append(CompiledAction(op, {anchor: pt["anchor"], foll: pt["follower"]}, grp,
-                                      1 if defer else 0, a if defer else None))
+            new = [job.pair_transfer(a, i)]
         elif op == "split" and len(robots) == 2:
             leaving, staying = robots
-            sp = R.split_run(cur[staying], cur[leaving], (new_id(), new_id()), lim, geo)
-            grp = f"{label or op}:{'+'.join(robots)}:{a.from_site}->{a.to_site}"
-            out.append(CompiledAction(op, {staying: sp["hold"], leaving: sp["drive"]}, grp))
+            sp = R.split_run(job.cur[staying], job.cur[leaving], (new_id(), new_id()), job.lim, job.geo)
+            new = [CompiledAction(op, {staying: sp["hold"], leaving: sp["drive"]}, job.group(a))]
         else:
-            ca = compile_action(a, cur, sysids, new_id, lim, geo, target_tags, ctx.object_radius, label)
-            if op == "transit" and len(robots) == 1:
-                ca = CompiledAction(op, {robots[0]: R.transit(cur[robots[0]], (float(a.path[-1][0]),
-                                    float(a.path[-1][1])), ca.scripts[robots[0]].script.script_id, lim,
-                                    clear=_clearance(ctx, ()))}, None)
-            out.append(ca)
-        for ca in out[n0:]:
+            new = [job.other(a)]
+        out += new
+        for ca in new:
             for c, comp in ca.scripts.items():
                 if comp.poses:
-                    cur[c] = comp.poses[-1]
+                    job.cur[c] = comp.poses[-1]
     return out
+
+
+@dataclass
+class _Step:
+    """What `compile_step` works with while it goes through a step's actions (`cur`: each car's pose
+    after the actions compiled so far)."""
+
+    acts: tuple[ActionLike, ...]
+    cur: dict[str, Pose]
+    sysids: Mapping[str, int]
+    new_id: Callable[[], int]
+    ctx: StepContext
+    lim: FS.CarLimits
+    geo: R.TowGeometry
+    tags: Mapping[str, int]
+    label: str
+
+    def group(self, a: ActionLike) -> str:
+        return f"{self.label or a.op.lower()}:{'+'.join(a.robots)}:{a.from_site}->{a.to_site}"
+
+    def tag(self, a: ActionLike) -> int:
+        return int(self.tags.get(a.objects[0], -1)) if a.objects else -1
+
+    def transfer(self, a: ActionLike) -> list[CompiledAction]:
+        """One car hooks the bundle where it lies now and tows it to the goal (two cars into one goal:
+        both hook, then they tow in turn, each to its own side of the goal)."""
+        ctx, geo, car = self.ctx, self.geo, a.robots[0]
+        pts = [ctx.objects[o] for o in a.objects if o in ctx.objects] or [tuple(p) for p in a.path[:-1]]
+        centre, radius = bundle_circle(pts, ctx.object_radius, geo)
+        g = replace(geo, wind_radius=radius, tail_length=ctx.tail_length.get(car, geo.tail_length))
+        goal = (float(a.path[-1][0]), float(a.path[-1][1]))
+        same = [b for b in self.acts if b.op.lower() == "transfer" and len(b.robots) == 1 and b.to_site == a.to_site]
+        if len(same) == 2:
+            # the second car passes the first object instead of ramming it
+            ref = _heading_to(_centre_of(same[1], ctx), goal)    # offsets across the second car's line
+            sd = geo.deliver_offset * (1.0 if same.index(a) == 0 else -1.0)
+            goal = (goal[0] - sd * math.sin(ref), goal[1] + sd * math.cos(ref))
+        comp = R.transfer(self.cur[car], centre, goal, self.new_id(), self.lim, g, target=self.tag(a),
+                          clear=_clearance(ctx, a.objects, [self.cur[r] for r in self.cur if r != car]))
+        if len(same) != 2:
+            return [CompiledAction(a.op.lower(), {car: comp}, None)]
+        hook, deliver = _split_at_tow(comp, self.new_id())
+        return [CompiledAction(a.op.lower(), {car: hook}, None, 0),
+                CompiledAction(a.op.lower(), {car: deliver}, None, 1 + same.index(a))]
+
+    def dock(self, a: ActionLike, i: int) -> list[CompiledAction]:
+        """Dock a pair: in place (`compile_action`), or, when the pair transfers a cluster next, where
+        the sweep starts (both cars' transits, then the follower's run along the anchor's real tail)."""
+        robots = tuple(a.robots)
+        nxt = next((b for b in self.acts[i + 1:] if b.op.lower() == "transfer" and tuple(b.robots) == robots), None)
+        if nxt is None:
+            return [compile_action(a, self.cur, self.sysids, self.new_id, self.lim, self.geo, self.tags,
+                                   self.ctx.object_radius, self.label)]
+        anchor, foll = robots
+        cur, lim, ids = self.cur, self.lim, self.new_id
+        sw = _sweep(nxt, self.ctx, self.geo, robots, (cur[anchor], cur[foll]))
+        g = replace(self.geo, tail_length=self.ctx.tail_length.get(anchor, self.geo.tail_length))
+        tr = D.dock_transits(cur[anchor], cur[foll], sw, (ids(), ids()), lim, g, _clearance(self.ctx, (), [cur[foll]]))
+        # lay the follower's run along where the anchor's tail will really lie
+        end = D.predict_tail_end(FS.sample_script(cur[anchor], tr["anchor"].script), g.tail_length)
+        sw = D.with_tail(sw, D.tail_frame(sw.anchor, end, g.tail_length), g.tail_length, g)
+        tr = D.dock_transits(cur[anchor], cur[foll], sw, (tr["anchor"].script.script_id, ids()), lim,
+                             g, _clearance(self.ctx, (), [cur[foll]]))
+        # the follower sets off once the anchor waits in place (one group: no head-on meeting)
+        dk = D.dock_run(sw, (ids(), ids()), lim, g)
+        fsegs = list(tr["follower"].script.segments) + list(dk["follower"].script.segments)
+        hold = S.Segment(S.HOLD, 0.0, FS.END_DOCKED, sum(s.timeout for s in fsegs) + 5.0)
+        a_c = FS.Compiled(S.Script(dk["anchor"].script.script_id, [hold], role=FS.ROLE_ANCHOR),
+                          dk["anchor"].poses, 0.0, ("dock",))
+        f_c = FS.Compiled(S.Script(dk["follower"].script.script_id, fsegs, role=FS.ROLE_FOLLOWER),
+                          tr["follower"].poses + dk["follower"].poses,
+                          tr["follower"].approach_length, tr["follower"].phases + dk["follower"].phases)
+        return [CompiledAction("transit", {anchor: tr["anchor"]}, None),
+                CompiledAction(a.op.lower(), {anchor: a_c, foll: f_c}, self.group(a))]
+
+    def pair_transfer(self, a: ActionLike, i: int) -> CompiledAction:
+        """The docked pair sweeps the cluster to the goal."""
+        anchor, foll = tuple(a.robots)
+        ctx = self.ctx
+        g = replace(self.geo, tail_length=ctx.tail_length.get(anchor, self.geo.tail_length))
+        # the docked pair's formation keeps its V of chain off every object it is not sweeping
+        keep = tuple((p[0], p[1], 0.45) for o, p in ctx.objects.items() if o not in a.objects)
+        fence = V.Clearance(ctx.arena_half, margin=ctx.wall_margin, avoid=keep)
+        ids = (self.new_id(), self.new_id())
+        pt = _pair_transfer(a, ctx, g, self.lim, (self.cur[anchor], self.cur[foll]), ids, self.tag(a), fence)
+        docked_here = any(b.op.lower() == "dock" and tuple(b.robots) == tuple(a.robots) for b in self.acts[:i])
+        # after a dock of this step it may be compiled again from where the docked cars really are
+        # (StepContext.recompile_pair); by default it runs as compiled from the predicted poses
+        defer = docked_here and ctx.recompile_pair
+        return CompiledAction(a.op.lower(), {anchor: pt["anchor"], foll: pt["follower"]}, self.group(a),
+                              1 if defer else 0, a if defer else None)
+
+    def other(self, a: ActionLike) -> CompiledAction:
+        """Any other action as `compile_action` has it; a solo transit keeps clear of the objects."""
+        ca = compile_action(a, self.cur, self.sysids, self.new_id, self.lim, self.geo, self.tags,
+                            self.ctx.object_radius, self.label)
+        if a.op.lower() == "transit" and len(a.robots) == 1:
+            car = a.robots[0]
+            ca = CompiledAction("transit", {car: R.transit(self.cur[car], (float(a.path[-1][0]), float(a.path[-1][1])),
+                                ca.scripts[car].script.script_id, self.lim, clear=_clearance(self.ctx, ()))}, None)
+        return ca
 
 
 def _sweep(a: ActionLike, ctx: StepContext, geo: R.TowGeometry, robots: tuple[str, ...],

@@ -126,69 +126,10 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
                              "clearance": DRAG_CLEARANCE if prim.motion in ("drag", "drag_fine") else APPROACH_CLEARANCE}
     ox, oy = float(obj[0]), float(obj[1])
     if prim.motion in ("drag_fine", "drag"):
-        # Wrap (hil/README.md "car motion recipes"): u- ends on the wrap tangent before the object,
-        # heading phi; `wind_turns` (0.9) of a circle round the object on `wrap_radius` (just above
-        # the steering-lock radius) lays the tail round it; then u pulls straight on along phi.
-        rw = g["wrap_radius"]
-        turns = g.get("wind_turns", WRAP_TURNS)
-        # a straight lead-in lays the tail out behind the car (the Dubins path may end on an arc)
-        appr = _frame(obj, phi, -DRAG_LEAD_IN, -sense * rw, phi)
-        segs.append(segment("LINE", v, "DISTANCE", tmo, "u-", float(start[0]), float(start[1])))
-        segs.append(segment("ARC", v, "DISTANCE", tmo, "u-", ox, oy, arg=sense * turns * 2 * math.pi))
-        geo.update(wrap_radius=rw, wrap_turns=turns)
-        if prim.motion == "drag_fine":
-            d = float(param)
-            # pull along the line `pull_offset` beside the object (calibration/README.md "U0 in the loop")
-            pull = np.asarray(_frame(obj, phi, 0.0, -sense * prim.pull_offset(), phi), float)
-            segs.append(_line(pull, phi, 2.0 * d, v, "DISTANCE", tmo, "u"))
-            back = 2.0 * d - g["reverse"]
-            segs.append(_line(pull, phi, back, -v, "DISTANCE", tmo, "u+"))
-            geo.update(object_distance=d, drag_distance=2.0 * d, reverse_distance=g["reverse"])
-        else:
-            # drive on until the object has stopped (it slips out of the unrolled tail), but at least
-            # min_drag (the tail must first tighten round the object), at most `far`
-            mind = g.get("min_drag", 0.3)
-            far = max(float(prim.mean[0] + prim.robot_end_mean[0]), mind) + 0.5
-            segs.append(_line(start, phi, far, v, "OBJECT_STOPPED", tmo, "u", end_arg=mind))
-            geo.update(expected_drag_distance=far - 0.5, min_drag_distance=mind)
+        segs, appr = _drag(prim, obj, phi, sense, param, start, geo)
     elif prim.motion in ("strike", "hook_strike"):
-        if prim.motion == "hook_strike":
-            segs.append(segment("HOOK", 1, "DISTANCE", 1.0, "u-"))
-            segs.append(segment("WIND", 0.4, "HOOKED", tmo, "u-", ox, oy, arg=sense * g["wind_turns"],
-                                z=g["wind_radius"]))
-        cx = ox - math.sin(phi) * sense * g["strike_reach"]
-        cy = oy + math.cos(phi) * sense * g["strike_reach"]
-        if prim.motion == "strike":
-            # run-up (hil/README.md): reach strike speed on the tangent that enters the lock circle at
-            # its point behind the object (primitive frame (-R, sense*reach), heading -sense*pi/2)
-            rs = g["strike_radius"]
-            entry = _frame(obj, phi, -rs, sense * g["strike_reach"], phi - sense * math.pi / 2)
-            stop = _frame(obj, phi, -rs, sense * (g["strike_reach"] + g.get("strike_runup", STRIKE_RUNUP)),
-                          phi - sense * math.pi / 2)
-            if g.get("strike_lead_in", 0.0) > 0.0:
-                # the Dubins u- usually ends on an arc, which leaves the chain curled beside the car; a
-                # straight lead-in (appr is `strike_lead_in` further out) lays it out behind, so the
-                # strike depends less on what the previous primitive left
-                segs.append(segment("LINE", model.robot.nav_speed, "DISTANCE", tmo, "u-", stop[0], stop[1]))
-            else:
-                appr = stop
-            if STRIKE_STANDING_START:
-                segs.append(segment("HOLD", 0.0, "TIME", STRIKE_HOLD, "u-"))
-            segs.append(segment("LINE", v, "DISTANCE", tmo, "u-", entry[0], entry[1]))
-        segs.append(segment("STRIKE", v, "DISTANCE", tmo, "u", cx, cy, arg=sense * g["strike_turns"] * 2 * math.pi,
-                            z=g["strike_radius"]))
-        if prim.motion == "hook_strike":
-            segs.append(segment("HOOK", 0, "UNHOOKED", 2.0, "u"))
-            # u+ of a plain strike is left to the next primitive's u- (the car stops where the strike
-            # ends; a Dubins path planned from a predicted pose would drag the tail over the object)
-            mend = prim.motion_end_pose(o, ph, s, pa, after)[0]
-            for piece in dubins.pieces(mend, end, model.robot.turning_radius):
-                segs.append(_piece_segment(piece, model.robot.nav_speed, tmo, "u+"))
-        geo.update(strike_radius=g["strike_radius"], strike_centre_x=cx, strike_centre_y=cy,
-                   strike_turns=g["strike_turns"], strike_speed=v)
-        if prim.motion == "strike" and g.get("strike_lead_in", 0.0) > 0.0:
-            # u- ends on an arc turning like the strike, so the chain trails on the same side every time
-            geo["final_turn"] = float(STRIKE_FINAL_TURN * sense)
+        mend = prim.motion_end_pose(o, ph, s, pa, after)[0] if prim.motion == "hook_strike" else end
+        segs, appr = _strike(prim, obj, phi, sense, model, appr, geo, mend, end)
     elif prim.motion == "hook_tow":
         segs.append(segment("HOOK", 1, "DISTANCE", 1.0, "u-"))
         segs.append(segment("WIND", v, "HOOKED", tmo, "u-", ox, oy, arg=sense * g["wind_turns"], z=g["wind_radius"]))
@@ -205,6 +146,86 @@ def describe(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, m
         geo.update(wind_radius=g["wind_radius"], wind_turns=g["wind_turns"], expected_drag_distance=reach)
     return RobotMotion(primitive=prim.name, motion=prim.motion, approach_pose=appr, start_pose=_pose(start),
                        end_pose=_pose(end), segments=tuple(segs), geometry=geo)
+
+
+def _drag(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, start: np.ndarray,
+          geo: dict[str, float]) -> tuple[list[MotionSegment], Pose]:
+    """U0/U1 (drag_fine, drag): lead-in, wrap round the object, pull along phi; and the approach pose."""
+    g, v, tmo = prim.geometry, prim.speed, prim.timeout
+    ox, oy = float(obj[0]), float(obj[1])
+    segs: list[MotionSegment] = []
+    # Wrap (hil/README.md "car motion recipes"): u- ends on the wrap tangent before the object,
+    # heading phi; `wind_turns` (0.9) of a circle round the object on `wrap_radius` (just above
+    # the steering-lock radius) lays the tail round it; then u pulls straight on along phi.
+    rw = g["wrap_radius"]
+    turns = g.get("wind_turns", WRAP_TURNS)
+    # a straight lead-in lays the tail out behind the car (the Dubins path may end on an arc)
+    appr = _frame(obj, phi, -DRAG_LEAD_IN, -sense * rw, phi)
+    segs.append(segment("LINE", v, "DISTANCE", tmo, "u-", float(start[0]), float(start[1])))
+    segs.append(segment("ARC", v, "DISTANCE", tmo, "u-", ox, oy, arg=sense * turns * 2 * math.pi))
+    geo.update(wrap_radius=rw, wrap_turns=turns)
+    if prim.motion == "drag_fine":
+        d = float(param)
+        # pull along the line `pull_offset` beside the object (calibration/README.md "U0 in the loop")
+        pull = np.asarray(_frame(obj, phi, 0.0, -sense * prim.pull_offset(), phi), float)
+        segs.append(_line(pull, phi, 2.0 * d, v, "DISTANCE", tmo, "u"))
+        back = 2.0 * d - g["reverse"]
+        segs.append(_line(pull, phi, back, -v, "DISTANCE", tmo, "u+"))
+        geo.update(object_distance=d, drag_distance=2.0 * d, reverse_distance=g["reverse"])
+    else:
+        # drive on until the object has stopped (it slips out of the unrolled tail), but at least
+        # min_drag (the tail must first tighten round the object), at most `far`
+        mind = g.get("min_drag", 0.3)
+        far = max(float(prim.mean[0] + prim.robot_end_mean[0]), mind) + 0.5
+        segs.append(_line(start, phi, far, v, "OBJECT_STOPPED", tmo, "u", end_arg=mind))
+        geo.update(expected_drag_distance=far - 0.5, min_drag_distance=mind)
+    return segs, appr
+
+
+def _strike(prim: Primitive, obj: Pose, phi: float, sense: int, model: Model, appr: Pose, geo: dict[str, float],
+            mend: np.ndarray, end: np.ndarray) -> tuple[list[MotionSegment], Pose]:
+    """U2 (strike, hook_strike): run-up (or hook and wind) then the strike at lock; and the approach pose
+    (`mend`, `end`: where a hook strike's motion ends and the predicted rest pose its u+ drives to)."""
+    g, v, tmo = prim.geometry, prim.speed, prim.timeout
+    ox, oy = float(obj[0]), float(obj[1])
+    segs: list[MotionSegment] = []
+    if prim.motion == "hook_strike":
+        segs.append(segment("HOOK", 1, "DISTANCE", 1.0, "u-"))
+        segs.append(segment("WIND", 0.4, "HOOKED", tmo, "u-", ox, oy, arg=sense * g["wind_turns"],
+                            z=g["wind_radius"]))
+    cx = ox - math.sin(phi) * sense * g["strike_reach"]
+    cy = oy + math.cos(phi) * sense * g["strike_reach"]
+    if prim.motion == "strike":
+        # run-up (hil/README.md): reach strike speed on the tangent that enters the lock circle at
+        # its point behind the object (primitive frame (-R, sense*reach), heading -sense*pi/2)
+        rs = g["strike_radius"]
+        entry = _frame(obj, phi, -rs, sense * g["strike_reach"], phi - sense * math.pi / 2)
+        stop = _frame(obj, phi, -rs, sense * (g["strike_reach"] + g.get("strike_runup", STRIKE_RUNUP)),
+                      phi - sense * math.pi / 2)
+        if g.get("strike_lead_in", 0.0) > 0.0:
+            # the Dubins u- usually ends on an arc, which leaves the chain curled beside the car; a
+            # straight lead-in (appr is `strike_lead_in` further out) lays it out behind, so the
+            # strike depends less on what the previous primitive left
+            segs.append(segment("LINE", model.robot.nav_speed, "DISTANCE", tmo, "u-", stop[0], stop[1]))
+        else:
+            appr = stop
+        if STRIKE_STANDING_START:
+            segs.append(segment("HOLD", 0.0, "TIME", STRIKE_HOLD, "u-"))
+        segs.append(segment("LINE", v, "DISTANCE", tmo, "u-", entry[0], entry[1]))
+    segs.append(segment("STRIKE", v, "DISTANCE", tmo, "u", cx, cy, arg=sense * g["strike_turns"] * 2 * math.pi,
+                        z=g["strike_radius"]))
+    if prim.motion == "hook_strike":
+        segs.append(segment("HOOK", 0, "UNHOOKED", 2.0, "u"))
+        # u+ of a plain strike is left to the next primitive's u- (the car stops where the strike
+        # ends; a Dubins path planned from a predicted pose would drag the tail over the object)
+        for piece in dubins.pieces(mend, end, model.robot.turning_radius):
+            segs.append(_piece_segment(piece, model.robot.nav_speed, tmo, "u+"))
+    geo.update(strike_radius=g["strike_radius"], strike_centre_x=cx, strike_centre_y=cy,
+               strike_turns=g["strike_turns"], strike_speed=v)
+    if prim.motion == "strike" and g.get("strike_lead_in", 0.0) > 0.0:
+        # u- ends on an arc turning like the strike, so the chain trails on the same side every time
+        geo["final_turn"] = float(STRIKE_FINAL_TURN * sense)
+    return segs, appr
 
 
 def _piece_segment(piece: dubins.Piece, speed: float, timeout: float, phase: str) -> MotionSegment:

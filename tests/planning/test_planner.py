@@ -104,7 +104,8 @@ def test_plan_steps_chain_up(fig39):
             assert s.navigation, "u- must start with a Dubins path"
             # the u- pieces lead from the previous rest pose to the approach pose
             end = trace(robot, s.navigation)[-1][1][-1]
-            assert math.hypot(end[0] - s.robot_approach_pose[0], end[1] - s.robot_approach_pose[1]) < 1e-6
+            # (within the 1e-4 m grid of the wire segments the planner emits)
+            assert math.hypot(end[0] - s.robot_approach_pose[0], end[1] - s.robot_approach_pose[1]) < 2e-4
             assert s.duration > 0
             prev, robot = s.object_after, s.robot_end_pose
         assert plan.steps[-1].object_after == plan.predicted_final
