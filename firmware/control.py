@@ -3,7 +3,16 @@
 # the per-tick methods keep state in attributes and build no containers.
 import math
 
-from protocol.geometry import wrap
+TWO_PI = 6.283185307179586
+
+
+def wrap(a):
+    """Angle to (-pi, pi]."""
+    while a > math.pi:
+        a -= TWO_PI
+    while a <= -math.pi:
+        a += TWO_PI
+    return a
 
 
 def clamp(v, lo, hi):

@@ -9,11 +9,7 @@ except ImportError:  # CPython (hil/inproc.py, tests)
 
 import math
 
-from control import circle_angle, line_progress, pursue_point, steer_for_curvature
-
-from protocol import (
-    motion_core as motion,  # segment geometry: the motion model's car part (protocol/motion.py)
-)
+from control import circle_angle, line_progress, pursue_point, steer_for_curvature, wrap
 
 # dialect constants (protocol/tailbot.xml; tests/firmware/test_fw_budget.py checks them)
 _TAILBOT_FAULT_TIMEOUT = const(1)
@@ -227,6 +223,10 @@ class Executor:
         return v
 
     def _begin(self, now):
+        # segment geometry: the motion model's car part (protocol.script.turn / split_target, see
+        # protocol/motion.py); loaded with the upload that brought the script, so no extra heap here
+        from protocol import script as motion
+
         seg = self.script.segments[self.index]
         self.seg = seg
         self.kind = seg.kind
@@ -363,7 +363,10 @@ class Executor:
                     self.progress = min(1.0, elapsed / self.seg.timeout)
                 return
             s = line_progress(est, self.ax, self.ay, self.ux, self.uy)
-            self.progress = motion.fraction(s, self.length if self.length > 1e-6 else 0.0)
+            if self.length > 1e-6:
+                self.progress = max(0.0, min(1.0, s / self.length))
+            else:
+                self.progress = 1.0
             self.geom_done = s >= self.length
             a = s + self.ld
             if a < self.ld:
@@ -380,11 +383,11 @@ class Executor:
                     self.cmd_speed = -lim
         elif k == SEG_ARC or k == SEG_WIND or k == SEG_UNWIND:
             ang = circle_angle(est, self.cx, self.cy)
-            self.swept += motion.turned(ang, self.last_ang, self.dir)
+            self.swept += wrap(ang - self.last_ang) * self.dir
             self.last_ang = ang
             total = self.sweep if self.sweep >= 0 else -self.sweep
             if total > 0:
-                self.progress = motion.fraction(self.swept, total)
+                self.progress = max(0.0, min(1.0, self.swept / total))
             self.geom_done = self.swept >= total
             r = self.radius
             if r < 0.01:
@@ -393,11 +396,11 @@ class Executor:
             self._pursue(self.cx + r * math.cos(ta), self.cy + r * math.sin(ta))
             self.cmd_speed = self.speed
         elif k == SEG_STRIKE:
-            self.swept += motion.turned(est.theta, self.last_th, self.dir)
+            self.swept += wrap(est.theta - self.last_th) * self.dir
             self.last_th = est.theta
             total = self.sweep if self.sweep >= 0 else -self.sweep
             if total > 0:
-                self.progress = motion.fraction(self.swept, total)
+                self.progress = max(0.0, min(1.0, self.swept / total))
             self.geom_done = self.swept >= total
             lock = self.p.get("STEER_MAX")
             self.cmd_steer = lock * self.dir * (-1.0 if self.reverse else 1.0)

@@ -18,7 +18,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 BUILD_FILE = "build.json"
 # protocol/ modules the firmware imports at run time (generate.py, dialect.py, build.py stay on the ground)
-PROTOCOL_RUNTIME = ("__init__.py", "codec.py", "wire.py", "wire_request.py", "script.py", "geometry.py", "motion_core.py")
+PROTOCOL_RUNTIME = ("__init__.py", "codec.py", "wire.py", "wire_request.py", "script.py")
 FIRMWARE_VERSION_TYPE_OFFICIAL = 255         # MAVLink FIRMWARE_VERSION_TYPE, the low byte of flight_sw_version
 HASH_CHARS = 8                               # flight_custom_version / middleware_custom_version: 8 bytes
 

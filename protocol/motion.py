@@ -3,8 +3,8 @@
 Why: the car's executor (firmware/executor.py), the compiler (groundstation/fleet/scripts.py), the
 planner's traces and the plots must agree on what a segment does; this is its one definition,
 tested against the firmware (tests/firmware/mp/executor_cases.py). MicroPython-safe: math only,
-tuples, no typing at run time. The car runs its part, protocol/motion_core.py (turn set-up, SPLIT
-target, progress), which this module builds on and re-exports; end poses and samples stay on the ground.
+tuples, no typing at run time. The car runs its part, `turn` and `split_target` in protocol/script.py (the
+module it loads for uploads), which this module builds on and re-exports; the rest stays on the ground.
 
 What the firmware does, per kind (angles rad, + CCW; poses (x, y, heading)):
   LINE    drives (reversing when speed < 0) along the line from its start to (x, y); it ends
@@ -23,7 +23,7 @@ What the firmware does, per kind (angles rad, + CCW; poses (x, y, heading)):
 import math
 
 from protocol.geometry import TWO_PI, wrap
-from protocol.motion_core import fraction, split_target, turn, turned
+from protocol.script import split_target, turn
 
 try:
     from micropython import const
@@ -43,6 +43,19 @@ _PAIR = const(31007)
 
 __all__ = ["TWO_PI", "end_pose", "fraction", "samples", "script_samples", "split_target", "turn", "turn_centre",
            "turned", "wrap"]
+
+
+def turned(angle, last, direction):
+    """How far (rad, > 0 when going the right way) an angle moved since `last` along `direction` (the
+    executor's progress count round a circle or in heading)."""
+    return wrap(angle - last) * direction
+
+
+def fraction(done, total):
+    """Progress in 0..1 of `done` out of `total` (1 when there is nothing to do)."""
+    if total <= 0.0:
+        return 1.0
+    return max(0.0, min(1.0, done / total))
 
 
 def turn_centre(x, y, h, sweep, speed, radius):

@@ -6,6 +6,7 @@ TAILBOT_SEG_HEADER, items 1..n are segments. Values are stored as they survive t
 params, x/y on the 1e-4 m grid), so from_mission_items(to_mission_items(s)) == s exactly.
 """
 
+import math
 import struct
 
 try:
@@ -266,3 +267,28 @@ def from_mission_items(items):
         raise ValueError("header says %d segments but %d items follow" % (n, len(items) - 1))
     segs = [segment_of(byseq[i]) for i in range(1, len(items))]
     return Script(h.get("param1", 0.0), segs, target=h.get("param3", -1.0), role=h.get("param4", 0.0))
+
+
+# ---- how the car reads a segment's geometry: the part of the motion model (protocol/motion.py) the
+# car's executor runs. Here, not in a module of its own, because the car loads this module for every
+# upload anyway, and at the 128k board heap a module more makes docking uploads fail for RAM.
+
+def turn(kind, arg, z, x, y, cx, cy):
+    """(sweep rad, radius, direction +1/-1) of a turning segment started at (x, y): ARC sweeps `arg` on
+    its start distance from the centre (cx, cy); WIND/UNWIND `arg` turns on radius z (the start
+    distance when z <= 0); STRIKE `arg` on radius z (0: the lock circle)."""
+    sweep = arg
+    r = z
+    if kind == WIND or kind == UNWIND:
+        sweep = 6.283185307179586 * arg
+    if (kind == ARC or r <= 0.0) and kind != STRIKE:
+        r = math.sqrt((x - cx) * (x - cx) + (y - cy) * (y - cy))
+    return sweep, r, (-1.0 if sweep < 0 else 1.0)
+
+
+def split_target(x, y, h, speed, arg, z):
+    """End point of a SPLIT started at (x, y, h): z along (speed >= 0) or against the heading for
+    role 1 (arg 1), where it is for role 0."""
+    d = z if int(arg) != 0 else 0.0
+    s = -1.0 if speed < 0 else 1.0
+    return x + s * d * math.cos(h), y + s * d * math.sin(h)

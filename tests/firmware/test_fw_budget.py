@@ -77,8 +77,7 @@ def _dialect_value(name: str) -> int | None:
 
 
 @pytest.mark.parametrize("path", ["firmware/app.py", "firmware/link.py", "firmware/executor.py",
-                                  "firmware/failsafe.py", "protocol/script.py", "protocol/motion.py",
-                                  "protocol/motion_core.py"])
+                                  "firmware/failsafe.py", "protocol/script.py", "protocol/motion.py"])
 def test_const_copies_of_the_dialect_match_messages_py(path: str) -> None:
     text = (ROOT / path).read_text()
     found = 0
@@ -87,7 +86,7 @@ def test_const_copies_of_the_dialect_match_messages_py(path: str) -> None:
         assert want is not None, f"{path}: {name} = const({value}) is not a dialect name; name it after one"
         assert int(value, 0) == want, f"{path}: {name} = const({value}) but protocol/messages.py says {want}"
         found += 1
-    assert found >= 4
+    assert found >= 8
     assert "import messages" not in text and "protocol.messages" not in text.replace("protocol/messages", ""), \
         f"{path} imports protocol.messages (the car keeps its constants as const())"
 
