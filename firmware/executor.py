@@ -225,7 +225,7 @@ class Executor:
     def _begin(self, now):
         # segment geometry: the motion model's car part (protocol.script.turn / split_target, see
         # protocol/motion.py); loaded with the upload that brought the script, so no extra heap here
-        from protocol import script as motion
+        from protocol import script as S
 
         seg = self.script.segments[self.index]
         self.seg = seg
@@ -251,7 +251,7 @@ class Executor:
                 bx = seg.x
                 by = seg.y
             else:
-                bx, by = motion.split_target(est.x, est.y, est.theta, self.speed, seg.arg, seg.z)
+                bx, by = S.split_target(est.x, est.y, est.theta, self.speed, seg.arg, seg.z)
             dx = bx - self.ax
             dy = by - self.ay
             self.length = math.sqrt(dx * dx + dy * dy)
@@ -267,12 +267,12 @@ class Executor:
             self.cx = seg.x
             self.cy = seg.y
             self.speed = self._speed(seg, p.get("SPD_DRAG"))
-            self.sweep, self.radius, self.dir = motion.turn(k, seg.arg, seg.z, est.x, est.y, self.cx, self.cy)
+            self.sweep, self.radius, self.dir = S.turn(k, seg.arg, seg.z, est.x, est.y, self.cx, self.cy)
             self.swept = 0.0
             self.last_ang = circle_angle(est, self.cx, self.cy)
         elif k == SEG_STRIKE:
             self.speed = self._speed(seg, p.get("SPD_STRIKE"))
-            self.sweep, _, self.dir = motion.turn(k, seg.arg, seg.z, est.x, est.y, est.x, est.y)
+            self.sweep, _, self.dir = S.turn(k, seg.arg, seg.z, est.x, est.y, est.x, est.y)
             self.swept = 0.0
             self.last_th = est.theta
         elif k == SEG_HOOK:

@@ -22,40 +22,11 @@ What the firmware does, per kind (angles rad, + CCW; poses (x, y, heading)):
 
 import math
 
+from protocol import script as S
 from protocol.geometry import TWO_PI, wrap
 from protocol.script import split_target, turn
 
-try:
-    from micropython import const
-except ImportError:  # CPython
-    def const(x):
-        return x
-
-# TAILBOT_SEG_* as const(); tests/firmware/test_fw_budget.py checks them against protocol/messages.py.
-_LINE = const(31000)
-_ARC = const(31001)
-_STRIKE = const(31002)
-_WIND = const(31003)
-_UNWIND = const(31004)
-_DOCK = const(31005)
-_SPLIT = const(31006)
-_PAIR = const(31007)
-
-__all__ = ["TWO_PI", "end_pose", "fraction", "samples", "script_samples", "split_target", "turn", "turn_centre",
-           "turned", "wrap"]
-
-
-def turned(angle, last, direction):
-    """How far (rad, > 0 when going the right way) an angle moved since `last` along `direction` (the
-    executor's progress count round a circle or in heading)."""
-    return wrap(angle - last) * direction
-
-
-def fraction(done, total):
-    """Progress in 0..1 of `done` out of `total` (1 when there is nothing to do)."""
-    if total <= 0.0:
-        return 1.0
-    return max(0.0, min(1.0, done / total))
+__all__ = ["TWO_PI", "end_pose", "samples", "script_samples", "split_target", "turn", "turn_centre", "wrap"]
 
 
 def turn_centre(x, y, h, sweep, speed, radius):
@@ -67,10 +38,10 @@ def turn_centre(x, y, h, sweep, speed, radius):
 
 def _circle(seg, x, y, h, lock_radius):
     """(centre x, centre y, radius, sweep) of a turning segment started at (x, y, h); DOCK/PAIR raise."""
-    if seg.kind == _DOCK or seg.kind == _PAIR:
+    if seg.kind == S.DOCK or seg.kind == S.PAIR:
         raise ValueError("DOCK/PAIR segments are not run by the car; dock with LINE/ARC segments ending DOCKED")
     sweep, r, _ = turn(seg.kind, seg.arg, seg.z, x, y, seg.x, seg.y)
-    if seg.kind == _STRIKE:
+    if seg.kind == S.STRIKE:
         if r <= 0.0:
             r = lock_radius
         cx, cy = turn_centre(x, y, h, sweep, seg.speed, r)
@@ -82,16 +53,16 @@ def end_pose(seg, x, y, h, lock_radius=0.233):
     """Nominal (x, y, heading) where segment `seg` started at (x, y, h) ends (`lock_radius`: the
     STRIKE circle when the segment gives none). ValueError for DOCK/PAIR."""
     k = seg.kind
-    if k == _LINE:
+    if k == S.LINE:
         dx, dy = seg.x - x, seg.y - y
         if math.sqrt(dx * dx + dy * dy) <= 1e-9:
             return seg.x, seg.y, h
         a = math.atan2(dy, dx)
         return seg.x, seg.y, (wrap(a + math.pi) if seg.speed < 0 else a)
-    if k == _SPLIT:
+    if k == S.SPLIT:
         bx, by = split_target(x, y, h, seg.speed, seg.arg, seg.z)
         return bx, by, h
-    if k == _ARC or k == _WIND or k == _UNWIND or k == _STRIKE or k == _DOCK or k == _PAIR:
+    if k == S.ARC or k == S.WIND or k == S.UNWIND or k == S.STRIKE or k == S.DOCK or k == S.PAIR:
         cx, cy, r, sweep = _circle(seg, x, y, h, lock_radius)
         a = math.atan2(y - cy, x - cx) + sweep
         return cx + r * math.cos(a), cy + r * math.sin(a), wrap(h + sweep)
@@ -105,7 +76,7 @@ def samples(seg, x, y, h, step=0.02, lock_radius=0.233):
     k = seg.kind
     out = [(x, y, h)]
     ex, ey, eh = end_pose(seg, x, y, h, lock_radius)
-    if k == _LINE or k == _SPLIT:
+    if k == S.LINE or k == S.SPLIT:
         d = math.sqrt((ex - x) * (ex - x) + (ey - y) * (ey - y))
         if d < 1e-9:
             return out
@@ -113,7 +84,7 @@ def samples(seg, x, y, h, step=0.02, lock_radius=0.233):
         for i in range(1, n - 1):
             t = i * (1.0 / (n - 1))
             out.append((x + t * (ex - x), y + t * (ey - y), eh))
-    elif k == _ARC or k == _WIND or k == _UNWIND or k == _STRIKE:
+    elif k == S.ARC or k == S.WIND or k == S.UNWIND or k == S.STRIKE:
         cx, cy, r, sweep = _circle(seg, x, y, h, lock_radius)
         a0 = math.atan2(y - cy, x - cx)
         n = max(2, int(abs(sweep) * r / step))

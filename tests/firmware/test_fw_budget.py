@@ -77,7 +77,7 @@ def _dialect_value(name: str) -> int | None:
 
 
 @pytest.mark.parametrize("path", ["firmware/app.py", "firmware/link.py", "firmware/executor.py",
-                                  "firmware/failsafe.py", "protocol/script.py", "protocol/motion.py"])
+                                  "firmware/failsafe.py", "protocol/script.py"])
 def test_const_copies_of_the_dialect_match_messages_py(path: str) -> None:
     text = (ROOT / path).read_text()
     found = 0
