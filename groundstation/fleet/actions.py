@@ -13,13 +13,11 @@ from dataclasses import dataclass, replace
 from typing import Protocol
 
 from groundstation.fleet import scripts as FS
+from groundstation.geometry import Point, Pose
 from groundstation.mocct import docking as D
 from groundstation.mocct import recipes as R
 from groundstation.planning import validity as V
 from protocol import script as S
-
-Pose = tuple[float, float, float]
-Point = tuple[float, float]
 
 
 class ActionLike(Protocol):
@@ -183,7 +181,7 @@ class _Step:
         same = [b for b in self.acts if b.op.lower() == "transfer" and len(b.robots) == 1 and b.to_site == a.to_site]
         if len(same) == 2:
             # the second car passes the first object instead of ramming it
-            ref = _heading_to(_centre_of(same[1], ctx), goal)    # offsets across the second car's line
+            ref = R.heading_to(_centre_of(same[1], ctx), goal)    # offsets across the second car's line
             sd = geo.deliver_offset * (1.0 if same.index(a) == 0 else -1.0)
             goal = (goal[0] - sd * math.sin(ref), goal[1] + sd * math.cos(ref))
         comp = R.transfer(self.cur[car], centre, goal, self.new_id(), self.lim, g, target=self.tag(a),
@@ -263,10 +261,6 @@ def _sweep(a: ActionLike, ctx: StepContext, geo: R.TowGeometry, robots: tuple[st
         others += (cars[1][:2],)                # the follower waits parked while the anchor gets in place
     return D.pair_sweep(pts, goal, tail, ctx.object_radius, geo, ctx.arena_half, cars=cars, others=others,
                         free_dock=True, keep_off=keep)
-
-
-def _heading_to(a: Point, b: Point) -> float:
-    return math.atan2(b[1] - a[1], b[0] - a[0])
 
 
 def _centre_of(a: ActionLike, ctx: StepContext) -> Point:
