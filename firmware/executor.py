@@ -9,7 +9,7 @@ except ImportError:  # CPython (hil/inproc.py, tests)
 
 import math
 
-from control import TWO_PI, circle_angle, line_progress, pursue_point, steer_for_curvature, wrap
+from control import circle_angle, line_progress, pursue_point, steer_for_curvature, wrap
 
 # dialect constants (protocol/tailbot.xml; tests/firmware/test_fw_budget.py checks them)
 _TAILBOT_FAULT_TIMEOUT = const(1)
@@ -223,6 +223,10 @@ class Executor:
         return v
 
     def _begin(self, now):
+        # segment geometry: the motion model's car part (protocol.script.turn / split_target, see
+        # protocol/motion.py); loaded with the upload that brought the script, so no extra heap here
+        from protocol import script as S
+
         seg = self.script.segments[self.index]
         self.seg = seg
         self.kind = seg.kind
@@ -247,12 +251,7 @@ class Executor:
                 bx = seg.x
                 by = seg.y
             else:
-                d = seg.z
-                if int(seg.arg) == 0:
-                    d = 0.0
-                s = -1.0 if self.speed < 0 else 1.0
-                bx = est.x + s * d * math.cos(est.theta)
-                by = est.y + s * d * math.sin(est.theta)
+                bx, by = S.split_target(est.x, est.y, est.theta, self.speed, seg.arg, seg.z)
             dx = bx - self.ax
             dy = by - self.ay
             self.length = math.sqrt(dx * dx + dy * dy)
@@ -267,23 +266,13 @@ class Executor:
         elif k == SEG_ARC or k == SEG_WIND or k == SEG_UNWIND:
             self.cx = seg.x
             self.cy = seg.y
-            if k == SEG_ARC:
-                self.speed = self._speed(seg, p.get("SPD_DRAG"))
-                self.sweep = seg.arg
-                self.radius = math.sqrt((est.x - self.cx) ** 2 + (est.y - self.cy) ** 2)
-            else:
-                self.speed = self._speed(seg, p.get("SPD_DRAG"))
-                self.sweep = TWO_PI * seg.arg
-                self.radius = seg.z
-                if self.radius <= 0.0:
-                    self.radius = math.sqrt((est.x - self.cx) ** 2 + (est.y - self.cy) ** 2)
-            self.dir = -1.0 if self.sweep < 0 else 1.0
+            self.speed = self._speed(seg, p.get("SPD_DRAG"))
+            self.sweep, self.radius, self.dir = S.turn(k, seg.arg, seg.z, est.x, est.y, self.cx, self.cy)
             self.swept = 0.0
             self.last_ang = circle_angle(est, self.cx, self.cy)
         elif k == SEG_STRIKE:
             self.speed = self._speed(seg, p.get("SPD_STRIKE"))
-            self.sweep = seg.arg
-            self.dir = -1.0 if self.sweep < 0 else 1.0
+            self.sweep, _, self.dir = S.turn(k, seg.arg, seg.z, est.x, est.y, est.x, est.y)
             self.swept = 0.0
             self.last_th = est.theta
         elif k == SEG_HOOK:
