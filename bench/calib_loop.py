@@ -21,8 +21,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from calibration.fit import fit_primitive  # noqa: E402
-from calibration.models import load_model  # noqa: E402
 from calibration.runner import EXECUTORS, ExecutorOptions, load_executor_plugins, run_campaign, run_seed  # noqa: E402
+from groundstation.planning.model_file import read_model_file  # noqa: E402
 
 
 def per_run(name: str, params: dict, prim: str, n: int) -> list[float]:
@@ -50,7 +50,7 @@ def main() -> int:
     for label, params in (("hil, physics poses", {"camera": False}), ("hil, camera+tracker", {})):
         m = statistics.median(per_run("hil", params, "U1", a.timing_runs))
         print(f"{label:<21} {m:6.2f} s  {m / base:5.2f}x")
-    paper = load_model("paper")
+    paper = read_model_file("paper")
     with tempfile.TemporaryDirectory() as tmp:
         for prim in ("U1", "U2"):
             p = paper.primitives[prim].displacement

@@ -23,7 +23,9 @@ from typing import Any
 import numpy as np
 
 from calibration.fit import fit_gaussian
-from calibration.models import DEFAULT_UNITS, Gaussian, PrimitiveModel, angle_dims, load_model, wrap_pi
+from calibration.model_merge import angle_dims
+from groundstation.geometry import wrap_array
+from groundstation.planning.model_file import DEFAULT_UNITS, Gaussian, PrimitiveModel, read_model_file
 
 _REL_TOL = 1e-10
 
@@ -45,7 +47,7 @@ def mean_diff(a: Gaussian, b: Gaussian, units: tuple[str, ...] = DEFAULT_UNITS, 
     if not wrap:
         return d
     ang = angle_dims(units)
-    d[ang] = wrap_pi(d[ang])
+    d[ang] = wrap_array(d[ang])
     return d
 
 
@@ -108,7 +110,7 @@ def _displacement(p: PrimitiveModel) -> Gaussian | None:
 
 def compare_models(path_a: str, path_b: str) -> dict[str, Any]:
     """The JSON document `--json` prints."""
-    ma, mb = load_model(path_a), load_model(path_b)
+    ma, mb = read_model_file(path_a), read_model_file(path_b)
     out: dict[str, Any] = {"a": path_a, "b": path_b, "primitives": {},
                            "only_in_a": sorted(set(ma.primitives) - set(mb.primitives)),
                            "only_in_b": sorted(set(mb.primitives) - set(ma.primitives))}

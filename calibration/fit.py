@@ -28,8 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from calibration.models import DEFAULT_UNITS, Gaussian, PrimitiveModel, today, wrap_pi
+from calibration.model_merge import today
 from groundstation.errors import BadInput
+from groundstation.geometry import wrap_array
+from groundstation.planning.model_file import DEFAULT_UNITS, Gaussian, PrimitiveModel
 
 ANGLE_MODES = ("unwrapped", "circular")
 ROTATION_SENSES = {"cw": -1, "ccw": 1}
@@ -137,7 +139,7 @@ def fit_gaussian(samples: np.ndarray, units: tuple[str, ...] = DEFAULT_UNITS, an
         for j, u in enumerate(units):
             if u == "rad":
                 mu = circular_mean(x[:, j])
-                x[:, j] = mu + wrap_pi(x[:, j] - mu)
+                x[:, j] = mu + wrap_array(x[:, j] - mu)
     mean = x.mean(axis=0)
     cov = np.cov(x, rowvar=False, ddof=1)
     if angles == "circular":
@@ -247,7 +249,7 @@ def _fit_u0(good: list[RunRecord], bad: Counter[str], angles: str, source: str) 
     extra = _rejected_extra(bad)
     if all("predicted" in r.extra for r in used):
         res = np.array([r.displacement for r in used]) - np.array([r.extra["predicted"] for r in used], dtype=float)
-        res[:, 2] = wrap_pi(res[:, 2])
+        res[:, 2] = wrap_array(res[:, 2])
         g = fit_gaussian(res, ("cm", "cm", "cm"))        # residuals are small: no circular statistics
         noise = Gaussian(np.zeros(3), g.cov, g.samples)
         extra["residual_mean"] = [round(float(x), 6) for x in g.mean]

@@ -400,9 +400,9 @@ class ModelExecutor:
 
 
 def model_factory(opts: ExecutorOptions) -> RunExecutor:
-    from calibration.models import load_model
+    from groundstation.planning.model_file import read_model_file
 
-    m = load_model(opts.model or "paper")
+    m = read_model_file(opts.model or "paper")
     p = m.primitives.get(opts.primitive)
     if p is None or p.displacement is None:
         raise BadInput(f"model {opts.model or 'paper'} has no gaussian entry for {opts.primitive}; "
@@ -585,15 +585,16 @@ def _choose_executor(args: Any) -> tuple[str, RunExecutor]:
 
 def _model_rotation(model: str, primitive: str) -> str:
     """The rotation sense the model file states for the primitive (default cw, the dissertation's)."""
-    from calibration.models import load_model
+    from groundstation.planning.model_file import read_model_file
 
-    p = load_model(model).primitives.get(primitive)
+    p = read_model_file(model).primitives.get(primitive)
     return str(p.extra.get("rotation", "cw")) if p is not None else "cw"
 
 
 def _cmd_primitives(args: Any) -> int:
     from calibration.fit import fit_primitive
-    from calibration.models import ModelFile, load_model, merge_models, save_model, today
+    from calibration.model_merge import merge_models, save_model, today
+    from groundstation.planning.model_file import ModelFile, read_model_file
 
     if args.jobs is not None and args.jobs < 1:
         raise BadInput(f"--jobs is {args.jobs}; it must be at least 1")
@@ -621,7 +622,7 @@ def _cmd_primitives(args: Any) -> int:
     model_entry = dataclasses.replace(fit.model, extra={**fit.model.extra, **run_id})
     new = ModelFile(primitives={args.primitive: model_entry}, source=model_entry.source or "", created=today())
     if out.exists() or args.base:
-        old = load_model(out if out.exists() else args.base)
+        old = read_model_file(out if out.exists() else args.base)
         prev = old.primitives.get(args.primitive)
         if args.merge == "pool" and prev is not None and all(prev.extra.get(k) == v for k, v in run_id.items()):
             raise BadInput(f"{out}: {args.primitive} already holds the runs of {rf.name} (seed {args.seed}); "

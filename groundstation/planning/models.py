@@ -15,19 +15,25 @@ resampled with replacement).
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from groundstation.errors import BadInput
+from groundstation.planning.model_file import (  # noqa: F401  (models_dir, resolve_model: documented here too)
+    KINDS,
+    SCHEMA,
+    EntryReader,
+    PrimitiveModel,
+    models_dir,
+    parse_model_file,
+    read_model_doc,
+    resolve_model,
+)
 
-SCHEMA = 1
-KINDS = ("analytic", "gaussian", "table")
 MOTIONS = ("drag_fine", "drag", "strike", "hook_tow", "snare_drag", "hook_strike")
 SENSES = {"cw": -1, "ccw": 1}
 CM = 0.01
@@ -333,84 +339,11 @@ class Model:
         return self.primitives[name]
 
 
-def models_dir() -> Path:
-    """calibration/models/ of the installed package (resolved via importlib.resources)."""
-    return Path(str(resources.files("calibration") / "models"))
-
-
-def resolve_model(ref: str | Path) -> Path:
-    p = Path(ref)
-    if p.suffix == ".json" and p.is_file():
-        return p
-    shipped = models_dir() / f"{p.name if p.suffix == '.json' else str(ref)}"
-    if shipped.suffix != ".json":
-        shipped = shipped.with_name(shipped.name + ".json")
-    if not p.suffix and shipped.is_file():
-        return shipped
-    if p.is_file():
-        return p
-    known = ", ".join(sorted(q.stem for q in models_dir().glob("*.json")))
-    raise BadInput(f"model {str(ref)!r} not found: give a model JSON path or a name in calibration/models/ ({known})")
-
-
 def load_model(ref: str | Path = "paper", *, tail_length: float | None = None,
                object_radius: float | None = None) -> Model:
     """Load and validate a model file; `tail_length`/`object_radius` (m) override the file's values."""
-    path = resolve_model(ref)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise BadInput(f"{path}: cannot read model file ({exc})") from exc
-    except json.JSONDecodeError as exc:
-        raise BadInput(f"{path}: not valid JSON ({exc}); fix the syntax") from exc
+    doc, path = read_model_doc(ref)
     return parse_model(doc, str(path), tail_length=tail_length, object_radius=object_radius)
-
-
-class _Reader:
-    def __init__(self, where: str):
-        self.where = where
-
-    def fail(self, key: str, msg: str):
-        raise BadInput(f"{self.where}: {key}: {msg}")
-
-    def num(self, d: dict, key: str, prefix: str, default: float | None = None, positive=False,
-            lo: float | None = None) -> float:
-        if key not in d:
-            if default is None:
-                self.fail(prefix + key, "missing; add it")
-            return float(default)
-        v = d[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
-            self.fail(prefix + key, f"must be a finite number, got {v!r}")
-        if positive and v <= 0:
-            self.fail(prefix + key, f"must be > 0, got {v}")
-        if lo is not None and v < lo:
-            self.fail(prefix + key, f"must be >= {lo}, got {v}")
-        return float(v)
-
-    def matrix(self, d: dict, key: str, prefix: str, shape: tuple[int, ...]) -> np.ndarray:
-        if key not in d:
-            self.fail(prefix + key, f"missing; add a {'x'.join(map(str, shape))} list of numbers")
-        try:
-            a = np.asarray(d[key], dtype=float)
-        except (TypeError, ValueError):
-            self.fail(prefix + key, "must be a list of numbers")
-        if shape[0] == -1:
-            if a.ndim != 2 or a.shape[1] != shape[1] or a.shape[0] < 1:
-                self.fail(prefix + key, f"must be a non-empty list of [dx, dy, dtheta] rows, got shape {a.shape}")
-        elif a.shape != shape:
-            self.fail(prefix + key, f"must have shape {shape}, got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            self.fail(prefix + key, "must hold finite numbers only")
-        return a
-
-    def cov(self, d: dict, key: str, prefix: str) -> np.ndarray:
-        c = self.matrix(d, key, prefix, (3, 3))
-        if not np.allclose(c, c.T, atol=1e-9):
-            self.fail(prefix + key, "must be symmetric")
-        if np.linalg.eigvalsh(c).min() < -1e-9:
-            self.fail(prefix + key, "must be positive semi-definite")
-        return c
 
 
 def _to_si(v: np.ndarray) -> np.ndarray:
@@ -425,14 +358,10 @@ def _cov_to_si(c: np.ndarray) -> np.ndarray:
 
 def parse_model(doc: Any, where: str = "<model>", *, tail_length: float | None = None,
                 object_radius: float | None = None) -> Model:
-    r = _Reader(where)
-    if not isinstance(doc, dict):
-        r.fail("(top level)", "must be a JSON object with schema and primitives")
-    if doc.get("schema") != SCHEMA:
-        r.fail("schema", f"must be {SCHEMA}, got {doc.get('schema')!r}")
-    rob = doc.get("robot", {})
-    tail = doc.get("tail", {})
-    objd = doc.get("object", {})
+    """The planner's view (SI units, signed theta, executor geometry) of a document `model_file` validates."""
+    mf = parse_model_file(doc, where)
+    r = EntryReader(where)
+    rob, tail, objd = (mf.extra.get(key, {}) for key in ("robot", "tail", "object"))
     for key, val in (("robot", rob), ("tail", tail), ("object", objd)):
         if not isinstance(val, dict):
             r.fail(key, "must be an object")
@@ -444,104 +373,113 @@ def parse_model(doc: Any, where: str = "<model>", *, tail_length: float | None =
     )
     L = tail_length if tail_length is not None else r.num(tail, "length_cm", "tail.", 70.0, positive=True) * CM
     rad = object_radius if object_radius is not None else r.num(objd, "radius_cm", "object.", 7.5, positive=True) * CM
-    prims = doc.get("primitives")
-    if not isinstance(prims, dict) or not prims:
-        r.fail("primitives", "must be a non-empty object mapping primitive names to their models")
-    out: dict[str, Primitive] = {}
-    for name, p in prims.items():
-        out[name] = _parse_primitive(r, name, p, L, rad)
-    return Model(primitives=out, robot=robot, tail_length=L, object_radius=rad,
-                 source=str(doc.get("source", "")), path=where)
+    out = {name: _primitive(r, pm, L, rad) for name, pm in mf.primitives.items()}
+    return Model(primitives=out, robot=robot, tail_length=L, object_radius=rad, source=mf.source, path=where)
 
 
 _GEOMETRY_KEYS = ("wrap_radius_cm", "reverse_cm", "strike_radius_cm", "strike_reach_cm", "strike_runup_cm",
                   "wind_radius_cm", "tow_cm", "min_drag_cm", "lead_in_cm", "strike_lead_in_cm", "pull_offset_cm")
 _OPTIONAL_LENGTHS = ("strike_lead_in_cm", "pull_offset_cm")
+_NEEDS = {"strike": ("strike_radius", "strike_reach", "strike_turns"),
+          "hook_strike": ("strike_radius", "strike_reach", "strike_turns", "wind_turns"),
+          "hook_tow": ("wind_turns", "tow"), "snare_drag": ("wind_turns",), "drag_fine": ("reverse",)}
 
 
-def _parse_primitive(r: _Reader, name: str, p: Any, L: float, rad: float) -> Primitive:
-    pre = f"primitives.{name}."
-    if not isinstance(p, dict):
-        r.fail(pre[:-1], "must be an object with at least 'kind'")
-    kind = p.get("kind")
-    if kind not in KINDS:
-        r.fail(pre + "kind", f"must be one of {', '.join(KINDS)}, got {kind!r}")
+@dataclass(frozen=True)
+class _Displacement:
+    """An entry's object model in SI units with theta signed for its measured sense."""
+
+    mean: np.ndarray
+    cov: np.ndarray
+    table: np.ndarray | None = None
+    d_range: tuple[float, float] = (0.0, 0.0)
+    per_d: np.ndarray | None = None
+
+
+def _primitive(r: EntryReader, pm: PrimitiveModel, L: float, rad: float) -> Primitive:
+    """Why: the entry's planner keys (kept in `extra` by the shared reader) become executor geometry."""
+    p, pre = pm.extra, f"primitives.{pm.name}."
     rot = p.get("rotation", "cw")
     if rot not in SENSES:
         r.fail(pre + "rotation", f"must be 'cw' or 'ccw', got {rot!r}")
     sense = SENSES[rot]
-    motion = p.get("motion", "drag_fine" if kind == "analytic" else None)
+    motion = p.get("motion", "drag_fine" if pm.kind == "analytic" else None)
     if motion is None:
-        motion = {"U1": "drag", "U2": "strike"}.get(name)
+        motion = {"U1": "drag", "U2": "strike"}.get(pm.name)
     if motion not in MOTIONS:
         r.fail(pre + "motion", f"must be one of {', '.join(MOTIONS)}, got {motion!r}")
-    speed = r.num(p, "speed", pre, 0.4, positive=True)
+    timing = {k: r.num(p, k, pre, lo=0.0) for k in ("init_s", "motion_s", "termination_s") if k in p}
+    if "drag_rate" in p:
+        timing["drag_rate"] = r.num(p, "drag_rate", pre, positive=True)
+    end = pm.robot_end
+    disp = _displacement(r, pm, pre, sense, L)
+    return Primitive(
+        name=pm.name, kind=pm.kind, motion=motion, measured_sense=sense,
+        speed=r.num(p, "speed", pre, 0.4, positive=True), mean=disp.mean, cov=disp.cov, table=disp.table,
+        robot_end_mean=_to_si(end.mean) if end else np.zeros(3),
+        robot_end_cov=_cov_to_si(end.cov) if end else np.zeros((3, 3)),
+        geometry=_geometry(r, p, pre, motion), d_range=disp.d_range, object_radius=rad,
+        timeout=r.num(p, "timeout_s", pre, 10.0, positive=True), description=str(p.get("description", "")),
+        timing=timing, path_waypoint=_waypoint(r, p, pre), per_d=disp.per_d,
+    )
+
+
+def _geometry(r: EntryReader, p: dict, pre: str, motion: str) -> dict[str, float]:
+    """Executor geometry in metres (turn counts as they are), with the keys the motion needs."""
     geometry: dict[str, float] = {}
     for key in _GEOMETRY_KEYS:
-        if key in p:
-            if key in _OPTIONAL_LENGTHS:        # 0 = none
-                geometry[key[:-3]] = r.num(p, key, pre, lo=0.0) * CM
-            else:
-                geometry[key[:-3]] = r.num(p, key, pre, positive=True) * CM
+        if key in p:           # an optional length may be 0 (= none)
+            geometry[key[:-3]] = r.num(p, key, pre, positive=key not in _OPTIONAL_LENGTHS,
+                                       lo=0.0 if key in _OPTIONAL_LENGTHS else None) * CM
     for key in ("strike_turns", "wind_turns"):
         if key in p:
             geometry[key] = r.num(p, key, pre, positive=True)
     geometry.setdefault("wrap_radius", 0.20)
     geometry.setdefault("wind_radius", geometry["wrap_radius"])
-    needs = {"strike": ("strike_radius", "strike_reach", "strike_turns"),
-             "hook_strike": ("strike_radius", "strike_reach", "strike_turns", "wind_turns"),
-             "hook_tow": ("wind_turns", "tow"), "snare_drag": ("wind_turns",), "drag_fine": ("reverse",)}
-    for key in needs.get(motion, ()):
+    for key in _NEEDS.get(motion, ()):
         if key not in geometry:
             unit = "" if key.endswith("turns") else "_cm"
             r.fail(pre + key + unit, f"missing; motion {motion!r} needs it")
-    timeout = r.num(p, "timeout_s", pre, 10.0, positive=True)
-    timing = {k: r.num(p, k, pre, lo=0.0) for k in ("init_s", "motion_s", "termination_s") if k in p}
-    if "drag_rate" in p:
-        timing["drag_rate"] = r.num(p, "drag_rate", pre, positive=True)
-    zero3 = np.zeros(3)
-    re = p.get("robot_end", {"mean": [0, 0, 0], "cov": [[0] * 3] * 3})
-    if not isinstance(re, dict):
-        r.fail(pre + "robot_end", "must be an object with mean and cov")
-    re_mean = _to_si(r.matrix(re, "mean", pre + "robot_end.", (3,)))
-    re_cov = _cov_to_si(r.cov(re, "cov", pre + "robot_end."))
-    table = None
-    d_range = (0.0, 0.0)
-    sign = np.array([1.0, 1.0, sense])
-    if kind == "analytic":
-        if p.get("model", "pulley") != "pulley":
-            r.fail(pre + "model", f"unknown analytic model {p.get('model')!r}; the only one is 'pulley' (eq 3.8)")
-        lmin = r.num(p, "L_min_cm", pre, positive=True) * CM
-        if lmin >= L:
-            r.fail(pre + "L_min_cm", f"must be shorter than the tail ({L / CM:.1f} cm)")
-        d_max = (L - lmin) / 2.0          # the robot drags 2d <= L - L_min (eq 3.8)
-        d_min = min(r.num(p, "d_min_cm", pre, 2.0, positive=True) * CM, d_max)
-        d_range = (d_min, d_max)
-        cov = _cov_to_si(r.cov(p, "noise_cov", pre)) if "noise_cov" in p else np.diag([1e-6, 1e-6, 1e-4])
-        mean = zero3
-        if "per_d" in p:
-            g = r.matrix(p, "per_d", pre, (3,))
-            if not 0.05 <= g[0] <= 10.0:
-                r.fail(pre + "per_d", f"x per cm of d must be in 0.05..10 (eq 3.8: 1), got {g[0]:g}; recalibrate U0")
-            per_d = np.array([g[0], g[1], sense * g[2] / CM])
-    elif kind == "gaussian":
-        mean = _to_si(r.matrix(p, "mean", pre, (3,))) * sign
-        cov = _cov_to_si(r.cov(p, "cov", pre)) * np.outer(sign, sign)
-    else:
-        table = _to_si(r.matrix(p, "samples_table", pre, (-1, 3))) * sign
-        mean = table.mean(axis=0)
-        cov = np.cov(table.T) if table.shape[0] > 1 else np.zeros((3, 3))
-    if kind != "analytic" and "per_d" in p:
+    return geometry
+
+
+def _displacement(r: EntryReader, pm: PrimitiveModel, pre: str, sense: int, L: float) -> _Displacement:
+    p = pm.extra
+    if pm.kind != "analytic" and "per_d" in p:
         r.fail(pre + "per_d", "only an analytic (U0) entry has a displacement per cm of d; remove it")
-    waypoint = None
-    if "path_waypoint" in p:
-        wp = r.matrix(p, "path_waypoint", pre, (2,))
-        if not (0.0 <= wp[0] <= 1.0 and -1.0 <= wp[1] <= 1.0):
-            r.fail(pre + "path_waypoint", f"must be [along 0..1, left -1..1] fractions of the chord, got {wp.tolist()}")
-        waypoint = (float(wp[0]), float(wp[1]))
-    return Primitive(
-        name=name, kind=kind, motion=motion, measured_sense=sense, speed=speed, mean=mean, cov=cov,
-        table=table, robot_end_mean=re_mean, robot_end_cov=re_cov, geometry=geometry, d_range=d_range,
-        object_radius=rad, timeout=timeout, description=str(p.get("description", "")), timing=timing,
-        path_waypoint=waypoint, per_d=per_d if kind == "analytic" and "per_d" in p else None,
-    )
+    sign = np.array([1.0, 1.0, sense])
+    if pm.kind == "gaussian":
+        assert pm.displacement is not None          # the shared reader requires mean and cov
+        return _Displacement(_to_si(pm.displacement.mean) * sign,
+                             _cov_to_si(pm.displacement.cov) * np.outer(sign, sign))
+    if pm.kind == "table":
+        assert pm.table is not None
+        table = _to_si(pm.table) * sign
+        return _Displacement(table.mean(axis=0), np.cov(table.T) if table.shape[0] > 1 else np.zeros((3, 3)),
+                             table=table)
+    if p.get("model", "pulley") != "pulley":
+        r.fail(pre + "model", f"unknown analytic model {p.get('model')!r}; the only one is 'pulley' (eq 3.8)")
+    if pm.l_min is None:
+        r.fail(pre + "L_min_cm", "missing; add it")
+    lmin = pm.l_min * CM
+    if lmin >= L:
+        r.fail(pre + "L_min_cm", f"must be shorter than the tail ({L / CM:.1f} cm)")
+    d_max = (L - lmin) / 2.0          # the robot drags 2d <= L - L_min (eq 3.8)
+    d_min = min(r.num(p, "d_min_cm", pre, 2.0, positive=True) * CM, d_max)
+    cov = _cov_to_si(pm.noise.cov) if pm.noise is not None else np.diag([1e-6, 1e-6, 1e-4])
+    per_d = None
+    if "per_d" in p:
+        g = r.matrix(p, "per_d", pre, (3,))
+        if not 0.05 <= g[0] <= 10.0:
+            r.fail(pre + "per_d", f"x per cm of d must be in 0.05..10 (eq 3.8: 1), got {g[0]:g}; recalibrate U0")
+        per_d = np.array([g[0], g[1], sense * g[2] / CM])
+    return _Displacement(np.zeros(3), cov, d_range=(d_min, d_max), per_d=per_d)
+
+
+def _waypoint(r: EntryReader, p: dict, pre: str) -> tuple[float, float] | None:
+    if "path_waypoint" not in p:
+        return None
+    wp = r.matrix(p, "path_waypoint", pre, (2,))
+    if not (0.0 <= wp[0] <= 1.0 and -1.0 <= wp[1] <= 1.0):
+        r.fail(pre + "path_waypoint", f"must be [along 0..1, left -1..1] fractions of the chord, got {wp.tolist()}")
+    return (float(wp[0]), float(wp[1]))

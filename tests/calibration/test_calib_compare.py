@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from calibration.compare import bhattacharyya, compare_models, kl, register
-from calibration.models import Gaussian, load_model, save_model
+from calibration.model_merge import save_model
+from groundstation.planning.model_file import Gaussian
+from groundstation.planning.model_file import read_model_file as load_model
 
 COV = np.array([[5.1673, 1.6611, 0.2215], [1.6611, 1.4337, 0.1414], [0.2215, 0.1414, 0.0183]])
 

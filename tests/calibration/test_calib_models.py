@@ -1,4 +1,5 @@
-"""Model files: validation errors name file, primitive, key and fix; merge pools statistics exactly."""
+"""Model files (read by groundstation/planning/model_file.py, written and merged by calibration/model_merge.py):
+validation errors name file, primitive, key and fix; merge pools statistics exactly."""
 
 from __future__ import annotations
 
@@ -8,16 +9,10 @@ import json
 import numpy as np
 import pytest
 
-from calibration.models import (
-    Gaussian,
-    ModelFile,
-    load_model,
-    merge_models,
-    model_to_dict,
-    parse_model,
-    pool,
-    save_model,
-)
+from calibration.model_merge import merge_models, model_to_dict, pool, save_model
+from groundstation.planning.model_file import Gaussian, ModelFile
+from groundstation.planning.model_file import parse_model_file as parse_model
+from groundstation.planning.model_file import read_model_file as load_model
 from groundstation.errors import BadInput
 
 DOC = {
@@ -64,25 +59,27 @@ def _set(path, value):
 @pytest.mark.parametrize("path,value,match", [
     (("schema",), 2, "schema"),
     (("primitives",), {}, "primitives"),
-    (("primitives", "U1", "kind"), "neural", r"U1.*'kind'.*analytic, gaussian, table"),
-    (("primitives", "U1", "mean"), [1, 2], r"U1.*'mean'.*shape"),
-    (("primitives", "U1", "mean"), [1, float("nan"), 2], r"U1.*'mean'.*NaN"),
-    (("primitives", "U1", "cov"), [[1, 0], [0, 1]], r"U1.*'cov'.*shape.*3x3"),
-    (("primitives", "U1", "cov"), [[1, 0.5, 0], [0, 1, 0], [0, 0, 1]], r"U1.*'cov'.*not symmetric.*positive semi-definite"),
-    (("primitives", "U1", "cov"), [[1, 2, 0], [2, 1, 0], [0, 0, 1]], r"U1.*'cov'.*not positive semi-definite"),
-    (("primitives", "U1", "cov"), [[1, 0, 0], [0, float("inf"), 0], [0, 0, 1]], r"U1.*NaN or infinity"),
-    (("primitives", "U1", "robot_end", "cov"), [[3, 0, 0], [0, -0.1, 0], [0, 0, 0]], r"U1.*robot_end.cov"),
-    (("primitives", "U1", "samples"), 0, r"U1.*'samples'"),
-    (("primitives", "U0", "L_min_cm"), -3, r"U0.*'L_min_cm'.*> 0"),
-    (("primitives", "U0", "noise_cov"), [[0.25, 0, 0], [0, -1, 0], [0, 0, 0]], r"U0.*'noise_cov'.*positive semi-definite"),
-    (("primitives", "U1", "units"), ["cm", "cm"], r"U1.*'units'"),
+    (("primitives", "U1", "kind"), "neural", r"primitives\.U1\.kind: .*analytic, gaussian, table"),
+    (("primitives", "U1", "mean"), [1, 2], r"primitives\.U1\.mean: .*shape"),
+    (("primitives", "U1", "mean"), [1, float("nan"), 2], r"primitives\.U1\.mean: .*NaN"),
+    (("primitives", "U1", "cov"), [[1, 0], [0, 1]], r"primitives\.U1\.cov: .*shape.*3x3"),
+    (("primitives", "U1", "cov"), [[1, 0.5, 0], [0, 1, 0], [0, 0, 1]],
+     r"primitives\.U1\.cov: .*not symmetric.*positive semi-definite"),
+    (("primitives", "U1", "cov"), [[1, 2, 0], [2, 1, 0], [0, 0, 1]], r"primitives\.U1\.cov: .*not positive semi-definite"),
+    (("primitives", "U1", "cov"), [[1, 0, 0], [0, float("inf"), 0], [0, 0, 1]], r"U1\.cov: .*NaN or infinity"),
+    (("primitives", "U1", "robot_end", "cov"), [[3, 0, 0], [0, -0.1, 0], [0, 0, 0]], r"U1\.robot_end\.cov"),
+    (("primitives", "U1", "samples"), 0, r"U1\.samples: "),
+    (("primitives", "U0", "L_min_cm"), -3, r"U0\.L_min_cm: .*> 0"),
+    (("primitives", "U0", "noise_cov"), [[0.25, 0, 0], [0, -1, 0], [0, 0, 0]],
+     r"U0\.noise_cov: .*positive semi-definite"),
+    (("primitives", "U1", "units"), ["cm", "cm"], r"U1\.units: "),
 ])
 def test_bad_inputs(path, value, match):
     _bad(_set(path, value), match)
 
 
 def test_gaussian_needs_mean_and_cov():
-    _bad(lambda d: d["primitives"]["U1"].pop("cov"), r"U1.*needs both 'mean'.*'cov'")
+    _bad(lambda d: d["primitives"]["U1"].pop("cov"), r"U1\.cov: missing; .*needs both 'mean'.*'cov'")
 
 
 def test_load_errors(tmp_path):
@@ -90,7 +87,7 @@ def test_load_errors(tmp_path):
     f.write_text("{not json")
     with pytest.raises(BadInput, match="broken.json.*not valid JSON"):
         load_model(f)
-    with pytest.raises(BadInput, match="cannot read"):
+    with pytest.raises(BadInput, match="missing.json' not found: give a model JSON path or a name"):
         load_model(tmp_path / "missing.json")
 
 

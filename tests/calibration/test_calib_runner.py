@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from calibration.fit import RunRecord
-from calibration.models import load_model
+from groundstation.planning.model_file import read_model_file as load_model
 from calibration.runner import ModelExecutor, register, run_campaign, run_file_for, run_seed
 from groundstation.errors import BadInput
 

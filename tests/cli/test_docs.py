@@ -62,11 +62,14 @@ def test_every_hil_table_is_documented():
 
 
 def _model_keys() -> set[str]:
-    from groundstation.planning import models
+    from groundstation.planning import model_file, models
 
-    src = inspect.getsource(models.parse_model) + inspect.getsource(models._parse_primitive)
-    keys = set(re.findall(r"\.(?:num|matrix|cov)\(\w+, \"(\w+)\"", src))
-    keys |= set(re.findall(r"\.get\(\"(\w+)\"", src)) | set(re.findall(r"\"(\w+)\" in p\b", src))
+    readers = (models.parse_model, models._primitive, models._geometry, models._displacement, models._waypoint,
+               model_file.parse_model_file, model_file._parse_entry, model_file._displacement,
+               model_file._robot_end, model_file._table)
+    src = "".join(inspect.getsource(f) for f in readers)
+    keys = set(re.findall(r"\.(?:num|matrix|cov|count)\(\w+, \"(\w+)\"", src))
+    keys |= set(re.findall(r"\.get\(\"(\w+)\"", src)) | set(re.findall(r"\"(\w+)\" (?:not )?in [pe]\b", src))
     for group in re.findall(r"for \w+ in \(([^)]*)\)", src):
         keys |= set(re.findall(r"\"(\w+)\"", group))
     keys |= set(models._GEOMETRY_KEYS)
