@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from calibration.model_merge import merge_models, model_to_dict, pool, save_model
+from groundstation.errors import BadInput
 from groundstation.planning.model_file import Gaussian, ModelFile
 from groundstation.planning.model_file import parse_model_file as parse_model
 from groundstation.planning.model_file import read_model_file as load_model
-from groundstation.errors import BadInput
 
 DOC = {
     "schema": 1, "source": "Kim 2017, §3.3.4", "created": "2026-12-13",

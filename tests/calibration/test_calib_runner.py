@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from calibration.fit import RunRecord
-from groundstation.planning.model_file import read_model_file as load_model
 from calibration.runner import ModelExecutor, register, run_campaign, run_file_for, run_seed
 from groundstation.errors import BadInput
+from groundstation.planning.model_file import read_model_file as load_model
 
 MEAN = (26.9, 5.23, 4.899)
 COV = ((5.1673, 1.6611, 0.2215), (1.6611, 1.4337, 0.1414), (0.2215, 0.1414, 0.0183))
