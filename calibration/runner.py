@@ -56,7 +56,7 @@ ExecutorFactory = Callable[[ExecutorOptions], RunExecutor]
 EXECUTOR_TABLE: dict[str, str] = {
     "model": "calibration.runner:model_factory",
     "world": "hil.calibration_world:world_factory",
-    "hil": "hil.calibration:hil_factory",
+    "hil": "hil.calibration_hil:hil_factory",
     "lab": "calibration.lab:lab_factory",
 }
 

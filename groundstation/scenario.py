@@ -148,7 +148,9 @@ GOAL_TERMS = ("closeness", "inside")
 
 
 @dataclass(frozen=True)
-class Planner:
+class PlannerSpec:
+    """The scenario's [planner] table (docs/scenario.md); the planner itself is `planning.planner.Planner`."""
+
     variant: str = "adjustable+replanning"
     primitives: tuple[str, ...] = ("U0", "U1", "U2")
     preferences: Preferences = Preferences()
@@ -167,7 +169,7 @@ class Scenario:
     objects: tuple[Object, ...]
     goals: tuple[Goal, ...]
     task: Task
-    planner: Planner = Planner()
+    planner: PlannerSpec = PlannerSpec()
     camera: Camera = Camera()
     markers: tuple[Marker, ...] = ()
     seed: int = 1
@@ -527,7 +529,7 @@ class _Parser:
 
         pl = self.table(doc, "planner")
         self.check_keys(pl, KEYS["planner"], "planner.")
-        prims = pl.get("primitives", list(Planner.primitives))
+        prims = pl.get("primitives", list(PlannerSpec.primitives))
         if not isinstance(prims, list) or not prims or not all(isinstance(x, str) for x in prims):
             self.fail("planner.primitives", "must be a non-empty list of primitive names such as [\"U0\", \"U1\"]")
         pref = pl.get("preferences", {})
@@ -535,19 +537,19 @@ class _Parser:
             self.fail("planner.preferences", "must be an inline table { time = ..., accuracy = ..., safety = ... }")
         self.check_keys(pref, KEYS["planner.preferences"], "planner.preferences.")
         d = Preferences()
-        planner = Planner(
-            variant=self.str_(pl, "variant", "planner.", Planner.variant, choices=VARIANTS),
+        planner = PlannerSpec(
+            variant=self.str_(pl, "variant", "planner.", PlannerSpec.variant, choices=VARIANTS),
             primitives=tuple(prims),
             preferences=Preferences(
                 time=self.num(pref, "time", "planner.preferences.", d.time, lo=0.0),
                 accuracy=self.num(pref, "accuracy", "planner.preferences.", d.accuracy, lo=0.0),
                 safety=self.num(pref, "safety", "planner.preferences.", d.safety, lo=0.0),
             ),
-            nodes=self.int_(pl, "nodes", "planner.", Planner.nodes, lo=1),
-            particles=self.int_(pl, "particles", "planner.", Planner.particles, lo=1),
-            model=self.str_(pl, "model", "planner.", Planner.model),
-            replan_threshold=self.num(pl, "replan_threshold", "planner.", Planner.replan_threshold, positive=True),
-            goal_term=self.str_(pl, "goal_term", "planner.", Planner.goal_term, choices=GOAL_TERMS),
+            nodes=self.int_(pl, "nodes", "planner.", PlannerSpec.nodes, lo=1),
+            particles=self.int_(pl, "particles", "planner.", PlannerSpec.particles, lo=1),
+            model=self.str_(pl, "model", "planner.", PlannerSpec.model),
+            replan_threshold=self.num(pl, "replan_threshold", "planner.", PlannerSpec.replan_threshold, positive=True),
+            goal_term=self.str_(pl, "goal_term", "planner.", PlannerSpec.goal_term, choices=GOAL_TERMS),
         )
 
         hil = self.table(doc, "hil")

@@ -22,10 +22,10 @@ from groundstation.errors import BadInput
 from groundstation.fleet.link import CarLink
 from groundstation.fleet.loop import Fleet
 from groundstation.fleet.records import RunRecorder, new_run_dir
-from groundstation.mission import parse_preferences, prepare, with_planner
 from groundstation.runtime import GuardConfig, Guards, LoopConfig, OperatorLog, Runtime
 from groundstation.runtime.result import run_result, write_run_report
 from groundstation.scenario import Scenario, load_scenario
+from groundstation.task_setup import parse_preferences, prepare, with_planner
 from groundstation.view.options import ViewOptions, view_options
 from groundstation.view.scene import scene_json
 from hil.backends import LockstepClock, pose_source

@@ -29,13 +29,13 @@ from groundstation.errors import BadInput, CameraError, LinkError
 from groundstation.fleet.link import CarLink
 from groundstation.fleet.loop import Fleet
 from groundstation.fleet.records import RunRecorder, new_run_dir
-from groundstation.mission import prepare
 from groundstation.preflight import Checklist, parse_skips, preflight, run_plan
 from groundstation.runtime import CameraPoses, GuardConfig, Guards, OperatorLog, Runtime, WallClock
 from groundstation.runtime.lab import LiveSysids, parse_links, signing_key, wait_for_cars
 from groundstation.runtime.loop import RunEnd
 from groundstation.runtime.result import run_result, write_run_report
 from groundstation.scenario import Scenario, load_scenario
+from groundstation.task_setup import prepare
 from groundstation.view.options import add_view_arguments, view_options
 from groundstation.view.scene import scene_json
 

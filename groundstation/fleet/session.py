@@ -13,7 +13,7 @@ from typing import Any
 
 from groundstation.fleet.command import CommandSender
 from groundstation.fleet.health import Health
-from groundstation.fleet.mission import MissionUploader
+from groundstation.fleet.mission_upload import MissionUploader
 from groundstation.fleet.ops import Op, Retry
 from groundstation.fleet.paramsync import ParamSync
 from groundstation.fleet.wire import (

@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
         raise BadInput(f"--particles must be >= 1, got {args.particles}")
     scenario = load_scenario(args.scenario)
     if getattr(args, "preferences", None) is not None:
-        from groundstation.mission import parse_preferences, with_planner
+        from groundstation.task_setup import parse_preferences, with_planner
 
         scenario = with_planner(scenario, preferences=parse_preferences(args.preferences))
     planner = Planner(scenario, seed=args.seed, nodes=args.nodes, particles=args.particles, variant=args.variant)

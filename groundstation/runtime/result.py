@@ -11,9 +11,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from groundstation.mission import goal_errors, plan_summary, task_success
 from groundstation.runtime.loop import RunEnd
 from groundstation.scenario import Scenario
+from groundstation.task_setup import goal_errors, plan_summary, task_success
 
 Pose = tuple[float, float, float]
 

@@ -61,8 +61,8 @@ class TrialExecutor:
         return self.study.cells[c], k
 
     def __call__(self, index: int, seed: int) -> RunRecord:
-        from groundstation.mission import with_planner
         from groundstation.scenario import load_scenario
+        from groundstation.task_setup import with_planner
         from hil.simrun import SimOptions, run_scenario
 
         cell, k = self.cell_of(index)

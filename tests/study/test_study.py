@@ -135,8 +135,8 @@ def test_preferences_flag_is_validated(value: str, capsys: pytest.CaptureFixture
 
 
 def test_preferences_reach_the_planner() -> None:
-    from groundstation.mission import parse_preferences, with_planner
     from groundstation.scenario import load_scenario
+    from groundstation.task_setup import parse_preferences, with_planner
 
     sc = with_planner(load_scenario("paper_fig3_9"), variant="simple", preferences=parse_preferences("time=0.0003"))
     assert sc.planner.variant == "simple" and sc.planner.preferences.time == 0.0003

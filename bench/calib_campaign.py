@@ -4,7 +4,7 @@ Uses the `world` executor (hil.world.World physics, the real U1/U2 recipes) and 
 median of REPEATS campaigns per backend, the speed-up against serial measured in the same
 process, and whether the parallel results equal the serial ones run for run.
 
-    .venv/bin/python bench/calibration.py [--runs 20] [--repeats 3] [--dask] [--executor world|hil]
+    .venv/bin/python bench/calib_campaign.py [--runs 20] [--repeats 3] [--dask] [--executor world|hil]
 
 `--executor hil` times the full loop instead (MicroPython firmware over the simulated radio, virtual
 camera + tracker, as `tailbot calibrate primitives --sim` runs by default).
