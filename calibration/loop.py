@@ -27,16 +27,11 @@ from groundstation.executive import compile_motion, u_minus_clearance
 from groundstation.fleet import compile as C
 from groundstation.fleet.arming import Arming
 from groundstation.fleet.dispatch import Job, ScriptIds
+from groundstation.geometry import TWO_PI, Pose, wrap
 from groundstation.scenario import Scenario
 from protocol import script as S
 
-Pose = tuple[float, float, float]
 EventSink = Callable[..., None]
-TWO_PI = 2.0 * math.pi
-
-
-def wrap_pi(a: float) -> float:
-    return (a + math.pi) % TWO_PI - math.pi
 
 
 @dataclass(frozen=True)
@@ -95,7 +90,7 @@ def primitive_frame(obj0: Pose, phi: float, obj1: Pose, car1: Pose, rotation: fl
     dx, dy = obj1[0] - obj0[0], obj1[1] - obj0[1]
     rx, ry = car1[0] - obj1[0], car1[1] - obj1[1]
     disp = ((c * dx + s * dy) * 100.0, (-s * dx + c * dy) * 100.0, float(rotation))
-    rel = ((c * rx + s * ry) * 100.0, (-s * rx + c * ry) * 100.0, wrap_pi(car1[2] - phi))
+    rel = ((c * rx + s * ry) * 100.0, (-s * rx + c * ry) * 100.0, wrap(car1[2] - phi))
     return disp, rel
 
 
@@ -390,7 +385,7 @@ class CalibrationExecutive:
             step = math.hypot(p[0] - p_last[0], p[1] - p_last[1])
             if step > self.cfg.max_speed * dt + self.cfg.jump_slack and not run.problem:
                 run.problem = f"tracking failure: {e} jumped {step:.2f} m in {dt:.2f} s"
-            dth = wrap_pi(p[2] - p_last[2])
+            dth = wrap(p[2] - p_last[2])
             if e == self.obj.id:
                 if abs(dth) > self.cfg.max_turn_step and not run.problem:
                     run.problem = f"tracking failure: {e} heading jumped {dth:.2f} rad in {dt:.2f} s"

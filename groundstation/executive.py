@@ -16,10 +16,10 @@ from groundstation.fleet import compile as C
 from groundstation.fleet.arming import Arming
 from groundstation.fleet.dispatch import Job, ScriptIds
 from groundstation.fleet.loop import Fleet
+from groundstation.geometry import Pose
 from groundstation.scenario import Scenario
 from protocol import messages as M
 
-Pose = tuple[float, float, float]
 EventSink = Callable[..., None]
 
 

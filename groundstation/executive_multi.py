@@ -25,10 +25,10 @@ from groundstation.fleet.actions import CompiledAction, StepContext, compile_ste
 from groundstation.fleet.arming import Arming
 from groundstation.fleet.dispatch import Job, ScriptIds
 from groundstation.fleet.loop import Fleet
+from groundstation.geometry import Pose
 from groundstation.mocct.formula import START, parse_formula
 from groundstation.scenario import Scenario
 
-Pose = tuple[float, float, float]
 HALL_NAMES = {0: "free", 1: "hooked", 2: "docked"}
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from groundstation.errors import BadInput
+from groundstation.geometry import Point, Pose
 
 SCHEMA = 1
 SHAPES = ("cylinder", "square", "triangle", "star")
@@ -43,8 +44,6 @@ KEYS: dict[str, frozenset[str]] = {
     "planner.preferences": frozenset({"time", "accuracy", "safety"}),
 }
 
-Pose = tuple[float, float, float]
-Point = tuple[float, float]
 
 
 @dataclass(frozen=True)

@@ -20,9 +20,9 @@ import re
 from collections.abc import Callable, Iterable, Sequence
 
 from groundstation.errors import BadInput
+from groundstation.geometry import Point
 from groundstation.scenario import Scenario
 
-Point = tuple[float, float]
 Hook = Callable[[Scenario, "Locator"], None]
 
 # Checks of tables other layers own, registered by them (the core must not import the HIL; see

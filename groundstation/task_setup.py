@@ -8,9 +8,9 @@ from typing import Any
 
 from groundstation.executive import EventSink, ExecConfig, SingleObjectExecutive
 from groundstation.fleet.loop import Fleet
+from groundstation.geometry import Pose
 from groundstation.scenario import Scenario
 
-Pose = tuple[float, float, float]
 ExecutiveFactory = Callable[[Fleet, Mapping[str, int], EventSink], Any]
 
 

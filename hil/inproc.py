@@ -11,13 +11,13 @@ source of truth: planner `describe` -> fleet `compile_robot_motion` -> firmware 
 from __future__ import annotations
 
 import importlib.util
-import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+from groundstation.geometry import RestDetector
 from hil.params import PhysicsParams
 from protocol import script as S
 
@@ -96,7 +96,7 @@ class InProcessCar:
         self.fix_every = max(1, round(tick_hz / fix_hz))
         self.now = 0.0
         self._ticks = 0
-        self._rest: list[tuple[float, float, float]] = []
+        self._rest = RestDetector()     # the ground station's 'object stopped' (speed 2 cm/s over 0.5 s)
         self.fix_delay = fix_delay      # s: age of the pose fixes (camera + tracking + radio latency)
         self._hist: list[tuple[float, tuple[float, float, float]]] = []
 
@@ -113,11 +113,7 @@ class InProcessCar:
         if self.target is not None:
             ox, oy, oth = poses[self.target]
             vx, vy, _ = self.w.velocities()[self.target]
-            self._rest.append((self.now, ox, oy))
-            while self._rest and self.now - self._rest[0][0] > 0.5:
-                self._rest.pop(0)
-            t0, x0, y0 = self._rest[0]
-            stopped = self.now - t0 >= 0.45 and math.hypot(ox - x0, oy - y0) <= 0.02 * (self.now - t0) + 0.002
+            stopped = self._rest.update(self.now, {self.target: (ox, oy, oth)})[self.target]
             self.obj.set(self.now, ox, oy, oth, vx, vy, 1 | (2 if stopped else 0))
 
     def run(self, script: S.Script, max_time: float = 120.0) -> ScriptResult:

@@ -35,8 +35,6 @@ from hil.orchestrator import Orchestrator
 from hil.radio import RadioParams
 from hil.tags import with_default_tags
 
-Pose = tuple[float, float, float]
-
 
 @dataclass(frozen=True)
 class SimOptions:

@@ -32,16 +32,13 @@ import pymunk
 import pymunk.autogeometry
 
 from groundstation.errors import BadInput
+from groundstation.geometry import wrap
 from groundstation.scenario import Object, Robot, Scenario
 from hil.params import PhysicsParams
 
 CAT_CAR, CAT_TAIL, CAT_OBJECT, CAT_WALL = 1, 2, 4, 8
 CT_TAIL = 1     # pymunk collision_type of chain links (tail-tail friction is set per contact)
 HALL_FREE, HALL_HOOKED, HALL_DOCKED = 0, 1, 2
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def shape_vertices(shape: str, size: float) -> list[list[tuple[float, float]]]:
@@ -476,9 +473,9 @@ class World:
         out: dict[str, tuple[float, float, float]] = {}
         for rid, car in self.cars.items():
             b = car.body
-            out[rid] = (b.position.x, b.position.y, _wrap(b.angle))
+            out[rid] = (b.position.x, b.position.y, wrap(b.angle))
         for oid, b in self.objects.items():
-            out[oid] = (b.position.x, b.position.y, _wrap(b.angle))
+            out[oid] = (b.position.x, b.position.y, wrap(b.angle))
         return out
 
     def velocities(self) -> dict[str, tuple[float, float, float]]:

@@ -17,8 +17,7 @@ from groundstation.fleet.monitor import MonitorConfig
 from groundstation.fleet.records import RunRecorder
 from groundstation.fleet.session import Event, PoseFeed
 from groundstation.fleet.wire import ENTITY_OWN, ENTITY_PARTNER, ENTITY_TARGET
-
-Pose = tuple[float, float, float]
+from groundstation.geometry import Pose
 
 
 @dataclass(frozen=True)

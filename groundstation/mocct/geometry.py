@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-Point = tuple[float, float]
+from groundstation.geometry import Point
 
 
 def dist(a: Point, b: Point) -> float:

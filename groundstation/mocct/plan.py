@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from groundstation.errors import BadInput
+from groundstation.geometry import Point
 from groundstation.mocct import geometry as geo
 from groundstation.mocct.model import Options, Problem, build_problem
 from groundstation.mocct.search import (
@@ -23,7 +24,6 @@ from groundstation.scenario import Scenario, load_scenario
 
 ALGOS = ("exact", "basic", "ons", "anytime")
 ANYTIME_DEFAULT_S = 10.0  # anytime's budget when no time_limit is given
-Point = tuple[float, float]
 # (phase, expanded states so far, best plan cost or None, certified lower bound or None)
 PlanProgress = Callable[[str, int, "float | None", "float | None"], None]
 

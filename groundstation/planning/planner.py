@@ -19,6 +19,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from groundstation.errors import BadInput
+from groundstation.geometry import Pose
 from groundstation.planning import dubins
 from groundstation.planning.geometry import Workspace
 from groundstation.planning.models import Model, load_model
@@ -27,7 +28,6 @@ from groundstation.planning.rrt import Action, Tree, TreeConfig, build_tree, emb
 from groundstation.planning.search import TIME_SCALE, GoalRegion, SearchResult, Weights, search, subtree_mask
 from groundstation.scenario import VARIANTS, Scenario
 
-Pose = tuple[float, float, float]
 TWO_PI = 2.0 * math.pi
 
 

@@ -10,11 +10,10 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
+from groundstation.geometry import Pose
 from groundstation.preflight.checklist import Result, bad, check, ok
 from groundstation.preflight.limits import Limits
 from groundstation.scenario import Scenario
-
-Pose = tuple[float, float, float]
 
 
 @dataclass(frozen=True)

@@ -16,12 +16,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from groundstation.geometry import Pose
 from groundstation.operator_stop import OperatorStop
 from groundstation.runtime.clocks import Clock
 from groundstation.runtime.guards import Guards
 from groundstation.runtime.poses import PoseSample, PoseSource
-
-Pose = tuple[float, float, float]
 
 
 class Executive(Protocol):

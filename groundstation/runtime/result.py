@@ -11,11 +11,10 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from groundstation.geometry import Pose
 from groundstation.runtime.loop import RunEnd
 from groundstation.scenario import Scenario
 from groundstation.task_setup import goal_errors, plan_summary, task_success
-
-Pose = tuple[float, float, float]
 
 
 def run_result(sc: Scenario, executive: Any, plan: Any, final: Mapping[str, Pose], *, seed: int, folder: Path,

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.tracking.geometry import wrap
+from groundstation.geometry import wrap
 
 
 @dataclass(frozen=True)

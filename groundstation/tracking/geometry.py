@@ -11,6 +11,7 @@ import math
 import cv2
 import numpy as np
 
+from groundstation.geometry import wrap
 from groundstation.scenario import Camera, Tag
 from groundstation.tracking.camera_model import CameraModel
 
@@ -25,11 +26,6 @@ R_DOWN = np.diag([1.0, -1.0, -1.0])
 def rot2(a: float) -> np.ndarray:
     c, s = math.cos(a), math.sin(a)
     return np.array([[c, -s], [s, c]])
-
-
-def wrap(a: float) -> float:
-    """Angle wrapped to (-pi, pi]."""
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 def tag_corners_world(center_xy, yaw: float, size: float, z: float = 0.0) -> np.ndarray:

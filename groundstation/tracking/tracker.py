@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from groundstation.errors import BadInput
+from groundstation.geometry import Pose
 from groundstation.scenario import Marker, Scenario, Tag
 from groundstation.tracking.camera_model import CameraModel, model_for, scaled
 from groundstation.tracking.detect import Detection, TagDetector, make_detector
@@ -32,7 +33,6 @@ from groundstation.tracking.geometry import (
 )
 from groundstation.tracking.refine import refine_many
 
-Pose = tuple[float, float, float]
 DEFAULT_BACKEND = "aruco"
 TAG36H11_IDS = 587
 SMALL_TAG_PX = 18.0   # below this expected tag side, aruco detects on a 2x enlarged image
