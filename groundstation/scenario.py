@@ -374,14 +374,30 @@ class _Parser:
         )
 
     def scenario(self, doc: dict) -> Scenario:
+        """Why: one pass, top to bottom, so the first problem in the file is the one reported."""
         self.check_keys(doc, KEYS[""], "")
         schema = self.int_(doc, "schema", "", SCHEMA)
         if schema != SCHEMA:
             self.fail("schema", f"unsupported schema {schema}; this Tailbot reads schema {SCHEMA}")
         name = self.str_(doc, "name", "", default=(self.path.stem if self.path else "scenario"))
         seed = self.int_(doc, "seed", "", 1, lo=0)
+        arena = self.arena(self.table(doc, "arena"))
+        camera = self.camera(self.table(doc, "camera"))
+        markers = [self.marker(m, f"markers[{i}].") for i, m in enumerate(self.array_of_tables(doc, "markers"))]
+        robots = [self.robot(r, f"robots[{i}].") for i, r in enumerate(self.array_of_tables(doc, "robots"))]
+        objects = [self.object_(o, f"objects[{i}].") for i, o in enumerate(self.array_of_tables(doc, "objects"))]
+        goals = [self.goal(g, f"goals[{i}].") for i, g in enumerate(self.array_of_tables(doc, "goals"))]
+        self.check_placement(arena, robots, objects, goals)
+        task = self.task(self.table(doc, "task"), objects, goals)
+        planner = self.planner(self.table(doc, "planner"))
+        hil = self.table(doc, "hil")
+        return Scenario(
+            name=name, arena=arena, robots=tuple(robots), objects=tuple(objects), goals=tuple(goals),
+            task=task, planner=planner, camera=camera, markers=tuple(markers), seed=seed,
+            hil=dict(hil), source=self.path, schema=schema,
+        )
 
-        a = self.table(doc, "arena")
+    def arena(self, a: dict) -> Arena:
         self.check_keys(a, KEYS["arena"], "arena.")
         size = self.vec(a, "size", "arena.", 2)
         if size[0] <= 0 or size[1] <= 0:
@@ -397,9 +413,9 @@ class _Parser:
                 self.fail(p + "polygon", "must list at least 3 [x, y] vertices")
             pts = tuple(self.vec({"v": v}, "v", p + "polygon", 2) for v in poly)
             obstacles.append(Obstacle(pts))
-        arena = Arena(size=size, obstacles=tuple(obstacles))
+        return Arena(size=size, obstacles=tuple(obstacles))
 
-        c = self.table(doc, "camera")
+    def camera(self, c: dict) -> Camera:
         self.check_keys(c, KEYS["camera"], "camera.")
         calib = c.get("calibration")
         calib_path = None
@@ -410,84 +426,65 @@ class _Parser:
             if not calib_path.is_absolute() and self.path is not None:
                 calib_path = self.path.parent / calib_path
         res = self.vec(c, "resolution", "camera.", 2, (1920.0, 1080.0))
-        camera = Camera(
+        return Camera(
             calibration=calib_path,
             height=self.num(c, "height", "camera.", 3.0, positive=True),
             resolution=(int(res[0]), int(res[1])),
             position=self.vec(c, "position", "camera.", 2, (0.0, 0.0)),
         )
 
-        markers = []
-        for i, m in enumerate(self.array_of_tables(doc, "markers")):
-            p = f"markers[{i}]."
-            self.check_keys(m, KEYS["markers[]"], p)
-            markers.append(Marker(
-                id=self.int_(m, "id", p, lo=0),
-                position=self.vec(m, "position", p, 2),
-                size=self.num(m, "size", p, 0.10, positive=True),
-                yaw=self.num(m, "yaw", p, 0.0),
-            ))
+    def marker(self, m: dict, p: str) -> Marker:
+        self.check_keys(m, KEYS["markers[]"], p)
+        return Marker(id=self.int_(m, "id", p, lo=0), position=self.vec(m, "position", p, 2),
+                      size=self.num(m, "size", p, 0.10, positive=True), yaw=self.num(m, "yaw", p, 0.0))
 
-        robots = []
-        for i, r in enumerate(self.array_of_tables(doc, "robots")):
-            p = f"robots[{i}]."
-            self.check_keys(r, KEYS["robots[]"], p)
-            tail_t = r.get("tail", {})
-            if not isinstance(tail_t, dict):
-                self.fail(p + "tail", "must be an inline table { length = 0.70, mass = 0.035 }")
-            self.check_keys(tail_t, KEYS["robots[].tail"], p + "tail.")
-            tail = Tail(
-                length=self.num(tail_t, "length", p + "tail.", 0.70, positive=True),
-                mass=self.num(tail_t, "mass", p + "tail.", 0.035, positive=True),
-                links=self.int_(tail_t, "links", p + "tail.", 18, lo=2),
-            )
-            robots.append(Robot(
-                id=self.str_(r, "id", p),
-                pose=self.vec(r, "pose", p, 3),
-                tail=tail,
-                tag=self.tag(r.get("tag"), p + "tag"),
-                mass=self.num(r, "mass", p, 0.7, positive=True),
-            ))
+    def robot(self, r: dict, p: str) -> Robot:
+        self.check_keys(r, KEYS["robots[]"], p)
+        tail_t = r.get("tail", {})
+        if not isinstance(tail_t, dict):
+            self.fail(p + "tail", "must be an inline table { length = 0.70, mass = 0.035 }")
+        self.check_keys(tail_t, KEYS["robots[].tail"], p + "tail.")
+        tail = Tail(
+            length=self.num(tail_t, "length", p + "tail.", 0.70, positive=True),
+            mass=self.num(tail_t, "mass", p + "tail.", 0.035, positive=True),
+            links=self.int_(tail_t, "links", p + "tail.", 18, lo=2),
+        )
+        return Robot(id=self.str_(r, "id", p), pose=self.vec(r, "pose", p, 3), tail=tail,
+                     tag=self.tag(r.get("tag"), p + "tag"), mass=self.num(r, "mass", p, 0.7, positive=True))
 
-        objects = []
-        for i, o in enumerate(self.array_of_tables(doc, "objects")):
-            p = f"objects[{i}]."
-            self.check_keys(o, KEYS["objects[]"], p)
-            labels = o.get("labels", [])
-            if not isinstance(labels, list) or not all(isinstance(x, str) and x for x in labels):
-                self.fail(p + "labels", "must be a list of label strings such as [\"PINK\", \"CYLINDER\"]")
-            objects.append(Object(
-                id=self.str_(o, "id", p),
-                pose=self.vec(o, "pose", p, 3),
-                shape=self.str_(o, "shape", p, "cylinder", choices=SHAPES),
-                size=self.num(o, "size", p, 0.075, positive=True),
-                mass=self.num(o, "mass", p, 0.030, positive=True),
-                labels=tuple(labels),
-                tag=self.tag(o.get("tag"), p + "tag"),
-                mu=self.num(o, "mu", p, positive=True, hi=MAX_MU) if "mu" in o else None,
-            ))
+    def object_(self, o: dict, p: str) -> Object:
+        self.check_keys(o, KEYS["objects[]"], p)
+        labels = o.get("labels", [])
+        if not isinstance(labels, list) or not all(isinstance(x, str) and x for x in labels):
+            self.fail(p + "labels", "must be a list of label strings such as [\"PINK\", \"CYLINDER\"]")
+        return Object(
+            id=self.str_(o, "id", p),
+            pose=self.vec(o, "pose", p, 3),
+            shape=self.str_(o, "shape", p, "cylinder", choices=SHAPES),
+            size=self.num(o, "size", p, 0.075, positive=True),
+            mass=self.num(o, "mass", p, 0.030, positive=True),
+            labels=tuple(labels),
+            tag=self.tag(o.get("tag"), p + "tag"),
+            mu=self.num(o, "mu", p, positive=True, hi=MAX_MU) if "mu" in o else None,
+        )
 
-        goals = []
-        for i, g in enumerate(self.array_of_tables(doc, "goals")):
-            p = f"goals[{i}]."
-            self.check_keys(g, KEYS["goals[]"], p)
-            heading = g.get("heading")
-            goals.append(Goal(
-                id=self.str_(g, "id", p),
-                position=self.vec(g, "position", p, 2),
-                heading=None if heading is None else self.num(g, "heading", p),
-                radius=self.num(g, "radius", p, 0.30, positive=True),
-            ))
+    def goal(self, g: dict, p: str) -> Goal:
+        self.check_keys(g, KEYS["goals[]"], p)
+        heading = g.get("heading")
+        return Goal(id=self.str_(g, "id", p), position=self.vec(g, "position", p, 2),
+                    heading=None if heading is None else self.num(g, "heading", p),
+                    radius=self.num(g, "radius", p, 0.30, positive=True))
 
+    def check_placement(self, arena: Arena, robots: list[Robot], objects: list[Object], goals: list[Goal]) -> None:
+        """Unique ids per kind; every robot, object and goal inside the arena."""
         for what, items in (("robots", robots), ("objects", objects), ("goals", goals)):
             seen: set[str] = set()
             for it in items:
                 if it.id in seen:
                     self.fail(f"{what}.id", f"duplicate id {it.id!r}; ids must be unique")
                 seen.add(it.id)
-
-        for what, items in (("robots", robots), ("objects", objects)):
-            for it in items:
+        for what, bodies in (("robots", robots), ("objects", objects)):
+            for it in bodies:
                 if not arena.contains(it.pose[0], it.pose[1]):
                     self.fail(f"{what}.pose", f"{it.id} at {it.pose[:2]} lies outside the arena {arena.size}")
         for g in goals:
@@ -495,7 +492,7 @@ class _Parser:
                 self.fail("goals.position", f"goal {g.id} at {g.position} lies outside the arena {arena.size}; "
                           "move it inside")
 
-        t = self.table(doc, "task")
+    def task(self, t: dict, objects: list[Object], goals: list[Goal]) -> Task:
         self.check_keys(t, KEYS["task"], "task.")
         cap = t.get("capacity", {})
         if not isinstance(cap, dict):
@@ -512,21 +509,23 @@ class _Parser:
             combine=self.str_(t, "combine", "task.", "max", choices=("max", "sum")),
             mode=self.str_(t, "mode", "task.", "both", choices=("single", "pair", "both")),
         )
+        if task.kind != "single":
+            if task.formula is None:
+                self.fail("task.formula", "a multi-object task needs a goal formula, e.g. \"forall o. AT(o, g1)\"")
+            return task
         ids_o = {o.id for o in objects}
         ids_g = {g.id for g in goals}
-        if task.kind == "single":
-            if task.object is None and len(objects) == 1:
-                task = _replace(task, object=objects[0].id)
-            if task.goal is None and len(goals) == 1:
-                task = _replace(task, goal=goals[0].id)
-            if task.object not in ids_o:
-                self.fail("task.object", f"names object {task.object!r}, not in [[objects]] ({', '.join(sorted(ids_o))})")
-            if task.goal not in ids_g:
-                self.fail("task.goal", f"names goal {task.goal!r}, not in [[goals]] ({', '.join(sorted(ids_g))})")
-        elif task.formula is None:
-            self.fail("task.formula", "a multi-object task needs a goal formula, e.g. \"forall o. AT(o, g1)\"")
+        if task.object is None and len(objects) == 1:
+            task = _replace(task, object=objects[0].id)
+        if task.goal is None and len(goals) == 1:
+            task = _replace(task, goal=goals[0].id)
+        if task.object not in ids_o:
+            self.fail("task.object", f"names object {task.object!r}, not in [[objects]] ({', '.join(sorted(ids_o))})")
+        if task.goal not in ids_g:
+            self.fail("task.goal", f"names goal {task.goal!r}, not in [[goals]] ({', '.join(sorted(ids_g))})")
+        return task
 
-        pl = self.table(doc, "planner")
+    def planner(self, pl: dict) -> PlannerSpec:
         self.check_keys(pl, KEYS["planner"], "planner.")
         prims = pl.get("primitives", list(PlannerSpec.primitives))
         if not isinstance(prims, list) or not prims or not all(isinstance(x, str) for x in prims):
@@ -536,7 +535,7 @@ class _Parser:
             self.fail("planner.preferences", "must be an inline table { time = ..., accuracy = ..., safety = ... }")
         self.check_keys(pref, KEYS["planner.preferences"], "planner.preferences.")
         d = Preferences()
-        planner = PlannerSpec(
+        return PlannerSpec(
             variant=self.str_(pl, "variant", "planner.", PlannerSpec.variant, choices=VARIANTS),
             primitives=tuple(prims),
             preferences=Preferences(
@@ -549,13 +548,6 @@ class _Parser:
             model=self.str_(pl, "model", "planner.", PlannerSpec.model),
             replan_threshold=self.num(pl, "replan_threshold", "planner.", PlannerSpec.replan_threshold, positive=True),
             goal_term=self.str_(pl, "goal_term", "planner.", PlannerSpec.goal_term, choices=GOAL_TERMS),
-        )
-
-        hil = self.table(doc, "hil")
-        return Scenario(
-            name=name, arena=arena, robots=tuple(robots), objects=tuple(objects), goals=tuple(goals),
-            task=task, planner=planner, camera=camera, markers=tuple(markers), seed=seed,
-            hil=dict(hil), source=self.path, schema=schema,
         )
 
 

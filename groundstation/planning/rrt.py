@@ -160,10 +160,49 @@ def make_actions(model: Model, names: tuple[str, ...], senses: tuple[int, ...] |
     return tuple(out)
 
 
+@dataclass
+class _Batch:
+    """One round's samples after SAMPLE and NEAREST: per sample its action, phi, parameter, parent, new state."""
+
+    act: np.ndarray
+    phi: np.ndarray
+    param: np.ndarray
+    sense: np.ndarray
+    near: np.ndarray
+    new: np.ndarray
+
+    def of(self, actions: tuple[Action, ...]):
+        """(action index, action, boolean selector) for each action drawn at least once."""
+        for a_i, a in enumerate(actions):
+            sel = self.act == a_i
+            if sel.any():
+                yield a_i, a, sel
+
+
+@dataclass
+class _Legs:
+    """The robot's side of each sample: u- approach and start, u's end, u+'s rest pose, times and Dubins legs."""
+
+    appr: np.ndarray
+    rstart: np.ndarray
+    rend: np.ndarray
+    mend: np.ndarray
+    dur: np.ndarray
+    extra: np.ndarray
+    free_term: np.ndarray
+    nav: dubins.DubinsPaths
+    term: dubins.DubinsPaths | None
+    term_len: np.ndarray
+
+
 def build_tree(start: np.ndarray, robot_pose: np.ndarray, ws: Workspace, model: Model,
                actions: tuple[Action, ...], cfg: TreeConfig, rng: np.random.Generator,
                goal: np.ndarray | None = None, goal_heading: bool = True) -> Tree:
-    """Algorithm 2: grow the tree from the object's start state and the robot's start pose."""
+    """Algorithm 2: grow the tree from the object's start state and the robot's start pose.
+
+    Why batched: one round of SAMPLE / NEAREST / NEW_STATE / PROPAGATE over many samples at once keeps
+    the work in numpy; the random draws happen in the same order as in the one-at-a-time algorithm's loop.
+    """
     t0 = _time.perf_counter()
     P = cfg.particles
     tree = Tree(cfg.nodes, P, cfg.dtype)
@@ -173,146 +212,164 @@ def build_tree(start: np.ndarray, robot_pose: np.ndarray, ws: Workspace, model: 
              robot_start=np.asarray(robot_pose, float)[None], approach=np.asarray(robot_pose, float)[None],
              particles=np.broadcast_to(start.astype(cfg.dtype), (1, P, 3)),
              weights=np.full((1, P), 1.0 / P, cfg.dtype))
-    r_obj = model.object_radius
-    r_bot = model.robot.body_radius
-    rho = model.robot.turning_radius
-    half = np.array(ws.half) - r_obj
-    n_act = len(actions)
+    half = np.array(ws.half) - model.object_radius
     rounds = stale = 0
     while tree.n < cfg.nodes and rounds < cfg.max_rounds:
         rounds += 1
         want = int(min(max(cfg.batch_min, tree.n * cfg.batch_frac), cfg.batch_max, cfg.nodes - tree.n))
-        m = int(want * 1.25) + 4
-        tree.samples_drawn += m
-        # SAMPLE: X_rand uniform over the free box, a primitive (equal proportions) and phi in [0, 2pi)
-        x_rand = np.column_stack([rng.uniform(-half[0], half[0], m), rng.uniform(-half[1], half[1], m),
-                                  rng.uniform(0, TWO_PI, m)])
-        if goal is not None and cfg.goal_bias > 0:
-            g = rng.random(m) < cfg.goal_bias
-            x_rand[g, :2] = goal[:2] + rng.normal(0, 0.1, (g.sum(), 2))
-            if goal_heading:
-                x_rand[g, 2] = goal[2] + rng.normal(0, 0.2, g.sum())
-        act = rng.integers(0, n_act, m)
-        phi = rng.uniform(0, TWO_PI, m)
-        param = np.zeros(m)
-        disp = np.zeros((m, 3))
-        sense = np.zeros(m)
-        for a_i, a in enumerate(actions):
-            sel = act == a_i
-            k = int(sel.sum())
-            if not k:
-                continue
-            param[sel] = a.primitive.sample_param(rng, k)
-            disp[sel] = a.primitive.nominal(param[sel], a.sense)
-            sense[sel] = a.sense
-        dworld = rotate(disp, phi)
-        # NEAREST: node whose successor under U(phi) is closest to X_rand
-        query = x_rand - dworld
-        near = _nearest(tree, query, act, rng.random(m) < cfg.coherence, cfg.theta_weight, n_act)
-        new = tree.state[near] + dworld
-        new[:, 2] = np.mod(new[:, 2], TWO_PI)
-        # NEW_STATE: object transition and robot paths collision-free
-        ok = np.zeros(m, bool)
-        for a_i, a in enumerate(actions):
-            sel = np.flatnonzero(act == a_i)
-            if sel.size:
-                ok[sel] = path_free(ws, a.primitive, tree.state[near[sel], :2], new[sel, :2], sense[sel],
-                                    r_obj, cfg.obstacle_margin)
-        appr = np.zeros((m, 3))
-        rstart = np.zeros((m, 3))
-        rend = np.zeros((m, 3))
-        mend = np.zeros((m, 3))
-        dur = np.zeros(m)
-        extra = np.zeros(m)
-        free_term = np.zeros(m, bool)
-        for a_i, a in enumerate(actions):
-            sel = act == a_i
-            if not sel.any():
-                continue
-            pr = a.primitive
-            o, ph, s, pa, nw = tree.state[near[sel]], phi[sel], sense[sel], param[sel], new[sel]
-            appr[sel] = pr.approach_pose(o, ph, s)
-            rstart[sel] = pr.start_pose(o, ph, s)
-            rend[sel] = pr.robot_end(nw, ph, s, pa, obj=o)
-            mend[sel] = pr.motion_end_pose(o, ph, s, pa, nw)
-            dur[sel] = pr.duration(pa)
-            extra[sel] = pr.extra_init_length()
-            free_term[sel] = pr.has_free_termination()
-        nav = dubins.shortest(tree.robot_end[near], appr, rho)
-        term_len = np.zeros(m)
-        if free_term.any():
-            term = dubins.shortest(mend[free_term], rend[free_term], rho)
-            term_len[free_term] = term.length
-        if cfg.check_robot:
-            rm = cfg.robot_margin
-            ok &= ws.points_free(appr[:, :2], r_bot, rm) & ws.points_free(rend[:, :2], r_bot, rm)
-            for a_i, a in enumerate(actions):
-                sel = np.flatnonzero(ok & (act == a_i))
-                if sel.size:
-                    pts = a.primitive.motion_path(tree.state[near[sel]], phi[sel], sense[sel], param[sel], new[sel])
-                    ok[sel] &= ws.points_free(pts, r_bot, rm).all(axis=1)
-            idx = np.flatnonzero(ok)
-            if idx.size:
-                sub = dubins.DubinsPaths(nav.q0[idx], rho, nav.word[idx], nav.seg[idx], nav.length[idx])
-                pts = dubins.sample_poses(sub, cfg.path_samples)[..., :2]
-                ok[idx] &= ws.points_free(pts, r_bot, rm).all(axis=1)
-            idx = np.flatnonzero(ok & free_term)
-            if idx.size:
-                t_idx = np.searchsorted(np.flatnonzero(free_term), idx)
-                sub = dubins.DubinsPaths(term.q0[t_idx], rho, term.word[t_idx], term.seg[t_idx], term.length[t_idx])
-                pts = dubins.sample_poses(sub, cfg.path_samples)[..., :2]
-                ok[idx] &= ws.points_free(pts, r_bot).all(axis=1)
-        idx = np.flatnonzero(ok)[:want]
+        b = _sample(tree, actions, cfg, rng, half, goal, goal_heading, int(want * 1.25) + 4)
+        legs = _robot_legs(tree, actions, b, model.robot.turning_radius)
+        idx = np.flatnonzero(_new_state_free(tree, ws, model, actions, cfg, b, legs))[:want]
         if idx.size == 0:
             stale += 1
             if stale >= cfg.max_stale_rounds:
                 break           # nothing can grow (e.g. the object is pressed against a wall): no hang
             continue
         stale = 0
-        k = idx.size
-        # PROPAGATE (Algorithm 3): particles of the parent + sampled displacements
-        par = near[idx]
-        old = tree.particles[par].astype(np.float64)
-        wold = tree.weights[par].astype(np.float64)
-        newp = np.empty_like(old)
-        close = np.empty(old.shape[:2], bool)
-        for a_i, a in enumerate(actions):
-            sel = act[idx] == a_i
-            if not sel.any():
-                continue
-            d = a.primitive.sample(rng, param[idx][sel], P, a.sense)
-            ph = np.broadcast_to(phi[idx][sel][:, None], d.shape[:2])
-            if cfg.adjustable:
-                # the adjustable planner re-aims phi from each particle's own state (§3.5.2.1)
-                mu = a.primitive.nominal(param[idx][sel], a.sense)
-                tgt = new[idx][sel][:, None, :2] - old[sel][..., :2]
-                ph = np.arctan2(tgt[..., 1], tgt[..., 0]) - np.arctan2(mu[:, 1], mu[:, 0])[:, None]
-            newp[sel] = old[sel] + rotate(d, ph)
-            # transition reliability: the sampled displacement lands within tolerance of the prediction
-            e = d - a.primitive.nominal(param[idx][sel], a.sense)[:, None, :]
-            close[sel] = (np.hypot(e[..., 0], e[..., 1]) < cfg.reliability_radius) & \
-                (np.abs(e[..., 2]) < cfg.reliability_heading)
-        newp[..., 2] = np.mod(newp[..., 2], TWO_PI)
-        if ws.has_obstacles:
-            hit_free = np.ones(old.shape[:2], bool)
-            for a_i, a in enumerate(actions):
-                sel = act[idx] == a_i
-                if sel.any():
-                    hit_free[sel] = path_free(ws, a.primitive, old[sel][..., :2], newp[sel][..., :2],
-                                              sense[idx][sel][:, None], r_obj, 0.0)
-        else:
-            hit_free = ws.in_arena(newp[..., :2], np.minimum(r_obj, ws.clearance(old[..., :2]) - 1e-3))
-        w = wold * hit_free
-        mass_old = wold.sum(axis=1)
-        mass = w.sum(axis=1)
-        risk = 1.0 - np.divide(mass, mass_old, out=np.zeros_like(mass), where=mass_old > 0)
-        dead = mass <= 0
-        w = np.where(dead[:, None], 1.0 / P, w / np.where(dead, 1.0, mass)[:, None])
-        acc = 1.0 - (w * close).sum(axis=1)
-        node_time = (nav.length[idx] + extra[idx] + term_len[idx]) / model.robot.nav_speed + dur[idx]
-        tree.add(k, state=new[idx], parent=par, action=act[idx], phi=np.mod(phi[idx], TWO_PI), param=param[idx],
-                 depth=tree.depth[par] + 1,
-                 family=np.where((par == 0) | (tree.family[par] == act[idx]), act[idx], -1), robot_start=rstart[idx], robot_end=rend[idx], approach=appr[idx],
-                 time=node_time, acc=acc, risk=risk, particles=newp.astype(cfg.dtype), weights=w.astype(cfg.dtype))
+        _propagate(tree, ws, model, actions, cfg, rng, b, legs, idx)
     tree.build_time_s = _time.perf_counter() - t0
     return tree
+
+
+def _sample(tree: Tree, actions: tuple[Action, ...], cfg: TreeConfig, rng: np.random.Generator,
+            half: np.ndarray, goal: np.ndarray | None, goal_heading: bool, m: int) -> _Batch:
+    """SAMPLE (X_rand uniform over the free box, a primitive in equal proportions, phi in [0, 2pi)) and
+    NEAREST: the node whose successor under U(phi) is closest to X_rand."""
+    tree.samples_drawn += m
+    x_rand = np.column_stack([rng.uniform(-half[0], half[0], m), rng.uniform(-half[1], half[1], m),
+                              rng.uniform(0, TWO_PI, m)])
+    if goal is not None and cfg.goal_bias > 0:
+        g = rng.random(m) < cfg.goal_bias
+        x_rand[g, :2] = goal[:2] + rng.normal(0, 0.1, (g.sum(), 2))
+        if goal_heading:
+            x_rand[g, 2] = goal[2] + rng.normal(0, 0.2, g.sum())
+    act = rng.integers(0, len(actions), m)
+    phi = rng.uniform(0, TWO_PI, m)
+    param = np.zeros(m)
+    disp = np.zeros((m, 3))
+    sense = np.zeros(m)
+    for a_i, a in enumerate(actions):
+        sel = act == a_i
+        k = int(sel.sum())
+        if not k:
+            continue
+        param[sel] = a.primitive.sample_param(rng, k)
+        disp[sel] = a.primitive.nominal(param[sel], a.sense)
+        sense[sel] = a.sense
+    dworld = rotate(disp, phi)
+    near = _nearest(tree, x_rand - dworld, act, rng.random(m) < cfg.coherence, cfg.theta_weight, len(actions))
+    new = tree.state[near] + dworld
+    new[:, 2] = np.mod(new[:, 2], TWO_PI)
+    return _Batch(act, phi, param, sense, near, new)
+
+
+def _robot_legs(tree: Tree, actions: tuple[Action, ...], b: _Batch, rho: float) -> _Legs:
+    """Each sample's robot poses (approach, start, end of u, rest) and its Dubins u- (and free u+)."""
+    m = b.act.shape[0]
+    appr, rstart, rend, mend = (np.zeros((m, 3)) for _ in range(4))
+    dur = np.zeros(m)
+    extra = np.zeros(m)
+    free_term = np.zeros(m, bool)
+    for _, a, sel in b.of(actions):
+        pr = a.primitive
+        o, ph, s, pa, nw = tree.state[b.near[sel]], b.phi[sel], b.sense[sel], b.param[sel], b.new[sel]
+        appr[sel] = pr.approach_pose(o, ph, s)
+        rstart[sel] = pr.start_pose(o, ph, s)
+        rend[sel] = pr.robot_end(nw, ph, s, pa, obj=o)
+        mend[sel] = pr.motion_end_pose(o, ph, s, pa, nw)
+        dur[sel] = pr.duration(pa)
+        extra[sel] = pr.extra_init_length()
+        free_term[sel] = pr.has_free_termination()
+    nav = dubins.shortest(tree.robot_end[b.near], appr, rho)
+    term_len = np.zeros(m)
+    term = None
+    if free_term.any():
+        term = dubins.shortest(mend[free_term], rend[free_term], rho)
+        term_len[free_term] = term.length
+    return _Legs(appr, rstart, rend, mend, dur, extra, free_term, nav, term, term_len)
+
+
+def _new_state_free(tree: Tree, ws: Workspace, model: Model, actions: tuple[Action, ...], cfg: TreeConfig,
+                    b: _Batch, legs: _Legs) -> np.ndarray:
+    """NEW_STATE: the nominal object transition and (with `check_robot`) the car's poses and paths are free."""
+    ok = np.zeros(b.act.shape[0], bool)
+    for _, a, sel in b.of(actions):
+        sel = np.flatnonzero(sel)
+        ok[sel] = path_free(ws, a.primitive, tree.state[b.near[sel], :2], b.new[sel, :2], b.sense[sel],
+                            model.object_radius, cfg.obstacle_margin)
+    if not cfg.check_robot:
+        return ok
+    r_bot, rm, rho = model.robot.body_radius, cfg.robot_margin, model.robot.turning_radius
+    ok &= ws.points_free(legs.appr[:, :2], r_bot, rm) & ws.points_free(legs.rend[:, :2], r_bot, rm)
+    for a_i, a in enumerate(actions):
+        sel = np.flatnonzero(ok & (b.act == a_i))
+        if sel.size:
+            pts = a.primitive.motion_path(tree.state[b.near[sel]], b.phi[sel], b.sense[sel], b.param[sel], b.new[sel])
+            ok[sel] &= ws.points_free(pts, r_bot, rm).all(axis=1)
+    nav = legs.nav
+    idx = np.flatnonzero(ok)
+    if idx.size:
+        sub = dubins.DubinsPaths(nav.q0[idx], rho, nav.word[idx], nav.seg[idx], nav.length[idx])
+        pts = dubins.sample_poses(sub, cfg.path_samples)[..., :2]
+        ok[idx] &= ws.points_free(pts, r_bot, rm).all(axis=1)
+    idx = np.flatnonzero(ok & legs.free_term)
+    if idx.size:
+        term = legs.term
+        assert term is not None
+        t_idx = np.searchsorted(np.flatnonzero(legs.free_term), idx)
+        sub = dubins.DubinsPaths(term.q0[t_idx], rho, term.word[t_idx], term.seg[t_idx], term.length[t_idx])
+        pts = dubins.sample_poses(sub, cfg.path_samples)[..., :2]
+        ok[idx] &= ws.points_free(pts, r_bot).all(axis=1)
+    return ok
+
+
+def _propagate(tree: Tree, ws: Workspace, model: Model, actions: tuple[Action, ...], cfg: TreeConfig,
+               rng: np.random.Generator, b: _Batch, legs: _Legs, idx: np.ndarray) -> None:
+    """PROPAGATE (Algorithm 3): the accepted samples' particles (parent's + sampled displacements), their
+    weights (colliding particles dropped: J3) and reliability (J2), added to the tree as new nodes."""
+    P = cfg.particles
+    r_obj = model.object_radius
+    par = b.near[idx]
+    act = b.act[idx]
+    old = tree.particles[par].astype(np.float64)
+    wold = tree.weights[par].astype(np.float64)
+    newp = np.empty_like(old)
+    close = np.empty(old.shape[:2], bool)
+    for a_i, a in enumerate(actions):
+        sel = act == a_i
+        if not sel.any():
+            continue
+        d = a.primitive.sample(rng, b.param[idx][sel], P, a.sense)
+        ph = np.broadcast_to(b.phi[idx][sel][:, None], d.shape[:2])
+        mu = a.primitive.nominal(b.param[idx][sel], a.sense)
+        if cfg.adjustable:
+            # the adjustable planner re-aims phi from each particle's own state (§3.5.2.1)
+            tgt = b.new[idx][sel][:, None, :2] - old[sel][..., :2]
+            ph = np.arctan2(tgt[..., 1], tgt[..., 0]) - np.arctan2(mu[:, 1], mu[:, 0])[:, None]
+        newp[sel] = old[sel] + rotate(d, ph)
+        # transition reliability: the sampled displacement lands within tolerance of the prediction
+        e = d - mu[:, None, :]
+        close[sel] = (np.hypot(e[..., 0], e[..., 1]) < cfg.reliability_radius) & \
+            (np.abs(e[..., 2]) < cfg.reliability_heading)
+    newp[..., 2] = np.mod(newp[..., 2], TWO_PI)
+    if ws.has_obstacles:
+        hit_free = np.ones(old.shape[:2], bool)
+        for a_i, a in enumerate(actions):
+            sel = act == a_i
+            if sel.any():
+                hit_free[sel] = path_free(ws, a.primitive, old[sel][..., :2], newp[sel][..., :2],
+                                          b.sense[idx][sel][:, None], r_obj, 0.0)
+    else:
+        hit_free = ws.in_arena(newp[..., :2], np.minimum(r_obj, ws.clearance(old[..., :2]) - 1e-3))
+    w = wold * hit_free
+    mass_old = wold.sum(axis=1)
+    mass = w.sum(axis=1)
+    risk = 1.0 - np.divide(mass, mass_old, out=np.zeros_like(mass), where=mass_old > 0)
+    dead = mass <= 0
+    w = np.where(dead[:, None], 1.0 / P, w / np.where(dead, 1.0, mass)[:, None])
+    acc = 1.0 - (w * close).sum(axis=1)
+    node_time = (legs.nav.length[idx] + legs.extra[idx] + legs.term_len[idx]) / model.robot.nav_speed + legs.dur[idx]
+    tree.add(idx.size, state=b.new[idx], parent=par, action=act, phi=np.mod(b.phi[idx], TWO_PI), param=b.param[idx],
+             depth=tree.depth[par] + 1, family=np.where((par == 0) | (tree.family[par] == act), act, -1),
+             robot_start=legs.rstart[idx], robot_end=legs.rend[idx], approach=legs.appr[idx],
+             time=node_time, acc=acc, risk=risk, particles=newp.astype(cfg.dtype), weights=w.astype(cfg.dtype))
