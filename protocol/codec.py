@@ -344,8 +344,11 @@ class Parser:
         return len(self._out) - self._oi
 
     def _parse(self):
+        """Decode the whole frames in buf[_s:_e] into _out; a partial frame waits for more bytes.
+
+        Why these helpers: the walk stays small-int arithmetic (no allocation on MicroPython);
+        resync, admission (signing) and field decoding allocate nothing but the message itself."""
         buf = self._buf
-        mv = self._mv
         c = self._c
         sig = self.signing
         out = self._out
@@ -357,49 +360,24 @@ class Parser:
             avail = e - s
             stx = buf[s]
             if stx != STX_V2 and stx != STX_V1:
-                i2 = buf.find(b"\xfd", s, e)
-                i1 = buf.find(b"\xfe", s, e)
-                if i2 < 0 or (0 <= i1 < i2):
-                    i2 = i1
-                if i2 < 0:
-                    c[5] += e - s
-                    s = e
-                    break
-                c[5] += i2 - s
-                s = i2
+                s = self._resync(s, e)
                 continue
-            if stx == STX_V2:
-                if avail < 12:
-                    break
-                plen = buf[s + 1]
-                iflags = buf[s + 2]
-                if iflags & 0xFE:  # incompatibility flag we do not understand
-                    c[5] += 1
-                    s += 1
-                    continue
-                flen = plen + 12
-                if iflags:
-                    flen += SIGNATURE_LEN
-                if avail < flen:
-                    break
-                msgid = buf[s + 7] | (buf[s + 8] << 8) | (buf[s + 9] << 16)
-                hlen = 10
-                seq = buf[s + 4]
-                sysid = buf[s + 5]
-                compid = buf[s + 6]
-            else:
-                if avail < 8:
-                    break
-                plen = buf[s + 1]
-                iflags = 0
-                flen = plen + 8
-                if avail < flen:
-                    break
-                msgid = buf[s + 5]
-                hlen = 6
-                seq = buf[s + 2]
-                sysid = buf[s + 3]
-                compid = buf[s + 4]
+            v2 = stx == STX_V2
+            hlen = 10 if v2 else 6  # header after STX: len, [incompat, compat,] seq, sys, comp, msgid (3 or 1 bytes)
+            if avail < hlen + 2:
+                break
+            plen = buf[s + 1]
+            iflags = buf[s + 2] if v2 else 0
+            if iflags & 0xFE:  # incompatibility flag we do not understand
+                c[5] += 1
+                s += 1
+                continue
+            flen = plen + hlen + 2 + (SIGNATURE_LEN if iflags else 0)
+            if avail < flen:
+                break
+            h = s + 4 if v2 else s + 2
+            seq, sysid, compid = buf[h], buf[h + 1], buf[h + 2]  # a 3-tuple assignment allocates no tuple
+            msgid = (buf[h + 3] | (buf[h + 4] << 8) | (buf[h + 5] << 16)) if v2 else buf[h + 3]
             t = table(msgid)
             if t is None:
                 # Whole unknown frame if it ends where the data ends or another frame starts;
@@ -412,68 +390,95 @@ class Parser:
                     s += 1
                 continue
             p = s + hlen + plen
-            crc = frame_crc(buf, s + 1, p, t[1])
-            if crc != (buf[p] | (buf[p + 1] << 8)):
+            if frame_crc(buf, s + 1, p, t[1]) != (buf[p] | (buf[p + 1] << 8)):
                 c[1] += 1
                 c[5] += 1
                 s += 1
                 continue
-            wl = t[2]
-            if plen > wl:
+            if plen > t[2]:
                 c[8] += 1
                 s += flen
                 continue
-            signed = False
-            link_id = None
-            if iflags:
-                link_id = buf[p + 2]
-                if sig is not None:
-                    v = sig.verify(buf, s, p + 2, sysid, compid)
-                    if v:
-                        c[2 if v == 1 else 3] += 1
-                        s += flen
-                        continue
-                    signed = True
-            elif sig is not None and not sig.allows_unsigned(msgid):
-                c[4] += 1
+            admit = self._admit(iflags, s, p, sysid, compid, msgid) if iflags or sig is not None else _UNSIGNED
+            if admit >= 0:  # a counter index: dropped (bad signature, replay, unsigned)
+                c[admit] += 1
                 s += flen
                 continue
-            if plen < wl:
-                pm = self._pmv
-                pm[0:plen] = mv[s + hlen:p]
-                pm[plen:wl] = self._zmv[0:wl - plen]
-                vals = _unpack_from(t[3], self._pay, 0) if _Struct is None else t[3](self._pay, 0)
-            else:
-                vals = _unpack_from(t[3], buf, s + hlen) if _Struct is None else t[3](buf, s + hlen)
-            layout = t[6]
-            if layout is None:
-                names = t[5]
-                if _Struct is not None:  # CPython: fastest
-                    fields = dict(zip(names, vals))  # noqa: B905 (MicroPython zip has no strict=)
-                else:  # MicroPython: dict(zip()) allocates ~4x more than this loop
-                    fields = {}
-                    for i in range(len(names)):
-                        fields[names[i]] = vals[i]
-            else:
-                fields = {}
-                for name, idx, n in layout:
-                    if n == 0:
-                        fields[name] = vals[idx]
-                    elif n < 0:
-                        v = vals[idx]
-                        j = len(v)
-                        while j and v[j - 1] == 0:
-                            j -= 1
-                        fields[name] = v[:j]
-                    else:
-                        fields[name] = tuple(vals[idx:idx + n])
-            out.append(Message(msgid, t[0], sysid, compid, seq, fields, signed, link_id))
+            fields = _fields(t, self._values(t, s + hlen, plen))
+            out.append(Message(msgid, t[0], sysid, compid, seq, fields, admit == _SIGNED,
+                               buf[p + 2] if iflags else None))
             c[0] += 1
             if hlen == 6:
                 c[7] += 1
             s += flen
         self._s = s
         self._e = e
+
+    def _resync(self, s, e):
+        """Index of the next start byte at or after s (e if none); the skipped bytes count as garbage."""
+        buf = self._buf
+        i2 = buf.find(b"\xfd", s, e)
+        i1 = buf.find(b"\xfe", s, e)
+        if i2 < 0 or (0 <= i1 < i2):
+            i2 = i1
+        if i2 < 0:
+            i2 = e
+        self._c[5] += i2 - s
+        return i2
+
+    def _admit(self, iflags, s, p, sysid, compid, msgid):
+        """_UNSIGNED or _SIGNED to accept the frame, else the index of the counter its drop adds to."""
+        sig = self.signing
+        if iflags:
+            if sig is None:
+                return _UNSIGNED      # signatures are not checked without signing
+            v = sig.verify(self._buf, s, p + 2, sysid, compid)
+            if v:
+                return 2 if v == 1 else 3
+            return _SIGNED
+        if sig is not None and not sig.allows_unsigned(msgid):
+            return 4
+        return _UNSIGNED
+
+    def _values(self, t, start, plen):
+        """The unpacked payload at buf[start:start + plen], zero-extended to the wire length (MAVLink 2 truncation)."""
+        wl = t[2]
+        if plen < wl:
+            pm = self._pmv
+            pm[0:plen] = self._mv[start:start + plen]
+            pm[plen:wl] = self._zmv[0:wl - plen]
+            return _unpack_from(t[3], self._pay, 0) if _Struct is None else t[3](self._pay, 0)
+        return _unpack_from(t[3], self._buf, start) if _Struct is None else t[3](self._buf, start)
+
+
+_UNSIGNED = -1
+_SIGNED = -2
+
+
+def _fields(t, vals):
+    """Field name -> value for one message: scalars, arrays as tuples, char arrays without trailing NULs."""
+    layout = t[6]
+    if layout is None:
+        names = t[5]
+        if _Struct is not None:  # CPython: fastest
+            return dict(zip(names, vals))  # noqa: B905 (MicroPython zip has no strict=)
+        fields = {}  # MicroPython: dict(zip()) allocates ~4x more than this loop
+        for i in range(len(names)):
+            fields[names[i]] = vals[i]
+        return fields
+    fields = {}
+    for name, idx, n in layout:
+        if n == 0:
+            fields[name] = vals[idx]
+        elif n < 0:
+            v = vals[idx]
+            j = len(v)
+            while j and v[j - 1] == 0:
+                j -= 1
+            fields[name] = v[:j]
+        else:
+            fields[name] = tuple(vals[idx:idx + n])
+    return fields
 
 
 _ENC = {}
