@@ -34,7 +34,7 @@ if "--worker" not in sys.argv:  # a worker imports the tree its PYTHONPATH names
 from groundstation.mocct import SearchLimit, plan_multi  # noqa: E402
 from groundstation.mocct.instances import random_scenario  # noqa: E402
 from groundstation.mocct.model import Options, build_problem  # noqa: E402
-from groundstation.mocct.search import Space  # noqa: E402
+from groundstation.mocct.space import Space  # noqa: E402
 from groundstation.scenario import load_scenario  # noqa: E402
 
 ALGOS = ("exact", "basic", "ons", "anytime")

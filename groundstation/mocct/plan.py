@@ -11,15 +11,8 @@ from groundstation.errors import BadInput
 from groundstation.geometry import Point
 from groundstation.mocct import geometry as geo
 from groundstation.mocct.model import Options, Problem, build_problem
-from groundstation.mocct.search import (
-    Progress,
-    SearchLimit,
-    SearchResult,
-    Space,
-    UnitMove,
-    anytime,
-    best_first,
-)
+from groundstation.mocct.search import Progress, SearchLimit, SearchResult, anytime, best_first
+from groundstation.mocct.space import Space, UnitMove
 from groundstation.scenario import Scenario, load_scenario
 
 ALGOS = ("exact", "basic", "ons", "anytime")

@@ -23,8 +23,9 @@ from groundstation.mocct.formula import START, parse_formula
 from groundstation.mocct.goals import GoalOracle
 from groundstation.mocct.instances import F3, f3_family
 from groundstation.mocct.model import build_problem
+from groundstation.mocct.ons import GREEDY_LEVELS
 from groundstation.mocct.plan import ons_dive_after
-from groundstation.mocct.search import GREEDY_LEVELS, Space
+from groundstation.mocct.space import Space
 from tests.mocct.checker import at, replay
 
 F3_SMALL = "0 < NUM(g2) & NUM(g2) < NUM(g1) & NUM(g3) >= 1"  # F3's shape for 5 objects (F3 needs >= 6)

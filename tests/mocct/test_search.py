@@ -10,7 +10,8 @@ import pytest
 from groundstation.mocct import plan_multi
 from groundstation.mocct.instances import random_scenario
 from groundstation.mocct.model import build_problem
-from groundstation.mocct.search import Space, best_first
+from groundstation.mocct.search import best_first
+from groundstation.mocct.space import Space
 from tests.mocct.checker import at, replay
 
 CASES = [(n, seed) for n in (4, 5, 6) for seed in range(2)] + [(6, 2)]
