@@ -26,11 +26,11 @@ from typing import Any, TextIO
 import numpy as np
 
 from calibration.fit import RunRecord
+from calibration.primitives_cli import add_run_options
 from calibration.runner import (
     EXECUTORS,
     ExecutorOptions,
     RunExecutor,
-    add_run_options,
     execute_runs,
     load_executor_plugins,
     run_seed,

@@ -6,7 +6,7 @@ import argparse
 
 from groundstation.commands import add_group
 
-CALIBRATORS = ["calibration.camera", "calibration.arena", "calibration.runner", "calibration.tail",
+CALIBRATORS = ["calibration.camera", "calibration.arena", "calibration.primitives_cli", "calibration.tail",
                "calibration.compare", "calibration.identify"]
 
 

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from calibration.fit import RunRecord, fit_primitive
-from calibration.runner import EXECUTORS, ExecutorOptions, register, run_campaign, run_file_for
+from calibration.primitives_cli import register
+from calibration.runner import EXECUTORS, ExecutorOptions, run_campaign, run_file_for
 
 pytest.importorskip("hil.world")
 

@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from calibration.fit import RunRecord
-from calibration.runner import ModelExecutor, register, run_campaign, run_file_for, run_seed
+from calibration.model_executor import ModelExecutor
+from calibration.primitives_cli import register
+from calibration.runner import run_campaign, run_file_for, run_seed
 from groundstation.errors import BadInput
 from groundstation.planning.model_file import read_model_file as load_model
 
