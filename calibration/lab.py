@@ -21,7 +21,7 @@ from typing import Any, TextIO
 
 from calibration.fit import RunRecord
 from calibration.loop import CalibrationExecutive, LoopConfig
-from calibration.runner import CampaignStop, ExecutorOptions
+from calibration.runner import CampaignStop, ExecutorOptions, executor_primitive
 from groundstation.errors import BadInput, CameraError, LinkError
 
 
@@ -170,7 +170,6 @@ def _lab_key(signing: dict[str, Any] | None) -> bytes | None:
 
 
 def lab_factory(opts: ExecutorOptions) -> LabExecutor:
-    from groundstation.planning.models import load_model
     from groundstation.runtime.lab import parse_links
     from groundstation.scenario import load_scenario
 
@@ -187,11 +186,8 @@ def lab_factory(opts: ExecutorOptions) -> LabExecutor:
     urls = parse_links(sc, list(opts.links))
     car, url = next(iter(urls.items()))
     model = opts.model or "paper"
-    pm = load_model(model, tail_length=sc.robots[0].tail.length, object_radius=sc.objects[0].size)
-    if opts.primitive not in pm.primitives:
-        raise BadInput(f"model {model} has no primitive {opts.primitive}; the lab executor calibrates the "
-                       f"model's primitives (U0, U1, U2, ...)")
-    prim = pm.primitive(opts.primitive)
+    prim = executor_primitive(opts, sc.robots[0].tail.length, sc.objects[0].size,
+                              "the lab executor calibrates the model's primitives (U0, U1, U2, ...)")
     kw: dict[str, Any] = {}
     if "connect_timeout" in opts.params:
         kw["connect_timeout"] = float(opts.params["connect_timeout"])

@@ -372,6 +372,18 @@ def run_campaign(executor: RunExecutor, runs: int, run_file: str | Path, *, prim
                           wall_time_s=time.monotonic() - t0, run_file=rf.path)
 
 
+def executor_primitive(opts: ExecutorOptions, tail_length: float, object_radius: float,
+                       fix: str = "choose another --model") -> Any:
+    """The planner's `Primitive` a campaign calibrates (its geometry and speeds drive the runs)."""
+    from groundstation.planning.models import load_model
+
+    model = opts.model or "paper"
+    pm = load_model(model, tail_length=tail_length, object_radius=object_radius)
+    if opts.primitive not in pm.primitives:
+        raise BadInput(f"model {model} has no primitive {opts.primitive}; {fix}")
+    return pm.primitive(opts.primitive)
+
+
 def object_override(obj: Any, shape: str | None, mass: float | None, mu: float | None = None) -> Any:
     """The scenario's first object with --shape / --mass / --mu applied (same size: Table 3.1's shape study)."""
     from dataclasses import replace as dc_replace

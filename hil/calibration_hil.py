@@ -21,7 +21,7 @@ import numpy as np
 
 from calibration.fit import RunRecord
 from calibration.loop import CalibrationExecutive, LoopConfig, primitive_frame
-from calibration.runner import ExecutorOptions
+from calibration.runner import ExecutorOptions, executor_primitive
 from groundstation.errors import BadInput
 
 
@@ -117,7 +117,6 @@ class HilExecutor:
 
 def hil_factory(opts: ExecutorOptions) -> HilExecutor:
     from calibration.runner import object_override
-    from groundstation.planning.models import load_model
     from groundstation.scenario import load_scenario
 
     sc = load_scenario(opts.scenario or None)
@@ -125,10 +124,7 @@ def hil_factory(opts: ExecutorOptions) -> HilExecutor:
         raise BadInput(f"scenario {sc.name}: calibration needs one robot and one object to copy (tail, shape, mass)")
     obj = object_override(sc.objects[0], opts.params.get("shape"), opts.params.get("mass"), opts.params.get("mu"))
     model = opts.model or "paper"
-    pm = load_model(model, tail_length=sc.robots[0].tail.length, object_radius=obj.size)
-    if opts.primitive not in pm.primitives:
-        raise BadInput(f"model {model} has no primitive {opts.primitive}; choose another --model")
-    prim = pm.primitive(opts.primitive)
+    prim = executor_primitive(opts, sc.robots[0].tail.length, obj.size)
     kw: dict[str, Any] = {}
     if "camera" in opts.params:
         kw["camera"] = bool(opts.params["camera"])

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from calibration.fit import RunRecord
-from calibration.runner import ExecutorOptions, object_override
+from calibration.runner import ExecutorOptions, executor_primitive, object_override
 from groundstation.errors import BadInput
 
 WORLD_PRIMITIVES = ("U1", "U2")
@@ -112,11 +112,6 @@ def world_factory(opts: ExecutorOptions) -> WorldExecutor:
         physics = PhysicsParams.from_table(dict(opts.params["physics"]), base=physics)
     kw: dict[str, Any] = {k: float(v) for k, v in opts.params.items() if k in ("tail_bend", "lead_in", "fix_delay")}
     obj = object_override(sc.objects[0], opts.params.get("shape"), opts.params.get("mass"), opts.params.get("mu"))
-    from groundstation.planning.models import load_model as load_planner_model
-
     model = opts.model or "paper"
-    pm = load_planner_model(model, tail_length=sc.robots[0].tail.length, object_radius=obj.size)
-    if opts.primitive not in pm.primitives:
-        raise BadInput(f"model {model} has no primitive {opts.primitive}; choose another --model")
-    rotation = "cw" if pm.primitive(opts.primitive).measured_sense < 0 else "ccw"
+    rotation = "cw" if executor_primitive(opts, sc.robots[0].tail.length, obj.size).measured_sense < 0 else "ccw"
     return WorldExecutor(opts.primitive, sc.robots[0], obj, physics, model=model, rotation=rotation, **kw)
