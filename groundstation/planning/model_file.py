@@ -198,13 +198,6 @@ def cov_problem(cov: np.ndarray) -> str:
     return ""
 
 
-def check_cov(cov: np.ndarray, at: str) -> None:
-    """Raise `BadInput` naming `at` when `cov` is not a covariance (used before writing a fitted one)."""
-    problem = cov_problem(cov)
-    if problem:
-        raise BadInput(f"{at}: {problem}")
-
-
 def parse_model_file(doc: Any, where: str = "<model>") -> ModelFile:
     """Validate a decoded model document and return it as dataclasses (values as written)."""
     r = EntryReader(where)
