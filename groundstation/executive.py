@@ -16,11 +16,11 @@ from groundstation.fleet import scripts as FS
 from groundstation.fleet.arming import Arming
 from groundstation.fleet.dispatch import Job, ScriptIds
 from groundstation.fleet.loop import Fleet
+from groundstation.geometry import Pose
 from groundstation.planning import validity as V
 from groundstation.scenario import Scenario
 from protocol import messages as M
 
-Pose = tuple[float, float, float]
 EventSink = Callable[..., None]
 
 
