@@ -19,9 +19,15 @@ class LockstepClock:
 
     label = "sim"
 
-    def __init__(self, orch: Any, injector: Any = None) -> None:
+    def __init__(self, orch: Any, injector: Any = None, tick_ahead: bool = False) -> None:
+        """`tick_ahead`: start the firmware ticks of the next instant before returning
+        (Orchestrator.send_ahead), so they run while the ground station computes its cycle; the
+        same results, sooner. Not with injected reboots or wheel stalls (they move the rig between
+        cycles): then it stays off."""
         self.orch = orch
         self.injector = injector
+        plan = getattr(injector, "plan", None)
+        self.tick_ahead = tick_ahead and not (plan is not None and (plan.reboots or plan.stalls))
 
     def now(self) -> float:
         return self.orch.clock.now()
@@ -30,6 +36,8 @@ class LockstepClock:
         if self.injector is not None:
             self.injector.before_step(self.orch.clock.now())
         self.orch.step_until(self.orch.clock.now() + dt)
+        if self.tick_ahead:
+            self.orch.send_ahead()
         return self.orch.clock.now()
 
 
@@ -59,5 +67,5 @@ def pose_source(sc: Scenario, orch: Any, camera: bool, injector: Any = None) -> 
 
     src = TrackerPoses(Tracker(sc, orch.camera_intrinsics),
                        frame_ok=injector.frame_ok if injector is not None else None)
-    orch.on_frame(src.frame)
+    orch.on_frame(src.frame, ahead=src.track)     # tracked in the camera thread, published at delivery
     return src

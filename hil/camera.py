@@ -212,6 +212,14 @@ class VirtualCamera:
             self._patches[key] = p
         return p
 
+    def _with_alpha(self, tag_id: int, cell: int, patch: np.ndarray) -> np.ndarray:
+        """The patch with an opaque alpha channel (what is warped), built once per patch, not per frame."""
+        key = -(tag_id * 1000 + cell) - 1
+        two = self._patches.get(key)
+        if two is None:
+            two = self._patches[key] = np.dstack([patch, np.full_like(patch, 255)])
+        return two
+
     def _draw_tag(self, frame: np.ndarray, tag_id: int, centre, yaw: float, size: float, z: float,
                   smear, blur: bool) -> None:
         full = size * (CELLS + 2 * QUIET) / CELLS
@@ -236,7 +244,7 @@ class VirtualCamera:
         src = np.array([[q, q], [q + n, q], [q + n, q + n], [q, q + n]], dtype=np.float64) - 0.5
         dst = (inner - np.array([x0, y0]) + 0.5) * S - 0.5
         Hm = cv2.getPerspectiveTransform(src.astype(np.float32), dst.astype(np.float32))
-        two = np.dstack([patch, np.full_like(patch, 255)])
+        two = self._with_alpha(tag_id, cell, patch)
         ww, hh = (x1 - x0) * S, (y1 - y0) * S
         warped = cv2.warpPerspective(two, Hm, (ww, hh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                                      borderValue=(0, 0, 0, 0))

@@ -140,6 +140,7 @@ class FirmwareProcess:
         self.boots = 0
         self.log_lines: collections.deque[str] = collections.deque(maxlen=400)
         self._stderr_thread: threading.Thread | None = None
+        self._sent: int | None = None               # tick time sent by tick_send(), not yet collected
         # build.json written into the data dir at every start, as `tailbot flash` writes it onto a board:
         # None = this tree's identity (protocol/build.py); a dict = another build (test fixtures)
         self.build: dict | None = None
@@ -250,6 +251,13 @@ class FirmwareProcess:
 
     def tick(self, t_us: int, sensors: dict, rx: bytes = b"") -> tuple[dict, bytes]:
         """Run one firmware tick at sim time t_us. sensors: odo, gyro, hall, esc. Returns (actuators, tx)."""
+        self.tick_send(t_us, sensors, rx)
+        return self.tick_recv()
+
+    def tick_send(self, t_us: int, sensors: dict, rx: bytes = b"") -> None:
+        """First half of tick(): hand the firmware its tick and return at once, so the caller can
+        work (or start other cars' ticks) while the firmware computes; tick_recv() collects it. An
+        uncollected earlier answer (an interrupted exchange) is skipped by tick_recv()."""
         if self.proc is None:
             raise FirmwareError("firmware not started: call start() first")
         rx = bytes(rx)
@@ -271,11 +279,18 @@ class FirmwareProcess:
             self.proc.stdin.flush()
         except BrokenPipeError:
             raise FirmwareError("firmware process is gone%s" % self._tail()) from None
+        self._sent = msg["t"]
+
+    def tick_recv(self) -> tuple[dict, bytes]:
+        """Second half of tick(): wait for the answer to tick_send(); returns (actuators, tx)."""
+        t_us, self._sent = self._sent, None
+        if t_us is None:
+            raise FirmwareError("tick_recv() without tick_send()")
         out = self._read_tick()
-        while isinstance(out.get("t"), int) and out["t"] < msg["t"]:
+        while isinstance(out.get("t"), int) and out["t"] < t_us:
             out = self._read_tick()   # a stale answer left by an interrupted exchange: skip it
-        if out.get("t") != msg["t"]:
-            raise FirmwareError("firmware answered tick %r for tick %r" % (out.get("t"), msg["t"]))
+        if out.get("t") != t_us:
+            raise FirmwareError("firmware answered tick %r for tick %r" % (out.get("t"), t_us))
         tx = bytes.fromhex(out.get("tx", ""))
         act = {
             "speed": float(out.get("speed", 0.0)),
@@ -330,6 +345,7 @@ class FirmwareProcess:
         if self._stderr_thread:
             self._stderr_thread.join(timeout=1)
         self.proc = None
+        self._sent = None
 
     def reboot(self) -> dict:
         """Power-cycle: kill and restart with the same data dir; returns the new hello."""

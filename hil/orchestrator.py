@@ -37,6 +37,7 @@ class Firmware(Protocol):
 
     def start(self) -> dict: ...
     def tick(self, t_us: int, sensors: dict, rx: bytes = b"") -> tuple[dict, bytes]: ...
+    # optional: tick_send(t_us, sensors, rx) + tick_recv() -> (actuators, tx), tick() in two halves
     def reboot(self) -> dict: ...
     def close(self) -> None: ...
 
@@ -132,10 +133,12 @@ class Orchestrator:
         self._cam_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hil-cam")
         self._pending_frame: tuple[int, float, Any] | None = None     # (deliver at µs, capture t, future)
         self._frame_cbs: list[FrameCallback] = []
+        self._frame_ahead: list[FrameCallback] = []
         self._periodic: list[list] = []          # [period_us, next_us, callback]
         self._dt_us = int(round(self.world.params.dt * 1e6))
         self._radio_us = max(self._dt_us, int(round(radio_period * 1e6)))
         self._next_tick: dict[str, int] = {}
+        self._ahead: dict[str, int] = {}           # car -> tick time started by send_ahead(), uncollected
         self._next_radio = 0
         self._frame_index = 0
         self._pool = ThreadPoolExecutor(max_workers=max(1, len(ids)), thread_name_prefix="hil-fw")
@@ -160,12 +163,19 @@ class Orchestrator:
             raise BadInput("this orchestrator has no camera (camera=False)")
         return self._camera.intrinsics
 
-    def on_frame(self, callback: FrameCallback) -> None:
+    def on_frame(self, callback: FrameCallback, ahead: FrameCallback | None = None) -> None:
         """Call `callback(frame, t)` with every camera frame (uint8 image, t = capture time in sim
-        seconds); it is called `camera_latency` after the capture, like a real camera's delay."""
+        seconds); it is called `camera_latency` after the capture, like a real camera's delay.
+
+        `ahead(frame, t)`, if given, runs in the camera thread right after the frame is rendered,
+        before `callback` gets it: work on the frame alone (the tracker) then overlaps the physics
+        and firmware ticks of the latency instead of stalling the loop at the delivery. It must
+        not touch the rig, and `callback` must not publish anything `ahead` has not finished."""
         if self._camera is None:
             raise BadInput("this orchestrator has no camera (camera=False); frames cannot be delivered")
         self._frame_cbs.append(callback)
+        if ahead is not None:
+            self._frame_ahead.append(ahead)
 
     def every(self, period: float, callback: Callable[[float], Any]) -> None:
         """Call `callback(t)` every `period` sim seconds, in lockstep (e.g. an in-process ground station)."""
@@ -214,11 +224,24 @@ class Orchestrator:
             frame_due = self._camera is not None and now >= self._frame_index * self.camera_period_us
             if due:
                 # every due firmware computes its tick at once (own process, own core) while the
-                # camera frame renders here; results are applied in robot order: deterministic
-                inputs = [(rid, world.sensors(rid), radios[rid].deliver_to_car(ts)) for rid in due]
-                if len(due) == 1 and not frame_due:
+                # camera frame is captured here; results are applied in robot order: deterministic
+                if self._ahead:
+                    results = self._collect_ahead(now, due)
+                    inputs = []
+                else:
+                    inputs = [(rid, world.sensors(rid), radios[rid].deliver_to_car(ts)) for rid in due]
+                if not inputs:
+                    pass
+                elif len(due) == 1 and not frame_due:
                     rid, sens, rx = inputs[0]
                     results = [fws[rid].tick(now, sens, rx)]
+                elif all(hasattr(fws[rid], "tick_send") for rid in due):
+                    for rid, sens, rx in inputs:      # split exchanges: no thread hand-offs
+                        fws[rid].tick_send(now, sens, rx)
+                    if frame_due:
+                        frame_due = False
+                        self._capture(now)
+                    results = [fws[rid].tick_recv() for rid in due]
                 else:
                     futs = [self._pool.submit(fws[rid].tick, now, sens, rx) for rid, sens, rx in inputs]
                     if frame_due:
@@ -245,6 +268,38 @@ class Orchestrator:
             if self.realtime:
                 self._pace()
 
+    def send_ahead(self) -> bool:
+        """Start the firmware ticks due at this instant now, so the firmware computes them while the
+        ground station runs its cycle at the same instant (two processes, two cores); step_until
+        collects them. Exact, not an approximation: a tick's inputs are the physics sensors and the
+        radio bytes that arrived by now, and nothing the ground station does at this instant can
+        change either (its bytes take at least one byte time on the air). Skipped (False) when a
+        due car has radio bytes to take (a command in the very last tick of a run would then start
+        a script base lockstep never starts), or a firmware has no tick_send(). The caller must not
+        move the world before the next step_until (fault injection that blocks wheels or reboots
+        cars: do not use this)."""
+        if not self._started or self._ahead:
+            return False
+        now = self.clock.now_us()
+        fws = self.firmware
+        due = [rid for rid in fws if now >= self._next_tick[rid]]
+        ts = now * 1e-6
+        if not due or not all(hasattr(fws[rid], "tick_send") for rid in due) \
+                or any(self.radios[rid].has_for_car(ts) for rid in due):
+            return False
+        for rid in due:                       # robot order, as step_until takes the sensors
+            fws[rid].tick_send(now, self.world.sensors(rid), b"")
+            self._ahead[rid] = now
+        return True
+
+    def _collect_ahead(self, now: int, due: list[str]) -> list[tuple[dict, bytes]]:
+        """The answers to send_ahead()'s ticks, in `due` order (the same cars at the same instant)."""
+        ahead, self._ahead = self._ahead, {}
+        if sorted(ahead) != sorted(due) or any(t != now for t in ahead.values()):
+            raise RuntimeError(f"ticks sent ahead for {ahead} but due now ({now} us): {due}; the rig was "
+                               "changed between send_ahead() and step_until()")
+        return [self.firmware[rid].tick_recv() for rid in due]
+
     def _capture(self, now: int) -> None:
         """Snapshot the poses now; render in the camera thread (OpenCV and the physics both release
         the GIL, so they overlap) and deliver `camera_latency` later, always at that sim time."""
@@ -255,11 +310,18 @@ class Orchestrator:
         poses = w.poses()
         extras = {"chains": {rid: w.chain(rid) for rid in w.cars}}
         if self._cam_latency_us == 0:
-            self._pending_frame = (now, now * 1e-6, self._camera.render(poses, extras))
+            self._pending_frame = (now, now * 1e-6, self._render(poses, extras, now * 1e-6))
             self._deliver()
             return
-        fut = self._cam_pool.submit(self._camera.render, poses, extras)
+        fut = self._cam_pool.submit(self._render, poses, extras, now * 1e-6)
         self._pending_frame = (now + self._cam_latency_us, now * 1e-6, fut)
+
+    def _render(self, poses: dict, extras: dict, t_cap: float) -> np.ndarray:
+        """Render one frame and run the `ahead` work on it (in the camera thread, one frame at a time)."""
+        frame = self._camera.render(poses, extras)
+        for work in self._frame_ahead:
+            work(frame, t_cap)
+        return frame
 
     def _deliver(self) -> None:
         _, t_cap, frame = self._pending_frame
@@ -284,6 +346,8 @@ class Orchestrator:
         if robot_id not in self.firmware:
             raise BadInput(f"unknown robot id {robot_id!r}; known: {', '.join(self.firmware)}")
         self.world.set_command(robot_id, 0.0, 0.0, 0)
+        if robot_id in self._ahead:           # a tick sent ahead dies with the process
+            del self._ahead[robot_id]
         hello = self.firmware[robot_id].reboot()
         self._next_tick[robot_id] = self.clock.now_us()
         return hello

@@ -197,6 +197,11 @@ class RadioLink:
     def to_ground(self, data: bytes, t: float) -> None:
         self._down.send(bytes(data), t)
 
+    def has_for_car(self, t: float) -> bool:
+        """Whether deliver_to_car(t) would return bytes (without taking them)."""
+        q = self._up.queue
+        return bool(q) and q[0][0] <= t
+
     def deliver_to_car(self, t: float) -> bytes:
         return self._up.deliver(t)
 

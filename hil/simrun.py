@@ -93,6 +93,72 @@ def _exec_journals(orch: Orchestrator) -> dict[str, dict[str, int]]:
     return out
 
 
+@dataclass
+class _Outcome:
+    """What one run of the loop leaves for the result document (read before the rig is closed)."""
+
+    execu: Any
+    end: Any
+    truth: dict[str, Pose]
+    sim_time: float
+    journals: dict[str, dict[str, int]]
+    fault_stats: dict[str, Any]
+    gs_exec: dict[str, dict[str, Any]]
+
+
+def _log_start(log: OperatorLog, sc: Scenario, seed: int, plan: Any, scene: dict[str, Any],
+               assigned: dict[str, Any], faults: FaultPlan) -> None:
+    """The run's opening events (plan, scene, assigned tags, injected faults) and their notes."""
+    log.event(0.0, "plan", scenario=sc.name, seed=seed, plan=plan.to_json())
+    log.event(0.0, "scene", **scene)
+    if assigned:
+        log.event(0.0, "tags_assigned", **assigned)
+        _stderr("tailbot sim: the scenario gives no tags for " + ", ".join(
+            sorted(assigned.get("tags", {})) + (["the floor markers"] if "markers" in assigned else []))
+            + "; assigned from the HIL's free ranges (recorded as tags_assigned)")
+    if not faults.empty:
+        log.event(0.0, "faults", faults=faults.describe())
+        _stderr("tailbot sim: injected faults: " + "; ".join(faults.describe()))
+
+
+def _run_loop(sc: Scenario, opts: SimOptions, orch: Orchestrator, log: OperatorLog, faults: FaultPlan,
+              make_exec: Callable[..., Any], max_time: float, key: bytes | None, live: Any,
+              on_runtime: Callable[[Runtime, Any], None] | None) -> _Outcome:
+    """Start the rig, link the ground station to it, run the runtime to its end; the fleet and the
+    rig are closed on the way out, whatever happens."""
+    fleet = None
+    try:
+        orch.start()
+        injector = FaultInjector(faults, orch, notify=_stderr)
+        links = {r.id: CarLink.open(r.id, orch.pty_path(r.id), sysid=orch.sysid(r.id), recorder=log, key=key)
+                 for r in sc.robots}
+        fleet = Fleet(links, recorder=log)
+        execu = make_exec(fleet, {r.id: orch.sysid(r.id) for r in sc.robots}, log.event)
+        guards = Guards([r.id for r in sc.robots] + [o.id for o in sc.objects],
+                        GuardConfig(tracking_lost_after=opts.tracking_stop_after, max_time=max_time,
+                                    budget_label="simulated-time"))
+        source = pose_source(sc, orch, opts.camera, injector)
+        runtime = Runtime(fleet, execu, LockstepClock(orch, injector, tick_ahead=True), source,
+                          guards, log=log, config=LoopConfig(cycle=opts.cycle,
+                                                             progress_every=5.0 if opts.progress else 0.0))
+        if live is not None:
+            from groundstation.view.state import hil_truth
+
+            live.attach(runtime, truth=hil_truth(orch))
+            live.camera(source)
+        if on_runtime is not None:
+            on_runtime(runtime, orch)
+        end = runtime.run()
+        return _Outcome(execu, end, orch.world.poses(), orch.clock.now(), _exec_journals(orch), injector.stats(),
+                        {c: {str(k): v for k, v in link.session.exec_log.items()} for c, link in links.items()})
+    finally:
+        if live is not None:
+            live.close()
+        if fleet is not None:
+            fleet.close()
+        orch.close()
+
+
 def run_scenario(sc: Scenario, opts: SimOptions,
                  on_runtime: Callable[[Runtime, Any], None] | None = None) -> dict[str, Any]:
     """Run the scenario to the end; returns the CONTRACTS.md `tailbot sim` JSON document.
@@ -116,16 +182,7 @@ def run_scenario(sc: Scenario, opts: SimOptions,
         live = LiveView(scene, opts.view, "tailbot sim").start()
     with RunRecorder(folder) as rec0:
         log = OperatorLog(live.tap(rec0) if live is not None else rec0, "sim")
-        log.event(0.0, "plan", scenario=sc.name, seed=seed, plan=plan.to_json())
-        log.event(0.0, "scene", **scene)
-        if assigned:
-            log.event(0.0, "tags_assigned", **assigned)
-            _stderr("tailbot sim: the scenario gives no tags for " + ", ".join(
-                sorted(assigned.get("tags", {})) + (["the floor markers"] if "markers" in assigned else []))
-                + "; assigned from the HIL's free ranges (recorded as tags_assigned)")
-        if not faults.empty:
-            log.event(0.0, "faults", faults=faults.describe())
-            _stderr("tailbot sim: injected faults: " + "; ".join(faults.describe()))
+        _log_start(log, sc, seed, plan, scene, assigned, faults)
         orch = Orchestrator(sc, seed, python=opts.python, camera=opts.camera, realtime=opts.realtime,
                             radio_params=radio, camera_hz=opts.camera_hz, heap=opts.heap)
         provision_firmware_params(orch, loop_pose_lag(orch, opts.cycle))   # STEER_MAX, POSE_LAG of this rig
@@ -136,49 +193,16 @@ def run_scenario(sc: Scenario, opts: SimOptions,
             key = secrets.token_bytes(32)
             provision_keys(orch, key)
             log.event(0.0, "signing", enabled=True)
-        fleet = None
-        journals: dict[str, dict[str, int]] = {}
-        try:
-            orch.start()
-            injector = FaultInjector(faults, orch, notify=_stderr)
-            links = {r.id: CarLink.open(r.id, orch.pty_path(r.id), sysid=orch.sysid(r.id), recorder=log, key=key)
-                     for r in sc.robots}
-            fleet = Fleet(links, recorder=log)
-            execu = make_exec(fleet, {r.id: orch.sysid(r.id) for r in sc.robots}, log.event)
-            guards = Guards([r.id for r in sc.robots] + [o.id for o in sc.objects],
-                            GuardConfig(tracking_lost_after=opts.tracking_stop_after, max_time=max_time,
-                                        budget_label="simulated-time"))
-            source = pose_source(sc, orch, opts.camera, injector)
-            runtime = Runtime(fleet, execu, LockstepClock(orch, injector), source,
-                              guards, log=log, config=LoopConfig(cycle=opts.cycle,
-                                                                 progress_every=5.0 if opts.progress else 0.0))
-            if live is not None:
-                from groundstation.view.state import hil_truth
-
-                live.attach(runtime, truth=hil_truth(orch))
-                live.camera(source)
-            if on_runtime is not None:
-                on_runtime(runtime, orch)
-            end = runtime.run()
-            truth = orch.world.poses()
-            sim_time = orch.clock.now()
-            journals = _exec_journals(orch)
-            fault_stats = injector.stats()
-            gs_exec = {c: {str(k): v for k, v in link.session.exec_log.items()} for c, link in links.items()}
-        finally:
-            if live is not None:
-                live.close()
-            if fleet is not None:
-                fleet.close()
-            orch.close()
+        out = _run_loop(sc, opts, orch, log, faults, make_exec, max_time, key, live, on_runtime)
         wall = time.perf_counter() - wall0
+        journals = out.journals
         result = run_result(
-            sc, execu, plan, truth, seed=seed, folder=folder, end=end,
-            sim_time_s=round(sim_time, 3), wall_time_s=round(wall, 3),
-            real_time_factor=round(sim_time / wall, 3) if wall > 0 else None,
+            sc, out.execu, plan, out.truth, seed=seed, folder=folder, end=out.end,
+            sim_time_s=round(out.sim_time, 3), wall_time_s=round(wall, 3),
+            real_time_factor=round(out.sim_time / wall, 3) if wall > 0 else None,
             exec_runs=journals,
             duplicate_runs=sorted(f"{c}:{sid}" for c, j in journals.items() for sid, n in j.items() if n > 1),
-            gs_exec_log=gs_exec, faults=fault_stats, signed=key is not None,
+            gs_exec_log=out.gs_exec, faults=out.fault_stats, signed=key is not None,
             tags_assigned=assigned or None)
         log.summary(result)
     write_run_report(folder, sc, "tailbot sim")

@@ -326,10 +326,9 @@ def _check_pose(args: argparse.Namespace) -> None:
                        f"and Y within +-{arena.size[1] / 2 - margin:.2f}")
 
 
-def run(args: argparse.Namespace) -> int:
-    """Serve one car until interrupted (or --duration of simulated time); returns an exit code."""
+def _check_args(args: argparse.Namespace) -> None:
+    """--id, --speedup, --pose and --heap, before anything is opened."""
     from groundstation.errors import BadInput
-    from protocol import codec
 
     if not 1 <= args.id <= 250:
         raise BadInput("--id must be 1..250, got %d" % args.id)
@@ -343,18 +342,109 @@ def run(args: argparse.Namespace) -> int:
             parse_heap(args.heap)
         except ValueError as exc:
             raise BadInput(f"--heap: {exc}") from None
+
+
+def _make_world(args: argparse.Namespace) -> PhysicsCar | KinematicWorld:
+    x, y, th = args.pose
+    if args.world == "physics":
+        return PhysicsCar(args.id, (x, y, th), args.scenario, args.seed)
+    world = KinematicWorld()
+    world.add_car(args.id, x, y, th)
+    return world
+
+
+def _pose_packer(data_dir: Path) -> object:
+    """The tracker's MAVLink packer; a provisioned car (signing.key in its data dir) only obeys signed poses."""
+    from protocol import codec
+
+    key_file = data_dir / "signing.key"
+    signing = None
+    if key_file.exists():
+        from groundstation.fleet.link import read_key_file
+
+        signing = codec.Signing(read_key_file(key_file), link_id=1)
+    return codec.Packer(TRACKER_SYSID, TRACKER_COMPID, signing=signing)
+
+
+class _Outputs:
+    """--trace and --publish-poses files of a run (either may be absent)."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.trace = open(args.trace, "w", buffering=1) if args.trace else None   # noqa: SIM115
+        self.publish = open(args.publish_poses, "a", buffering=1) if args.publish_poses else None   # noqa: SIM115
+        self.publish_us = int(1e6 / args.publish_hz) if args.publish_hz > 0 else 0
+        self.next_publish = 0
+
+    def write(self, world: PhysicsCar | KinematicWorld, car_id: int, t_us: int, act: dict, gcs_rx: int) -> None:
+        if self.publish and self.publish_us and t_us >= self.next_publish:
+            self.next_publish = t_us + self.publish_us
+            c = world.cars[car_id]
+            truth = world.truth() if hasattr(world, "truth") else {"car": [c.x, c.y, c.theta]}
+            self.publish.write(json.dumps({"t": round(t_us * 1e-6, 4), "poses": truth}) + "\n")
+        if self.trace:
+            c = world.cars[car_id]
+            self.trace.write(json.dumps({"t": t_us, "speed": act["speed"], "steer": act["steer"],
+                                         "gcs_rx": gcs_rx, "x": round(c.x, 4), "y": round(c.y, 4)}) + "\n")
+
+    def close(self) -> None:
+        for f in (self.trace, self.publish):
+            if f:
+                f.close()
+
+
+def _serve(args: argparse.Namespace, fw: FirmwareProcess, link: TcpIn | Udp | Serial,
+           world: PhysicsCar | KinematicWorld, packer: object, out: _Outputs, stop: _Stop) -> int:
+    """The lockstep loop: link bytes (and the tracker's pose) in, one firmware tick, physics, tx out."""
+    splitter = MavFrameSplitter()
+    tick_us = fw.tick_us
+    dt = tick_us * 1e-6
+    t_us = 0
+    next_pose = 0
+    pose_us = int(1e6 / args.pose_hz) if args.pose_hz > 0 else 0
+    wall0 = time.monotonic()
+    while not stop.flag:
+        if args.duration and t_us * 1e-6 >= args.duration:
+            break
+        gcs = link.read()
+        frames = splitter.feed(gcs) if gcs else b""
+        rx = frames
+        if pose_us and t_us >= next_pose:
+            next_pose = t_us + pose_us
+            c = world.cars[args.id]
+            vx, vy, om = world.velocity(args.id)
+            rx = _pose_frame(packer, t_us, c.x, c.y, c.theta, vx, vy, om) + rx
+        try:
+            act, tx = fw.tick(t_us, world.sensors(args.id), rx)
+        except FirmwareError as exc:
+            print("tailbot sim vehicle: %s" % exc, file=sys.stderr)
+            return 1
+        world.set_command(args.id, act["speed"], act["steer"], act["hook"])
+        world.step(dt)
+        if tx:
+            link.write(tx)
+        out.write(world, args.id, t_us, act, len(frames))
+        t_us += tick_us
+        if args.speedup and args.speedup > 0:
+            ahead = (t_us * 1e-6) / args.speedup - (time.monotonic() - wall0)
+            if ahead > 0:
+                time.sleep(ahead)
+            elif ahead < -1.0:
+                wall0 -= ahead + 1.0    # fell behind by > 1 s: do not try to catch up in a burst
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """Serve one car until interrupted (or --duration of simulated time); returns an exit code."""
+    from groundstation.errors import BadInput
+
+    _check_args(args)
     try:
         link = open_link(args.link, baud=args.baud)
     except LinkURLError as exc:
         raise BadInput(str(exc)) from None
     tmp = None if args.data else tempfile.TemporaryDirectory(prefix="tailbot-vehicle-")
     data_dir = Path(args.data) if args.data else Path(tmp.name)
-    x, y, th = args.pose
-    if args.world == "physics":
-        world = PhysicsCar(args.id, (x, y, th), args.scenario, args.seed)
-    else:
-        world = KinematicWorld()
-        world.add_car(args.id, x, y, th)
+    world = _make_world(args)
     fw = FirmwareProcess(args.id, data_dir, python=args.python, heap=args.heap)
     stop = _Stop()
 
@@ -362,18 +452,8 @@ def run(args: argparse.Namespace) -> int:
         stop.flag = True
 
     old = signal.signal(signal.SIGTERM, _on_signal)
-    trace = open(args.trace, "w", buffering=1) if args.trace else None
-    publish = open(args.publish_poses, "a", buffering=1) if args.publish_poses else None
-    publish_us = int(1e6 / args.publish_hz) if args.publish_hz > 0 else 0
-    next_publish = 0
-    splitter = MavFrameSplitter()
-    key_file = data_dir / "signing.key"       # a provisioned car only obeys signed poses too
-    signing = None
-    if key_file.exists():
-        from groundstation.fleet.link import read_key_file
-
-        signing = codec.Signing(read_key_file(key_file), link_id=1)
-    packer = codec.Packer(TRACKER_SYSID, TRACKER_COMPID, signing=signing)
+    out = _Outputs(args)
+    packer = _pose_packer(data_dir)
     try:
         try:
             fw.start()
@@ -382,58 +462,14 @@ def run(args: argparse.Namespace) -> int:
             return 1
         print("tailbot sim vehicle: car %d (%s firmware, data %s) on %s" % (args.id, args.python, data_dir, args.link),
               file=sys.stderr, flush=True)
-        tick_us = fw.tick_us
-        dt = tick_us * 1e-6
-        t_us = 0
-        next_pose = 0
-        pose_us = int(1e6 / args.pose_hz) if args.pose_hz > 0 else 0
-        wall0 = time.monotonic()
-        while not stop.flag:
-            if args.duration and t_us * 1e-6 >= args.duration:
-                break
-            gcs = link.read()
-            frames = splitter.feed(gcs) if gcs else b""
-            rx = frames
-            if pose_us and t_us >= next_pose:
-                next_pose = t_us + pose_us
-                c = world.cars[args.id]
-                vx, vy, om = world.velocity(args.id)
-                rx = _pose_frame(packer, t_us, c.x, c.y, c.theta, vx, vy, om) + rx
-            try:
-                act, tx = fw.tick(t_us, world.sensors(args.id), rx)
-            except FirmwareError as exc:
-                print("tailbot sim vehicle: %s" % exc, file=sys.stderr)
-                return 1
-            world.set_command(args.id, act["speed"], act["steer"], act["hook"])
-            world.step(dt)
-            if tx:
-                link.write(tx)
-            if publish and publish_us and t_us >= next_publish:
-                next_publish = t_us + publish_us
-                c = world.cars[args.id]
-                truth = world.truth() if hasattr(world, "truth") else {"car": [c.x, c.y, c.theta]}
-                publish.write(json.dumps({"t": round(t_us * 1e-6, 4), "poses": truth}) + "\n")
-            if trace:
-                trace.write(json.dumps({"t": t_us, "speed": act["speed"], "steer": act["steer"],
-                                        "gcs_rx": len(frames), "x": round(world.cars[args.id].x, 4),
-                                        "y": round(world.cars[args.id].y, 4)}) + "\n")
-            t_us += tick_us
-            if args.speedup and args.speedup > 0:
-                ahead = (t_us * 1e-6) / args.speedup - (time.monotonic() - wall0)
-                if ahead > 0:
-                    time.sleep(ahead)
-                elif ahead < -1.0:
-                    wall0 -= ahead + 1.0    # fell behind by > 1 s: do not try to catch up in a burst
+        return _serve(args, fw, link, world, packer, out, stop)
     except KeyboardInterrupt:
         pass
     finally:
         signal.signal(signal.SIGTERM, old)
         fw.close()
         link.close()
-        if trace:
-            trace.close()
-        if publish:
-            publish.close()
+        out.close()
         if tmp is not None:
             tmp.cleanup()
     return 0

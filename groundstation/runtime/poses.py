@@ -62,11 +62,25 @@ class TrackerPoses:
         self._new = False
         self.last_state: Any = None
         self.last_image: Any = None          # the newest tracked frame (the live view shows it on request)
+        self._ahead: tuple[Any, float, bool, Any] | None = None   # (image, t, frame_ok, state) of track()
+
+    def track(self, image: Any, t: float) -> None:
+        """Track a frame ahead of its delivery (the HIL calls this in its camera thread as soon as the
+        frame is rendered, so the tracking overlaps the physics); `frame(image, t)` then publishes
+        the state. Frames must be tracked in the order they are delivered."""
+        ok = self.frame_ok is None or self.frame_ok(t)
+        self._ahead = (image, t, ok, self.tracker.update(image, t) if ok else None)
 
     def frame(self, image: Any, t: float) -> None:
-        if self.frame_ok is not None and not self.frame_ok(t):
-            return
-        st = self.tracker.update(image, t)
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None and ahead[0] is image and ahead[1] == t:
+            if not ahead[2]:
+                return
+            st = ahead[3]
+        else:
+            if self.frame_ok is not None and not self.frame_ok(t):
+                return
+            st = self.tracker.update(image, t)
         self.last_state = st
         self.last_image = image
         self.frames += 1
