@@ -27,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 STATS: dict[str, list[float]] = collections.defaultdict(lambda: [0, 0.0, 0.0])
 _depth = threading.local()
+AHEAD = {True: 0, False: 0}      # Orchestrator.send_ahead results: ticks started before the cycle, or not
 
 
 def wrap(owner: Any, name: str, label: str) -> None:
@@ -90,6 +91,14 @@ def instrument() -> None:
     wrap(simrun, "prepare", "plan (prepare)")
     wrap(simrun, "write_run_report", "run report (after the wall figure)")
     wrap(result, "run_result", "run result")
+    send_ahead = orchestrator.Orchestrator.send_ahead
+
+    def counted(self: Any) -> bool:
+        ok = send_ahead(self)
+        AHEAD[ok] += 1
+        return ok
+
+    orchestrator.Orchestrator.send_ahead = counted
 
 
 def _timed_fn(fn: Any, label: str) -> Any:
@@ -125,6 +134,9 @@ def main() -> int:
     top = sum(STATS[k][2] for k in ("ground-station cycle (all)", "plan (prepare)", "run report (after the wall figure)",
                                     "run result"))
     print(f"{'main thread, unaccounted':<40} {'':>7} {'':>8} {main_cpu - top:8.2f}")
+    if AHEAD[True] + AHEAD[False]:
+        print(f"firmware ticks sent ahead of the ground-station cycle: {AHEAD[True]} of {AHEAD[True] + AHEAD[False]} "
+              "cycles (the others had radio bytes waiting)")
     print(f"total: wall {wall:.2f} s (rtf {sim / wall:.2f}), this process cpu {cpu:.2f} s (main thread {main_cpu:.2f}), "
           f"firmware cpu {fw:.2f} s; cpu per sim s {(cpu + fw) / sim:.3f}")
     return 0
