@@ -91,7 +91,9 @@ def instrument() -> None:
     wrap(simrun, "prepare", "plan (prepare)")
     wrap(simrun, "write_run_report", "run report (after the wall figure)")
     wrap(result, "run_result", "run result")
-    send_ahead = orchestrator.Orchestrator.send_ahead
+    send_ahead = getattr(orchestrator.Orchestrator, "send_ahead", None)
+    if send_ahead is None:            # an older tree (bench run against a base revision)
+        return
 
     def counted(self: Any) -> bool:
         ok = send_ahead(self)
