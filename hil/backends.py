@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from groundstation.runtime.poses import PoseSample, RestDetector, TrackerPoses
+from groundstation.geometry import RestDetector
+from groundstation.runtime.poses import PoseSample, TrackerPoses
 from groundstation.scenario import Scenario
 
 
