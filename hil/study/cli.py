@@ -1,4 +1,7 @@
-"""`tailbot study NAME|FILE [--trials N] [--jobs N | --scheduler URL] [--out DIR] [--camera]`."""
+"""`tailbot study NAME|FILE [--trials N] [--jobs N | --scheduler URL] [--out DIR] [--camera]`.
+
+The study's kind picks the reduction: sim (final poses, time/error bars), primitive (Table 3.1's
+displacements), plan_multi (planning time, states, cost against exact)."""
 
 from __future__ import annotations
 
@@ -44,21 +47,41 @@ def run(args: argparse.Namespace) -> int:
         raise BadInput("--jobs and --scheduler exclude each other: the scheduler's workers run the trials")
     study = with_trials(load_study(args.study), args.trials)
     for cell in study.cells:            # every cell's scenario loads before any trial runs
-        load_scenario(cell.scenario)
+        if cell.scenario:
+            load_scenario(cell.scenario)
     out = Path(args.out or Path("studies") / study.name)
     records = run_study(study, out, jobs=args.jobs or None, scheduler=args.scheduler, camera=args.camera,
                         python=args.python, progress=sys.stderr)
-    sc = load_scenario(study.scenario)
-    goal = sc.goal(sc.task.goal)
-    cells = summarise(study, records, goal.position)
-    (out / "summary.json").write_text(json.dumps({"study": study.name, "cells": cells}, indent=1))
-    (out / "summary.md").write_text(markdown(study, cells))
-    final_poses(out / "final_poses.png", [c.label for c in study.cells], records, goal.position, study.arrival_radius)
-    time_error_bars(out / "time_error.png", cells)
+    if study.kind == "primitive":
+        from hil.study.plots import primitive_scatter
+        from hil.study.summary_primitive import markdown_primitive, summarise_primitive
+
+        cells = summarise_primitive(study, records)
+        md = markdown_primitive(study, cells)
+        primitive_scatter(out / "displacements.png", cells, records)
+        failed = sum(1 for r in records if str(r.get("reason", "")).startswith("executor error"))
+    elif study.kind == "plan_multi":
+        from hil.study.plots import plan_times
+        from hil.study.summary_plan import markdown_plan, summarise_plan
+
+        cells = summarise_plan(study, records)
+        md = markdown_plan(study, cells)
+        plan_times(out / "plan_times.png", cells)
+        failed = sum(c["failed_trials"] for c in cells)
+    else:
+        sc = load_scenario(study.scenario)
+        goal = sc.goal(sc.task.goal)
+        cells = summarise(study, records, goal.position)
+        md = markdown(study, cells)
+        final_poses(out / "final_poses.png", [c.label for c in study.cells], records, goal.position,
+                    study.arrival_radius)
+        time_error_bars(out / "time_error.png", cells)
+        failed = sum(c["failed_trials"] for c in cells)
+    (out / "summary.json").write_text(json.dumps({"study": study.name, "kind": study.kind, "cells": cells}, indent=1))
+    (out / "summary.md").write_text(md)
     if args.json:
         print(json.dumps({"study": study.name, "out_dir": str(out), "cells": cells}))
     else:
         print((out / "summary.md").read_text())
         print(f"records, summary and plots in {out}", file=sys.stderr)
-    failed = sum(c["failed_trials"] for c in cells)
     return 0 if failed == 0 else 1

@@ -73,3 +73,55 @@ def time_error_bars(path: Path, cells: Sequence[dict[str, Any]]) -> Path:
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def primitive_scatter(path: Path, cells: Sequence[dict[str, Any]], records: Sequence[dict[str, Any]]) -> Path:
+    """Figure 3.20's form: each run's final object position (primitive frame, object from the origin)
+    per cell, one panel per primitive, with the dissertation's mean ± σ as a cross of the cell's colour."""
+    plt = _plt()
+    prims = sorted({c["primitive"] for c in cells})
+    fig, axes = plt.subplots(1, len(prims), figsize=(5.0 * len(prims), 4.4), dpi=100, squeeze=False)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, prim in zip(axes.flat, prims, strict=True):
+        ax.plot([0], [0], "k+", ms=10)
+        for i, c in enumerate(cc for cc in cells if cc["primitive"] == prim):
+            col = colours[i % len(colours)]
+            pts = [r["displacement"] for r in records if r["cell"] == c["cell"] and r.get("displacement")]
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], "o", ms=4, color=col, mfc="none", label=c["cell"])
+            ref = c["reference"]
+            if "x_mean" in ref:
+                ax.errorbar([ref["x_mean"]], [ref.get("y_mean", 0.0)], xerr=[ref.get("x_std", 0.0)],
+                            yerr=[ref.get("y_std", 0.0)], fmt="s", ms=5, color=col, capsize=3)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(f"{prim}: runs (o) and the dissertation's mean ± σ (■)", fontsize=8)
+        ax.set_xlabel("x along φ (cm)")
+        ax.set_ylabel("y (cm)")
+        ax.legend(fontsize=6)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def plan_times(path: Path, cells: Sequence[dict[str, Any]]) -> Path:
+    """Median planning time (log scale, max as the error bar) and expanded states per cell."""
+    plt = _plt()
+    x = list(range(len(cells)))
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(max(6.0, 0.45 * len(cells)), 6.5), dpi=100, sharex=True)
+    med = [c["time_median_s"] or 0.0 for c in cells]
+    hi = [((c["time_s"]["max"] or 0.0) - m) for c, m in zip(cells, med, strict=True)]
+    colour = {"exact": "tab:gray", "basic": "tab:blue", "ons": "tab:red", "anytime": "tab:green"}
+    cols = [colour.get(c["algorithm"], "tab:purple") for c in cells]
+    a1.bar(x, med, yerr=[[0.0] * len(cells), hi], color=cols, capsize=2)
+    a1.set_yscale("log")
+    a1.set_ylabel("planning time (s, median; bar: max)")
+    a2.bar(x, [c["expanded_median"] or 0 for c in cells], color=cols)
+    a2.set_yscale("log")
+    a2.set_ylabel("states expanded (median)")
+    a2.set_xticks(x)
+    a2.set_xticklabels([c["cell"] for c in cells], rotation=60, ha="right", fontsize=6)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path

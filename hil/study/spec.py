@@ -11,9 +11,21 @@ Why declarative: a lab adds its own matrix (another scenario, other preferences)
     preferences = { time = 0.0003, accuracy = 1.0, safety = 0.1 }
     reference = { time_mean = 84.2, time_std = 9.17, collision_rate = 0.4, arrival_rate = 0.6 }
 
-An axis entry may set: label (required), variant, primitives, preferences {time, accuracy,
-safety}, model, scenario, max_time, and `reference` (the dissertation's figures for that cell:
-time_mean, time_std, error_mean, collision_rate, arrival_rate).
+`kind` says what one trial is (default "sim"):
+- "sim": one seeded `tailbot sim` run. An axis entry may set: label (required), variant, primitives,
+  preferences {time, accuracy, safety}, model, scenario, max_time, and `reference` (the
+  dissertation's figures for that cell: time_mean, time_std, error_mean, collision_rate, arrival_rate).
+- "primitive": one calibration run of one primitive (Kim 2017 §3.3.4, Table 3.1), by a calibration
+  executor (`executor`: hil = the full loop, world = physics + in-process firmware executor). Entry
+  keys: label, primitive (U0/U1/U2), shape, mass (g), mu, executor, camera, model, scenario, and
+  `reference` {x_mean, x_std, y_mean, y_std, theta_mean, theta_std} (cm, cm, rad in the model-file
+  convention). Trial k uses the campaign's seed `SeedSequence([seed, k])`, so a cell is run for run
+  `tailbot calibrate primitives --seed SEED` with the same options.
+- "plan_multi": one multi-object planning run (no HIL). Entry keys: label, algorithm (exact, basic,
+  ons, anytime), scenario (a shipped multi-object scenario) or random {n, m, c1, c2, tail, size}
+  (§4.5.1's random family; trial k plans the instance of seed `seed + k`), mode, time_limit (s), and
+  `reference` {<algorithm>_time_s, <algorithm>_expanded} (the dissertation's figure for that
+  algorithm on that instance).
 """
 
 from __future__ import annotations
@@ -28,13 +40,22 @@ from typing import Any
 from groundstation.errors import BadInput
 
 STUDIES_DIR = Path(__file__).resolve().parent.parent / "studies"
+KINDS = ("sim", "primitive", "plan_multi")
 ENTRY_KEYS = {"label", "variant", "primitives", "preferences", "model", "scenario", "max_time", "reference"}
-TOP_KEYS = {"schema", "name", "description", "scenario", "trials", "seed", "camera", "max_time", "axis",
+PARAM_KEYS = {"primitive": {"primitive", "shape", "mass", "mu", "executor", "camera"},
+              "plan_multi": {"algorithm", "random", "mode", "time_limit"}}
+TOP_KEYS = {"schema", "name", "description", "kind", "scenario", "trials", "seed", "camera", "max_time", "axis",
             "arrival_radius"}
+EXECUTORS = ("hil", "world")
+ALGORITHMS = ("exact", "basic", "ons", "anytime")
+MODES = ("single", "pair", "both")
+RANDOM_KEYS = {"n": int, "m": int, "c1": int, "c2": int, "tail": float, "size": float}
 VARIANTS = ("simple", "adjustable", "adjustable+replanning")
 PRIMITIVES = ("U0", "U1", "U2")
-REFERENCE_KEYS = {"time_mean", "time_std", "error_mean", "error_min", "error_max", "collision_rate",
-                  "arrival_rate"}
+REFERENCE_KEYS = {"sim": {"time_mean", "time_std", "error_mean", "error_min", "error_max", "collision_rate",
+                          "arrival_rate"},
+                  "primitive": {"x_mean", "x_std", "y_mean", "y_std", "theta_mean", "theta_std"},
+                  "plan_multi": {f"{a}_{k}" for a in ALGORITHMS for k in ("time_s", "expanded")}}
 
 
 @dataclass(frozen=True)
@@ -47,6 +68,7 @@ class Cell:
     model: str | None = None
     max_time: float | None = None
     reference: dict[str, float] = field(default_factory=dict)
+    params: dict[str, Any] = field(default_factory=dict)     # the kind's own settings (primitive, plan_multi)
 
     @property
     def key(self) -> str:
@@ -64,6 +86,7 @@ class Study:
     cells: tuple[Cell, ...]
     description: str = ""
     arrival_radius: float = 0.30
+    kind: str = "sim"
 
 
 def resolve_study(ref: str) -> Path:
@@ -96,13 +119,15 @@ def _fail(src: str, key: str, msg: str) -> BadInput:
     return BadInput(f"{src}: {key}: {msg}")
 
 
-def _entry(src: str, axis: str, i: int, e: Any, default_scenario: str) -> dict[str, Any]:
+def _entry(src: str, axis: str, i: int, e: Any, default_scenario: str, kind: str = "sim") -> dict[str, Any]:
     where = f"axis.{axis}[{i}]"
     if not isinstance(e, dict):
         raise _fail(src, where, "must be a table ([[axis.NAME]] entries)")
-    unknown = set(e) - ENTRY_KEYS
+    allowed = ENTRY_KEYS | PARAM_KEYS.get(kind, set())
+    unknown = set(e) - allowed
     if unknown:
-        raise _fail(src, f"{where}.{sorted(unknown)[0]}", f"unknown key; allowed: {', '.join(sorted(ENTRY_KEYS))}")
+        raise _fail(src, f"{where}.{sorted(unknown)[0]}",
+                    f"unknown key for kind {kind!r}; allowed: {', '.join(sorted(allowed))}")
     if not isinstance(e.get("label"), str) or not e["label"]:
         raise _fail(src, f"{where}.label", "every axis entry needs a label (a short name for the cell)")
     out: dict[str, Any] = {"label": e["label"]}
@@ -125,11 +150,52 @@ def _entry(src: str, axis: str, i: int, e: Any, default_scenario: str) -> dict[s
     if "max_time" in e:
         out["max_time"] = _positive(src, f"{where}.max_time", e["max_time"])
     if "reference" in e:
-        ref = e["reference"]
-        if not isinstance(ref, dict) or set(ref) - REFERENCE_KEYS:
-            raise _fail(src, f"{where}.reference", f"a table of {', '.join(sorted(REFERENCE_KEYS))}")
+        ref, keys = e["reference"], REFERENCE_KEYS[kind]
+        if not isinstance(ref, dict) or set(ref) - keys or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in ref.values()):
+            raise _fail(src, f"{where}.reference", f"a table of numbers, keys {', '.join(sorted(keys))}")
         out["reference"] = {k: float(v) for k, v in ref.items()}
-    out.setdefault("scenario", default_scenario)
+    params = {k: e[k] for k in PARAM_KEYS.get(kind, set()) if k in e}
+    if params:
+        out["params"] = _params(src, where, kind, params)
+    if kind != "plan_multi" or "random" not in params:
+        out.setdefault("scenario", default_scenario)
+    return out
+
+
+def _params(src: str, where: str, kind: str, p: dict[str, Any]) -> dict[str, Any]:
+    """The kind's own keys, checked (BadInput names the key and what it accepts)."""
+    out = dict(p)
+    if "primitive" in p and p["primitive"] not in PRIMITIVES:
+        raise _fail(src, f"{where}.primitive", f"must be one of {', '.join(PRIMITIVES)}, got {p['primitive']!r}")
+    if "shape" in p:
+        from groundstation.scenario import SHAPES
+
+        if p["shape"] not in SHAPES:
+            raise _fail(src, f"{where}.shape", f"must be one of {', '.join(SHAPES)}, got {p['shape']!r}")
+    for k in ("mass", "mu", "time_limit"):
+        if k in p:
+            out[k] = _positive(src, f"{where}.{k}", p[k])
+    if "executor" in p and p["executor"] not in EXECUTORS:
+        raise _fail(src, f"{where}.executor", f"must be one of {', '.join(EXECUTORS)}, got {p['executor']!r}")
+    if "camera" in p and not isinstance(p["camera"], bool):
+        raise _fail(src, f"{where}.camera", "must be true or false")
+    if "algorithm" in p and p["algorithm"] not in ALGORITHMS:
+        raise _fail(src, f"{where}.algorithm", f"must be one of {', '.join(ALGORITHMS)}, got {p['algorithm']!r}")
+    if "mode" in p and p["mode"] not in MODES:
+        raise _fail(src, f"{where}.mode", f"must be one of {', '.join(MODES)}, got {p['mode']!r}")
+    if "random" in p:
+        r = p["random"]
+        if not isinstance(r, dict) or set(r) - set(RANDOM_KEYS) or "n" not in r:
+            raise _fail(src, f"{where}.random", f"a table with n (objects) and any of {', '.join(sorted(RANDOM_KEYS))}")
+        rr: dict[str, Any] = {}
+        for k, v in r.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0 or (
+                    RANDOM_KEYS[k] is int and not isinstance(v, int)):
+                raise _fail(src, f"{where}.random.{k}", f"must be a positive {'whole ' if RANDOM_KEYS[k] is int else ''}"
+                            f"number, got {v!r}")
+            rr[k] = RANDOM_KEYS[k](v)
+        out["random"] = rr
     return out
 
 
@@ -160,7 +226,7 @@ def parse_study(doc: dict[str, Any], src: str) -> Study:
     if doc.get("schema", 1) != 1:
         raise _fail(src, "schema", "only schema 1 is known")
     name = doc.get("name")
-    scenario = doc.get("scenario")
+    scenario = doc.get("scenario", "" if doc.get("kind") == "plan_multi" else None)
     if not isinstance(name, str) or not name:
         raise _fail(src, "name", "a study needs a name")
     if not isinstance(scenario, str):
@@ -171,6 +237,9 @@ def parse_study(doc: dict[str, Any], src: str) -> Study:
     seed = doc.get("seed", 1)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise _fail(src, "seed", f"must be a whole number >= 0, got {seed!r}")
+    kind = doc.get("kind", "sim")
+    if kind not in KINDS:
+        raise _fail(src, "kind", f"must be one of {', '.join(KINDS)}, got {kind!r}")
     axes = doc.get("axis", {})
     if not isinstance(axes, dict) or not axes:
         raise _fail(src, "axis", "give at least one axis: [[axis.NAME]] entries with a label each")
@@ -178,17 +247,26 @@ def parse_study(doc: dict[str, Any], src: str) -> Study:
     for axis, items in axes.items():
         if not isinstance(items, list) or not items:
             raise _fail(src, f"axis.{axis}", "must be an array of tables ([[axis.NAME]])")
-        entries.append([_entry(src, axis, i, e, scenario) for i, e in enumerate(items)])
+        entries.append([_entry(src, axis, i, e, scenario, kind) for i, e in enumerate(items)])
     cells = []
     for combo in itertools.product(*entries):
-        merged: dict[str, Any] = {"scenario": scenario, "reference": {}}
+        merged: dict[str, Any] = {"scenario": scenario, "reference": {}, "params": {}}
         for e in combo:
             for k, v in e.items():
-                if k == "reference":
-                    merged["reference"] = {**merged["reference"], **v}
+                if k in ("reference", "params"):
+                    merged[k] = {**merged[k], **v}
                 elif k != "label":
                     merged[k] = v
+        if "random" in merged["params"]:
+            merged["scenario"] = ""          # a generated instance, no scenario file
         label = " / ".join(e["label"] for e in combo)
+        if kind == "primitive" and "primitive" not in merged["params"]:
+            raise _fail(src, "axis", f"cell {label!r} names no primitive; give an axis entry primitive = \"U1\"")
+        if kind == "plan_multi" and "algorithm" not in merged["params"]:
+            raise _fail(src, "axis", f"cell {label!r} names no algorithm; give an axis entry algorithm = \"ons\"")
+        if kind == "plan_multi" and not merged["scenario"] and "random" not in merged["params"]:
+            raise _fail(src, "axis", f"cell {label!r} has no instance; give an axis entry scenario = \"paper_f2\" "
+                        "or random = { n = 6, m = 2 }")
         cells.append(Cell(label=label, **merged))
     if doc.get("max_time") is not None:
         mt = _positive(src, "max_time", doc["max_time"])
@@ -198,5 +276,5 @@ def parse_study(doc: dict[str, Any], src: str) -> Study:
         raise _fail(src, "axis", "two cells have the same label; give each axis entry its own label")
     return Study(name=name, source=src, scenario=scenario, trials=trials, seed=seed,
                  camera=bool(doc.get("camera", False)), cells=tuple(cells),
-                 description=str(doc.get("description", "")),
+                 description=str(doc.get("description", "")), kind=kind,
                  arrival_radius=_positive(src, "arrival_radius", doc.get("arrival_radius", 0.30)))

@@ -1,4 +1,6 @@
-"""One study trial: one seeded `tailbot sim` run of a cell, reduced to what the tables need.
+"""One study trial, reduced to what the tables need: by the study's kind, one seeded `tailbot sim`
+run ("sim"), one calibration run of a primitive by a calibration executor ("primitive": the full HIL
+loop or the world executor, Table 3.1), or one multi-object planning run ("plan_multi", no HIL).
 
 Why a picklable callable `(index, seed) -> RunRecord`: it is the calibration campaigns' executor
 shape, so trials go through the same run engine (serial, processes, or a dask cluster).
@@ -17,7 +19,14 @@ from hil.study.spec import Cell, Study
 
 
 def trial_seed(study: Study, trial: int) -> int:
-    """The same seeds in every cell (common random numbers: cells differ only by their settings)."""
+    """The same seeds in every cell (common random numbers: cells differ only by their settings).
+
+    A primitive trial takes the calibration campaign's seed of run k (`SeedSequence([seed, k])`), so a
+    cell repeats `tailbot calibrate primitives --seed SEED` run for run."""
+    if study.kind == "primitive":
+        from calibration.runner import run_seed
+
+        return run_seed(study.seed, trial)
     return study.seed + trial
 
 
@@ -61,11 +70,18 @@ class TrialExecutor:
         return self.study.cells[c], k
 
     def __call__(self, index: int, seed: int) -> RunRecord:
+        cell, k = self.cell_of(index)
+        if self.study.kind == "primitive":
+            return primitive_trial(cell, index, k, seed, camera=self.camera, python=self.python)
+        if self.study.kind == "plan_multi":
+            return plan_trial(cell, index, k, seed)
+        return self.sim_trial(cell, index, k, seed)
+
+    def sim_trial(self, cell: Cell, index: int, k: int, seed: int) -> RunRecord:
         from groundstation.mission import with_planner
         from groundstation.scenario import load_scenario
         from hil.simrun import SimOptions, run_scenario
 
-        cell, k = self.cell_of(index)
         sc = with_planner(load_scenario(cell.scenario), variant=cell.variant, primitives=cell.primitives,
                           preferences=cell.preferences)
         folder = Path(self.out) / "trials" / f"c{index // self.study.trials:02d}-t{k:03d}"
@@ -99,3 +115,78 @@ def reduce(sc: Any, cell: Cell, trial: int, res: dict[str, Any], study: Study) -
             "predicted_time_s": costs.get("time"), "predicted_goal_probability": costs.get("goal_probability"),
             "planned_primitives": (res.get("planned") or {}).get("primitives"),
             "wall_time_s": res.get("wall_time_s"), "out_dir": str(folder)}
+
+
+def primitive_trial(cell: Cell, index: int, k: int, seed: int, *, camera: bool, python: str) -> RunRecord:
+    """Run k of the cell's calibration campaign, by the executor the campaign itself would build.
+
+    The record keeps the measured displacement (x cm, y cm, continuous rotation ccw rad), θ in the
+    model-file convention (sense · rotation, as Table 3.1 lists it), the straight-line distance and,
+    for the loop, what physics says beside what the tracker measured."""
+    from calibration.runner import EXECUTORS, ExecutorOptions
+    from groundstation.planning.models import load_model
+
+    p = cell.params
+    name = p.get("executor", "hil")
+    params: dict[str, Any] = {k2: p[k2] for k2 in ("shape", "mass", "mu") if k2 in p}
+    if name == "hil":
+        params.update(camera=bool(p.get("camera", camera)), python=python)
+    model = cell.model or "paper"
+    execu = EXECUTORS[name](ExecutorOptions(primitive=p["primitive"], scenario=cell.scenario, model=model,
+                                            params=params))
+    rec = execu(k, seed)
+    out: dict[str, Any] = {"cell": cell.label, "trial": k, "primitive": p["primitive"], "executor": name,
+                           "shape": p.get("shape"), "success": rec.ok, "displacement": None,
+                           "sim_time_s": rec.extra.get("sim_time_s"), "wall_time_s": rec.extra.get("wall_time_s")}
+    if rec.ok and rec.displacement is not None:
+        x, y, th = rec.displacement
+        sense = load_model(model).primitive(p["primitive"]).measured_sense
+        out.update(displacement=[round(v, 3) for v in rec.displacement], theta_file=round(sense * th, 4),
+                   distance=round(math.hypot(x, y), 3),
+                   robot_end=None if rec.robot_end is None else [round(v, 4) for v in rec.robot_end])
+        td = rec.extra.get("truth_displacement")
+        if td is not None:
+            out.update(truth_displacement=td, truth_distance=round(math.hypot(td[0], td[1]), 3))
+    return RunRecord(index, seed, None, ok=rec.ok, reason=rec.reason, duration_s=rec.duration_s, extra=out)
+
+
+def plan_instance(cell: Cell, seed: int) -> Any:
+    """The cell's multi-object scenario: a shipped/user file, or §4.5.1's random family at `seed`."""
+    if "random" in cell.params:
+        from groundstation.mocct.instances import random_scenario
+
+        r = cell.params["random"]
+        return random_scenario(r["n"], r.get("m", 2), seed=seed, size=r.get("size", 3.0), c1=r.get("c1", 1),
+                               c2=r.get("c2", 3), tail=r.get("tail", 1.0))
+    from groundstation.scenario import load_scenario
+
+    return load_scenario(cell.scenario)
+
+
+def plan_trial(cell: Cell, index: int, k: int, seed: int) -> RunRecord:
+    """One planning run: time (wall s, this machine), cost (m), states expanded, the certified bound.
+
+    A run over its time limit is a finished trial with `finished: false` (the dissertation's
+    "> budget"), not a failure: the study records how far it got."""
+    import time
+
+    from groundstation.mocct import SearchLimit, plan_multi
+
+    sc = plan_instance(cell, seed)
+    algo = cell.params["algorithm"]
+    mode = cell.params.get("mode")
+    limit = cell.params.get("time_limit", 20.0)
+    out: dict[str, Any] = {"cell": cell.label, "trial": k, "algorithm": algo, "instance": sc.name,
+                           "mode": mode or sc.task.mode, "n": len(sc.objects), "m": len(sc.robots),
+                           "time_limit_s": limit}
+    t0 = time.perf_counter()
+    try:
+        plan = plan_multi(sc, algo, mode=mode, time_limit=limit)
+    except SearchLimit as exc:
+        out.update(finished=False, time_s=round(time.perf_counter() - t0, 4), expanded=exc.expanded,
+                   cost=None, lower_bound=exc.bound, steps=None, success=False)
+        return RunRecord(index, seed, None, ok=True, reason=str(exc), extra=out)
+    out.update(finished=True, time_s=round(time.perf_counter() - t0, 4), expanded=plan.expanded_states,
+               cost=round(plan.cost, 6), lower_bound=None if plan.lower_bound is None else round(plan.lower_bound, 6),
+               steps=len(plan.steps), final_sites=plan.final_sites, success=True)
+    return RunRecord(index, seed, None, ok=True, extra=out)
