@@ -146,7 +146,7 @@ def _entry(src: str, axis: str, i: int, e: Any, default_scenario: str, kind: str
         if k in e:
             if not isinstance(e[k], str):
                 raise _fail(src, f"{where}.{k}", "must be a string")
-            out[k] = e[k]
+            out[k] = _beside(src, e[k])
     if "max_time" in e:
         out["max_time"] = _positive(src, f"{where}.max_time", e["max_time"])
     if "reference" in e:
@@ -197,6 +197,17 @@ def _params(src: str, where: str, kind: str, p: dict[str, Any]) -> dict[str, Any
             rr[k] = RANDOM_KEYS[k](v)
         out["random"] = rr
     return out
+
+
+def _beside(src: str, ref: str) -> str:
+    """A relative .json/.toml path is looked up beside the study file first (a lab keeps its model or
+    scenario next to its study); shipped names and other paths are kept as given."""
+    p = Path(ref)
+    if p.suffix in (".json", ".toml") and not p.is_absolute():
+        cand = Path(src).parent / p
+        if cand.is_file():
+            return str(cand.resolve())
+    return ref
 
 
 def check_preferences(p: Any, where: str) -> dict[str, float]:

@@ -69,7 +69,7 @@ def _norm(records: list[dict], fields: tuple[str, ...]) -> list[tuple]:
 
 def test_shipped_kind_studies_parse() -> None:
     t = load_study("table3_1")
-    assert t.kind == "primitive" and len(t.cells) == 12
+    assert t.kind == "primitive" and len(t.cells) == 14
     assert {c.params["primitive"] for c in t.cells} == {"U1", "U2"}
     assert {c.params.get("shape") for c in t.cells} == {None, "triangle", "square", "star", "cylinder"}
     m = load_study("mocct")
