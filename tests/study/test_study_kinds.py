@@ -164,3 +164,16 @@ def test_cli_plan_study_writes_table_and_plot(tmp_path: Path) -> None:
     md = (out / "summary.md").read_text()
     assert "| ons / f2 |" in md and "[26.4]" in md and "[517]" in md
     assert (out / "plan_times.png").stat().st_size > 1000
+
+
+def test_plan_study_resumes_and_extends_without_recomputing(tmp_path: Path) -> None:
+    from hil.study.engine import TRIALS_FILE, with_trials
+
+    study = parse_study(tomllib.loads(PLAN.replace('"paper_f2"', '"paper_f2b"')), "plan.toml")
+    out = tmp_path / "o"
+    run_study(with_trials(study, 1), out, jobs=1)
+    first = (out / TRIALS_FILE).read_text().splitlines()
+    recs = run_study(study, out, jobs=1)                    # --trials 2 later: only the new trials run
+    lines = (out / TRIALS_FILE).read_text().splitlines()
+    assert len(first) == 4 and lines[:4] == first and len(lines) == 8
+    assert sorted(r["trial"] for r in recs) == [0, 0, 0, 0, 1, 1, 1, 1]
