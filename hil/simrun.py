@@ -22,6 +22,7 @@ from groundstation.errors import BadInput
 from groundstation.fleet.link import CarLink
 from groundstation.fleet.loop import Fleet
 from groundstation.fleet.records import RunRecorder, new_run_dir
+from groundstation.geometry import Pose
 from groundstation.runtime import GuardConfig, Guards, LoopConfig, OperatorLog, Runtime
 from groundstation.runtime.result import run_result, write_run_report
 from groundstation.scenario import Scenario, load_scenario
