@@ -8,6 +8,7 @@ import time
 
 import pytest
 from hil_fakefw import factory
+from hil_mavlink import decoded_messages
 from hil_recipes import scenario
 from pymavlink import mavutil
 
@@ -134,22 +135,9 @@ def test_real_firmware_run_is_deterministic_for_a_seed(micropython):
                 p.close()
             return got, o.world.state_digest()
 
-    def messages(buf):
-        """Decoded messages; SYS_STATUS.load is the firmware's real CPU load, so it is left out."""
-        parser = mavutil.mavlink.MAVLink(None)
-        parser.robust_parsing = True
-        out = []
-        for ch in buf:
-            m = parser.parse_char(bytes([ch]))
-            if m is not None:
-                d = m.to_dict()
-                d.pop("load", None)
-                out.append((m.get_type(), m.get_srcSystem(), d))
-        return out
-
     a, b = once(), once()
     assert a[1] == b[1]                                            # identical physics
     for rid, sysid in (("r1", 1), ("r2", 2)):
-        ma, mb = messages(a[0][rid]), messages(b[0][rid])
+        ma, mb = decoded_messages(a[0][rid]), decoded_messages(b[0][rid])
         assert len(ma) > 10 and {m[1] for m in ma if m[0] == "HEARTBEAT"} == {sysid}   # each car as its sysid
         assert ma == mb                                            # the same bytes, loss pattern included

@@ -9,26 +9,13 @@ import threading
 import numpy as np
 import pytest
 from hil_fakefw import factory
+from hil_mavlink import decoded_messages
 from hil_recipes import scenario
 from pymavlink import mavutil
 
 from groundstation.runtime.poses import TrackerPoses
 from hil.orchestrator import Orchestrator
 from hil.radio import RadioParams
-
-
-def _messages(buf: bytes) -> list:
-    """Decoded MAVLink messages; SYS_STATUS.load is the firmware's real CPU load, so it is left out."""
-    parser = mavutil.mavlink.MAVLink(None)
-    parser.robust_parsing = True
-    out = []
-    for ch in buf:
-        m = parser.parse_char(bytes([ch]))
-        if m is not None:
-            d = m.to_dict()
-            d.pop("load", None)
-            out.append((m.get_type(), m.get_srcSystem(), d))
-    return out
 
 
 def _lockstep_run(ahead: bool) -> tuple:
@@ -60,7 +47,7 @@ def _lockstep_run(ahead: bool) -> tuple:
         finally:
             for p in ports.values():
                 p.close()
-        return o.world.state_digest(), acts, {rid: _messages(b) for rid, b in got.items()}, sent
+        return o.world.state_digest(), acts, {rid: decoded_messages(b) for rid, b in got.items()}, sent
 
 
 @pytest.mark.micropython
