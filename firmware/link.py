@@ -90,15 +90,17 @@ def load_key(store, board_root=False):
             raw = None
     if raw is None:
         return None
-    raw = raw.strip()
-    if len(raw) == 64:
+    if len(raw) != 32:              # not raw bytes: 64 hex digits (a raw key is never stripped: its
+        raw = raw.strip()           # first or last byte may be whitespace, 1 random key in 22)
+        if len(raw) != 64:
+            return None
         import binascii
 
         try:
             raw = binascii.unhexlify(raw)
         except ValueError:
             return None
-    if len(raw) != 32 or raw == bytes(32):
+    if raw == bytes(32):
         return None
     return raw
 
