@@ -29,18 +29,41 @@ class LinkURLError(ValueError):
     """A link URL that cannot be parsed or opened."""
 
 
+def exclusive_listen(sock: socket.socket, port: int) -> None:
+    """Socket options so a listener on `port` is this process's alone, yet a restart may reuse the port.
+
+    SO_REUSEADDR means different things per OS. On Linux it only lets a listener bind over the old
+    connections (TIME_WAIT, ESTABLISHED) of a server that has stopped listening there; no second
+    socket may listen on a port that has a listener, wildcard address or not. On Windows it lets a
+    second process bind the very port another listens on (it then gets some of the connections);
+    SO_EXCLUSIVEADDRUSE is the safe option there. On macOS/BSD it lets 127.0.0.1:P bind beside a
+    listener on 0.0.0.0:P (connections to 127.0.0.1 then go to the newcomer), so it is not set: a
+    fixed port may be refused for a TIME_WAIT period after a restart. Port 0 (the OS chooses a free
+    port) needs neither.
+    """
+    if port == 0:
+        return
+    if sys.platform.startswith("linux"):
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    elif hasattr(socket, "SO_EXCLUSIVEADDRUSE"):            # Windows
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_EXCLUSIVEADDRUSE, 1)
+
+
 class TcpIn:
     """Listen on HOST:PORT; one client at a time (a new client replaces the old one)."""
 
     def __init__(self, host: str, port: int) -> None:
+        """Bind and listen now (port 0: one the OS chooses, see `port`), so the port is ours once this returns."""
         self.srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        self.srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        exclusive_listen(self.srv, port)
         try:
             self.srv.bind((host, port))
+            self.srv.listen(1)       # in the try: two sockets may both bind a port, only one listens on it
         except OSError as exc:
+            self.srv.close()
             raise LinkURLError("cannot listen on %s:%d: %s" % (host, port, exc.strerror)) from None
-        self.srv.listen(1)
         self.srv.setblocking(False)
+        self.port: int = self.srv.getsockname()[1]
         self.conn: socket.socket | None = None
 
     def _accept(self) -> None:
