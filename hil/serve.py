@@ -2,11 +2,19 @@
 
 One physics world with all of the scenario's cars and objects, each car's firmware under
 MicroPython on its own MAVLink link (TCP, SITL-style ports: car i on BASE_PORT + 10*i), and the
-virtual camera served as an MJPEG stream over HTTP, everything paced to the wall clock. When ready
-it prints one JSON line on stdout, `{"links": {"r1": "tcp:127.0.0.1:5760", ...}, "source": URL}`,
-the arguments `tailbot run` takes; it serves until SIGTERM or Ctrl-C, then exits 0. No ground
-station runs here: poses reach the cars only from whoever connects (`tailbot run` tracks the
-stream and sends them), exactly as in a lab. The fault flags of `tailbot sim` work here too.
+virtual camera served as an MJPEG stream over HTTP, everything paced to the wall clock. With
+`--base-port 0` every listener takes a free port the OS chooses (no per-car offsets), which is what
+scripts and tests should use. Every port is bound before the ready line: when ready it prints one
+JSON line on stdout,
+
+    {"links": {"r1": "tcp:127.0.0.1:5760", ...}, "source": URL,
+     "ports": {"cars": {"r1": 5760, ...}, "camera": 6760}, "scenario": NAME, "seed": N}
+
+`links` and `source` being the arguments `tailbot run` takes, every port in it already bound and
+listened on by this server (the OS's choice for port 0, read off the sockets); it serves until
+SIGTERM or Ctrl-C, then exits 0. No ground station runs here: poses reach the cars only from
+whoever connects (`tailbot run` tracks the stream and sends them), exactly as in a lab. The fault
+flags of `tailbot sim` work here too.
 
     tailbot sim serve paper_fig3_9 --base-port 5760
     tailbot run paper_fig3_9 --link r1=tcp:127.0.0.1:5760 --source http://127.0.0.1:6760/camera.mjpg --no-sign
@@ -31,9 +39,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", nargs="?", default=None, help="scenario file or shipped name (default paper_fig3_9)")
     p.add_argument("--seed", type=int, default=None, help="random seed of the world and faults (default: the scenario's)")
     p.add_argument("--base-port", type=int, default=5760,
-                   help="TCP port of the first car's MAVLink link; car i listens on BASE_PORT + 10*i (default 5760)")
+                   help="TCP port of the first car's MAVLink link; car i listens on BASE_PORT + 10*i (default 5760); "
+                        "0: every car (and, without --camera-port, the camera) on a free port the OS chooses, "
+                        "read them from the ready line")
     p.add_argument("--camera-port", type=int, default=None,
-                   help=f"HTTP port of the camera stream (default BASE_PORT + {CAMERA_PORT_OFFSET})")
+                   help=f"HTTP port of the camera stream (default BASE_PORT + {CAMERA_PORT_OFFSET}, or 0 with "
+                        "--base-port 0); 0: a free port the OS chooses")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--camera-hz", type=float, default=10.0, help="camera frame rate (default 10)")
     p.add_argument("--python", default="micropython", choices=("micropython", "cpython"),
@@ -50,9 +61,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_view_arguments(p)
 
 
-def _check_port(name: str, port: int) -> None:
+def _check_port(name: str, port: int, *, any_ok: bool = False) -> None:
+    """A TCP port 1-65535 (or, with `any_ok`, 0: the OS chooses) or BadInput."""
+    if any_ok and port == 0:
+        return
     if not 1 <= port <= 65535:
-        raise BadInput(f"{name} {port} is not a TCP port (1-65535)")
+        raise BadInput(f"{name} {port} is not a TCP port (1-65535{', or 0 for one the OS chooses' if any_ok else ''})")
+
+
+def listen_ports(base_port: int, camera_port: int | None, cars: list[str]) -> tuple[dict[str, int], int]:
+    """Each car's port and the camera's to bind; 0 is "the OS chooses" (then no per-car offsets)."""
+    _check_port("--base-port", base_port, any_ok=True)
+    if camera_port is None:
+        camera_port = 0 if base_port == 0 else base_port + CAMERA_PORT_OFFSET
+    _check_port("--camera-port", camera_port, any_ok=True)
+    if base_port == 0:
+        return {car: 0 for car in cars}, camera_port
+    ports = {car: base_port + 10 * i for i, car in enumerate(cars)}
+    for car, port in ports.items():
+        _check_port(f"--base-port (port of {car})", port)
+    return ports, camera_port
 
 
 def main(args: argparse.Namespace) -> int:
@@ -68,12 +96,7 @@ def main(args: argparse.Namespace) -> int:
     seed = sc.seed if args.seed is None else args.seed
     if not (args.camera_hz > 0):
         raise BadInput(f"--camera-hz must be > 0, got {args.camera_hz}")
-    _check_port("--base-port", args.base_port)
-    cam_port = args.base_port + CAMERA_PORT_OFFSET if args.camera_port is None else args.camera_port
-    _check_port("--camera-port", cam_port)
-    ports = {r.id: args.base_port + 10 * i for i, r in enumerate(sc.robots)}
-    for car, port in ports.items():
-        _check_port(f"--base-port (port of {car})", port)
+    ports, cam_port = listen_ports(args.base_port, args.camera_port, [r.id for r in sc.robots])
     extra = plan_from_args(getattr(args, "link_loss", None), getattr(args, "link_corrupt", None),
                            getattr(args, "link_outage", None) or (), getattr(args, "camera_dropout", None),
                            getattr(args, "reboot", None) or (), getattr(args, "stall", None) or (), seed=seed,
@@ -88,13 +111,14 @@ def main(args: argparse.Namespace) -> int:
         key = read_key_file(args.key_file)
     build = _read_build(args.firmware_build) if getattr(args, "firmware_build", None) else None
     endpoints: dict[str, Any] = {}
-    try:
+    try:            # bound and listening here, before the ready line names them (port 0: the OS's choice)
         for car, port in ports.items():
             endpoints[car] = TcpIn(args.host, port)
     except LinkURLError as exc:
         for e in endpoints.values():
             e.close()
-        raise BadInput(f"{exc}: is another `tailbot sim serve` or SITL running? choose --base-port") from None
+        raise BadInput(f"{exc}: is another `tailbot sim serve` or SITL running? choose --base-port "
+                       "(0: free ports the OS chooses)") from None
     try:
         from hil.mjpeg import FrameHub, MjpegServer
 
@@ -103,8 +127,17 @@ def main(args: argparse.Namespace) -> int:
     except OSError as exc:
         for e in endpoints.values():
             e.close()
-        raise BadInput(f"cannot serve the camera on {args.host}:{cam_port}: {exc.strerror}; choose --camera-port") from None
+        raise BadInput(f"cannot serve the camera on {args.host}:{cam_port}: {exc.strerror}; choose --camera-port "
+                       "(0: a free port the OS chooses)") from None
     return _serve(sc, seed, args, faults, endpoints, hub, camera, key, assigned, build)
+
+
+def ready_line(host: str, endpoints: dict[str, Any], camera: Any, scenario: str, seed: int) -> dict[str, Any]:
+    """The ready line's document: the ports actually bound (the OS's choice for port 0), read off the
+    listening sockets themselves, never recomputed from the arguments."""
+    cars = {car: e.port for car, e in endpoints.items()}
+    return {"links": {car: f"tcp:{host}:{port}" for car, port in cars.items()}, "source": camera.url,
+            "ports": {"cars": cars, "camera": camera.port}, "scenario": scenario, "seed": seed}
 
 
 def _read_build(path: str) -> dict[str, Any]:
@@ -167,9 +200,7 @@ def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints:
             notes.append("injected faults: " + "; ".join(faults.describe()))
         for n in notes:
             print(f"tailbot sim serve: {n}", file=sys.stderr, flush=True)
-        ready = {"links": {car: f"tcp:{args.host}:{e.srv.getsockname()[1]}" for car, e in endpoints.items()},
-                 "source": camera.url, "scenario": sc.name, "seed": seed}
-        print(json.dumps(ready), flush=True)
+        print(json.dumps(ready_line(args.host, endpoints, camera, sc.name, seed)), flush=True)
         while not stop.is_set():
             injector.before_step(orch.clock.now())
             orch.step_until(orch.clock.now() + 0.02)

@@ -6,7 +6,6 @@ import json
 import os
 import selectors
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -16,30 +15,16 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def free_base_port() -> int:
-    """A port P with P, P+10 and P+1000 free (car links and the camera)."""
-    for _ in range(50):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            p = s.getsockname()[1]
-        if p + 1000 > 65000:
-            continue
-        ok = True
-        for q in (p, p + 10, p + 1000):
-            with socket.socket() as t:
-                try:
-                    t.bind(("127.0.0.1", q))
-                except OSError:
-                    ok = False
-        if ok:
-            return p
-    raise RuntimeError("no free port range")
-
-
 class Server:
+    """`tailbot sim serve ARGS --base-port 0`: every listener on a port the OS chose for this server,
+    bound before the ready line; `ready` is that line (links, source, ports), the only source of URLs.
+
+    (Probing for free ports and handing them to the server was a race: between the probe and the
+    server's bind, seconds later, another xdist worker's server or any client's ephemeral port could
+    take them.)"""
+
     def __init__(self, *args: str, python: str = "micropython") -> None:
-        self.base = free_base_port()
-        cmd = [sys.executable, "-m", "groundstation.cli", "sim", "serve", *args, "--base-port", str(self.base),
+        cmd = [sys.executable, "-m", "groundstation.cli", "sim", "serve", *args, "--base-port", "0",
                "--python", python]
         self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                      start_new_session=True)
@@ -54,6 +39,15 @@ class Server:
                 line = self.proc.stdout.readline()
         assert line, "sim serve printed no ready line within 60 s"
         self.ready: dict[str, Any] = json.loads(line)
+        ports = self.ready["ports"]
+        assert set(ports["cars"]) == set(self.ready["links"]), self.ready
+        for car, url in self.ready["links"].items():
+            assert url.endswith(f":{ports['cars'][car]}") and ports["cars"][car] > 0, self.ready
+        assert f":{ports['camera']}/" in self.ready["source"], self.ready
+
+    def ports(self) -> list[int]:
+        """Every port this server listens on (cars', then the camera's)."""
+        return [*self.ready["ports"]["cars"].values(), self.ready["ports"]["camera"]]
 
     def link_args(self) -> list[str]:
         return [a for car, url in self.ready["links"].items() for a in ("--link", f"{car}={url}")]

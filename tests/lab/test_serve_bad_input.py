@@ -22,6 +22,8 @@ def _serve(*args: str) -> subprocess.CompletedProcess:
     (["--reboot", "r9@3"], "r9"),
     (["--link-loss", "2"], "--link-loss"),
     (["--base-port", "70000"], "--base-port"),
+    (["--base-port", "-1"], "--base-port -1"),
+    (["--base-port", "0", "--camera-port", "65536"], "--camera-port 65536"),
 ])
 def test_bad_input_exits_2_with_one_line(args: list[str], words: str) -> None:
     res = _serve(*args)
