@@ -8,6 +8,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -91,3 +92,40 @@ def test_signing_mismatch_is_named_both_ways(tmp_path: Path, micropython: str) -
     finally:
         keyed.stop()
     assert rc == 1 and "signing mismatch" in doc["reason"] and "car signs its frames" in doc["reason"], doc
+
+
+def _signed_share(srv: Server, seconds: float = 4.0) -> tuple[int, int]:
+    """(frames, signed frames) r1 sends in `seconds` (MAVLink 2: incompat flag 1 = signed)."""
+    buf = b""
+    with socket.create_connection(("127.0.0.1", srv.ready["ports"]["cars"]["r1"]), timeout=1) as c:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                buf += c.recv(65536)
+            except TimeoutError:
+                pass
+    frames = signed = i = 0
+    while i + 10 <= len(buf):
+        if buf[i] != 0xFD:
+            i += 1
+            continue
+        frames, signed = frames + 1, signed + (buf[i + 2] & 1)
+        i += 12 + buf[i + 1] + (13 if buf[i + 2] & 1 else 0)
+    return frames, signed
+
+
+@pytest.mark.xfail(strict=True, reason="firmware/link.py load_key strips a raw 32-byte key before checking its "
+                                       "length: a key whose first or last byte is ASCII whitespace (4.6% of "
+                                       "random keys) is dropped and the car runs unsigned")
+@pytest.mark.timeout(120)
+def test_a_raw_key_with_a_whitespace_edge_still_signs(tmp_path: Path) -> None:
+    """The cause of a rare test_signing_mismatch_is_named_both_ways failure (its key is random)."""
+    key = tmp_path / "edge.key"
+    key.write_bytes(secrets.token_bytes(31) + b"\n")
+    key.chmod(0o600)
+    srv = Server("paper_fig3_9", "--key-file", str(key), python="cpython")
+    try:
+        frames, signed = _signed_share(srv)
+    finally:
+        srv.stop()
+    assert frames > 0 and signed == frames, (frames, signed)
