@@ -114,12 +114,10 @@ def _signed_share(srv: Server, seconds: float = 4.0) -> tuple[int, int]:
     return frames, signed
 
 
-@pytest.mark.xfail(strict=True, reason="firmware/link.py load_key strips a raw 32-byte key before checking its "
-                                       "length: a key whose first or last byte is ASCII whitespace (4.6% of "
-                                       "random keys) is dropped and the car runs unsigned")
 @pytest.mark.timeout(120)
 def test_a_raw_key_with_a_whitespace_edge_still_signs(tmp_path: Path) -> None:
-    """The cause of a rare test_signing_mismatch_is_named_both_ways failure (its key is random)."""
+    """The cause of a rare test_signing_mismatch_is_named_both_ways failure (its key is random): the
+    firmware's load_key stripped a raw key before checking its length."""
     key = tmp_path / "edge.key"
     key.write_bytes(secrets.token_bytes(31) + b"\n")
     key.chmod(0o600)

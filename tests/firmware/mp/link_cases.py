@@ -269,4 +269,21 @@ def test_signing_rejects_unsigned():
     check(c.link.parser.stats["replay"] >= 1, "replay not counted: %r" % c.link.parser.stats)
 
 
+def test_load_key_forms():
+    """A raw 32-byte key is taken as is, whitespace edge bytes too (they were once stripped away,
+    and the car ran unsigned); 64 hex digits with or without a newline; zeros and junk are no key."""
+    import hal
+    from link import KEY_FILE, load_key
+
+    st = hal.Store(TMP + "/keys")
+    raw = b"\n" + bytes(range(1, 31)) + b" "
+    for data, want in ((raw, raw), (b"\x0b" * 32, b"\x0b" * 32),
+                       (bytes(range(32)).hex().encode(), bytes(range(32))),
+                       (bytes(range(32)).hex().encode() + b"\n", bytes(range(32))),
+                       (bytes(32), None), (b"zz" * 32, None), (b"short", None)):
+        st.write_bytes(KEY_FILE, data)
+        got = load_key(st)
+        check(got == want, "load_key(%r) -> %r, want %r" % (data[:8], got, want))
+
+
 fakehal.run_cases(globals(), sys.argv[3:])
