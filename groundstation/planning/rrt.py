@@ -118,24 +118,64 @@ def _kd(points: np.ndarray) -> cKDTree:
     return cKDTree(points, balanced_tree=False, compact_nodes=False)
 
 
-def _nearest(tree: Tree, query: np.ndarray, act: np.ndarray, coherent: np.ndarray, w: float,
-             n_act: int) -> np.ndarray:
-    """NEAREST(X_rand, U(phi), tree): nearest node overall, or (for `coherent` samples) among the root and
-    the nodes reached by that primitive alone, so the tree also holds single-primitive subtrees
-    (the U0-only / U1-only / U2-only paths of Figure 3.9) next to the mixed ones."""
-    n = tree.n
-    q = embed(query, w)
-    _, near = _kd(embed(tree.state[:n], w)).query(q, workers=-1)
-    near = near.astype(np.int64)
-    for a in range(n_act):
-        sel = coherent & (act == a)
-        if not sel.any():
-            continue
-        members = np.flatnonzero(tree.family[:n] == a)
-        members = np.concatenate([[0], members])
-        _, j = _kd(embed(tree.state[members], w)).query(q[sel], workers=-1)
-        near[sel] = members[j]
-    return near
+def _query(kd: cKDTree, q: np.ndarray) -> np.ndarray:
+    """Nearest indices in one thread: the batches are small, and threads on a busy 2-core
+    machine cost more CPU than they save (results do not depend on the thread count)."""
+    return kd.query(q, workers=1)[1]
+
+
+class _Nearest:
+    """NEAREST's index over a growing tree: node embeddings computed once per node, and KD-trees rebuilt
+    only when their node set grew (a family's subtree often gains nothing in a round).
+
+    Why a class: the tree only ever appends nodes and never changes a node's state or family, so an
+    embedding row or a KD-tree over the same node set is the same as one recomputed from scratch.
+    """
+
+    def __init__(self, tree: Tree, w: float):
+        self.tree = tree
+        self.w = w
+        self.emb = np.empty((tree.state.shape[0], 4))
+        self.done = 0                                   # nodes embedded so far
+        self._all: tuple[int, cKDTree] | None = None    # (node count, KD-tree over all nodes)
+        self._fam: dict[int, tuple[int, np.ndarray, cKDTree]] = {}   # action -> (members, rows, KD-tree)
+
+    def _sync(self) -> int:
+        n = self.tree.n
+        if self.done < n:
+            self.emb[self.done:n] = embed(self.tree.state[self.done:n], self.w)
+            self.done = n
+        return n
+
+    def _all_kd(self, n: int) -> cKDTree:
+        if self._all is None or self._all[0] != n:
+            self._all = (n, _kd(self.emb[:n]))
+        return self._all[1]
+
+    def _family_kd(self, a: int, n: int) -> tuple[np.ndarray, cKDTree]:
+        """The root and the nodes reached by action `a` alone, and their KD-tree."""
+        members = np.flatnonzero(self.tree.family[:n] == a)
+        hit = self._fam.get(a)
+        if hit is None or hit[0] != members.size:       # append-only: same count, same node set
+            rows = np.concatenate([[0], members])
+            hit = (members.size, rows, _kd(self.emb[rows]))
+            self._fam[a] = hit
+        return hit[1], hit[2]
+
+    def __call__(self, query: np.ndarray, act: np.ndarray, coherent: np.ndarray, n_act: int) -> np.ndarray:
+        """NEAREST(X_rand, U(phi), tree): nearest node overall, or (for `coherent` samples) among the root
+        and the nodes reached by that primitive alone, so the tree also holds single-primitive subtrees
+        (the U0-only / U1-only / U2-only paths of Figure 3.9) next to the mixed ones."""
+        n = self._sync()
+        q = embed(query, self.w)
+        near = _query(self._all_kd(n), q).astype(np.int64)
+        for a in range(n_act):
+            sel = coherent & (act == a)
+            if not sel.any():
+                continue
+            rows, kd = self._family_kd(a, n)
+            near[sel] = rows[_query(kd, q[sel])]
+        return near
 
 
 def path_free(ws: Workspace, prim: Primitive, before: np.ndarray, after: np.ndarray, sense: np.ndarray,
@@ -214,10 +254,11 @@ def build_tree(start: np.ndarray, robot_pose: np.ndarray, ws: Workspace, model: 
              weights=np.full((1, P), 1.0 / P, cfg.dtype))
     half = np.array(ws.half) - model.object_radius
     rounds = stale = 0
+    nearest = _Nearest(tree, cfg.theta_weight)
     while tree.n < cfg.nodes and rounds < cfg.max_rounds:
         rounds += 1
         want = int(min(max(cfg.batch_min, tree.n * cfg.batch_frac), cfg.batch_max, cfg.nodes - tree.n))
-        b = _sample(tree, actions, cfg, rng, half, goal, goal_heading, int(want * 1.25) + 4)
+        b = _sample(tree, nearest, actions, cfg, rng, half, goal, goal_heading, int(want * 1.25) + 4)
         legs = _robot_legs(tree, actions, b, model.robot.turning_radius)
         idx = np.flatnonzero(_new_state_free(tree, ws, model, actions, cfg, b, legs))[:want]
         if idx.size == 0:
@@ -231,8 +272,8 @@ def build_tree(start: np.ndarray, robot_pose: np.ndarray, ws: Workspace, model: 
     return tree
 
 
-def _sample(tree: Tree, actions: tuple[Action, ...], cfg: TreeConfig, rng: np.random.Generator,
-            half: np.ndarray, goal: np.ndarray | None, goal_heading: bool, m: int) -> _Batch:
+def _sample(tree: Tree, nearest: _Nearest, actions: tuple[Action, ...], cfg: TreeConfig,
+            rng: np.random.Generator, half: np.ndarray, goal: np.ndarray | None, goal_heading: bool, m: int) -> _Batch:
     """SAMPLE (X_rand uniform over the free box, a primitive in equal proportions, phi in [0, 2pi)) and
     NEAREST: the node whose successor under U(phi) is closest to X_rand."""
     tree.samples_drawn += m
@@ -257,7 +298,7 @@ def _sample(tree: Tree, actions: tuple[Action, ...], cfg: TreeConfig, rng: np.ra
         disp[sel] = a.primitive.nominal(param[sel], a.sense)
         sense[sel] = a.sense
     dworld = rotate(disp, phi)
-    near = _nearest(tree, x_rand - dworld, act, rng.random(m) < cfg.coherence, cfg.theta_weight, len(actions))
+    near = nearest(x_rand - dworld, act, rng.random(m) < cfg.coherence, len(actions))
     new = tree.state[near] + dworld
     new[:, 2] = np.mod(new[:, 2], TWO_PI)
     return _Batch(act, phi, param, sense, near, new)
