@@ -53,47 +53,45 @@ def all_words(q0: np.ndarray, q1: np.ndarray, rho: float) -> np.ndarray:
         # LSL
         p2 = 2 + d * d - 2 * cab + 2 * d * (sa - sb)
         t1 = np.arctan2(cb - ca, d + sa - sb)
-        ok = p2 >= 0
-        out[0, ok] = np.stack([_mod(t1 - a), np.sqrt(np.abs(p2)), _mod(b - t1)], -1)[ok]
+        _put(out, 0, p2 >= 0, _mod(t1 - a), np.sqrt(np.abs(p2)), _mod(b - t1))
         # RSR
         p2 = 2 + d * d - 2 * cab + 2 * d * (sb - sa)
         t1 = np.arctan2(ca - cb, d - sa + sb)
-        ok = p2 >= 0
-        out[1, ok] = np.stack([_mod(a - t1), np.sqrt(np.abs(p2)), _mod(t1 - b)], -1)[ok]
+        _put(out, 1, p2 >= 0, _mod(a - t1), np.sqrt(np.abs(p2)), _mod(t1 - b))
         # LSR
         p2 = -2 + d * d + 2 * cab + 2 * d * (sa + sb)
         p = np.sqrt(np.abs(p2))
         t0 = np.arctan2(-ca - cb, d + sa + sb) - np.arctan2(-2.0, p)
-        ok = p2 >= 0
-        out[2, ok] = np.stack([_mod(t0 - a), p, _mod(t0 - b)], -1)[ok]
+        _put(out, 2, p2 >= 0, _mod(t0 - a), p, _mod(t0 - b))
         # RSL
         p2 = -2 + d * d + 2 * cab - 2 * d * (sa + sb)
         p = np.sqrt(np.abs(p2))
         t0 = np.arctan2(ca + cb, d - sa - sb) - np.arctan2(2.0, p)
-        ok = p2 >= 0
-        out[3, ok] = np.stack([_mod(a - t0), p, _mod(b - t0)], -1)[ok]
+        _put(out, 3, p2 >= 0, _mod(a - t0), p, _mod(b - t0))
         # RLR
         c = (6 - d * d + 2 * cab + 2 * d * (sa - sb)) / 8
         ph = np.arctan2(ca - cb, d - sa + sb)
-        ok = np.abs(c) <= 1
         p = _mod(TWO_PI - np.arccos(np.clip(c, -1, 1)))
         t = _mod(a - ph + _mod(p / 2))
-        out[4, ok] = np.stack([t, p, _mod(a - b - t + _mod(p))], -1)[ok]
+        _put(out, 4, np.abs(c) <= 1, t, p, _mod(a - b - t + _mod(p)))
         # LRL
         c = (6 - d * d + 2 * cab + 2 * d * (sb - sa)) / 8
         ph = np.arctan2(ca - cb, d + sa - sb)
-        ok = np.abs(c) <= 1
         p = _mod(TWO_PI - np.arccos(np.clip(c, -1, 1)))
         t = _mod(-a - ph + p / 2)
-        out[5, ok] = np.stack([t, p, _mod(_mod(b) - a - t + _mod(p))], -1)[ok]
-    # an arc of 2pi - eps is rounding of an arc of ~0 (start and end nearly coincide): not a full loop
-    arcs = out[:, :, [0, 2]]
-    arcs[(arcs > TWO_PI - ARC_EPS) & (arcs < TWO_PI)] = 0.0         # inf marks a missing word
-    out[:, :, [0, 2]] = arcs
-    mid = out[4:, :, 1]
-    mid[(mid > TWO_PI - ARC_EPS) & (mid < TWO_PI)] = 0.0
-    out[4:, :, 1] = mid
+        _put(out, 5, np.abs(c) <= 1, t, p, _mod(_mod(b) - a - t + _mod(p)))
     return out
+
+
+def _put(out: np.ndarray, word: int, ok: np.ndarray, t: np.ndarray, p: np.ndarray, q: np.ndarray) -> None:
+    """Store one word's (t, p, q) where it exists (`out` holds inf elsewhere).
+
+    An arc of 2pi - eps is rounding of an arc of ~0 (start and end nearly coincide): not a full loop;
+    p is an arc only in RLR and LRL. Why columns: no stacked copy and boolean row scatter per word."""
+    for j, v in enumerate((t, p, q)):
+        if j != 1 or word >= 4:
+            v = np.where((v > TWO_PI - ARC_EPS) & (v < TWO_PI), 0.0, v)
+        out[word, :, j] = np.where(ok, v, np.inf)
 
 
 def shortest(q0: np.ndarray, q1: np.ndarray, rho: float) -> DubinsPaths:
@@ -116,13 +114,30 @@ def length(q0: np.ndarray, q1: np.ndarray, rho: float) -> np.ndarray:
 
 
 def _advance(x, y, h, kind, ell, rho):
-    """Pose after driving normalised length ell on a segment of type kind (+1 L, 0 S, -1 R)."""
+    """Pose after driving normalised length ell on a segment of type kind (+1 L, 0 S, -1 R).
+
+    Why the branches: a segment is usually all arcs (a word's first and last) or all lines, and the
+    sines and cosines are the cost; each pose is computed by exactly the same expression either way."""
     straight = kind == 0
+    ch, sh = np.cos(h), np.sin(h)
+    if not np.any(straight):
+        k = np.where(straight, 1.0, kind)
+        hk = h + k * ell
+        return x + rho / k * (np.sin(hk) - sh), y - rho / k * (np.cos(hk) - ch), h + kind * ell
+    if np.all(straight):
+        shape = np.broadcast_shapes(np.shape(x), np.shape(y), np.shape(kind), np.shape(ell), np.shape(h))
+        return _full(x + ell * rho * ch, shape), _full(y + ell * rho * sh, shape), np.array(np.broadcast_to(h, shape))
     k = np.where(straight, 1.0, kind)
-    nx = np.where(straight, x + ell * rho * np.cos(h), x + rho / k * (np.sin(h + k * ell) - np.sin(h)))
-    ny = np.where(straight, y + ell * rho * np.sin(h), y - rho / k * (np.cos(h + k * ell) - np.cos(h)))
+    hk = h + k * ell
+    nx = np.where(straight, x + ell * rho * ch, x + rho / k * (np.sin(hk) - sh))
+    ny = np.where(straight, y + ell * rho * sh, y - rho / k * (np.cos(hk) - ch))
     nh = np.where(straight, h, h + kind * ell)
     return nx, ny, nh
+
+
+def _full(a, shape: tuple[int, ...]):
+    """`a` broadcast to `shape` as a fresh array (what np.where over the broadcast operands returns)."""
+    return a if np.shape(a) == shape else np.array(np.broadcast_to(a, shape))
 
 
 def sample_poses(paths: DubinsPaths, n: int) -> np.ndarray:

@@ -110,12 +110,7 @@ class Primitive:
             z = rng.standard_normal((n, p, 3))
             out = base + z @ _chol(self.cov).T
         if sense is not None:
-            s = np.asarray(sense)
-            flip = (s != self.measured_sense)
-            if np.ndim(flip) == 0:
-                flip = np.full(n, bool(flip))
-            out = out.copy()
-            out[flip, :, 1:] *= -1.0
+            _flip_rows(out, np.asarray(sense) != self.measured_sense)
         return out
 
     def _mirror(self, disp: np.ndarray, sense) -> np.ndarray:
@@ -313,10 +308,34 @@ def _compose(base: np.ndarray, phi: np.ndarray, dx, dy, heading) -> np.ndarray:
     return out
 
 
+def _flip_rows(out: np.ndarray, flip: np.ndarray) -> None:
+    """Mirror y and theta in place (the other rotation sense) of the rows `flip` (one bool for all rows, or
+    one per row); `out` is always a fresh array. Why slices: a whole-batch flip is the common case."""
+    flip = np.broadcast_to(flip, out.shape[:1])
+    if flip.all():
+        out[:, :, 1:] *= -1.0
+    elif flip.any():
+        out[flip, :, 1:] *= -1.0
+
+
+_CHOL: dict[tuple[tuple[int, ...], bytes], np.ndarray] = {}
+
+
 def _chol(cov: np.ndarray) -> np.ndarray:
-    """Cholesky factor that tolerates the dissertation's singular covariances (zero theta variance)."""
-    w, v = np.linalg.eigh(cov)
-    return v @ np.diag(np.sqrt(np.clip(w, 0.0, None)))
+    """Cholesky factor that tolerates the dissertation's singular covariances (zero theta variance).
+
+    Cached by the covariance's value: SAMPLE asks for the same few factors every round."""
+    cov = np.asarray(cov, float)
+    key = (cov.shape, cov.tobytes())
+    hit = _CHOL.get(key)
+    if hit is None:
+        w, v = np.linalg.eigh(cov)
+        hit = v @ np.diag(np.sqrt(np.clip(w, 0.0, None)))
+        hit.setflags(write=False)
+        if len(_CHOL) >= 1024:          # a calibration campaign may try many covariances: stay bounded
+            _CHOL.clear()
+        _CHOL[key] = hit
+    return hit
 
 
 # ------------------------------------------------------------------------------------------- model file

@@ -372,34 +372,21 @@ def _propagate(tree: Tree, ws: Workspace, model: Model, actions: tuple[Action, .
     r_obj = model.object_radius
     par = b.near[idx]
     act = b.act[idx]
+    param, sense, new = b.param[idx], b.sense[idx], b.new[idx]
     old = tree.particles[par].astype(np.float64)
     wold = tree.weights[par].astype(np.float64)
     newp = np.empty_like(old)
     close = np.empty(old.shape[:2], bool)
-    for a_i, a in enumerate(actions):
-        sel = act == a_i
-        if not sel.any():
-            continue
-        d = a.primitive.sample(rng, b.param[idx][sel], P, a.sense)
-        ph = np.broadcast_to(b.phi[idx][sel][:, None], d.shape[:2])
-        mu = a.primitive.nominal(b.param[idx][sel], a.sense)
-        if cfg.adjustable:
-            # the adjustable planner re-aims phi from each particle's own state (§3.5.2.1)
-            tgt = b.new[idx][sel][:, None, :2] - old[sel][..., :2]
-            ph = np.arctan2(tgt[..., 1], tgt[..., 0]) - np.arctan2(mu[:, 1], mu[:, 0])[:, None]
-        newp[sel] = old[sel] + rotate(d, ph)
-        # transition reliability: the sampled displacement lands within tolerance of the prediction
-        e = d - mu[:, None, :]
-        close[sel] = (np.hypot(e[..., 0], e[..., 1]) < cfg.reliability_radius) & \
-            (np.abs(e[..., 2]) < cfg.reliability_heading)
+    groups = _groups(act, len(actions))
+    for a_i, rows in groups:
+        newp[rows], close[rows] = _transition(actions[a_i].primitive, actions[a_i].sense, cfg, rng, old[rows],
+                                              param[rows], b.phi[idx[rows]], new[rows])
     newp[..., 2] = np.mod(newp[..., 2], TWO_PI)
     if ws.has_obstacles:
         hit_free = np.ones(old.shape[:2], bool)
-        for a_i, a in enumerate(actions):
-            sel = act == a_i
-            if sel.any():
-                hit_free[sel] = path_free(ws, a.primitive, old[sel][..., :2], newp[sel][..., :2],
-                                          b.sense[idx][sel][:, None], r_obj, 0.0)
+        for a_i, rows in groups:
+            hit_free[rows] = path_free(ws, actions[a_i].primitive, old[rows, :, :2], newp[rows, :, :2],
+                                       sense[rows][:, None], r_obj, 0.0)
     else:
         hit_free = ws.in_arena(newp[..., :2], np.minimum(r_obj, ws.clearance(old[..., :2]) - 1e-3))
     w = wold * hit_free
@@ -410,7 +397,37 @@ def _propagate(tree: Tree, ws: Workspace, model: Model, actions: tuple[Action, .
     w = np.where(dead[:, None], 1.0 / P, w / np.where(dead, 1.0, mass)[:, None])
     acc = 1.0 - (w * close).sum(axis=1)
     node_time = (legs.nav.length[idx] + legs.extra[idx] + legs.term_len[idx]) / model.robot.nav_speed + legs.dur[idx]
-    tree.add(idx.size, state=b.new[idx], parent=par, action=act, phi=np.mod(b.phi[idx], TWO_PI), param=b.param[idx],
+    tree.add(idx.size, state=new, parent=par, action=act, phi=np.mod(b.phi[idx], TWO_PI), param=param,
              depth=tree.depth[par] + 1, family=np.where((par == 0) | (tree.family[par] == act), act, -1),
              robot_start=legs.rstart[idx], robot_end=legs.rend[idx], approach=legs.appr[idx],
              time=node_time, acc=acc, risk=risk, particles=newp.astype(cfg.dtype), weights=w.astype(cfg.dtype))
+
+
+def _groups(act: np.ndarray, n_act: int) -> list[tuple[int, np.ndarray]]:
+    """(action index, row indices) for each action drawn at least once, in action order (the RNG order)."""
+    out = []
+    for a_i in range(n_act):
+        rows = np.flatnonzero(act == a_i)
+        if rows.size:
+            out.append((a_i, rows))
+    return out
+
+
+def _transition(prim: Primitive, sense: int, cfg: TreeConfig, rng: np.random.Generator, old: np.ndarray,
+                param: np.ndarray, phi: np.ndarray, new: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One action's sampled particle transitions (k, P, 3), heading not yet wrapped, and which of them land
+    within the reliability tolerance of the prediction (k, P)."""
+    d = prim.sample(rng, param, cfg.particles, sense)
+    mu = prim.nominal(param, sense)
+    if cfg.adjustable:
+        # the adjustable planner re-aims phi from each particle's own state (§3.5.2.1)
+        tgt = new[:, None, :2] - old[..., :2]
+        ph = np.arctan2(tgt[..., 1], tgt[..., 0]) - np.arctan2(mu[:, 1], mu[:, 0])[:, None]
+    else:
+        ph = np.broadcast_to(phi[:, None], d.shape[:2])
+    moved = rotate(d, ph)
+    moved += old
+    # transition reliability: the sampled displacement lands within tolerance of the prediction
+    e = d - mu[:, None, :]
+    close = (np.hypot(e[..., 0], e[..., 1]) < cfg.reliability_radius) & (np.abs(e[..., 2]) < cfg.reliability_heading)
+    return moved, close
