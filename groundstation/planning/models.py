@@ -188,12 +188,18 @@ class Primitive:
         return self.robot_end(obj_new, phi, sense, param)
 
     def motion_path(self, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray, param: np.ndarray,
-                    obj_new: np.ndarray, k: int = 12) -> np.ndarray:
-        """Robot positions (n, 3k, 2) along u, the wrap/wind of u- and its straight lead-in, for collision checks."""
+                    obj_new: np.ndarray, k: int = 12, *,
+                    poses: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """Robot positions (n, 3k, 2) along u, the wrap/wind of u- and its straight lead-in, for collision checks.
+
+        `poses`: this primitive's (approach_pose, start_pose, motion_end_pose) for these arguments, when the
+        caller has them already (the tree builder): the same values, not computed twice."""
         obj = np.atleast_2d(obj)
         s = np.broadcast_to(np.asarray(sense, float), phi.shape)
-        start = self.start_pose(obj, phi, sense)
-        end = self.motion_end_pose(obj, phi, sense, param, obj_new)
+        if poses is None:
+            poses = (self.approach_pose(obj, phi, sense), self.start_pose(obj, phi, sense),
+                     self.motion_end_pose(obj, phi, sense, param, obj_new))
+        appr, start, end = poses
         g = self.geometry
         t = np.linspace(0.0, 1.0, k)[None, :, None]
         line = start[:, None, :2] + t * (end[:, None, :2] - start[:, None, :2])
@@ -207,7 +213,6 @@ class Primitive:
             c, rad = obj, g["wrap_radius"]
         circle = np.stack([c[:, 0:1] + rad * np.cos(ang), c[:, 1:2] + rad * np.sin(ang)], axis=-1)
         # the straight part of u- after the Dubins approach (lead-in, run-up) must be free as well
-        appr = self.approach_pose(obj, phi, sense)
         lead = appr[:, None, :2] + t * (start[:, None, :2] - appr[:, None, :2])
         return np.concatenate([circle, line, lead], axis=1)
 

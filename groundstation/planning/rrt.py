@@ -95,11 +95,12 @@ class Tree:
         self.samples_drawn = 0
 
     def add(self, k: int, **cols: np.ndarray) -> np.ndarray:
-        idx = np.arange(self.n, self.n + k)
+        """Append k nodes (slice stores: the rows are contiguous); their indices."""
+        rows = slice(self.n, self.n + k)
         for key, val in cols.items():
-            getattr(self, key)[idx] = val
+            getattr(self, key)[rows] = val
         self.n += k
-        return idx
+        return np.arange(rows.start, rows.stop)
 
     def children_order(self) -> list[np.ndarray]:
         """Node indices grouped by depth (parents always in an earlier group)."""
@@ -168,7 +169,10 @@ class _Nearest:
         (the U0-only / U1-only / U2-only paths of Figure 3.9) next to the mixed ones."""
         n = self._sync()
         q = embed(query, self.w)
-        near = _query(self._all_kd(n), q).astype(np.int64)
+        near = np.empty(q.shape[0], np.int64)
+        free = ~coherent             # a coherent sample's answer comes from its family's tree only
+        if free.any():
+            near[free] = _query(self._all_kd(n), q[free])
         for a in range(n_act):
             sel = coherent & (act == a)
             if not sel.any():
@@ -345,7 +349,8 @@ def _new_state_free(tree: Tree, ws: Workspace, model: Model, actions: tuple[Acti
     for a_i, a in enumerate(actions):
         sel = np.flatnonzero(ok & (b.act == a_i))
         if sel.size:
-            pts = a.primitive.motion_path(tree.state[b.near[sel]], b.phi[sel], b.sense[sel], b.param[sel], b.new[sel])
+            pts = a.primitive.motion_path(tree.state[b.near[sel]], b.phi[sel], b.sense[sel], b.param[sel], b.new[sel],
+                                          poses=(legs.appr[sel], legs.rstart[sel], legs.mend[sel]))
             ok[sel] &= ws.points_free(pts, r_bot, rm).all(axis=1)
     nav = legs.nav
     idx = np.flatnonzero(ok)
