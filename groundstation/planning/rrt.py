@@ -1,8 +1,8 @@
 """Particle RRT tree building (Kim 2017, Algorithms 2 and 3), numpy-vectorised.
 
 Batched RRT: each round draws a batch of (X_rand, primitive, phi) samples, finds every sample's
-nearest node with a scipy cKDTree rebuilt once per round (batches grow with the tree, so the
-rebuilds cost O(n log n) overall), runs NEW_STATE's collision checks on the whole batch at once,
+nearest node with scipy cKDTrees rebuilt at most once per round, and only when their node set grew
+(batches grow with the tree, so the rebuilds cost O(n log n) overall), runs NEW_STATE's collision checks on the whole batch at once,
 and PROPAGATEs the weighted particle sets of the accepted children.
 
 NEAREST(X_rand, U(phi)) returns the node whose *successor* under U(phi) lands closest to X_rand,
