@@ -110,12 +110,7 @@ class Primitive:
             z = rng.standard_normal((n, p, 3))
             out = base + z @ _chol(self.cov).T
         if sense is not None:
-            s = np.asarray(sense)
-            flip = (s != self.measured_sense)
-            if np.ndim(flip) == 0:
-                flip = np.full(n, bool(flip))
-            out = out.copy()
-            out[flip, :, 1:] *= -1.0
+            _flip_rows(out, np.asarray(sense) != self.measured_sense)
         return out
 
     def _mirror(self, disp: np.ndarray, sense) -> np.ndarray:
@@ -193,12 +188,18 @@ class Primitive:
         return self.robot_end(obj_new, phi, sense, param)
 
     def motion_path(self, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray, param: np.ndarray,
-                    obj_new: np.ndarray, k: int = 12) -> np.ndarray:
-        """Robot positions (n, 3k, 2) along u, the wrap/wind of u- and its straight lead-in, for collision checks."""
+                    obj_new: np.ndarray, k: int = 12, *,
+                    poses: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """Robot positions (n, 3k, 2) along u, the wrap/wind of u- and its straight lead-in, for collision checks.
+
+        `poses`: this primitive's (approach_pose, start_pose, motion_end_pose) for these arguments, when the
+        caller has them already (the tree builder): the same values, not computed twice."""
         obj = np.atleast_2d(obj)
         s = np.broadcast_to(np.asarray(sense, float), phi.shape)
-        start = self.start_pose(obj, phi, sense)
-        end = self.motion_end_pose(obj, phi, sense, param, obj_new)
+        if poses is None:
+            poses = (self.approach_pose(obj, phi, sense), self.start_pose(obj, phi, sense),
+                     self.motion_end_pose(obj, phi, sense, param, obj_new))
+        appr, start, end = poses
         g = self.geometry
         t = np.linspace(0.0, 1.0, k)[None, :, None]
         line = start[:, None, :2] + t * (end[:, None, :2] - start[:, None, :2])
@@ -212,7 +213,6 @@ class Primitive:
             c, rad = obj, g["wrap_radius"]
         circle = np.stack([c[:, 0:1] + rad * np.cos(ang), c[:, 1:2] + rad * np.sin(ang)], axis=-1)
         # the straight part of u- after the Dubins approach (lead-in, run-up) must be free as well
-        appr = self.approach_pose(obj, phi, sense)
         lead = appr[:, None, :2] + t * (start[:, None, :2] - appr[:, None, :2])
         return np.concatenate([circle, line, lead], axis=1)
 
@@ -313,10 +313,34 @@ def _compose(base: np.ndarray, phi: np.ndarray, dx, dy, heading) -> np.ndarray:
     return out
 
 
+def _flip_rows(out: np.ndarray, flip: np.ndarray) -> None:
+    """Mirror y and theta in place (the other rotation sense) of the rows `flip` (one bool for all rows, or
+    one per row); `out` is always a fresh array. Why slices: a whole-batch flip is the common case."""
+    flip = np.broadcast_to(flip, out.shape[:1])
+    if flip.all():
+        out[:, :, 1:] *= -1.0
+    elif flip.any():
+        out[flip, :, 1:] *= -1.0
+
+
+_CHOL: dict[tuple[tuple[int, ...], bytes], np.ndarray] = {}
+
+
 def _chol(cov: np.ndarray) -> np.ndarray:
-    """Cholesky factor that tolerates the dissertation's singular covariances (zero theta variance)."""
-    w, v = np.linalg.eigh(cov)
-    return v @ np.diag(np.sqrt(np.clip(w, 0.0, None)))
+    """Cholesky factor that tolerates the dissertation's singular covariances (zero theta variance).
+
+    Cached by the covariance's value: SAMPLE asks for the same few factors every round."""
+    cov = np.asarray(cov, float)
+    key = (cov.shape, cov.tobytes())
+    hit = _CHOL.get(key)
+    if hit is None:
+        w, v = np.linalg.eigh(cov)
+        hit = v @ np.diag(np.sqrt(np.clip(w, 0.0, None)))
+        hit.setflags(write=False)
+        if len(_CHOL) >= 1024:          # a calibration campaign may try many covariances: stay bounded
+            _CHOL.clear()
+        _CHOL[key] = hit
+    return hit
 
 
 # ------------------------------------------------------------------------------------------- model file

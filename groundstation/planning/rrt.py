@@ -1,8 +1,8 @@
 """Particle RRT tree building (Kim 2017, Algorithms 2 and 3), numpy-vectorised.
 
 Batched RRT: each round draws a batch of (X_rand, primitive, phi) samples, finds every sample's
-nearest node with a scipy cKDTree rebuilt once per round (batches grow with the tree, so the
-rebuilds cost O(n log n) overall), runs NEW_STATE's collision checks on the whole batch at once,
+nearest node with scipy cKDTrees rebuilt at most once per round, and only when their node set grew
+(batches grow with the tree, so the rebuilds cost O(n log n) overall), runs NEW_STATE's collision checks on the whole batch at once,
 and PROPAGATEs the weighted particle sets of the accepted children.
 
 NEAREST(X_rand, U(phi)) returns the node whose *successor* under U(phi) lands closest to X_rand,
@@ -95,11 +95,12 @@ class Tree:
         self.samples_drawn = 0
 
     def add(self, k: int, **cols: np.ndarray) -> np.ndarray:
-        idx = np.arange(self.n, self.n + k)
+        """Append k nodes (slice stores: the rows are contiguous); their indices."""
+        rows = slice(self.n, self.n + k)
         for key, val in cols.items():
-            getattr(self, key)[idx] = val
+            getattr(self, key)[rows] = val
         self.n += k
-        return idx
+        return np.arange(rows.start, rows.stop)
 
     def children_order(self) -> list[np.ndarray]:
         """Node indices grouped by depth (parents always in an earlier group)."""
@@ -118,24 +119,67 @@ def _kd(points: np.ndarray) -> cKDTree:
     return cKDTree(points, balanced_tree=False, compact_nodes=False)
 
 
-def _nearest(tree: Tree, query: np.ndarray, act: np.ndarray, coherent: np.ndarray, w: float,
-             n_act: int) -> np.ndarray:
-    """NEAREST(X_rand, U(phi), tree): nearest node overall, or (for `coherent` samples) among the root and
-    the nodes reached by that primitive alone, so the tree also holds single-primitive subtrees
-    (the U0-only / U1-only / U2-only paths of Figure 3.9) next to the mixed ones."""
-    n = tree.n
-    q = embed(query, w)
-    _, near = _kd(embed(tree.state[:n], w)).query(q, workers=-1)
-    near = near.astype(np.int64)
-    for a in range(n_act):
-        sel = coherent & (act == a)
-        if not sel.any():
-            continue
-        members = np.flatnonzero(tree.family[:n] == a)
-        members = np.concatenate([[0], members])
-        _, j = _kd(embed(tree.state[members], w)).query(q[sel], workers=-1)
-        near[sel] = members[j]
-    return near
+def _query(kd: cKDTree, q: np.ndarray) -> np.ndarray:
+    """Nearest indices in one thread: the batches are small, and threads on a busy 2-core
+    machine cost more CPU than they save (results do not depend on the thread count)."""
+    return kd.query(q, workers=1)[1]
+
+
+class _Nearest:
+    """NEAREST's index over a growing tree: node embeddings computed once per node, and KD-trees rebuilt
+    only when their node set grew (a family's subtree often gains nothing in a round).
+
+    Why a class: the tree only ever appends nodes and never changes a node's state or family, so an
+    embedding row or a KD-tree over the same node set is the same as one recomputed from scratch.
+    """
+
+    def __init__(self, tree: Tree, w: float):
+        self.tree = tree
+        self.w = w
+        self.emb = np.empty((tree.state.shape[0], 4))
+        self.done = 0                                   # nodes embedded so far
+        self._all: tuple[int, cKDTree] | None = None    # (node count, KD-tree over all nodes)
+        self._fam: dict[int, tuple[int, np.ndarray, cKDTree]] = {}   # action -> (members, rows, KD-tree)
+
+    def _sync(self) -> int:
+        n = self.tree.n
+        if self.done < n:
+            self.emb[self.done:n] = embed(self.tree.state[self.done:n], self.w)
+            self.done = n
+        return n
+
+    def _all_kd(self, n: int) -> cKDTree:
+        if self._all is None or self._all[0] != n:
+            self._all = (n, _kd(self.emb[:n]))
+        return self._all[1]
+
+    def _family_kd(self, a: int, n: int) -> tuple[np.ndarray, cKDTree]:
+        """The root and the nodes reached by action `a` alone, and their KD-tree."""
+        members = np.flatnonzero(self.tree.family[:n] == a)
+        hit = self._fam.get(a)
+        if hit is None or hit[0] != members.size:       # append-only: same count, same node set
+            rows = np.concatenate([[0], members])
+            hit = (members.size, rows, _kd(self.emb[rows]))
+            self._fam[a] = hit
+        return hit[1], hit[2]
+
+    def __call__(self, query: np.ndarray, act: np.ndarray, coherent: np.ndarray, n_act: int) -> np.ndarray:
+        """NEAREST(X_rand, U(phi), tree): nearest node overall, or (for `coherent` samples) among the root
+        and the nodes reached by that primitive alone, so the tree also holds single-primitive subtrees
+        (the U0-only / U1-only / U2-only paths of Figure 3.9) next to the mixed ones."""
+        n = self._sync()
+        q = embed(query, self.w)
+        near = np.empty(q.shape[0], np.int64)
+        free = ~coherent             # a coherent sample's answer comes from its family's tree only
+        if free.any():
+            near[free] = _query(self._all_kd(n), q[free])
+        for a in range(n_act):
+            sel = coherent & (act == a)
+            if not sel.any():
+                continue
+            rows, kd = self._family_kd(a, n)
+            near[sel] = rows[_query(kd, q[sel])]
+        return near
 
 
 def path_free(ws: Workspace, prim: Primitive, before: np.ndarray, after: np.ndarray, sense: np.ndarray,
@@ -214,10 +258,11 @@ def build_tree(start: np.ndarray, robot_pose: np.ndarray, ws: Workspace, model: 
              weights=np.full((1, P), 1.0 / P, cfg.dtype))
     half = np.array(ws.half) - model.object_radius
     rounds = stale = 0
+    nearest = _Nearest(tree, cfg.theta_weight)
     while tree.n < cfg.nodes and rounds < cfg.max_rounds:
         rounds += 1
         want = int(min(max(cfg.batch_min, tree.n * cfg.batch_frac), cfg.batch_max, cfg.nodes - tree.n))
-        b = _sample(tree, actions, cfg, rng, half, goal, goal_heading, int(want * 1.25) + 4)
+        b = _sample(tree, nearest, actions, cfg, rng, half, goal, goal_heading, int(want * 1.25) + 4)
         legs = _robot_legs(tree, actions, b, model.robot.turning_radius)
         idx = np.flatnonzero(_new_state_free(tree, ws, model, actions, cfg, b, legs))[:want]
         if idx.size == 0:
@@ -231,8 +276,8 @@ def build_tree(start: np.ndarray, robot_pose: np.ndarray, ws: Workspace, model: 
     return tree
 
 
-def _sample(tree: Tree, actions: tuple[Action, ...], cfg: TreeConfig, rng: np.random.Generator,
-            half: np.ndarray, goal: np.ndarray | None, goal_heading: bool, m: int) -> _Batch:
+def _sample(tree: Tree, nearest: _Nearest, actions: tuple[Action, ...], cfg: TreeConfig,
+            rng: np.random.Generator, half: np.ndarray, goal: np.ndarray | None, goal_heading: bool, m: int) -> _Batch:
     """SAMPLE (X_rand uniform over the free box, a primitive in equal proportions, phi in [0, 2pi)) and
     NEAREST: the node whose successor under U(phi) is closest to X_rand."""
     tree.samples_drawn += m
@@ -257,7 +302,7 @@ def _sample(tree: Tree, actions: tuple[Action, ...], cfg: TreeConfig, rng: np.ra
         disp[sel] = a.primitive.nominal(param[sel], a.sense)
         sense[sel] = a.sense
     dworld = rotate(disp, phi)
-    near = _nearest(tree, x_rand - dworld, act, rng.random(m) < cfg.coherence, cfg.theta_weight, len(actions))
+    near = nearest(x_rand - dworld, act, rng.random(m) < cfg.coherence, len(actions))
     new = tree.state[near] + dworld
     new[:, 2] = np.mod(new[:, 2], TWO_PI)
     return _Batch(act, phi, param, sense, near, new)
@@ -304,7 +349,8 @@ def _new_state_free(tree: Tree, ws: Workspace, model: Model, actions: tuple[Acti
     for a_i, a in enumerate(actions):
         sel = np.flatnonzero(ok & (b.act == a_i))
         if sel.size:
-            pts = a.primitive.motion_path(tree.state[b.near[sel]], b.phi[sel], b.sense[sel], b.param[sel], b.new[sel])
+            pts = a.primitive.motion_path(tree.state[b.near[sel]], b.phi[sel], b.sense[sel], b.param[sel], b.new[sel],
+                                          poses=(legs.appr[sel], legs.rstart[sel], legs.mend[sel]))
             ok[sel] &= ws.points_free(pts, r_bot, rm).all(axis=1)
     nav = legs.nav
     idx = np.flatnonzero(ok)
@@ -331,34 +377,21 @@ def _propagate(tree: Tree, ws: Workspace, model: Model, actions: tuple[Action, .
     r_obj = model.object_radius
     par = b.near[idx]
     act = b.act[idx]
+    param, sense, new = b.param[idx], b.sense[idx], b.new[idx]
     old = tree.particles[par].astype(np.float64)
     wold = tree.weights[par].astype(np.float64)
     newp = np.empty_like(old)
     close = np.empty(old.shape[:2], bool)
-    for a_i, a in enumerate(actions):
-        sel = act == a_i
-        if not sel.any():
-            continue
-        d = a.primitive.sample(rng, b.param[idx][sel], P, a.sense)
-        ph = np.broadcast_to(b.phi[idx][sel][:, None], d.shape[:2])
-        mu = a.primitive.nominal(b.param[idx][sel], a.sense)
-        if cfg.adjustable:
-            # the adjustable planner re-aims phi from each particle's own state (§3.5.2.1)
-            tgt = b.new[idx][sel][:, None, :2] - old[sel][..., :2]
-            ph = np.arctan2(tgt[..., 1], tgt[..., 0]) - np.arctan2(mu[:, 1], mu[:, 0])[:, None]
-        newp[sel] = old[sel] + rotate(d, ph)
-        # transition reliability: the sampled displacement lands within tolerance of the prediction
-        e = d - mu[:, None, :]
-        close[sel] = (np.hypot(e[..., 0], e[..., 1]) < cfg.reliability_radius) & \
-            (np.abs(e[..., 2]) < cfg.reliability_heading)
+    groups = _groups(act, len(actions))
+    for a_i, rows in groups:
+        newp[rows], close[rows] = _transition(actions[a_i].primitive, actions[a_i].sense, cfg, rng, old[rows],
+                                              param[rows], b.phi[idx[rows]], new[rows])
     newp[..., 2] = np.mod(newp[..., 2], TWO_PI)
     if ws.has_obstacles:
         hit_free = np.ones(old.shape[:2], bool)
-        for a_i, a in enumerate(actions):
-            sel = act == a_i
-            if sel.any():
-                hit_free[sel] = path_free(ws, a.primitive, old[sel][..., :2], newp[sel][..., :2],
-                                          b.sense[idx][sel][:, None], r_obj, 0.0)
+        for a_i, rows in groups:
+            hit_free[rows] = path_free(ws, actions[a_i].primitive, old[rows, :, :2], newp[rows, :, :2],
+                                       sense[rows][:, None], r_obj, 0.0)
     else:
         hit_free = ws.in_arena(newp[..., :2], np.minimum(r_obj, ws.clearance(old[..., :2]) - 1e-3))
     w = wold * hit_free
@@ -369,7 +402,37 @@ def _propagate(tree: Tree, ws: Workspace, model: Model, actions: tuple[Action, .
     w = np.where(dead[:, None], 1.0 / P, w / np.where(dead, 1.0, mass)[:, None])
     acc = 1.0 - (w * close).sum(axis=1)
     node_time = (legs.nav.length[idx] + legs.extra[idx] + legs.term_len[idx]) / model.robot.nav_speed + legs.dur[idx]
-    tree.add(idx.size, state=b.new[idx], parent=par, action=act, phi=np.mod(b.phi[idx], TWO_PI), param=b.param[idx],
+    tree.add(idx.size, state=new, parent=par, action=act, phi=np.mod(b.phi[idx], TWO_PI), param=param,
              depth=tree.depth[par] + 1, family=np.where((par == 0) | (tree.family[par] == act), act, -1),
              robot_start=legs.rstart[idx], robot_end=legs.rend[idx], approach=legs.appr[idx],
              time=node_time, acc=acc, risk=risk, particles=newp.astype(cfg.dtype), weights=w.astype(cfg.dtype))
+
+
+def _groups(act: np.ndarray, n_act: int) -> list[tuple[int, np.ndarray]]:
+    """(action index, row indices) for each action drawn at least once, in action order (the RNG order)."""
+    out = []
+    for a_i in range(n_act):
+        rows = np.flatnonzero(act == a_i)
+        if rows.size:
+            out.append((a_i, rows))
+    return out
+
+
+def _transition(prim: Primitive, sense: int, cfg: TreeConfig, rng: np.random.Generator, old: np.ndarray,
+                param: np.ndarray, phi: np.ndarray, new: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One action's sampled particle transitions (k, P, 3), heading not yet wrapped, and which of them land
+    within the reliability tolerance of the prediction (k, P)."""
+    d = prim.sample(rng, param, cfg.particles, sense)
+    mu = prim.nominal(param, sense)
+    if cfg.adjustable:
+        # the adjustable planner re-aims phi from each particle's own state (§3.5.2.1)
+        tgt = new[:, None, :2] - old[..., :2]
+        ph = np.arctan2(tgt[..., 1], tgt[..., 0]) - np.arctan2(mu[:, 1], mu[:, 0])[:, None]
+    else:
+        ph = np.broadcast_to(phi[:, None], d.shape[:2])
+    moved = rotate(d, ph)
+    moved += old
+    # transition reliability: the sampled displacement lands within tolerance of the prediction
+    e = d - mu[:, None, :]
+    close = (np.hypot(e[..., 0], e[..., 1]) < cfg.reliability_radius) & (np.abs(e[..., 2]) < cfg.reliability_heading)
+    return moved, close
