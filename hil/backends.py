@@ -65,7 +65,20 @@ def pose_source(sc: Scenario, orch: Any, camera: bool, injector: Any = None) -> 
         return TruthPoses(orch, injector)
     from groundstation.tracking import Tracker
 
-    src = TrackerPoses(Tracker(sc, orch.camera_intrinsics),
-                       frame_ok=injector.frame_ok if injector is not None else None)
+    src = LockstepTrackerPoses(orch, Tracker(sc, orch.camera_intrinsics),
+                               frame_ok=injector.frame_ok if injector is not None else None)
     orch.on_frame(src.frame, ahead=src.track)     # tracked in the camera thread, published at delivery
+    orch.defer_frames = True                      # ... or, if still tracking then, at the next read
     return src
+
+
+class LockstepTrackerPoses(TrackerPoses):
+    """TrackerPoses that first takes the orchestrator's due frame (Orchestrator.defer_frames)."""
+
+    def __init__(self, orch: Any, tracker: Any, frame_ok: Any = None) -> None:
+        super().__init__(tracker, frame_ok=frame_ok)
+        self.orch = orch
+
+    def read(self, now: float) -> PoseSample:
+        self.orch.deliver_due()
+        return super().read(now)

@@ -132,6 +132,10 @@ class Orchestrator:
         self._cam_latency_us = int(round(camera_latency * 1e6))
         self._cam_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hil-cam")
         self._pending_frame: tuple[int, float, Any] | None = None     # (deliver at µs, capture t, future)
+        # deliver a due frame that is still being rendered/tracked only when deliver_due() asks (the
+        # pose source's read): set by a consumer that reads frames only through that call
+        self.defer_frames = False
+        self._last_substep_us = -1
         self._frame_cbs: list[FrameCallback] = []
         self._frame_ahead: list[FrameCallback] = []
         self._periodic: list[list] = []          # [period_us, next_us, callback]
@@ -257,13 +261,15 @@ class Orchestrator:
                         radios[rid].to_ground(tx, ts)
             if frame_due:
                 self._capture(now)
-            if self._pending_frame is not None and now >= self._pending_frame[0]:
+            if self._pending_frame is not None and now >= self._pending_frame[0] and \
+                    not (self.defer_frames and _running(self._pending_frame[2])):
                 self._deliver()
             for job in self._periodic:
                 if now >= job[1]:
                     job[1] += job[0]
                     job[2](ts)
             world.step(dt)
+            self._last_substep_us = now
             self.clock._set(now + dt_us)
             if self.realtime:
                 self._pace()
@@ -323,6 +329,18 @@ class Orchestrator:
             work(frame, t_cap)
         return frame
 
+    def deliver_due(self) -> None:
+        """Deliver the pending frame if its delivery time has come (waiting for the camera thread).
+
+        With `defer_frames`, a frame whose tracking is still running at its delivery time is handed
+        over here instead, when the ground station reads its poses: exact, because that read is the
+        first thing that can see it, and the camera thread gets the physics and firmware of one more
+        cycle (the wait at the delivery was most of a camera trial's stalls). "Has come" keeps the
+        step loop's rule: a substep at or after the delivery time has run (so a frame due exactly at
+        the end of an advance is seen one cycle later, as without deferral)."""
+        if self._pending_frame is not None and self._last_substep_us >= self._pending_frame[0]:
+            self._deliver()
+
     def _deliver(self) -> None:
         _, t_cap, frame = self._pending_frame
         self._pending_frame = None
@@ -374,3 +392,8 @@ class Orchestrator:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _running(frame: Any) -> bool:
+    """A frame future still rendering/tracking (an image or a finished future is not)."""
+    return not isinstance(frame, np.ndarray) and not frame.done()

@@ -120,3 +120,28 @@ def test_frame_work_runs_in_the_camera_thread_before_delivery():
         assert a[3].startswith("hil-cam")
         assert events.index(a) < events.index(d)
         assert d[3] == pytest.approx(d[1] + 0.02)          # still delivered after the camera latency
+
+
+def _frames_seen_per_cycle(defer: bool) -> list[list[float]]:
+    """Capture times delivered by the end of each 20 ms cycle, the camera thread slower than the
+    camera latency (so a deferred frame is still being tracked when it falls due)."""
+    import time
+
+    sc = scenario([("r1", (-1.0, 0.5, 0.0))], [("o1", (0.5, 0.0, 0.0), "cylinder")])
+    seen: list[float] = []
+    per_cycle = []
+    with Orchestrator(sc, seed=2, camera=True, camera_hz=10.0, firmware_factory=factory()) as o:
+        o.on_frame(lambda img, t: seen.append(t), ahead=lambda img, t: time.sleep(0.03))
+        o.defer_frames = defer
+        for k in range(40):
+            o.step_until((k + 1) * 0.02)
+            o.deliver_due()                      # what LockstepTrackerPoses.read does first
+            per_cycle.append(list(seen))
+    return per_cycle
+
+
+def test_deferred_frames_are_seen_at_the_same_cycle_as_frames_delivered_in_the_step_loop():
+    plain, deferred = _frames_seen_per_cycle(False), _frames_seen_per_cycle(True)
+    assert deferred == plain and len(plain[-1]) == 8
+    first = {t: next(k for k, s in enumerate(plain) if t in s) for t in plain[-1]}
+    assert all(round((k + 1) * 0.02 - t, 3) == 0.04 for t, k in first.items())   # captured t, seen at t + 2 cycles
