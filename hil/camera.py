@@ -58,6 +58,7 @@ class VirtualCamera:
         self.rng = np.random.default_rng(seed)
         self._dict = cv2.aruco.getPredefinedDictionary(DICTIONARY)
         self._patches: dict[int, np.ndarray] = {}
+        self._drawn: dict[int, tuple] = {}       # tag id -> (pose key, box, pixels under, pixels drawn)
         self._tags: dict[str, Tag] = {r.id: r.tag for r in scenario.robots if r.tag is not None}
         self._tags.update({o.id: o.tag for o in scenario.objects if o.tag is not None})
         self._kinds = {r.id: "robot" for r in scenario.robots}
@@ -222,6 +223,24 @@ class VirtualCamera:
 
     def _draw_tag(self, frame: np.ndarray, tag_id: int, centre, yaw: float, size: float, z: float,
                   smear, blur: bool) -> None:
+        """Warp, blend and blur one tag into `frame`. A tag drawn at the same pose over the same
+        pixels as in the previous frame (an object at rest, a parked car) gets the same pixels
+        back from a one-entry cache per tag instead of being warped again."""
+        key = (tag_id, float(centre[0]), float(centre[1]), float(yaw), size, z, blur) if smear is None else None
+        hit = self._drawn.get(tag_id) if key is not None else None
+        if hit is not None and hit[0] == key:
+            _, (x0, y0, x1, y1), under, out = hit
+            roi = frame[y0:y1, x0:x1]
+            if np.array_equal(roi, under):
+                roi[:] = out
+                return
+        box = self._warp_tag(frame, tag_id, centre, yaw, size, z, smear, blur)
+        if key is not None and box is not None:
+            self._drawn[tag_id] = (key, *box)
+
+    def _warp_tag(self, frame: np.ndarray, tag_id: int, centre, yaw: float, size: float, z: float,
+                  smear, blur: bool) -> tuple[tuple[int, int, int, int], np.ndarray, np.ndarray] | None:
+        """Draw the tag; returns (its box, the pixels under it before, the pixels after) or None."""
         full = size * (CELLS + 2 * QUIET) / CELLS
         outer = self.project(tag_corners_world(centre, yaw, full, z))
         inner = self.project(tag_corners_world(centre, yaw, size, z))
@@ -237,7 +256,7 @@ class VirtualCamera:
         x1 = min(int(math.ceil(outer[:, 0].max())) + margin + 1, W)
         y1 = min(int(math.ceil(outer[:, 1].max())) + margin + 1, H)
         if x1 <= x0 or y1 <= y0:
-            return
+            return None
         S = self.ss
         q = QUIET * cell
         n = CELLS * cell
@@ -251,6 +270,7 @@ class VirtualCamera:
         if S > 1:
             warped = cv2.resize(warped, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
         roi = frame[y0:y1, x0:x1]
+        under = roi.copy()
         a = warped[:, :, 1].astype(np.float32) * (1.0 / 255.0)
         out = roi.astype(np.float32) * (1.0 - a) + warped[:, :, 0].astype(np.float32) * a
         if smear is not None and float(np.hypot(*smear)) >= 0.5:
@@ -258,6 +278,7 @@ class VirtualCamera:
         if blur and self.blur > 0:
             out = cv2.GaussianBlur(out, (0, 0), self.blur)
         roi[:] = np.clip(out + 0.5, 0, 255).astype(np.uint8)
+        return (x0, y0, x1, y1), under, roi.copy()
 
 
 def _dense_polygon(poly, step: float = 0.05) -> np.ndarray:

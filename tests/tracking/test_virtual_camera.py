@@ -56,3 +56,22 @@ def test_from_scenario_hil_table():
     assert cam.noise == 0.0 and cam.intrinsics.dist[0] == -0.1
     with pytest.raises(BadInput, match="hil.camera.nois"):
         VirtualCamera.from_scenario(dataclasses.replace(sc, hil={"camera": {"nois": 1}}))
+
+
+def test_a_tag_redrawn_from_the_cache_gives_the_pixels_of_a_fresh_warp():
+    """Frames of objects at rest, a car passing over one's tag, a car parking: the per-tag cache of
+    drawn pixels (same pose, same pixels under it) must not change a single pixel."""
+    sc = grid_scenario(1, 2)
+    r1, o1, o2 = sc.robots[0], sc.objects[0], sc.objects[1]
+    cached, fresh = VirtualCamera(sc, seed=3), VirtualCamera(sc, seed=3)
+    hits = 0
+    for k in range(30):
+        x = r1.pose[0] + (0.05 * k if k < 20 else 1.0)                 # drives over o1's tag, then parks
+        poses = {r1.id: (x, o1.pose[1] if 5 <= k < 15 else r1.pose[1], 0.2), o1.id: o1.pose, o2.id: o2.pose}
+        chains = {r1.id: [(x - 0.2 - 0.03 * i, poses[r1.id][1]) for i in range(8)]}
+        before = dict(cached._drawn)
+        a = cached.render(poses, {"chains": chains})
+        hits += sum(1 for tid, e in cached._drawn.items() if before.get(tid) is e)
+        fresh._drawn.clear()
+        assert np.array_equal(a, fresh.render(poses, {"chains": chains})), k
+    assert hits > 30                        # the cache served most of the resting tags
