@@ -38,6 +38,10 @@ from hil.params import PhysicsParams
 
 CAT_CAR, CAT_TAIL, CAT_OBJECT, CAT_WALL = 1, 2, 4, 8
 CT_TAIL = 1     # pymunk collision_type of chain links (tail-tail friction is set per contact)
+# The control bodies' velocity setters, called directly: the substep sets them 500 times a simulated
+# second, and assignment through pymunk's typing __setattr__ wrapper was a third of its Python time.
+_SET_VELOCITY = pymunk.Body.velocity.fset
+_SET_ANGULAR_VELOCITY = pymunk.Body.angular_velocity.fset
 HALL_FREE, HALL_HOOKED, HALL_DOCKED = 0, 1, 2
 
 
@@ -330,8 +334,8 @@ class World:
             th = car.body.angle
             v = car.v_motor
             cb = car.control
-            cb.velocity = (v * math.cos(th), v * math.sin(th))
-            cb.angular_velocity = v * math.tan(car.steer) / p.wheelbase
+            _SET_VELOCITY(cb, (v * math.cos(th), v * math.sin(th)))
+            _SET_ANGULAR_VELOCITY(cb, v * math.tan(car.steer) / p.wheelbase)
             step_odo = v * h
             if p.odo_noise:
                 step_odo += abs(step_odo) * p.odo_noise * float(self.rng.standard_normal())
