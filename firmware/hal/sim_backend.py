@@ -199,7 +199,7 @@ class SimHal(hal.Hal):
         tx = self.uart.tx
         if not tx and not self.reboot_requested:
             w(head + '"}\n')               # the usual tick: one write (stdout is unbuffered: one system call)
-            self._flush()
+            self.stdout.flush()
             return
         w(head)
         if tx:
@@ -208,12 +208,7 @@ class SimHal(hal.Hal):
                 w(binascii.hexlify(mv[i:i + 96]).decode())
             self.uart.tx = bytearray()
         w('", "reboot": 1}\n' if self.reboot_requested else '"}\n')
-        self._flush()
-
-    def _flush(self):
-        # MicroPython's stdout is unbuffered; its flush() is an fsync() that a pipe refuses (EINVAL)
-        if not _MICROPYTHON or self.stdout is not sys.stdout:
-            self.stdout.flush()
+        self.stdout.flush()
 
     def heap_report(self):
         """One stderr line at shutdown for the harness: live heap now, the peak live heap (sampled
