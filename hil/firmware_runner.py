@@ -36,12 +36,6 @@ def tree_build() -> BuildId:
     return build_identity(ROOT)
 
 
-def _framed(line: str) -> str:
-    """A sim-link line with its length header ("@" + 4 hex digits), which a firmware whose hello
-    offers "frames" reads in three system calls instead of one per byte (docs/interfaces.md section 4)."""
-    return "@%04x%s" % (len(line), line)
-
-
 class FirmwareError(RuntimeError):
     """The firmware process failed to start, died, or broke the sim-link protocol."""
 
@@ -282,7 +276,7 @@ class FirmwareProcess:
         lines.append(json.dumps(msg) + "\n")
         assert self.proc.stdin is not None
         try:
-            self.proc.stdin.write("".join(_framed(x) for x in lines) if self.hello.get("frames") else "".join(lines))
+            self.proc.stdin.write("".join(lines))
             self.proc.stdin.flush()
         except BrokenPipeError:
             raise FirmwareError("firmware process is gone%s" % self._tail()) from None
