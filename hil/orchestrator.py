@@ -261,8 +261,7 @@ class Orchestrator:
                         radios[rid].to_ground(tx, ts)
             if frame_due:
                 self._capture(now)
-            if self._pending_frame is not None and now >= self._pending_frame[0] and \
-                    not (self.defer_frames and _running(self._pending_frame[2])):
+            if self._frame_due(now) and not (self.defer_frames and _running(self._pending_frame[2])):
                 self._deliver()
             for job in self._periodic:
                 if now >= job[1]:
@@ -338,8 +337,12 @@ class Orchestrator:
         cycle (the wait at the delivery was most of a camera trial's stalls). "Has come" keeps the
         step loop's rule: a substep at or after the delivery time has run (so a frame due exactly at
         the end of an advance is seen one cycle later, as without deferral)."""
-        if self._pending_frame is not None and self._last_substep_us >= self._pending_frame[0]:
+        if self._frame_due(self._last_substep_us):
             self._deliver()
+
+    def _frame_due(self, substep_us: int) -> bool:
+        """The one delivery rule: a frame is due once a substep at or after its delivery time runs."""
+        return self._pending_frame is not None and substep_us >= self._pending_frame[0]
 
     def _deliver(self) -> None:
         _, t_cap, frame = self._pending_frame

@@ -5,6 +5,7 @@ in the camera thread ahead of the frame's delivery."""
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -125,8 +126,6 @@ def test_frame_work_runs_in_the_camera_thread_before_delivery():
 def _frames_seen_per_cycle(defer: bool) -> list[list[float]]:
     """Capture times delivered by the end of each 20 ms cycle, the camera thread slower than the
     camera latency (so a deferred frame is still being tracked when it falls due)."""
-    import time
-
     sc = scenario([("r1", (-1.0, 0.5, 0.0))], [("o1", (0.5, 0.0, 0.0), "cylinder")])
     seen: list[float] = []
     per_cycle = []
