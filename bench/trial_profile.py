@@ -8,6 +8,8 @@ others inflates the wall figures, hardly the CPU ones); then the run's totals: w
 process (all threads) and of the firmware processes. Stages nest (a ground-station cycle contains
 its planning; the lockstep advance contains physics, firmware exchanges and frame deliveries), so
 the column does not add up; "main thread, unaccounted" is the main thread's CPU outside them all.
+The last line is the trial's ceiling: sim time over the main thread's own CPU (what no other core can
+take), the real-time factor it would reach if it never waited for the camera thread or the firmware.
 """
 
 from __future__ import annotations
@@ -141,6 +143,10 @@ def main() -> int:
               "cycles (the others had radio bytes waiting)")
     print(f"total: wall {wall:.2f} s (rtf {sim / wall:.2f}), this process cpu {cpu:.2f} s (main thread {main_cpu:.2f}), "
           f"firmware cpu {fw:.2f} s; cpu per sim s {(cpu + fw) / sim:.3f}")
+    own = main_cpu - STATS["run report (after the wall figure)"][2]
+    print(f"ceiling: the main thread's own CPU in the run is {own:.2f} s (it cannot move to another core: the "
+          f"lockstep loop, physics, planning, the ground-station cycle), so with no waiting at all (an instant camera "
+          f"and firmware) this trial's real-time factor is at most {sim / own:.2f}")
     return 0
 
 
