@@ -10,7 +10,10 @@ except ImportError:  # CPython (hil/inproc.py, tests)
 
 import math
 
+# protocol.script at boot (main.py BOOT_IMPORTS), not at the first upload: loaded mid-run it needs
+# contiguous blocks that the running firmware's fragmented heap no longer has
 from protocol import codec
+from protocol import script as S
 
 # dialect constants (protocol/tailbot.xml; tests/firmware/test_fw_budget.py checks them)
 _MAV_AUTOPILOT_GENERIC = const(0)
@@ -358,8 +361,22 @@ class Link:
             self.mission_ack(m.sysid, m.compid, _MAV_MISSION_NO_SPACE if n > MAX_ITEMS else _MAV_MISSION_INVALID,
                              "script needs a header and 1..%d segments, got %d items" % (MAX_ITEMS - 1, n))
             return
-        self.up = [n, [], 0, now, 0, m.sysid, m.compid, None]
+        try:
+            self.up = [n, S.Packed(n - 1), 0, now, 0, m.sysid, m.compid, None]
+        except MemoryError:
+            self._no_space(m.sysid, m.compid, n - 1)
+            return
         self._request_item(now)
+
+    def _no_space(self, sysid, compid, n):
+        """An upload that hit MemoryError: drop it, and tell the GCS why (MAV_MISSION_NO_SPACE and a
+        STATUSTEXT) instead of leaving it to time out on a mission item that never comes."""
+        self.up = None
+        import gc
+
+        gc.collect()
+        self.mission_ack(sysid, compid, _MAV_MISSION_NO_SPACE, "upload: out of memory (%d segments, %d B free)" % (
+            n, gc.mem_free() if hasattr(gc, "mem_free") else -1))
 
     def _request_item(self, now):
         up = self.up
@@ -379,8 +396,12 @@ class Link:
             self.mission_ack(up[5], up[6], _MAV_MISSION_INVALID_SEQUENCE, "mission item %d out of sequence" % seq)
             self.up = None
             return
-        from protocol import script as S
+        try:
+            self._item(up, seq, f, m, now)
+        except MemoryError:
+            self._no_space(m.sysid, m.compid, up[0] - 1)
 
+    def _item(self, up, seq, f, m, now):
         try:
             if seq == 0:
                 h = S.header_of(f)
@@ -420,8 +441,6 @@ class Link:
         if scr is None or seq > len(scr.segments):
             self.mission_ack(m.sysid, m.compid, _MAV_MISSION_INVALID_SEQUENCE, "no mission item %d" % seq)
             return
-        from protocol import script as S
-
         it = S.mission_item(scr, seq, m.sysid, m.compid)
         self.send("MISSION_ITEM_INT", **it)
 

@@ -56,8 +56,27 @@ def parse_args(argv):
     return opts
 
 
+# Imported one at a time with a collection after each, before anything else is allocated: each
+# module's load garbage is then reused by the next module instead of being left as holes all over
+# the heap, so the firmware sits packed at the bottom and the rest of the heap stays one free block.
+# protocol.script (every mission upload needs it) is among them: loaded mid-run it needs contiguous
+# blocks a fragmented heap no longer has (session 8: "stuck at item 0" at the 128k board heap).
+BOOT_IMPORTS = ("boards", "hal", "protocol.wire", "protocol.codec", "protocol.script", "control", "executor",
+                "params", "failsafe", "link", "app")
+
+
+def _load(names):
+    import gc
+
+    gc.collect()
+    for name in names:
+        __import__(name)
+        gc.collect()
+
+
 def main(argv=None):
     _setup_path()
+    _load(BOOT_IMPORTS)
     import boards
     import hal
     from app import App

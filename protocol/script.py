@@ -152,25 +152,60 @@ class Segment:
             KINDS[self.kind], self.speed, END_NAMES[self.end], self.timeout, self.arg, self.x, self.y, self.z)
 
 
+_PACK = "<iiiiffff"     # kind, end, x and y on the 1e-4 m grid, speed, timeout, arg, z (float32: exact)
+_PACK_LEN = 32
+
+
+class Packed:
+    """Segments stored 32 bytes each in one buffer allocated up front, not as objects: how the car
+    keeps an upload (a Segment object is ~360 B on the 64-bit unix port, its floats boxed; 64 of them
+    do not fit the 128k board heap). Indexing rebuilds the Segment, equal to the one appended."""
+
+    def __init__(self, n):
+        self.buf = bytearray(_PACK_LEN * n)
+        self.n = 0
+
+    def append(self, s):
+        struct.pack_into(_PACK, self.buf, _PACK_LEN * self.n, s.kind, s.end, int(round(s.x * XY_SCALE)),
+                         int(round(s.y * XY_SCALE)), s.speed, s.timeout, s.arg, s.z)
+        self.n += 1
+
+    def __len__(self):
+        return self.n
+
+    def __getitem__(self, i):
+        if i < 0:
+            i += self.n
+        if not 0 <= i < self.n:
+            raise IndexError("segment index out of range")
+        k, e, x, y, v, t, a, z = struct.unpack_from(_PACK, self.buf, _PACK_LEN * i)
+        return Segment(k, v, e, t, a, x / XY_SCALE, y / XY_SCALE, z)
+
+    def __iter__(self):
+        for i in range(self.n):
+            yield self[i]
+
+
 class Script:
     """A motion script: id (0..2**24-1, unique per run), segments, target object tag id (-1 none),
     role (TAILBOT_ROLE_*: 0 solo, 1 anchor, 2 follower, 3 leader)."""
 
     def __init__(self, script_id, segments, target=-1, role=0):
         self.script_id = _int(script_id, 0, MAX_SCRIPT_ID, "script id")
-        segments = tuple(segments)
+        if not isinstance(segments, Packed):   # Packed holds only validated Segments
+            segments = tuple(segments)
+            for i, seg in enumerate(segments):
+                if not isinstance(seg, Segment):
+                    raise ValueError("segment %d is %r, not a Segment" % (i + 1, seg))
         if not 1 <= len(segments) <= MAX_SEGMENTS:
             raise ValueError("a script needs 1..%d segments, got %d" % (MAX_SEGMENTS, len(segments)))
-        for i, seg in enumerate(segments):
-            if not isinstance(seg, Segment):
-                raise ValueError("segment %d is %r, not a Segment" % (i + 1, seg))
         self.segments = segments
         self.target = _int(target, -1, MAX_SCRIPT_ID, "target tag id")
         self.role = _int(role, 0, 3, "role")
 
     def __eq__(self, other):
         return (isinstance(other, Script) and self.script_id == other.script_id and self.target == other.target
-                and self.role == other.role and self.segments == other.segments)
+                and self.role == other.role and tuple(self.segments) == tuple(other.segments))
 
     def __ne__(self, other):
         return not self.__eq__(other)
