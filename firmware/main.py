@@ -61,8 +61,9 @@ def parse_args(argv):
 # the heap, so the firmware sits packed at the bottom and the rest of the heap stays one free block.
 # protocol.script (every mission upload needs it) is among them: loaded mid-run it needs contiguous
 # blocks a fragmented heap no longer has (session 8: "stuck at item 0" at the 128k board heap).
-BOOT_IMPORTS = ("boards", "hal", "protocol.wire", "protocol.codec", "protocol.script", "control", "executor",
-                "params", "failsafe", "link", "app")
+# The order is measured (tests/firmware/test_fw_heap.py): protocol.codec/wire loaded ahead of boards
+# and hal left 7 kB more live heap on the unix port.
+BOOT_IMPORTS = ("boards", "hal", "control", "executor", "params", "failsafe", "protocol.script", "link", "app")
 
 
 def _load(names):

@@ -37,7 +37,7 @@ def acks(g):
 
 
 def upload(g, script):
-    items = S.to_mission_items(script, 1, 1)
+    items = script if isinstance(script, list) else S.to_mission_items(script, 1, 1)
     g.send("MISSION_COUNT", target_system=1, target_component=1, count=len(items), mission_type=0)
     for _ in range(200):
         g.tick()
@@ -226,6 +226,37 @@ def test_mission_upload_download_and_reject():
             break
     check(res == M.MAV_MISSION_INVALID, "invalid script accepted: %r" % res)
     check(a.executor.script.script_id == 43, "a rejected upload replaced the loaded script")
+
+
+def test_upload_out_of_memory_answers_no_space():
+    """An upload that hits MemoryError (at MISSION_COUNT, on an item, or building the Script) is
+    answered MAV_MISSION_NO_SPACE with a STATUSTEXT naming the memory, not left to time out; the
+    loaded script stays, and the next upload works."""
+    a, h, g, _ = new_app()
+    scr = S.Script(44, [S.Segment("LINE", 0.3, 0, 20.0, 0.0, 1.0, 0.5), S.Segment("HOLD", 0.0, 6, 1.0)])
+    check(upload(g, scr) == 0, "first upload")
+    g.run(0.2)
+    texts(g)
+
+    def oom(*args, **kw):
+        raise MemoryError("memory allocation failed, allocating 1024 bytes")
+
+    nxt = S.to_mission_items(S.Script(45, [S.Segment("HOLD", 0.0, 6, 1.0)]), 1, 1)
+    for name in ("Packed", "segment_of", "Script"):
+        orig = getattr(S, name)
+        setattr(S, name, oom)
+        try:
+            res = upload(g, nxt)
+        finally:
+            setattr(S, name, orig)
+        g.run(0.2)
+        t = texts(g)
+        check(res == M.MAV_MISSION_NO_SPACE, "%s MemoryError: MISSION_ACK %r, want NO_SPACE" % (name, res))
+        check([x for x in t if "out of memory" in x], "%s MemoryError: no STATUSTEXT about memory: %r" % (name, t))
+        check(a.link.up is None, "%s MemoryError: the upload was not dropped" % name)
+        check(a.executor.script.script_id == 44, "%s MemoryError replaced the loaded script" % name)
+    check(upload(g, S.Script(46, [S.Segment("HOLD", 0.0, 6, 1.0)])) == 0, "upload after MemoryErrors")
+    check(a.executor.script.script_id == 46, "the upload after the MemoryErrors did not load")
 
 
 def test_signing_rejects_unsigned():
