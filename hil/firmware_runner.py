@@ -36,6 +36,12 @@ def tree_build() -> BuildId:
     return build_identity(ROOT)
 
 
+def _framed(line: str) -> str:
+    """A sim-link line with its length header ("@" + 4 hex digits), which a firmware whose hello
+    offers "frames" reads in three system calls instead of one per byte (docs/interfaces.md section 4)."""
+    return "@%04x%s" % (len(line), line)
+
+
 class FirmwareError(RuntimeError):
     """The firmware process failed to start, died, or broke the sim-link protocol."""
 
@@ -263,7 +269,7 @@ class FirmwareProcess:
         rx = bytes(rx)
         # Radio bursts travel in {"rx+": hex} lines of RX_CHUNK bytes ahead of the tick line, so the
         # firmware never needs one big contiguous block of its small heap for a line.
-        head = "".join('{"rx+": "%s"}\n' % rx[i:i + RX_CHUNK].hex() for i in range(0, len(rx) - RX_CHUNK, RX_CHUNK))
+        lines = ['{"rx+": "%s"}\n' % rx[i:i + RX_CHUNK].hex() for i in range(0, len(rx) - RX_CHUNK, RX_CHUNK)]
         tail = rx[len(rx) - (len(rx) - 1) % RX_CHUNK - 1:] if rx else b""
         msg = {
             "t": int(t_us),
@@ -273,9 +279,10 @@ class FirmwareProcess:
             "esc": sensors.get("esc") or {"rpm": 0.0, "volts": 0.0, "amps": 0.0},
             "rx": tail.hex(),
         }
+        lines.append(json.dumps(msg) + "\n")
         assert self.proc.stdin is not None
         try:
-            self.proc.stdin.write(head + json.dumps(msg) + "\n")
+            self.proc.stdin.write("".join(_framed(x) for x in lines) if self.hello.get("frames") else "".join(lines))
             self.proc.stdin.flush()
         except BrokenPipeError:
             raise FirmwareError("firmware process is gone%s" % self._tail()) from None

@@ -2,6 +2,9 @@
 # out (actuators + radio tx) per tick; the orchestrator owns time (lockstep). Radio bytes may also
 # come ahead of the tick line in {"rx+": "hex"} lines (the runner splits large bursts so that no
 # line needs a large contiguous block of a small heap); they go into one preallocated buffer.
+# A line may be framed: "@" + 4 hex digits of its byte count, then the line. The hello offers it
+# ("frames": 1): MicroPython's unbuffered stdin reads a plain line one byte per system call
+# (~150 reads, ~175 us per tick line on x64), a framed one in three reads, into a preallocated buffer.
 import binascii
 import gc as _gc
 import json
@@ -14,6 +17,8 @@ if not hasattr(_gc, "mem_alloc"):   # CPython: no heap figures
 
 HEAP_SAMPLE = 100     # ticks between peak-heap samples (one gc.collect(); HIL figures only)
 RX_BUF = 1024         # radio bytes per tick held without allocating (57600 baud = 576 per 10 ms tick)
+LINE_BUF = 512        # framed line bytes held without allocating (a tick line with 96 radio bytes: ~400)
+_MICROPYTHON = sys.implementation.name == "micropython"
 
 
 class SimOdometry(hal.Odometry):
@@ -85,6 +90,10 @@ class SimHal(hal.Hal):
         hal.Hal.__init__(self, store)
         self.stdin = stdin or sys.stdin
         self.stdout = stdout or sys.stdout
+        # framed lines only under MicroPython: CPython's buffered text readline is already one read
+        self._bin = getattr(self.stdin, "buffer", None) if _MICROPYTHON else None
+        self._line = bytearray(LINE_BUF if self._bin is not None else 0)
+        self._lmv = memoryview(self._line)
         self.odo = SimOdometry()
         self.hall = SimHall()
         self.uart = SimUart()
@@ -95,7 +104,10 @@ class SimHal(hal.Hal):
         self.heap_peak = -1 if _gc is None else 0
 
     def hello(self, sysid, tick_us):
-        self._write({"hello": "tailbot", "tick_us": tick_us, "sysid": sysid})
+        msg = {"hello": "tailbot", "tick_us": tick_us, "sysid": sysid}
+        if self._bin is not None:
+            msg["frames"] = 1
+        self._write(msg)
 
     def _write(self, obj):
         self.stdout.write(json.dumps(obj))
@@ -104,16 +116,9 @@ class SimHal(hal.Hal):
 
     def begin_tick(self, period_us):
         while True:
-            line = self.stdin.readline()
-            if not line:
+            msg = self._next_message()
+            if msg is None:
                 return False
-            line = line.strip()
-            if not line:
-                continue
-            try:
-                msg = json.loads(line)
-            except ValueError:
-                raise ValueError("sim link: tick line is not JSON: %r" % line[:80]) from None
             more = msg.get("rx+")
             if more is None:
                 break
@@ -133,6 +138,53 @@ class SimHal(hal.Hal):
         self.uart.add(msg.get("rx"))
         return True
 
+    def _next_message(self):
+        """The next JSON line from the orchestrator as a dict (None at end of input); blank lines skipped."""
+        while True:
+            line = self._read_line()
+            if line is None:
+                return None
+            if line:
+                try:
+                    return json.loads(line)
+                except ValueError:
+                    raise ValueError("sim link: tick line is not JSON: %r" % bytes(line[:80])) from None
+
+    def _read_line(self):
+        """One line, framed or plain (empty for a blank line, None at end of input)."""
+        if self._bin is None:
+            line = self.stdin.readline()
+            return line.strip() if line else None
+        first = self._bin.read(1)
+        if not first:
+            return None
+        if first == b"\n":
+            return b""
+        if first != b"@":
+            return (first + self._bin.readline()).strip()
+        return self._framed()
+
+    def _framed(self):
+        """The line after an "@" header: 4 hex digits of its length, then the bytes (into the line buffer)."""
+        head = self._bin.read(4)
+        if len(head) < 4:
+            return None
+        n = 0
+        for c in head:
+            n = n * 16 + (c - 48 if c < 58 else (c | 32) - 87)
+        if n > len(self._line):             # a line longer than the buffer: grow it once
+            self._line = bytearray(2 * n)
+            self._lmv = memoryview(self._line)
+        got = 0
+        while got < n:
+            k = self._bin.readinto(self._lmv[got:n])
+            if not k:
+                return None
+            got += k
+        if n <= 1:
+            return b""
+        return self._lmv[0:n]                 # MicroPython's json.loads reads a memoryview
+
     def end_tick(self):
         self.ticks += 1
         if self.ticks % HEAP_SAMPLE == 0 or self.ticks == 1:
@@ -142,18 +194,20 @@ class SimHal(hal.Hal):
         # Written in small pieces, not json.dumps of one dict: a tick line with a few hundred bytes
         # of radio hex would need one contiguous block, which a fragmented small heap may not have.
         w = self.stdout.write
-        w('{"t": %d, "speed": %r, "steer": %r, "hook": %d, "led": %d, "tx": "' % (
-            self.clock.t, self.drive.speed, self.steer.angle, self.hook.on, self.led.value))
+        head = '{"t": %d, "speed": %r, "steer": %r, "hook": %d, "led": %d, "tx": "' % (
+            self.clock.t, self.drive.speed, self.steer.angle, self.hook.on, self.led.value)
         tx = self.uart.tx
+        if not tx and not self.reboot_requested:
+            w(head + '"}\n')               # the usual tick: one write (stdout is unbuffered: one system call)
+            self.stdout.flush()
+            return
+        w(head)
         if tx:
             mv = memoryview(tx)
             for i in range(0, len(tx), 96):
                 w(binascii.hexlify(mv[i:i + 96]).decode())
             self.uart.tx = bytearray()
-        w('"')
-        if self.reboot_requested:
-            w(', "reboot": 1')
-        w("}\n")
+        w('", "reboot": 1}\n' if self.reboot_requested else '"}\n')
         self.stdout.flush()
 
     def heap_report(self):

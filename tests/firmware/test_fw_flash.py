@@ -137,7 +137,7 @@ def test_flash_copies_bundle_to_micropython_unix_repl(micropython: str, tmp_path
     boot = subprocess.run([micropython, "main.py"], input='{"t": 0}\n{"quit": 1}\n', capture_output=True, text=True,
                           timeout=30, cwd=str(board_fs))
     assert boot.returncode == 0, boot.stderr
-    assert json.loads(boot.stdout.splitlines()[0]) == {"hello": "tailbot", "tick_us": 10000, "sysid": 6}
+    assert json.loads(boot.stdout.splitlines()[0]) == {"hello": "tailbot", "tick_us": 10000, "sysid": 6, "frames": 1}
 
 
 @pytest.mark.micropython

@@ -27,7 +27,8 @@ def test_hello_tick_reboot_and_persistence(python: str, micropython: str, tmp_pa
     parser = codec.Parser()
     fw = FirmwareProcess(4, tmp_path / "d", python=python)
     hello = fw.start()
-    assert hello == {"hello": "tailbot", "tick_us": 10000, "sysid": 4}
+    framed = {"frames": 1} if python == "micropython" else {}    # framed sim-link lines: MicroPython only
+    assert hello == {"hello": "tailbot", "tick_us": 10000, "sysid": 4, **framed}
     act, tx = fw.tick(0, SENS, gcs.pack("PARAM_SET", target_system=4, target_component=1, param_id="TAIL_LEN",
                                        param_value=0.9, param_type=9))
     assert act == {"speed": 0.0, "steer": 0.0, "hook": 0, "led": 1}
@@ -91,15 +92,38 @@ def test_firmware_runs_in_its_own_session_so_a_terminal_ctrl_c_does_not_kill_it(
 
 
 @pytest.mark.micropython
-def test_a_radio_burst_reaches_the_firmware_in_rx_pieces(micropython: str, tmp_path: Path) -> None:
-    """Sixteen PARAM_REQUEST_READs in one tick (~0.4 kB: several 96-byte {"rx+"} lines ahead of the
-    tick line) are all answered."""
+def test_framed_and_plain_sim_link_lines_mix_under_micropython(micropython: str, tmp_path: Path) -> None:
+    """The sim HAL reads "@" + 4 hex digits + line (one read for the header, one for the line, into its
+    line buffer, grown once for a line longer than it) and plain lines alike, skipping blank ones."""
+    import json
+    import subprocess
+
+    from hil.firmware_runner import FIRMWARE_MAIN, _framed
+
+    def tick(t: int, **extra: object) -> str:
+        return json.dumps({"t": t, "odo": 0.0, "gyro": 0.0, "hall": 0, **extra}) + "\n"
+
+    long_line = tick(20000, pad="x" * 900)                         # > LINE_BUF (512): the buffer grows
+    stdin = (_framed(tick(0)) + tick(10000) + _framed(long_line) + _framed("\n") + "\n"
+             + _framed(tick(30000)) + _framed('{"quit": 1}\n'))
+    r = subprocess.run([micropython, str(FIRMWARE_MAIN), "--board", "sim", "--data", str(tmp_path / "d"),
+                        "--sysid", "3"], input=stdin, capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stdout[-600:] + r.stderr
+    lines = [json.loads(x) for x in r.stdout.splitlines()]
+    assert lines[0] == {"hello": "tailbot", "tick_us": 10000, "sysid": 3, "frames": 1}
+    assert [x["t"] for x in lines[1:]] == [0, 10000, 20000, 30000]
+
+
+@pytest.mark.micropython
+def test_a_radio_burst_reaches_the_firmware_through_framed_lines(micropython: str, tmp_path: Path) -> None:
+    """Sixteen PARAM_REQUEST_READs in one tick (~0.4 kB: several 96-byte {"rx+"} lines, each framed)
+    are all answered."""
     gcs = codec.Packer(255, 190)
     burst = b"".join(gcs.pack("PARAM_REQUEST_READ", target_system=4, target_component=1, param_id="TAIL_LEN",
                               param_index=-1) for _ in range(16))
     fw = FirmwareProcess(4, tmp_path / "d", python="micropython")
     try:
-        fw.start()
+        assert fw.start().get("frames") == 1
         parser = codec.Parser()
         _, tx = fw.tick(0, SENS, burst)
         got = [m for m in _msgs(parser, tx) if m.name == "PARAM_VALUE"]
