@@ -53,6 +53,8 @@ except ImportError:
         return time.perf_counter_ns() // 1000
     def ticks_diff(a, b):
         return a - b
+import main                          # the firmware's own boot: its modules one at a time, a collection after
+main._load(main.BOOT_IMPORTS)        # each (imported here in one go they fragmented the heap: MemoryError at 128k)
 import hal
 from app import App
 from protocol import codec
