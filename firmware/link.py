@@ -130,6 +130,8 @@ class Link:
         self.param_i = -1          # next index of a PARAM_REQUEST_LIST stream (-1: none)
         self.texts = []
         self.up = None             # mission upload state: [count, segments, next, t_req, retries, sys, comp, header]
+        self.oom = [0, 0, -1]      # sysid, compid, segments (>= 0: pending) of an upload that hit MemoryError,
+        # not yet answered; a list from boot: the error path must not need memory
         self.items = None          # last accepted upload, as its Script (items are rebuilt for a download)
         self.last_hall = -1
         self.rx_bytes = 0
@@ -197,6 +199,8 @@ class Link:
                 self.statustext(_MAV_SEVERITY_ERROR, "link: %s: %s" % (m.name, exc))
             if m.signed and self.signing is not None and m.msgid in _SAVE_TS_ON:
                 self.save_ts()
+        if self.oom[2] >= 0:
+            self._answer_oom()
         up = self.up
         if up is not None and now - up[3] > MISSION_RETRY_S:
             if up[4] >= MISSION_RETRIES:
@@ -370,12 +374,28 @@ class Link:
 
     def _no_space(self, sysid, compid, n):
         """An upload that hit MemoryError: drop it, and tell the GCS why (MAV_MISSION_NO_SPACE and a
-        STATUSTEXT) instead of leaving it to time out on a mission item that never comes."""
+        STATUSTEXT) instead of leaving it to time out on a mission item that never comes. If even the
+        answer finds no memory, the next tick sends it (poll)."""
         self.up = None
+        oom = self.oom
+        oom[0] = sysid
+        oom[1] = compid
+        oom[2] = n
+        self._answer_oom()
+
+    def _answer_oom(self):
         import gc
 
         gc.collect()
-        self.mission_ack(sysid, compid, _MAV_MISSION_NO_SPACE, "upload: out of memory (%d segments, %d B free)" % (
+        oom = self.oom
+        try:
+            self.send("MISSION_ACK", target_system=oom[0], target_component=oom[1], type=_MAV_MISSION_NO_SPACE,
+                      mission_type=0)
+        except MemoryError:
+            return
+        n = oom[2]
+        oom[2] = -1
+        self.statustext(_MAV_SEVERITY_WARNING, "upload: out of memory (%d segments, %d B free)" % (
             n, gc.mem_free() if hasattr(gc, "mem_free") else -1))
 
     def _request_item(self, now):

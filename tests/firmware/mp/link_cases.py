@@ -255,6 +255,25 @@ def test_upload_out_of_memory_answers_no_space():
         check([x for x in t if "out of memory" in x], "%s MemoryError: no STATUSTEXT about memory: %r" % (name, t))
         check(a.link.up is None, "%s MemoryError: the upload was not dropped" % name)
         check(a.executor.script.script_id == 44, "%s MemoryError replaced the loaded script" % name)
+    # not even the answer fits at first: it goes out on a later tick
+    orig_seg, orig_send = S.segment_of, a.link.send
+    fails = [0]
+
+    def send(name, **fields):
+        if name == "MISSION_ACK" and fails[0] < 3:
+            fails[0] += 1
+            raise MemoryError("memory allocation failed, allocating 96 bytes")
+        orig_send(name, **fields)
+
+    S.segment_of = oom
+    a.link.send = send
+    try:
+        res = upload(g, nxt)
+    finally:
+        S.segment_of = orig_seg
+        a.link.send = orig_send
+    check(res == M.MAV_MISSION_NO_SPACE and fails[0] == 3, "deferred NO_SPACE: %r after %d failures" % (res, fails[0]))
+    check(a.link.oom[2] == -1, "the deferred answer is still pending")
     check(upload(g, S.Script(46, [S.Segment("HOLD", 0.0, 6, 1.0)])) == 0, "upload after MemoryErrors")
     check(a.executor.script.script_id == 46, "the upload after the MemoryErrors did not load")
 
