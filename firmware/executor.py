@@ -224,7 +224,7 @@ class Executor:
 
     def _begin(self, now):
         # segment geometry: the motion model's car part (protocol.script.turn / split_target, see
-        # protocol/motion.py); loaded with the upload that brought the script, so no extra heap here
+        # protocol/motion.py); loaded at boot (main.py BOOT_IMPORTS), so no extra heap here
         from protocol import script as S
 
         seg = self.script.segments[self.index]

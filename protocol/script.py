@@ -305,8 +305,8 @@ def from_mission_items(items):
 
 
 # ---- how the car reads a segment's geometry: the part of the motion model (protocol/motion.py) the
-# car's executor runs. Here, not in a module of its own, because the car loads this module for every
-# upload anyway, and at the 128k board heap a module more makes docking uploads fail for RAM.
+# car's executor runs. Here, not in a module of its own, because the car loads this module at boot
+# for uploads anyway, and every module costs its own heap (session 7: one more made docking uploads fail).
 
 def turn(kind, arg, z, x, y, cx, cy):
     """(sweep rad, radius, direction +1/-1) of a turning segment started at (x, y): ARC sweeps `arg` on
