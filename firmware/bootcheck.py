@@ -1,5 +1,6 @@
 # Boot check, run by `tailbot flash` over mpremote after copying: `import bootcheck; bootcheck.run()`.
-# Imports what main.py imports for the board's backend and builds the App on the base HAL over a
+# Imports what main.py imports, in its order (main.BOOT_IMPORTS, a collection after each, so the heap
+# figures are the real boot's), the board's backend, and builds the App on the base HAL over a
 # scratch store (no hardware touched, the car's journal and parameters untouched), then prints the
 # heap figures. A firmware that does not fit (MemoryError) or does not import shows as a traceback.
 import gc
@@ -19,6 +20,9 @@ def _has_machine():
 
 
 def run(board=None):
+    from main import BOOT_IMPORTS, _load
+
+    _load(BOOT_IMPORTS)
     import boards
     import hal
 
