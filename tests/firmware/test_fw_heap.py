@@ -5,8 +5,8 @@ Why: in session 7, 244-432 B more sim-HAL bytecode made every upload fail at the
 `from protocol import script` of the first item needed more (MemoryError, reported only as a
 `link:` STATUSTEXT). Now protocol.script loads at boot (firmware/main.py BOOT_IMPORTS) and an upload
 is kept in a 32 B-a-segment buffer; these tests fail when the headroom shrinks again. Figures
-(session 8, unix port 64-bit): the largest upload (64 segments) needs 115k, the firmware boots at
-111k; at 128k ~19 kB are free after it. See firmware/README.md "Memory budget".
+(session 8, unix port 64-bit): the largest upload (64 segments) needs 116-117k, the firmware boots
+from 112k; at 128k ~16.5 kB are free after it. See firmware/README.md "Memory budget".
 """
 
 from __future__ import annotations
