@@ -8,8 +8,7 @@ planner/executive). Prints one line per seed and the summary: success rate, medi
 median sim time and real-time factor, median/max final goal error, and the CPU the run cost per
 simulated second (the bench process plus its firmware child processes: unlike the wall time, a
 machine loaded by others does not inflate it much). --jobs > 1 runs seeds in parallel (their wall
-times then include the competition for the cores; use --jobs 1 for the per-run wall-time figure);
-each worker then runs one OpenCV thread, as the study engine's worker processes do.
+times then include the competition for the cores; use --jobs 1 for the per-run wall-time figure).
 `--json FILE` writes every seed's record (success, final errors, primitives, sim time, figures) so
 two trees' runs can be compared seed by seed (determinism).
 """
@@ -60,15 +59,11 @@ def main() -> int:
     ap.add_argument("--model", default=None, help="planner model file or shipped name (default: the scenario's)")
     ap.add_argument("--json", default=None, metavar="FILE", help="write the per-seed records to FILE")
     a = ap.parse_args()
-    from calibration.runner import one_opencv_thread
-
     seeds = list(range(a.first_seed, a.first_seed + a.seeds))
     with tempfile.TemporaryDirectory(prefix="bench-sim-") as out:
         jobs = [(a.scenario, s, not a.no_camera, a.max_time, out, a.model) for s in seeds]
         t0 = time.perf_counter()
-        # seeds side by side: one OpenCV thread per worker, as the study engine's worker processes
-        init = one_opencv_thread if a.jobs > 1 else None
-        with ProcessPoolExecutor(max(1, a.jobs), initializer=init) as pool:
+        with ProcessPoolExecutor(max(1, a.jobs)) as pool:
             results = list(pool.map(one, jobs))
         total = time.perf_counter() - t0
     print(f"{'seed':>4} {'ok':>3} {'err m':>6} {'prims':>5} {'sim s':>6} {'wall s':>6} {'rtf':>5} {'cpu s':>6} "

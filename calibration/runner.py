@@ -252,19 +252,8 @@ def _serial(executor: RunExecutor, todo: list[tuple[int, int]]) -> Iterator[RunR
         yield _safe_call(executor, index, seed)
 
 
-def one_opencv_thread() -> None:
-    """Worker-process initializer: one OpenCV thread per worker. Runs side by side already share the
-    cores, and each process's own OpenCV pool (one thread per core, spinning while it waits) only
-    competes with them: camera trials on 2 cores, `bench/sim.py --jobs 2`, cost 11 % less CPU per
-    simulated second and a 4-trial batch took 10 % less wall with it (session 8). Results are the
-    same: aruco's detections do not depend on its thread count."""
-    import cv2
-
-    cv2.setNumThreads(1)
-
-
 def _processes(executor: RunExecutor, todo: list[tuple[int, int]], jobs: int) -> Iterator[RunRecord]:
-    pool = ProcessPoolExecutor(max_workers=jobs, initializer=one_opencv_thread)
+    pool = ProcessPoolExecutor(max_workers=jobs)
     pending: set[Future[RunRecord]] = set()
     try:
         pending = {pool.submit(_safe_call, executor, i, s) for i, s in todo}

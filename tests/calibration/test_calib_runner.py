@@ -34,16 +34,6 @@ class Interrupting:
 
 
 @dataclass(frozen=True)
-class OpenCvThreads:
-    """Reports the OpenCV thread count of the process the run executes in."""
-
-    def __call__(self, i: int, seed: int) -> RunRecord:
-        import cv2
-
-        return RunRecord(i, seed, (0.0, 0.0, 0.0), extra={"cv2_threads": cv2.getNumThreads()})
-
-
-@dataclass(frozen=True)
 class Crashing:
     def __call__(self, i: int, seed: int) -> RunRecord:
         if i % 3 == 0:
@@ -99,15 +89,6 @@ def test_cut_off_last_line_is_rerun_and_mismatch_is_refused(tmp_path):
         run_campaign(EXEC, 12, rf, primitive="U1", base_seed=8, executor_name="model")
     with pytest.raises(BadInput, match="primitive"):
         run_campaign(EXEC, 12, rf, primitive="U2", base_seed=7, executor_name="model")
-
-
-def test_worker_processes_run_one_opencv_thread_each():
-    """Parallel runs already share the cores; a worker's own OpenCV pool would only compete with them."""
-    from calibration.runner import execute_runs
-
-    recs = list(execute_runs(OpenCvThreads(), [(0, 1), (1, 2), (2, 3)], jobs=2))
-    assert sorted(r.run_index for r in recs) == [0, 1, 2]
-    assert {r.extra["cv2_threads"] for r in recs} == {1}
 
 
 def test_parallel_equals_serial(tmp_path):
