@@ -54,7 +54,7 @@ except ImportError:
     def ticks_diff(a, b):
         return a - b
 import main                          # the firmware's own boot: its modules one at a time, a collection after
-main._load(main.BOOT_IMPORTS)        # each (imported here in one go they fragmented the heap: MemoryError at 128k)
+main.load_modules()                  # each (imported here in one go they fragmented the heap: MemoryError at 128k)
 import hal
 from app import App
 from protocol import codec

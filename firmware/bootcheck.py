@@ -20,9 +20,9 @@ def _has_machine():
 
 
 def run(board=None):
-    from main import BOOT_IMPORTS, _load
+    from main import load_modules
 
-    _load(BOOT_IMPORTS)
+    load_modules()
     import boards
     import hal
 

@@ -66,18 +66,20 @@ def parse_args(argv):
 BOOT_IMPORTS = ("boards", "hal", "control", "executor", "params", "failsafe", "protocol.script", "link", "app")
 
 
-def _load(names):
+def load_modules():
+    """The firmware's modules in BOOT_IMPORTS order, a collection after each; main(), bootcheck and
+    bench/firmware.py boot through this, so their heap figures are the same boot's."""
     import gc
 
     gc.collect()
-    for name in names:
+    for name in BOOT_IMPORTS:
         __import__(name)
         gc.collect()
 
 
 def main(argv=None):
     _setup_path()
-    _load(BOOT_IMPORTS)
+    load_modules()
     import boards
     import hal
     from app import App
