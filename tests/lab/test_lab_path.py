@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from groundstation.scenario import load_scenario
 from tests.lab.lab_helpers import Server, arm_commands, run_lab, stop_acks, tlog_messages
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
@@ -67,8 +68,6 @@ def test_guards_and_latched_estop_on_the_lab_path(tmp_path: Path, micropython: s
 def test_two_cars_dock_tow_split_and_deliver_on_the_lab_path(tmp_path: Path, micropython: str) -> None:
     """The multi-object lab path with a docked pair: two cars on two TCP links dock, tow the cluster,
     split and each deliver one more object, all through `tailbot run` (real-time paced, ~110 s)."""
-    from groundstation.scenario import load_scenario
-
     srv = Server("paper_split")
     try:
         rc, doc, err = run_lab(srv, "paper_split", tmp_path / "run", "--max-time", "600", timeout=800)
