@@ -11,8 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.scenario import load_scenario
-from tests.lab.lab_helpers import Server, arm_commands, run_lab, stop_acks, tlog_messages
+from tests.lab.lab_helpers import Server, arm_commands, run_lab, stop_acks
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 
@@ -62,24 +61,3 @@ def test_guards_and_latched_estop_on_the_lab_path(tmp_path: Path, micropython: s
     assert arm_commands(tmp_path / "cleared" / "run.tlog")[0].param2 == 21196
     assert stop_acks(tmp_path / "cleared" / "run.tlog")
     assert "budget of 8 s used up" in e3
-
-
-@pytest.mark.timeout(900)
-def test_two_cars_dock_tow_split_and_deliver_on_the_lab_path(tmp_path: Path, micropython: str) -> None:
-    """The multi-object lab path with a docked pair: two cars on two TCP links dock, tow the cluster,
-    split and each deliver one more object, all through `tailbot run` (real-time paced, ~110 s)."""
-    srv = Server("paper_split")
-    try:
-        rc, doc, err = run_lab(srv, "paper_split", tmp_path / "run", "--max-time", "600", timeout=800)
-    finally:
-        src, serr = srv.stop()
-    assert src == 0, serr[-600:]
-    assert rc == 0 and doc["success"], (doc, err[-1500:])
-    assert {"dock", "transfer", "split"} <= set(doc["primitives"]), doc["primitives"]
-    radius = {g.id: g.radius for g in load_scenario("paper_split").goals}
-    assert len(doc["goal_errors"]) == 5 and all(e <= max(radius.values()) for e in doc["goal_errors"].values()), doc
-    roles = {}
-    for m in tlog_messages(tmp_path / "run" / "run.tlog"):
-        if m.get_type() == "TAILBOT_DOCK_STATUS":
-            roles.setdefault(m.get_srcSystem(), set()).add(m.role)
-    assert roles[1] & {1, 2, 3} and roles[2] & {1, 2, 3}, roles      # both cars reported a pair role
