@@ -21,7 +21,7 @@ from collections.abc import Callable, Iterable, Sequence
 
 from groundstation.errors import BadInput
 from groundstation.geometry import Point
-from groundstation.scenario import Scenario
+from groundstation.scenario_types import Scenario
 
 Hook = Callable[[Scenario, "Locator"], None]
 

@@ -190,7 +190,7 @@ def loop_pose_lag(orch: Any, cycle: float) -> float:
     cycle that reads the delivered frame).
     """
     age = orch.radio_params.latency + 48 / (orch.radio_params.baud / 10) + 0.005
-    if getattr(orch, "_camera", None) is not None:
+    if orch.camera_latency is not None:
         # a frame's poses go out in the first ground-station cycle after its delivery
-        age += orch._cam_latency_us * 1e-6 + 0.5 * cycle
+        age += orch.camera_latency + 0.5 * cycle
     return age

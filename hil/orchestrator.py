@@ -60,7 +60,8 @@ class SimClock:
 
     monotonic = now
 
-    def _set(self, t_us: int) -> None:
+    def set_us(self, t_us: int) -> None:
+        """Set by the orchestrator's step loop only; the ground station just reads the clock."""
         self._t_us = t_us
 
 
@@ -159,6 +160,11 @@ class Orchestrator:
         if robot_id not in self.ptys:
             raise BadInput(f"no radio pty for robot {robot_id!r}; robots: {', '.join(self.ptys) or 'none'}")
         return self.ptys[robot_id].path
+
+    @property
+    def camera_latency(self) -> float | None:
+        """A frame's capture -> delivery in s; None without a camera (camera=False)."""
+        return None if self._camera is None else self._cam_latency_us * 1e-6
 
     @property
     def camera_intrinsics(self) -> Any:
@@ -269,7 +275,7 @@ class Orchestrator:
                     job[2](ts)
             world.step(dt)
             self._last_substep_us = now
-            self.clock._set(now + dt_us)
+            self.clock.set_us(now + dt_us)
             if self.realtime:
                 self._pace()
 

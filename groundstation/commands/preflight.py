@@ -11,49 +11,27 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
-from groundstation.errors import BadInput, CameraError
+from groundstation.commands.lab_options import (
+    add_check_arguments,
+    add_lab_arguments,
+    check_numbers,
+    check_source,
+    limits,
+    open_camera,
+    parse_links,
+    require_tags,
+    signing_key,
+)
+from groundstation.errors import CameraError
 from groundstation.fleet.link import CarLink
 from groundstation.fleet.loop import Fleet
-from groundstation.preflight import (
-    CHECKS,
-    NOT_SKIPPABLE,
-    FrameMeter,
-    Limits,
-    parse_skips,
-    preflight,
-    run_plan,
-    wait_heard,
-)
+from groundstation.preflight import CHECKS, FrameMeter, parse_skips, preflight, run_plan, wait_heard
 from groundstation.runtime import CameraPoses, WallClock
-from groundstation.scenario import Scenario, load_scenario
-
-
-def add_lab_arguments(p: argparse.ArgumentParser, no_sign_help: str) -> None:
-    """SCENARIO, --link, --source, --backend, --key-file, --no-sign: what a lab command connects with."""
-    p.add_argument("scenario", help="scenario file or shipped name")
-    p.add_argument("--link", action="append", default=[], metavar="ID=URL", required=True,
-                   help="a car's link, e.g. r1=/dev/ttyUSB0,57600 or r1=tcp:127.0.0.1:5760 (repeat per car)")
-    p.add_argument("--source", required=True, help="camera index, video file, image folder or stream URL")
-    p.add_argument("--backend", default="aruco", choices=("aruco", "apriltag"), help="tag detector")
-    p.add_argument("--key-file", default=None,
-                   help="MAVLink signing key (default ~/.config/tailbot/signing.key when it exists; see `tailbot keys`)")
-    p.add_argument("--no-sign", action="store_true", help=no_sign_help)
-
-
-def add_check_arguments(p: argparse.ArgumentParser) -> None:
-    """--skip-check and --camera-fps, shared with `tailbot run`."""
-    names = ", ".join(n for n in CHECKS if n not in NOT_SKIPPABLE)
-    p.add_argument("--skip-check", action="append", default=[], metavar="NAME",
-                   help=f"skip one preflight check by name (repeat per check; never all at once): {names}")
-    p.add_argument("--camera-fps", type=float, default=None,
-                   help="the camera's nominal frame rate: the frame_rate check then wants 70%% of it (default: only "
-                        "the loop's minimum, 5 Hz)")
+from groundstation.scenario import load_scenario
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -74,21 +52,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def check_numbers(args: argparse.Namespace) -> None:
-    for name in ("max_time", "connect_timeout", "tracking_timeout", "camera_fps"):
-        v = getattr(args, name, None)
-        if v is not None and not (math.isfinite(v) and v > 0):
-            raise BadInput(f"--{name.replace('_', '-')} must be a positive number, got {v}")
-
-
-def open_camera(sc: Scenario, source: str, backend: str, clock: Any) -> tuple[CameraPoses, FrameMeter]:
-    """The run's camera path (CameraPoses over the Tracker) with a FrameMeter in front (CameraError)."""
-    from groundstation.tracking import Tracker, open_source
-
-    meter = FrameMeter(open_source(source))
-    return CameraPoses(meter, Tracker(sc, None, backend=backend), clock), meter
-
-
 def warm_up() -> None:
     """Load OpenCV and the MAVLink dialect (seconds on a loaded machine, once per process) before the
     preflight's clock starts: module loading is not what the checks cost."""
@@ -100,13 +63,7 @@ def warm_up() -> None:
     mavutil.set_dialect(dialect_name())
 
 
-def limits(args: argparse.Namespace) -> Limits:
-    return Limits(declared_fps=args.camera_fps) if getattr(args, "camera_fps", None) else Limits()
-
-
 def run(args: argparse.Namespace) -> int:
-    from groundstation.commands.run import check_source, parse_links, require_tags, signing_key
-
     sc = load_scenario(args.scenario)
     require_tags(sc, "tailbot preflight")
     urls = parse_links(sc, args.link)

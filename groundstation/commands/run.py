@@ -18,12 +18,16 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from groundstation.commands.preflight import (
+from groundstation.commands.lab_options import (
     add_check_arguments,
     add_lab_arguments,
     check_numbers,
+    check_source,
     limits,
     open_camera,
+    parse_links,
+    require_tags,
+    signing_key,
 )
 from groundstation.errors import BadInput, CameraError, LinkError
 from groundstation.fleet.link import CarLink
@@ -31,7 +35,7 @@ from groundstation.fleet.loop import Fleet
 from groundstation.fleet.records import RunRecorder, new_run_dir
 from groundstation.preflight import Checklist, parse_skips, preflight, run_plan
 from groundstation.runtime import CameraPoses, GuardConfig, Guards, OperatorLog, Runtime, WallClock
-from groundstation.runtime.lab import LiveSysids, parse_links, signing_key, wait_for_cars
+from groundstation.runtime.lab import LiveSysids, wait_for_cars
 from groundstation.runtime.loop import RunEnd
 from groundstation.runtime.result import run_result, write_run_report
 from groundstation.scenario import Scenario, load_scenario
@@ -64,23 +68,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 def lab_key(args: argparse.Namespace) -> bytes | None:
     """`tailbot run`'s --key-file / --no-sign (see signing_key)."""
     return signing_key(args.key_file, args.no_sign)
-
-
-def require_tags(sc: Scenario, who: str = "tailbot run") -> None:
-    """A lab camera sees only what carries a tag: refuse a scenario whose cars or task objects have none."""
-    missing = [e.id for e in (*sc.robots, *sc.objects) if e.tag is None]
-    if missing:
-        raise BadInput(f"{sc.source or sc.name}: {', '.join(missing)} {'has' if len(missing) == 1 else 'have'} no tag, "
-                       f"so {who} cannot track {'it' if len(missing) == 1 else 'them'}; add tag = {{ id = N, size = 0.10 }} "
-                       "to each (the ids printed on the lab's tags)")
-
-
-def check_source(spec: str) -> None:
-    """A camera index, a URL, or a path that exists (BadInput before any car is touched)."""
-    s = str(spec)
-    if not (s.isdigit() or "://" in s) and not Path(s).exists():
-        raise BadInput(f"--source {s!r}: no such file or folder; give a camera index (0), a video file, an image "
-                       "folder or a stream URL (http://..., rtsp://...)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -39,6 +39,11 @@ class CommandSender:
         self._active: _Command | None = None
         self._out: list[Outgoing] = []
 
+    @property
+    def busy(self) -> bool:
+        """A command is in flight (the queue behind it is empty whenever none is)."""
+        return self._active is not None
+
     def send(self, now: float, command: int, *params: float, urgent: bool = False, key: Any = None,
              retry: Retry | None = None) -> Op:
         if len(params) > 7:

@@ -252,6 +252,11 @@ class CarSession:
     def started(self, script_id: int) -> bool:
         return script_id in self._starts
 
+    @property
+    def sent_requests(self) -> bool:
+        """An upload or a script start was sent, or a command is in flight: the target is fixed from then on."""
+        return bool(self.mission.uploads or self._starts or self.commands.busy)
+
     def abort(self, now: float, script_id: int = 0) -> Op:
         return self.commands.send(now, TAILBOT_CMD_SCRIPT_ABORT, float(script_id), urgent=True,
                                   key=("abort", script_id))
@@ -315,7 +320,7 @@ def _check_script_id(script_id: int) -> None:
 
 def adopt_target(session: CarSession, sysid: int, compid: int) -> None:
     """Point a fresh session at the car found on the link (before any upload or command)."""
-    if session.mission.uploads or session._starts or session.commands._active is not None:
+    if session.sent_requests:
         raise ValueError("cannot change the target of a session that already sent requests")
     session.target = (sysid, compid)
     for part in (session.params, session.mission, session.commands):

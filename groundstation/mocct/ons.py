@@ -8,18 +8,31 @@ polynomial per node. The steps are valid in the full model (space.py applies the
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from groundstation.mocct.space import Space, State
+from groundstation.mocct.model import Problem
 
 INF = math.inf
 GREEDY_LEVELS = 32  # step-cost thresholds tried per node (x 2 orderings)
 
 
-def greedy_steps(space: Space, s: State, bundles, solo_tasks, pair_tasks):
+class StepSpace(Protocol):
+    """What the builder asks of the search space (space.Space, which calls it): a Protocol, so this
+    module does not import space.py back (no import circle). States are space.State."""
+
+    P: Problem
+    generated: int
+
+    def solo_cost(self, s: Any, r: int, task: Any, bundles: Any) -> float: ...
+
+    def pair_cost(self, s: Any, pair: tuple[int, int], task: Any, bundles: Any) -> tuple[float, int]: ...
+
+    def apply(self, s: Any, bundles: Any, solos: Any, pairs: Any) -> Any: ...
+
+
+def greedy_steps(space: StepSpace, s: Any, bundles, solo_tasks, pair_tasks):
     """ONS's polynomial step builder: every (unit, task) option is costed once — O(m·T_solo +
     m²·T_pair) — then, for GREEDY_LEVELS step-cost thresholds τ and two orderings (most objects
     first; cheapest first), disjoint options of cost <= τ are taken greedily.  Each threshold gives

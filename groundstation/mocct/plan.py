@@ -204,8 +204,8 @@ def _infeasible_moves(P: Problem, full: Space) -> frozenset[tuple[int, int]]:
                 continue
             ok |= {(i, k) for i in P.members(bundles[site]) for k, g in enumerate(goals) if not P.blocked[site, g]}
     if P.mode != "single" and P.m >= 2:
-        for grp, g in full._pair_tasks(root, bundles, P.destinations()):
-            if not P.is_goal(g) or all(P.blocked[b, g] for b in full._bases(grp)):
+        for grp, g in full.pair_tasks(root, bundles, P.destinations()):
+            if not P.is_goal(g) or all(P.blocked[b, g] for b in full.bases(grp)):
                 continue
             k = g - P.n - P.m
             ok |= {(i, k) for x in grp for i in P.members(bundles[x])}

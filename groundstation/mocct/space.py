@@ -271,7 +271,7 @@ class Space:
                     if g != site and not P.blocked[site, g]:
                         solo_tasks.append(((site,), g))
         if P.mode != "single" and P.m >= 2:
-            pair_tasks = self._pair_tasks(s, bundles, goals)
+            pair_tasks = self.pair_tasks(s, bundles, goals)
         if self.ons and self._enumeration_size(len(solo_tasks), len(pair_tasks)) > self.joint_cap:
             self.greedy_nodes += 1
             yield from greedy_steps(self, s, bundles, solo_tasks, pair_tasks)
@@ -382,7 +382,8 @@ class Space:
         (g,) = tg
         return [g] if g != site and self.P.is_goal(g) else []
 
-    def _pair_tasks(self, s: State, bundles: dict[int, int], goals: list[int]):
+    def pair_tasks(self, s: State, bundles: dict[int, int], goals: list[int]):
+        """(skimmed sites, destination) tasks a pair could take from `s` (plan.py prunes goals with them)."""
         P = self.P
         sites = list(bundles)
         L = min(P.tail)
@@ -483,7 +484,7 @@ class Space:
         joined = pa == b
         extra = 0.0 if joined else P.dock_cost + P.split_cost * ((pa >= 0) + (pb >= 0))
         best, best_base = INF, -1
-        for base in self._bases(grp):
+        for base in self.bases(grp):
             if P.blocked[base, g]:
                 continue
             if joined:
@@ -508,7 +509,7 @@ class Space:
                 geo.hull_perimeter([tuple(self.P.pos[x]) for x in grp]) if len(grp) > 1 else 0.0)
         return hit
 
-    def _bases(self, grp: tuple[int, ...]) -> tuple[int, ...]:
+    def bases(self, grp: tuple[int, ...]) -> tuple[int, ...]:
         """Sites a pair may start skimming from: hull vertices (so the tour is exactly the perimeter)
         with every skimmed site within one tail length (the nearby set B̂ of §4.4.1)."""
         hit = self._base_cache.get(grp)

@@ -113,7 +113,7 @@ def length(q0: np.ndarray, q1: np.ndarray, rho: float) -> np.ndarray:
     return shortest(q0, q1, rho).length
 
 
-def _advance(x, y, h, kind, ell, rho):
+def advance(x, y, h, kind, ell, rho):
     """Pose after driving normalised length ell on a segment of type kind (+1 L, 0 S, -1 R).
 
     Why the branches: a segment is usually all arcs (a word's first and last) or all lines, and the
@@ -151,7 +151,7 @@ def sample_poses(paths: DubinsPaths, n: int) -> np.ndarray:
     remaining = s
     for i in range(3):
         ell = np.minimum(remaining, paths.seg[:, i:i + 1])
-        x, y, h = _advance(x, y, h, types[:, i:i + 1], ell, paths.rho)
+        x, y, h = advance(x, y, h, types[:, i:i + 1], ell, paths.rho)
         remaining = np.maximum(remaining - paths.seg[:, i:i + 1], 0.0)
     out = np.empty((m, n, 3))
     out[..., 0], out[..., 1], out[..., 2] = x, y, _mod(h)
@@ -163,7 +163,7 @@ def endpoint(q0: np.ndarray, types: np.ndarray, seg: np.ndarray, rho: float) -> 
     q0 = np.atleast_2d(q0)
     x, y, h = q0[:, 0], q0[:, 1], q0[:, 2]
     for i in range(3):
-        x, y, h = _advance(x, y, h, types[:, i].astype(float), seg[:, i], rho)
+        x, y, h = advance(x, y, h, types[:, i].astype(float), seg[:, i], rho)
     return np.stack([x, y, _mod(h)], -1)
 
 
@@ -188,7 +188,7 @@ def pieces(q0, q1, rho: float) -> list[Piece]:
     for i in range(3):
         ell = float(p.seg[0, i])
         k = int(types[i])
-        nx, ny, nh = (float(v) for v in _advance(np.array(x), np.array(y), np.array(h), np.array(k), ell, rho))
+        nx, ny, nh = (float(v) for v in advance(np.array(x), np.array(y), np.array(h), np.array(k), ell, rho))
         if ell * rho > 1e-9:
             if k == 0:
                 out.append(Piece("LINE", ell * rho, (x, y, h % TWO_PI), (nx, ny, nh % TWO_PI)))

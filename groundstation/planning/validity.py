@@ -92,7 +92,7 @@ def word_pieces(q0: Pose, types: np.ndarray, seg: np.ndarray, rho: float) -> lis
     out: list[dubins.Piece] = []
     for i in range(3):
         ell, k = float(seg[i]), int(types[i])
-        nx, ny, nh = (float(v) for v in dubins._advance(np.array(x), np.array(y), np.array(h), np.array(k), ell, rho))
+        nx, ny, nh = (float(v) for v in dubins.advance(np.array(x), np.array(y), np.array(h), np.array(k), ell, rho))
         if ell * rho > 1e-9:
             if k == 0:
                 out.append(dubins.Piece("LINE", ell * rho, (x, y, h % TWO_PI), (nx, ny, nh % TWO_PI)))

@@ -16,7 +16,7 @@ GREEN, ORANGE, RED, CYAN = (60, 200, 60), (0, 160, 255), (40, 40, 230), (230, 20
 def annotate(frame: np.ndarray, state: TrackState, tracker: Tracker) -> np.ndarray:
     """BGR copy of `frame` with each entity's tag square, heading arrow and id/status drawn on it."""
     img = cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR) if frame.ndim == 2 else frame.copy()
-    model = tracker._model_for(img.shape[1], img.shape[0])
+    model = tracker.frame_model(img.shape[1], img.shape[0])
     scale = max(1, round(img.shape[1] / 1280))
     for m in tracker.markers.values():
         pts = model.project(tag_corners_world(m.position, m.yaw, m.size, 0.0), tracker.rvec, tracker.tvec)

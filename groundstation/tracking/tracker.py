@@ -167,7 +167,7 @@ class Tracker:
                            "not go backwards")
         self._last_t = t
         gray = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-        model = self._model_for(gray.shape[1], gray.shape[0])
+        model = self.frame_model(gray.shape[1], gray.shape[0])
         self._frame += 1
         t0 = time.perf_counter()
         full = self._want_full(t)
@@ -218,7 +218,8 @@ class Tracker:
                           seen_markers, unknown, detect_ms)
 
     # ------------------------------------------------------------------ steps
-    def _model_for(self, w: int, h: int) -> CameraModel:
+    def frame_model(self, w: int, h: int) -> CameraModel:
+        """The camera model for w x h frames (scaled from the calibration once per size; annotate draws with it)."""
         m = self._models.get((w, h))
         if m is None:
             m = scaled(self.model, w, h)

@@ -130,10 +130,9 @@ class ViewServer:
         await self._runner.setup()
         site = web.TCPSite(self._runner, self.host, self.port)
         await site.start()
-        server = getattr(site, "_server", None)
-        socks = getattr(server, "sockets", None) or []
-        if socks:
-            self.port = socks[0].getsockname()[1]
+        addresses = self._runner.addresses      # (host, port, ...) per bound socket: port 0 -> the real one
+        if addresses:
+            self.port = addresses[0][1]
         self._started.set()
         pump = asyncio.ensure_future(self._pump()) if self.pub is not None else None
         await self._stopping.wait()

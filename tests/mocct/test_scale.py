@@ -145,7 +145,7 @@ def test_greedy_step_builder_is_polynomial_where_enumeration_explodes():
     root = space.root()
     bundles = space.bundles(root)
     solo = [((site,), g) for site in bundles for g in P.destinations()]
-    pairs = space._pair_tasks(root, bundles, P.destinations())
+    pairs = space.pair_tasks(root, bundles, P.destinations())
     assert space._enumeration_size(len(solo), len(pairs)) > space.joint_cap  # C(60, 6) x ... joint steps
     children = list(space.successors(root))
     assert space.greedy_nodes == 1
