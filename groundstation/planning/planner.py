@@ -20,7 +20,7 @@ import numpy as np
 
 from groundstation.errors import BadInput
 from groundstation.geometry import Pose
-from groundstation.planning import dubins
+from groundstation.planning import applicability, dubins, walls
 from groundstation.planning.geometry import Workspace
 from groundstation.planning.models import Model, load_model
 from groundstation.planning.motion import MotionSegment, RobotMotion, describe, navigation
@@ -230,11 +230,21 @@ class Planner:
         if res is None:
             raise BadInput(f"goal unreachable: none of {self.tree.n} tree nodes reached within {s.goal.radius} m"
                            + (f" and {s.goal.heading_tolerance:.2f} rad" if s.goal.heading is not None else "")
-                           + " of the goal; raise planner.nodes (--nodes), enlarge goals[].radius or clear obstacles")
+                           + " of the goal; raise planner.nodes (--nodes), enlarge goals[].radius or clear obstacles"
+                           + self._why_stuck())
         plan = self._extract(self.tree, res, _time.perf_counter() - t0)
         self.current, self._k = plan, 0
         self._first = (self.tree, plan)
         return plan
+
+    def _why_stuck(self) -> str:
+        """When no primitive left the start: which primitive failed which check (applicability.py)."""
+        if self.tree is None or self.tree.n > 1:
+            return ""
+        s = self.s
+        res = applicability.assess(s.ws, s.model, s.actions, s.start, s.robot,
+                                   object_margin=s.cfg.obstacle_margin, robot_margin=s.cfg.robot_margin)
+        return "; no primitive applies from the start: " + applicability.explain(res)
 
     def reset(self) -> None:
         """Back to the first plan and its tree (e.g. to execute the same plan again)."""
@@ -352,7 +362,10 @@ class Planner:
         phi = step.phi
         if s.variant != "simple":
             mu = prim.nominal(np.array([step.param]), sense)[0]
-            tgt = np.asarray(step.object_after[:2]) - obs[:2]
+            # a strike planned into a wall is aimed where it was thrown, not where it slides to (walls.py)
+            aim = walls.aim_point(s.ws.half, s.model.object_radius, prim.motion, step.object_before, step.phi, mu,
+                                  step.object_after)
+            tgt = aim - obs[:2]
             if np.hypot(*tgt) > 1e-6:
                 phi = float(np.mod(math.atan2(tgt[1], tgt[0]) - math.atan2(mu[1], mu[0]), TWO_PI))
         before = _pose(obs)
@@ -360,6 +373,8 @@ class Planner:
         c, sn = math.cos(phi), math.sin(phi)
         after = (obs[0] + c * disp[0] - sn * disp[1], obs[1] + sn * disp[0] + c * disp[1],
                  float(np.mod(obs[2] + disp[2], TWO_PI)))
+        if prim.motion in walls.THROWN:
+            after = _pose(walls.deflect(s.ws.half, s.model.object_radius, obs[None], np.asarray(after)[None])[0])
         motion = describe(prim, before, phi, sense, step.param, s.model, after)
         nav = navigation(_pose(robot), motion.approach_pose, s.model)
         nav_len = float(dubins.length(robot[None], np.asarray(motion.approach_pose)[None],

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from groundstation.planning import dubins
+from groundstation.planning import dubins, sweep, walls
 from groundstation.planning.geometry import Workspace
 from groundstation.planning.models import Model, Primitive, rotate
 
@@ -214,6 +214,7 @@ class _Batch:
     sense: np.ndarray
     near: np.ndarray
     new: np.ndarray
+    aim: np.ndarray | None = None       # thrown into a wall: the undeflected nominal end (walls.deflect)
 
     def of(self, actions: tuple[Action, ...]):
         """(action index, action, boolean selector) for each action drawn at least once."""
@@ -263,6 +264,7 @@ def build_tree(start: np.ndarray, robot_pose: np.ndarray, ws: Workspace, model: 
         rounds += 1
         want = int(min(max(cfg.batch_min, tree.n * cfg.batch_frac), cfg.batch_max, cfg.nodes - tree.n))
         b = _sample(tree, nearest, actions, cfg, rng, half, goal, goal_heading, int(want * 1.25) + 4)
+        _deflect_thrown(b, tree, ws, model, actions)
         legs = _robot_legs(tree, actions, b, model.robot.turning_radius)
         idx = np.flatnonzero(_new_state_free(tree, ws, model, actions, cfg, b, legs))[:want]
         if idx.size == 0:
@@ -306,6 +308,15 @@ def _sample(tree: Tree, nearest: _Nearest, actions: tuple[Action, ...], cfg: Tre
     new = tree.state[near] + dworld
     new[:, 2] = np.mod(new[:, 2], TWO_PI)
     return _Batch(act, phi, param, sense, near, new)
+
+
+def _deflect_thrown(b: _Batch, tree: Tree, ws: Workspace, model: Model, actions: tuple[Action, ...]) -> None:
+    """A strike thrown into an arena wall slides along it (walls.py): its new state is where it stops, its
+    aim the undeflected end (the adjustable re-aiming and the particles use that)."""
+    thrown = np.array([a.primitive.motion in walls.THROWN for a in actions])[b.act]
+    if thrown.any():
+        b.aim = b.new.copy()
+        b.new[thrown] = walls.deflect(ws.half, model.object_radius, tree.state[b.near[thrown]], b.new[thrown])
 
 
 def _robot_legs(tree: Tree, actions: tuple[Action, ...], b: _Batch, rho: float) -> _Legs:
@@ -352,20 +363,20 @@ def _new_state_free(tree: Tree, ws: Workspace, model: Model, actions: tuple[Acti
             pts = a.primitive.motion_path(tree.state[b.near[sel]], b.phi[sel], b.sense[sel], b.param[sel], b.new[sel],
                                           poses=(legs.appr[sel], legs.rstart[sel], legs.mend[sel]))
             ok[sel] &= ws.points_free(pts, r_bot, rm).all(axis=1)
+            if ws.has_obstacles:        # the chain must reach the object through free space (sweep.py)
+                ok[sel] &= sweep.chain_free(ws, a.primitive, tree.state[b.near[sel]], b.phi[sel], b.sense[sel])
     nav = legs.nav
     idx = np.flatnonzero(ok)
     if idx.size:
         sub = dubins.DubinsPaths(nav.q0[idx], rho, nav.word[idx], nav.seg[idx], nav.length[idx])
-        pts = dubins.sample_poses(sub, cfg.path_samples)[..., :2]
-        ok[idx] &= ws.points_free(pts, r_bot, rm).all(axis=1)
+        ok[idx] &= sweep.dubins_free(ws, sub, r_bot, rm, cfg.path_samples)     # every 0.1 m: no gap jumped
     idx = np.flatnonzero(ok & legs.free_term)
     if idx.size:
         term = legs.term
         assert term is not None
         t_idx = np.searchsorted(np.flatnonzero(legs.free_term), idx)
         sub = dubins.DubinsPaths(term.q0[t_idx], rho, term.word[t_idx], term.seg[t_idx], term.length[t_idx])
-        pts = dubins.sample_poses(sub, cfg.path_samples)[..., :2]
-        ok[idx] &= ws.points_free(pts, r_bot).all(axis=1)
+        ok[idx] &= sweep.dubins_free(ws, sub, r_bot, 0.0, cfg.path_samples)
     return ok
 
 
@@ -378,6 +389,7 @@ def _propagate(tree: Tree, ws: Workspace, model: Model, actions: tuple[Action, .
     par = b.near[idx]
     act = b.act[idx]
     param, sense, new = b.param[idx], b.sense[idx], b.new[idx]
+    aim = new if b.aim is None else b.aim[idx]
     old = tree.particles[par].astype(np.float64)
     wold = tree.weights[par].astype(np.float64)
     newp = np.empty_like(old)
@@ -385,7 +397,9 @@ def _propagate(tree: Tree, ws: Workspace, model: Model, actions: tuple[Action, .
     groups = _groups(act, len(actions))
     for a_i, rows in groups:
         newp[rows], close[rows] = _transition(actions[a_i].primitive, actions[a_i].sense, cfg, rng, old[rows],
-                                              param[rows], b.phi[idx[rows]], new[rows])
+                                              param[rows], b.phi[idx[rows]], aim[rows])
+        if actions[a_i].primitive.motion in walls.THROWN:
+            newp[rows] = walls.deflect(ws.half, r_obj, old[rows], newp[rows])
     newp[..., 2] = np.mod(newp[..., 2], TWO_PI)
     if ws.has_obstacles:
         hit_free = np.ones(old.shape[:2], bool)

@@ -67,7 +67,8 @@ def test_same_seed_same_plan(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("kw, needle", [
-    (dict(goal="[2.5, -2.1]", radius="0.05"), "goal"),
+    # 3.5 cm from both walls: an object touching them (a strike can slide it there, walls.py) stops 5.6 cm off
+    (dict(goal="[2.55, -2.1]", radius="0.05"), "goal"),
     (dict(obstacles="obstacles = [ { polygon = [[0.5, -1.5], [1.5, -1.5], [1.5, -0.5], [0.5, -0.5]] } ]"),
      "goal"),
     (dict(obstacles="obstacles = [ { polygon = [[-1.3, 0.7], [-0.7, 0.7], [-0.7, 1.3], [-1.3, 1.3]] } ]"),

@@ -1,0 +1,73 @@
+"""What a primitive sweeps besides the object: the car's Dubins paths checked densely, and the chain's
+reach from the car's circle to the object.
+
+Why: the tree checked a Dubins path at 10 poses whatever its length, so on a 4 m path the car could
+"jump" a 5 cm wall or a gap narrower than itself between two samples; and a strike's chain has to
+swing from the lock circle to the object through free space (a strike from one side of a wall cannot
+hit an object on the other side, however close). Kim 2017 §3.7.3: the object may pass where the car
+cannot; the car's path never does.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from groundstation.planning import dubins
+from groundstation.planning.geometry import Workspace
+from groundstation.planning.models import Primitive
+
+# m between checked poses of a Dubins path: a point check with margin m then guarantees clearance
+# m - STEP/2 between samples (0.22 - 0.05 = 0.17 m > the car's 0.12 m body radius)
+STEP = 0.10
+CHAIN_RADIUS = 0.005     # m: the chain's half width, for the chain-sweep check
+
+
+def dubins_free(ws: Workspace, paths: dubins.DubinsPaths, radius: float, extra: float = 0.0,
+                min_samples: int = 10) -> np.ndarray:
+    """True per path when a disc of `radius` (obstacles `extra` further) keeps clear at poses no more
+    than STEP apart along it.
+
+    Why buckets: `sample_poses` takes one count for a whole batch; paths are grouped by the count
+    they need (powers of two), so a batch of short paths is not sampled like its longest one."""
+    m = paths.q0.shape[0]
+    ok = np.ones(m, bool)
+    if m == 0:
+        return ok
+    need = np.maximum(min_samples, np.ceil(paths.length / STEP).astype(int) + 1)
+    bucket = np.maximum(min_samples, 2 ** np.ceil(np.log2(np.maximum(need, 1))).astype(int))
+    for n in np.unique(bucket):
+        sel = np.flatnonzero(bucket == n)
+        sub = dubins.DubinsPaths(paths.q0[sel], paths.rho, paths.word[sel], paths.seg[sel], paths.length[sel])
+        pts = dubins.sample_poses(sub, int(n))[..., :2]
+        ok[sel] = ws.points_free(pts, radius, extra).all(axis=1)
+    return ok
+
+
+def strike_centre(prim: Primitive, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray) -> np.ndarray:
+    """Centre (n, 2) of a strike's lock circle: `strike_reach` beside the object, on the sense's side."""
+    off = np.broadcast_to(np.asarray(sense, float), np.shape(phi)) * prim.geometry["strike_reach"]
+    obj = np.atleast_2d(obj)
+    return np.column_stack([obj[:, 0] - off * np.sin(phi), obj[:, 1] + off * np.cos(phi)])
+
+
+def chain_free(ws: Workspace, prim: Primitive, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray,
+               k: int = 12) -> np.ndarray:
+    """True where the chain can reach the object from the car's circle through free space.
+
+    Strikes: the segment from the lock circle's point nearest the object to the object's centre
+    (the chain lashes across it). Wraps and winds: the segments from the object to `k` points of the
+    circle the car drives round it (the chain lies on that annulus as it tightens)."""
+    obj = np.atleast_2d(obj)[:, :2]
+    if prim.motion in ("strike", "hook_strike"):
+        c = strike_centre(prim, obj, phi, sense)
+        d = obj - c
+        u = d / np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)[:, None]
+        near = c + prim.geometry["strike_radius"] * u
+        return ws.segments_free(near, obj, CHAIN_RADIUS)
+    g = prim.geometry
+    rad = g["wind_radius"] if prim.motion in ("hook_tow", "snare_drag") else g["wrap_radius"]
+    ang = np.linspace(0.0, 2.0 * math.pi, k, endpoint=False)
+    ring = obj[:, None, :] + rad * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[None]
+    return ws.segments_free(np.broadcast_to(obj[:, None, :], ring.shape), ring, CHAIN_RADIUS).all(axis=1)

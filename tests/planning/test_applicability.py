@@ -1,0 +1,176 @@
+"""Applicability near walls and obstacles (applicability.py), the wall slide of a thrown object (walls.py)
+and the dense car-path / chain checks (sweep.py): Kim 2017 §3.7.3, Figures 3.21-3.23."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from groundstation.errors import BadInput
+from groundstation.planning import applicability as A
+from groundstation.planning import dubins, sweep, walls
+from groundstation.planning.geometry import Workspace
+from groundstation.planning.models import load_model
+from groundstation.planning.planner import Planner
+from groundstation.planning.rrt import make_actions
+from groundstation.scenario import Arena, Obstacle, load_scenario
+
+ARENA = Arena(size=(5.18, 4.27))
+HX, HY = 2.59, 2.135
+ALL = ("U0", "U1", "U2", "HOOK_TOW", "SNARE_DRAG", "HOOK_STRIKE")
+DRAGS_AND_WINDS = ("U0", "U1", "HOOK_TOW", "SNARE_DRAG")
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model("paper")
+
+
+def _assess(model, obj, arena=ARENA, names=ALL, robot=None):
+    ws = Workspace.from_arena(arena)
+    res = A.assess(ws, model, make_actions(model, names), obj, robot)
+    return {r.label: r for r in res}
+
+
+def _in(windows, deg):
+    return any(lo <= deg <= hi or lo <= deg + 360 <= hi for lo, hi in windows)
+
+
+def test_in_free_space_every_primitive_applies(model):
+    res = _assess(model, (0.0, 0.0, 0.0))
+    for name in ALL:
+        assert res[name].ok.all(), res[name].describe()
+
+
+def test_at_a_wall_only_the_strikes_apply_with_the_lock_circle_beside_the_wall(model):
+    """Figure 3.22: 1.5 cm from the top wall no wrap or wind circle fits; the strike whips along the wall
+    with its lock circle on the arena side, or glances off it, never straight away from it."""
+    obj = (0.0, HY - 0.075 - 0.015, 0.0)
+    res = _assess(model, obj)
+    for name in DRAGS_AND_WINDS:
+        assert not res[name].ok.any()
+        assert res[name].blocker() == "car path", res[name].describe()     # the circle round it crosses the wall
+    u2 = res["U2"]
+    assert _in(u2.windows(), 0.0)                  # along the wall, the wall on the strike's left (cw)
+    assert not _in(u2.windows(), 180.0)            # the other way the lock circle would be in the wall
+    assert not _in(u2.windows(), 270.0)            # straight off it: the run-up would be in the wall
+    c = sweep.strike_centre(model.primitive("U2"), np.array([obj]), u2.phi[u2.ok], np.full(u2.ok.sum(), -1))
+    assert np.all(c[:, 1] < obj[1] - 0.25)        # every admitted lock circle lies beside it, on the arena side
+
+
+def test_in_a_corner_only_the_diagonal_strike_applies(model):
+    """Figure 3.23: 1.5 / 2 cm from two walls only a lock circle towards the arena's middle fits; it
+    throws the object about 45° into a wall, which it slides along (walls.py)."""
+    obj = (HX - 0.09, HY - 0.095, 0.0)
+    res = _assess(model, obj)
+    u2 = res["U2"]
+    assert u2.ok.any()
+    assert all(300 <= lo and hi <= 330 for lo, hi in u2.windows()), u2.windows()
+    c = sweep.strike_centre(model.primitive("U2"), np.array([obj]), u2.phi[u2.ok], np.full(u2.ok.sum(), -1))
+    assert np.all((c[:, 0] < obj[0] - 0.25) & (c[:, 1] < obj[1] - 0.25))
+    for name in DRAGS_AND_WINDS:
+        assert not res[name].ok.any(), res[name].describe()
+    # without the wall slide every admitted direction is a throw into the wall
+    thrown = np.flatnonzero(u2.ok)
+    free = np.asarray(obj)[None, :2] + np.column_stack([np.cos(u2.phi[thrown]), np.sin(u2.phi[thrown])]) * 0.8
+    assert np.all(free[:, 0] > HX - 0.075)
+
+
+def test_the_chain_cannot_strike_through_a_wall(model):
+    """An object beyond a thin wall, the lock circle on this side: the car path fits but the chain's sweep
+    does not (the tree used to accept such a strike across the passage's wall)."""
+    wall = Arena(size=(5.18, 4.27), obstacles=(Obstacle(((0.5, -2.135), (0.54, -2.135), (0.54, 2.135),
+                                                          (0.5, 2.135))),))
+    ws = Workspace.from_arena(wall)
+    prim = model.primitive("U2")
+    obj = np.array([[0.70, 0.0]])
+    phi = np.array([-math.pi / 2])                 # heading -y; cw: the lock circle 0.44 m to its right (-x)
+    assert sweep.strike_centre(prim, obj, phi, np.array([-1]))[0, 0] == pytest.approx(0.26)
+    assert not sweep.chain_free(ws, prim, obj, phi, np.array([-1]))[0]
+    assert sweep.chain_free(ws, prim, obj, phi, np.array([1]))[0]   # the mirror sense strikes from the far side
+    assert sweep.chain_free(Workspace.from_arena(ARENA), prim, obj, phi, np.array([-1]))[0]
+
+
+def test_a_dubins_path_cannot_jump_a_thin_wall_between_samples(model):
+    """The mechanism behind "the car stays where it fits": 10 poses on a 4 m path are 0.44 m apart, so
+    a 4 cm wall (or a gap narrower than the car) can fall between two of them."""
+    wall = Arena(size=(5.18, 4.27), obstacles=(Obstacle(((0.5, -2.135), (0.54, -2.135), (0.54, 0.35), (0.5, 0.35))),
+                                              Obstacle(((0.5, 0.65), (0.54, 0.65), (0.54, 2.135), (0.5, 2.135)))))
+    ws = Workspace.from_arena(wall)
+    rb, rm = model.robot.body_radius, 0.10
+    # 4.5 m straight: the 10 poses are 0.5 m apart, at x = 0.27 and 0.77, both 0.23 m from the wall's faces
+    through_wall = dubins.shortest(np.array([[-2.23, -1.0, 0.0]]), np.array([[2.27, -1.0, 0.0]]), 0.3)
+    old = ws.points_free(dubins.sample_poses(through_wall, 10)[..., :2], rb, rm).all(axis=1)
+    assert old[0]                                   # the 10-pose check misses the wall ...
+    assert not sweep.dubins_free(ws, through_wall, rb, rm)[0]     # ... the 0.1 m one does not
+    through_gap = dubins.shortest(np.array([[-1.0, 0.5, 0.0]]), np.array([[2.0, 0.5, 0.0]]), 0.3)
+    assert not sweep.dubins_free(ws, through_gap, rb, rm)[0]      # 0.30 m gap < 2 (0.12 + 0.10) m
+    near_side = dubins.shortest(np.array([[-1.0, 0.5, 0.0]]), np.array([[-0.2, -1.0, math.pi]]), 0.3)
+    assert sweep.dubins_free(ws, near_side, rb, rm)[0]
+
+
+def test_a_throw_into_a_wall_slides_along_it():
+    half, r = (HX, HY), 0.075
+    p = np.array([[HX - 0.09, 1.0]])
+    # 45° into the right wall: contact at once, the normal speed is lost, friction takes 0.46 of it
+    q = p + 0.8 * np.array([[math.cos(-math.pi / 4), math.sin(-math.pi / 4)]])
+    out = walls.deflect(half, r, p, q)
+    keep = max(math.sqrt(0.5) - walls.WALL_FRICTION * (1 + walls.WALL_RESTITUTION) * math.sqrt(0.5), 0.0)
+    t = 0.013 / (0.8 * math.sqrt(0.5))              # the chord's share before the disc touches
+    assert out[0, 0] == pytest.approx(HX - r - 0.002)
+    assert out[0, 1] == pytest.approx(1.0 - 0.8 * math.sqrt(0.5) * t - (1 - t) * 0.8 * keep ** 2, abs=1e-6)
+    # along the wall and away from it: unchanged; a glancing slide that reaches a corner stops there
+    along = p + np.array([[0.0, -0.8]])
+    assert np.array_equal(walls.deflect(half, r, p, along), along)
+    away = p + np.array([[-0.6, -0.5]])
+    assert np.array_equal(walls.deflect(half, r, p, away), away)
+    top = np.array([[HX - 0.3, HY - 0.09]])
+    corner = walls.deflect(half, r, top, top + np.array([[0.79, 0.1]]))
+    assert corner[0, 0] == pytest.approx(HX - r - 0.002) and corner[0, 1] <= HY - r
+    # particles (k, P, 3) keep theta; a start already closer than the contact line stays where it is
+    parts = np.zeros((2, 3, 3))
+    parts[..., :2] = p[0] + np.array([0.5, -0.5])
+    parts[..., 2] = 1.25
+    res = walls.deflect(half, r, np.broadcast_to(np.r_[p[0], 0.0], (2, 3, 3)), parts)
+    assert res.shape == (2, 3, 3) and np.all(res[..., 2] == 1.25) and np.all(res[..., 0] <= HX - r)
+    pressed = np.array([[HX - r - 0.0005, 0.0]])
+    assert walls.deflect(half, r, pressed, pressed + [[0.3, 0.0]])[0, 0] == pytest.approx(pressed[0, 0])
+
+
+def test_a_deflected_step_is_re_aimed_where_it_was_thrown(model):
+    prim = model.primitive("U2")
+    before = np.array([HX - 0.09, 1.0, 0.0])
+    phi = -math.pi / 4
+    mu = prim.nominal(np.array([0.0]), -1)[0]
+    c, s = math.cos(phi), math.sin(phi)
+    free = before[:2] + [c * mu[0] - s * mu[1], s * mu[0] + c * mu[1]]
+    landed = walls.deflect((HX, HY), 0.075, before[None, :2], free[None])[0]
+    assert not np.allclose(landed, free)
+    aim = walls.aim_point((HX, HY), 0.075, "strike", before, phi, mu, landed)
+    assert np.allclose(aim, free)
+    other = (0.0, 0.0)                            # a step whose after is not the slide: aimed at itself
+    assert np.allclose(walls.aim_point((HX, HY), 0.075, "strike", before, phi, mu, other), other)
+    assert np.allclose(walls.aim_point((HX, HY), 0.075, "drag", before, phi, mu, landed), landed)
+
+
+def test_when_nothing_applies_the_error_names_the_primitive_and_the_check(model):
+    sc = load_scenario("paper_stuck_corner")
+    with pytest.raises(BadInput) as e:
+        Planner(sc, primitives=("U0", "U1"), nodes=400).plan()
+    msg = str(e.value)
+    assert "no primitive applies from the start" in msg
+    assert "U0: approach pose rules out the last" in msg and "U1: approach pose rules out the last" in msg
+    assert "(object path " in msg
+
+
+def test_describe_and_windows():
+    phi = np.linspace(0, 2 * math.pi, 8, endpoint=False)
+    ok = np.array([1, 1, 0, 0, 0, 0, 0, 1], bool)
+    r = A.Applicability("U2", phi, {"object path": ok, "car path": np.ones(8, bool)})
+    assert r.windows() == [(315.0, 405.0)]
+    assert r.describe() == "U2: 3 of 8 directions, 315-45°"
+    none = A.Applicability("U1", phi, {"object path": ok, "car path": np.zeros(8, bool)})
+    assert none.blocker() == "car path"
+    assert none.describe() == "U1: car path rules out the last 3 of 8 directions (object path 3, car path 0)"
