@@ -7,21 +7,23 @@ planner treats such a throw as a collision and finds no first move at all.
 
 Model (free sliding under constant floor friction: the distance still to go is proportional to the
 speed squared): the object runs along the nominal chord until its disc touches the wall; the impact
-removes the normal velocity and, by Coulomb friction during the impulse, `WALL_FRICTION * (1 +
-WALL_RESTITUTION)` times the normal speed from the tangential one; the rest of the travel is then
-scaled by (tangential speed after / speed before)^2 along the wall, stopping at the next wall.
-The constants are estimates (the HIL's object-wall surface values, hil/params.py: friction 0.8 x 0.5,
-restitution 0.5 x 0.3), not measurements of a lab's walls. Only the arena's walls are modelled
-(static obstacles are rejected as collisions, as before), and only thrown objects (strikes):
-a dragged object is held by the chain.
+removes the normal velocity and `WALL_LOSS` times the normal speed from the tangential one; the rest
+of the travel is then scaled by (tangential speed after / speed before)^2 along the wall, stopping at
+the next wall. Only the arena's walls are modelled (static obstacles are rejected as collisions, as
+before), and only thrown objects (strikes): a dragged object is held by the chain.
+
+WALL_LOSS: Coulomb friction during the impulse with the HIL's surface values (hil/params.py:
+object-wall friction 0.8 x 0.5, restitution 0.5 x 0.3) would give 0.4 x 1.15 = 0.46, which predicted
+slides 2-6 x longer than the HIL's (the spinning object and the chain also touch the wall); fitted
+instead on the 5 wall-deflected strikes of `tailbot sim paper_stuck_corner --no-camera --seed 1`
+(k per strike 0.65-1.38, median 1.13; docs/study.md "strike showcase"). A lab's walls need their own.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-WALL_FRICTION = 0.4
-WALL_RESTITUTION = 0.15
+WALL_LOSS = 1.13
 THROWN = ("strike", "hook_strike")
 _EPS = 0.002    # m: a deflected object stops this far inside the wall's contact line
 
@@ -48,7 +50,7 @@ def deflect(half: tuple[float, float], radius: float, before: np.ndarray, after:
     hit_x = tx <= ty                               # the wall hit is normal to x (else to y)
     normal = np.where(hit_x, np.abs(d[:, 0]), np.abs(d[:, 1])) / length
     tang = np.where(hit_x, d[:, 1], d[:, 0]) / length      # signed, along the wall
-    keep = np.maximum(np.abs(tang) - WALL_FRICTION * (1.0 + WALL_RESTITUTION) * normal, 0.0)
+    keep = np.maximum(np.abs(tang) - WALL_LOSS * normal, 0.0)
     slide = (1.0 - t) * length * keep ** 2 * np.sign(tang)
     new = contact.copy()
     new[:, 1] += np.where(hit_x, slide, 0.0)

@@ -114,13 +114,17 @@ def test_a_dubins_path_cannot_jump_a_thin_wall_between_samples(model):
 def test_a_throw_into_a_wall_slides_along_it():
     half, r = (HX, HY), 0.075
     p = np.array([[HX - 0.09, 1.0]])
-    # 45° into the right wall: contact at once, the normal speed is lost, friction takes 0.46 of it
-    q = p + 0.8 * np.array([[math.cos(-math.pi / 4), math.sin(-math.pi / 4)]])
+    # 30° into the right wall: contact at once, the normal speed is lost and WALL_LOSS x it of the
+    # tangential speed; the rest of the travel scales with the kept speed squared
+    sn, cs = 0.5, math.sqrt(0.75)
+    q = p + 0.8 * np.array([[sn, -cs]])
     out = walls.deflect(half, r, p, q)
-    keep = max(math.sqrt(0.5) - walls.WALL_FRICTION * (1 + walls.WALL_RESTITUTION) * math.sqrt(0.5), 0.0)
-    t = 0.013 / (0.8 * math.sqrt(0.5))              # the chord's share before the disc touches
+    keep = cs - walls.WALL_LOSS * sn
+    t = 0.013 / (0.8 * sn)                          # the chord's share before the disc touches
     assert out[0, 0] == pytest.approx(HX - r - 0.002)
-    assert out[0, 1] == pytest.approx(1.0 - 0.8 * math.sqrt(0.5) * t - (1 - t) * 0.8 * keep ** 2, abs=1e-6)
+    assert out[0, 1] == pytest.approx(1.0 - 0.8 * cs * t - (1 - t) * 0.8 * keep ** 2, abs=1e-6)
+    steep = walls.deflect(half, r, p, p + 0.8 * np.array([[math.sqrt(0.5), -math.sqrt(0.5)]]))
+    assert steep[0, 1] == pytest.approx(1.0 - 0.013, abs=1e-3)     # at 45° it stops where it hits
     # along the wall and away from it: unchanged; a glancing slide that reaches a corner stops there
     along = p + np.array([[0.0, -0.8]])
     assert np.array_equal(walls.deflect(half, r, p, along), along)

@@ -1,0 +1,82 @@
+"""The strike's showcase scenarios (Kim 2017 §3.7.3, Figures 3.21-3.23) load, validate and plan with the
+default planner: through a gap the car cannot pass, away from a wall, out of a corner."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from groundstation.cli import main
+from groundstation.planning import Planner
+from groundstation.planning.motion import trace
+from groundstation.scenario import builtin_scenarios, load_scenario
+
+SHOWCASE = ("paper_passage", "paper_stuck_wall", "paper_stuck_corner")
+WALL_X = (0.50, 0.54)           # paper_passage's wall, with the gap y 0.35 .. 0.65
+BODY = 0.12                     # the planner's car disc (it keeps 0.10 m more from obstacles)
+
+
+@pytest.mark.parametrize("name", SHOWCASE)
+def test_shipped_and_valid(name, capsys):
+    assert name in builtin_scenarios()
+    assert main(["scenarios", name]) == 0
+    assert "valid" in capsys.readouterr().out
+
+
+@pytest.fixture(scope="module")
+def passage():
+    planner = Planner(load_scenario("paper_passage"))
+    return planner, planner.plan()
+
+
+def _car_points(plan):
+    """Every position the car is planned to drive through (u- Dubins paths and the primitives' segments)."""
+    pose = plan.robot_start
+    pts = []
+    for st in plan.steps:
+        for segs in (st.navigation, st.motion.segments):
+            for _, p in trace(pose, segs):
+                pts.append(p)
+            if segs:
+                pose = st.robot_approach_pose if segs is st.navigation else st.robot_end_pose
+    return np.concatenate(pts)
+
+
+def test_the_passage_is_one_strike_through_the_gap_the_car_never_enters(passage):
+    planner, plan = passage
+    assert 1 <= len(plan.steps) <= 4
+    last = plan.steps[-1]
+    assert last.name == "U2"
+    assert last.object_before[0] < WALL_X[0] and last.object_after[0] > WALL_X[1] + 0.075
+    assert 0.35 < last.object_after[1] < 0.65 or abs(last.object_after[1] - 0.5) < 0.3
+    assert math.dist(plan.predicted_final[:2], plan.goal.position) <= plan.goal.radius
+    # the car stays where it fits: its body never reaches the wall's line, so never enters the gap ...
+    car = _car_points(plan)
+    assert car[:, 0].max() < WALL_X[0] - BODY
+    # ... and neither does any pose in the whole tree, while objects reach the far side
+    t = planner.tree
+    assert t.robot_end[: t.n, 0].max() < WALL_X[0] - BODY
+    assert t.approach[: t.n, 0].max() < WALL_X[0] - BODY
+    assert (t.state[: t.n, 0] > WALL_X[1] + 0.075).any()
+
+
+def test_the_stuck_object_is_whipped_off_the_wall():
+    plan = Planner(load_scenario("paper_stuck_wall")).plan()
+    first = plan.steps[0]
+    assert first.name == "U2"                      # no drag, hook or snare fits 1.5 cm from the wall
+    assert first.object_after[1] < first.object_before[1] - 0.05
+    assert math.dist(plan.predicted_final[:2], plan.goal.position) <= plan.goal.radius
+
+
+def test_the_cornered_object_is_struck_into_a_wall_and_slides_out():
+    sc = load_scenario("paper_stuck_corner")
+    plan = Planner(sc).plan()
+    first = plan.steps[0]
+    assert first.name == "U2"
+    assert 300 <= math.degrees(first.phi) <= 330           # the lock circle towards the arena's middle
+    hx = sc.arena.size[0] / 2
+    assert first.object_after[0] == pytest.approx(hx - 0.075 - 0.002, abs=0.01)   # along the right wall
+    assert first.object_after[1] < first.object_before[1] - 0.01                  # down it, out of the corner
+    assert math.dist(plan.predicted_final[:2], plan.goal.position) <= plan.goal.radius
