@@ -80,3 +80,11 @@ def test_the_cornered_object_is_struck_into_a_wall_and_slides_out():
     assert first.object_after[0] == pytest.approx(hx - 0.075 - 0.002, abs=0.01)   # along the right wall
     assert first.object_after[1] < first.object_before[1] - 0.01                  # down it, out of the corner
     assert math.dist(plan.predicted_final[:2], plan.goal.position) <= plan.goal.radius
+
+
+def test_the_showcase_study_file_covers_the_three_scenarios():
+    from hil.study.spec import load_study
+
+    s = load_study("strike_showcase")
+    assert s.kind == "sim" and s.trials == 10 and s.camera
+    assert [c.scenario for c in s.cells] == list(SHOWCASE)
