@@ -40,9 +40,11 @@ def main() -> None:
     prim = load_model("paper").primitive("U2")
     mu = prim.nominal(np.array([0.0]), -1)[0]
     events = [json.loads(line) for line in open(sys.argv[1], encoding="utf-8")]
-    d = [e for e in events if e["kind"] == "dispatch" and "phi" in e and e.get("primitive") == "U2"]
+    d = [e for e in events if e["kind"] == "dispatch" and "phi" in e]     # one per primitive run
     ks = []
-    for a, b in zip(d, d[1:]):
+    for a, b in zip(d[:-1], d[1:], strict=True):
+        if a.get("primitive") != "U2":
+            continue
         p = np.array(a["object_before"][:2])
         c, s = math.cos(a["phi"]), math.sin(a["phi"])
         q = p + np.array([c * mu[0] - s * mu[1], s * mu[0] + c * mu[1]])
