@@ -135,6 +135,26 @@ def assess(ws: Workspace, model: Model, actions: tuple[Action, ...], obj, robot=
     return out
 
 
+def car_fits(ws: Workspace, model: Model, action: Action, obj, phi: float, param: float, after, *,
+             robot_margin: float = 0.10) -> bool:
+    """True when one step's car poses and paths (approach pose, car path, rest pose) and the chain's
+    sweep fit, as the tree builder checks them.
+
+    Why: the adjustable planner re-aims a planned step from where the object really is; near a wall a
+    few degrees move a strike's approach pose 1.7 m away by metres (paper_stuck_corner: 0.13 m beyond
+    the top wall), so the re-aimed step is checked again before it is sent."""
+    pr = action.primitive
+    o = np.asarray(obj, float)[None]
+    ph, s, pa = np.array([phi]), np.array([action.sense]), np.array([param])
+    new = np.asarray(after, float)[None]
+    rb = model.robot.body_radius
+    appr = pr.approach_pose(o, ph, s)
+    rest = pr.robot_end(new, ph, s, pa, obj=o)
+    return bool(ws.points_free(appr[:, :2], rb, robot_margin)[0] and ws.points_free(rest[:, :2], rb, robot_margin)[0]
+                and ws.points_free(pr.motion_path(o, ph, s, pa, new), rb, robot_margin).all()
+                and (not ws.has_obstacles or sweep.chain_free(ws, pr, o, ph, s)[0]))
+
+
 def explain(results: list[Applicability]) -> str:
     """One line per action, for an error message: which primitive failed which check."""
     return "; ".join(r.describe() for r in results)

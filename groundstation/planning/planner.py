@@ -347,12 +347,17 @@ class Planner:
         return step
 
     def _clear(self, step: PlanStep) -> bool:
-        """The step's nominal object transition keeps the tree's clearance from obstacles."""
+        """The step's nominal object transition keeps the tree's clearance from obstacles ..."""
         s = self.s
         a, b = np.asarray(step.object_before[:2])[None], np.asarray(step.object_after[:2])[None]
         sense = np.array([-1 if step.rotation == "cw" else 1])
-        return bool(path_free(s.ws, s.model.primitive(step.name), a, b, sense, s.model.object_radius,
-                              s.cfg.obstacle_margin)[0])
+        prim = s.model.primitive(step.name)
+        if not path_free(s.ws, prim, a, b, sense, s.model.object_radius, s.cfg.obstacle_margin)[0]:
+            return False
+        # ... and its car poses, paths and chain fit (applicability.car_fits)
+        return not s.cfg.check_robot or applicability.car_fits(
+            s.ws, s.model, Action(prim, int(sense[0])), step.object_before, step.phi, step.param, step.object_after,
+            robot_margin=s.cfg.robot_margin)
 
     def _rebase(self, step: PlanStep, obs: np.ndarray, robot: np.ndarray) -> PlanStep:
         """The step recomputed from where the object and robot really are."""

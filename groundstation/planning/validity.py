@@ -190,7 +190,10 @@ def back_off_move(robot: Pose, clear: Clearance | None, dist: float = 0.35, cone
     (in front: reverse; behind: forward).
 
     Why: after a strike the car can stop with the object just ahead of its bumper; every Dubins word
-    then starts by pushing the object with the car body.
+    then starts by pushing the object with the car body. The move is shortened (to no less than
+    0.1 m, else none) where it would run the car into a wall or a block: a strike out of a corner
+    ends with the wall behind the car, and backing into it stalls the car until the segment times
+    out (paper_stuck_corner, docs/study.md "strike_showcase").
     """
     if clear is None:
         return 0.0
@@ -201,5 +204,23 @@ def back_off_move(robot: Pose, clear: Clearance | None, dist: float = 0.35, cone
             continue
         bearing = abs(wrap(math.atan2(ay - y, ax - x) - h))
         if bearing < cone or bearing > math.pi - cone:
-            return -dist if bearing < cone else dist
+            return _room_behind(robot, -dist if bearing < cone else dist, clear)
+    return 0.0
+
+
+BACK_OFF_ROOM = 0.15     # m a back-off keeps from the walls and blocks: the car's half diagonal (0.128) + 2 cm
+
+
+def _room_behind(robot: Pose, move: float, clear: Clearance, least: float = 0.1) -> float:
+    """`move` (m, signed), shortened in 5 cm steps until the straight line keeps BACK_OFF_ROOM from the
+    walls and blocks (no deeper than the car already is); 0 when even `least` does not."""
+    x, y, h = robot
+    bare = replace(clear, avoid=(), margin=BACK_OFF_ROOM, obstacle_margin=BACK_OFF_ROOM)
+    start = bare.cost(np.array([[x, y]]))
+    d = move
+    while abs(d) >= least - 1e-9:
+        line = np.column_stack([x + np.linspace(0.0, d, 8) * math.cos(h), y + np.linspace(0.0, d, 8) * math.sin(h)])
+        if bare.cost(line[1:]) <= 7 * start + 1e-9:
+            return d
+        d = math.copysign(abs(d) - 0.05, d)
     return 0.0

@@ -178,3 +178,29 @@ def test_describe_and_windows():
     none = A.Applicability("U1", phi, {"object path": ok, "car path": np.zeros(8, bool)})
     assert none.blocker() == "car path"
     assert none.describe() == "U1: car path rules out the last 3 of 8 directions (object path 3, car path 0)"
+
+
+def test_a_re_aimed_strike_whose_approach_leaves_the_arena_does_not_fit(model):
+    """paper_stuck_corner, seed 1 (run 2): re-aimed to 250° from (2.515, 1.449) the strike's approach pose
+    lay 0.13 m beyond the top wall and the car drove into it; the planner now checks the car again."""
+    ws = Workspace.from_arena(ARENA)
+    (u2,) = make_actions(model, ("U2",))
+    obj = (2.515, 1.449, 0.0)
+    appr = u2.primitive.approach_pose(np.array([obj]), np.array([math.radians(250)]), np.array([-1]))[0]
+    assert appr[1] > HY
+    assert not A.car_fits(ws, model, u2, obj, math.radians(250), 0.0, (2.19, 0.71, 0.0))
+    assert A.car_fits(ws, model, u2, obj, math.radians(275), 0.0, (2.44, 0.65, 0.0))
+
+
+def test_backing_off_never_leaves_the_fence():
+    """After a strike out of the corner the object lay ahead of the car and the top wall behind it: the
+    0.35 m back-off drove the car into the wall and its segment timed out (run 2). It is shortened now."""
+    from groundstation.planning.validity import Clearance, back_off_move
+
+    fence = Clearance((HX, HY), margin=0.2, avoid=((2.40, 1.557, 0.30),))
+    car = (2.40, 1.77, -math.pi / 2)               # heading down, the object just ahead, the top wall 0.365 m behind
+    assert back_off_move(car, fence) == pytest.approx(-0.20)       # 0.35 m would end 0.015 m from the wall
+    open_space = Clearance((HX, HY), margin=0.2, avoid=((0.0, -0.2, 0.30),))
+    assert back_off_move((0.0, 0.0, -math.pi / 2), open_space) == -0.35
+    boxed = Clearance((HX, HY), margin=0.2, avoid=((2.40, 1.80, 0.30),))
+    assert back_off_move((2.40, 1.96, -math.pi / 2), boxed) == 0.0     # no room at all: no move
