@@ -30,7 +30,8 @@ CHECKS: tuple[tuple[str, str], ...] = (
     ("car path", "the car's lead-in / run-up, its wrap, wind or lock circle and its drag line fit"),
     ("rest pose", "the car's predicted pose after the primitive fits"),
     ("chain sweep", "the chain reaches the object from the car's circle through free space"),
-    ("u- Dubins path", "the Dubins path from the car to the approach pose fits, checked every 0.1 m"),
+    ("u- Dubins path", "a Dubins path from the car to the approach pose fits (the shortest word that does), "
+                       "checked every 0.1 m"),
 )
 
 
@@ -130,7 +131,7 @@ def assess(ws: Workspace, model: Model, actions: tuple[Action, ...], obj, robot=
         }
         if robot is not None:
             nav = dubins.shortest(np.broadcast_to(np.asarray(robot, float), (n, 3)), appr, rho)
-            passed["u- Dubins path"] = sweep.dubins_free(ws, nav, rb, robot_margin)
+            passed["u- Dubins path"] = sweep.clear_words(ws, nav, rb, robot_margin)[0]
         out.append(Applicability(a.label, phi, passed))
     return out
 

@@ -369,7 +369,10 @@ def _new_state_free(tree: Tree, ws: Workspace, model: Model, actions: tuple[Acti
     idx = np.flatnonzero(ok)
     if idx.size:
         sub = dubins.DubinsPaths(nav.q0[idx], rho, nav.word[idx], nav.seg[idx], nav.length[idx])
-        ok[idx] &= sweep.dubins_free(ws, sub, r_bot, rm, cfg.path_samples)     # every 0.1 m: no gap jumped
+        # every 0.1 m (no gap jumped); a colliding shortest word gives way to the shortest clear one
+        free, sub = sweep.clear_words(ws, sub, r_bot, rm, cfg.path_samples)
+        ok[idx] &= free
+        nav.word[idx], nav.seg[idx], nav.length[idx] = sub.word, sub.seg, sub.length
     idx = np.flatnonzero(ok & legs.free_term)
     if idx.size:
         term = legs.term

@@ -19,15 +19,18 @@ from groundstation.planning.geometry import Workspace
 from groundstation.planning.models import Primitive
 
 # m between checked poses of a Dubins path: a point check with margin m then guarantees clearance
-# m - STEP/2 between samples (0.22 - 0.05 = 0.17 m > the car's 0.12 m body radius)
+# m - STEP/2 between samples (0.22 - 0.05 = 0.17 m > the car's 0.12 m body radius). Without obstacles
+# only the walls' box matters, which a chord between two inside poses never leaves: an arc (radius 0.3 m)
+# bulges at most STEP_WALLS^2 / (8 * 0.3) = 1.7 cm past its chord.
 STEP = 0.10
+STEP_WALLS = 0.20
 CHAIN_RADIUS = 0.005     # m: the chain's half width, for the chain-sweep check
 
 
 def dubins_free(ws: Workspace, paths: dubins.DubinsPaths, radius: float, extra: float = 0.0,
                 min_samples: int = 10) -> np.ndarray:
     """True per path when a disc of `radius` (obstacles `extra` further) keeps clear at poses no more
-    than STEP apart along it.
+    than STEP (no obstacles: STEP_WALLS) apart along it.
 
     Why buckets: `sample_poses` takes one count for a whole batch; paths are grouped by the count
     they need (powers of two), so a batch of short paths is not sampled like its longest one."""
@@ -35,7 +38,8 @@ def dubins_free(ws: Workspace, paths: dubins.DubinsPaths, radius: float, extra: 
     ok = np.ones(m, bool)
     if m == 0:
         return ok
-    need = np.maximum(min_samples, np.ceil(paths.length / STEP).astype(int) + 1)
+    step = STEP if ws.has_obstacles else STEP_WALLS
+    need = np.maximum(min_samples, np.ceil(paths.length / step).astype(int) + 1)
     bucket = np.maximum(min_samples, 2 ** np.ceil(np.log2(np.maximum(need, 1))).astype(int))
     for n in np.unique(bucket):
         sel = np.flatnonzero(bucket == n)
@@ -71,3 +75,39 @@ def chain_free(ws: Workspace, prim: Primitive, obj: np.ndarray, phi: np.ndarray,
     ang = np.linspace(0.0, 2.0 * math.pi, k, endpoint=False)
     ring = obj[:, None, :] + rad * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[None]
     return ws.segments_free(np.broadcast_to(obj[:, None, :], ring.shape), ring, CHAIN_RADIUS).all(axis=1)
+
+
+def clear_words(ws: Workspace, paths: dubins.DubinsPaths, radius: float, extra: float = 0.0,
+                min_samples: int = 10) -> tuple[np.ndarray, dubins.DubinsPaths]:
+    """(free per path, the paths) where a path that collides is replaced by the shortest of its other
+    Dubins words that keeps clear (`dubins_free`), if one does.
+
+    Why: the shortest word from a car beside a wall often loops through it while a longer word does
+    not, and the executive drives the shortest clear word anyway (validity.clear_path); judging u- by
+    the shortest word alone refused a passage's one-strike plan whose approach lies 0.3 m from the
+    fence and sent the object round the arena instead."""
+    ok = dubins_free(ws, paths, radius, extra, min_samples)
+    bad = np.flatnonzero(~ok)
+    if bad.size == 0:
+        return ok, paths
+    word, seg, length = paths.word.copy(), paths.seg.copy(), paths.length.copy()
+    q0 = paths.q0[bad]
+    q1 = dubins.endpoint(q0, dubins.WORD_TYPES[paths.word[bad]], paths.seg[bad], paths.rho)
+    words = dubins.all_words(q0, q1, paths.rho)                            # (6, k, 3)
+    total = words.sum(axis=2) * paths.rho                                 # (6, k), inf where none
+    left = np.ones(bad.size, bool)
+    for rank in range(1, 6):                                              # the shortest is rank 0
+        w = np.argsort(total, axis=0)[rank]
+        cand = left & np.isfinite(total[w, np.arange(bad.size)])
+        if not cand.any():
+            continue
+        c = np.flatnonzero(cand)
+        trial = dubins.DubinsPaths(q0[c], paths.rho, w[c], words[w[c], c], total[w[c], c])
+        free = dubins_free(ws, trial, radius, extra, min_samples)
+        hit = c[free]
+        word[bad[hit]], seg[bad[hit]], length[bad[hit]] = w[hit], words[w[hit], hit], total[w[hit], hit]
+        ok[bad[hit]] = True
+        left[hit] = False
+        if not left.any():
+            break
+    return ok, dubins.DubinsPaths(paths.q0, paths.rho, word, seg, length)
