@@ -235,10 +235,13 @@ def _piece_segment(piece: dubins.Piece, speed: float, timeout: float, phase: str
     return segment("ARC", speed, "DISTANCE", timeout, phase, piece.centre[0], piece.centre[1], arg=piece.sweep)
 
 
-def navigation(from_pose: Pose, to_pose: Pose, model: Model) -> tuple[MotionSegment, ...]:
-    """u-: the Dubins path from the robot's pose to the approach pose, as LINE/ARC segments."""
-    return tuple(_piece_segment(p, model.robot.nav_speed, 60.0, "u-")
-                 for p in dubins.pieces(from_pose, to_pose, model.robot.turning_radius))
+def navigation(from_pose: Pose, to_pose: Pose, model: Model,
+               pieces: list[dubins.Piece] | None = None) -> tuple[MotionSegment, ...]:
+    """u-: the Dubins path from the robot's pose to the approach pose (the shortest, or `pieces`), as
+    LINE/ARC segments."""
+    if pieces is None:
+        pieces = dubins.pieces(from_pose, to_pose, model.robot.turning_radius)
+    return tuple(_piece_segment(p, model.robot.nav_speed, 60.0, "u-") for p in pieces)
 
 
 def trace(start: Pose, segments: tuple[MotionSegment, ...], step: float = 0.03,

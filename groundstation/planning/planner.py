@@ -20,7 +20,7 @@ import numpy as np
 
 from groundstation.errors import BadInput
 from groundstation.geometry import Pose
-from groundstation.planning import applicability, dubins, walls
+from groundstation.planning import applicability, dubins, sweep, walls
 from groundstation.planning.geometry import Workspace
 from groundstation.planning.models import Model, load_model
 from groundstation.planning.motion import MotionSegment, RobotMotion, describe, navigation
@@ -281,9 +281,12 @@ class Planner:
             before = _pose(tree.state[par])
             after = _pose(tree.state[i])
             motion = describe(a.primitive, before, float(tree.phi[i]), a.sense, float(tree.param[i]), s.model, after)
-            nav = navigation(_pose(tree.robot_end[par]), motion.approach_pose, s.model)
-            nav_len = float(dubins.length(tree.robot_end[par][None], np.asarray(motion.approach_pose)[None],
-                                          s.model.robot.turning_radius)[0])
+            # the u- word the tree validated (sweep.clear_words), not always the shortest
+            pieces = sweep.clear_pieces(s.ws, tree.robot_end[par], motion.approach_pose, s.model.robot.turning_radius,
+                                        s.model.robot.body_radius, s.cfg.robot_margin) if s.cfg.check_robot else None
+            nav = navigation(_pose(tree.robot_end[par]), motion.approach_pose, s.model, pieces)
+            nav_len = float(sum(p.length for p in pieces)) if pieces is not None else float(dubins.length(
+                tree.robot_end[par][None], np.asarray(motion.approach_pose)[None], s.model.robot.turning_radius)[0])
             steps.append(PlanStep(
                 name=a.primitive.name, phi=float(tree.phi[i]), rotation="cw" if a.sense < 0 else "ccw",
                 param=float(tree.param[i]), object_before=before, object_after=after,

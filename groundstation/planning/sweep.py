@@ -17,6 +17,7 @@ import numpy as np
 from groundstation.planning import dubins
 from groundstation.planning.geometry import Workspace
 from groundstation.planning.models import Primitive
+from groundstation.planning.validity import word_pieces
 
 # m between checked poses of a Dubins path: a point check with margin m then guarantees clearance
 # m - STEP/2 between samples (0.22 - 0.05 = 0.17 m > the car's 0.12 m body radius). Without obstacles
@@ -111,3 +112,13 @@ def clear_words(ws: Workspace, paths: dubins.DubinsPaths, radius: float, extra: 
         if not left.any():
             break
     return ok, dubins.DubinsPaths(paths.q0, paths.rho, word, seg, length)
+
+
+def clear_pieces(ws: Workspace, q0, q1, rho: float, radius: float, extra: float = 0.0) -> list[dubins.Piece]:
+    """The u- the tree validated from q0 to q1 (`clear_words`: the shortest word that keeps clear, else
+    the shortest) as LINE/ARC pieces, for the plan's steps and plots."""
+    a, b = np.asarray(q0, float)[None], np.asarray(q1, float)[None]
+    if math.dist(a[0, :2], b[0, :2]) < 1e-3 and abs((a[0, 2] - b[0, 2] + math.pi) % (2 * math.pi) - math.pi) < 1e-3:
+        return []
+    _, path = clear_words(ws, dubins.shortest(a, b, rho), radius, extra)
+    return word_pieces(tuple(a[0]), path.types()[0], path.seg[0], rho)

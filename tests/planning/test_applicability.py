@@ -204,3 +204,21 @@ def test_backing_off_never_leaves_the_fence():
     assert back_off_move((0.0, 0.0, -math.pi / 2), open_space) == -0.35
     boxed = Clearance((HX, HY), margin=0.2, avoid=((2.40, 1.80, 0.30),))
     assert back_off_move((2.40, 1.96, -math.pi / 2), boxed) == 0.0     # no room at all: no move
+
+
+def test_a_colliding_shortest_word_gives_way_to_a_clear_one(model):
+    """0.55 m below the top wall, heading up and left: the shortest word (RSR) loops over the wall, LSL
+    (0.33 m longer) stays below it; the tree now takes that one (the executive would drive it)."""
+    ws = Workspace.from_arena(ARENA)
+    rb = model.robot.body_radius
+    q0, q1 = np.array([[0.0, 1.59, 2.02]]), np.array([[0.19, 1.66, 2.46]])
+    short = dubins.shortest(q0, q1, 0.3)
+    assert not sweep.dubins_free(ws, short, rb)[0]
+    ok, alt = sweep.clear_words(ws, short, rb)
+    assert ok[0] and dubins.WORDS[short.word[0]] == "RSR" and dubins.WORDS[alt.word[0]] == "LSL"
+    assert alt.length[0] == pytest.approx(short.length[0] + 0.33, abs=0.01)
+    assert sweep.dubins_free(ws, alt, rb)[0]
+    assert np.allclose(dubins.endpoint(alt.q0, alt.types(), alt.seg, 0.3)[0, :2], q1[0, :2], atol=1e-6)
+    boxed = dubins.shortest(np.array([[0.0, HY - 0.13, 0.0]]), np.array([[0.0, HY - 0.13, math.pi]]), 0.3)
+    ok, same = sweep.clear_words(ws, boxed, rb)
+    assert not ok[0] and same.word[0] == boxed.word[0]       # nothing fits: the path is kept, refused
