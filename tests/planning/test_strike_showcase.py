@@ -88,3 +88,16 @@ def test_the_showcase_study_file_covers_the_three_scenarios():
     s = load_study("strike_showcase")
     assert s.kind == "sim" and s.trials == 10 and s.camera
     assert [c.scenario for c in s.cells] == list(SHOWCASE)
+
+
+def test_a_re_aimed_step_whose_car_does_not_fit_is_not_clear():
+    """Corner run 2's re-aimed strike (250° from (2.515, 1.449)): its approach pose was beyond the top
+    wall; the planner's re-aim check now refuses it (and grows a fresh tree) instead of sending it."""
+    from dataclasses import replace
+
+    planner = Planner(load_scenario("paper_stuck_corner"))
+    plan = planner.plan()
+    assert planner._clear(plan.steps[0])
+    bad = replace(plan.steps[0], phi=math.radians(250), object_before=(2.515, 1.449, 0.0),
+                  object_after=(2.19, 0.71, 0.0))
+    assert not planner._clear(bad)
