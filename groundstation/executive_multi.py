@@ -45,7 +45,8 @@ class MultiConfig:
     steer_lock: float | None = 0.60   # rad, set as STEER_MAX on every car when arming (hil/README: the
     #                                   hook needs circles at lock, 0.233 m; the firmware default 0.45
     #                                   rad only allows 0.33 m circles, on which the end never buckles)
-    wind_radius: float = 0.25         # single-object hook circle (m)
+    wind_radius: float = 0.233        # single-object hook circle (m): at steering lock, the tightest the car
+    #                                   drives; a 0.25 m circle needs 5 cm more tail (calibration/README.md)
     step_slack: float = 30.0          # s beyond the longest car's summed segment timeouts before a step is cut
 
 

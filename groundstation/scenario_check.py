@@ -9,8 +9,10 @@ file and primitives, and the `[hil]` tables (the HIL's own physics, radio, fault
 readers, through HOOKS: hil/scenario_checks.py). Every error names the file, the line, the key
 and the fix (a BadInput).
 
-Robots given the *same* start pose are accepted: the dissertation's scenario 3 starts four robots
-"at g1" (a shared depot for the MOCCT plan); distinct poses that overlap are rejected.
+Two cars whose start footprints overlap are refused like an object on a car, including cars given the
+*same* pose: the HIL (and a lab floor) cannot stack car bodies. A start the dissertation gives as a
+spot ("four robots at g1", scenario 3) is written as a depot: the cars parked side by side in a row
+centred on the spot (`depot_poses`), which the error for a pile suggests.
 """
 
 from __future__ import annotations
@@ -28,6 +30,9 @@ Hook = Callable[[Scenario, "Locator"], None]
 # Checks of tables other layers own, registered by them (the core must not import the HIL; see
 # hil/scenario_checks.py, registered when `hil` is imported, and so by every `tailbot` command).
 HOOKS: list[Hook] = []
+# A depot row: car centres this far apart, side by side (two lock radii, 0.233 m: a car leaving the row
+# at steering lock clears its neighbour; the issue-33 trials drove off a row 0.45 m apart).
+DEPOT_SPACING = 0.47
 # The start footprint of a car, (length, width) in m; the HIL replaces it with its [hil.physics] values.
 CAR_SIZE: list[Callable[[Scenario], tuple[float, float]]] = [lambda sc: (0.22, 0.13)]
 
@@ -159,7 +164,27 @@ def _cross(a: Point, b: Point, c: Point, d: Point) -> bool:
     return (orient(a, b, c) * orient(a, b, d) < 0) and (orient(c, d, a) * orient(c, d, b) < 0)
 
 
+def _convex(poly: Sequence[Point]) -> bool:
+    turns = [(b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0])
+             for a, b, c in zip(poly, [*poly[1:], poly[0]], [*poly[2:], *poly[:2]], strict=True)]
+    return all(t >= -1e-12 for t in turns) or all(t <= 1e-12 for t in turns)
+
+
+def _separated(p: Sequence[Point], q: Sequence[Point]) -> bool:
+    """Separating-axis test for two convex polygons (touching counts as apart)."""
+    for poly in (p, q):
+        for a, b in _edges(poly):
+            nx, ny = a[1] - b[1], b[0] - a[0]
+            pa = [nx * x + ny * y for x, y in p]
+            qa = [nx * x + ny * y for x, y in q]
+            if max(pa) <= min(qa) + 1e-12 or max(qa) <= min(pa) + 1e-12:
+                return True
+    return False
+
+
 def _polys_overlap(p: Sequence[Point], q: Sequence[Point]) -> bool:
+    if _convex(p) and _convex(q):      # cars: exact, also for side-by-side cars whose edges only touch-cross
+        return not _separated(p, q)
     if any(_cross(a, b, c, d) for a, b in _edges(p) for c, d in _edges(q)):
         return True
     return _inside(p[0], q) or _inside(q[0], p)
@@ -167,6 +192,26 @@ def _polys_overlap(p: Sequence[Point], q: Sequence[Point]) -> bool:
 
 def _disc_poly(c: Point, r: float, poly: Sequence[Point]) -> bool:
     return _inside(c, poly) or min(_seg_dist(c, a, b) for a, b in _edges(poly)) < r
+
+
+def depot_poses(spot: Point, n: int, spacing: float = DEPOT_SPACING) -> list[tuple[float, float, float]]:
+    """Where a lab parks `n` cars that start "at" `spot`: side by side in one row centred on it, every car
+    facing the arena centre (the work lies that way; their tails trail straight back, parallel),
+    `spacing` apart. Facing +x when the spot is the centre."""
+    x, y = spot
+    th = math.atan2(-y, -x) + 0.0 if math.hypot(x, y) > 1e-9 else 0.0   # + 0.0: no -0
+    ux, uy = -math.sin(th), math.cos(th)               # the row runs across the heading
+    return [(round(x + (k - (n - 1) / 2) * spacing * ux, 3), round(y + (k - (n - 1) / 2) * spacing * uy, 3),
+             round(th, 4) + 0.0) for k in range(n)]
+
+
+def _pile_fix(sc: Scenario, spot: Point) -> str:
+    """The depot layout for the robots standing on `spot`, as TOML lines (the error's fix)."""
+    on = [(i, r) for i, r in enumerate(sc.robots) if math.dist(r.pose[:2], spot) < 1e-6]
+    poses = depot_poses(spot, len(on))
+    rows = ", ".join(f"robots[{i}].pose = [{p[0]:g}, {p[1]:g}, {p[2]:g}]" for (i, _), p in zip(on, poses, strict=True))
+    return (f"two cars cannot stand on one spot: park the {len(on)} cars at ({spot[0]:g}, {spot[1]:g}) in a depot "
+            f"row ({DEPOT_SPACING:g} m apart, facing the arena centre): {rows}")
 
 
 class _Body:
@@ -216,8 +261,9 @@ def _placement(sc: Scenario, loc: Locator) -> None:
                                       f"arena.obstacles[{k}]; move it clear of the obstacle")
     for i, a in enumerate(bodies):
         for b in bodies[i + 1:]:
-            if a.poly is not None and b.poly is not None and a.centre == b.centre:
-                continue                          # robots sharing one start pose: a depot (see module doc)
+            if a.poly is not None and b.poly is not None and math.dist(a.centre, b.centre) < 1e-6:
+                raise loc.fail(b.key, f"{b.label} at ({b.centre[0]:g}, {b.centre[1]:g}) has the start pose of "
+                                      f"{a.label}; {_pile_fix(sc, a.centre)}")
             if a.overlaps(b):
                 raise loc.fail(b.key, f"{b.label} at ({b.centre[0]:g}, {b.centre[1]:g}) overlaps {a.label} at "
                                       f"({a.centre[0]:g}, {a.centre[1]:g}) at the start; move one of them apart")
@@ -248,6 +294,35 @@ def _task(sc: Scenario, loc: Locator) -> None:
         parse_formula(t.formula or "", {o.id: o.labels for o in sc.objects}, tuple(g.id for g in sc.goals))
     except BadInput as exc:
         raise loc.fail("task.formula", f"{' '.join(str(exc).split())}; see docs/goal-formulas.md") from None
+
+
+def check_hook_tails(sc: Scenario, text: str | None = None) -> None:
+    """Before a multi-object task is *executed* (`sim`, `run`): if one car may tow alone, its tail must be
+    long enough for the hook to buckle round an object; raises BadInput naming the key and the fix.
+
+    Why: the count capacity C1 >= 1 promises single TRANSFERs, and a tail shorter than the object's
+    perimeter plus the car's reach (eq 4.14 with the measured d_r, recipes.HOOK_REACH) only circles the
+    object: every such transfer times out in the HIL (issue 33: paper_f3 with 0.5 m tails). Planning
+    alone (`tailbot plan multi`, the dissertation's L = 0.5 m random family) is not refused."""
+    if text is None:
+        text = sc.source.read_text(encoding="utf-8") if sc.source is not None and sc.source.is_file() else ""
+    loc = Locator(text, str(sc.source) if sc.source else "<scenario>")
+    t = sc.task
+    if t.kind != "multi" or t.mode == "pair" or not sc.objects or t.capacity_kind == "mass":
+        return
+    from groundstation.mocct.recipes import HOOK_REACH, hook_min_tail, shape_perimeter
+
+    big = max(sc.objects, key=lambda o: shape_perimeter(o.shape, o.size))
+    perim = shape_perimeter(big.shape, big.size)
+    need = hook_min_tail(perim)
+    for i, r in enumerate(sc.robots):
+        if r.tail.length < need - 1e-9:
+            raise loc.fail(f"robots[{i}].tail.length",
+                           f"robot {r.id}'s {r.tail.length:g} m tail cannot hook object {big.id} alone: the hook "
+                           f"needs its perimeter {perim:.2f} m plus {HOOK_REACH:g} m the car's body keeps off it "
+                           f"(eq 4.14 with d_r measured in the HIL, calibration/README.md \"Tow per tail length\"); "
+                           f"make the tail at least {need:.2f} m, or set task.mode = \"pair\" (a docked pair joins "
+                           "both tails)")
 
 
 def _planner(sc: Scenario, loc: Locator) -> None:

@@ -32,6 +32,9 @@ def prepare(sc: Scenario, seed: int, *, model: str | None = None, nodes: int | N
         return plan, make
     from groundstation.executive_multi import MultiConfig, MultiObjectExecutive
     from groundstation.mocct import plan_multi
+    from groundstation.scenario_check import check_hook_tails
+
+    check_hook_tails(sc)          # a single hook the tails cannot make would only time out on the floor
 
     mplan = plan_multi(sc, algo=algo or ("basic" if len(sc.objects) <= 8 else "ons"))
 

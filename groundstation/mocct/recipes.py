@@ -84,6 +84,24 @@ class TowGeometry:
     formation_keep: float = 0.8      # the docked pair's midline keeps this far from objects it must not sweep
 
 
+# Tail a car's hook spends before the loop round the object starts (eq 4.14's d_r), measured in the HIL
+# world winding at steering lock (calibration/README.md "Tow per tail length"): the car's body keeps its
+# tail pin >= 0.18 m off the object's surface, so the end only reaches its own tail (the buckle) when
+# L >= perimeter + this. A 7.5 cm cylinder (0.47 m): 0.58 m never buckles, 0.60 m does.
+HOOK_REACH = 0.13
+
+
+def hook_min_tail(perimeter: float) -> float:
+    """Shortest tail (m) whose single-car hook buckles round a load of this wrapped perimeter (m)."""
+    return perimeter + HOOK_REACH
+
+
+def shape_perimeter(shape: str, size: float) -> float:
+    """Wrapped (convex-hull) perimeter of a scenario object: size = radius, or circumradius of a polygon."""
+    n = {"square": 4, "triangle": 3, "star": 5}.get(shape)      # a star's hull is its outer pentagon
+    return 2 * math.pi * size if n is None else 2 * n * size * math.sin(math.pi / n)
+
+
 def heading_to(a: Point, b: Point) -> float:
     """Bearing (rad) from a to b."""
     return math.atan2(b[1] - a[1], b[0] - a[0])

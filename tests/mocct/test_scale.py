@@ -198,9 +198,20 @@ def test_progress_lines_report_expanded_best_and_bound():
 
 
 def _write_toml(sc, path: Path) -> Path:
+    """The instance as a scenario file; robots sharing a start are parked on the free spots nearest it (a
+    file may not stack cars, scenario_check; the 3 m family has no room for a depot row)."""
     lines = ["schema = 1", f'name = "{sc.name}"', "[arena]", f"size = [{sc.arena.size[0]}, {sc.arena.size[1]}]"]
-    for r in sc.robots:
-        lines += ["[[robots]]", f'id = "{r.id}"', f"pose = [{r.pose[0]}, {r.pose[1]}, 0.0]",
+    spot = sc.robots[0].pose[:2]
+    poses = [r.pose for r in sc.robots]
+    if all(r.pose[:2] == spot for r in sc.robots):
+        half = sc.arena.size[0] / 2 - 0.15
+        grid = sorted(((spot[0] + 0.25 * i, spot[1] + 0.25 * j) for i in range(-8, 9) for j in range(-8, 9)),
+                      key=lambda p: math.dist(p, spot))
+        free = [p for p in grid if max(abs(p[0]), abs(p[1])) < half
+                and all(math.dist(p, o.pose[:2]) > 0.25 for o in sc.objects)]
+        poses = [(x, y, 0.0) for x, y in free[:len(sc.robots)]]
+    for r, pose in zip(sc.robots, poses, strict=True):
+        lines += ["[[robots]]", f'id = "{r.id}"', f"pose = [{pose[0]}, {pose[1]}, {pose[2]}]",
                   f"tail = {{ length = {r.tail.length} }}"]
     for o in sc.objects:
         lines += ["[[objects]]", f'id = "{o.id}"', f"pose = [{o.pose[0]}, {o.pose[1]}, 0.0]", 'labels = ["PINK"]']

@@ -1,0 +1,144 @@
+"""Cars that move at once must not meet: a joint step's compiled actions checked against each other in
+space and time, and a unit that would meet another sent in a later wave (it waits).
+
+Why: MOCCT's units of one step run concurrently and the dissertation assumes obstacle-free paths
+(§4.6.1); on a floor two cars whose transits or transfers cross at about the same moment collide (car
+bodies collide in the HIL; a lab's do too). The recipes keep a car's path off parked cars
+(actions._clearance), not off cars that are driving. Each car's nominal path (protocol.motion
+samples) is timed at the script's segment speeds; two cars conflict when they pass within
+`CAR_CLEAR` of each other less than `TIME_WINDOW` apart (tracking, winding and stalls shift the
+timing by seconds, hence a wide window), or when one drives within `CAR_CLEAR` of a car that stands
+still meanwhile (within `PARKED_CLEAR`: at its start before its own turn, at its end after it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from groundstation.fleet import scripts as FS
+from groundstation.geometry import Pose
+
+if TYPE_CHECKING:
+    from groundstation.fleet.actions import CompiledAction
+
+CAR_CLEAR = 0.40       # m between two driving cars' centres: a 0.22 m car length plus 0.18 m for tracking
+PARKED_CLEAR = 0.30    # m from a standing car's centre: two 0.127 m circumradii plus 5 cm (tracking)
+TIME_WINDOW = 3.0      # s: the same spot this close in time is a meeting (a car leaves a spot at 0.3-0.4 m/s)
+SAMPLE = 0.05          # m between path samples
+
+
+def timed_path(start: Pose, scripts: Sequence[FS.Compiled], default_speed: float = 0.3) -> np.ndarray:
+    """(t, x, y) samples of one car running `scripts` one after another from `start` at nominal speed."""
+    out: list[tuple[float, float, float]] = [(0.0, start[0], start[1])]
+    t, pose = 0.0, start
+    for comp in scripts:
+        p = pose
+        for seg in comp.script.segments:
+            pts = FS.sample_script(p, type(comp.script)(comp.script.script_id, [seg]), SAMPLE)
+            v = abs(seg.speed) if abs(seg.speed) > 0.05 else default_speed
+            if len(pts) > 1:
+                d = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts[:, :2], axis=0).T))])
+                out.extend((t + float(s) / v, float(x), float(y)) for s, (x, y) in zip(d[1:], pts[1:, :2], strict=True))
+                t += float(d[-1]) / v
+                p = (float(pts[-1, 0]), float(pts[-1, 1]), float(pts[-1, 2]))
+        if comp.poses:
+            pose = comp.poses[-1]
+    return np.asarray(out, float)
+
+
+def meets(a: np.ndarray, b: np.ndarray, clear: float = CAR_CLEAR, window: float = TIME_WINDOW) -> bool:
+    """Do two timed paths pass within `clear` of each other less than `window` seconds apart?"""
+    d = np.hypot(a[:, None, 1] - b[None, :, 1], a[:, None, 2] - b[None, :, 2])
+    close = d < clear
+    if not close.any():
+        return False
+    dt = np.abs(a[:, None, 0] - b[None, :, 0])
+    return bool((close & (dt < window)).any())
+
+
+def passes(a: np.ndarray, spot: Pose, clear: float = PARKED_CLEAR) -> bool:
+    """Does a timed path (after its start) come within `clear` of a car standing at `spot`?"""
+    d = np.hypot(a[1:, 1] - spot[0], a[1:, 2] - spot[1])
+    return bool(len(d) and d.min() < clear)
+
+
+def _units(acts: Sequence[CompiledAction]) -> list[set[str]]:
+    """Cars that act together (a two-car action joins them), as disjoint sets."""
+    units: list[set[str]] = []
+    for ca in acts:
+        cars = set(ca.scripts)
+        hit = [u for u in units if u & cars]
+        for u in hit:
+            units.remove(u)
+            cars |= u
+        units.append(cars)
+    return units
+
+
+def stagger(acts: list[CompiledAction], start: Mapping[str, Pose]) -> list[CompiledAction]:
+    """Give each unit of a step the first turn in which it meets no other car; returns the actions with
+    their `wave` set (unchanged when nothing meets). A step's own waves (two cars delivering into one
+    goal in turn) keep their order inside each turn; two such cars that meet run one whole transfer
+    after the other.
+
+    Steps with deferred recompiles (StepContext.recompile_pair) are left alone."""
+    if not acts or any(ca.source is not None for ca in acts):
+        return acts
+    units = _units(acts)
+    if len(units) < 2:
+        return acts
+    paths: list[dict[str, np.ndarray]] = []
+    openings: list[dict[str, np.ndarray]] = []       # a unit's wave-0 part (before any delivery in turn)
+    for u in units:
+        per: dict[str, np.ndarray] = {}
+        op: dict[str, np.ndarray] = {}
+        for car in u:
+            per[car] = timed_path(start[car], [ca.scripts[car] for ca in acts if car in ca.scripts])
+            op[car] = timed_path(start[car], [ca.scripts[car] for ca in acts if car in ca.scripts and ca.wave == 0])
+        paths.append(per)
+        openings.append(op)
+    staged = [any(ca.wave > 0 for ca in acts if set(ca.scripts) & u) for u in units]
+    first = [{c: (float(p[0, 1]), float(p[0, 2]), 0.0) for c, p in per.items()} for per in paths]
+    last = [{c: (float(p[-1, 1]), float(p[-1, 2]), 0.0) for c, p in per.items()} for per in paths]
+    moving = {c for per in paths for c in per}
+    idle = [pose for car, pose in start.items() if car not in moving]
+
+    def hits(per: dict[str, np.ndarray], spots: Mapping[str, Pose]) -> bool:
+        return any(passes(p, s) for p in per.values() for s in spots.values())
+
+    def fits(i: int, w: int, wave_of: list[int]) -> bool:
+        per = paths[i]
+        if any(passes(p, s) for p in per.values() for s in idle):
+            return False
+        for j, wj in enumerate(wave_of):
+            # two cars delivering in turn already wait for each other after wave 0: their openings count
+            mine, theirs = (openings[i], openings[j]) if staged[i] and staged[j] else (per, paths[j])
+            if wj == w and any(meets(p, q) for p in mine.values() for q in theirs.values()):
+                return False
+            if staged[i] and staged[j]:
+                continue                    # deliveries into one goal: offset sides, drive-off (actions.py)
+            if wj < w and (hits(per, last[j]) or hits(paths[j], first[i])):     # j done / i still waits
+                return False
+            if wj > w and (hits(per, first[j]) or hits(paths[j], last[i])):     # j still waits / i done
+                return False
+        return True
+
+    wave_of: list[int] = []
+    for i in range(len(paths)):
+        w = next((w for w in range(len(paths)) if fits(i, w, wave_of)), len(paths) - 1)
+        wave_of.append(w)
+    if not any(wave_of):
+        return acts
+    inner = 1 + max(ca.wave for ca in acts)
+    car_turn = {c: wave_of[i] for i, u in enumerate(units) for c in u}
+    return [replace(ca, wave=car_turn[next(iter(ca.scripts))] * inner + ca.wave) for ca in acts]
+
+
+def waves_needed(acts: Sequence[CompiledAction]) -> int:
+    """How many waves a compiled step runs in (for reports and tests)."""
+    return 1 + max((ca.wave for ca in acts), default=0) if acts else 0
+
