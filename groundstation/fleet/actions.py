@@ -185,6 +185,11 @@ class _Step:
             ref = R.heading_to(_centre_of(same[1], ctx), goal)    # offsets across the second car's line
             sd = geo.deliver_offset * (1.0 if same.index(a) == 0 else -1.0)
             goal = (goal[0] - sd * math.sin(ref), goal[1] + sd * math.cos(ref))
+        else:
+            # objects an earlier step delivered here: tow in beside them, not through them
+            there = tuple(p for o, p in ctx.objects.items() if o not in a.objects and math.dist(p, goal) < 0.35)
+            lag = max(0.1, g.tow_lag + g.tow_lag_per_m * (g.tail_length - 0.70))
+            goal = R.delivery_point(centre, goal, there, lag)
         comp = R.transfer(self.cur[car], centre, goal, self.new_id(), self.lim, g, target=self.tag(a),
                           clear=_clearance(ctx, a.objects, [self.cur[r] for r in self.cur if r != car]))
         if len(same) != 2:

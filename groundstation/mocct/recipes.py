@@ -102,6 +102,41 @@ def shape_perimeter(shape: str, size: float) -> float:
     return 2 * math.pi * size if n is None else 2 * n * size * math.sin(math.pi / n)
 
 
+def delivery_point(bundle: Point, goal: Point, delivered: tuple[Point, ...], lag: float,
+                   clear: float = 0.2, reach: float = 0.22) -> Point:
+    """Where to tow a bundle into a goal that already holds `delivered` objects: the goal centre, or the
+    point at most `reach` across the tow line from it whose tow keeps the car `clear` of them.
+
+    Why: the tow drives the car straight through its delivery point and `lag` beyond it; aimed at the
+    centre again, the second delivery into a goal shoves the first one out (paper_f3, issue 33: o2 out
+    of g1 by 0.5 m when o5 came in, o9 out of g3 when o7 did). `clear` is half a car width (0.065 m) plus
+    an object radius (0.075 m) plus 6 cm of tracking."""
+    if not delivered:
+        return goal
+    th = heading_to(bundle, goal) if math.dist(bundle, goal) > 1e-6 else 0.0
+    nx, ny = -math.sin(th), math.cos(th)
+    best: tuple[float, Point] | None = None
+    for d in (0.0, 0.05, 0.1, 0.13, 0.16, 0.19, reach):
+        for sgn in (1.0, -1.0):
+            p = (goal[0] + sgn * d * nx, goal[1] + sgn * d * ny)
+            h = heading_to(bundle, p)                  # the car drives at p and on past it (transfer's tow)
+            end = (p[0] + lag * math.cos(h), p[1] + lag * math.sin(h))
+            gap = min(_seg_gap(q, bundle, end) for q in delivered)
+            if gap >= clear:
+                return p
+            if best is None or gap > best[0] + 1e-9:
+                best = (gap, p)
+    assert best is not None
+    return best[1]
+
+
+def _seg_gap(p: Point, a: Point, b: Point) -> float:
+    ax, ay = b[0] - a[0], b[1] - a[1]
+    L2 = ax * ax + ay * ay
+    t = 0.0 if L2 == 0 else max(0.0, min(1.0, ((p[0] - a[0]) * ax + (p[1] - a[1]) * ay) / L2))
+    return math.hypot(p[0] - a[0] - t * ax, p[1] - a[1] - t * ay)
+
+
 def heading_to(a: Point, b: Point) -> float:
     """Bearing (rad) from a to b."""
     return math.atan2(b[1] - a[1], b[0] - a[0])
@@ -173,10 +208,22 @@ def transfer(robot: Pose, bundle: Point, goal: Point, script_id: int, lim: CarLi
     phases.append("u-")
     length += geo.lead_in
     pose: Pose = _seg_pose(segs, poses, phases, start, Move("hook", arm=1), lim, "hook")
-    turns = wrap_angle / TWO_PI + geo.wind_margin
-    to = segment_timeout(turns * TWO_PI * r, lim.speed, lim)
-    segs.append(S.Segment(S.WIND, lim.speed, END_HOOKED, to, turns, bundle[0], bundle[1], r))
-    pose = (bundle[0] + r * math.cos(phi + geo.hook_extra), bundle[1] + r * math.sin(phi + geo.hook_extra), wrap(th))
+    # the planned winding first (an ARC round the bundle: it ends facing the goal even when the end buckles
+    # early), then on until the hall sensor reads hooked (at most `wind_margin` turns more). Ending the
+    # winding at the buckle left the car facing anywhere, and the tow's LINE then turned it round at lock
+    # on whichever side pure pursuit chose: next to a wall into the wall (paper_f3's o7, 0.4 m off it)
+    # an entry turned off phi0 (to keep u- clear) winds the matching amount more or less, so the winding
+    # still ends at phi0 + hook_extra facing the goal; at least 2 pi + hook_extra - pi/6 (buckle)
+    sweep = wrap_angle + (phi0 - phi) % TWO_PI
+    if sweep - TWO_PI > wrap_angle - math.pi / 6 + 1e-9:
+        sweep -= TWO_PI
+    segs.append(S.Segment(S.ARC, lim.speed, END_DISTANCE, segment_timeout(sweep * r, lim.speed, lim),
+                          sweep, bundle[0], bundle[1]))
+    pose = (bundle[0] + r * math.cos(phi0 + geo.hook_extra), bundle[1] + r * math.sin(phi0 + geo.hook_extra), wrap(th))
+    poses.append(pose)
+    phases.append("hook")
+    to = segment_timeout(geo.wind_margin * TWO_PI * r, lim.speed, lim)
+    segs.append(S.Segment(S.WIND, lim.speed, END_HOOKED, to, geo.wind_margin, bundle[0], bundle[1], r))
     poses.append(pose)
     phases.append("hook")
     d = math.dist(pose[:2], goal)

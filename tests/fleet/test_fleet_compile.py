@@ -42,6 +42,25 @@ def test_dubins_approach_ends_at_start_pose(seed):
     assert out.approach_length >= math.hypot(start[0] - robot[0], start[1] - robot[1]) - 1e-9
 
 
+def test_transfer_with_a_turned_entry_still_winds_round_to_face_the_goal():
+    """The entry turns (u- keeps off an object) by k * 30 degrees; the winding sweeps that much more or less,
+    so the tow starts facing the goal (issue 33: else the tow's LINE turned the car round into a wall)."""
+    from groundstation.planning import validity as V
+
+    bundle, goal = (1.95, -0.5), (1.6, -1.2)
+    robot = (0.64, -0.69, 2.06)
+    plain = R.transfer(robot, bundle, goal, 1)
+    fenced = R.transfer(robot, bundle, goal, 2, clear=V.Clearance((2.5, 2.5), margin=0.45))
+    for out in (plain, fenced):
+        kinds = [s.kind for s in out.script.segments]
+        traced = FS.trace(robot, out.script)
+        at_tow = traced[kinds.index(S.WIND) - 1]      # where the planned winding (ARC) ends
+        assert abs(math.remainder(at_tow[2] - R.heading_to(bundle, goal), 2 * math.pi)) < 0.05
+    fk = [s.kind for s in fenced.script.segments]
+    pk = [s.kind for s in plain.script.segments]
+    assert fenced.script.segments[fk.index(S.WIND) - 1].arg != plain.script.segments[pk.index(S.WIND) - 1].arg
+
+
 def test_arc_and_reverse_moves_propagate():
     lim = FS.CarLimits(turning_radius=0.3)
     seg, end = FS.propagate((0.0, 0.0, 0.0), FS.Move("arc", sweep=math.pi / 2, radius=0.3), lim)
@@ -54,13 +73,16 @@ def test_arc_and_reverse_moves_propagate():
 
 
 def test_transfer_hooks_tows_and_unhooks():
-    # hil/README "Hook" recipe: straight lead-in, arm, circle until buckled, tow, disarm, reverse, half
-    # circle against the winding, drive off
+    # hil/README "Hook" recipe: straight lead-in, arm, circle 2 pi + 1 rad (ARC), on until buckled (WIND),
+    # tow, disarm, reverse, half circle against the winding, drive off
     out = R.transfer((-1.5, 1.0, 0.0), (-0.5, 0.5), (1.0, -1.0), 11, target=40)
     kinds = [s.kind for s in out.script.segments]
     assert S.WIND in kinds and kinds.count(S.HOOK) == 2
     wind = out.script.segments[kinds.index(S.WIND)]
-    assert (round(wind.x, 3), round(wind.y, 3)) == (-0.5, 0.5) and wind.end == FS.END_HOOKED and wind.arg > 1.0
+    assert (round(wind.x, 3), round(wind.y, 3)) == (-0.5, 0.5) and wind.end == FS.END_HOOKED and wind.arg > 0.0
+    arc = out.script.segments[kinds.index(S.WIND) - 1]
+    assert arc.kind == S.ARC and arc.end == FS.END_DISTANCE and (arc.x, arc.y) == (wind.x, wind.y)
+    assert arc.arg >= 2 * math.pi + R.TowGeometry().hook_extra - math.pi / 6 - 1e-6
     release = out.script.segments[kinds.index(S.HOOK, kinds.index(S.WIND)) + 1:]
     assert [s.kind for s in release] == [S.LINE, S.ARC, S.LINE] and release[0].speed < 0
     assert release[1].arg < 0                       # against the (CCW) winding
@@ -68,7 +90,7 @@ def test_transfer_hooks_tows_and_unhooks():
     assert tow.kind == S.LINE and math.dist((tow.x, tow.y), (1.0, -1.0)) < 0.5
     # u- reaches the wind circle: the robot is wind_radius from the bundle when it starts winding
     traced = FS.trace((-1.5, 1.0, 0.0), out.script)
-    i = kinds.index(S.WIND) - 2            # pose after the last u- segment (HOOK does not move)
+    i = kinds.index(S.WIND) - 3            # pose after the last u- segment (HOOK does not move)
     assert abs(math.dist(traced[i][:2], (-0.5, 0.5)) - 0.20) < 2e-3
     assert S.from_mission_items(S.to_mission_items(out.script)) == out.script
 
@@ -273,3 +295,20 @@ def test_a_wrong_final_turn_counts_as_intrusion_so_a_brushing_right_turn_wins():
     clear = Clearance((2.59, 2.135), margin=0.2, avoid=((*obj, 0.3),), final_turn=-1)
     assert last_arc(clear) < 0                                                  # right, as the strike wants
     assert last_arc(replace(clear, final_turn_intrusion=0.0)) > 0               # the old rule: clear but left
+
+
+def test_a_second_delivery_tows_in_beside_the_objects_already_in_the_goal():
+    """The tow drives through its delivery point and a lag beyond: aimed at the centre again it shoves the
+    object an earlier step delivered there out of the goal (paper_f3, issue 33)."""
+    goal, bundle = (1.6, -1.2), (2.1, -0.5)
+    assert R.delivery_point(bundle, goal, (), 0.33) == goal
+    there = ((1.6, -1.2),)
+    p = R.delivery_point(bundle, goal, there, 0.33)
+    assert 0.1 < math.dist(p, goal) <= 0.22 + 1e-9                      # still inside the 0.3 m goal
+    h = R.heading_to(bundle, p)
+    end = (p[0] + 0.33 * math.cos(h), p[1] + 0.33 * math.sin(h))
+    assert R._seg_gap(there[0], bundle, end) >= 0.2
+    th = R.heading_to(bundle, goal)
+    # an object off to one side: the tow goes by on the other side, or straight in when already clear
+    side = ((1.6 + 0.25 * math.sin(th), -1.2 - 0.25 * math.cos(th)),)
+    assert R.delivery_point(bundle, goal, side, 0.33) == goal
