@@ -171,6 +171,28 @@ def test_paper_f2_two_solo_hooks_then_a_pair_sweep_off_the_top_wall_in_the_hil(t
     assert len([e for e in events if e.get("kind") == "script_done" and e.get("label") == "dock"]) == 2
 
 
+@pytest.mark.slow
+def test_paper_f3_four_cars_from_the_depot_deliver_f3_in_the_hil(tmp_path):
+    """The dissertation's scenario 3 (Figure 4.13): four cars parked in the depot at g1, ten objects, three
+    goals. F3 holds without a re-plan: the cars leave the depot in turns where their paths would meet
+    (mocct/traffic.py), each single hook buckles (0.70 m tails, calibration/README.md "Tow per tail
+    length"), and later deliveries into g1 and g3 tow in beside the objects already there. About 110 s
+    simulated (3 min wall on two busy cores, hence slow)."""
+    from hil.simrun import SimOptions, run_scenario
+
+    sc = load_scenario("paper_f3")
+    res = run_scenario(sc, SimOptions(out=str(tmp_path / "run"), camera=False, max_time=240.0, progress=False))
+    assert res["success"] and res["satisfied"], (res["reason"], res["goal_errors"])
+    assert res["replans"] == 0 and res["failures"] == 0
+    events = read_events(tmp_path / "run" / "events.jsonl")
+    assert not [e for e in events if e.get("kind") == "fault"]
+    # the four cars never came within a car length of each other (their bodies would have collided)
+    cars = [r.id for r in sc.robots]
+    closest = min(math.dist(e["entities"][a][:2], e["entities"][b][:2]) for e in events if e.get("kind") == "poses"
+                  for i, a in enumerate(cars) for b in cars[i + 1:])
+    assert closest > 0.2, closest
+
+
 def test_one_car_transfer_moves_the_object_into_the_goal_in_the_hil(tmp_path):
     from hil.simrun import SimOptions, run_scenario
 
