@@ -117,6 +117,35 @@ def missing_splits(step: Any, docked: Sequence[tuple[str, str]]) -> list[Any]:
     return out
 
 
+def redock_after_delivery(step: Any, before: Any, docked: Sequence[tuple[str, str]]) -> list[Any]:
+    """`step` with a SPLIT and a fresh DOCK for a docked pair that delivered a cluster in the step `before`
+    and moves on together now (the plan keeps such a pair docked: no split cost, no dock cost).
+
+    Why: the delivered cluster lies in the V of the joined chain; the pair driving on tows it out of the
+    goal again (paper_f2b in the HIL: o1 and o5 delivered into g1, dragged 0.9 m out by the pair's transit
+    to o2). Splitting (one car holds, the other reverses) leaves the cluster, measured 0.1 m; the pair
+    then docks again where its next sweep starts."""
+    from groundstation.mocct.plan import Action
+
+    out = list(step)
+    for pair in docked:
+        both = set(pair)
+        delivered = any(a.op.lower() == "transfer" and set(a.robots) == both for a in (before or ()))
+        moves_on = [a for a in out if set(a.robots) == both and a.op.lower() in ("transit", "transfer")]
+        if not delivered or not moves_on or any(a.op.lower() in ("split", "dock") and both & set(a.robots)
+                                                for a in out):
+            continue
+        transit = next((a for a in moves_on if a.op.lower() == "transit"), None)
+        site = transit.to_site if transit is not None else moves_on[0].from_site
+        where = list(transit.path[-1:]) if transit is not None else list(moves_on[0].path[:1])
+        rest = [a for a in out if a is not transit]
+        split = Action(tuple(pair), "split", "here", "here", (), [(0.0, 0.0)], 0.0)
+        dock = Action(tuple(pair), "dock", site, site, (), where, 0.0)
+        k = rest.index(next(a for a in rest if set(a.robots) == both))
+        out = [split, *rest[:k], dock, *rest[k:]]
+    return out
+
+
 def replan_from(sc: Scenario, poses: Mapping[str, Pose], plan: Any) -> Any:
     """A new MOCCT plan from the tracked world: objects and cars where they are now.
 
@@ -224,6 +253,8 @@ class MultiObjectExecutive(RunExecutive):
             self.finish(now, ok, "goal formula satisfied" if ok else "plan finished but the formula does not hold")
             return
         step = self.plan.steps[self.k]
+        if self.k > 0:
+            step = redock_after_delivery(step, self.plan.steps[self.k - 1], self._docked_pairs())
         self.k += 1
         cur = {c: poses[c] for c in self.cars}
         self.jobs = []

@@ -12,6 +12,8 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Protocol
 
+import numpy as np
+
 from groundstation.fleet import scripts as FS
 from groundstation.geometry import Point, Pose
 from groundstation.mocct import docking as D
@@ -28,6 +30,10 @@ class ActionLike(Protocol):
     to_site: str
     objects: tuple[str, ...]
     path: Sequence[Point]
+
+
+CAR_HALF = 0.11        # m: half a car length (a car centre this far off a wall touches it)
+SHORT_ENTRY = 0.4      # m: the pair's run-in to a cluster when the default (TowGeometry.entry_gap) hits a wall
 
 
 @dataclass(frozen=True)
@@ -291,18 +297,32 @@ def _pair_transfer(a: ActionLike, ctx: StepContext, geo: R.TowGeometry, lim: FS.
     turn for the goal) keeps inside the fence from where the cars are; else the least bad one."""
     pts = [ctx.objects[o] for o in a.objects if o in ctx.objects] or [tuple(p) for p in a.path[:-1]]
     goal = (float(a.path[-1][0]), float(a.path[-1][1]))
-    best: tuple[float, dict[str, FS.Compiled]] | None = None
     bare = replace(fence, avoid=())
     ranked = D.sweep_candidates(pts, goal, geo.tail_length, ctx.object_radius, geo, ctx.arena_half, True)
-    if not ctx.recompile_pair:          # predicted poses: keep the preferred heading (measured 3/3 in the HIL)
-        ranked = ranked[:1]
+
+    def walled(pt: dict[str, FS.Compiled]) -> float:
+        """How far a car's centre would get past the walls less half a car length (> 0: into a wall)."""
+        lim_xy = np.asarray(ctx.arena_half) - CAR_HALF
+        return max(float(np.max(np.abs(FS.sample_script(cars[i], pt[r].script)[:, :2]) - lim_xy))
+                   for i, r in enumerate(("anchor", "follower")))
+
+    if not ctx.recompile_pair:          # predicted poses: keep the preferred heading (measured 3/3 in the HIL) ...
+        first = D.pair_transfer(cars, ranked[0][1], ids, lim, geo, target=tag, clear=fence)
+        if walled(first) <= 0.0:
+            return first
+        # ... unless its drive runs the cars into a wall (paper_f2b: a cluster in a corner, the formation's
+        # turn onto the entry 0.28 m past the west wall): then every heading, also with a shorter run-in
+        ranked += D.sweep_candidates(pts, goal, geo.tail_length, ctx.object_radius,
+                                     replace(geo, entry_gap=SHORT_ENTRY), ctx.arena_half, True)
+    best: tuple[tuple[bool, float], dict[str, FS.Compiled]] | None = None
     for _, sw in ranked:
         pt = D.pair_transfer(cars, sw, ids, lim, geo, target=tag, clear=fence)
         bad = sum(bare.cost(FS.sample_script(cars[i], pt[r].script)[:, :2])
                   for i, r in enumerate(("anchor", "follower")))
-        if best is None or bad < best[0]:
-            best = (bad, pt)
-        if bad == 0.0:
+        key = (walled(pt) > 0.0, bad)
+        if best is None or key < best[0]:
+            best = (key, pt)
+        if key == (False, 0.0):
             break
     assert best is not None
     return best[1]

@@ -327,3 +327,18 @@ def test_replan_from_tracked_world_counts_delivered_objects():
     with pytest.raises(Exception, match="formula|reach|plan"):
         bad = parse_scenario(ONE.replace('formula = "forall o. PINK(o) -> AT(o, g1)"', 'formula = "NUM(g1) = 3"'))
         replan_from(bad, {}, plan)
+
+
+def test_a_pair_that_delivered_splits_and_docks_again_before_it_moves_on():
+    """paper_f2b: the pair brings o1 + o5, then (still docked in the plan) o2 + o3. Driving on docked would
+    tow the delivered cluster out of g1 in the chain's V, so the executive splits the pair and docks it
+    again where the next sweep starts; a pair that did not just deliver is left as planned."""
+    from groundstation.executive_multi import redock_after_delivery
+
+    plan = plan_multi(load_scenario("paper_f2b"))
+    assert [a.op for a in plan.steps[1]] == ["transit", "transfer"] and len(plan.steps[1][0].robots) == 2
+    out = redock_after_delivery(plan.steps[1], plan.steps[0], [("r1", "r2")])
+    assert [a.op for a in out] == ["split", "dock", "transfer"]
+    assert out[1].to_site == plan.steps[1][0].to_site and set(out[1].robots) == {"r1", "r2"}
+    assert redock_after_delivery(plan.steps[1], plan.steps[0], []) == list(plan.steps[1])   # not docked
+    assert redock_after_delivery(plan.steps[0], [], [("r1", "r2")]) == list(plan.steps[0])  # nothing delivered
