@@ -193,6 +193,23 @@ def test_paper_f3_four_cars_from_the_depot_deliver_f3_in_the_hil(tmp_path):
     assert closest > 0.2, closest
 
 
+@pytest.mark.slow
+def test_paper_f2b_pair_brings_o1_o5_then_o2_o3_in_the_hil(tmp_path):
+    """Scenario 2, second case (Figure 4.12(b)-(d)): the docked pair sweeps the corner cluster o1 + o5 in
+    (its preferred heading ran the cars into the west wall, so another heading with a short run-in is
+    taken), splits off the delivered cluster, docks again and brings o2 + o3. About 135 s simulated."""
+    from hil.simrun import SimOptions, run_scenario
+
+    sc = load_scenario("paper_f2b")
+    res = run_scenario(sc, SimOptions(out=str(tmp_path / "run"), camera=False, max_time=240.0, progress=False))
+    assert res["success"] and res["satisfied"], (res["reason"], res["goal_errors"])
+    assert res["replans"] == 0 and res["failures"] == 0
+    assert {o for o, e in res["goal_errors"].items() if e <= 0.3} == {"o1", "o2", "o3", "o5"}
+    events = read_events(tmp_path / "run" / "events.jsonl")
+    done = [e.get("label") for e in events if e.get("kind") == "script_done"]
+    assert done.count("dock") == 4 and done.count("split") == 2      # two docks (two cars each), one split
+
+
 def test_one_car_transfer_moves_the_object_into_the_goal_in_the_hil(tmp_path):
     from hil.simrun import SimOptions, run_scenario
 
