@@ -12,10 +12,13 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Protocol
 
+import numpy as np
+
 from groundstation.fleet import scripts as FS
 from groundstation.geometry import Point, Pose
 from groundstation.mocct import docking as D
 from groundstation.mocct import recipes as R
+from groundstation.mocct.traffic import stagger
 from groundstation.planning import validity as V
 from protocol import script as S
 
@@ -27,6 +30,10 @@ class ActionLike(Protocol):
     to_site: str
     objects: tuple[str, ...]
     path: Sequence[Point]
+
+
+CAR_HALF = 0.11        # m: half a car length (a car centre this far off a wall touches it)
+SHORT_ENTRY = 0.4      # m: the pair's run-in to a cluster when the default (TowGeometry.entry_gap) hits a wall
 
 
 @dataclass(frozen=True)
@@ -146,7 +153,7 @@ def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: 
             for c, comp in ca.scripts.items():
                 if comp.poses:
                     job.cur[c] = comp.poses[-1]
-    return out
+    return stagger(out, poses)           # cars whose paths would meet run in turn (mocct/traffic.py)
 
 
 @dataclass
@@ -184,6 +191,11 @@ class _Step:
             ref = R.heading_to(_centre_of(same[1], ctx), goal)    # offsets across the second car's line
             sd = geo.deliver_offset * (1.0 if same.index(a) == 0 else -1.0)
             goal = (goal[0] - sd * math.sin(ref), goal[1] + sd * math.cos(ref))
+        else:
+            # objects an earlier step delivered here: tow in beside them, not through them
+            there = tuple(p for o, p in ctx.objects.items() if o not in a.objects and math.dist(p, goal) < 0.35)
+            lag = max(0.1, g.tow_lag + g.tow_lag_per_m * (g.tail_length - 0.70))
+            goal = R.delivery_point(centre, goal, there, lag)
         comp = R.transfer(self.cur[car], centre, goal, self.new_id(), self.lim, g, target=self.tag(a),
                           clear=_clearance(ctx, a.objects, [self.cur[r] for r in self.cur if r != car]))
         if len(same) != 2:
@@ -285,18 +297,32 @@ def _pair_transfer(a: ActionLike, ctx: StepContext, geo: R.TowGeometry, lim: FS.
     turn for the goal) keeps inside the fence from where the cars are; else the least bad one."""
     pts = [ctx.objects[o] for o in a.objects if o in ctx.objects] or [tuple(p) for p in a.path[:-1]]
     goal = (float(a.path[-1][0]), float(a.path[-1][1]))
-    best: tuple[float, dict[str, FS.Compiled]] | None = None
     bare = replace(fence, avoid=())
     ranked = D.sweep_candidates(pts, goal, geo.tail_length, ctx.object_radius, geo, ctx.arena_half, True)
-    if not ctx.recompile_pair:          # predicted poses: keep the preferred heading (measured 3/3 in the HIL)
-        ranked = ranked[:1]
+
+    def walled(pt: dict[str, FS.Compiled]) -> float:
+        """How far a car's centre would get past the walls less half a car length (> 0: into a wall)."""
+        lim_xy = np.asarray(ctx.arena_half) - CAR_HALF
+        return max(float(np.max(np.abs(FS.sample_script(cars[i], pt[r].script)[:, :2]) - lim_xy))
+                   for i, r in enumerate(("anchor", "follower")))
+
+    if not ctx.recompile_pair:          # predicted poses: keep the preferred heading (measured 3/3 in the HIL) ...
+        first = D.pair_transfer(cars, ranked[0][1], ids, lim, geo, target=tag, clear=fence)
+        if walled(first) <= 0.0:
+            return first
+        # ... unless its drive runs the cars into a wall (paper_f2b: a cluster in a corner, the formation's
+        # turn onto the entry 0.28 m past the west wall): then every heading, also with a shorter run-in
+        ranked += D.sweep_candidates(pts, goal, geo.tail_length, ctx.object_radius,
+                                     replace(geo, entry_gap=SHORT_ENTRY), ctx.arena_half, True)
+    best: tuple[tuple[bool, float], dict[str, FS.Compiled]] | None = None
     for _, sw in ranked:
         pt = D.pair_transfer(cars, sw, ids, lim, geo, target=tag, clear=fence)
         bad = sum(bare.cost(FS.sample_script(cars[i], pt[r].script)[:, :2])
                   for i, r in enumerate(("anchor", "follower")))
-        if best is None or bad < best[0]:
-            best = (bad, pt)
-        if bad == 0.0:
+        key = (walled(pt) > 0.0, bad)
+        if best is None or key < best[0]:
+            best = (key, pt)
+        if key == (False, 0.0):
             break
     assert best is not None
     return best[1]

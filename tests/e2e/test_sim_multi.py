@@ -171,6 +171,45 @@ def test_paper_f2_two_solo_hooks_then_a_pair_sweep_off_the_top_wall_in_the_hil(t
     assert len([e for e in events if e.get("kind") == "script_done" and e.get("label") == "dock"]) == 2
 
 
+@pytest.mark.slow
+def test_paper_f3_four_cars_from_the_depot_deliver_f3_in_the_hil(tmp_path):
+    """The dissertation's scenario 3 (Figure 4.13): four cars parked in the depot at g1, ten objects, three
+    goals. F3 holds without a re-plan: the cars leave the depot in turns where their paths would meet
+    (mocct/traffic.py), each single hook buckles (0.70 m tails, calibration/README.md "Tow per tail
+    length"), and later deliveries into g1 and g3 tow in beside the objects already there. About 110 s
+    simulated (3 min wall on two busy cores, hence slow)."""
+    from hil.simrun import SimOptions, run_scenario
+
+    sc = load_scenario("paper_f3")
+    res = run_scenario(sc, SimOptions(out=str(tmp_path / "run"), camera=False, max_time=240.0, progress=False))
+    assert res["success"] and res["satisfied"], (res["reason"], res["goal_errors"])
+    assert res["replans"] == 0 and res["failures"] == 0
+    events = read_events(tmp_path / "run" / "events.jsonl")
+    assert not [e for e in events if e.get("kind") == "fault"]
+    # the four cars never came within a car length of each other (their bodies would have collided)
+    cars = [r.id for r in sc.robots]
+    closest = min(math.dist(e["entities"][a][:2], e["entities"][b][:2]) for e in events if e.get("kind") == "poses"
+                  for i, a in enumerate(cars) for b in cars[i + 1:])
+    assert closest > 0.2, closest
+
+
+@pytest.mark.slow
+def test_paper_f2b_pair_brings_o1_o5_then_o2_o3_in_the_hil(tmp_path):
+    """Scenario 2, second case (Figure 4.12(b)-(d)): the docked pair sweeps the corner cluster o1 + o5 in
+    (its preferred heading ran the cars into the west wall, so another heading with a short run-in is
+    taken), splits off the delivered cluster, docks again and brings o2 + o3. About 135 s simulated."""
+    from hil.simrun import SimOptions, run_scenario
+
+    sc = load_scenario("paper_f2b")
+    res = run_scenario(sc, SimOptions(out=str(tmp_path / "run"), camera=False, max_time=240.0, progress=False))
+    assert res["success"] and res["satisfied"], (res["reason"], res["goal_errors"])
+    assert res["replans"] == 0 and res["failures"] == 0
+    assert {o for o, e in res["goal_errors"].items() if e <= 0.3} == {"o1", "o2", "o3", "o5"}
+    events = read_events(tmp_path / "run" / "events.jsonl")
+    done = [e.get("label") for e in events if e.get("kind") == "script_done"]
+    assert done.count("dock") == 4 and done.count("split") == 2      # two docks (two cars each), one split
+
+
 def test_one_car_transfer_moves_the_object_into_the_goal_in_the_hil(tmp_path):
     from hil.simrun import SimOptions, run_scenario
 
@@ -305,3 +344,18 @@ def test_replan_from_tracked_world_counts_delivered_objects():
     with pytest.raises(Exception, match="formula|reach|plan"):
         bad = parse_scenario(ONE.replace('formula = "forall o. PINK(o) -> AT(o, g1)"', 'formula = "NUM(g1) = 3"'))
         replan_from(bad, {}, plan)
+
+
+def test_a_pair_that_delivered_splits_and_docks_again_before_it_moves_on():
+    """paper_f2b: the pair brings o1 + o5, then (still docked in the plan) o2 + o3. Driving on docked would
+    tow the delivered cluster out of g1 in the chain's V, so the executive splits the pair and docks it
+    again where the next sweep starts; a pair that did not just deliver is left as planned."""
+    from groundstation.executive_multi import redock_after_delivery
+
+    plan = plan_multi(load_scenario("paper_f2b"))
+    assert [a.op for a in plan.steps[1]] == ["transit", "transfer"] and len(plan.steps[1][0].robots) == 2
+    out = redock_after_delivery(plan.steps[1], plan.steps[0], [("r1", "r2")])
+    assert [a.op for a in out] == ["split", "dock", "transfer"]
+    assert out[1].to_site == plan.steps[1][0].to_site and set(out[1].robots) == {"r1", "r2"}
+    assert redock_after_delivery(plan.steps[1], plan.steps[0], []) == list(plan.steps[1])   # not docked
+    assert redock_after_delivery(plan.steps[0], [], [("r1", "r2")]) == list(plan.steps[0])  # nothing delivered
