@@ -15,10 +15,10 @@ from typing import Protocol
 import numpy as np
 
 from groundstation.fleet import scripts as FS
+from groundstation.fleet.traffic import stagger
 from groundstation.geometry import Point, Pose
 from groundstation.mocct import docking as D
 from groundstation.mocct import recipes as R
-from groundstation.mocct.traffic import stagger
 from groundstation.planning import validity as V
 from protocol import script as S
 
@@ -153,7 +153,7 @@ def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: 
             for c, comp in ca.scripts.items():
                 if comp.poses:
                     job.cur[c] = comp.poses[-1]
-    return stagger(out, poses)           # cars whose paths would meet run in turn (mocct/traffic.py)
+    return stagger(out, poses)           # cars whose paths would meet run in turn (fleet/traffic.py)
 
 
 @dataclass

@@ -175,7 +175,7 @@ def test_paper_f2_two_solo_hooks_then_a_pair_sweep_off_the_top_wall_in_the_hil(t
 def test_paper_f3_four_cars_from_the_depot_deliver_f3_in_the_hil(tmp_path):
     """The dissertation's scenario 3 (Figure 4.13): four cars parked in the depot at g1, ten objects, three
     goals. F3 holds without a re-plan: the cars leave the depot in turns where their paths would meet
-    (mocct/traffic.py), each single hook buckles (0.70 m tails, calibration/README.md "Tow per tail
+    (fleet/traffic.py), each single hook buckles (0.70 m tails, calibration/README.md "Tow per tail
     length"), and later deliveries into g1 and g3 tow in beside the objects already there. About 110 s
     simulated (3 min wall on two busy cores, hence slow)."""
     from hil.simrun import SimOptions, run_scenario

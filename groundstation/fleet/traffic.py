@@ -15,15 +15,25 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
-from typing import TYPE_CHECKING
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
 from groundstation.fleet import scripts as FS
 from groundstation.geometry import Pose
 
-if TYPE_CHECKING:
-    from groundstation.fleet.actions import CompiledAction
+
+class Staged(Protocol):
+    """What stagger reads of a compiled action (fleet.actions.CompiledAction): its scripts per car, its
+    wave and whether it is compiled again at dispatch; a Protocol so this module needs no import of
+    actions.py, which calls it."""
+
+    scripts: dict[str, FS.Compiled]
+    wave: int
+    source: Any
+
+
+CompiledAction = TypeVar("CompiledAction", bound=Staged)
 
 CAR_CLEAR = 0.40       # m between two driving cars' centres: a 0.22 m car length plus 0.18 m for tracking
 PARKED_CLEAR = 0.30    # m from a standing car's centre: two 0.127 m circumradii plus 5 cm (tracking)

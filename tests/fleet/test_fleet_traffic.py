@@ -1,4 +1,4 @@
-"""Cars that move at once do not meet (groundstation/mocct/traffic.py, called by fleet.actions.compile_step)."""
+"""Cars that move at once do not meet (groundstation/fleet/traffic.py, called by fleet.actions.compile_step)."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import itertools
 
 from groundstation.fleet import scripts as FS
 from groundstation.fleet.actions import StepContext, compile_step
+from groundstation.fleet.traffic import meets, passes, timed_path, waves_needed
 from groundstation.mocct import plan_multi
 from groundstation.mocct.plan import Action
-from groundstation.mocct.traffic import meets, passes, timed_path, waves_needed
 from groundstation.scenario import load_scenario
 
 
