@@ -85,6 +85,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"  script {sid} on {st['sysid']}: {st['state']}{why} at segment {st['segment']}/{st['n_segments']}")
     for f in s["faults"]:
         print(f"  FAULT at +{f['t']:.3f} s system {f['sysid']}: {f['name']} ({f['code']}) detail {f['detail']}")
+    for link, g in s["gcs_heartbeats"].items():
+        at = f" (from +{g['at_s']:.3f} s)" if g["at_s"] is not None else ""
+        print(f"  GCS heartbeats on link {link}: {g['count']}, largest gap {g['max_gap_s']:.3f} s{at}")
     for t in s["statustext"]:
         print(f"  text {t}")
     return 0

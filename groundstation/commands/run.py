@@ -118,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             links = {car: CarLink.open(car, url, sysid=None, recorder=log, key=key) for car, url in urls.items()}
             fleet = Fleet(links, recorder=log)
+            fleet.keep_heartbeats(clock.now)          # planning and compiling must not starve the cars' failsafe
             wait_for_cars(fleet, urls, clock.now, args.connect_timeout)
             poses, meter = open_camera(sc, args.source, args.backend, clock.now)
             # the pre-arm checks: nothing is armed (the executive not even built) unless they pass

@@ -1,7 +1,9 @@
 """Dispatch: per car, a queue of scripts (its part of the plan); upload, start, watch, next.
 
 Groups (the two cars of a DOCK, pair tow or SPLIT) start together: every member is uploaded first,
-then all are started in the same cycle. A lost car's queue pauses (its next script is neither
+then all are started in the same cycle. A group is one dispatch, not a name: each `dispatch_group`
+call gets its own key (the name plus an attempt number), so a step dispatched again after a failure
+never waits for the jobs of its earlier attempt (issue 30: it did, and the pair deadlocked). A lost car's queue pauses (its next script is neither
 uploaded nor started) until the link is back. `stop_all` sends an emergency stop to every car and
 clears every queue (operator interrupt, camera loss, a fault the plan cannot absorb).
 """
@@ -24,11 +26,13 @@ QUEUED, UPLOADING, READY, STARTING, RUNNING, FINISHED, FAILED, STOPPED = (
 
 @dataclass
 class Job:
-    """One script for one car; `group` names jobs that must start together."""
+    """One script for one car; `group` is the key of the dispatch whose jobs must start together
+    (`group_name` plus the attempt number), `group_name` the name the caller gave it."""
 
     car: str
     script: S.Script
     group: str | None = None
+    group_name: str | None = None
     label: str = ""
     needs_tracking: bool = True
     state: str = QUEUED
@@ -64,23 +68,40 @@ class Dispatcher:
         self.on_event = on_event or (lambda ev: None)
         self.queues: dict[str, deque[Job]] = {c: deque() for c in sessions}
         self.history: list[Job] = []
+        self.groups: dict[str, list[Job]] = {}      # group key -> the jobs of that one dispatch
+        self._attempts: dict[str, int] = {}          # group name -> dispatches so far
         self.stopped: str | None = None
 
     # --- plan input -----------------------------------------------------------------------------
-    def dispatch(self, car: str, script: S.Script, *, group: str | None = None, label: str = "",
-                 needs_tracking: bool = True) -> Job:
+    def dispatch(self, car: str, script: S.Script, *, label: str = "", needs_tracking: bool = True) -> Job:
+        """One script for `car`, queued after its earlier ones."""
+        return self._queue(Job(car, script, label=label, needs_tracking=needs_tracking))
+
+    def dispatch_group(self, scripts: dict[str, S.Script], group: str, label: str = "") -> list[Job]:
+        """Coordinated scripts (e.g. anchor + follower): uploaded to all, then started together.
+
+        The jobs form a new group keyed `group#N` (N: this name's attempt), whatever came before."""
+        if len(scripts) < 2:
+            raise ValueError(f"group {group!r} needs two or more cars, got {', '.join(scripts) or 'none'}")
+        for car in scripts:
+            self._check_car(car)
+        n = self._attempts[group] = self._attempts.get(group, 0) + 1
+        key = f"{group}#{n}"
+        jobs = [self._queue(Job(car, s, key, group, label)) for car, s in scripts.items()]
+        self.groups[key] = jobs
+        return jobs
+
+    def _check_car(self, car: str) -> None:
         if car not in self.sessions:
             raise ValueError(f"unknown car {car!r}; known: {', '.join(self.sessions)}")
         if self.stopped:
             raise RuntimeError(f"dispatcher stopped ({self.stopped}); make a new one to continue")
-        job = Job(car, script, group, label, needs_tracking)
-        self.queues[car].append(job)
+
+    def _queue(self, job: Job) -> Job:
+        self._check_car(job.car)
+        self.queues[job.car].append(job)
         self.history.append(job)
         return job
-
-    def dispatch_group(self, scripts: dict[str, S.Script], group: str, label: str = "") -> list[Job]:
-        """Coordinated scripts (e.g. anchor + follower): uploaded to all, then started together."""
-        return [self.dispatch(car, s, group=group, label=label) for car, s in scripts.items()]
 
     # --- cycle ----------------------------------------------------------------------------------
     def poll(self, now: float) -> None:
@@ -137,7 +158,7 @@ class Dispatcher:
         heads = [q[0] for q in self.queues.values() if q]
         groups = {j.group for j in heads if j.group is not None and j.state == READY}
         for g in groups:
-            members = [j for j in self.history if j.group == g]
+            members = self.groups[g]
             if all(j.state == READY and self.queues[j.car] and self.queues[j.car][0] is j for j in members):
                 for j in members:
                     self._start(now, j)
@@ -155,8 +176,8 @@ class Dispatcher:
             self.sessions[job.car].abort(now, job.script.script_id)
         self._note(now, job.car, "script_failed", script_id=job.script.script_id, label=job.label, reason=why)
         if job.group is not None:                               # the partner cannot go on alone
-            for j in self.history:
-                if j.group == job.group and j is not job and j.state not in (FINISHED, FAILED, STOPPED):
+            for j in self.groups[job.group]:
+                if j is not job and j.state not in (FINISHED, FAILED, STOPPED):
                     if j.start is not None:
                         self.sessions[j.car].abort(now, j.script.script_id)
                     j.state, j.reason, j.finished_at = FAILED, f"partner {job.car} failed", now

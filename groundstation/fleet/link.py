@@ -2,7 +2,9 @@
 
 `CarLink.poll(now)` reads whatever has arrived (never blocks), feeds the session, sends what the
 session asks for and writes both directions to the recorder. Call it from a wall-clock loop
-(`run_until`) or between the HIL orchestrator's lockstep steps.
+(`run_until`) or between the HIL orchestrator's lockstep steps. Every write to the connection and
+the recorder goes through `io_lock`, so a second thread (fleet/keeper.py's heartbeat keeper) may
+send a heartbeat while the loop is busy.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import math
 import os
 import re
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -18,7 +21,7 @@ from typing import Any, Protocol
 
 from groundstation.errors import BadInput, LinkError
 from groundstation.fleet.session import CarSession, SessionConfig, adopt_target
-from groundstation.fleet.wire import ENTITY_OWN, MAV_TYPE_GCS, Outgoing
+from groundstation.fleet.wire import ENTITY_OWN, MAV_TYPE_GCS, Outgoing, gcs_heartbeat
 
 NET_SCHEMES = ("tcp", "tcpin", "udpin", "udpout", "udp", "udpbcast")
 URL_HELP = ("use tcp:HOST:PORT, tcpin:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT "
@@ -27,7 +30,7 @@ MAV_COMP_ID_MISSIONPLANNER = 190
 
 
 class PacketSink(Protocol):
-    def packet(self, t: float, raw: bytes) -> None: ...
+    def packet(self, t: float, raw: bytes, link: int = 0) -> None: ...
 
 
 def check_url(url: str) -> tuple[str, str]:
@@ -95,7 +98,11 @@ class CarLink:
         self.discover = discover
         self.max_reads = max_reads
         self._now = 0.0
+        self._tx_t = 0.0                 # caller time of the frame being sent (the recorder's stamp)
         self.sent = 0
+        self.link_id = 0                 # 0-3: this link in the tlog (Fleet numbers its links)
+        self.io_lock = threading.Lock()  # connection writes + recorder (Fleet shares one for all links)
+        self.last_heartbeat: float | None = None   # caller time of the last GCS heartbeat sent
         self.dropped_unsupported: dict[str, int] = {}
         self.signed = key is not None
         session.link_signed = self.signed
@@ -137,7 +144,8 @@ class CarLink:
             if name == "BAD_DATA":
                 continue
             if self.recorder is not None:
-                self.recorder.packet(now, bytes(msg.get_msgbuf()))
+                with self.io_lock:
+                    self.recorder.packet(now, bytes(msg.get_msgbuf()), self.link_id)
             sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
             fields = msg.to_dict()
             if self.discover and name == "HEARTBEAT" and int(fields["type"]) != MAV_TYPE_GCS:
@@ -151,7 +159,8 @@ class CarLink:
             self.send(out)
         return n
 
-    def send(self, out: Outgoing) -> None:
+    def send(self, out: Outgoing, now: float | None = None) -> None:
+        """Send one message, stamped `now` in the records (default: the time of the current poll)."""
         mav = self.conn.mav
         enc = getattr(mav, out.name.lower() + "_encode", None)
         if enc is None:
@@ -160,9 +169,15 @@ class CarLink:
                 return
             enc = getattr(mav, out.name.lower() + "_encode")
         try:
-            mav.send(enc(**out.fields))
+            with self.io_lock:
+                self._tx_t = self._now if now is None else now
+                mav.send(enc(**out.fields))
         except (OSError, ConnectionError) as exc:
             raise LinkError(f"link {self.session.car} failed while sending {out.name}: {exc}") from exc
+
+    def send_heartbeat(self, now: float) -> None:
+        """A GCS heartbeat now, outside the session's cadence (the keeper's gap filler)."""
+        self.send(gcs_heartbeat(), now)
 
     def _fallback(self, out: Outgoing) -> Outgoing | None:
         """Without the Tailbot dialect, the own pose goes as ATT_POS_MOCAP; other entities are dropped."""
@@ -185,9 +200,12 @@ class CarLink:
         return report
 
     def _sent(self, mavmsg: Any) -> None:
+        """pymavlink's send callback (inside `send`, under `io_lock`)."""
         self.sent += 1
+        if mavmsg.get_type() == "HEARTBEAT":
+            self.last_heartbeat = self._tx_t
         if self.recorder is not None:
-            self.recorder.packet(self._now, bytes(mavmsg.get_msgbuf()))
+            self.recorder.packet(self._tx_t, bytes(mavmsg.get_msgbuf()), self.link_id)
 
     def close(self) -> None:
         for what, n in self.link_errors.items():

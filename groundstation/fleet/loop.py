@@ -6,12 +6,14 @@ sequence each cycle; `Fleet.poll(now)` is it, and it never blocks.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import threading
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from groundstation.errors import LinkError
 from groundstation.fleet.dispatch import Dispatcher
+from groundstation.fleet.keeper import HeartbeatKeeper
 from groundstation.fleet.link import CarLink
 from groundstation.fleet.monitor import MonitorConfig
 from groundstation.fleet.records import RunRecorder
@@ -35,6 +37,10 @@ class Fleet:
                  monitor: MonitorConfig | None = None, pose_log_hz: float = 0.0) -> None:
         self.links = dict(links)
         self.recorder = recorder
+        lock = threading.Lock()                   # one recorder for every link: one lock for their writes
+        for i, link in enumerate(self.links.values()):
+            link.link_id, link.io_lock = i, lock
+        self.keeper: HeartbeatKeeper | None = None
         self.dispatcher = Dispatcher({k: v.session for k, v in self.links.items()}, monitor,
                                      pose_age=self.pose_age, on_event=self._event)
         self.assignments: dict[str, Assignment] = {k: Assignment() for k in self.links}
@@ -102,7 +108,15 @@ class Fleet:
                 pass
         return dict(zip(self.links, ops, strict=False))
 
+    def keep_heartbeats(self, clock: Callable[[], float], max_gap: float = 0.3) -> HeartbeatKeeper:
+        """Start the heartbeat keeper (wall-clock runs only; fleet/keeper.py says why)."""
+        if self.keeper is None:
+            self.keeper = HeartbeatKeeper(self.links, clock, max_gap=max_gap).start()
+        return self.keeper
+
     def close(self) -> None:
+        if self.keeper is not None:
+            self.keeper.stop()
         for link in self.links.values():
             link.close()
 

@@ -63,11 +63,14 @@ class TlogWriter:
         self._t0: float | None = None
         self.packets = 0
 
-    def packet(self, t: float, raw: bytes) -> None:
-        """Write one frame seen at caller time `t` (seconds; the first `t` maps to `epoch`)."""
+    def packet(self, t: float, raw: bytes, link: int = 0) -> None:
+        """Write one frame seen at caller time `t` (seconds; the first `t` maps to `epoch`) on `link`.
+
+        The link id (0-3) goes in the timestamp's low 2 bits, as mavutil reads it back (`msg._link`):
+        with two cars the GCS's own frames (system 255 on every link) stay apart per link."""
         if self._t0 is None:
             self._t0 = t
-        usec = int((self.epoch + (t - self._t0)) * 1e6) & ~3   # low 2 bits: link id 0 (mavutil)
+        usec = (int((self.epoch + (t - self._t0)) * 1e6) & ~3) | (link & 3)
         self._f.write(struct.pack(">Q", usec) + raw)       # unbuffered: one write per record
         self.packets += 1
 
@@ -141,8 +144,8 @@ class RunRecorder:
         self.events = EventLog(self.folder / EVENTS_NAME)
         self.summary_path = self.folder / SUMMARY_NAME
 
-    def packet(self, t: float, raw: bytes) -> None:
-        self.tlog.packet(t, raw)
+    def packet(self, t: float, raw: bytes, link: int = 0) -> None:
+        self.tlog.packet(t, raw, link)
 
     def event(self, t: float, kind: str, **data: Any) -> None:
         self.events.write(t, kind, **data)

@@ -18,11 +18,9 @@ from groundstation.fleet.ops import Op, Retry
 from groundstation.fleet.paramsync import ParamSync
 from groundstation.fleet.wire import (
     ARM_FORCE_MAGIC,
-    MAV_AUTOPILOT_INVALID,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_FLIGHTTERMINATION,
     MAV_CMD_DO_SET_MODE,
-    MAV_STATE_ACTIVE,
     MAV_STATE_FLIGHT_TERMINATION,
     MAV_TYPE_GCS,
     MAX_SCRIPT_ID,
@@ -35,6 +33,7 @@ from groundstation.fleet.wire import (
     TAILBOT_CMD_SCRIPT_ABORT,
     TAILBOT_CMD_SCRIPT_START,
     Outgoing,
+    gcs_heartbeat,
 )
 
 
@@ -172,9 +171,7 @@ class CarSession:
         out: list[Outgoing] = []
         if now >= self._next_hb:
             self._next_hb = _next_due(self._next_hb, self.heartbeat_period(), now)
-            out.append(Outgoing("HEARTBEAT", {"type": MAV_TYPE_GCS, "autopilot": MAV_AUTOPILOT_INVALID,
-                                              "base_mode": 0, "custom_mode": 0,
-                                              "system_status": MAV_STATE_ACTIVE}))
+            out.append(gcs_heartbeat())
         ev = self.health.check(now)
         if ev:
             self._emit(now, ev, {"silent_s": round(now - (self.health.last_heard or now), 3)})

@@ -8,7 +8,7 @@ from typing import Any
 
 from groundstation.errors import BadInput
 from groundstation.fleet.link import dialect_name
-from groundstation.fleet.wire import COMMAND_RESULTS, MISSION_RESULTS, SCRIPT_STATES
+from groundstation.fleet.wire import COMMAND_RESULTS, MAV_TYPE_GCS, MISSION_RESULTS, SCRIPT_STATES
 
 
 def read_tlog(path: str | Path) -> list[tuple[float, Any]]:
@@ -31,6 +31,33 @@ def read_tlog(path: str | Path) -> list[tuple[float, Any]]:
     finally:
         conn.close()
     return out
+
+
+def heartbeat_gaps(msgs: list[tuple[float, Any]]) -> dict[str, dict[str, Any]]:
+    """Per link (the tlog stamp's low 2 bits, `msg._link`): the GCS heartbeats sent and the largest
+    gap between two of them, with when it began (s from the log's first record).
+
+    Why: the cars' GCS failsafe (FS_GCS_TIMEOUT, 1 s) trips on exactly this gap; a run must keep it
+    well below (issue 30: <= 0.5 s over a whole run)."""
+    t0 = msgs[0][0] if msgs else 0.0
+    last: dict[int, float] = {}
+    out: dict[int, dict[str, Any]] = {}
+    for t, m in msgs:
+        if m.get_type() != "HEARTBEAT" or int(getattr(m, "type", -1)) != MAV_TYPE_GCS:
+            continue
+        link = int(getattr(m, "_link", 0) or 0)
+        g = out.setdefault(link, {"count": 0, "max_gap_s": 0.0, "at_s": None})
+        g["count"] += 1
+        if link in last and t - last[link] > g["max_gap_s"]:
+            g["max_gap_s"], g["at_s"] = round(t - last[link], 3), round(last[link] - t0, 3)
+        last[link] = t
+    return {str(k): v for k, v in sorted(out.items())}
+
+
+def max_heartbeat_gap(path: str | Path) -> float:
+    """The largest gap (s) between GCS heartbeats on any one link of a tlog (0 with under two)."""
+    gaps = heartbeat_gaps(read_tlog(path))
+    return max((g["max_gap_s"] for g in gaps.values()), default=0.0)
 
 
 def summarize(path: str | Path) -> dict[str, Any]:
@@ -106,5 +133,6 @@ def summarize(path: str | Path) -> dict[str, Any]:
         "command_acks": dict(acks),
         "scripts": {str(k): v for k, v in scripts.items()},
         "faults": faults,
+        "gcs_heartbeats": heartbeat_gaps(msgs),
         "statustext": texts[-20:],
     }

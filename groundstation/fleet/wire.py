@@ -60,3 +60,9 @@ class Outgoing:
 
     name: str
     fields: dict[str, Any] = field(default_factory=dict)
+
+
+def gcs_heartbeat() -> Outgoing:
+    """The ground station's HEARTBEAT (the cars' GCS failsafe counts these)."""
+    return Outgoing("HEARTBEAT", {"type": MAV_TYPE_GCS, "autopilot": MAV_AUTOPILOT_INVALID, "base_mode": 0,
+                                  "custom_mode": 0, "system_status": MAV_STATE_ACTIVE})

@@ -43,6 +43,7 @@ class LoopConfig:
     stop_wait: float = 1.0         # s to wait for every car to acknowledge an emergency stop
     progress_every: float = 5.0    # s between progress lines (0: none)
     pose_log_hz: float = 10.0      # `poses` records per second (only when something new was tracked)
+    stall_after: float = 0.5       # s: an executive update this long is recorded as a `loop_stall`
 
 
 @dataclass
@@ -146,6 +147,9 @@ class Runtime:
         self.fleet.feed_poses(now, fresh.poses, fresh.stopped, captured=fresh.captured)
         self.fleet.poll(now)
         self.executive.update(now, fresh.poses, fresh.stopped)
+        took = self.clock.now() - now
+        if took > self.cfg.stall_after:    # the links were served only by the heartbeat keeper meanwhile
+            self._event(now, "loop_stall", seconds=round(took, 3), state=str(getattr(self.executive, "state", "")))
         if self.on_cycle is not None:
             self.on_cycle(now)
         self._record_poses(now, sample.new)

@@ -27,6 +27,7 @@ OPERATOR_EVENTS = {
     "step_interrupted": "step {step} interrupted ({cars}): re-synchronising, then redoing it",
     "resynced": "re-synchronised {car}{cars} after {after_s} s: continuing",
     "signing_mismatch": "{car}: {reason}",
+    "loop_stall": "control loop busy for {seconds} s ({state}): no reads, resends or pose feedback meanwhile",
 }
 
 
@@ -38,8 +39,8 @@ class OperatorLog:
         self.label = clock_label
         self.stream = stream
 
-    def packet(self, t: float, raw: bytes) -> None:
-        self.rec.packet(t, raw)
+    def packet(self, t: float, raw: bytes, link: int = 0) -> None:
+        self.rec.packet(t, raw, link)
 
     def summary(self, doc: dict[str, Any]) -> None:
         self.rec.summary(doc)

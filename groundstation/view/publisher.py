@@ -76,8 +76,8 @@ class EventTap:
         self.rec = recorder
         self.pub = publisher
 
-    def packet(self, t: float, raw: bytes) -> None:
-        self.rec.packet(t, raw)
+    def packet(self, t: float, raw: bytes, link: int = 0) -> None:
+        self.rec.packet(t, raw, link)
 
     def event(self, t: float, kind: str, **data: Any) -> None:
         self.rec.event(t, kind, **data)

@@ -169,3 +169,34 @@ def test_fleet_loop_feeds_poses_logs_and_detects_tracking_loss(tmp_path):
         close(cars, links)
     kinds = [e["kind"] for e in read_events(folder / "events.jsonl")]
     assert {"poses", "dispatch", "start", "script_failed", "stop_all", "emergency_stop"} <= set(kinds)
+
+
+def test_a_redispatched_group_never_meets_the_ghosts_of_its_first_attempt():
+    """Issue 30's deadlock: a step's first transit fails, the executive drops the step's unstarted group
+    (state "stopped") and re-dispatches the step, whose group has the same name. The new attempt must
+    start: a group is one dispatch, not a name."""
+    cars, links = fleet(2)
+    cars[0].drop_first = {"MISSION_COUNT": 50}                  # r1's first upload never gets through
+    d = Dispatcher({k: v.session for k, v in links.items()})
+    ids = ScriptIds(3000)
+    parts = cars + list(links.values()) + [d]
+    name = "s1:r1+r2:o3->o3"
+    try:
+        transit = d.dispatch("r1", R.transit((0.0, 0.0, 0.0), (1.0, 0.0), ids()).script, label="transit")
+        dk = D.dock((0, 0, 0), (1, 1, 0), ids=(ids(), ids()))
+        first = d.dispatch_group({"r2": dk["anchor"].script, "r1": dk["follower"].script}, name, label="dock")
+        t = drive(parts, lambda: transit.state == FAILED, limit=40)
+        for j in first:                                         # what MultiObjectExecutive._watch does
+            if j.start is None:
+                j.state, j.reason = STOPPED, "an earlier job of the step failed"
+        t = drive(parts, d.idle, t0=t)
+        cars[0].drop_first = {}
+        again = d.dispatch("r1", R.transit((0.0, 0.0, 0.0), (1.0, 0.0), ids()).script, label="transit")
+        dk2 = D.dock((0, 0, 0), (1, 1, 0), ids=(ids(), ids()))
+        second = d.dispatch_group({"r2": dk2["anchor"].script, "r1": dk2["follower"].script}, name, label="dock")
+        drive(parts, d.idle, t0=t, limit=30)
+        assert again.state == FINISHED and [j.state for j in second] == [FINISHED, FINISHED]
+        assert second[0].started_at == second[1].started_at
+        assert first[0].group != second[0].group and first[0].group_name == second[0].group_name == name
+    finally:
+        close(cars, links)
