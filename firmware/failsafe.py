@@ -1,5 +1,8 @@
 # Failsafes, checked every tick after the controller: GCS heartbeat loss, pose feedback loss
 # while running, geofence, disarm / emergency stop. Any trip stops the motors at once.
+# Geofence as ArduPilot's: a breach fails the script (FENCE, not INTERNAL); a script started while
+# outside is the ground station's recovery and may run as long as it does not go further out
+# (the car may only come back; once inside the fence holds in full again).
 # dialect constants (protocol/tailbot.xml; tests/firmware/test_fw_budget.py checks them)
 try:
     from micropython import const
@@ -9,7 +12,7 @@ except ImportError:  # CPython (hil/inproc.py, tests)
 
 _MAV_SEVERITY_CRITICAL = const(2)
 _MAV_SEVERITY_NOTICE = const(5)
-_TAILBOT_FAULT_INTERNAL = const(11)
+_TAILBOT_FAULT_FENCE = const(12)
 _TAILBOT_FAULT_LINK_LOST = const(2)
 _TAILBOT_FAULT_POSE_LOST = const(3)
 _TAILBOT_MODE_FAILSAFE = const(3)
@@ -21,6 +24,8 @@ class Failsafe:
     def __init__(self, app):
         self.app = app
         self.gcs_lost = False
+        self.fence_sid = -1       # script the fence reference belongs to
+        self.fence_ref = 0.0      # m outside allowed (a recovery script started outside; only shrinks)
 
     def check(self, now):
         """Returns True when motion is allowed this tick."""
@@ -46,11 +51,16 @@ class Failsafe:
                 ex.abort(4, _TAILBOT_FAULT_POSE_LOST)
             elif p.get("FENCE_ENABLE") and app.est.valid:
                 est = app.est
-                fx = p.get("FENCE_X")
-                fy = p.get("FENCE_Y")
-                if est.x > fx or est.x < -fx or est.y > fy or est.y < -fy:
+                out = max(abs(est.x) - p.get("FENCE_X"), abs(est.y) - p.get("FENCE_Y"))
+                sid = ex.script_id()
+                if sid != self.fence_sid:
+                    self.fence_sid = sid
+                    self.fence_ref = out if out > 0.0 else 0.0
+                elif out < self.fence_ref:
+                    self.fence_ref = out if out > 0.0 else 0.0
+                if out > (self.fence_ref + 0.05 if self.fence_ref > 0.0 else 0.0):
                     app.event(_MAV_SEVERITY_CRITICAL, "failsafe: geofence breach at (%.2f, %.2f)" % (est.x, est.y))
-                    ex.abort(4, _TAILBOT_FAULT_INTERNAL)
+                    ex.abort(4, _TAILBOT_FAULT_FENCE)
         if ex.state != 2 and app.mode == _TAILBOT_MODE_SCRIPT:
             app.mode = _TAILBOT_MODE_IDLE
         return app.armed and not app.estop and not self.gcs_lost and ex.state == 2

@@ -20,6 +20,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from groundstation.executive import EventSink, Outcome, Resync, RunExecutive, interruption
+from groundstation.fleet import fence as F
 from groundstation.fleet import scripts as FS
 from groundstation.fleet.actions import CompiledAction, StepContext, compile_step
 from groundstation.fleet.arming import Arming
@@ -168,6 +169,8 @@ class MultiObjectExecutive(RunExecutive):
         self._after_split: list[Any] = []     # the rest of a splitting step, compiled once the split is done
         self._hall: dict[str, int] = {}
         self.recoveries = 0
+        self._fence_done: dict[str, int] = {}    # car -> faults already handled as a breach
+        self._fence_tried: set[str] = set()      # cars already brought back inside once
 
     @staticmethod
     def cfg_wind(config: MultiConfig | None) -> float:
@@ -330,13 +333,49 @@ class MultiObjectExecutive(RunExecutive):
                            {r.id: r.tail.length for r in self.sc.robots},
                            obstacles=tuple(ob.polygon for ob in self.sc.arena.obstacles))
 
+    def _fence(self, now: float) -> bool:
+        """A script failed on a geofence breach: bring that car back inside at once (one try per car, not
+        while docked), the step then counts as failed; a second breach or a failed recovery stops the
+        run with the breach as the reason. True when the run was stopped."""
+        for j in list(self.jobs):
+            if j.state != "failed":
+                continue
+            session = self.fleet.links[j.car].session
+            seen = max(self._faults_before.get(j.car, 0), self._fence_done.get(j.car, 0))
+            f = F.breach(session, seen)
+            if j.label != "fence_recovery" and f is None:
+                continue
+            self._fence_done[j.car] = len(session.faults)
+            pose = self._poses.get(j.car)
+            where = f" at ({pose[0]:.2f}, {pose[1]:.2f})" if pose is not None else ""
+            why = ("bringing it back inside failed" if j.label == "fence_recovery" or j.car in self._fence_tried
+                   else "it is docked to its partner" if self._hall.get(j.car) == 2
+                   else "it is not tracked" if pose is None else "")
+            if why:
+                self.event(now, "fence_stop", car=j.car, reason=why)
+                self.finish(now, False, f"{j.car} breached the geofence{where} and {why}: run stopped "
+                                        "(drive it inside by hand, then run again)")
+                return True
+            assert pose is not None
+            self._fence_tried.add(j.car)
+            comp = F.back_inside(pose, F.fence_of(session), self.ids(), self.lim)
+            self.jobs.append(self.fleet.dispatcher.dispatch(j.car, comp.script, label="fence_recovery"))
+            self._deadline = max(self._deadline, now + sum(s.timeout for s in comp.script.segments)
+                                 + self.cfg.step_slack)
+            self.event(now, "fence_recovery", car=j.car, pose=[round(v, 3) for v in pose],
+                       outside_m=round(F.outside_by(pose, F.fence_of(session)), 3),
+                       script_id=comp.script.script_id)
+        return False
+
     def _watch(self, now: float) -> None:
+        if self._fence(now):
+            return
         open_jobs = [j for j in self.jobs if j.state not in ("finished", "failed", "stopped")]
         if any(j.state == "failed" for j in self.jobs):
             # the rest of the step was planned for a world where that job succeeded: drop what has not
             # started yet and re-plan from the tracked world once the running jobs are done
             for j in open_jobs:
-                if j.start is None:
+                if j.start is None and j.label != "fence_recovery":
                     j.state, j.reason, j.finished_at = "stopped", "an earlier job of the step failed", now
             open_jobs = [j for j in open_jobs if j.state != "stopped"]
         if open_jobs and now > self._deadline:

@@ -115,6 +115,7 @@
       <entry value="9" name="TAILBOT_FAULT_REPLAY"><description>Script id already executed (exactly-once guard).</description></entry>
       <entry value="10" name="TAILBOT_FAULT_REBOOT"><description>Script interrupted by a reboot.</description></entry>
       <entry value="11" name="TAILBOT_FAULT_INTERNAL"><description>Internal error (detail holds a code).</description></entry>
+      <entry value="12" name="TAILBOT_FAULT_FENCE"><description>Geofence breach: the car left the FENCE_X x FENCE_Y box while running (detail: segment).</description></entry>
     </enum>
   </enums>
   <messages>

@@ -3,7 +3,12 @@
 Groups (the two cars of a DOCK, pair tow or SPLIT) start together: every member is uploaded first,
 then all are started in the same cycle. A group is one dispatch, not a name: each `dispatch_group`
 call gets its own key (the name plus an attempt number), so a step dispatched again after a failure
-never waits for the jobs of its earlier attempt (issue 30: it did, and the pair deadlocked). A lost car's queue pauses (its next script is neither
+never waits for the jobs of its earlier attempt (issue 30: it did, and the pair deadlocked).
+Every wait has a deadline from its own start (docs/interfaces.md, "Wait states of the lab path"): a
+script starts only on a fresh pose of its car (else it fails as tracking lost, which the executive
+recovers by re-synchronising and redoing the step), and a group member waits for its partners at
+most their queued work plus a slack (else the group fails); a member that ended before it started
+fails its group at once. A lost car's queue pauses (its next script is neither
 uploaded nor started) until the link is back. `stop_all` sends an emergency stop to every car and
 clears every queue (operator interrupt, camera loss, a fault the plan cannot absorb).
 """
@@ -42,6 +47,8 @@ class Job:
     watch: ScriptWatch | None = None
     started_at: float | None = None
     finished_at: float | None = None
+    waiting: str | None = None          # what the job waits for before its start ("fresh pose", "partners")
+    wait_deadline: float = 0.0
 
 
 class ScriptIds:
@@ -135,7 +142,7 @@ class Dispatcher:
             else:
                 self._fail(now, job, f"upload failed: {job.upload.error}")
                 return
-        if job.state == READY and job.group is None:
+        if job.state == READY and job.group is None and self._pose_ready(now, job):
             self._start(now, job)
         if job.state == STARTING and job.start is not None and job.start.done:
             if job.start.ok:
@@ -157,11 +164,61 @@ class Dispatcher:
     def _start_ready_groups(self, now: float) -> None:
         heads = [q[0] for q in self.queues.values() if q]
         groups = {j.group for j in heads if j.group is not None and j.state == READY}
-        for g in groups:
+        for g in sorted(groups):
             members = self.groups[g]
-            if all(j.state == READY and self.queues[j.car] and self.queues[j.car][0] is j for j in members):
-                for j in members:
-                    self._start(now, j)
+            waiting = [j for j in members if j.state == READY and self._at_head(j)]
+            others = [j for j in members if all(j is not w for w in waiting)]
+            gone = [j for j in members if j.state in (FINISHED, FAILED, STOPPED) and j.start is None]
+            if gone:                                # that part will never start, so the group cannot
+                self._fail(now, waiting[0], f"group start: {gone[0].car}'s part ended ({gone[0].state}: "
+                                            f"{gone[0].reason or 'no reason'}) before the group started")
+                continue
+            if len(waiting) == len(members):
+                ready = [self._pose_ready(now, j) for j in members]
+                if all(ready):
+                    for j in members:
+                        self._start(now, j)
+                continue
+            lead = waiting[0]
+            if lead.waiting != "partners":
+                budget = max(self._ahead(j) for j in others) + self.monitor.group_start_slack
+                self._wait(now, lead, "partners", budget, partners=[j.car for j in others])
+            elif now > lead.wait_deadline:
+                late = [j.car for j in others]
+                self._fail(now, lead, f"group start: {', '.join(late)} not ready by the wait's deadline")
+
+    def _at_head(self, job: Job) -> bool:
+        q = self.queues[job.car]
+        return bool(q) and q[0] is job
+
+    def _ahead(self, job: Job) -> float:
+        """Seconds of scripts queued before `job` on its car (their summed segment timeouts), itself included
+        (its upload and start are part of the wait)."""
+        total = 0.0
+        for j in self.queues[job.car]:
+            total += sum(s.timeout for s in j.script.segments) if j is not job else 0.0
+            if j is job:
+                break
+        return total
+
+    def _pose_ready(self, now: float, job: Job) -> bool:
+        """True once the car's tracked pose is fresh enough to start on; fails the job after the wait's deadline."""
+        age = self.pose_age(job.car, now) if job.needs_tracking else None
+        if age is None or age <= self.monitor.start_pose_age:
+            job.waiting = None if job.waiting == "fresh pose" else job.waiting
+            return True
+        if job.waiting != "fresh pose":
+            self._wait(now, job, "fresh pose", self.monitor.start_pose_wait, pose_age_s=round(age, 3))
+        elif now > job.wait_deadline and job.state == READY:
+            self._fail(now, job, f"tracking_lost: no pose of {job.car} fresher than "
+                                 f"{self.monitor.start_pose_age:g} s within {self.monitor.start_pose_wait:g} s "
+                                 f"of the start (last {age:.2f} s old)")
+        return False
+
+    def _wait(self, now: float, job: Job, what: str, within: float, **data: Any) -> None:
+        job.waiting, job.wait_deadline = what, now + within
+        self._note(now, job.car, "wait", what=what, script_id=job.script.script_id, label=job.label,
+                   group=job.group, within_s=round(within, 1), **data)
 
     def _start(self, now: float, job: Job) -> None:
         s = self.sessions[job.car]

@@ -24,6 +24,9 @@ class MonitorConfig:
     stall_after: float = 5.0          # running with unchanged (segment, progress) for this long
     start_timeout: float = 6.0        # start acknowledged but no "running" status for this long
     tracking_lost_after: float = 1.0  # pose of the car (or its target object) older than this
+    start_pose_age: float = 0.5       # a script starts only once the car's pose is at most this old ...
+    start_pose_wait: float = 3.0      # ... waiting at most this long for one (then: tracking lost)
+    group_start_slack: float = 20.0   # s a group member waits beyond its partners' queued work
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,9 @@ OPERATOR_EVENTS = {
     "step_interrupted": "step {step} interrupted ({cars}): re-synchronising, then redoing it",
     "resynced": "re-synchronised {car}{cars} after {after_s} s: continuing",
     "signing_mismatch": "{car}: {reason}",
+    "fence_recovery": "{car} breached the geofence at {pose} ({outside_m} m out): bringing it back inside",
+    "fence_stop": "{car} breached the geofence: {reason}",
+    "wait": "{car} script {script_id} ({label}) waits for {what}, at most {within_s} s",
     "loop_stall": "control loop busy for {seconds} s ({state}): no reads, resends or pose feedback meanwhile",
 }
 

@@ -200,3 +200,65 @@ def test_a_redispatched_group_never_meets_the_ghosts_of_its_first_attempt():
         assert first[0].group != second[0].group and first[0].group_name == second[0].group_name == name
     finally:
         close(cars, links)
+
+
+def test_a_group_whose_part_ended_unstarted_fails_at_once():
+    """The partner's part was dropped before it started: the waiting member must not wait for it."""
+    cars, links = fleet(2)
+    events = []
+    d = Dispatcher({k: v.session for k, v in links.items()}, on_event=events.append)
+    parts = cars + list(links.values()) + [d]
+    try:
+        dk = D.dock((0, 0, 0), (1, 1, 0), ids=(51, 52))
+        block = d.dispatch("r1", R.transit((0.0, 0.0, 0.0), (1.0, 0.0), 50).script)
+        g = d.dispatch_group({"r2": dk["anchor"].script, "r1": dk["follower"].script}, "dock", label="dock")
+        t = drive(parts, lambda: g[0].state == "ready")
+        g[1].state, g[1].reason = STOPPED, "an earlier job of the step failed"
+        drive(parts, d.idle, t0=t)
+        assert block.state == FINISHED and g[0].state == FAILED and g[0].start is None
+        assert "r1's part ended (stopped" in g[0].reason and 52 not in cars[0].runs and cars[1].runs == {}
+    finally:
+        close(cars, links)
+
+
+def test_a_group_member_waits_for_its_partner_only_until_the_deadline():
+    cars, links = fleet(2, seg_time=50.0)                       # r1's first script runs for minutes
+    events = []
+    d = Dispatcher({k: v.session for k, v in links.items()}, MonitorConfig(group_start_slack=1.0),
+                   on_event=events.append)
+    parts = cars + list(links.values()) + [d]
+    try:
+        block = d.dispatch("r1", R.transit((0.0, 0.0, 0.0), (0.5, 0.0), 60).script)
+        budget = sum(s.timeout for s in block.script.segments) + 1.0
+        dk = D.dock((0, 0, 0), (1, 1, 0), ids=(61, 62))
+        g = d.dispatch_group({"r2": dk["anchor"].script, "r1": dk["follower"].script}, "dock", label="dock")
+        drive(parts, lambda: g[0].state == FAILED, limit=budget + 10)
+        wait = next(e for e in events if e.kind == "wait")
+        assert wait.car == "r2" and wait.data["what"] == "partners" and wait.data["partners"] == ["r1"]
+        assert abs(wait.data["within_s"] - budget) < 0.2
+        assert "not ready by the wait's deadline" in g[0].reason and g[0].finished_at - wait.t >= budget - 0.05
+        assert g[1].state == FAILED and "partner r2 failed" in g[1].reason and cars[1].runs == {}
+    finally:
+        close(cars, links)
+
+
+def test_a_script_starts_only_on_a_fresh_pose_of_its_car():
+    cars, links = fleet(1)
+    events = []
+    age = {"r1": 2.0}
+    d = Dispatcher({"r1": links["r1"].session}, MonitorConfig(start_pose_wait=1.5),
+                   pose_age=lambda car, now: age[car], on_event=events.append)
+    parts = cars + list(links.values()) + [d]
+    try:
+        stale = d.dispatch("r1", R.transit((0, 0, 0), (0.5, 0.0), 71).script)
+        t = drive(parts, lambda: stale.state == FAILED)
+        assert stale.reason.startswith("tracking_lost: no pose of r1") and cars[0].runs == {}
+        waits = [e for e in events if e.kind == "wait"]
+        assert len(waits) == 1 and waits[0].data["what"] == "fresh pose"
+        assert 1.5 <= stale.finished_at - waits[0].t <= 1.6
+        age["r1"] = 0.1                                          # tracked again: the next one starts
+        fresh = d.dispatch("r1", R.transit((0, 0, 0), (0.5, 0.0), 72).script)
+        drive(parts, d.idle, t0=t)
+        assert fresh.state == FINISHED and cars[0].runs == {72: 1}
+    finally:
+        close(cars, links)

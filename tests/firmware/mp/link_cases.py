@@ -196,6 +196,25 @@ def test_geofence_stops():
     g.run(3.0, lambda: a.executor.state != M.TAILBOT_SCRIPT_RUNNING)
     check(a.executor.state == M.TAILBOT_SCRIPT_FAILED, "fence did not stop the script")
     check(h.car.x < a.params.get("FENCE_X") + 0.05, "drove past the fence: x=%.3f" % h.car.x)
+    check(a.executor.reason == M.TAILBOT_FAULT_FENCE, "breach reported as %d, not FENCE" % a.executor.reason)
+
+
+def test_geofence_recovery_only_back_inside():
+    # ArduPilot's fence recovery: outside the fence a new script may run only while it comes back
+    a, h, g, _ = new_app(x=2.7, th=3.14159)
+    check(upload(g, S.Script(44, [S.Segment("LINE", 0.3, 0, 20.0, 0.0, 2.2, 0.0)])) == 0, "upload in")
+    arm_start(a, g, 44)
+    g.run(4.0, lambda: a.executor.state != M.TAILBOT_SCRIPT_RUNNING)
+    check(a.executor.state == M.TAILBOT_SCRIPT_DONE, "recovery script stopped: state %d reason %d"
+          % (a.executor.state, a.executor.reason))
+    check(h.car.x < a.params.get("FENCE_X"), "not back inside: x=%.3f" % h.car.x)
+    b, hb, gb, _ = new_app(x=2.7, th=0.0)
+    check(upload(gb, S.Script(45, [S.Segment("LINE", 0.3, 0, 20.0, 0.0, 3.5, 0.0)])) == 0, "upload out")
+    arm_start(b, gb, 45)
+    gb.run(3.0, lambda: b.executor.state != M.TAILBOT_SCRIPT_RUNNING)
+    check(b.executor.state == M.TAILBOT_SCRIPT_FAILED and b.executor.reason == M.TAILBOT_FAULT_FENCE,
+          "a script going further out was not stopped")
+    check(hb.car.x < 2.7 + 0.1, "went further out: x=%.3f" % hb.car.x)
 
 
 def test_mission_upload_download_and_reject():

@@ -1,0 +1,91 @@
+"""Fence breach handling on the ground station: named as a breach, and a recovery that only comes back."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from groundstation.fleet import fence as F
+from groundstation.fleet import scripts as FS
+from groundstation.fleet.session import CarSession
+from groundstation.fleet.words import fault_words
+from protocol import messages as M
+
+FENCE = (2.59, 2.135)
+
+
+def test_a_breach_reads_as_one():
+    assert "FENCE: geofence breach" in fault_words(M.TAILBOT_FAULT_FENCE, 7)
+    s = CarSession("r1", (1, 1))
+    s.receive(1.0, "TAILBOT_FAULT", 1, 1, {"code": M.TAILBOT_FAULT_TIMEOUT, "detail": 1, "time_boot_ms": 5})
+    assert F.breach(s, 0) is None
+    s.receive(2.0, "TAILBOT_FAULT", 1, 1, {"code": M.TAILBOT_FAULT_FENCE, "detail": 7, "time_boot_ms": 9})
+    assert F.breach(s, 0)["detail"] == 7 and F.breach(s, 2) is None
+    assert F.fence_of(s) == FENCE                                   # the firmware defaults until read
+
+
+@pytest.mark.parametrize("pose", [(-1.79, 2.16, math.pi / 2), (-1.79, 2.16, -math.pi / 2), (-1.79, 2.16, math.pi),
+                                  (-1.79, 2.16, 0.1), (2.62, 0.5, 0.0), (2.62, -0.5, 2.5), (-2.0, -2.2, -2.0)])
+def test_back_inside_never_goes_further_out_and_ends_inside(pose):
+    comp = F.back_inside(pose, FENCE, 9)
+    pts = FS.sample_script(pose, comp.script)
+    outs = [F.outside_by((p[0], p[1], p[2]), FENCE) for p in pts]
+    start = F.outside_by(pose, FENCE)
+    assert max(outs) <= max(start, 0.0) + 0.05                      # what the firmware allows a recovery
+    assert outs[-1] <= -0.2, (pose, outs[-1])                       # ends well inside
+
+
+class _Dispatcher:
+    def __init__(self) -> None:
+        self.jobs: list = []
+
+    def dispatch(self, car, script, *, label="", needs_tracking=True):
+        from groundstation.fleet.dispatch import Job
+
+        self.jobs.append(Job(car, script, label=label, needs_tracking=needs_tracking))
+        return self.jobs[-1]
+
+
+def _executive():
+    from types import SimpleNamespace
+
+    from groundstation.executive_multi import MultiObjectExecutive
+    from groundstation.fleet.dispatch import Job
+    from groundstation.scenario import load_scenario
+
+    sc = load_scenario("paper_split")
+    sessions = {c: CarSession(c, (i + 1, 1)) for i, c in enumerate(("r1", "r2"))}
+    fleet = SimpleNamespace(links={c: SimpleNamespace(session=s) for c, s in sessions.items()},
+                            dispatcher=_Dispatcher(), assign=lambda *a, **k: None, assignments={})
+    events = []
+    ex = MultiObjectExecutive(sc, fleet, SimpleNamespace(steps=[]), {"r1": 1, "r2": 2},
+                              event=lambda t, kind, **d: events.append((kind, d)))
+    ex.state, ex._poses = "running", {"r1": (-1.79, 2.16, math.pi / 2), "r2": (0.0, 0.0, 0.0)}
+    failed = Job("r1", F.back_inside((0.0, 2.3, 0.0), FENCE, 5).script, label="transfer", state="failed",
+                 reason="failed: fault code 12 FENCE", start=object())
+    ex.jobs = [failed]
+    ex._deadline = 1e9
+    sessions["r1"].receive(1.0, "TAILBOT_FAULT", 1, 1, {"code": M.TAILBOT_FAULT_FENCE, "detail": 7, "time_boot_ms": 9})
+    return ex, fleet, events
+
+
+def test_a_breach_brings_the_car_back_inside_once_then_stops_the_run():
+    ex, fleet, events = _executive()
+    ex._watch(2.0)
+    (rec,) = fleet.dispatcher.jobs
+    assert rec.car == "r1" and rec.label == "fence_recovery" and rec.state == "queued"   # not dropped with the step
+    assert [k for k, _ in events] == ["fence_recovery"] and not ex.done
+    pts = FS.sample_script(ex._poses["r1"], rec.script)
+    assert F.outside_by(tuple(pts[-1]), FENCE) < -0.2
+    rec.state = "failed"                                                 # the recovery fails too: stop at once
+    ex._watch(3.0)
+    assert ex.done and not ex.out.success
+    assert "r1 breached the geofence at (-1.79, 2.16)" in ex.out.reason and "back inside failed" in ex.out.reason
+
+
+def test_a_docked_car_outside_the_fence_stops_the_run_at_once():
+    ex, fleet, events = _executive()
+    ex._hall["r1"] = 2
+    ex._watch(2.0)
+    assert fleet.dispatcher.jobs == [] and ex.done and "docked to its partner" in ex.out.reason
