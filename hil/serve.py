@@ -12,7 +12,10 @@ JSON line on stdout,
 
 `links` and `source` being the arguments `tailbot run` takes, every port in it already bound and
 listened on by this server (the OS's choice for port 0, read off the sockets); it serves until
-SIGTERM or Ctrl-C, then exits 0. No ground station runs here: poses reach the cars only from
+SIGTERM or Ctrl-C, then exits 0. Every `--status-every` s (wall clock) it prints a status line on
+stderr with its achieved real-time factor (simulated s per wall s over that window, as Gazebo
+shows it), with a WARNING below 0.9x: a paced simulation that falls behind the wall clock moves
+the cars late against the ground station's time. No ground station runs here: poses reach the cars only from
 whoever connects (`tailbot run` tracks the stream and sends them), exactly as in a lab. The fault
 flags of `tailbot sim` work here too.
 
@@ -27,12 +30,52 @@ import json
 import signal
 import sys
 import threading
+import time
+from dataclasses import dataclass, field
 from typing import Any
 
 from groundstation.errors import BadInput
 from groundstation.scenario import load_scenario
 
 CAMERA_PORT_OFFSET = 1000          # default camera port: BASE_PORT + 1000 (6760 for 5760)
+RTF_WARN = 0.9                     # real-time factor below which the status line warns
+
+
+@dataclass
+class RealTimeMeter:
+    """Achieved real-time factor over windows of `every` wall seconds: `sample(sim_s)` returns a status
+    record when a window closed (else None); `total(sim_s)` the factor over the whole serve."""
+
+    every: float = 10.0
+    wall: Any = time.monotonic
+    _w0: float = field(default=-1.0, init=False)
+    _s0: float = 0.0
+    _wl: float = 0.0
+    _sl: float = 0.0
+
+    def sample(self, sim_s: float) -> dict[str, Any] | None:
+        w = self.wall()
+        if self._w0 < 0:
+            self._w0, self._s0, self._wl, self._sl = w, sim_s, w, sim_s
+            return None
+        if w - self._wl < self.every:
+            return None
+        rtf = (sim_s - self._sl) / (w - self._wl)
+        self._wl, self._sl = w, sim_s
+        return {"sim_s": round(sim_s, 1), "rtf": round(rtf, 3), "window_s": self.every, "slow": rtf < RTF_WARN}
+
+    def total(self, sim_s: float) -> float | None:
+        w = self.wall()
+        return round((sim_s - self._s0) / (w - self._w0), 3) if self._w0 >= 0 and w > self._w0 else None
+
+
+def status_line(st: dict[str, Any]) -> str:
+    line = f"tailbot sim serve: status: sim {st['sim_s']:.1f} s, real-time factor {st['rtf']:.2f}x " \
+           f"(last {st['window_s']:g} s) " + json.dumps({"event": "rtf", **st})
+    if st["slow"]:
+        line = ("tailbot sim serve: WARNING: real-time factor " + f"{st['rtf']:.2f}x < {RTF_WARN}x: the "
+                "simulation falls behind the wall clock (an overloaded machine); cars move late\n" + line)
+    return line
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -47,6 +90,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "--base-port 0); 0: a free port the OS chooses")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--camera-hz", type=float, default=10.0, help="camera frame rate (default 10)")
+    p.add_argument("--status-every", type=float, default=10.0,
+                   help="seconds between status lines with the achieved real-time factor (default 10; 0: none)")
     p.add_argument("--python", default="micropython", choices=("micropython", "cpython"),
                    help="interpreter for the firmware (default micropython)")
     p.add_argument("--heap", default=None, metavar="SIZE",
@@ -96,6 +141,8 @@ def main(args: argparse.Namespace) -> int:
     seed = sc.seed if args.seed is None else args.seed
     if not (args.camera_hz > 0):
         raise BadInput(f"--camera-hz must be > 0, got {args.camera_hz}")
+    if not (getattr(args, "status_every", 10.0) >= 0):
+        raise BadInput(f"--status-every must be >= 0 s, got {args.status_every}")
     ports, cam_port = listen_ports(args.base_port, args.camera_port, [r.id for r in sc.robots])
     extra = plan_from_args(getattr(args, "link_loss", None), getattr(args, "link_corrupt", None),
                            getattr(args, "link_outage", None) or (), getattr(args, "camera_dropout", None),
@@ -180,6 +227,7 @@ def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints:
     radio = faults.radio(RadioParams.from_table((sc.hil or {}).get("radio")))
     orch = Orchestrator(sc, seed, python=args.python, camera=True, realtime=True, radio_params=radio,
                         camera_hz=args.camera_hz, endpoints=endpoints, heap=args.heap)
+    meter: RealTimeMeter | None = None
     try:
         provision_firmware_params(orch, loop_pose_lag(orch, 0.05))
         if build is not None:
@@ -201,11 +249,17 @@ def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints:
         for n in notes:
             print(f"tailbot sim serve: {n}", file=sys.stderr, flush=True)
         print(json.dumps(ready_line(args.host, endpoints, camera, sc.name, seed)), flush=True)
+        every = float(getattr(args, "status_every", 10.0))
+        if every > 0:
+            meter = RealTimeMeter(every)
         while not stop.is_set():
             injector.before_step(orch.clock.now())
             orch.step_until(orch.clock.now() + 0.02)
             if live is not None:
                 live.observe_world(orch)
+            st = meter.sample(orch.clock.now()) if meter is not None else None
+            if st is not None:
+                print(status_line(st), file=sys.stderr, flush=True)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
@@ -213,7 +267,9 @@ def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints:
             live.close()
         camera.close()
         orch.close()
-    print(f"tailbot sim serve: stopped after {orch.clock.now():.1f} s", file=sys.stderr, flush=True)
+    rtf = meter.total(orch.clock.now()) if meter is not None else None
+    tail = f", real-time factor {rtf:.2f}x overall" if rtf is not None else ""
+    print(f"tailbot sim serve: stopped after {orch.clock.now():.1f} s{tail}", file=sys.stderr, flush=True)
     return 0
 
 

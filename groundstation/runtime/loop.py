@@ -148,7 +148,8 @@ class Runtime:
         self.fleet.poll(now)
         self.executive.update(now, fresh.poses, fresh.stopped)
         took = self.clock.now() - now
-        if took > self.cfg.stall_after:    # the links were served only by the heartbeat keeper meanwhile
+        stalled = took > self.cfg.stall_after
+        if stalled:
             self._event(now, "loop_stall", seconds=round(took, 3), state=str(getattr(self.executive, "state", "")))
         if self.on_cycle is not None:
             self.on_cycle(now)
@@ -156,7 +157,9 @@ class Runtime:
         if not self.executive.done:
             if sample.ended is not None:
                 self.stop_all(f"{sample.ended}; every car was stopped", kind="source")
-            else:
+            elif not stalled:
+                # after a stall the poses the guards judge are as old as the stall: the loop did not look
+                # (the camera thread kept tracking), so they are judged next cycle, after a fresh read
                 why = self.guards.check(now, getattr(self.fleet, "seen", {}),
                                         {c: link.session for c, link in self.fleet.links.items()})
                 if why is not None:

@@ -81,6 +81,10 @@ class TrackerPoses:
             if self.frame_ok is not None and not self.frame_ok(t):
                 return
             st = self.tracker.update(image, t)
+        self._publish(image, t, st)
+
+    def _publish(self, image: Any, t: float, st: Any) -> None:
+        """Make a tracked frame's state what `read` reports."""
         self.last_state = st
         self.last_image = image
         self.frames += 1
@@ -100,11 +104,15 @@ class TrackerPoses:
 
 
 class CameraPoses(TrackerPoses):
-    """A lab camera (any `FrameSource`) read in a background thread; the newest frame is tracked.
+    """A lab camera (any `FrameSource`) read in a background thread; the newest frame is tracked in a
+    second one.
 
     Why a thread: a camera or network stream blocks in `read()`; the control loop must keep polling
     the links at its own rate and notice a stream that stopped (the tracking guard then stops every
-    car), and older frames queued by the driver are useless for control.
+    car), and older frames queued by the driver are useless for control. Why tracking in another:
+    tracking a 1920x1080 frame took the loop's cycle, and under load (two busy processes beside a
+    run) a car's pose aged past the 1 s tracking limit while its script ran (issue 30); OpenCV's
+    detector releases the GIL, so it now runs beside the loop and only the newest frame is tracked.
     """
 
     def __init__(self, source: Any, tracker: Any, clock: Callable[[], float]) -> None:
@@ -113,11 +121,32 @@ class CameraPoses(TrackerPoses):
         self.clock = clock
         self._lock = threading.Lock()
         self._latest: tuple[Any, float] | None = None
+        self._tracked: tuple[Any, float, Any] | None = None     # newest tracked frame, its time and state
+        self._fresh = threading.Condition(self._lock)
         self._ended: str | None = None
         self._stop = threading.Event()
         self.frames_read = 0
         self._thread = threading.Thread(target=self._reader, name="tailbot-camera", daemon=True)
         self._thread.start()
+        self._tracking = threading.Thread(target=self._track_newest, name="tailbot-tracking", daemon=True)
+        self._tracking.start()
+
+    def _track_newest(self) -> None:
+        """Track the newest frame read, again and again (frames that came meanwhile are skipped)."""
+        while not self._stop.is_set():
+            with self._fresh:
+                while self._latest is None and not self._stop.is_set():
+                    self._fresh.wait(0.1)
+                latest, self._latest = self._latest, None
+            if latest is None:
+                continue
+            try:
+                st = self.tracker.update(latest[0], latest[1])
+            except Exception as exc:  # noqa: BLE001 - a tracker failure ends the stream, reported by the loop
+                self._ended = f"tracking failed: {type(exc).__name__}: {exc}"
+                return
+            with self._lock:
+                self._tracked = (latest[0], latest[1], st)
 
     def _reader(self) -> None:
         try:
@@ -154,16 +183,17 @@ class CameraPoses(TrackerPoses):
                 delay = (f.t - t_first) - (time.monotonic() - w_first)
                 if delay > 0:
                     self._stop.wait(delay)
-            with self._lock:
+            with self._fresh:
                 self._latest = (f.image, self.clock())
                 self.frames_read += 1
+                self._fresh.notify()
 
     def wait_first_frame(self, timeout: float) -> bool:
         """True once a frame has arrived (or False after `timeout` s, or when the stream ended)."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             with self._lock:
-                if self._latest is not None:
+                if self._latest is not None or self._tracked is not None or self.frames_read:
                     return True
             if self._ended is not None:
                 return False
@@ -172,9 +202,9 @@ class CameraPoses(TrackerPoses):
 
     def read(self, now: float) -> PoseSample:
         with self._lock:
-            latest, self._latest = self._latest, None
+            latest, self._tracked = self._tracked, None
         if latest is not None:
-            self.frame(latest[0], latest[1])
+            self._publish(*latest)
         s = super().read(now)
         if self._ended is not None and latest is None:
             return PoseSample(s.poses, s.stopped, s.captured, s.new, self._ended)
@@ -185,3 +215,4 @@ class CameraPoses(TrackerPoses):
         its own timeout: the thread is a daemon)."""
         self._stop.set()
         self._thread.join(timeout=3.0)
+        self._tracking.join(timeout=3.0)
