@@ -4,7 +4,8 @@ Why: the cars stop when no GCS heartbeat arrives for FS_GCS_TIMEOUT (1 s), and t
 thread that also plans, compiles, replans and renders; on a quiet 2-core machine a dispatch's
 compile held it for 1.0-1.3 s and both cars' failsafes stopped them (issue 30). The sessions keep
 their own cadence (5 Hz while armed); the keeper only fills a gap: when a link's last heartbeat is
-`max_gap` s old it sends one itself (through the link's `io_lock`, so frames and records never
+`max_gap` s old it sends one itself (0.25 s, checked every 25 ms: on a machine with 12 runnable
+processes on 2 cores the thread was measured to wake up to 0.2 s late, so the gap stays <= 0.5 s) (through the link's `io_lock`, so frames and records never
 interleave). Nothing else of the session runs here: reads, resends and pose feedback stay in the loop.
 Only for the wall clock: on the HIL's lockstep clock time does not pass while the loop computes.
 """
@@ -21,8 +22,8 @@ from groundstation.errors import LinkError
 class HeartbeatKeeper:
     """`start()` a daemon thread checking every `period` s; `stop()` ends it. `filled`: heartbeats it sent."""
 
-    def __init__(self, links: Mapping[str, Any], clock: Callable[[], float], *, max_gap: float = 0.3,
-                 period: float = 0.05) -> None:
+    def __init__(self, links: Mapping[str, Any], clock: Callable[[], float], *, max_gap: float = 0.25,
+                 period: float = 0.025) -> None:
         if not (0 < period < max_gap):
             raise ValueError(f"keeper period {period} must be > 0 and below max_gap {max_gap}")
         self.links = dict(links)

@@ -108,7 +108,7 @@ class Fleet:
                 pass
         return dict(zip(self.links, ops, strict=False))
 
-    def keep_heartbeats(self, clock: Callable[[], float], max_gap: float = 0.3) -> HeartbeatKeeper:
+    def keep_heartbeats(self, clock: Callable[[], float], max_gap: float = 0.25) -> HeartbeatKeeper:
         """Start the heartbeat keeper (wall-clock runs only; fleet/keeper.py says why)."""
         if self.keeper is None:
             self.keeper = HeartbeatKeeper(self.links, clock, max_gap=max_gap).start()
