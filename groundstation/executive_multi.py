@@ -48,6 +48,7 @@ class MultiConfig:
     #                                   rad only allows 0.33 m circles, on which the end never buckles)
     wind_radius: float = 0.25         # single-object hook circle (m)
     step_slack: float = 30.0          # s beyond the longest car's summed segment timeouts before a step is cut
+    pose_wait: float = 10.0           # s a step waits for a fresh pose of every car before the run stops
 
 
 def arrangement(sc: Scenario, poses: Mapping[str, Pose]) -> dict[str, int]:
@@ -171,6 +172,7 @@ class MultiObjectExecutive(RunExecutive):
         self.recoveries = 0
         self._fence_done: dict[str, int] = {}    # car -> faults already handled as a breach
         self._fence_tried: set[str] = set()      # cars already brought back inside once
+        self._pose_wait: float | None = None     # since when a step waits for fresh poses
 
     @staticmethod
     def cfg_wind(config: MultiConfig | None) -> float:
@@ -202,8 +204,16 @@ class MultiObjectExecutive(RunExecutive):
             self.finish(now, False, self._arming.error or "could not arm every car")
 
     def _next(self, now: float, poses: Mapping[str, Pose], stopped: Mapping[str, bool]) -> None:
-        if any(c not in poses for c in self.cars):
+        stale = [c for c in self.cars if c not in poses]
+        if stale:                           # the step is compiled from every car's fresh pose: wait, with a deadline
+            if self._pose_wait is None:
+                self._pose_wait = now
+                self.event(now, "wait", what="fresh pose", cars=", ".join(stale), within_s=self.cfg.pose_wait)
+            elif now - self._pose_wait > self.cfg.pose_wait:
+                self.finish(now, False, f"no fresh pose of {', '.join(stale)} within {self.cfg.pose_wait:g} s "
+                                        "before a step: the tracker falls behind the camera (an overloaded machine?)")
             return
+        self._pose_wait = None
         moving = [o.id for o in self.sc.objects if o.id in poses and not stopped.get(o.id, False)]
         if moving and now - self._idle_since < self.cfg.settle_timeout:
             return

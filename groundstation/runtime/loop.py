@@ -160,7 +160,7 @@ class Runtime:
             elif not stalled:
                 # after a stall the poses the guards judge are as old as the stall: the loop did not look
                 # (the camera thread kept tracking), so they are judged next cycle, after a fresh read
-                why = self.guards.check(now, getattr(self.fleet, "seen", {}),
+                why = self.guards.check(now, self._last_tracked(),
                                         {c: link.session for c, link in self.fleet.links.items()})
                 if why is not None:
                     self.stop_all(why, kind=self.guards.kind or "guard")
@@ -168,6 +168,17 @@ class Runtime:
         self._car_stop_acks(now)
         for obs in self.observers:
             obs(self, now)
+
+    def _last_tracked(self) -> dict[str, float]:
+        """Capture time of each entity's newest tracked pose, fresh enough to act on or not.
+
+        Why not only the fleet's `seen` (the fresh ones): under load a frame is tracked later than
+        `fresh_for` after its capture; the car is still tracked, only not fit to act on (issue 30:
+        a run was stopped "tracking lost for 11.3 s" right after an 11 s compile)."""
+        out = dict(getattr(self.fleet, "seen", {}))
+        for e, t in self.known.captured.items():
+            out[e] = max(out.get(e, t), t)
+        return out
 
     # --------------------------------------------------------------------------------------- stopping
     def _remote_stops(self) -> bool:

@@ -30,7 +30,7 @@ OPERATOR_EVENTS = {
     "fence_recovery": "{car} breached the geofence at {pose} ({outside_m} m out): bringing it back inside",
     "fence_stop": "{car} breached the geofence: {reason}",
     "step_deadline": "step {step} passed its deadline: {jobs} cut off",
-    "wait": "{car} script {script_id} ({label}) waits for {what}, at most {within_s} s",
+    "wait": "{car}{cars} waits for {what}, at most {within_s} s",
     "loop_stall": "control loop busy for {seconds} s ({state}): no reads, resends or pose feedback meanwhile",
 }
 
