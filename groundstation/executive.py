@@ -12,6 +12,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from groundstation.fleet import fence as F
 from groundstation.fleet import scripts as FS
 from groundstation.fleet.arming import Arming
 from groundstation.fleet.dispatch import Job, ScriptIds
@@ -274,6 +275,12 @@ class SingleObjectExecutive(RunExecutive):
         self.out.primitives.append(step.name)
         self.out.primitives_executed += 1
         session = self.fleet.links[self.car].session
+        if job.state == "failed" and F.breach(session, self._faults_before) is not None:
+            # the car is outside its fence: a next primitive from there would fail at once (never retried blind)
+            self.event(now, "fence_stop", car=self.car, reason="a breach stops a single-object run")
+            self.finish(now, False, f"{self.car} breached the geofence: run stopped (drive it inside by hand, "
+                                    "then run again)")
+            return
         why = interruption(job, session, self._faults_before, self._link_lost_seen)
         if why is not None and self.recoveries < self.cfg.max_recoveries:
             self.recoveries += 1

@@ -89,3 +89,23 @@ def test_a_docked_car_outside_the_fence_stops_the_run_at_once():
     ex._hall["r1"] = 2
     ex._watch(2.0)
     assert fleet.dispatcher.jobs == [] and ex.done and "docked to its partner" in ex.out.reason
+
+
+def test_a_single_object_run_stops_at_a_breach_instead_of_retrying():
+    from types import SimpleNamespace
+
+    from groundstation.executive import SingleObjectExecutive
+    from groundstation.fleet.dispatch import Job
+    from groundstation.scenario import load_scenario
+
+    sc = load_scenario("paper_fig3_9")
+    s = CarSession("r1", (1, 1))
+    fleet = SimpleNamespace(links={"r1": SimpleNamespace(session=s)}, assign=lambda *a, **k: None)
+    planner = SimpleNamespace(retry_step=lambda: None)
+    ex = SingleObjectExecutive(sc, fleet, planner)
+    step = SimpleNamespace(name="push", phi=0.0, object_after=(0, 0, 0), object_before=(0, 0, 0))
+    ex.state, ex._current, ex._faults_before = "running", step, 0
+    ex._job = Job("r1", F.back_inside((0.0, 2.3, 0.0), FENCE, 5).script, state="failed", reason="fence")
+    s.receive(1.0, "TAILBOT_FAULT", 1, 1, {"code": M.TAILBOT_FAULT_FENCE, "detail": 2, "time_boot_ms": 9})
+    ex._watch(2.0)
+    assert ex.done and not ex.out.success and "breached the geofence" in ex.out.reason
