@@ -15,6 +15,7 @@ again could only undo it).
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -49,6 +50,7 @@ class MultiConfig:
     wind_radius: float = 0.25         # single-object hook circle (m)
     step_slack: float = 30.0          # s beyond the longest car's summed segment timeouts before a step is cut
     pose_wait: float = 10.0           # s a step waits for a fresh pose of every car before the run stops
+    compile_in_thread: bool = False   # compile steps beside the loop (wall clock; never in the lockstep HIL)
 
 
 def arrangement(sc: Scenario, poses: Mapping[str, Pose]) -> dict[str, int]:
@@ -173,6 +175,8 @@ class MultiObjectExecutive(RunExecutive):
         self._fence_done: dict[str, int] = {}    # car -> faults already handled as a breach
         self._fence_tried: set[str] = set()      # cars already brought back inside once
         self._pose_wait: float | None = None     # since when a step waits for fresh poses
+        self.compile_in_thread = self.cfg.compile_in_thread
+        self._compiling: tuple[threading.Thread, list[Any]] | None = None
 
     @staticmethod
     def cfg_wind(config: MultiConfig | None) -> float:
@@ -193,7 +197,47 @@ class MultiObjectExecutive(RunExecutive):
             self._do_resync(now)
         elif self.state == "idle":
             self._next(now, poses, stopped)
+        elif self.state == "compiling":
+            self._compiled(now)
         return self.out
+
+    def _compile(self, now: float, work: Callable[[], list[list[Any]]]) -> bool:
+        """`self._waves = work()`: here, or (`compile_in_thread`, the lab's wall clock) in a thread while
+        the loop goes on tracking, feeding poses and serving the links; True when it went to the thread.
+
+        Why: a step's compile held the lab loop 1-1.5 s alone and 7-13 s on a loaded machine; meanwhile
+        no pose reached the cars and the guards saw tracking as lost (issue 30). The lockstep HIL
+        compiles inline: its simulated time does not pass meanwhile, which keeps it deterministic."""
+        if not self.compile_in_thread:
+            self._waves = work()
+            return False
+        box: list[Any] = []
+
+        def run() -> None:
+            try:
+                box.append(("ok", work()))
+            except BaseException as exc:  # noqa: BLE001 - handed to the loop's thread, raised there
+                box.append(("error", exc))
+
+        t = threading.Thread(target=run, name="tailbot-compile", daemon=True)
+        self._compiling = (t, box)
+        self.state = "compiling"
+        self.event(now, "compiling", step=self.k)
+        t.start()
+        return True
+
+    def _compiled(self, now: float) -> None:
+        assert self._compiling is not None
+        t, box = self._compiling
+        if t.is_alive() or not box:
+            return
+        self._compiling = None
+        kind, value = box[0]
+        if kind == "error":
+            raise value
+        self._waves = value
+        self._dispatch_wave(now)
+        self.state = "running"
 
     def _arm(self, now: float) -> None:
         armed = self._arming.update(now)
@@ -260,7 +304,8 @@ class MultiObjectExecutive(RunExecutive):
             self._waves = [splits]
         else:
             self._after_split = []
-            self._waves = self._compile_waves(list(step), cur, ctx)
+            if self._compile(now, lambda: self._compile_waves(list(step), cur, ctx)):
+                return
         self._dispatch_wave(now)
         self.state = "running"
 
@@ -403,7 +448,10 @@ class MultiObjectExecutive(RunExecutive):
             rest, self._after_split = self._after_split, []
             cur = {c: self._poses[c] for c in self.cars if c in self._poses}
             self.event(now, "split_done", step=self.k, poses={c: [round(v, 3) for v in p] for c, p in cur.items()})
-            self._waves = self._compile_waves(rest, cur, self._ctx(self._poses)) if rest else []
+            ctx = self._ctx(self._poses)
+            self._waves = []
+            if rest and self._compile(now, lambda: self._compile_waves(rest, cur, ctx)):
+                return
         if not failed and self._waves:
             self._dispatch_wave(now)
             return

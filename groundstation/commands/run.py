@@ -131,6 +131,8 @@ def run(args: argparse.Namespace) -> int:
             if not checks.passed:
                 return _refused(sc, folder, rec, log, clock, seed, checks, args.json)
             execu = make(fleet, LiveSysids(links), log.event)
+            if hasattr(execu, "compile_in_thread"):
+                execu.compile_in_thread = True        # compile beside the loop: poses and links go on meanwhile
             guards = Guards([r.id for r in sc.robots] + [o.id for o in sc.objects],
                             GuardConfig(tracking_lost_after=args.tracking_timeout, max_time=args.max_time,
                                         link_lost_after=max(args.connect_timeout, 5.0), budget_label="wall-clock"),

@@ -1,0 +1,47 @@
+"""The multi executive compiles a step beside the loop on the wall clock (issue 30), inline in the HIL."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from test_fleet_fence import _executive
+
+from groundstation.fleet.actions import CompiledAction
+from groundstation.mocct import recipes as R
+
+
+def _wave():
+    return [[CompiledAction("transit", {"r1": R.transit((0.0, 0.0, 0.0), (1.0, 0.0), 77)}, None)]]
+
+
+def test_a_threaded_compile_lets_the_loop_go_on_then_dispatches():
+    ex, fleet, events = _executive()
+    ex.jobs, ex.compile_in_thread = [], True
+
+    def slow():
+        time.sleep(0.3)
+        return _wave()
+
+    assert ex._compile(0.0, slow) is True and ex.state == "compiling"
+    ex.update(0.05, {}, {})                                  # the loop goes on: nothing dispatched yet
+    assert fleet.dispatcher.jobs == [] and ex.state == "compiling"
+    time.sleep(0.5)
+    ex.update(1.0, {}, {})
+    assert ex.state == "running" and [j.script.script_id for j in fleet.dispatcher.jobs] == [77]
+    assert ("compiling", {"step": 0}) in events
+
+
+def test_inline_compile_by_default_and_errors_reach_the_loop():
+    ex, fleet, _ = _executive()
+    ex.jobs = []
+    assert ex._compile(0.0, _wave) is False and ex._waves and ex.state == "running"
+    ex.compile_in_thread = True
+
+    def bad():
+        raise ValueError("no room to dock")
+
+    ex._compile(0.0, bad)
+    time.sleep(0.1)
+    with pytest.raises(ValueError, match="no room to dock"):
+        ex.update(0.2, {}, {})
