@@ -82,6 +82,17 @@ class Fleet:
             self._next_pose_log = now + self._pose_log_period
             self.recorder.event(now, "poses", entities={k: [round(v, 4) for v in p] for k, p in poses.items()})
 
+    def tracked(self, captured: Mapping[str, float]) -> None:
+        """Capture times of every entity's newest tracked pose, fresh enough to forward or not.
+
+        Why: `seen` judges tracking (the monitor's `tracking_lost`, the start gate); a pose too old to
+        forward (`fresh_for`) is still a tracked car. Under load the tracker lagged 0.3-0.6 s behind
+        the camera, no pose counted as fresh, and running scripts failed "pose is 1.0 s old" on cars
+        that were tracked all along (issue 30); whether the car has poses enough is its own failsafe's
+        call (FS_POSE_TIMEOUT)."""
+        for eid, t in captured.items():
+            self.seen[eid] = max(self.seen.get(eid, -1e18), float(t))
+
     def pose_age(self, car: str, now: float) -> float | None:
         """Age of the oldest pose the car depends on (its own and its target's); None if never seen."""
         ids = [car] + ([self.assignments[car].target] if self.assignments.get(car, Assignment()).target else [])

@@ -144,6 +144,9 @@ class Runtime:
         sample = self.poses.read(now)
         self.known.update(sample)
         fresh = sample.fresh(now, self.cfg.fresh_for)
+        tracked = getattr(self.fleet, "tracked", None)
+        if tracked is not None:
+            tracked(sample.captured)
         self.fleet.feed_poses(now, fresh.poses, fresh.stopped, captured=fresh.captured)
         self.fleet.poll(now)
         self.executive.update(now, fresh.poses, fresh.stopped)
@@ -160,7 +163,7 @@ class Runtime:
             elif not stalled:
                 # after a stall the poses the guards judge are as old as the stall: the loop did not look
                 # (the camera thread kept tracking), so they are judged next cycle, after a fresh read
-                why = self.guards.check(now, self._last_tracked(),
+                why = self.guards.check(now, getattr(self.fleet, "seen", {}),
                                         {c: link.session for c, link in self.fleet.links.items()})
                 if why is not None:
                     self.stop_all(why, kind=self.guards.kind or "guard")
@@ -168,17 +171,6 @@ class Runtime:
         self._car_stop_acks(now)
         for obs in self.observers:
             obs(self, now)
-
-    def _last_tracked(self) -> dict[str, float]:
-        """Capture time of each entity's newest tracked pose, fresh enough to act on or not.
-
-        Why not only the fleet's `seen` (the fresh ones): under load a frame is tracked later than
-        `fresh_for` after its capture; the car is still tracked, only not fit to act on (issue 30:
-        a run was stopped "tracking lost for 11.3 s" right after an 11 s compile)."""
-        out = dict(getattr(self.fleet, "seen", {}))
-        for e, t in self.known.captured.items():
-            out[e] = max(out.get(e, t), t)
-        return out
 
     # --------------------------------------------------------------------------------------- stopping
     def _remote_stops(self) -> bool:

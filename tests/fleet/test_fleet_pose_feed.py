@@ -3,6 +3,8 @@ constant (what the firmware's POSE_LAG compensation assumes)."""
 
 from __future__ import annotations
 
+import pytest
+
 from groundstation.fleet.session import CarSession, PoseFeed
 
 
@@ -44,3 +46,16 @@ def test_stale_poses_are_never_resent_and_a_clock_reset_resends():
     assert _poses(s.poll(6.7)) == []                          # older than pose_max_age (0.5 s) on arrival
     s.set_pose(1, PoseFeed(1.0, 2.0, 0.0, at=0.5))            # a source whose clock restarted
     assert len(_poses(s.poll(0.6))) == 1
+
+
+def test_tracking_age_counts_poses_too_old_to_forward():
+    """A pose older than the forwarding limit is still a tracked car (issue 30): `tracked` keeps its
+    capture time for the monitor and the start gate; only fresh poses are forwarded."""
+    from groundstation.fleet.loop import Fleet
+
+    f = Fleet({})
+    f.feed_poses(10.0, {"r1": (0.0, 0.0, 0.0)}, captured=9.9)
+    f.tracked({"r1": 10.3, "o1": 10.2})                 # tracked 0.4 s late: not forwarded, still tracked
+    assert f.pose_age("r1", 10.7) == pytest.approx(0.4) and f.seen["o1"] == 10.2
+    f.tracked({"r1": 10.0})                             # an older capture never moves it back
+    assert f.seen["r1"] == 10.3
