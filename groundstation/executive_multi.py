@@ -176,7 +176,8 @@ class MultiObjectExecutive(RunExecutive):
         self._fence_tried: set[str] = set()      # cars already brought back inside once
         self._pose_wait: float | None = None     # since when a step waits for fresh poses
         self.compile_in_thread = self.cfg.compile_in_thread
-        self._compiling: tuple[threading.Thread, list[Any]] | None = None
+        self._compiling: tuple[threading.Thread, list[Any], Callable[[float, Any], None]] | None = None
+        self._replanned = False                  # the plan was just re-made (in a thread): plan its first step
 
     @staticmethod
     def cfg_wind(config: MultiConfig | None) -> float:
@@ -197,19 +198,39 @@ class MultiObjectExecutive(RunExecutive):
             self._do_resync(now)
         elif self.state == "idle":
             self._next(now, poses, stopped)
-        elif self.state == "compiling":
+        elif self.state in ("compiling", "replanning"):
             self._compiled(now)
         return self.out
 
-    def _compile(self, now: float, work: Callable[[], list[list[Any]]]) -> bool:
-        """`self._waves = work()`: here, or (`compile_in_thread`, the lab's wall clock) in a thread while
-        the loop goes on tracking, feeding poses and serving the links; True when it went to the thread.
+    def _replan_done(self, now: float, new: Any) -> None:
+        if isinstance(new, Exception):
+            self.event(now, "replan_failed", step=self.k, error=str(new))
+        else:
+            self.event(now, "replan", step=self.k, steps=len(new.steps))
+            self.plan, self.k = new, 0
+        if self.state == "replanning":          # from the thread: the next cycle plans the step
+            self.state, self._replanned = "idle", True
 
-        Why: a step's compile held the lab loop 1-1.5 s alone and 7-13 s on a loaded machine; meanwhile
-        no pose reached the cars and the guards saw tracking as lost (issue 30). The lockstep HIL
-        compiles inline: its simulated time does not pass meanwhile, which keeps it deterministic."""
+    def _compile(self, now: float, work: Callable[[], list[list[Any]]]) -> bool:
+        """`self._waves = work()`, then the wave is dispatched (`_offload`); True when it went to the thread."""
+        def then(now: float, waves: list[list[Any]]) -> None:
+            self._waves = waves
+            if self.state == "compiling":
+                self._dispatch_wave(now)
+                self.state = "running"
+
+        return self._offload(now, "compiling", work, then)
+
+    def _offload(self, now: float, state: str, work: Callable[[], Any], then: Callable[[float, Any], None]) -> bool:
+        """`then(now, work())`: here, or (`compile_in_thread`, the lab's wall clock) in a thread while the
+        loop goes on tracking, feeding poses and serving the links, in state `state`; True when it went
+        to the thread (the caller returns; `then` runs in the loop's thread when the work is done).
+
+        Why: a step's compile held the lab loop 1-1.5 s alone and 7-13 s on a loaded machine, a re-plan
+        5-8 s; meanwhile no pose reached the cars and the guards saw tracking as lost (issue 30). The
+        lockstep HIL computes inline: its simulated time does not pass meanwhile (deterministic)."""
         if not self.compile_in_thread:
-            self._waves = work()
+            then(now, work())
             return False
         box: list[Any] = []
 
@@ -219,25 +240,23 @@ class MultiObjectExecutive(RunExecutive):
             except BaseException as exc:  # noqa: BLE001 - handed to the loop's thread, raised there
                 box.append(("error", exc))
 
-        t = threading.Thread(target=run, name="tailbot-compile", daemon=True)
-        self._compiling = (t, box)
-        self.state = "compiling"
-        self.event(now, "compiling", step=self.k)
+        t = threading.Thread(target=run, name=f"tailbot-{state}", daemon=True)
+        self._compiling = (t, box, then)
+        self.state = state
+        self.event(now, state, step=self.k)
         t.start()
         return True
 
     def _compiled(self, now: float) -> None:
         assert self._compiling is not None
-        t, box = self._compiling
+        t, box, then = self._compiling
         if t.is_alive() or not box:
             return
         self._compiling = None
         kind, value = box[0]
         if kind == "error":
             raise value
-        self._waves = value
-        self._dispatch_wave(now)
-        self.state = "running"
+        then(now, value)
 
     def _arm(self, now: float) -> None:
         armed = self._arming.update(now)
@@ -266,15 +285,20 @@ class MultiObjectExecutive(RunExecutive):
             # formula already holds: re-planning would only move delivered objects again
             self.finish(now, True, "goal formula satisfied")
             return
-        if self.k > 0 and self._diverged(poses) and self.replan is not None and self.out.replans < self.cfg.max_replans:
+        replanned, self._replanned = self._replanned, False
+        if (self.k > 0 and not replanned and self._diverged(poses) and self.replan is not None
+                and self.out.replans < self.cfg.max_replans):
             self.out.replans += 1
-            try:
-                new = self.replan(poses)
-            except Exception as exc:  # noqa: BLE001 - an unplannable world: go on with the old plan
-                self.event(now, "replan_failed", step=self.k, error=str(exc))
-            else:
-                self.event(now, "replan", step=self.k, steps=len(new.steps))
-                self.plan, self.k = new, 0
+            world = dict(poses)
+
+            def replan() -> Any:
+                try:
+                    return self.replan(world)
+                except Exception as exc:  # noqa: BLE001 - an unplannable world: go on with the old plan
+                    return exc
+
+            if self._offload(now, "replanning", replan, self._replan_done):
+                return
         if self.k >= len(self.plan.steps):
             ok = formula_holds(self.sc, poses)
             self.finish(now, ok, "goal formula satisfied" if ok else "plan finished but the formula does not hold")

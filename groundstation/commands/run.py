@@ -31,7 +31,7 @@ from groundstation.fleet.loop import Fleet
 from groundstation.fleet.records import RunRecorder, new_run_dir
 from groundstation.preflight import Checklist, parse_skips, preflight, run_plan
 from groundstation.runtime import CameraPoses, GuardConfig, Guards, OperatorLog, Runtime, WallClock
-from groundstation.runtime.lab import LiveSysids, parse_links, signing_key, wait_for_cars
+from groundstation.runtime.lab import LiveSysids, freeze_heap, parse_links, signing_key, wait_for_cars
 from groundstation.runtime.loop import RunEnd
 from groundstation.runtime.result import run_result, write_run_report
 from groundstation.scenario import Scenario, load_scenario
@@ -138,6 +138,7 @@ def run(args: argparse.Namespace) -> int:
                                         link_lost_after=max(args.connect_timeout, 5.0), budget_label="wall-clock"),
                             start=clock.now())
             runtime = Runtime(fleet, execu, clock, poses, guards, log=log)
+            freeze_heap()                             # no stop-the-world collection of the setup's objects
             if live is not None:
                 live.attach(runtime)
                 live.camera(poses)

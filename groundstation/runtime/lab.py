@@ -7,6 +7,7 @@ frames arrive but are dropped for their signature) reads differently from a dead
 
 from __future__ import annotations
 
+import gc
 import sys
 import time
 from collections.abc import Iterator, Mapping
@@ -16,6 +17,18 @@ from groundstation.errors import BadInput, LinkError
 from groundstation.fleet.link import CarLink, check_url, read_key_file
 from groundstation.fleet.loop import Fleet
 from groundstation.scenario import Scenario
+
+
+def freeze_heap() -> None:
+    """Collect once, then move every object alive now (modules, scenario, plan, OpenCV, the dialect) out
+    of the cyclic collector's reach (`gc.freeze`), before the lab loop starts.
+
+    Why: a full (generation 2) collection stops every thread while it walks every object; on a loaded
+    machine one took over 1 s during a re-plan, and the heartbeat keeper, the tracking thread and the
+    loop all stopped with it (GCS heartbeat gap 1.04 s; tracking "lost" 8 s; issue 30). Measured on
+    the re-plan alone: gen-2 pause 0.44 s and a 10 ms sleeper woken 0.43 s late; frozen: 0.07 s."""
+    gc.collect()
+    gc.freeze()
 
 
 def signing_diagnosis(link: CarLink) -> str | None:

@@ -45,3 +45,16 @@ def test_inline_compile_by_default_and_errors_reach_the_loop():
     time.sleep(0.1)
     with pytest.raises(ValueError, match="no room to dock"):
         ex.update(0.2, {}, {})
+
+
+def test_a_threaded_replan_hands_the_new_plan_to_the_next_cycle():
+    from types import SimpleNamespace
+
+    ex, fleet, events = _executive()
+    ex.compile_in_thread, ex.k, ex.state = True, 2, "idle"
+    new = SimpleNamespace(steps=[["a"], ["b"]])
+    assert ex._offload(0.0, "replanning", lambda: new, ex._replan_done) is True and ex.state == "replanning"
+    time.sleep(0.1)
+    ex._compiled(0.2)
+    assert ex.plan is new and ex.k == 0 and ex.state == "idle" and ex._replanned
+    assert ("replan", {"step": 2, "steps": 2}) in events
