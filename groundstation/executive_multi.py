@@ -280,9 +280,10 @@ class MultiObjectExecutive(RunExecutive):
         moving = [o.id for o in self.sc.objects if o.id in poses and not stopped.get(o.id, False)]
         if moving and now - self._idle_since < self.cfg.settle_timeout:
             return
-        if self.k > 0 and self._diverged(poses) and formula_holds(self.sc, poses):
-            # the step ended differently from the plan (e.g. a bystander object nudged) but the goal
-            # formula already holds: re-planning would only move delivered objects again
+        if self.k > 0 and formula_holds(self.sc, poses):
+            # the goal formula holds after a step (the plan's steps ended, a step ended differently from
+            # the plan, or a re-plan from the tracked world, which moves delivered objects again as it
+            # knows no delivered state, got there early): going on could only undo it
             self.finish(now, True, "goal formula satisfied")
             return
         replanned, self._replanned = self._replanned, False
