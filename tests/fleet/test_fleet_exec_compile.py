@@ -58,3 +58,16 @@ def test_a_threaded_replan_hands_the_new_plan_to_the_next_cycle():
     ex._compiled(0.2)
     assert ex.plan is new and ex.k == 0 and ex.state == "idle" and ex._replanned
     assert ("replan", {"step": 2, "steps": 2}) in events
+
+
+def test_the_run_is_done_once_the_formula_holds_after_a_step():
+    """A re-plan from the tracked world moves delivered objects again (it knows no delivered state):
+    once the formula holds after a step, the run ends, whatever steps the plan has left."""
+    from types import SimpleNamespace
+
+    ex, fleet, _ = _executive()
+    ex.state, ex.k, ex.plan = "idle", 1, SimpleNamespace(steps=[["s1"], ["dock again"]], bundles=None)
+    at = {"o1": (-0.8, 0.0), "o2": (-0.7, 0.05), "o3": (-0.85, -0.1), "o4": (0.3, 1.5), "o5": (0.3, -1.5)}
+    poses = {"r1": (0.0, 1.0, 0.0), "r2": (0.0, -1.0, 0.0)} | {o: (x, y, 0.0) for o, (x, y) in at.items()}
+    ex.update(10.0, poses, {k: True for k in poses})
+    assert ex.done and ex.out.success and fleet.dispatcher.jobs == []
