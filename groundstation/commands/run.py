@@ -24,6 +24,7 @@ from groundstation.commands.preflight import (
     check_numbers,
     limits,
     open_camera,
+    warm_up,
 )
 from groundstation.errors import BadInput, CameraError, LinkError
 from groundstation.fleet.link import CarLink
@@ -116,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
         fleet: Fleet | None = None
         poses: CameraPoses | None = None
         try:
+            warm_up()     # OpenCV's import holds the interpreter ~1 s: before the links (and their heartbeats) start
             links = {car: CarLink.open(car, url, sysid=None, recorder=log, key=key) for car, url in urls.items()}
             fleet = Fleet(links, recorder=log)
             fleet.keep_heartbeats(clock.now)          # planning and compiling must not starve the cars' failsafe
