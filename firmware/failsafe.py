@@ -26,6 +26,7 @@ class Failsafe:
         self.gcs_lost = False
         self.fence_sid = -1       # script the fence reference belongs to
         self.fence_ref = 0.0      # m outside allowed (a recovery script started outside; only shrinks)
+        self.fence_out = 0.0      # m outside at the last breach (until the car is seen inside again)
 
     def check(self, now):
         """Returns True when motion is allowed this tick."""
@@ -54,11 +55,17 @@ class Failsafe:
                 out = max(abs(est.x) - p.get("FENCE_X"), abs(est.y) - p.get("FENCE_Y"))
                 sid = ex.script_id()
                 if sid != self.fence_sid:
+                    # a script started outside (now, or at the last breach: a late fix may have moved the
+                    # estimate since) is a recovery: it may run while it does not go further out
                     self.fence_sid = sid
-                    self.fence_ref = out if out > 0.0 else 0.0
-                elif out < self.fence_ref:
-                    self.fence_ref = out if out > 0.0 else 0.0
-                if out > (self.fence_ref + 0.05 if self.fence_ref > 0.0 else 0.0):
+                    ref = self.fence_out if self.fence_out > out else out
+                    self.fence_ref = ref if ref > 0.0 else 0.0
+                elif 0.0 < out < self.fence_ref:
+                    self.fence_ref = out
+                if out <= 0.0:
+                    self.fence_out = 0.0
+                elif out > (self.fence_ref + 0.05 if self.fence_ref > 0.0 else 0.0):
+                    self.fence_out = out
                     app.event(_MAV_SEVERITY_CRITICAL, "failsafe: geofence breach at (%.2f, %.2f)" % (est.x, est.y))
                     ex.abort(4, _TAILBOT_FAULT_FENCE)
         if ex.state != 2 and app.mode == _TAILBOT_MODE_SCRIPT:

@@ -215,6 +215,19 @@ def test_geofence_recovery_only_back_inside():
     check(b.executor.state == M.TAILBOT_SCRIPT_FAILED and b.executor.reason == M.TAILBOT_FAULT_FENCE,
           "a script going further out was not stopped")
     check(hb.car.x < 2.7 + 0.1, "went further out: x=%.3f" % hb.car.x)
+    # the recovery right after a breach: allowed as far out as the breach was, even if the estimate
+    # at its start reads inside; it ends inside
+    c, hc, gc_, _ = new_app(x=2.3, th=0.0)
+    check(upload(gc_, S.Script(46, [S.Segment("LINE", 0.4, 0, 20.0, 0.0, 3.5, 0.0)])) == 0, "upload breach")
+    arm_start(c, gc_, 46)
+    gc_.run(3.0, lambda: c.executor.state != M.TAILBOT_SCRIPT_RUNNING)
+    check(c.executor.reason == M.TAILBOT_FAULT_FENCE and c.failsafe.fence_out > 0.0, "no breach recorded")
+    c.failsafe.fence_out = 0.2                   # as if the breach had been found 0.2 m out
+    check(upload(gc_, S.Script(47, [S.Segment("LINE", -0.3, 0, 20.0, 0.0, 2.0, 0.0)])) == 0, "upload back")
+    gc_.command(M.TAILBOT_CMD_SCRIPT_START, 47.0)
+    gc_.run(5.0, lambda: c.executor.state != M.TAILBOT_SCRIPT_RUNNING)
+    check(c.executor.state == M.TAILBOT_SCRIPT_DONE, "recovery after a breach stopped: reason %d" % c.executor.reason)
+    check(hc.car.x < c.params.get("FENCE_X") and c.failsafe.fence_out == 0.0, "not back inside: x=%.3f" % hc.car.x)
 
 
 def test_mission_upload_download_and_reject():
