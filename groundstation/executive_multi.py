@@ -174,6 +174,7 @@ class MultiObjectExecutive(RunExecutive):
         self.recoveries = 0
         self._fence_done: dict[str, int] = {}    # car -> faults already handled as a breach
         self._fence_tried: set[str] = set()      # cars already brought back inside once
+        self._fence_handled: list[Job] = []      # failed jobs already judged for a breach
         self._pose_wait: float | None = None     # since when a step waits for fresh poses
         self.compile_in_thread = self.cfg.compile_in_thread
         self._compiling: tuple[threading.Thread, list[Any], Callable[[float, Any], None]] | None = None
@@ -418,15 +419,22 @@ class MultiObjectExecutive(RunExecutive):
         while docked), the step then counts as failed; a second breach or a failed recovery stops the
         run with the breach as the reason. True when the run was stopped."""
         for j in list(self.jobs):
-            if j.state != "failed":
+            if j.state != "failed" or any(j is h for h in self._fence_handled):
                 continue
             session = self.fleet.links[j.car].session
             seen = max(self._faults_before.get(j.car, 0), self._fence_done.get(j.car, 0))
             f = F.breach(session, seen)
             if j.label != "fence_recovery" and f is None:
                 continue
+            self._fence_handled.append(j)
             self._fence_done[j.car] = len(session.faults)
             pose = self._poses.get(j.car)
+            if (j.label == "fence_recovery" and f is None and pose is not None
+                    and F.outside_by(pose, F.fence_of(session)) < -0.05):
+                # back inside, though its script did not end as compiled (measured: a segment timed out
+                # after the arc had brought the car 0.3 m inside)
+                self.event(now, "fence_recovered", car=j.car, pose=[round(v, 3) for v in pose], reason=j.reason)
+                continue
             where = f" at ({pose[0]:.2f}, {pose[1]:.2f})" if pose is not None else ""
             why = ("bringing it back inside failed" if j.label == "fence_recovery" or j.car in self._fence_tried
                    else "it is docked to its partner" if self._hall.get(j.car) == 2

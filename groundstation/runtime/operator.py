@@ -28,6 +28,7 @@ OPERATOR_EVENTS = {
     "resynced": "re-synchronised {car}{cars} after {after_s} s: continuing",
     "signing_mismatch": "{car}: {reason}",
     "fence_recovery": "{car} breached the geofence at {pose} ({outside_m} m out): bringing it back inside",
+    "fence_recovered": "{car} is back inside the geofence at {pose}",
     "fence_stop": "{car} breached the geofence: {reason}",
     "step_deadline": "step {step} passed its deadline: {jobs} cut off",
     "wait": "{car}{cars} waits for {what}, at most {within_s} s",

@@ -109,3 +109,14 @@ def test_a_single_object_run_stops_at_a_breach_instead_of_retrying():
     s.receive(1.0, "TAILBOT_FAULT", 1, 1, {"code": M.TAILBOT_FAULT_FENCE, "detail": 2, "time_boot_ms": 9})
     ex._watch(2.0)
     assert ex.done and not ex.out.success and "breached the geofence" in ex.out.reason
+
+
+def test_a_recovery_that_timed_out_inside_the_fence_counts_as_back_inside():
+    ex, fleet, events = _executive()
+    ex._watch(2.0)
+    (rec,) = fleet.dispatcher.jobs
+    rec.state, rec.reason = "failed", "failed: fault code 1 TIMEOUT"          # its last segment timed out ...
+    ex._poses["r1"] = (-1.8, 1.8, -math.pi / 2)                              # ... with the car 0.33 m inside
+    ex._watch(3.0)
+    ex._watch(3.1)                                                            # judged once
+    assert not ex.done and [k for k, _ in events].count("fence_recovered") == 1
