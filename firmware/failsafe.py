@@ -2,7 +2,9 @@
 # while running, geofence, disarm / emergency stop. Any trip stops the motors at once.
 # Geofence as ArduPilot's: a breach fails the script (FENCE, not INTERNAL); a script started while
 # outside is the ground station's recovery and may run as long as it does not go further out
-# (the car may only come back; once inside the fence holds in full again).
+# (the car may only come back; once inside the fence holds in full again). The 0.15 m a recovery may
+# go beyond where it started: the stop from 0.4 m/s at SPD_ACCEL 3 (0.03 m) plus a late pose fix's
+# jump of the estimate (0.09 m measured on the lab path under load); the walls lie 0.37 m further.
 # dialect constants (protocol/tailbot.xml; tests/firmware/test_fw_budget.py checks them)
 try:
     from micropython import const
@@ -64,7 +66,7 @@ class Failsafe:
                     self.fence_ref = out
                 if out <= 0.0:
                     self.fence_out = 0.0
-                elif out > (self.fence_ref + 0.05 if self.fence_ref > 0.0 else 0.0):
+                elif out > (self.fence_ref + 0.15 if self.fence_ref > 0.0 else 0.0):
                     self.fence_out = out
                     app.event(_MAV_SEVERITY_CRITICAL, "failsafe: geofence breach at (%.2f, %.2f)" % (est.x, est.y))
                     ex.abort(4, _TAILBOT_FAULT_FENCE)

@@ -4,7 +4,8 @@ Why: the firmware fails a script whose car leaves the FENCE_X x FENCE_Y box (TAI
 any later script of a car still outside would fail at its first tick, so retrying blind cannot work
 (issue 30: every later script of r1 failed "at once with the same breach"). ArduPilot's fence either
 brings the vehicle back inside or stops; here the executive sends one `back_inside` script (the
-firmware lets a script started outside run as long as it does not go further out), else it stops
+firmware lets a script started outside, or right after a breach, run while it goes at most 0.15 m
+further out), else it stops
 the run with the breach as the reason.
 """
 

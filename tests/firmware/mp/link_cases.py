@@ -214,7 +214,7 @@ def test_geofence_recovery_only_back_inside():
     gb.run(3.0, lambda: b.executor.state != M.TAILBOT_SCRIPT_RUNNING)
     check(b.executor.state == M.TAILBOT_SCRIPT_FAILED and b.executor.reason == M.TAILBOT_FAULT_FENCE,
           "a script going further out was not stopped")
-    check(hb.car.x < 2.7 + 0.1, "went further out: x=%.3f" % hb.car.x)
+    check(hb.car.x < 2.7 + 0.15 + 0.05, "went further out: x=%.3f" % hb.car.x)   # the 0.15 m allowance + the stop
     # the recovery right after a breach: allowed as far out as the breach was, even if the estimate
     # at its start reads inside; it ends inside
     c, hc, gc_, _ = new_app(x=2.3, th=0.0)
