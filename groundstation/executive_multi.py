@@ -15,11 +15,13 @@ again could only undo it).
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
 from groundstation.executive import EventSink, Outcome, Resync, RunExecutive, interruption
+from groundstation.fleet import fence as F
 from groundstation.fleet import scripts as FS
 from groundstation.fleet.actions import CompiledAction, StepContext, compile_step
 from groundstation.fleet.arming import Arming
@@ -48,6 +50,8 @@ class MultiConfig:
     wind_radius: float = 0.233        # single-object hook circle (m): at steering lock, the tightest the car
     #                                   drives; a 0.25 m circle needs 5 cm more tail (calibration/README.md)
     step_slack: float = 30.0          # s beyond the longest car's summed segment timeouts before a step is cut
+    pose_wait: float = 10.0           # s a step waits for a fresh pose of every car before the run stops
+    compile_in_thread: bool = False   # compile steps beside the loop (wall clock; never in the lockstep HIL)
 
 
 def arrangement(sc: Scenario, poses: Mapping[str, Pose]) -> dict[str, int]:
@@ -198,6 +202,13 @@ class MultiObjectExecutive(RunExecutive):
         self._after_split: list[Any] = []     # the rest of a splitting step, compiled once the split is done
         self._hall: dict[str, int] = {}
         self.recoveries = 0
+        self._fence_done: dict[str, int] = {}    # car -> faults already handled as a breach
+        self._fence_tried: set[str] = set()      # cars already brought back inside once
+        self._fence_handled: list[Job] = []      # failed jobs already judged for a breach
+        self._pose_wait: float | None = None     # since when a step waits for fresh poses
+        self.compile_in_thread = self.cfg.compile_in_thread
+        self._compiling: tuple[threading.Thread, list[Any], Callable[[float, Any], None]] | None = None
+        self._replanned = False                  # the plan was just re-made (in a thread): plan its first step
 
     @staticmethod
     def cfg_wind(config: MultiConfig | None) -> float:
@@ -218,7 +229,65 @@ class MultiObjectExecutive(RunExecutive):
             self._do_resync(now)
         elif self.state == "idle":
             self._next(now, poses, stopped)
+        elif self.state in ("compiling", "replanning"):
+            self._compiled(now)
         return self.out
+
+    def _replan_done(self, now: float, new: Any) -> None:
+        if isinstance(new, Exception):
+            self.event(now, "replan_failed", step=self.k, error=str(new))
+        else:
+            self.event(now, "replan", step=self.k, steps=len(new.steps))
+            self.plan, self.k = new, 0
+        if self.state == "replanning":          # from the thread: the next cycle plans the step
+            self.state, self._replanned = "idle", True
+
+    def _compile(self, now: float, work: Callable[[], list[list[Any]]]) -> bool:
+        """`self._waves = work()`, then the wave is dispatched (`_offload`); True when it went to the thread."""
+        def then(now: float, waves: list[list[Any]]) -> None:
+            self._waves = waves
+            if self.state == "compiling":
+                self._dispatch_wave(now)
+                self.state = "running"
+
+        return self._offload(now, "compiling", work, then)
+
+    def _offload(self, now: float, state: str, work: Callable[[], Any], then: Callable[[float, Any], None]) -> bool:
+        """`then(now, work())`: here, or (`compile_in_thread`, the lab's wall clock) in a thread while the
+        loop goes on tracking, feeding poses and serving the links, in state `state`; True when it went
+        to the thread (the caller returns; `then` runs in the loop's thread when the work is done).
+
+        Why: a step's compile held the lab loop 1-1.5 s alone and 7-13 s on a loaded machine, a re-plan
+        5-8 s; meanwhile no pose reached the cars and the guards saw tracking as lost (issue 30). The
+        lockstep HIL computes inline: its simulated time does not pass meanwhile (deterministic)."""
+        if not self.compile_in_thread:
+            then(now, work())
+            return False
+        box: list[Any] = []
+
+        def run() -> None:
+            try:
+                box.append(("ok", work()))
+            except BaseException as exc:  # noqa: BLE001 - handed to the loop's thread, raised there
+                box.append(("error", exc))
+
+        t = threading.Thread(target=run, name=f"tailbot-{state}", daemon=True)
+        self._compiling = (t, box, then)
+        self.state = state
+        self.event(now, state, step=self.k)
+        t.start()
+        return True
+
+    def _compiled(self, now: float) -> None:
+        assert self._compiling is not None
+        t, box, then = self._compiling
+        if t.is_alive() or not box:
+            return
+        self._compiling = None
+        kind, value = box[0]
+        if kind == "error":
+            raise value
+        then(now, value)
 
     def _arm(self, now: float) -> None:
         armed = self._arming.update(now)
@@ -229,25 +298,39 @@ class MultiObjectExecutive(RunExecutive):
             self.finish(now, False, self._arming.error or "could not arm every car")
 
     def _next(self, now: float, poses: Mapping[str, Pose], stopped: Mapping[str, bool]) -> None:
-        if any(c not in poses for c in self.cars):
+        stale = [c for c in self.cars if c not in poses]
+        if stale:                           # the step is compiled from every car's fresh pose: wait, with a deadline
+            if self._pose_wait is None:
+                self._pose_wait = now
+                self.event(now, "wait", what="fresh pose", cars=", ".join(stale), within_s=self.cfg.pose_wait)
+            elif now - self._pose_wait > self.cfg.pose_wait:
+                self.finish(now, False, f"no fresh pose of {', '.join(stale)} within {self.cfg.pose_wait:g} s "
+                                        "before a step: the tracker falls behind the camera (an overloaded machine?)")
             return
+        self._pose_wait = None
         moving = [o.id for o in self.sc.objects if o.id in poses and not stopped.get(o.id, False)]
         if moving and now - self._idle_since < self.cfg.settle_timeout:
             return
-        if self.k > 0 and self._diverged(poses) and formula_holds(self.sc, poses):
-            # the step ended differently from the plan (e.g. a bystander object nudged) but the goal
-            # formula already holds: re-planning would only move delivered objects again
+        if self.k > 0 and formula_holds(self.sc, poses):
+            # the goal formula holds after a step (the plan's steps ended, a step ended differently from
+            # the plan, or a re-plan from the tracked world, which moves delivered objects again as it
+            # knows no delivered state, got there early): going on could only undo it
             self.finish(now, True, "goal formula satisfied")
             return
-        if self.k > 0 and self._diverged(poses) and self.replan is not None and self.out.replans < self.cfg.max_replans:
+        replanned, self._replanned = self._replanned, False
+        if (self.k > 0 and not replanned and self._diverged(poses) and self.replan is not None
+                and self.out.replans < self.cfg.max_replans):
             self.out.replans += 1
-            try:
-                new = self.replan(poses)
-            except Exception as exc:  # noqa: BLE001 - an unplannable world: go on with the old plan
-                self.event(now, "replan_failed", step=self.k, error=str(exc))
-            else:
-                self.event(now, "replan", step=self.k, steps=len(new.steps))
-                self.plan, self.k = new, 0
+            world = dict(poses)
+
+            def replan() -> Any:
+                try:
+                    return self.replan(world)
+                except Exception as exc:  # noqa: BLE001 - an unplannable world: go on with the old plan
+                    return exc
+
+            if self._offload(now, "replanning", replan, self._replan_done):
+                return
         if self.k >= len(self.plan.steps):
             ok = formula_holds(self.sc, poses)
             self.finish(now, ok, "goal formula satisfied" if ok else "plan finished but the formula does not hold")
@@ -279,7 +362,8 @@ class MultiObjectExecutive(RunExecutive):
             self._waves = [splits]
         else:
             self._after_split = []
-            self._waves = self._compile_waves(list(step), cur, ctx)
+            if self._compile(now, lambda: self._compile_waves(list(step), cur, ctx)):
+                return
         self._dispatch_wave(now)
         self.state = "running"
 
@@ -362,13 +446,56 @@ class MultiObjectExecutive(RunExecutive):
                            {r.id: r.tail.length for r in self.sc.robots},
                            obstacles=tuple(ob.polygon for ob in self.sc.arena.obstacles))
 
+    def _fence(self, now: float) -> bool:
+        """A script failed on a geofence breach: bring that car back inside at once (one try per car, not
+        while docked), the step then counts as failed; a second breach or a failed recovery stops the
+        run with the breach as the reason. True when the run was stopped."""
+        for j in list(self.jobs):
+            if j.state != "failed" or any(j is h for h in self._fence_handled):
+                continue
+            session = self.fleet.links[j.car].session
+            seen = max(self._faults_before.get(j.car, 0), self._fence_done.get(j.car, 0))
+            f = F.breach(session, seen)
+            if j.label != "fence_recovery" and f is None:
+                continue
+            self._fence_handled.append(j)
+            self._fence_done[j.car] = len(session.faults)
+            pose = self._poses.get(j.car)
+            if (j.label == "fence_recovery" and f is None and pose is not None
+                    and F.outside_by(pose, F.fence_of(session)) < -0.05):
+                # back inside, though its script did not end as compiled (measured: a segment timed out
+                # after the arc had brought the car 0.3 m inside)
+                self.event(now, "fence_recovered", car=j.car, pose=[round(v, 3) for v in pose], reason=j.reason)
+                continue
+            where = f" at ({pose[0]:.2f}, {pose[1]:.2f})" if pose is not None else ""
+            why = ("bringing it back inside failed" if j.label == "fence_recovery" or j.car in self._fence_tried
+                   else "it is docked to its partner" if self._hall.get(j.car) == 2
+                   else "it is not tracked" if pose is None else "")
+            if why:
+                self.event(now, "fence_stop", car=j.car, reason=why)
+                self.finish(now, False, f"{j.car} breached the geofence{where} and {why}: run stopped "
+                                        "(drive it inside by hand, then run again)")
+                return True
+            assert pose is not None
+            self._fence_tried.add(j.car)
+            comp = F.back_inside(pose, F.fence_of(session), self.ids(), self.lim)
+            self.jobs.append(self.fleet.dispatcher.dispatch(j.car, comp.script, label="fence_recovery"))
+            self._deadline = max(self._deadline, now + sum(s.timeout for s in comp.script.segments)
+                                 + self.cfg.step_slack)
+            self.event(now, "fence_recovery", car=j.car, pose=[round(v, 3) for v in pose],
+                       outside_m=round(F.outside_by(pose, F.fence_of(session)), 3),
+                       script_id=comp.script.script_id)
+        return False
+
     def _watch(self, now: float) -> None:
+        if self._fence(now):
+            return
         open_jobs = [j for j in self.jobs if j.state not in ("finished", "failed", "stopped")]
         if any(j.state == "failed" for j in self.jobs):
             # the rest of the step was planned for a world where that job succeeded: drop what has not
             # started yet and re-plan from the tracked world once the running jobs are done
             for j in open_jobs:
-                if j.start is None:
+                if j.start is None and j.label != "fence_recovery":
                     j.state, j.reason, j.finished_at = "stopped", "an earlier job of the step failed", now
             open_jobs = [j for j in open_jobs if j.state != "stopped"]
         if open_jobs and now > self._deadline:
@@ -386,7 +513,10 @@ class MultiObjectExecutive(RunExecutive):
             rest, self._after_split = self._after_split, []
             cur = {c: self._poses[c] for c in self.cars if c in self._poses}
             self.event(now, "split_done", step=self.k, poses={c: [round(v, 3) for v in p] for c, p in cur.items()})
-            self._waves = self._compile_waves(rest, cur, self._ctx(self._poses)) if rest else []
+            ctx = self._ctx(self._poses)
+            self._waves = []
+            if rest and self._compile(now, lambda: self._compile_waves(rest, cur, ctx)):
+                return
         if not failed and self._waves:
             self._dispatch_wave(now)
             return

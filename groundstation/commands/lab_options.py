@@ -77,3 +77,14 @@ def check_source(spec: str) -> None:
     if not (s.isdigit() or "://" in s) and not Path(s).exists():
         raise BadInput(f"--source {s!r}: no such file or folder; give a camera index (0), a video file, an image "
                        "folder or a stream URL (http://..., rtsp://...)")
+
+
+def warm_up() -> None:
+    """Load OpenCV and the MAVLink dialect (seconds on a loaded machine, once per process) before the
+    preflight's clock starts: module loading is not what the checks cost."""
+    from pymavlink import mavutil
+
+    import groundstation.tracking  # noqa: F401
+    from groundstation.fleet.link import dialect_name
+
+    mavutil.set_dialect(dialect_name())

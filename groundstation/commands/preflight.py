@@ -25,6 +25,7 @@ from groundstation.commands.lab_options import (
     parse_links,
     require_tags,
     signing_key,
+    warm_up,
 )
 from groundstation.errors import CameraError
 from groundstation.fleet.link import CarLink
@@ -50,17 +51,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_check_arguments(p)
     p.add_argument("--json", action="store_true", help="print the checklist as one JSON document")
     p.set_defaults(func=run)
-
-
-def warm_up() -> None:
-    """Load OpenCV and the MAVLink dialect (seconds on a loaded machine, once per process) before the
-    preflight's clock starts: module loading is not what the checks cost."""
-    from pymavlink import mavutil
-
-    import groundstation.tracking  # noqa: F401
-    from groundstation.fleet.link import dialect_name
-
-    mavutil.set_dialect(dialect_name())
 
 
 def run(args: argparse.Namespace) -> int:

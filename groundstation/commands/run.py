@@ -28,6 +28,7 @@ from groundstation.commands.lab_options import (
     parse_links,
     require_tags,
     signing_key,
+    warm_up,
 )
 from groundstation.errors import BadInput, CameraError, LinkError
 from groundstation.fleet.link import CarLink
@@ -35,7 +36,7 @@ from groundstation.fleet.loop import Fleet
 from groundstation.fleet.records import RunRecorder, new_run_dir
 from groundstation.preflight import Checklist, parse_skips, preflight, run_plan
 from groundstation.runtime import CameraPoses, GuardConfig, Guards, OperatorLog, Runtime, WallClock
-from groundstation.runtime.lab import LiveSysids, wait_for_cars
+from groundstation.runtime.lab import LiveSysids, freeze_heap, wait_for_cars
 from groundstation.runtime.loop import RunEnd
 from groundstation.runtime.result import run_result, write_run_report
 from groundstation.scenario import Scenario, load_scenario
@@ -103,8 +104,10 @@ def run(args: argparse.Namespace) -> int:
         fleet: Fleet | None = None
         poses: CameraPoses | None = None
         try:
+            warm_up()     # OpenCV's import holds the interpreter ~1 s: before the links (and their heartbeats) start
             links = {car: CarLink.open(car, url, sysid=None, recorder=log, key=key) for car, url in urls.items()}
             fleet = Fleet(links, recorder=log)
+            fleet.keep_heartbeats(clock.now)          # planning and compiling must not starve the cars' failsafe
             wait_for_cars(fleet, urls, clock.now, args.connect_timeout)
             poses, meter = open_camera(sc, args.source, args.backend, clock.now)
             # the pre-arm checks: nothing is armed (the executive not even built) unless they pass
@@ -117,11 +120,14 @@ def run(args: argparse.Namespace) -> int:
             if not checks.passed:
                 return _refused(sc, folder, rec, log, clock, seed, checks, args.json)
             execu = make(fleet, LiveSysids(links), log.event)
+            if hasattr(execu, "compile_in_thread"):
+                execu.compile_in_thread = True        # compile beside the loop: poses and links go on meanwhile
             guards = Guards([r.id for r in sc.robots] + [o.id for o in sc.objects],
                             GuardConfig(tracking_lost_after=args.tracking_timeout, max_time=args.max_time,
                                         link_lost_after=max(args.connect_timeout, 5.0), budget_label="wall-clock"),
                             start=clock.now())
             runtime = Runtime(fleet, execu, clock, poses, guards, log=log)
+            freeze_heap()                             # no stop-the-world collection of the setup's objects
             if live is not None:
                 live.attach(runtime)
                 live.camera(poses)

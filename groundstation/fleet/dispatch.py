@@ -1,7 +1,14 @@
 """Dispatch: per car, a queue of scripts (its part of the plan); upload, start, watch, next.
 
 Groups (the two cars of a DOCK, pair tow or SPLIT) start together: every member is uploaded first,
-then all are started in the same cycle. A lost car's queue pauses (its next script is neither
+then all are started in the same cycle. A group is one dispatch, not a name: each `dispatch_group`
+call gets its own key (the name plus an attempt number), so a step dispatched again after a failure
+never waits for the jobs of its earlier attempt (issue 30: it did, and the pair deadlocked).
+Every wait has a deadline from its own start (docs/interfaces.md, "Wait states of the lab path"): a
+script starts only on a fresh pose of its car (else it fails as tracking lost, which the executive
+recovers by re-synchronising and redoing the step), and a group member waits for its partners at
+most their queued work plus a slack (else the group fails); a member that ended before it started
+fails its group at once. A lost car's queue pauses (its next script is neither
 uploaded nor started) until the link is back. `stop_all` sends an emergency stop to every car and
 clears every queue (operator interrupt, camera loss, a fault the plan cannot absorb).
 """
@@ -24,11 +31,13 @@ QUEUED, UPLOADING, READY, STARTING, RUNNING, FINISHED, FAILED, STOPPED = (
 
 @dataclass
 class Job:
-    """One script for one car; `group` names jobs that must start together."""
+    """One script for one car; `group` is the key of the dispatch whose jobs must start together
+    (`group_name` plus the attempt number), `group_name` the name the caller gave it."""
 
     car: str
     script: S.Script
     group: str | None = None
+    group_name: str | None = None
     label: str = ""
     needs_tracking: bool = True
     state: str = QUEUED
@@ -38,6 +47,8 @@ class Job:
     watch: ScriptWatch | None = None
     started_at: float | None = None
     finished_at: float | None = None
+    waiting: str | None = None          # what the job waits for before its start ("fresh pose", "partners")
+    wait_deadline: float = 0.0
 
 
 class ScriptIds:
@@ -64,23 +75,40 @@ class Dispatcher:
         self.on_event = on_event or (lambda ev: None)
         self.queues: dict[str, deque[Job]] = {c: deque() for c in sessions}
         self.history: list[Job] = []
+        self.groups: dict[str, list[Job]] = {}      # group key -> the jobs of that one dispatch
+        self._attempts: dict[str, int] = {}          # group name -> dispatches so far
         self.stopped: str | None = None
 
     # --- plan input -----------------------------------------------------------------------------
-    def dispatch(self, car: str, script: S.Script, *, group: str | None = None, label: str = "",
-                 needs_tracking: bool = True) -> Job:
+    def dispatch(self, car: str, script: S.Script, *, label: str = "", needs_tracking: bool = True) -> Job:
+        """One script for `car`, queued after its earlier ones."""
+        return self._queue(Job(car, script, label=label, needs_tracking=needs_tracking))
+
+    def dispatch_group(self, scripts: dict[str, S.Script], group: str, label: str = "") -> list[Job]:
+        """Coordinated scripts (e.g. anchor + follower): uploaded to all, then started together.
+
+        The jobs form a new group keyed `group#N` (N: this name's attempt), whatever came before."""
+        if len(scripts) < 2:
+            raise ValueError(f"group {group!r} needs two or more cars, got {', '.join(scripts) or 'none'}")
+        for car in scripts:
+            self._check_car(car)
+        n = self._attempts[group] = self._attempts.get(group, 0) + 1
+        key = f"{group}#{n}"
+        jobs = [self._queue(Job(car, s, key, group, label)) for car, s in scripts.items()]
+        self.groups[key] = jobs
+        return jobs
+
+    def _check_car(self, car: str) -> None:
         if car not in self.sessions:
             raise ValueError(f"unknown car {car!r}; known: {', '.join(self.sessions)}")
         if self.stopped:
             raise RuntimeError(f"dispatcher stopped ({self.stopped}); make a new one to continue")
-        job = Job(car, script, group, label, needs_tracking)
-        self.queues[car].append(job)
+
+    def _queue(self, job: Job) -> Job:
+        self._check_car(job.car)
+        self.queues[job.car].append(job)
         self.history.append(job)
         return job
-
-    def dispatch_group(self, scripts: dict[str, S.Script], group: str, label: str = "") -> list[Job]:
-        """Coordinated scripts (e.g. anchor + follower): uploaded to all, then started together."""
-        return [self.dispatch(car, s, group=group, label=label) for car, s in scripts.items()]
 
     # --- cycle ----------------------------------------------------------------------------------
     def poll(self, now: float) -> None:
@@ -114,7 +142,7 @@ class Dispatcher:
             else:
                 self._fail(now, job, f"upload failed: {job.upload.error}")
                 return
-        if job.state == READY and job.group is None:
+        if job.state == READY and job.group is None and self._pose_ready(now, job):
             self._start(now, job)
         if job.state == STARTING and job.start is not None and job.start.done:
             if job.start.ok:
@@ -136,11 +164,61 @@ class Dispatcher:
     def _start_ready_groups(self, now: float) -> None:
         heads = [q[0] for q in self.queues.values() if q]
         groups = {j.group for j in heads if j.group is not None and j.state == READY}
-        for g in groups:
-            members = [j for j in self.history if j.group == g]
-            if all(j.state == READY and self.queues[j.car] and self.queues[j.car][0] is j for j in members):
-                for j in members:
-                    self._start(now, j)
+        for g in sorted(groups):
+            members = self.groups[g]
+            waiting = [j for j in members if j.state == READY and self._at_head(j)]
+            others = [j for j in members if all(j is not w for w in waiting)]
+            gone = [j for j in members if j.state in (FINISHED, FAILED, STOPPED) and j.start is None]
+            if gone:                                # that part will never start, so the group cannot
+                self._fail(now, waiting[0], f"group start: {gone[0].car}'s part ended ({gone[0].state}: "
+                                            f"{gone[0].reason or 'no reason'}) before the group started")
+                continue
+            if len(waiting) == len(members):
+                ready = [self._pose_ready(now, j) for j in members]
+                if all(ready):
+                    for j in members:
+                        self._start(now, j)
+                continue
+            lead = waiting[0]
+            if lead.waiting != "partners":
+                budget = max(self._ahead(j) for j in others) + self.monitor.group_start_slack
+                self._wait(now, lead, "partners", budget, partners=[j.car for j in others])
+            elif now > lead.wait_deadline:
+                late = [j.car for j in others]
+                self._fail(now, lead, f"group start: {', '.join(late)} not ready by the wait's deadline")
+
+    def _at_head(self, job: Job) -> bool:
+        q = self.queues[job.car]
+        return bool(q) and q[0] is job
+
+    def _ahead(self, job: Job) -> float:
+        """Seconds of scripts queued before `job` on its car (their summed segment timeouts), itself included
+        (its upload and start are part of the wait)."""
+        total = 0.0
+        for j in self.queues[job.car]:
+            total += sum(s.timeout for s in j.script.segments) if j is not job else 0.0
+            if j is job:
+                break
+        return total
+
+    def _pose_ready(self, now: float, job: Job) -> bool:
+        """True once the car's tracked pose is fresh enough to start on; fails the job after the wait's deadline."""
+        age = self.pose_age(job.car, now) if job.needs_tracking else None
+        if age is None or age <= self.monitor.start_pose_age:
+            job.waiting = None if job.waiting == "fresh pose" else job.waiting
+            return True
+        if job.waiting != "fresh pose":
+            self._wait(now, job, "fresh pose", self.monitor.start_pose_wait, pose_age_s=round(age, 3))
+        elif now > job.wait_deadline and job.state == READY:
+            self._fail(now, job, f"tracking_lost: no pose of {job.car} fresher than "
+                                 f"{self.monitor.start_pose_age:g} s within {self.monitor.start_pose_wait:g} s "
+                                 f"of the start (last {age:.2f} s old)")
+        return False
+
+    def _wait(self, now: float, job: Job, what: str, within: float, **data: Any) -> None:
+        job.waiting, job.wait_deadline = what, now + within
+        self._note(now, job.car, "wait", what=what, script_id=job.script.script_id, label=job.label,
+                   group=job.group, within_s=round(within, 1), **data)
 
     def _start(self, now: float, job: Job) -> None:
         s = self.sessions[job.car]
@@ -155,8 +233,8 @@ class Dispatcher:
             self.sessions[job.car].abort(now, job.script.script_id)
         self._note(now, job.car, "script_failed", script_id=job.script.script_id, label=job.label, reason=why)
         if job.group is not None:                               # the partner cannot go on alone
-            for j in self.history:
-                if j.group == job.group and j is not job and j.state not in (FINISHED, FAILED, STOPPED):
+            for j in self.groups[job.group]:
+                if j is not job and j.state not in (FINISHED, FAILED, STOPPED):
                     if j.start is not None:
                         self.sessions[j.car].abort(now, j.script.script_id)
                     j.state, j.reason, j.finished_at = FAILED, f"partner {job.car} failed", now

@@ -6,12 +6,14 @@ sequence each cycle; `Fleet.poll(now)` is it, and it never blocks.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import threading
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from groundstation.errors import LinkError
 from groundstation.fleet.dispatch import Dispatcher
+from groundstation.fleet.keeper import HeartbeatKeeper
 from groundstation.fleet.link import CarLink
 from groundstation.fleet.monitor import MonitorConfig
 from groundstation.fleet.records import RunRecorder
@@ -35,6 +37,10 @@ class Fleet:
                  monitor: MonitorConfig | None = None, pose_log_hz: float = 0.0) -> None:
         self.links = dict(links)
         self.recorder = recorder
+        lock = threading.Lock()                   # one recorder for every link: one lock for their writes
+        for i, link in enumerate(self.links.values()):
+            link.link_id, link.io_lock = i, lock
+        self.keeper: HeartbeatKeeper | None = None
         self.dispatcher = Dispatcher({k: v.session for k, v in self.links.items()}, monitor,
                                      pose_age=self.pose_age, on_event=self._event)
         self.assignments: dict[str, Assignment] = {k: Assignment() for k in self.links}
@@ -76,6 +82,17 @@ class Fleet:
             self._next_pose_log = now + self._pose_log_period
             self.recorder.event(now, "poses", entities={k: [round(v, 4) for v in p] for k, p in poses.items()})
 
+    def tracked(self, captured: Mapping[str, float]) -> None:
+        """Capture times of every entity's newest tracked pose, fresh enough to forward or not.
+
+        Why: `seen` judges tracking (the monitor's `tracking_lost`, the start gate); a pose too old to
+        forward (`fresh_for`) is still a tracked car. Under load the tracker lagged 0.3-0.6 s behind
+        the camera, no pose counted as fresh, and running scripts failed "pose is 1.0 s old" on cars
+        that were tracked all along (issue 30); whether the car has poses enough is its own failsafe's
+        call (FS_POSE_TIMEOUT)."""
+        for eid, t in captured.items():
+            self.seen[eid] = max(self.seen.get(eid, -1e18), float(t))
+
     def pose_age(self, car: str, now: float) -> float | None:
         """Age of the oldest pose the car depends on (its own and its target's); None if never seen."""
         ids = [car] + ([self.assignments[car].target] if self.assignments.get(car, Assignment()).target else [])
@@ -102,7 +119,15 @@ class Fleet:
                 pass
         return dict(zip(self.links, ops, strict=False))
 
+    def keep_heartbeats(self, clock: Callable[[], float], max_gap: float = 0.25) -> HeartbeatKeeper:
+        """Start the heartbeat keeper (wall-clock runs only; fleet/keeper.py says why)."""
+        if self.keeper is None:
+            self.keeper = HeartbeatKeeper(self.links, clock, max_gap=max_gap).start()
+        return self.keeper
+
     def close(self) -> None:
+        if self.keeper is not None:
+            self.keeper.stop()
         for link in self.links.values():
             link.close()
 

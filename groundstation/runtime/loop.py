@@ -43,6 +43,7 @@ class LoopConfig:
     stop_wait: float = 1.0         # s to wait for every car to acknowledge an emergency stop
     progress_every: float = 5.0    # s between progress lines (0: none)
     pose_log_hz: float = 10.0      # `poses` records per second (only when something new was tracked)
+    stall_after: float = 0.5       # s: an executive update this long is recorded as a `loop_stall`
 
 
 @dataclass
@@ -143,16 +144,25 @@ class Runtime:
         sample = self.poses.read(now)
         self.known.update(sample)
         fresh = sample.fresh(now, self.cfg.fresh_for)
+        tracked = getattr(self.fleet, "tracked", None)
+        if tracked is not None:
+            tracked(sample.captured)
         self.fleet.feed_poses(now, fresh.poses, fresh.stopped, captured=fresh.captured)
         self.fleet.poll(now)
         self.executive.update(now, fresh.poses, fresh.stopped)
+        took = self.clock.now() - now
+        stalled = took > self.cfg.stall_after
+        if stalled:
+            self._event(now, "loop_stall", seconds=round(took, 3), state=str(getattr(self.executive, "state", "")))
         if self.on_cycle is not None:
             self.on_cycle(now)
         self._record_poses(now, sample.new)
         if not self.executive.done:
             if sample.ended is not None:
                 self.stop_all(f"{sample.ended}; every car was stopped", kind="source")
-            else:
+            elif not stalled:
+                # after a stall the poses the guards judge are as old as the stall: the loop did not look
+                # (the camera thread kept tracking), so they are judged next cycle, after a fresh read
                 why = self.guards.check(now, getattr(self.fleet, "seen", {}),
                                         {c: link.session for c, link in self.fleet.links.items()})
                 if why is not None:

@@ -27,6 +27,12 @@ OPERATOR_EVENTS = {
     "step_interrupted": "step {step} interrupted ({cars}): re-synchronising, then redoing it",
     "resynced": "re-synchronised {car}{cars} after {after_s} s: continuing",
     "signing_mismatch": "{car}: {reason}",
+    "fence_recovery": "{car} breached the geofence at {pose} ({outside_m} m out): bringing it back inside",
+    "fence_recovered": "{car} is back inside the geofence at {pose}",
+    "fence_stop": "{car} breached the geofence: {reason}",
+    "step_deadline": "step {step} passed its deadline: {jobs} cut off",
+    "wait": "{car}{cars} waits for {what}, at most {within_s} s",
+    "loop_stall": "control loop busy for {seconds} s ({state}): no reads, resends or pose feedback meanwhile",
 }
 
 
@@ -38,8 +44,8 @@ class OperatorLog:
         self.label = clock_label
         self.stream = stream
 
-    def packet(self, t: float, raw: bytes) -> None:
-        self.rec.packet(t, raw)
+    def packet(self, t: float, raw: bytes, link: int = 0) -> None:
+        self.rec.packet(t, raw, link)
 
     def summary(self, doc: dict[str, Any]) -> None:
         self.rec.summary(doc)
