@@ -138,9 +138,46 @@ class Task:
 
 @dataclass(frozen=True)
 class Preferences:
+    """The preference vector α of eq 3.2; α_time + α_accuracy + α_safety = 1 (§3.5.2.3)."""
+
     time: float = 0.0002
-    accuracy: float = 1.0
+    accuracy: float = 0.9998
     safety: float = 0.0
+
+
+PREFERENCE_KEYS = ("time", "accuracy", "safety")
+PREFERENCE_TOLERANCE = 1e-6
+
+
+def complete_preferences(given: dict[str, float], where: str = "preferences") -> Preferences:
+    """α from any two of time/accuracy/safety (the third is 1 − the others) or all three summing to 1.
+
+    Why: §3.5.2.3 gives α two degrees of freedom, α3 = 1 − α1 − α2 (Figure 3.9 sets α1 with α3 = 0,
+    §3.5.3 sets α1 and α3 for Figure 3.15); a vector that does not sum to 1 is a different
+    experiment, so it is refused with the normalised vector to use instead."""
+    unknown = [k for k in given if k not in PREFERENCE_KEYS]
+    if unknown:
+        raise BadInput(f"{where}: unknown preference {unknown[0]!r}; use two of time, accuracy, safety")
+    for k, v in given.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise BadInput(f"{where}: {k} must be a finite number >= 0, got {v!r}")
+    vals = {k: float(v) for k, v in given.items()}
+    if len(vals) < 2:
+        raise BadInput(f"{where}: give two of time, accuracy, safety (the third is 1 - the others, "
+                       f"Kim 2017 §3.5.2.3), e.g. time=0.0003,safety=0.1; got {', '.join(vals) or 'none'}")
+    total = sum(vals.values())
+    if len(vals) == 3:
+        if abs(total - 1.0) > PREFERENCE_TOLERANCE:
+            norm = ", ".join(f"{k}={vals[k] / total:.6g}" for k in PREFERENCE_KEYS) if total > 0 else "none"
+            raise BadInput(f"{where}: time + accuracy + safety must be 1 (Kim 2017 §3.5.2.3), got {total:.6g}; "
+                           f"use the normalised vector {norm}, or give only two of them")
+        return Preferences(**vals)
+    missing = next(k for k in PREFERENCE_KEYS if k not in vals)
+    if total > 1.0 + PREFERENCE_TOLERANCE:
+        raise BadInput(f"{where}: {' + '.join(vals)} = {total:.6g} leaves no room for {missing} "
+                       "(the three sum to 1, Kim 2017 §3.5.2.3); lower them")
+    vals[missing] = max(0.0, 1.0 - total)
+    return Preferences(**vals)
 
 
 GOAL_TERMS = ("closeness", "inside")
@@ -534,15 +571,16 @@ class _Parser:
         if not isinstance(pref, dict):
             self.fail("planner.preferences", "must be an inline table { time = ..., accuracy = ..., safety = ... }")
         self.check_keys(pref, KEYS["planner.preferences"], "planner.preferences.")
-        d = Preferences()
+        for k in pref:
+            self.num(pref, k, "planner.preferences.", lo=0.0)
+        try:
+            prefs = complete_preferences(pref, "planner.preferences") if pref else Preferences()
+        except BadInput as exc:
+            self.fail("planner.preferences", str(exc).removeprefix("planner.preferences: "))
         return PlannerSpec(
             variant=self.str_(pl, "variant", "planner.", PlannerSpec.variant, choices=VARIANTS),
             primitives=tuple(prims),
-            preferences=Preferences(
-                time=self.num(pref, "time", "planner.preferences.", d.time, lo=0.0),
-                accuracy=self.num(pref, "accuracy", "planner.preferences.", d.accuracy, lo=0.0),
-                safety=self.num(pref, "safety", "planner.preferences.", d.safety, lo=0.0),
-            ),
+            preferences=prefs,
             nodes=self.int_(pl, "nodes", "planner.", PlannerSpec.nodes, lo=1),
             particles=self.int_(pl, "particles", "planner.", PlannerSpec.particles, lo=1),
             model=self.str_(pl, "model", "planner.", PlannerSpec.model),

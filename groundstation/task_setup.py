@@ -87,12 +87,16 @@ def with_planner(sc: Scenario, *, variant: str | None = None, primitives: tuple[
     if primitives is not None:
         pl = replace(pl, primitives=tuple(primitives))
     if preferences:
-        pl = replace(pl, preferences=replace(pl.preferences, **dict(preferences)))
+        from groundstation.scenario import complete_preferences
+
+        # the whole vector is replaced: two given values fix the third (§3.5.2.3)
+        pl = replace(pl, preferences=complete_preferences(dict(preferences), "--preferences"))
     return replace(sc, planner=pl)
 
 
 def parse_preferences(text: str) -> dict[str, float]:
-    """`time=0.0002,accuracy=1,safety=0` -> dict; every value finite and >= 0 (BadInput otherwise)."""
+    """`time=0.0003,safety=0.1` -> dict of two or three values, every one finite and >= 0, that
+    `complete_preferences` accepts (the third is 1 − the others; three must sum to 1); BadInput otherwise."""
     from groundstation.errors import BadInput
 
     out: dict[str, float] = {}
@@ -100,7 +104,7 @@ def parse_preferences(text: str) -> dict[str, float]:
         k, sep, v = part.partition("=")
         k = k.strip()
         if not sep or k not in ("time", "accuracy", "safety"):
-            raise BadInput(f"--preferences {text!r}: expected time=A,accuracy=B,safety=C (any of the three)")
+            raise BadInput(f"--preferences {text!r}: expected two of time=A,accuracy=B,safety=C")
         try:
             val = float(v)
         except ValueError:
@@ -108,6 +112,7 @@ def parse_preferences(text: str) -> dict[str, float]:
         if not math.isfinite(val) or val < 0:
             raise BadInput(f"--preferences: {k} must be a finite number >= 0, got {v.strip()}")
         out[k] = val
-    if not out:
-        raise BadInput("--preferences: give at least one of time=, accuracy=, safety=")
+    from groundstation.scenario import complete_preferences
+
+    complete_preferences(out, "--preferences")
     return out

@@ -38,8 +38,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", type=_model, default=None, help="primitive model file or name (default: the scenario's)")
     p.add_argument("--variant", default=None, choices=("simple", "adjustable", "adjustable+replanning"),
                    help="single-object planner variant (default: the scenario's planner.variant)")
-    p.add_argument("--preferences", default=None, metavar="time=A,accuracy=B,safety=C",
-                   help="preference vector alpha (any of the three; default: the scenario's planner.preferences)")
+    p.add_argument("--preferences", default=None, metavar="time=A,safety=C",
+                   help="preference vector alpha: two of time/accuracy/safety, the third is 1 - the others "
+                        "(three must sum to 1; default: the scenario's planner.preferences)")
     add_fault_arguments(p)
     p.add_argument("--sign", action="store_true",
                    help="MAVLink 2 signing: a fresh key provisioned into every car before boot, all links signed")

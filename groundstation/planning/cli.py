@@ -20,8 +20,9 @@ def register(psub: argparse._SubParsersAction) -> None:
     p.add_argument("--nodes", type=ca.int_range(2), default=None, help="tree nodes (default: planner.nodes)")
     p.add_argument("--particles", type=ca.positive_int, default=None, help="particles per node (default: planner.particles)")
     p.add_argument("--variant", choices=VARIANTS, default=None, help="planner variant (default: planner.variant)")
-    p.add_argument("--preferences", default=None, metavar="time=A,accuracy=B,safety=C",
-                   help="preference vector alpha (any of the three; default: the scenario's planner.preferences)")
+    p.add_argument("--preferences", default=None, metavar="time=A,safety=C",
+                   help="preference vector alpha: two of time/accuracy/safety, the third is 1 - the others "
+                        "(three must sum to 1; default: the scenario's planner.preferences)")
     p.add_argument("--plot", metavar="PNG", type=ca.image_file, default=None, help="write a plot of tree, object and robot paths")
     p.set_defaults(func=run)
 

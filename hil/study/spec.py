@@ -8,7 +8,7 @@ Why declarative: a lab adds its own matrix (another scenario, other preferences)
     trials = 10
     [[axis.path]]
     label = "Path-1"
-    preferences = { time = 0.0003, accuracy = 1.0, safety = 0.1 }
+    preferences = { time = 0.0003, safety = 0.1 }
     reference = { time_mean = 84.2, time_std = 9.17, collision_rate = 0.4, arrival_rate = 0.6 }
 
 `kind` says what one trial is (default "sim"):
@@ -211,17 +211,14 @@ def _beside(src: str, ref: str) -> str:
 
 
 def check_preferences(p: Any, where: str) -> dict[str, float]:
-    """{time, accuracy, safety}: finite and >= 0 (BadInput names the key)."""
+    """Two of {time, accuracy, safety} (the third is 1 − the others) or all three summing to 1, each
+    finite and >= 0 (BadInput names the key; groundstation.scenario.complete_preferences)."""
+    from groundstation.scenario import complete_preferences
+
     if not isinstance(p, dict):
-        raise BadInput(f"{where}: must be a table {{ time = ..., accuracy = ..., safety = ... }}")
-    out = {}
-    for k, v in p.items():
-        if k not in ("time", "accuracy", "safety"):
-            raise BadInput(f"{where}: unknown preference {k!r}; use time, accuracy, safety")
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-            raise BadInput(f"{where}: {k} must be a finite number >= 0, got {v!r}")
-        out[k] = float(v)
-    return out
+        raise BadInput(f"{where}: must be a table {{ time = ..., safety = ... }} (two of time, accuracy, safety)")
+    complete_preferences(p, where)
+    return {k: float(v) for k, v in p.items()}
 
 
 def _positive(src: str, key: str, v: Any) -> float:

@@ -33,7 +33,7 @@ variant = "adjustable"
 [[axis.mix]]
 label = "U2-only"
 primitives = ["U2"]
-preferences = { time = 0.0003 }
+preferences = { time = 0.0003, safety = 0.0 }
 """
 
 FIELDS = ("cell", "trial", "seed", "success", "final", "error", "time_s", "primitives", "collision", "arrived")
@@ -138,6 +138,7 @@ def test_preferences_reach_the_planner() -> None:
     from groundstation.scenario import load_scenario
     from groundstation.task_setup import parse_preferences, with_planner
 
-    sc = with_planner(load_scenario("paper_fig3_9"), variant="simple", preferences=parse_preferences("time=0.0003"))
+    sc = with_planner(load_scenario("paper_fig3_9"), variant="simple",
+                      preferences=parse_preferences("time=0.0003,safety=0.1"))
     assert sc.planner.variant == "simple" and sc.planner.preferences.time == 0.0003
-    assert sc.planner.preferences.accuracy == 1.0              # the others keep the file's values
+    assert sc.planner.preferences.accuracy == pytest.approx(1 - 0.0003 - 0.1)   # the third: 1 - the others
