@@ -107,8 +107,25 @@ class Workspace:
         Why: an object pressed against a wall or an obstacle (a strike can put it there) overlaps
         the inflated boundary, so every move from it would count as a collision and no plan could
         take it away; a disc may always move as long as it gets no closer than where it starts."""
-        room = self.clearance(p) - 1e-3
+        room = self.clearance_bound(p)
+        near = room < radius + extra + 1e-3          # only these can need less than (radius, extra)
+        if near.any():
+            room[near] = self.clearance(p[near])
+        room = room - 1e-3
         return np.minimum(radius, room), np.clip(room - radius, 0.0, extra)
+
+    def clearance_bound(self, pts: np.ndarray) -> np.ndarray:
+        """A cheap lower bound of `clearance`: the distance to the nearest wall or obstacle bounding box.
+
+        Why: screening many swept points for the few that pass near something (a polygon lies inside
+        its box, so nothing is nearer than the box)."""
+        wall = np.minimum(self.half[0] - np.abs(pts[..., 0]), self.half[1] - np.abs(pts[..., 1]))
+        for poly in self.polygons:
+            lo, hi = poly.min(axis=0), poly.max(axis=0)
+            dx = np.maximum(np.maximum(lo[0] - pts[..., 0], pts[..., 0] - hi[0]), 0.0)
+            dy = np.maximum(np.maximum(lo[1] - pts[..., 1], pts[..., 1] - hi[1]), 0.0)
+            wall = np.minimum(wall, np.hypot(dx, dy))
+        return wall
 
     def clearance(self, pts: np.ndarray) -> np.ndarray:
         """Distance from each point to the nearest wall or obstacle edge (negative inside obstacles)."""

@@ -25,7 +25,16 @@ from groundstation.planning.geometry import Workspace
 from groundstation.planning.models import Model, load_model
 from groundstation.planning.motion import MotionSegment, RobotMotion, describe, navigation
 from groundstation.planning.rrt import Action, Tree, TreeConfig, build_tree, embed, make_actions, path_free
-from groundstation.planning.search import TIME_SCALE, GoalRegion, SearchResult, Weights, search, subtree_mask
+from groundstation.planning.search import (
+    SAFETY_SCALE,
+    TIME_SCALE,
+    GoalRegion,
+    SearchResult,
+    Weights,
+    search,
+    subtree_mask,
+)
+from groundstation.planning.simplify import simplify as simplify_path
 from groundstation.scenario import VARIANTS, Scenario
 
 TWO_PI = 2.0 * math.pi
@@ -60,6 +69,7 @@ class PlanStep:
             "robot_approach_pose": list(self.robot_approach_pose), "robot_start_pose": list(self.robot_start_pose),
             "robot_end_pose": list(self.robot_end_pose), "duration": self.duration,
             "costs": {"time": self.cost_time, "accuracy": self.cost_accuracy, "safety": self.cost_safety},
+            "risk": self.cost_safety,       # predicted probability that this transition collides (J3 share)
             "spread": list(self.spread), "navigation_length": self.navigation_length,
             "navigation": [_seg_json(s) for s in self.navigation],
             "segments": [_seg_json(s) for s in self.motion.segments],
@@ -79,7 +89,7 @@ class PlanCosts:
     time: float          # J1, seconds
     accuracy: float      # J2
     safety: float        # J3 (predicted collision probability, summed over transitions)
-    total: float         # alpha-weighted (J1 counted in ms, see search.TIME_SCALE)
+    total: float         # alpha-weighted (J1 in 1/60 s, J3 x 14: search.TIME_SCALE, SAFETY_SCALE)
     goal_probability: float
 
 
@@ -103,7 +113,9 @@ class SinglePlan:
             "predicted_final": list(self.predicted_final),
             "costs": {"time": self.costs.time, "accuracy": self.costs.accuracy, "safety": self.costs.safety,
                       "total": self.costs.total, "goal_probability": self.costs.goal_probability,
-                      "units": {"time": "s", "total": "alpha_time*J1[ms] + alpha_accuracy*J2 + alpha_safety*J3"}},
+                      "units": {"time": "s", "safety": "summed predicted collision probability",
+                                "total": f"alpha_time*{TIME_SCALE:g}*J1[s] + alpha_accuracy*J2 + "
+                                         f"alpha_safety*{SAFETY_SCALE:g}*J3"}},
             "tree_nodes": self.tree_nodes,
             "planning_time_s": self.planning_time_s,
             "variant": self.variant,
@@ -196,8 +208,10 @@ class Planner:
                  model: Model | str | None = None, heading_tolerance: float = math.pi / 2,
                  robot_id: str | None = None, senses: tuple[int, ...] | None = None,
                  primitives: tuple[str, ...] | None = None, replan_nodes: int | None = None,
-                 reuse_radius: float = 0.05, max_replans: int = 20, margins: tuple[float, float] | None = None):
-        """`margins` = (object, robot) clearance from obstacles in m; default TreeConfig's (0.05, 0.10)."""
+                 reuse_radius: float = 0.05, max_replans: int = 20, margins: tuple[float, float] | None = None,
+                 simplify: bool = True):
+        """`margins` = (object, robot) clearance from obstacles in m that NEW_STATE demands of nominal paths
+        (default TreeConfig's: none, the particles' risk is J3); `simplify` shortcuts the searched path."""
         self.s = _setup(scenario, seed=seed, nodes=nodes, particles=particles, variant=variant, weights=weights,
                         model=model, heading_tolerance=heading_tolerance, robot_id=robot_id, senses=senses,
                         primitives=primitives)
@@ -205,6 +219,7 @@ class Planner:
             self.s = replace(self.s, cfg=replace(self.s.cfg, obstacle_margin=float(margins[0]),
                                                  robot_margin=float(margins[1])))
         self.rng = np.random.default_rng(self.s.seed)
+        self.simplify = simplify
         self.replan_nodes = replan_nodes or max(2000, self.s.cfg.nodes // 4)
         self.reuse_radius = reuse_radius
         self.max_replans = max_replans
@@ -226,7 +241,7 @@ class Planner:
         self.tree = build_tree(s.start, s.robot, s.ws, s.model, s.actions, s.cfg, self.rng,
                                goal=np.array([s.goal.position[0], s.goal.position[1], s.goal.heading or 0.0]),
                                goal_heading=s.goal.heading is not None)
-        res = search(self.tree, s.goal, s.weights)
+        res = self._best(self.tree, s.weights)
         if res is None:
             raise BadInput(f"goal unreachable: none of {self.tree.n} tree nodes reached within {s.goal.radius} m"
                            + (f" and {s.goal.heading_tolerance:.2f} rad" if s.goal.heading is not None else "")
@@ -249,12 +264,20 @@ class Planner:
             self.plan()
         t0 = _time.perf_counter()
         self.s = replace(self.s, weights=weights)
-        res = search(self.tree, self.s.goal, weights)
+        res = self._best(self.tree, weights)
         if res is None:
             raise BadInput("goal unreachable in the built tree; raise planner.nodes (--nodes)")
         plan = self._extract(self.tree, res, _time.perf_counter() - t0)
         self.current, self._k = plan, 0
         return plan
+
+    def _best(self, tree: Tree, weights: Weights, root: int = 0, allowed: np.ndarray | None = None) -> SearchResult | None:
+        """SEARCH_PHASE, then (with `simplify`) the path shortened by re-propagated shortcuts."""
+        s = self.s
+        res = search(tree, s.goal, weights, root=root, allowed=allowed)
+        if res is not None and self.simplify and len(res.path) > 2:
+            res = simplify_path(tree, res, s.ws, s.model, s.cfg, s.goal, weights, self.rng)
+        return res
 
     def _extract(self, tree: Tree, res: SearchResult, dt: float) -> SinglePlan:
         s = self.s
@@ -286,7 +309,7 @@ class Planner:
                           goal_probability=res.goal_probability)
         root = res.path[0]
         return SinglePlan(steps=tuple(steps), predicted_final=_pose(tree.state[res.node]), costs=costs,
-                          tree_nodes=tree.n, planning_time_s=dt, variant=s.variant, seed=s.seed, weights=s.weights,
+                          tree_nodes=tree.built or tree.n, planning_time_s=dt, variant=s.variant, seed=s.seed, weights=s.weights,
                           start=_pose(tree.state[root]), goal=s.goal, robot_start=_pose(tree.robot_end[root]))
 
     # ------------------------------------------------------------------------------------ execution
@@ -386,7 +409,7 @@ class Planner:
             d = np.linalg.norm(embed(tree.state[: tree.n], w) - embed(obs[None], w), axis=1)
             anchor = int(np.argmin(d))
             if d[anchor] <= self.reuse_radius:
-                res = search(tree, s.goal, s.weights, root=anchor, allowed=subtree_mask(tree, anchor))
+                res = self._best(tree, s.weights, root=anchor, allowed=subtree_mask(tree, anchor))
                 if res is not None and len(res.path) < 2 and not _at_goal(obs, s.goal):
                     res = None      # the old subtree's best is to stay put, short of the goal: grow afresh
         if res is None:
@@ -394,7 +417,7 @@ class Planner:
             tree = build_tree(obs, robot, s.ws, s.model, s.actions, cfg, self.rng,
                               goal=np.array([s.goal.position[0], s.goal.position[1], s.goal.heading or 0.0]),
                               goal_heading=s.goal.heading is not None)
-            res = search(tree, s.goal, s.weights)
+            res = self._best(tree, s.weights)
             if res is None or (len(res.path) < 2 and not _at_goal(obs, s.goal) and self.current is not None):
                 return          # keep the old plan; the adjustable re-aiming still applies
             self.tree = tree

@@ -13,7 +13,8 @@ Node costs (summed along a path by the search, eq 3.3):
   time   J1: robot navigation of u- (Dubins from the previous rest pose) + u + u+, in seconds;
   acc    J2: 1 - Pr(the transition lands within the reliability tolerance of its prediction X^),
              i.e. the primitive's own unreliability; accumulated error enters the goal term instead;
-  risk   J3: probability mass of particles whose object transition collides (they are dropped).
+  risk   J3: probability mass of particles whose transition collides: the object's path, or the car's
+             and a strike tail's swept paths moved with the particle (they are dropped).
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ class TreeConfig:
     nodes: int = 20000
     particles: int = 50
     adjustable: bool = True
-    goal_bias: float = 0.05
+    goal_bias: float = 0.15              # share of X_rand drawn near the goal (with steering: straight runs to it)
     coherence: float = 0.5              # share of NEAREST queries restricted to nodes reached by the same U
     theta_weight: float = 0.15          # metres per radian in the nearest-neighbour metric
     reliability_radius: float = 0.05    # J2 transition tolerance (the tracker's +-5 cm, §3.5.1)
@@ -64,8 +65,12 @@ class TreeConfig:
     max_rounds: int = 100000
     max_stale_rounds: int = 300         # consecutive rounds that add no node: give up growing
     check_robot: bool = True
-    obstacle_margin: float = 0.05       # m: nominal object transitions keep this clear of obstacles
-    robot_margin: float = 0.10          # m: and the car's paths (a 1.5 m/s strike circle is not exact)
+    # NEW_STATE refuses a transition only where its *nominal* paths collide; how close the particles
+    # come is J3's business (risk), so these extra clearances default to none
+    obstacle_margin: float = 0.0        # m: nominal object transitions keep this clear of obstacles
+    robot_margin: float = 0.0           # m: and the car's paths
+    tail_radius: float = 0.02           # m: the chain's half width, for the strike's tail sweep
+    steer: float = 0.5                  # share of samples whose phi aims the primitive at X_rand (and U0's d)
     dtype: type = np.float32
 
 
@@ -92,10 +97,21 @@ class Tree:
         self.weights = np.zeros((n, p), dtype)
         self.actions: tuple[Action, ...] = ()
         self.build_time_s = 0.0
+        self.built = 0                  # nodes the RRT grew (the path simplifier appends more)
         self.samples_drawn = 0
 
+    COLUMNS = ("state", "parent", "action", "phi", "param", "depth", "family", "robot_start", "robot_end",
+               "approach", "time", "acc", "risk", "particles", "weights")
+
     def add(self, k: int, **cols: np.ndarray) -> np.ndarray:
-        """Append k nodes (slice stores: the rows are contiguous); their indices."""
+        """Append k nodes (slice stores: the rows are contiguous); their indices. Grows the arrays when
+        full (the path simplifier adds nodes after the tree was built)."""
+        if self.n + k > self.state.shape[0]:
+            extra = max(k, self.state.shape[0] // 8, 64)
+            for key in self.COLUMNS:
+                a = getattr(self, key)
+                fill = -1 if key in ("parent", "action", "family") else 0
+                setattr(self, key, np.concatenate([a, np.full((extra,) + a.shape[1:], fill, a.dtype)]))
         rows = slice(self.n, self.n + k)
         for key, val in cols.items():
             getattr(self, key)[rows] = val
@@ -264,16 +280,53 @@ def build_tree(start: np.ndarray, robot_pose: np.ndarray, ws: Workspace, model: 
         want = int(min(max(cfg.batch_min, tree.n * cfg.batch_frac), cfg.batch_max, cfg.nodes - tree.n))
         b = _sample(tree, nearest, actions, cfg, rng, half, goal, goal_heading, int(want * 1.25) + 4)
         legs = _robot_legs(tree, actions, b, model.robot.turning_radius)
-        idx = np.flatnonzero(_new_state_free(tree, ws, model, actions, cfg, b, legs))[:want]
+        ok, sw = _new_state_free(tree, ws, model, actions, cfg, b, legs)
+        idx = np.flatnonzero(ok)[:want]
         if idx.size == 0:
             stale += 1
             if stale >= cfg.max_stale_rounds:
                 break           # nothing can grow (e.g. the object is pressed against a wall): no hang
             continue
         stale = 0
-        _propagate(tree, ws, model, actions, cfg, rng, b, legs, idx)
+        _propagate(tree, ws, model, actions, cfg, rng, b, legs, idx, None if sw is None else sw.take(idx))
     tree.build_time_s = _time.perf_counter() - t0
+    tree.built = tree.n
     return tree
+
+
+def extend(tree: Tree, ws: Workspace, model: Model, cfg: TreeConfig, rng: np.random.Generator,
+           parents: np.ndarray, act: np.ndarray, param: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Add one child per row: action `act` from node `parents` with phi aimed so the mean displacement
+    lands on `targets` (x, y); NEW_STATE and PROPAGATE as in the tree. Node ids, -1 where refused.
+
+    Why: the path simplifier re-propagates the particles of a shortened path through the same
+    checks and costs as the tree's own nodes."""
+    m = parents.shape[0]
+    out = np.full(m, -1, np.int64)
+    if m == 0:
+        return out
+    actions = tree.actions
+    phi = np.zeros(m)
+    sense = np.zeros(m)
+    disp = np.zeros((m, 3))
+    for a_i, a in enumerate(actions):
+        sel = act == a_i
+        if sel.any():
+            disp[sel] = a.primitive.nominal(param[sel], a.sense)
+            sense[sel] = a.sense
+    gap = targets[:, :2] - tree.state[parents, :2]
+    phi = np.mod(np.arctan2(gap[:, 1], gap[:, 0]) - np.arctan2(disp[:, 1], disp[:, 0]), TWO_PI)
+    new = tree.state[parents] + rotate(disp, phi)
+    new[:, 2] = np.mod(new[:, 2], TWO_PI)
+    b = _Batch(act.astype(np.int64), phi, param.astype(float), sense, parents.astype(np.int64), new)
+    legs = _robot_legs(tree, actions, b, model.robot.turning_radius)
+    ok, sw = _new_state_free(tree, ws, model, actions, cfg, b, legs)
+    idx = np.flatnonzero(ok)
+    if idx.size:
+        n0 = tree.n
+        _propagate(tree, ws, model, actions, cfg, rng, b, legs, idx, None if sw is None else sw.take(idx))
+        out[idx] = n0 + np.arange(idx.size)
+    return out
 
 
 def _sample(tree: Tree, nearest: _Nearest, actions: tuple[Action, ...], cfg: TreeConfig,
@@ -302,7 +355,27 @@ def _sample(tree: Tree, nearest: _Nearest, actions: tuple[Action, ...], cfg: Tre
         disp[sel] = a.primitive.nominal(param[sel], a.sense)
         sense[sel] = a.sense
     dworld = rotate(disp, phi)
-    near = nearest(x_rand - dworld, act, rng.random(m) < cfg.coherence, len(actions))
+    coherent = rng.random(m) < cfg.coherence
+    near = nearest(x_rand - dworld, act, coherent, len(actions))
+    steer = np.flatnonzero(rng.random(m) < cfg.steer)
+    if steer.size:
+        # steered samples (RRT's STEER): the nearest node to X_rand, phi aimed so the primitive's mean
+        # displacement points at X_rand, U0's d matched to the distance; straight runs towards the goal
+        # come from these, where a random phi rarely points anywhere useful
+        near[steer] = nearest(x_rand[steer], act[steer], coherent[steer], len(actions))
+        gap = x_rand[steer, :2] - tree.state[near[steer], :2]
+        dist = np.hypot(gap[:, 0], gap[:, 1])
+        for a_i, a in enumerate(actions):
+            rows = np.flatnonzero(act[steer] == a_i)
+            if not rows.size:
+                continue
+            pr, st = a.primitive, steer[rows]
+            if pr.kind == "analytic":
+                unit = np.hypot(*pr.nominal(np.ones(1), a.sense)[0, :2])     # object travel per m of d
+                param[st] = np.clip(dist[rows] / max(unit, 1e-9), *pr.d_range)
+                disp[st] = pr.nominal(param[st], a.sense)
+            phi[st] = np.mod(np.arctan2(gap[rows, 1], gap[rows, 0]) - np.arctan2(disp[st, 1], disp[st, 0]), TWO_PI)
+        dworld[steer] = rotate(disp[steer], phi[steer])
     new = tree.state[near] + dworld
     new[:, 2] = np.mod(new[:, 2], TWO_PI)
     return _Batch(act, phi, param, sense, near, new)
@@ -335,44 +408,110 @@ def _robot_legs(tree: Tree, actions: tuple[Action, ...], b: _Batch, rho: float) 
 
 
 def _new_state_free(tree: Tree, ws: Workspace, model: Model, actions: tuple[Action, ...], cfg: TreeConfig,
-                    b: _Batch, legs: _Legs) -> np.ndarray:
-    """NEW_STATE: the nominal object transition and (with `check_robot`) the car's poses and paths are free."""
+                    b: _Batch, legs: _Legs) -> tuple[np.ndarray, _Swept | None]:
+    """NEW_STATE: the nominal object transition and (with `check_robot`) the car's poses and paths and
+    the strike's tail sweep are free; also the swept points of the rows checked, for J3."""
     ok = np.zeros(b.act.shape[0], bool)
     for _, a, sel in b.of(actions):
         sel = np.flatnonzero(sel)
         ok[sel] = path_free(ws, a.primitive, tree.state[b.near[sel], :2], b.new[sel, :2], b.sense[sel],
                             model.object_radius, cfg.obstacle_margin)
     if not cfg.check_robot:
-        return ok
-    r_bot, rm, rho = model.robot.body_radius, cfg.robot_margin, model.robot.turning_radius
-    ok &= ws.points_free(legs.appr[:, :2], r_bot, rm) & ws.points_free(legs.rend[:, :2], r_bot, rm)
+        return ok, None
+    rows = np.flatnonzero(ok)
+    sw = _swept(tree, actions, cfg, b, legs, rows, model.robot.turning_radius)
+    r_bot, rm = model.robot.body_radius, cfg.robot_margin
+    free = ws.points_free(sw.robot, r_bot, rm).all(axis=1)
+    free &= ws.points_free(sw.tail, cfg.tail_radius).all(axis=1) | ~sw.has_tail
+    ok[rows] = free
+    return ok, sw
+
+
+@dataclass
+class _Swept:
+    """Where the car (and a strike's tail) pass during one sample's u-, u, u+: points in the world frame."""
+
+    rows: np.ndarray            # sample rows these belong to
+    robot: np.ndarray           # (k, K, 2) car body centres
+    tail: np.ndarray            # (k, T, 2) the tail's sweep (strikes), else copies of the object
+    has_tail: np.ndarray        # (k,)
+
+    def take(self, rows: np.ndarray) -> _Swept:
+        i = np.searchsorted(self.rows, rows)
+        return _Swept(rows, self.robot[i], self.tail[i], self.has_tail[i])
+
+
+def _swept(tree: Tree, actions: tuple[Action, ...], cfg: TreeConfig, b: _Batch, legs: _Legs,
+           rows: np.ndarray, rho: float, tail_k: int = 12) -> _Swept:
+    """The car's approach and rest poses, its u-/u motion (lead-in, wrap or strike circle, drag line),
+    its Dubins u- (and a free u+), and for strikes the circle of `strike_reach` the stiffened tail sweeps."""
+    k = rows.size
+    ns = cfg.path_samples
+    motion_pts = 36                       # Primitive.motion_path's default 3 x 12 points
+    robot = np.empty((k, 2 + motion_pts + 2 * ns, 2))
+    tail = np.empty((k, tail_k, 2))
+    has_tail = np.zeros(k, bool)
+    robot[:, 0] = legs.appr[rows, :2]
+    robot[:, 1] = legs.rend[rows, :2]
+    ang = np.linspace(0.0, TWO_PI, tail_k, endpoint=False)
     for a_i, a in enumerate(actions):
-        sel = np.flatnonzero(ok & (b.act == a_i))
-        if sel.size:
-            pts = a.primitive.motion_path(tree.state[b.near[sel]], b.phi[sel], b.sense[sel], b.param[sel], b.new[sel],
-                                          poses=(legs.appr[sel], legs.rstart[sel], legs.mend[sel]))
-            ok[sel] &= ws.points_free(pts, r_bot, rm).all(axis=1)
+        sel = np.flatnonzero(b.act[rows] == a_i)
+        if not sel.size:
+            continue
+        r = rows[sel]
+        pr = a.primitive
+        obj = tree.state[b.near[r]]
+        robot[sel, 2:2 + motion_pts] = pr.motion_path(obj, b.phi[r], b.sense[r], b.param[r], b.new[r],
+                                                      poses=(legs.appr[r], legs.rstart[r], legs.mend[r]))
+        tail[sel] = obj[:, None, :2]
+        if pr.motion in ("strike", "hook_strike"):
+            g = pr.geometry
+            c, sn = np.cos(b.phi[r]), np.sin(b.phi[r])
+            cx = obj[:, 0] - sn * b.sense[r] * g["strike_reach"]
+            cy = obj[:, 1] + c * b.sense[r] * g["strike_reach"]
+            tail[sel, :, 0] = cx[:, None] + g["strike_reach"] * np.cos(ang)[None]
+            tail[sel, :, 1] = cy[:, None] + g["strike_reach"] * np.sin(ang)[None]
+            has_tail[sel] = True
     nav = legs.nav
-    idx = np.flatnonzero(ok)
-    if idx.size:
-        sub = dubins.DubinsPaths(nav.q0[idx], rho, nav.word[idx], nav.seg[idx], nav.length[idx])
-        pts = dubins.sample_poses(sub, cfg.path_samples)[..., :2]
-        ok[idx] &= ws.points_free(pts, r_bot, rm).all(axis=1)
-    idx = np.flatnonzero(ok & legs.free_term)
-    if idx.size:
+    sub = dubins.DubinsPaths(nav.q0[rows], rho, nav.word[rows], nav.seg[rows], nav.length[rows])
+    robot[:, 2 + motion_pts:2 + motion_pts + ns] = dubins.sample_poses(sub, ns)[..., :2]
+    robot[:, 2 + motion_pts + ns:] = legs.rend[rows, None, :2]
+    ft = np.flatnonzero(legs.free_term[rows])
+    if ft.size:
         term = legs.term
         assert term is not None
-        t_idx = np.searchsorted(np.flatnonzero(legs.free_term), idx)
+        t_idx = np.searchsorted(np.flatnonzero(legs.free_term), rows[ft])
         sub = dubins.DubinsPaths(term.q0[t_idx], rho, term.word[t_idx], term.seg[t_idx], term.length[t_idx])
-        pts = dubins.sample_poses(sub, cfg.path_samples)[..., :2]
-        ok[idx] &= ws.points_free(pts, r_bot).all(axis=1)
-    return ok
+        robot[ft, 2 + motion_pts + ns:] = dubins.sample_poses(sub, ns)[..., :2]
+    return _Swept(rows, robot, tail, has_tail)
+
+
+def _swept_free(ws: Workspace, pts: np.ndarray, shift: np.ndarray, radius: float) -> np.ndarray:
+    """(k, P): the points (k, K, 2) shifted by each particle's offset (k, P, 2) keep a disc of `radius` clear.
+
+    Why the bound first: the robot's motion follows the object (Design Decision 2), so a particle's
+    car path is the nominal one moved by the particle's offset; a point whose clearance exceeds the
+    largest offset cannot collide, so only the few rows that pass close to a wall or block are checked
+    particle by particle."""
+    k, P = shift.shape[:2]
+    bad = np.zeros((k, P), bool)
+    if k == 0:
+        return ~bad
+    room = ws.clearance_bound(pts) - radius                    # (k, K), <= the true clearance
+    reach = np.hypot(shift[..., 0], shift[..., 1]).max(axis=1)  # (k,)
+    ri, ki = np.nonzero(room <= reach[:, None])
+    if ri.size:
+        hit = ~ws.points_free(pts[ri, ki][:, None, :] + shift[ri], radius)    # (pairs, P)
+        np.logical_or.at(bad, ri, hit)
+    return ~bad
 
 
 def _propagate(tree: Tree, ws: Workspace, model: Model, actions: tuple[Action, ...], cfg: TreeConfig,
-               rng: np.random.Generator, b: _Batch, legs: _Legs, idx: np.ndarray) -> None:
+               rng: np.random.Generator, b: _Batch, legs: _Legs, idx: np.ndarray, sw: _Swept | None) -> None:
     """PROPAGATE (Algorithm 3): the accepted samples' particles (parent's + sampled displacements), their
-    weights (colliding particles dropped: J3) and reliability (J2), added to the tree as new nodes."""
+    weights and reliability (J2), added to the tree as new nodes. J3 (risk) is the weight of the particles
+    whose transition collides: the object's path, or the car's or the tail's swept path moved with the
+    particle; those particles are dropped (UPDATE_WEIGHT) and the rest renormalised."""
     P = cfg.particles
     r_obj = model.object_radius
     par = b.near[idx]
@@ -394,6 +533,12 @@ def _propagate(tree: Tree, ws: Workspace, model: Model, actions: tuple[Action, .
                                        sense[rows][:, None], r_obj, 0.0)
     else:
         hit_free = ws.in_arena(newp[..., :2], np.minimum(r_obj, ws.clearance(old[..., :2]) - 1e-3))
+    if sw is not None:
+        shift = old[..., :2] - tree.state[par][:, None, :2]    # each particle's offset from the node
+        hit_free &= _swept_free(ws, sw.robot, shift, model.robot.body_radius)
+        t = np.flatnonzero(sw.has_tail)
+        if t.size:
+            hit_free[t] &= _swept_free(ws, sw.tail[t], shift[t], cfg.tail_radius)
     w = wold * hit_free
     mass_old = wold.sum(axis=1)
     mass = w.sum(axis=1)

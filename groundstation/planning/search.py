@@ -7,7 +7,7 @@ nodes whose predicted state lies within the goal tolerance the one minimising
 
   J = alpha_time * J1 + alpha_accuracy * J2 + alpha_safety * J3,
   J1 = sum of node times (seconds x TIME_SCALE), J2 = sum of (1 - Pr(X_i near X^_i)) + (1 - C(X_N, X_G)),
-  J3 = sum of per-transition collision probabilities.
+  J3 = sum of per-transition collision probabilities (x SAFETY_SCALE), as eq 3.4 sums eq 3.2 over the path.
 
 C is the goal closeness E[1 - (d/r)^2] of the final particles (0 outside the goal disc; scenario
 `planner.goal_term = "closeness"`, the default) or Pr(X_N in the goal disc) (`"inside"`).
@@ -23,9 +23,13 @@ import numpy as np
 from groundstation.planning.rrt import Tree
 
 TWO_PI = 2.0 * math.pi
-# J1 is accumulated in milliseconds so the dissertation's alpha_time values (1e-5 ... 3e-4, §3.5.2.3)
-# select the same regimes as in Figure 3.9; costs are *reported* in seconds.
-TIME_SCALE = 1000.0
+# Units of the cost (derivation: docs/goal-formulas.md "Units of J1, J2, J3"): J1 is counted in units
+# of 1/60 s, J2 as probabilities, J3 in units of 1/14 of a predicted collision, so that the
+# dissertation's own alpha values select its regimes in both Figure 3.9 (alpha_time 1e-5 / 1e-4 /
+# 2e-4 / 3e-4: U0 / U1 / U1+U2 / U2) and Figure 3.15 (Path-1 / Path-2 / Path-3) with one cost.
+# Costs are *reported* in seconds and probabilities.
+TIME_SCALE = 60.0
+SAFETY_SCALE = 14.0
 
 
 @dataclass(frozen=True)
@@ -108,20 +112,46 @@ def search(tree: Tree, goal: GoalRegion, weights: Weights, *, root: int = 0,
     cand = np.flatnonzero(in_goal(tree.state[:n], goal) & (allowed if allowed is not None else True))
     if cand.size == 0:
         return None
-    pg = goal_probability(tree, cand, goal)
-    pterm = pg if goal.term == "inside" else goal_closeness(tree, cand, goal)
-    jt = ct[cand] - ct[root]
-    ja = ca[cand] - ca[root] + (1.0 - pterm)
-    js = cr[cand] - cr[root]
-    total = weights.time * jt * TIME_SCALE + weights.accuracy * ja + weights.safety * js
+    total, jt, ja, js, pg = totals(tree, cand, goal, weights, ct[cand] - ct[root], ca[cand] - ca[root],
+                                   cr[cand] - cr[root])
     best = int(np.argmin(total))
-    node = int(cand[best])
+    return result(tree, int(cand[best]), root, total[best], jt[best], ja[best], js[best], pg[best], int(cand.size))
+
+
+def totals(tree: Tree, nodes: np.ndarray, goal: GoalRegion, weights: Weights, jt: np.ndarray, ja_path: np.ndarray,
+           js: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(total, J1 s, J2, J3, Pr(goal)) of paths ending at goal-region `nodes`, given their summed node costs."""
+    pg = goal_probability(tree, nodes, goal)
+    pterm = pg if goal.term == "inside" else goal_closeness(tree, nodes, goal)
+    ja = ja_path + (1.0 - pterm)
+    total = weights.time * jt * TIME_SCALE + weights.accuracy * ja + weights.safety * js * SAFETY_SCALE
+    return total, jt, ja, js, pg
+
+
+def chain_costs(tree: Tree, nodes: np.ndarray, root: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Summed (time s, accuracy, risk) from `root` to each of `nodes` (which descend from it), by walking parents.
+
+    Why: the path simplifier scores a few new paths without recomputing the whole tree's cost-to-come."""
+    cur = np.asarray(nodes, np.int64).copy()
+    ct, ca, cr = np.zeros(cur.size), np.zeros(cur.size), np.zeros(cur.size)
+    live = cur != root
+    while live.any():
+        i = cur[live]
+        ct[live] += tree.time[i]
+        ca[live] += tree.acc[i]
+        cr[live] += tree.risk[i]
+        cur[live] = tree.parent[i]
+        live = cur != root
+    return ct, ca, cr
+
+
+def result(tree: Tree, node: int, root: int, total: float, jt: float, ja: float, js: float, pg: float,
+           candidates: int) -> SearchResult:
     path = [node]
     while path[-1] != root:
         path.append(int(tree.parent[path[-1]]))
-    return SearchResult(node=node, path=tuple(reversed(path)), time_s=float(jt[best]), accuracy=float(ja[best]),
-                        safety=float(js[best]), total=float(total[best]), goal_probability=float(pg[best]),
-                        candidates=int(cand.size))
+    return SearchResult(node=node, path=tuple(reversed(path)), time_s=float(jt), accuracy=float(ja),
+                        safety=float(js), total=float(total), goal_probability=float(pg), candidates=candidates)
 
 
 def subtree_mask(tree: Tree, root: int) -> np.ndarray:

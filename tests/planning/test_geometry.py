@@ -61,14 +61,14 @@ def test_the_tree_grows_from_an_object_pressed_against_the_block():
     model = load_model("paper")
     actions = make_actions(model, ("U0", "U1", "U2"), None)
     start = np.array([SQUARE + 0.07, 0.0, 0.0])
-    tree = build_tree(start, np.array([1.5, 0.0, np.pi]), ws, model, actions, TreeConfig(nodes=300, particles=10),
-                      np.random.default_rng(1))
+    cfg = TreeConfig(nodes=300, particles=10, obstacle_margin=0.05)      # the margin, when one is asked for, holds
+    tree = build_tree(start, np.array([1.5, 0.0, np.pi]), ws, model, actions, cfg, np.random.default_rng(1))
     assert tree.n == 300
     par = tree.parent[1:tree.n]
     d0 = _square_distance(tree.state[par, :2])
     for t in np.linspace(0, 1, 25):
         pts = tree.state[par, :2] + t * (tree.state[1:tree.n, :2] - tree.state[par, :2])
-        assert np.all(_square_distance(pts) >= np.minimum(d0, 0.075 + 0.05) - 2e-3)
+        assert np.all(_square_distance(pts) >= np.minimum(d0, 0.075 + cfg.obstacle_margin) - 2e-3)
 
 
 def _u2_with_waypoint(wp):
