@@ -51,6 +51,12 @@ def plot_plan(plan: SinglePlan, tree: Tree | None, scenario: Scenario, path: str
         robot = step.robot_end_pose
     obj = np.array([plan.start] + [s.object_after for s in plan.steps])
     ax.plot(obj[:, 0], obj[:, 1], "k-", lw=2, zorder=4)
+    for k, step in enumerate(plan.steps, 1):
+        # per-step predicted collision probability (J3 share), where there is one worth reading
+        if step.cost_safety >= 0.005:
+            mx, my = (obj[k - 1, 0] + obj[k, 0]) / 2, (obj[k - 1, 1] + obj[k, 1]) / 2
+            ax.annotate(f"{k}: risk {step.cost_safety:.2f}", (mx, my), fontsize=7, color="tab:red", zorder=7,
+                        xytext=(4, 4), textcoords="offset points")
     ax.plot(obj[:, 0], obj[:, 1], "ko", ms=3, zorder=5)
     for x, y, th in obj:
         ax.plot([x, x + 0.08 * math.cos(th)], [y, y + 0.08 * math.sin(th)], "r-", lw=1, zorder=5)
@@ -61,8 +67,10 @@ def plot_plan(plan: SinglePlan, tree: Tree | None, scenario: Scenario, path: str
     names = [s.name for s in plan.steps]
     counts = ", ".join(f"{n} x{names.count(n)}" for n in dict.fromkeys(names))
     c = plan.costs
-    ax.set_title(f"{scenario.name}: {counts}\ntime {c.time:.0f} s, accuracy {c.accuracy:.2f}, "
-                 f"safety {c.safety:.2f}; {plan.tree_nodes} nodes, {plan.planning_time_s:.1f} s")
+    w = plan.weights
+    ax.set_title(f"{scenario.name}: {counts}  (alpha time {w.time:g}, accuracy {w.accuracy:g}, safety {w.safety:g})\n"
+                 f"time {c.time:.0f} s, accuracy {c.accuracy:.2f}, collision probability (J3) {c.safety:.2f}; "
+                 f"{plan.tree_nodes} nodes, {plan.planning_time_s:.1f} s")
     for phase, col in PHASE_COLOURS.items():
         ax.plot([], [], color=col, label={"u-": "u- (initialise)", "u": "u (move object)", "u+": "u+ (terminate)"}[phase])
     ax.legend(loc="upper right", fontsize=8)

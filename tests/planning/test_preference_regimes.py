@@ -19,6 +19,9 @@ from groundstation.scenario import load_scenario, parse_scenario
 
 SEEDS = (1, 2, 3)
 NODES = 20000
+# the obstacle's detours need a larger tree: at 20 000 nodes the median Path-2 has 9 primitives
+# (seeds 1-3: 9, 6, 9), at 30 000 8 (8, 6, 9) and at 40 000 8 (8, 6, 9)
+NODES_OBSTACLE = 30000
 
 
 def _alpha(time: float, safety: float) -> Weights:
@@ -47,7 +50,8 @@ def _median(values) -> float:
 def fig3_15():
     sc = load_scenario("paper_obstacle")
     sc = replace(sc, planner=replace(sc.planner, model="paper"))
-    return _plans(sc, {"Path-1": _alpha(0.0003, 0.1), "Path-2": _alpha(0.0003, 0.4), "Path-3": _alpha(0.0001, 0.1)})
+    return _plans(sc, {"Path-1": _alpha(0.0003, 0.1), "Path-2": _alpha(0.0003, 0.4), "Path-3": _alpha(0.0001, 0.1)},
+                  NODES_OBSTACLE)
 
 
 @pytest.fixture(scope="module")
