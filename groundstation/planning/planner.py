@@ -276,7 +276,10 @@ class Planner:
         s = self.s
         res = search(tree, s.goal, weights, root=root, allowed=allowed)
         if res is not None and self.simplify and len(res.path) > 2:
-            res = simplify_path(tree, res, s.ws, s.model, s.cfg, s.goal, weights, self.rng)
+            # its own draws, seeded by the plan's seed and alpha: a search does not depend on the ones before
+            rng = np.random.default_rng([s.seed, 29, root, *(int(round(v * 1e9)) for v in
+                                                             (weights.time, weights.accuracy, weights.safety))])
+            res = simplify_path(tree, res, s.ws, s.model, s.cfg, s.goal, weights, rng)
         return res
 
     def _extract(self, tree: Tree, res: SearchResult, dt: float) -> SinglePlan:
@@ -406,7 +409,7 @@ class Planner:
         self._last_replan_at = obs.copy()
         if tree is not None and not stuck and not fresh:
             w = s.cfg.theta_weight
-            d = np.linalg.norm(embed(tree.state[: tree.n], w) - embed(obs[None], w), axis=1)
+            d = np.linalg.norm(embed(tree.state[: tree.built or tree.n], w) - embed(obs[None], w), axis=1)
             anchor = int(np.argmin(d))
             if d[anchor] <= self.reuse_radius:
                 res = self._best(tree, s.weights, root=anchor, allowed=subtree_mask(tree, anchor))

@@ -356,8 +356,12 @@ def _sample(tree: Tree, nearest: _Nearest, actions: tuple[Action, ...], cfg: Tre
         sense[sel] = a.sense
     dworld = rotate(disp, phi)
     coherent = rng.random(m) < cfg.coherence
-    near = nearest(x_rand - dworld, act, coherent, len(actions))
-    steer = np.flatnonzero(rng.random(m) < cfg.steer)
+    steered = rng.random(m) < cfg.steer
+    steer = np.flatnonzero(steered)
+    near = np.zeros(m, np.int64)
+    free = np.flatnonzero(~steered)
+    if free.size:
+        near[free] = nearest(x_rand[free] - dworld[free], act[free], coherent[free], len(actions))
     if steer.size:
         # steered samples (RRT's STEER): the nearest node to X_rand, phi aimed so the primitive's mean
         # displacement points at X_rand, U0's d matched to the distance; straight runs towards the goal

@@ -109,7 +109,12 @@ def search(tree: Tree, goal: GoalRegion, weights: Weights, *, root: int = 0,
     """
     ct, ca, cr = costs if costs is not None else cost_to_come(tree)
     n = tree.n
-    cand = np.flatnonzero(in_goal(tree.state[:n], goal) & (allowed if allowed is not None else True))
+    # only the RRT's own nodes: nodes the path simplifier appended belong to the searches that made them
+    n = tree.built or n
+    ok = in_goal(tree.state[:n], goal)
+    if allowed is not None:
+        ok &= allowed[:n]
+    cand = np.flatnonzero(ok)
     if cand.size == 0:
         return None
     total, jt, ja, js, pg = totals(tree, cand, goal, weights, ct[cand] - ct[root], ca[cand] - ca[root],
