@@ -37,8 +37,10 @@ NEAR_MISS = 0.25       # a fixed-travel primitive may shortcut to a node this fr
 
 @dataclass(frozen=True)
 class SimplifyConfig:
-    rounds: int = 4             # accept the best improvement this many times at most
+    rounds: int = 3             # accept the best improvement this many times at most
     min_gain: float = 1e-9      # relative cost decrease that counts as an improvement
+    span: int = 8               # shortcut at most this many transitions at once
+    budget: int = 300           # candidates per round (a random subset beyond it, as OMPL draws random pairs)
 
 
 @dataclass
@@ -52,7 +54,7 @@ def simplify(tree: Tree, res: SearchResult, ws: Workspace, model: Model, cfg: Tr
     """A cheaper path to the goal region than `res` built from shortcuts of it, or `res` itself."""
     best = res
     for _ in range(sc.rounds):
-        nxt = _round(tree, best, ws, model, cfg, goal, weights, rng)
+        nxt = _round(tree, best, ws, model, cfg, goal, weights, rng, sc)
         if nxt is None or nxt.total >= best.total - sc.min_gain * max(1.0, abs(best.total)):
             break
         best = nxt
@@ -69,7 +71,7 @@ def _reach(tree: Tree, a_i: int) -> tuple[float, float, float]:
     return L, L, 0.0
 
 
-def _candidates(tree: Tree, path: tuple[int, ...], goal: GoalRegion) -> list[_Cand]:
+def _candidates(tree: Tree, path: tuple[int, ...], goal: GoalRegion, span: int) -> list[_Cand]:
     """Every shortcut of `path`: (i, j) with one U0 step (j >= i + 2) or two steps (j >= i + 3), and
     from each i straight to the goal centre; each followed by the path's own steps after j."""
     pos = [tree.state[k, :2] for k in path]
@@ -79,7 +81,7 @@ def _candidates(tree: Tree, path: tuple[int, ...], goal: GoalRegion) -> list[_Ca
     out: list[_Cand] = []
     N = len(path) - 1
     for i in range(N):
-        for j in range(i + 2, N + 2):           # j = N + 1: the goal centre, nothing after it
+        for j in [*range(i + 2, min(i + span, N) + 1), N + 1]:     # N + 1: the goal centre, nothing after it
             tgt = centre if j == N + 1 else pos[j]
             rest = [] if j == N + 1 else suffix[j + 1:]
             if j == N + 1 and np.hypot(*(pos[N] - centre)) < 1e-3:
@@ -119,12 +121,14 @@ def _meet(p: np.ndarray, q: np.ndarray, ra: float, rb: float) -> list[np.ndarray
 
 
 def _round(tree: Tree, res: SearchResult, ws: Workspace, model: Model, cfg: TreeConfig, goal: GoalRegion,
-           weights: Weights, rng: np.random.Generator) -> SearchResult | None:
-    """The cheapest of all shortcuts of `res.path`, every one re-propagated, or None."""
+           weights: Weights, rng: np.random.Generator, sc: SimplifyConfig) -> SearchResult | None:
+    """The cheapest of the shortcuts of `res.path` (up to `sc.budget` of them), each re-propagated, or None."""
     root = res.path[0]
-    cands = _candidates(tree, res.path, goal)
+    cands = _candidates(tree, res.path, goal, sc.span)
     if not cands:
         return None
+    if len(cands) > sc.budget:
+        cands = [cands[k] for k in np.sort(rng.choice(len(cands), sc.budget, replace=False))]
     live = list(range(len(cands)))
     while True:
         step = [c for c in live if cands[c].steps]

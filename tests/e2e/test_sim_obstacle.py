@@ -1,5 +1,5 @@
 """Single-object task with a static obstacle between object and goal (hil/scenarios/paper_obstacle.toml,
-safety preference high): the run completes and the object never touches the obstacle."""
+safety preference of Path-2, Figure 3.15): the run completes and the object never touches the obstacle."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ def test_obstacle_scenario_has_a_block_on_the_direct_line():
     o, g = np.array(sc.objects[0].pose[:2]), np.array(sc.goals[0].position)
     line = o + np.linspace(0, 1, 200)[:, None] * (g - o)
     assert _clearance(line, ob.polygon, sc.objects[0].size) < 0.0       # the straight push would hit it
-    assert sc.planner.preferences.safety >= 1.0
+    assert sc.planner.preferences.safety >= 0.4          # Path-2 of Figure 3.15 (α sums to 1, §3.5.2.3)
 
 
 def test_safest_plan_goes_round_the_obstacle_in_the_hil(tmp_path):
