@@ -114,12 +114,14 @@ class Workspace:
         room = room - 1e-3
         return np.minimum(radius, room), np.clip(room - radius, 0.0, extra)
 
-    def clearance_bound(self, pts: np.ndarray) -> np.ndarray:
-        """A cheap lower bound of `clearance`: the distance to the nearest wall or obstacle bounding box.
+    def clearance_bound(self, pts: np.ndarray, walls: bool = True) -> np.ndarray:
+        """A cheap lower bound of `clearance`: the distance to the nearest wall (unless `walls` is False)
+        or obstacle bounding box.
 
         Why: screening many swept points for the few that pass near something (a polygon lies inside
         its box, so nothing is nearer than the box)."""
-        wall = np.minimum(self.half[0] - np.abs(pts[..., 0]), self.half[1] - np.abs(pts[..., 1]))
+        wall = np.minimum(self.half[0] - np.abs(pts[..., 0]), self.half[1] - np.abs(pts[..., 1])) if walls \
+            else np.full(pts.shape[:-1], np.inf)
         for poly in self.polygons:
             lo, hi = poly.min(axis=0), poly.max(axis=0)
             dx = np.maximum(np.maximum(lo[0] - pts[..., 0], pts[..., 0] - hi[0]), 0.0)

@@ -493,20 +493,26 @@ def _swept(tree: Tree, actions: tuple[Action, ...], cfg: TreeConfig, b: _Batch, 
 def _swept_free(ws: Workspace, pts: np.ndarray, shift: np.ndarray, radius: float) -> np.ndarray:
     """(k, P): the points (k, K, 2) shifted by each particle's offset (k, P, 2) keep a disc of `radius` clear.
 
-    Why the bound first: the robot's motion follows the object (Design Decision 2), so a particle's
-    car path is the nominal one moved by the particle's offset; a point whose clearance exceeds the
-    largest offset cannot collide, so only the few rows that pass close to a wall or block are checked
-    particle by particle."""
+    Why this way: the robot's motion follows the object (Design Decision 2), so a particle's car path
+    is the nominal one moved by the particle's offset. A moved path leaves the arena iff one of its
+    extreme points does (four comparisons per particle); a point farther from every block's bounding
+    box than the largest offset cannot hit a block, so only the few points that pass close to one are
+    checked particle by particle."""
     k, P = shift.shape[:2]
-    bad = np.zeros((k, P), bool)
     if k == 0:
-        return ~bad
-    room = ws.clearance_bound(pts) - radius                    # (k, K), <= the true clearance
-    reach = np.hypot(shift[..., 0], shift[..., 1]).max(axis=1)  # (k,)
-    ri, ki = np.nonzero(room <= reach[:, None])
-    if ri.size:
-        hit = ~ws.points_free(pts[ri, ki][:, None, :] + shift[ri], radius)    # (pairs, P)
-        np.logical_or.at(bad, ri, hit)
+        return np.ones((k, P), bool)
+    # the fence, exactly: a shifted point crosses a wall iff the path's extreme point does
+    hx, hy = ws.half[0] - radius, ws.half[1] - radius
+    sx, sy = shift[..., 0], shift[..., 1]
+    bad = (pts[..., 0].max(axis=1)[:, None] + sx > hx) | (pts[..., 0].min(axis=1)[:, None] + sx < -hx) | \
+          (pts[..., 1].max(axis=1)[:, None] + sy > hy) | (pts[..., 1].min(axis=1)[:, None] + sy < -hy)
+    if ws.has_obstacles:
+        room = ws.clearance_bound(pts, walls=False) - radius            # (k, K), <= the distance to a block
+        reach = np.hypot(sx, sy).max(axis=1)                            # (k,)
+        ri, ki = np.nonzero(room <= reach[:, None])
+        if ri.size:
+            hit = ~ws.points_free(pts[ri, ki][:, None, :] + shift[ri], radius)    # (pairs, P)
+            np.logical_or.at(bad, ri, hit)
     return ~bad
 
 
