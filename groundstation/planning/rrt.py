@@ -422,9 +422,11 @@ def _new_state_free(tree: Tree, ws: Workspace, model: Model, actions: tuple[Acti
                             model.object_radius, cfg.obstacle_margin)
     if not cfg.check_robot:
         return ok, None
+    r_bot, rm = model.robot.body_radius, cfg.robot_margin
+    # the approach and rest poses first (cheap, and a strike's approach often lies past the fence)
+    ok &= ws.points_free(legs.appr[:, :2], r_bot, rm) & ws.points_free(legs.rend[:, :2], r_bot, rm)
     rows = np.flatnonzero(ok)
     sw = _swept(tree, actions, cfg, b, legs, rows, model.robot.turning_radius)
-    r_bot, rm = model.robot.body_radius, cfg.robot_margin
     free = ws.points_free(sw.robot, r_bot, rm).all(axis=1)
     free &= ws.points_free(sw.tail, cfg.tail_radius).all(axis=1) | ~sw.has_tail
     ok[rows] = free
