@@ -35,6 +35,10 @@ def _pinned_model():
 
 MODEL = _pinned_model()
 
+# a U1 + U2 mix (Figure 3.9's 2e-4 band; the old 1.5e-5 per ms of J1 is 2.5e-4 per 1/60 s): plans whose
+# strikes scatter the object, so adjusting and replanning have something to correct
+MIX = Weights(2.5e-4, 1.0 - 2.5e-4, 0.0)
+
 OBSTACLE = """
 schema = 1
 name = "obstacle"
@@ -165,7 +169,7 @@ def test_variants_execute_and_replanning_reaches_goal():
     errs = {}
     for variant in ("simple", "adjustable", "adjustable+replanning"):
         e = []
-        planner = Planner(sc, seed=5, nodes=8000, particles=30, variant=variant, weights=Weights(1.5e-5, 1, 0))
+        planner = Planner(sc, seed=5, nodes=8000, particles=30, variant=variant, weights=MIX)
         plan = planner.plan()
         for trial in range(4):
             planner.reset()
@@ -212,7 +216,7 @@ def test_extended_portfolio_plans():
 def test_replanning_reuses_the_tree_near_a_node_and_regrows_elsewhere():
     sc = load_scenario("paper_fig3_9")
     planner = Planner(sc, seed=7, nodes=6000, particles=20, variant="adjustable+replanning",
-                      weights=Weights(1.5e-5, 1, 0))
+                      weights=MIX)
     plan = planner.plan()
     tree = planner.tree
     # an observed state that is off plan but sits on an existing tree node whose subtree reaches the goal
