@@ -55,7 +55,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"{len(plan.steps)} primitives, predicted final {tuple(round(v, 3) for v in plan.predicted_final)}")
         for i, s in enumerate(plan.steps, 1):
             print(f"  {i:2d}. {s.name:<11} phi={s.phi:6.3f} {s.rotation} -> "
-                  f"({s.object_after[0]:6.3f}, {s.object_after[1]:6.3f}, {s.object_after[2]:5.2f})  {s.duration:5.1f} s")
-        print(f"costs: time {c.time:.1f} s, accuracy {c.accuracy:.3f}, safety {c.safety:.3f}, total {c.total:.3f}; "
+                  f"({s.object_after[0]:6.3f}, {s.object_after[1]:6.3f}, {s.object_after[2]:5.2f})  {s.duration:5.1f} s"
+                  f"  risk {s.cost_safety:.2f}")
+        print(f"costs: time {c.time:.1f} s, accuracy {c.accuracy:.3f}, safety (collision probability) {c.safety:.3f}, "
+              f"total {c.total:.3f}; "
               f"Pr(goal) {c.goal_probability:.2f}; tree {plan.tree_nodes} nodes in {plan.planning_time_s:.2f} s")
     return 0
