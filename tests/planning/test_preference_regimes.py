@@ -130,6 +130,7 @@ def test_raising_the_safety_weight_never_raises_the_risk():
         planner.plan()
         risk = [planner.search(_alpha(0.0003, a3)).costs.safety for a3 in (0.0, 0.05, 0.1, 0.2, 0.4, 0.8)]
         assert all(b <= a + 1e-9 for a, b in zip(risk, risk[1:], strict=False)), (seed, risk)
+        assert risk[-1] < risk[0], (seed, risk)     # the layout does offer safer plans (seeds 1, 2: 2.8 -> 2.3, 3.1 -> 2.1)
 
 
 def test_plan_json_and_steps_carry_the_risk(fig3_15):
