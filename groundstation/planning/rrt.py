@@ -69,6 +69,12 @@ class TreeConfig:
     # come is J3's business (risk), so these extra clearances default to none
     obstacle_margin: float = 0.0        # m: nominal object transitions keep this clear of obstacles
     robot_margin: float = 0.0           # m: and the car's paths
+    # J3 may count a particle's car path as colliding when it passes within this of a block: the model
+    # has no robot uncertainty (Design Decision 2) but a 1.5 m/s strike circle is not exact (HIL
+    # fig3_15 Path-1, trial 2, with none: the car pinned on the block's corner, 4 strikes timed out).
+    # Off by default: 0.10 makes every drag's wrap near the block risky, and Figure 3.15's Path-3
+    # turns strike-led (paper.json, 30k nodes, seeds 1-3: median U1 share 0.1) -- to be tuned
+    robot_risk_margin: float = 0.0
     tail_radius: float = 0.02           # m: the chain's half width, for the strike's tail sweep
     steer: float = 0.5                  # share of samples whose phi aims the primitive at X_rand (and U0's d)
     dtype: type = np.float32
@@ -492,8 +498,9 @@ def _swept(tree: Tree, actions: tuple[Action, ...], cfg: TreeConfig, b: _Batch, 
     return _Swept(rows, robot, tail, has_tail)
 
 
-def _swept_free(ws: Workspace, pts: np.ndarray, shift: np.ndarray, radius: float) -> np.ndarray:
-    """(k, P): the points (k, K, 2) shifted by each particle's offset (k, P, 2) keep a disc of `radius` clear.
+def _swept_free(ws: Workspace, pts: np.ndarray, shift: np.ndarray, radius: float, extra: float = 0.0) -> np.ndarray:
+    """(k, P): the points (k, K, 2) shifted by each particle's offset (k, P, 2) keep a disc of `radius` clear
+    of the fence and `radius + extra` clear of obstacles.
 
     Why this way: the robot's motion follows the object (Design Decision 2), so a particle's car path
     is the nominal one moved by the particle's offset. A moved path leaves the arena iff one of its
@@ -509,11 +516,11 @@ def _swept_free(ws: Workspace, pts: np.ndarray, shift: np.ndarray, radius: float
     bad = (pts[..., 0].max(axis=1)[:, None] + sx > hx) | (pts[..., 0].min(axis=1)[:, None] + sx < -hx) | \
           (pts[..., 1].max(axis=1)[:, None] + sy > hy) | (pts[..., 1].min(axis=1)[:, None] + sy < -hy)
     if ws.has_obstacles:
-        room = ws.clearance_bound(pts, walls=False) - radius            # (k, K), <= the distance to a block
+        room = ws.clearance_bound(pts, walls=False) - radius - extra    # (k, K), <= the distance to a block
         reach = np.hypot(sx, sy).max(axis=1)                            # (k,)
         ri, ki = np.nonzero(room <= reach[:, None])
         if ri.size:
-            hit = ~ws.points_free(pts[ri, ki][:, None, :] + shift[ri], radius)    # (pairs, P)
+            hit = ~ws.points_free(pts[ri, ki][:, None, :] + shift[ri], radius, extra)    # (pairs, P)
             np.logical_or.at(bad, ri, hit)
     return ~bad
 
@@ -547,7 +554,7 @@ def _propagate(tree: Tree, ws: Workspace, model: Model, actions: tuple[Action, .
         hit_free = ws.in_arena(newp[..., :2], np.minimum(r_obj, ws.clearance(old[..., :2]) - 1e-3))
     if sw is not None:
         shift = old[..., :2] - tree.state[par][:, None, :2]    # each particle's offset from the node
-        hit_free &= _swept_free(ws, sw.robot, shift, model.robot.body_radius)
+        hit_free &= _swept_free(ws, sw.robot, shift, model.robot.body_radius, cfg.robot_risk_margin)
         t = np.flatnonzero(sw.has_tail)
         if t.size:
             hit_free[t] &= _swept_free(ws, sw.tail[t], shift[t], cfg.tail_radius)
