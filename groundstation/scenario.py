@@ -56,9 +56,44 @@ KEYS: dict[str, frozenset[str]] = {
     "task": frozenset({"kind", "object", "goal", "formula", "capacity", "combine", "mode"}),
     "task.capacity": frozenset({"single", "pair", "kind"}),
     "planner": frozenset({"variant", "primitives", "preferences", "nodes", "particles", "model", "replan_threshold",
-                          "goal_term"}),
+                          "goal_term", "wall_slide"}),
     "planner.preferences": frozenset({"time", "accuracy", "safety"}),
 }
+
+
+PREFERENCE_KEYS = ("time", "accuracy", "safety")
+PREFERENCE_TOLERANCE = 1e-6
+
+
+def complete_preferences(given: dict[str, float], where: str = "preferences") -> Preferences:
+    """α from any two of time/accuracy/safety (the third is 1 − the others) or all three summing to 1.
+
+    Why: §3.5.2.3 gives α two degrees of freedom, α3 = 1 − α1 − α2 (Figure 3.9 sets α1 with α3 = 0,
+    §3.5.3 sets α1 and α3 for Figure 3.15); a vector that does not sum to 1 is a different
+    experiment, so it is refused with the normalised vector to use instead."""
+    unknown = [k for k in given if k not in PREFERENCE_KEYS]
+    if unknown:
+        raise BadInput(f"{where}: unknown preference {unknown[0]!r}; use two of time, accuracy, safety")
+    for k, v in given.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise BadInput(f"{where}: {k} must be a finite number >= 0, got {v!r}")
+    vals = {k: float(v) for k, v in given.items()}
+    if len(vals) < 2:
+        raise BadInput(f"{where}: give two of time, accuracy, safety (the third is 1 - the others, "
+                       f"Kim 2017 §3.5.2.3), e.g. time=0.0003,safety=0.1; got {', '.join(vals) or 'none'}")
+    total = sum(vals.values())
+    if len(vals) == 3:
+        if abs(total - 1.0) > PREFERENCE_TOLERANCE:
+            norm = ", ".join(f"{k}={vals[k] / total:.6g}" for k in PREFERENCE_KEYS) if total > 0 else "none"
+            raise BadInput(f"{where}: time + accuracy + safety must be 1 (Kim 2017 §3.5.2.3), got {total:.6g}; "
+                           f"use the normalised vector {norm}, or give only two of them")
+        return Preferences(**vals)
+    missing = next(k for k in PREFERENCE_KEYS if k not in vals)
+    if total > 1.0 + PREFERENCE_TOLERANCE:
+        raise BadInput(f"{where}: {' + '.join(vals)} = {total:.6g} leaves no room for {missing} "
+                       "(the three sum to 1, Kim 2017 §3.5.2.3); lower them")
+    vals[missing] = max(0.0, 1.0 - total)
+    return Preferences(**vals)
 
 
 # --------------------------------------------------------------------------------------------- loading
@@ -182,6 +217,14 @@ class _Parser:
             self.fail(prefix + key, f"must be an integer, got {v!r}")
         if lo is not None and v < lo:
             self.fail(prefix + key, f"must be >= {lo}, got {v}")
+        return v
+
+    def bool_(self, table, key, prefix, default: bool) -> bool:
+        if key not in table:
+            return default
+        v = table[key]
+        if not isinstance(v, bool):
+            self.fail(prefix + key, f"must be true or false, got {v!r}")
         return v
 
     def str_(self, table, key, prefix, default=None, choices=None):
@@ -400,20 +443,22 @@ class _Parser:
         if not isinstance(pref, dict):
             self.fail("planner.preferences", "must be an inline table { time = ..., accuracy = ..., safety = ... }")
         self.check_keys(pref, KEYS["planner.preferences"], "planner.preferences.")
-        d = Preferences()
+        for k in pref:
+            self.num(pref, k, "planner.preferences.", lo=0.0)
+        try:
+            prefs = complete_preferences(pref, "planner.preferences") if pref else Preferences()
+        except BadInput as exc:
+            self.fail("planner.preferences", str(exc).removeprefix("planner.preferences: "))
         return PlannerSpec(
             variant=self.str_(pl, "variant", "planner.", PlannerSpec.variant, choices=VARIANTS),
             primitives=tuple(prims),
-            preferences=Preferences(
-                time=self.num(pref, "time", "planner.preferences.", d.time, lo=0.0),
-                accuracy=self.num(pref, "accuracy", "planner.preferences.", d.accuracy, lo=0.0),
-                safety=self.num(pref, "safety", "planner.preferences.", d.safety, lo=0.0),
-            ),
+            preferences=prefs,
             nodes=self.int_(pl, "nodes", "planner.", PlannerSpec.nodes, lo=1),
             particles=self.int_(pl, "particles", "planner.", PlannerSpec.particles, lo=1),
             model=self.str_(pl, "model", "planner.", PlannerSpec.model),
             replan_threshold=self.num(pl, "replan_threshold", "planner.", PlannerSpec.replan_threshold, positive=True),
             goal_term=self.str_(pl, "goal_term", "planner.", PlannerSpec.goal_term, choices=GOAL_TERMS),
+            wall_slide=self.bool_(pl, "wall_slide", "planner.", PlannerSpec.wall_slide),
         )
 
 

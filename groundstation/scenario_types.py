@@ -109,8 +109,10 @@ class Task:
 
 @dataclass(frozen=True)
 class Preferences:
+    """The preference vector α of eq 3.2; α_time + α_accuracy + α_safety = 1 (§3.5.2.3)."""
+
     time: float = 0.0002
-    accuracy: float = 1.0
+    accuracy: float = 0.9998
     safety: float = 0.0
 
 
@@ -128,6 +130,7 @@ class PlannerSpec:
     particles: int = 50
     model: str = "paper"
     replan_threshold: float = 0.10
+    wall_slide: bool = False         # a strike thrown into an arena wall slides along it (planning/walls.py)
     goal_term: str = "closeness"     # J2's goal part: "closeness" (nearer the centre is better) | "inside"
 
 

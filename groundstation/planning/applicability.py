@@ -105,7 +105,8 @@ class Applicability:
 
 
 def assess(ws: Workspace, model: Model, actions: tuple[Action, ...], obj, robot=None, *,
-           object_margin: float = 0.05, robot_margin: float = 0.10, n: int = 360) -> list[Applicability]:
+           object_margin: float = 0.05, robot_margin: float = 0.10, n: int = 360,
+           wall_slide: bool = True) -> list[Applicability]:
     """Each action's checks over `n` push directions from the object pose `obj` (x, y, theta), with the
     car at `robot` (x, y, heading; None: the u- Dubins path is not checked). U0 uses the middle of its
     travel range. The margins are the tree's (TreeConfig.obstacle_margin, robot_margin)."""
@@ -118,7 +119,7 @@ def assess(ws: Workspace, model: Model, actions: tuple[Action, ...], obj, robot=
         sense = np.full(n, a.sense)
         param = np.full(n, 0.5 * (pr.d_range[0] + pr.d_range[1]) if pr.kind == "analytic" else 0.0)
         new = o + rotate(pr.nominal(param, sense), phi)
-        if pr.motion in walls.THROWN:          # thrown into a wall, it slides along it (walls.py)
+        if wall_slide and pr.motion in walls.THROWN:    # thrown into a wall, it slides along it (walls.py)
             new = walls.deflect(ws.half, model.object_radius, o, new)
         appr = pr.approach_pose(o, phi, sense)
         rest = pr.robot_end(new, phi, sense, param, obj=o)

@@ -20,8 +20,9 @@ def register(psub: argparse._SubParsersAction) -> None:
     p.add_argument("--nodes", type=ca.int_range(2), default=None, help="tree nodes (default: planner.nodes)")
     p.add_argument("--particles", type=ca.positive_int, default=None, help="particles per node (default: planner.particles)")
     p.add_argument("--variant", choices=VARIANTS, default=None, help="planner variant (default: planner.variant)")
-    p.add_argument("--preferences", default=None, metavar="time=A,accuracy=B,safety=C",
-                   help="preference vector alpha (any of the three; default: the scenario's planner.preferences)")
+    p.add_argument("--preferences", default=None, metavar="time=A,safety=C",
+                   help="preference vector alpha: two of time/accuracy/safety, the third is 1 - the others "
+                        "(three must sum to 1; default: the scenario's planner.preferences)")
     p.add_argument("--plot", metavar="PNG", type=ca.image_file, default=None, help="write a plot of tree, object and robot paths")
     p.set_defaults(func=run)
 
@@ -54,7 +55,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"{len(plan.steps)} primitives, predicted final {tuple(round(v, 3) for v in plan.predicted_final)}")
         for i, s in enumerate(plan.steps, 1):
             print(f"  {i:2d}. {s.name:<11} phi={s.phi:6.3f} {s.rotation} -> "
-                  f"({s.object_after[0]:6.3f}, {s.object_after[1]:6.3f}, {s.object_after[2]:5.2f})  {s.duration:5.1f} s")
-        print(f"costs: time {c.time:.1f} s, accuracy {c.accuracy:.3f}, safety {c.safety:.3f}, total {c.total:.3f}; "
+                  f"({s.object_after[0]:6.3f}, {s.object_after[1]:6.3f}, {s.object_after[2]:5.2f})  {s.duration:5.1f} s"
+                  f"  risk {s.cost_safety:.2f}")
+        print(f"costs: time {c.time:.1f} s, accuracy {c.accuracy:.3f}, safety (collision probability) {c.safety:.3f}, "
+              f"total {c.total:.3f}; "
               f"Pr(goal) {c.goal_probability:.2f}; tree {plan.tree_nodes} nodes in {plan.planning_time_s:.2f} s")
     return 0

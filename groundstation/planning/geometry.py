@@ -66,20 +66,29 @@ class Workspace:
         hit = (lo[:, None, :] <= phi[None]) & (hi[:, None, :] >= plo[None])
         return hit.all(axis=2).any(axis=1)
 
-    def points_free(self, pts: np.ndarray, margin: float, extra: float = 0.0) -> np.ndarray:
-        """True where a disc of radius `margin` centred at pts touches neither wall nor obstacle;
-        obstacles (not walls) are kept `extra` further away."""
-        ok = self.in_arena(pts, margin)
+    def points_free(self, pts: np.ndarray, margin: float, extra: float = 0.0, walls: bool = True,
+                    gap: float = 0.0) -> np.ndarray:
+        """True where a disc of radius `margin` centred at pts touches neither wall (unless `walls` is
+        False) nor obstacle; obstacles (not walls) are kept `extra` further away. With `gap` > 0 the
+        disc of radius `margin + gap` may not touch two things at once (two obstacles, or an obstacle
+        and a wall): a passage narrower than the body plus `gap` on each side is refused, while one
+        obstacle may still be passed close by."""
+        ok = self.in_arena(pts, margin) if walls else np.ones(pts.shape[:-1], bool)
         if not self.has_obstacles:
             return ok
-        margin = margin + extra
         flat = pts.reshape(-1, 2)
         out = ok.reshape(-1).copy()
-        idx = np.flatnonzero(self._near_boxes(flat, flat, margin))
+        reach = max(margin + extra, margin + gap)
+        idx = np.flatnonzero(self._near_boxes(flat, flat, reach))
         if idx.size:
             sub = flat[idx]
-            d = _point_segment_distance(sub[:, None, :], self.a[None], self.b[None]).min(axis=1)
-            out[idx] &= (d > margin) & ~self.inside_obstacle(sub)
+            per_edge = _point_segment_distance(sub[:, None, :], self.a[None], self.b[None])
+            out[idx] &= (per_edge.min(axis=1) > margin + extra) & ~self.inside_obstacle(sub)
+            if gap > 0.0:
+                starts = np.flatnonzero(np.r_[True, self.poly[1:] != self.poly[:-1]])
+                per_poly = np.minimum.reduceat(per_edge, starts, axis=1)          # (n, polygons)
+                touching = (per_poly < margin + gap).sum(axis=1) + ~self.in_arena(sub, margin + gap)
+                out[idx] &= touching < 2
         return out.reshape(pts.shape[:-1])
 
     def segments_free(self, p: np.ndarray, q: np.ndarray, margin: float | np.ndarray,
@@ -107,8 +116,27 @@ class Workspace:
         Why: an object pressed against a wall or an obstacle (a strike can put it there) overlaps
         the inflated boundary, so every move from it would count as a collision and no plan could
         take it away; a disc may always move as long as it gets no closer than where it starts."""
-        room = self.clearance(p) - 1e-3
+        room = self.clearance_bound(p)
+        near = room < radius + extra + 1e-3          # only these can need less than (radius, extra)
+        if near.any():
+            room[near] = self.clearance(p[near])
+        room = room - 1e-3
         return np.minimum(radius, room), np.clip(room - radius, 0.0, extra)
+
+    def clearance_bound(self, pts: np.ndarray, walls: bool = True) -> np.ndarray:
+        """A cheap lower bound of `clearance`: the distance to the nearest wall (unless `walls` is False)
+        or obstacle bounding box.
+
+        Why: screening many swept points for the few that pass near something (a polygon lies inside
+        its box, so nothing is nearer than the box)."""
+        wall = np.minimum(self.half[0] - np.abs(pts[..., 0]), self.half[1] - np.abs(pts[..., 1])) if walls \
+            else np.full(pts.shape[:-1], np.inf)
+        for poly in self.polygons:
+            lo, hi = poly.min(axis=0), poly.max(axis=0)
+            dx = np.maximum(np.maximum(lo[0] - pts[..., 0], pts[..., 0] - hi[0]), 0.0)
+            dy = np.maximum(np.maximum(lo[1] - pts[..., 1], pts[..., 1] - hi[1]), 0.0)
+            wall = np.minimum(wall, np.hypot(dx, dy))
+        return wall
 
     def clearance(self, pts: np.ndarray) -> np.ndarray:
         """Distance from each point to the nearest wall or obstacle edge (negative inside obstacles)."""

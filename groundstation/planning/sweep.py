@@ -29,7 +29,7 @@ CHAIN_RADIUS = 0.005     # m: the chain's half width, for the chain-sweep check
 
 
 def dubins_free(ws: Workspace, paths: dubins.DubinsPaths, radius: float, extra: float = 0.0,
-                min_samples: int = 10) -> np.ndarray:
+                min_samples: int = 10, gap: float = 0.0) -> np.ndarray:
     """True per path when a disc of `radius` (obstacles `extra` further) keeps clear at poses no more
     than STEP (no obstacles: STEP_WALLS) apart along it.
 
@@ -46,7 +46,7 @@ def dubins_free(ws: Workspace, paths: dubins.DubinsPaths, radius: float, extra: 
         sel = np.flatnonzero(bucket == n)
         sub = dubins.DubinsPaths(paths.q0[sel], paths.rho, paths.word[sel], paths.seg[sel], paths.length[sel])
         pts = dubins.sample_poses(sub, int(n))[..., :2]
-        ok[sel] = ws.points_free(pts, radius, extra).all(axis=1)
+        ok[sel] = ws.points_free(pts, radius, extra, gap=gap).all(axis=1)
     return ok
 
 
@@ -79,7 +79,7 @@ def chain_free(ws: Workspace, prim: Primitive, obj: np.ndarray, phi: np.ndarray,
 
 
 def clear_words(ws: Workspace, paths: dubins.DubinsPaths, radius: float, extra: float = 0.0,
-                min_samples: int = 10) -> tuple[np.ndarray, dubins.DubinsPaths]:
+                min_samples: int = 10, gap: float = 0.0) -> tuple[np.ndarray, dubins.DubinsPaths]:
     """(free per path, the paths) where a path that collides is replaced by the shortest of its other
     Dubins words that keeps clear (`dubins_free`), if one does.
 
@@ -87,7 +87,7 @@ def clear_words(ws: Workspace, paths: dubins.DubinsPaths, radius: float, extra: 
     not, and the executive drives the shortest clear word anyway (validity.clear_path); judging u- by
     the shortest word alone refused a passage's one-strike plan whose approach lies 0.3 m from the
     fence and sent the object round the arena instead."""
-    ok = dubins_free(ws, paths, radius, extra, min_samples)
+    ok = dubins_free(ws, paths, radius, extra, min_samples, gap)
     bad = np.flatnonzero(~ok)
     if bad.size == 0:
         return ok, paths
@@ -104,7 +104,7 @@ def clear_words(ws: Workspace, paths: dubins.DubinsPaths, radius: float, extra: 
             continue
         c = np.flatnonzero(cand)
         trial = dubins.DubinsPaths(q0[c], paths.rho, w[c], words[w[c], c], total[w[c], c])
-        free = dubins_free(ws, trial, radius, extra, min_samples)
+        free = dubins_free(ws, trial, radius, extra, min_samples, gap)
         hit = c[free]
         word[bad[hit]], seg[bad[hit]], length[bad[hit]] = w[hit], words[w[hit], hit], total[w[hit], hit]
         ok[bad[hit]] = True

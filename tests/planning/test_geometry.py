@@ -61,14 +61,14 @@ def test_the_tree_grows_from_an_object_pressed_against_the_block():
     model = load_model("paper")
     actions = make_actions(model, ("U0", "U1", "U2"), None)
     start = np.array([SQUARE + 0.07, 0.0, 0.0])
-    tree = build_tree(start, np.array([1.5, 0.0, np.pi]), ws, model, actions, TreeConfig(nodes=300, particles=10),
-                      np.random.default_rng(1))
+    cfg = TreeConfig(nodes=300, particles=10, obstacle_margin=0.05)      # the margin, when one is asked for, holds
+    tree = build_tree(start, np.array([1.5, 0.0, np.pi]), ws, model, actions, cfg, np.random.default_rng(1))
     assert tree.n == 300
     par = tree.parent[1:tree.n]
     d0 = _square_distance(tree.state[par, :2])
     for t in np.linspace(0, 1, 25):
         pts = tree.state[par, :2] + t * (tree.state[1:tree.n, :2] - tree.state[par, :2])
-        assert np.all(_square_distance(pts) >= np.minimum(d0, 0.075 + 0.05) - 2e-3)
+        assert np.all(_square_distance(pts) >= np.minimum(d0, 0.075 + cfg.obstacle_margin) - 2e-3)
 
 
 def _u2_with_waypoint(wp):
@@ -108,3 +108,29 @@ def test_path_waypoint_is_validated(wp):
 
     with pytest.raises(BadInput, match="path_waypoint"):
         _u2_with_waypoint(wp)
+
+
+def test_a_gap_narrower_than_the_car_plus_its_margin_is_refused_one_block_is_not():
+    """Workspace.points_free's `gap` (TreeConfig.gap_margin): between two blocks 0.30 m apart a 0.12 m car
+    with 0.10 m a side does not fit; beside one block, or at a wide gap's middle, it does."""
+    wall = Arena(size=(4.0, 4.0), obstacles=(
+        Obstacle(((0.5, -2.0), (0.54, -2.0), (0.54, 0.35), (0.5, 0.35))),
+        Obstacle(((0.5, 0.65), (0.54, 0.65), (0.54, 2.0), (0.5, 2.0))),
+    ))
+    ws = Workspace.from_arena(wall)
+    in_gap = np.array([[0.52, 0.5]])
+    beside_one = np.array([[0.3, 1.2]])
+    assert ws.points_free(in_gap, 0.12)[0]                 # the bare disc fits (0.24 < 0.30) ...
+    assert not ws.points_free(in_gap, 0.12, gap=0.10)[0]   # ... with the margin it does not
+    assert ws.points_free(beside_one, 0.12, gap=0.10)[0]
+    wide = Workspace.from_arena(Arena(size=(4.0, 4.0), obstacles=(
+        Obstacle(((0.5, -2.0), (0.54, -2.0), (0.54, 0.0), (0.5, 0.0))),
+        Obstacle(((0.5, 1.0), (0.54, 1.0), (0.54, 2.0), (0.5, 2.0))),
+    )))
+    assert wide.points_free(in_gap, 0.12, gap=0.10)[0]
+    # a block's end 0.15 m from the fence: a 0.05 m disc between them clears both, but not with 0.10 a side
+    short = Workspace.from_arena(Arena(size=(4.0, 4.0), obstacles=(
+        Obstacle(((0.2, -1.0), (0.4, -1.0), (0.4, 1.85), (0.2, 1.85))),)))
+    between = np.array([[0.3, 1.93]])
+    assert short.points_free(between, 0.05)[0]
+    assert not short.points_free(between, 0.05, gap=0.10)[0]

@@ -15,7 +15,7 @@ from groundstation.scenario import builtin_scenarios, load_scenario
 
 SHOWCASE = ("paper_passage", "paper_stuck_wall", "paper_stuck_corner")
 WALL_X = (0.50, 0.54)           # paper_passage's wall, with the gap y 0.35 .. 0.65
-BODY = 0.12                     # the planner's car disc (it keeps 0.10 m more from obstacles)
+BODY = 0.12                     # the planner's car disc (model robot.body_radius)
 
 
 @pytest.mark.parametrize("name", SHOWCASE)
@@ -52,13 +52,16 @@ def test_the_passage_is_one_strike_through_the_gap_the_car_never_enters(passage)
     assert last.object_before[0] < WALL_X[0] and last.object_after[0] > WALL_X[1] + 0.075
     assert 0.35 < last.object_after[1] < 0.65 or abs(last.object_after[1] - 0.5) < 0.3
     assert math.dist(plan.predicted_final[:2], plan.goal.position) <= plan.goal.radius
-    # the car stays where it fits: its body never reaches the wall's line, so never enters the gap ...
+    # the car stays where it fits: its planned path never reaches the wall's line, so never enters the
+    # gap (TreeConfig.gap_margin: a passage narrower than the car + 0.10 m a side is refused) ...
     car = _car_points(plan)
     assert car[:, 0].max() < WALL_X[0] - BODY
-    # ... and neither does any pose in the whole tree, while objects reach the far side
+    # ... and no pose in the whole tree has its centre in the gap or beyond it (a car may stop with its
+    # nose at the gap's mouth: the planner refuses no nominal path for coming close to one block, J3
+    # prices that), while objects reach the far side
     t = planner.tree
-    assert t.robot_end[: t.n, 0].max() < WALL_X[0] - BODY
-    assert t.approach[: t.n, 0].max() < WALL_X[0] - BODY
+    assert t.robot_end[: t.n, 0].max() < WALL_X[0]
+    assert t.approach[: t.n, 0].max() < WALL_X[0]
     assert (t.state[: t.n, 0] > WALL_X[1] + 0.075).any()
 
 
