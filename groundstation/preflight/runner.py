@@ -138,7 +138,7 @@ def gather(fleet: Fleet, urls: Mapping[str, str], poses: Any, meter: FrameMeter 
                 st = getattr(poses, "last_state", None)
                 if st is not None and st.frame != cam.frame:
                     cam.frame = st.frame
-                    cam.markers.update(st.markers_seen)
+                    cam.markers.update(getattr(poses, "markers_seen_so_far", st.markers_seen))
                     cam.fitted, cam.rms = st.camera_from_markers, st.camera_rms_px
             mono = time.monotonic()
             if mono >= next_sync:

@@ -63,6 +63,7 @@ class TrackerPoses:
         self.last_state: Any = None
         self.last_image: Any = None          # the newest tracked frame (the live view shows it on request)
         self._ahead: tuple[Any, float, bool, Any] | None = None   # (image, t, frame_ok, state) of track()
+        self._markers: set[int] = set()      # floor markers seen in any tracked frame (markers_seen_so_far)
 
     def track(self, image: Any, t: float) -> None:
         """Track a frame ahead of its delivery (the HIL calls this in its camera thread as soon as the
@@ -87,6 +88,7 @@ class TrackerPoses:
         """Make a tracked frame's state what `read` reports."""
         self.last_state = st
         self.last_image = image
+        self._markers.update(st.markers_seen)
         self.frames += 1
         self._new = True
         for k, p in st.poses().items():
@@ -94,6 +96,15 @@ class TrackerPoses:
             self._captured[k] = t
             e = st.entities.get(k)
             self._stopped[k] = bool(e.stopped) if e is not None else False
+
+    @property
+    def markers_seen_so_far(self) -> frozenset[int]:
+        """Every floor marker seen in a tracked frame since the start.
+
+        Why not the last state's: markers are only detected on the tracker's full passes, and a
+        threaded camera publishes only the newest tracked frame, so the frames that saw them may never
+        be read (preflight reported 0/4 markers under load while its arena fit had used all four)."""
+        return frozenset(self._markers)
 
     def read(self, now: float) -> PoseSample:
         new, self._new = self._new, False
@@ -147,6 +158,7 @@ class CameraPoses(TrackerPoses):
                 return
             with self._lock:
                 self._tracked = (latest[0], latest[1], st)
+                self._markers.update(st.markers_seen)      # also from frames that newer ones replace
 
     def _reader(self) -> None:
         try:
