@@ -88,7 +88,7 @@ class TrackerPoses:
         """Make a tracked frame's state what `read` reports."""
         self.last_state = st
         self.last_image = image
-        self._markers.update(st.markers_seen)
+        self._markers.update(getattr(st, "markers_seen", ()))    # (a tracker without floor markers: none)
         self.frames += 1
         self._new = True
         for k, p in st.poses().items():
@@ -158,7 +158,7 @@ class CameraPoses(TrackerPoses):
                 return
             with self._lock:
                 self._tracked = (latest[0], latest[1], st)
-                self._markers.update(st.markers_seen)      # also from frames that newer ones replace
+                self._markers.update(getattr(st, "markers_seen", ()))    # also from frames newer ones replace
 
     def _reader(self) -> None:
         try:
