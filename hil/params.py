@@ -33,6 +33,13 @@ class PhysicsParams:
     # covariances sets them in its scenario's [hil.physics] (calibration/README.md "Fidelity").
     floor_mu_run_sd: float = 0.0         # relative σ shared by every body of one run (the floor patch)
     floor_mu_body_sd: float = 0.0        # relative σ of each body on its own (link, object)
+    # -- run-to-run variation of the car and the chain (issue 28; seeded per world on a stream of its own,
+    # like the floor: same seed, same run; 0 = off). Magnitudes and reasons: calibration/README.md "Lab-like
+    # variability", the `lab` profile below.
+    drive_speed_sd: float = 0.0          # relative σ of the wheel speed per run (battery charge, open-loop ESC gain)
+    grip_run_sd: float = 0.0             # relative σ of the tyres' grip per run (dust on the tyres and floor)
+    contact_mu_run_sd: float = 0.0       # relative σ of the chain–object contact friction per run (surface, dust)
+    steer_trim_sd: float = 0.0           # rad, σ of the steering servo's centre offset per run (trim, linkage slop)
     # -- contact (Chipmunk multiplies the two shapes' values)
     tail_surface_friction: float = 0.8   # tail–object friction μ_ot = 0.8 × 0.8 = 0.64 (tuned: U1 rotation, §3.3.4)
     object_surface_friction: float = 0.8
@@ -63,7 +70,14 @@ class PhysicsParams:
     motor_tau: float = 0.08              # first-order ESC/motor lag, s
     accel_max: float = 4.0               # m/s², motor acceleration limit
     speed_max: float = 2.0               # m/s, speed limit (strikes run at ≥ 1.5 m/s)
-    motor_force_max: float = 4.0         # N, motor thrust cap (combined with traction: min of both)
+    # 1: the yaw rate follows the speed over the ground and is capped by the tyres' grip (u·ω ≤ F/m; a 1.5 m/s
+    # strike circles at 0.39 m, not the 0.23 m lock radius). 0: yaw at the wheel-speed rate whatever the grip
+    # (before issue 28: the car spun on a 0.14 m circle at 0.9 m/s and hit the object with its body).
+    yaw_grip_limit: int = 1
+    # The drive joint caps drive and cornering force together (pymunk pivot), so its limit must be the tyres' grip
+    # mu_robot·m·g (5.5 N for the 0.7 kg car), not the motor's thrust: at 4 N the car could not corner at more than
+    # 5.7 m/s² (a 0.39 m circle at 1.5 m/s). The motor's own limits are accel_max and motor_tau.
+    motor_force_max: float = 6.0         # N, motor thrust cap (combined with traction: min of both)
     # -- tail (chain): length/mass/links come from the scenario's Robot.tail
     tail_radius: float = 0.004           # collision radius of a chain link, m (35 g / 70 cm: a ~8 mm chain)
     tail_attach_offset: float = 0.0      # extra distance behind the rear bumper of the tail pin, m
@@ -88,13 +102,19 @@ class PhysicsParams:
     iterations: int = 12
     collision_slop: float = 2e-4
 
+    profile: str = "ideal"               # the preset these values started from (PROFILES)
+
     @property
     def turn_radius(self) -> float:
         """Radius of the car's circle at steering lock (the strike circle)."""
         return self.wheelbase / math.tan(self.max_steer)
 
     def validate(self) -> PhysicsParams:
+        if self.profile not in PROFILES:
+            raise BadInput(f"[hil.physics] profile = {self.profile!r} is not known; use one of {', '.join(PROFILES)}")
         for f in fields(self):
+            if f.name == "profile":
+                continue
             v = getattr(self, f.name)
             if not math.isfinite(float(v)):
                 raise BadInput(f"[hil.physics] {f.name} = {v!r} must be finite")
@@ -107,7 +127,10 @@ class PhysicsParams:
         if self.object_shell > 1:
             raise BadInput(f"[hil.physics] object_shell = {self.object_shell} is a mass fraction; use 0 (solid "
                            "plate) .. 1 (thin-walled shell)")
-        for name in ("floor_mu_run_sd", "floor_mu_body_sd"):
+        if self.steer_trim_sd > 0.1:
+            raise BadInput(f"[hil.physics] steer_trim_sd = {self.steer_trim_sd} rad is a servo trim error; use "
+                           "0..0.1 (a degree or two, e.g. 0.02)")
+        for name in ("floor_mu_run_sd", "floor_mu_body_sd", "drive_speed_sd", "grip_run_sd", "contact_mu_run_sd"):
             if getattr(self, name) > 0.3:
                 raise BadInput(f"[hil.physics] {name} = {getattr(self, name)} is a relative spread; use 0..0.3 "
                                "(a few per cent, e.g. 0.05)")
@@ -117,13 +140,24 @@ class PhysicsParams:
 
     @classmethod
     def from_table(cls, table: dict[str, Any] | None, base: PhysicsParams | None = None) -> PhysicsParams:
-        """Override `base` (defaults) from a TOML table such as the scenario's `[hil.physics]`."""
-        base = base or cls()
+        """Override `base` from a TOML table such as the scenario's `[hil.physics]`.
+
+        Without `base` the table starts from its `profile` (default DEFAULT_PROFILE): the preset's values
+        over the field defaults, then the table's own keys over those."""
+        if table is not None and not isinstance(table, dict):
+            raise BadInput("[hil.physics] must be a table of parameter = value")
+        table = dict(table or {})
+        name = table.pop("profile", None)
+        if name is not None and not isinstance(name, str):
+            raise BadInput(f"[hil.physics] profile must be a name ({', '.join(PROFILES)}), got {name!r}")
+        if base is None or name is not None:
+            name = name or DEFAULT_PROFILE
+            if name not in PROFILES:
+                raise BadInput(f"[hil.physics] profile = {name!r} is not known; use one of {', '.join(PROFILES)}")
+            base = replace(base or cls(), profile=name, **PROFILES[name])
         if not table:
             return base.validate()
-        if not isinstance(table, dict):
-            raise BadInput("[hil.physics] must be a table of parameter = value")
-        known = {f.name: f for f in fields(cls)}
+        known = {f.name: f for f in fields(cls) if f.name != "profile"}
         kw: dict[str, Any] = {}
         for k, v in table.items():
             if k not in known:
@@ -132,3 +166,17 @@ class PhysicsParams:
                 raise BadInput(f"[hil.physics] {k} must be a number, got {v!r}")
             kw[k] = int(v) if known[k].type in ("int", int) else float(v)
         return replace(base, **kw).validate()
+
+
+# Named presets of the run-to-run variation (`[hil.physics] profile = NAME`; every other key of the table
+# still overrides its preset value). `ideal`: no variation beyond the seeded start (random tail bend, the
+# scramble) and the sensor noise, for tests that need exact, repeatable values. `lab`: the causes a real RC
+# car and floor add (calibration/README.md "Lab-like variability": each source's reason and its measured
+# effect on the spread, against Kim 2017 §3.3.4).
+PROFILES: dict[str, dict[str, float]] = {
+    "ideal": {"floor_mu_run_sd": 0.0, "floor_mu_body_sd": 0.0, "drive_speed_sd": 0.0, "grip_run_sd": 0.0,
+              "contact_mu_run_sd": 0.0, "steer_trim_sd": 0.0},
+    "lab": {"floor_mu_run_sd": 0.05, "floor_mu_body_sd": 0.10, "drive_speed_sd": 0.04, "grip_run_sd": 0.05,
+            "contact_mu_run_sd": 0.10, "steer_trim_sd": 0.02},
+}
+DEFAULT_PROFILE = "ideal"      # what a scenario without `profile` gets

@@ -113,6 +113,9 @@ class _Car:
     control: pymunk.Body
     links: list[pymunk.Body]
     link_len: float
+    traction: float = 1.0       # N, the drive joint's force limit (tyre grip / motor thrust)
+    drive_k: float = 1.0        # this run's wheel speed per commanded speed (battery, ESC gain)
+    steer_trim: float = 0.0     # rad, this run's steering servo centre offset
     speed_cmd: float = 0.0
     steer_cmd: float = 0.0
     hook_cmd: int = 0
@@ -144,6 +147,11 @@ class World:
         # the sensor-noise draws of self.rng
         self._floor_rng = np.random.default_rng([int(seed) & 0xFFFFFFFFFFFFFFFF, 0xF100])
         self._floor_run = self._floor_draw(p.floor_mu_run_sd)
+        # the car's and chain's run-to-run variation (PhysicsParams.drive_speed_sd ...): a stream of its own,
+        # always drawn in the same order, so turning one source on or off leaves the others' draws alone
+        # (an ablation compares the same runs) and the floor and sensor streams are untouched
+        self._var_rng = np.random.default_rng([int(seed) & 0xFFFFFFFFFFFFFFFF, 0xF102])
+        self._contact_k = self._var_factor(p.contact_mu_run_sd)
         self.time = 0.0
         self._steps = 0
         self._since_check = 0.0
@@ -177,6 +185,11 @@ class World:
         if sd <= 0:
             return 0.0
         return sd * float(np.clip(self._floor_rng.standard_normal(), -3.0, 3.0))
+
+    def _var_factor(self, sd: float) -> float:
+        """1 + sd·z, z standard normal clipped at ±3 (drawn whatever sd is: see __init__), at least 0.05."""
+        z = float(np.clip(self._var_rng.standard_normal(), -3.0, 3.0))
+        return max(0.05, 1.0 + sd * z)
 
     def floor_mu(self, mu: float) -> float:
         """μ of the floor under one more body: μ·(1 + the run's shared deviation + this body's own)."""
@@ -227,7 +240,9 @@ class World:
         control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         control.position, control.angle = body.position, th
         sp.add(control)
-        traction = min(p.motor_force_max, p.mu_robot * r.mass * p.g)
+        drive_k, grip_k = self._var_factor(p.drive_speed_sd), self._var_factor(p.grip_run_sd)
+        trim = p.steer_trim_sd * float(np.clip(self._var_rng.standard_normal(), -3.0, 3.0))
+        traction = min(p.motor_force_max, p.mu_robot * grip_k * r.mass * p.g)
         pj = pymunk.PivotJoint(control, body, (0, 0), (0, 0))
         pj.max_bias, pj.max_force = 0, traction
         gj = pymunk.GearJoint(control, body, 0.0, 1.0)
@@ -252,14 +267,15 @@ class World:
             lb.position = (start[0] - d * c, start[1] - d * s_)
             lb.angle = th + math.pi       # link frame x axis points away from the car
             seg = pymunk.Segment(lb, (-ll / 2, 0), (ll / 2, 0), p.tail_radius)
-            seg.friction, seg.elasticity, seg.filter = p.tail_surface_friction, p.tail_elasticity, tflt
+            seg.friction, seg.elasticity, seg.filter = p.tail_surface_friction * self._contact_k, p.tail_elasticity, tflt
             seg.collision_type = CT_TAIL
             sp.add(lb, seg)
             sp.add(pymunk.PivotJoint(prev, lb, prev_anchor, (-ll / 2, 0)))
             _add_floor_friction(sp, self._static, lb, self.floor_mu(p.mu_tail), p.g, rg)
             links.append(lb)
             prev, prev_anchor = lb, (ll / 2, 0.0)
-        self.cars[r.id] = _Car(robot=r, index=index, body=body, control=control, links=links, link_len=ll)
+        self.cars[r.id] = _Car(robot=r, index=index, body=body, control=control, links=links, link_len=ll,
+                               traction=traction, drive_k=drive_k, steer_trim=trim)
 
     def _add_object(self, o: Object) -> None:
         p, sp = self.params, self.space
@@ -304,8 +320,10 @@ class World:
         if not (math.isfinite(speed) and math.isfinite(steer)):
             raise BadInput(f"{robot_id}: actuator command must be finite, got speed={speed} steer={steer}")
         p = self.params
-        car.speed_cmd = max(-p.speed_max, min(p.speed_max, speed))
-        car.steer_cmd = max(-p.max_steer, min(p.max_steer, steer))
+        # an open-loop ESC turns the throttle into a wheel speed that depends on the battery (drive_k); a
+        # servo with a trim error centres off by steer_trim and reaches its lock on one side only
+        car.speed_cmd = max(-p.speed_max, min(p.speed_max, speed)) * car.drive_k
+        car.steer_cmd = max(-p.max_steer, min(p.max_steer, max(-p.max_steer, min(p.max_steer, steer)) + car.steer_trim))
         car.hook_cmd = 1 if hook else 0
 
     # ------------------------------------------------------------------------------------ stepping
@@ -331,11 +349,13 @@ class World:
             car.steer += max(-lim, min(lim, ds))
             # only the control body's velocities matter: its joints have max_bias 0 (no position
             # correction), so its position may drift from the car without effect
-            th = car.body.angle
+            b = car.body
+            th = b.angle
             v = car.v_motor
             cb = car.control
-            _SET_VELOCITY(cb, (v * math.cos(th), v * math.sin(th)))
-            _SET_ANGULAR_VELOCITY(cb, v * math.tan(car.steer) / p.wheelbase)
+            c, s = math.cos(th), math.sin(th)
+            _SET_VELOCITY(cb, (v * c, v * s))
+            _SET_ANGULAR_VELOCITY(cb, self._yaw_rate(car, b.velocity.x * c + b.velocity.y * s))
             step_odo = v * h
             if p.odo_noise:
                 step_odo += abs(step_odo) * p.odo_noise * float(self.rng.standard_normal())
@@ -355,6 +375,21 @@ class World:
         if self._steps % 20 == 0:
             for car in self.cars.values():
                 car.trail.append((self.time, car.body.position.x, car.body.position.y))
+
+    def _yaw_rate(self, car: _Car, u: float) -> float:
+        """Bicycle yaw rate u·tan δ / wheelbase from the car's speed over the ground `u` (not the wheel
+        speed: spinning wheels do not turn the car faster), capped where the tyres' lateral grip
+        (the drive joint's force limit) cannot hold the curve, u·ω ≤ F/m: the car then understeers
+        onto a wider circle, as a real car at its grip limit does.
+
+        Why (calibration/README.md "Strike circle"): yawing at the wheel-speed rate while the drive
+        joint could only pull 4 N spun the car on a 0.14 m circle at 0.9 m/s in a 1.5 m/s strike, so the
+        car body (not the tail) hit the object."""
+        w = u * math.tan(car.steer) / self.params.wheelbase
+        if self.params.yaw_grip_limit:
+            cap = car.traction / car.robot.mass / max(abs(u), 1e-3)
+            w = max(-cap, min(cap, w))
+        return w
 
     def _end_point(self, car: _Car) -> pymunk.Vec2d:
         lb = car.links[-1]

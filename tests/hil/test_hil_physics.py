@@ -37,11 +37,23 @@ def u1(shape="cylinder"):
     return w, samples[0], car_at_stop
 
 
+def strike_radius(w, v):
+    """The circle a car at steering lock drives at speed v: the lock radius, or wider where the tyres' grip
+    (the drive joint's limit) cannot hold it, v²/R ≤ F/m (hil/world.py `_yaw_rate`)."""
+    p = w.params
+    grip = min(p.motor_force_max, p.mu_robot * 0.7 * p.g) / 0.7
+    return max(p.turn_radius, v * v / grip)
+
+
 def u2():
-    """Strike U2: 1.5 rounds at steering lock, 1.5 m/s, circle 0.4 m from the object."""
-    R, gap, v = 0.16 / math.tan(0.6), 0.4, 1.5
-    w = one_object((-(R + gap) - 0.5, -R, 0.0))
-    moves = [(v, 0.0, dist_time(0.5, v), 0), (v, w.params.max_steer, arc_time(w, 3 * math.pi, v), 0)]
+    """Strike U2: 1.5 rounds at steering lock, 1.5 m/s, the circle's centre 0.6 m from the object (the
+    tail hits after the first round, Figure 3.7)."""
+    v, reach = 1.5, 0.6
+    w = one_object((0.0, 0.0, 0.0))
+    R = strike_radius(w, v)
+    assert 0.28 < R < 0.30                       # 1.5 m/s needs 7.8 m/s² at 0.29 m: μ_r g
+    w = one_object((-(reach - R) - R - 0.5, -R, 0.0))
+    moves = [(v, 0.0, dist_time(0.5, v), 0), (v, w.params.max_steer, 1.5 * 2 * math.pi * R / v, 0)]
     run(w, {"r1": moves}, settle=1.5)
     return w
 
