@@ -71,8 +71,9 @@ class PhysicsParams:
     accel_max: float = 4.0               # m/s², motor acceleration limit
     speed_max: float = 2.0               # m/s, speed limit (strikes run at ≥ 1.5 m/s)
     # 1: the yaw rate follows the speed over the ground and is capped by the tyres' grip (u·ω ≤ F/m; a 1.5 m/s
-    # strike circles at 0.39 m, not the 0.23 m lock radius). 0: yaw at the wheel-speed rate whatever the grip
-    # (before issue 28: the car spun on a 0.14 m circle at 0.9 m/s and hit the object with its body).
+    # strike circles at 0.29 m, not the 0.23 m lock radius). 0: yaw at the wheel-speed rate whatever the grip
+    # (before issue 28, with motor_force_max 4: the car spun on a 0.14 m circle at 0.9 m/s in a strike and
+    # hit the object with its body).
     yaw_grip_limit: int = 1
     # The drive joint caps drive and cornering force together (pymunk pivot), so its limit must be the tyres' grip
     # mu_robot·m·g (5.5 N for the 0.7 kg car), not the motor's thrust: at 4 N the car could not corner at more than
@@ -176,7 +177,7 @@ class PhysicsParams:
 PROFILES: dict[str, dict[str, float]] = {
     "ideal": {"floor_mu_run_sd": 0.0, "floor_mu_body_sd": 0.0, "drive_speed_sd": 0.0, "grip_run_sd": 0.0,
               "contact_mu_run_sd": 0.0, "steer_trim_sd": 0.0},
-    "lab": {"floor_mu_run_sd": 0.05, "floor_mu_body_sd": 0.10, "drive_speed_sd": 0.04, "grip_run_sd": 0.05,
+    "lab": {"floor_mu_run_sd": 0.05, "floor_mu_body_sd": 0.10, "drive_speed_sd": 0.03, "grip_run_sd": 0.05,
             "contact_mu_run_sd": 0.10, "steer_trim_sd": 0.02},
 }
 DEFAULT_PROFILE = "ideal"      # what a scenario without `profile` gets

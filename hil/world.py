@@ -355,7 +355,8 @@ class World:
             cb = car.control
             c, s = math.cos(th), math.sin(th)
             _SET_VELOCITY(cb, (v * c, v * s))
-            _SET_ANGULAR_VELOCITY(cb, self._yaw_rate(car, b.velocity.x * c + b.velocity.y * s))
+            _SET_ANGULAR_VELOCITY(cb, self._yaw_rate(car, b.velocity.x * c + b.velocity.y * s)
+                                  if p.yaw_grip_limit else v * math.tan(car.steer) / p.wheelbase)
             step_odo = v * h
             if p.odo_noise:
                 step_odo += abs(step_odo) * p.odo_noise * float(self.rng.standard_normal())
@@ -386,10 +387,8 @@ class World:
         joint could only pull 4 N spun the car on a 0.14 m circle at 0.9 m/s in a 1.5 m/s strike, so the
         car body (not the tail) hit the object."""
         w = u * math.tan(car.steer) / self.params.wheelbase
-        if self.params.yaw_grip_limit:
-            cap = car.traction / car.robot.mass / max(abs(u), 1e-3)
-            w = max(-cap, min(cap, w))
-        return w
+        cap = car.traction / car.robot.mass / max(abs(u), 1e-3)
+        return max(-cap, min(cap, w))
 
     def _end_point(self, car: _Car) -> pymunk.Vec2d:
         lb = car.links[-1]

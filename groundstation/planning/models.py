@@ -147,7 +147,8 @@ class Primitive:
         if self.motion == "strike":
             # a straight lead-in (`strike_lead_in`) before the standing start lays the tail out behind
             back = g["strike_reach"] + g.get("strike_runup", 0.5) + g.get("strike_lead_in", 0.0)
-            return _compose(obj, phi, np.full_like(phi, -g["strike_radius"]), s * back, phi - s * math.pi / 2)
+            ph = strike_phi(g, phi, s)
+            return _compose(obj, ph, np.full_like(phi, -g["strike_radius"]), s * back, ph - s * math.pi / 2)
         return _compose(obj, phi, np.zeros_like(phi), s * g["wind_radius"], phi + math.pi)
 
     def start_pose(self, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray) -> np.ndarray:
@@ -158,8 +159,9 @@ class Primitive:
         if self.motion in ("drag_fine", "drag"):
             return _compose(obj, phi, np.zeros_like(phi), -s * g["wrap_radius"], phi)
         if self.motion == "strike":
-            return _compose(obj, phi, np.full_like(phi, -g["strike_radius"]), s * g["strike_reach"],
-                            phi - s * math.pi / 2)
+            ph = strike_phi(g, phi, s)
+            return _compose(obj, ph, np.full_like(phi, -g["strike_radius"]), s * g["strike_reach"],
+                            ph - s * math.pi / 2)
         return self.approach_pose(obj, phi, sense)
 
     def extra_init_length(self) -> float:
@@ -184,7 +186,8 @@ class Primitive:
             ang = math.pi + s * frac
             px = g["strike_radius"] * np.cos(ang)
             py = s * g["strike_reach"] + g["strike_radius"] * np.sin(ang)
-            return _compose(np.atleast_2d(obj), phi, px, py, phi - s * math.pi / 2 + s * frac)
+            ph = strike_phi(g, phi, s) if self.motion == "strike" else phi
+            return _compose(np.atleast_2d(obj), ph, px, py, ph - s * math.pi / 2 + s * frac)
         return self.robot_end(obj_new, phi, sense, param)
 
     def motion_path(self, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray, param: np.ndarray,
@@ -205,7 +208,8 @@ class Primitive:
         line = start[:, None, :2] + t * (end[:, None, :2] - start[:, None, :2])
         ang = np.linspace(0.0, 2.0 * math.pi, k, endpoint=False)[None, :]
         if self.motion in ("strike", "hook_strike"):
-            c = _compose(obj, phi, np.zeros_like(phi), s * g["strike_reach"], phi)
+            ph = strike_phi(g, phi, s) if self.motion == "strike" else phi
+            c = _compose(obj, ph, np.zeros_like(phi), s * g["strike_reach"], ph)
             rad = g["strike_radius"]
         elif self.motion in ("hook_tow", "snare_drag"):
             c, rad = obj, g["wind_radius"]
@@ -401,6 +405,15 @@ def parse_model(doc: Any, where: str = "<model>", *, tail_length: float | None =
     return Model(primitives=out, robot=robot, tail_length=L, object_radius=rad, source=mf.source, path=where)
 
 
+def strike_phi(g: dict[str, float], phi: Any, sense: Any) -> Any:
+    """The direction the strike's layout (lock circle, run-up, lead-in) is built along: φ turned by
+    `strike_aim` away from the circle's side. Why: the tail throws the object along the chain's motion where
+    it hits, which is not the circle's tangent at the object but inclined towards the circle's centre
+    (calibration/README.md "Strike circle": 25° at reach 90 cm); aiming the layout by that much throws
+    along φ."""
+    return phi - sense * g.get("strike_aim", 0.0)
+
+
 _GEOMETRY_KEYS = ("wrap_radius_cm", "reverse_cm", "strike_radius_cm", "strike_reach_cm", "strike_runup_cm",
                   "wind_radius_cm", "tow_cm", "min_drag_cm", "lead_in_cm", "strike_lead_in_cm", "pull_offset_cm")
 _OPTIONAL_LENGTHS = ("strike_lead_in_cm", "pull_offset_cm")
@@ -458,6 +471,8 @@ def _geometry(r: EntryReader, p: dict, pre: str, motion: str) -> dict[str, float
     for key in ("strike_turns", "wind_turns"):
         if key in p:
             geometry[key] = r.num(p, key, pre, positive=True)
+    if "strike_aim_deg" in p:           # optional: the strike's layout turned about the object (see strike_phi)
+        geometry["strike_aim"] = math.radians(r.num(p, "strike_aim_deg", pre, lo=-90.0))
     geometry.setdefault("wrap_radius", 0.20)
     geometry.setdefault("wind_radius", geometry["wrap_radius"])
     for key in _NEEDS.get(motion, ()):

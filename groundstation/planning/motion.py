@@ -24,7 +24,7 @@ import numpy as np
 
 from groundstation.geometry import Pose
 from groundstation.planning import dubins
-from groundstation.planning.models import Model, Primitive
+from groundstation.planning.models import Model, Primitive, strike_phi
 from protocol import motion as PM
 from protocol import script as S
 
@@ -193,6 +193,8 @@ def _strike(prim: Primitive, obj: Pose, phi: float, sense: int, model: Model, ap
         segs.append(segment("HOOK", 1, "DISTANCE", 1.0, "u-"))
         segs.append(segment("WIND", 0.4, "HOOKED", tmo, "u-", ox, oy, arg=sense * g["wind_turns"],
                             z=g["wind_radius"]))
+    if prim.motion == "strike":
+        phi = float(strike_phi(g, phi, sense))       # the layout is aimed (models.strike_phi); geo keeps φ
     cx = ox - math.sin(phi) * sense * g["strike_reach"]
     cy = oy + math.cos(phi) * sense * g["strike_reach"]
     if prim.motion == "strike":
