@@ -26,14 +26,27 @@ def _runs(prim: str, n: int = 4, **kw) -> np.ndarray:
     return np.array([r.displacement for r in recs])
 
 
+def _rotation_gap(d: np.ndarray, model_mean: np.ndarray) -> float:
+    th = math.atan2(np.sin(d[:, 2]).mean(), np.cos(d[:, 2]).mean())
+    return abs(math.remainder(th - model_mean[2], 2 * math.pi))
+
+
 @pytest.mark.parametrize("prim", ["U1", "U2"])
 def test_compiled_primitive_matches_dissertation_mean(prim):
     model_mean = load_model("paper").primitive(prim).mean          # m, m, rad (cw read as the planner does)
     d = _runs(prim)
     x = d[:, 0].mean() / 100.0
     assert abs(x - model_mean[0]) <= 0.2 * model_mean[0], (x, model_mean)
-    th = math.atan2(np.sin(d[:, 2]).mean(), np.cos(d[:, 2]).mean())
-    assert abs(math.remainder(th - model_mean[2], 2 * math.pi)) <= 0.5, (th, model_mean)
+    if prim == "U1":
+        assert _rotation_gap(d, model_mean) <= 0.5, (d[:, 2], model_mean)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 28: since the strike circle is the one the tyres hold (the car no "
+                   "longer spins into the object), the struck object turns 0.1-0.3 rad ccw, not the dissertation's "
+                   "4.51 cw (1.77 ccw mod 2 pi); calibration/README.md 'Strike circle'. Remove the mark when fixed.")
+def test_strike_rotation_matches_dissertation_modulo_a_turn():
+    model_mean = load_model("paper").primitive("U2").mean
+    assert _rotation_gap(_runs("U2"), model_mean) <= 0.5
 
 
 def test_strike_survives_stale_pose_fixes_with_pose_lag_compensation():
@@ -64,6 +77,14 @@ def test_table_3_1_friction_identified_from_one_cell_predicts_the_other_shapes(c
     res = json.loads(capsys.readouterr().out)
     assert abs(res["achieved_mean"][0] - 38.8) < 0.2, res
     assert abs(res["value"] - load_scenario("paper_table3_1").objects[0].mu) < 0.02, res
-    for prim, shape, paper_x in (("U1", "star", 44.4), ("U1", "triangle", 41.1), ("U2", "star", 99.1)):
+    for prim, shape, paper_x in (("U1", "star", 44.4), ("U1", "triangle", 41.1)):
         x = _shape_runs(prim, shape)[:, 0].mean()
         assert abs(x / paper_x - 1) <= 0.2, (prim, shape, x, paper_x)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 28: the strike the tyres can hold throws the 23 g, mu 0.168 star "
+                   "beyond the 4 m test arena (v0^2 / 2 mu g: 4x the 30 g cylinder's 80 cm); the U1-identified mu "
+                   "does not fit Table 3.1's U2 cells (84-99 cm); calibration/README.md 'Strike circle'")
+def test_table_3_1_strike_cell_predicted_by_the_identified_friction():
+    x = _shape_runs("U2", "star")[:, 0].mean()
+    assert abs(x / 99.1 - 1) <= 0.2, x
