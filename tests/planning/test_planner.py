@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from groundstation.planning import Planner, Weights, plan_single
+from groundstation.planning.search import SAFETY_SCALE
 from groundstation.planning.models import models_dir, parse_model
 from groundstation.planning.motion import trace
 from groundstation.scenario import load_scenario, parse_scenario
@@ -131,11 +132,14 @@ def test_obstacle_safety_weight_lowers_collision_probability():
     planner = Planner(parse_scenario(OBSTACLE), seed=3, nodes=30000, particles=50, model=MODEL, margins=(0.0, 0.0),
                       simplify=False)
     planner.plan()
-    plans = [planner.search(Weights(3e-4, 0.6, a3)) for a3 in (0.0, 0.05, 0.1, 0.4, 1.0, 3.0)]
+    a3s = (0.0, 0.05, 0.1, 0.4, 1.0, 3.0)
+    plans = [planner.search(Weights(3e-4, 0.6, a3)) for a3 in a3s]
     risk = [p.costs.safety for p in plans]
-    times = [p.costs.time for p in plans]
+    # safety costs the rest of the objective (time and accuracy together: the weighted-sum optimum only
+    # guarantees that; time alone may drop when accuracy pays for it, as with the issue-28 strike recipe)
+    rest = [p.costs.total - a3 * SAFETY_SCALE * p.costs.safety for p, a3 in zip(plans, a3s, strict=True)]
     assert all(a >= b - 1e-12 for a, b in zip(risk, risk[1:], strict=False)), risk
-    assert all(a <= b + 1e-9 for a, b in zip(times, times[1:], strict=False)), times   # safety costs time
+    assert all(a <= b + 1e-9 for a, b in zip(rest, rest[1:], strict=False)), rest
     assert risk[0] > 0.05 and risk[-1] < 0.5 * risk[0], risk
     risky, safe = plans[0], plans[-1]
     # no nominal object transition crosses the obstacle, whatever the weights
