@@ -30,7 +30,8 @@ class PhysicsParams:
     # and U2 (3.3 cm, 5.3 cm, 0.19 rad) instead of (0.2, 0.1, 0.04) / (0.4, 1.0, 0.03) (lab: U1
     # (2.3, 1.2, 0.14), U2 (11, 2.6, 0.65)), means within 2.1 cm; but the perturbed e2e obstacle run then
     # grazes the block and the 4-run U2 rotation check misses, so a campaign that wants meaningful
-    # covariances sets them in its scenario's [hil.physics] (calibration/README.md "Fidelity").
+    # covariances sets them in its scenario's [hil.physics] (calibration/README.md "Fidelity"), or
+    # `profile = "lab"` (below, with the car's and chain's sources; issue 28).
     floor_mu_run_sd: float = 0.0         # relative σ shared by every body of one run (the floor patch)
     floor_mu_body_sd: float = 0.0        # relative σ of each body on its own (link, object)
     # -- run-to-run variation of the car and the chain (issue 28; seeded per world on a stream of its own,
@@ -177,7 +178,7 @@ class PhysicsParams:
 PROFILES: dict[str, dict[str, float]] = {
     "ideal": {"floor_mu_run_sd": 0.0, "floor_mu_body_sd": 0.0, "drive_speed_sd": 0.0, "grip_run_sd": 0.0,
               "contact_mu_run_sd": 0.0, "steer_trim_sd": 0.0},
-    "lab": {"floor_mu_run_sd": 0.05, "floor_mu_body_sd": 0.10, "drive_speed_sd": 0.03, "grip_run_sd": 0.05,
+    "lab": {"floor_mu_run_sd": 0.05, "floor_mu_body_sd": 0.10, "drive_speed_sd": 0.015, "grip_run_sd": 0.025,
             "contact_mu_run_sd": 0.10, "steer_trim_sd": 0.02},
 }
 DEFAULT_PROFILE = "ideal"      # what a scenario without `profile` gets
