@@ -82,6 +82,12 @@ class PhysicsParams:
     motor_force_max: float = 6.0         # N, motor thrust cap (combined with traction: min of both)
     # -- tail (chain): length/mass/links come from the scenario's Robot.tail
     tail_radius: float = 0.004           # collision radius of a chain link, m (35 g / 70 cm: a ~8 mm chain)
+    # a chain laid on a floor is never perfectly straight: its links start bent by this σ (rad per link,
+    # seeded on a stream of their own). Why: a perfectly straight pinned chain pushed end-on is a rigid strut
+    # in the solver, so a car reversing with its tail end at a wall could not move (paper_obstacle's make-room
+    # reverse timed out three times; issue 28); 0.002 rad (0.1°, the end ±3 mm off the line: the docking and
+    # towing recipes need the tail straight behind the car, 0.005 broke one) lets it buckle as a real chain does.
+    tail_lay_bend: float = 0.002
     tail_attach_offset: float = 0.0      # extra distance behind the rear bumper of the tail pin, m
     # -- magnets at the tail ends and the hook (buckle)
     magnet_capture: float = 0.03         # two free tail ends closer than this join, m

@@ -177,6 +177,10 @@ class World:
             self._add_car(i, r)
         for o in scenario.objects:
             self._add_object(o)
+        if p.tail_lay_bend > 0:           # PhysicsParams.tail_lay_bend: no chain lies perfectly straight
+            lay = np.random.default_rng([int(seed) & 0xFFFFFFFFFFFFFFFF, 0xF103])
+            for rid in self.cars:
+                self.bend_tail(rid, lay, p.tail_lay_bend)
 
     # ------------------------------------------------------------------------------------ building
 

@@ -97,3 +97,19 @@ def test_drive_speed_factor_scales_the_wheel_speed_and_trim_offsets_the_steering
     w.set_command("r1", 0.4, 10.0)
     assert car.steer_cmd == pytest.approx(w.params.max_steer if car.steer_trim > 0 else w.params.max_steer
                                           + car.steer_trim)
+
+
+def test_a_car_can_reverse_its_freshly_laid_tail_into_a_wall():
+    """A straight pinned chain pushed end-on is a rigid strut in the solver; the laid chain's 0.002 rad bend
+    (PhysicsParams.tail_lay_bend) lets it buckle, so the car backs 0.2 m with its tail end at the wall."""
+    from groundstation.fleet.scripts import CarLimits, line_to
+    from hil.inproc import InProcessCar
+    from protocol import script as S
+
+    for bend, ok in ((0.0, "failed"), (PhysicsParams().tail_lay_bend, "done")):
+        sc = scenario([("r1", (-2.5 + 0.11 + 0.70 + 0.02, 0.0, 0.0))], [("o1", (1.0, 0.0, 0.0), "cylinder")])
+        w = World.from_scenario(sc, seed=1, params=replace(PhysicsParams(), tail_lay_bend=bend))
+        car = InProcessCar(w, "r1", target="o1")
+        x0 = w.poses()["r1"][0]
+        res = car.run(S.Script(1, [line_to(x0 - 0.2, 0.0, -0.3, 0.2, CarLimits())]), max_time=10)
+        assert res.state == ok, (bend, res, w.poses()["r1"])
