@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 
 from groundstation.planning import dubins, sweep, walls
 from groundstation.planning.geometry import Workspace
-from groundstation.planning.models import Model, Primitive, rotate
+from groundstation.planning.models import Model, Primitive, rotate, strike_phi
 
 TWO_PI = 2.0 * math.pi
 
@@ -522,7 +522,8 @@ def _swept(tree: Tree, actions: tuple[Action, ...], cfg: TreeConfig, b: _Batch, 
         tail[sel] = obj[:, None, :2]
         if pr.motion in ("strike", "hook_strike"):
             g = pr.geometry
-            c, sn = np.cos(b.phi[r]), np.sin(b.phi[r])
+            ph = strike_phi(g, b.phi[r], b.sense[r]) if pr.motion == "strike" else b.phi[r]   # aimed layout
+            c, sn = np.cos(ph), np.sin(ph)
             cx = obj[:, 0] - sn * b.sense[r] * g["strike_reach"]
             cy = obj[:, 1] + c * b.sense[r] * g["strike_reach"]
             tail[sel, :, 0] = cx[:, None] + g["strike_reach"] * np.cos(ang)[None]

@@ -16,7 +16,7 @@ import numpy as np
 
 from groundstation.planning import dubins
 from groundstation.planning.geometry import Workspace
-from groundstation.planning.models import Primitive
+from groundstation.planning.models import Primitive, strike_phi
 from groundstation.planning.validity import word_pieces
 
 # m between checked poses of a Dubins path: a point check with margin m then guarantees clearance
@@ -51,8 +51,12 @@ def dubins_free(ws: Workspace, paths: dubins.DubinsPaths, radius: float, extra: 
 
 
 def strike_centre(prim: Primitive, obj: np.ndarray, phi: np.ndarray, sense: np.ndarray) -> np.ndarray:
-    """Centre (n, 2) of a strike's lock circle: `strike_reach` beside the object, on the sense's side."""
-    off = np.broadcast_to(np.asarray(sense, float), np.shape(phi)) * prim.geometry["strike_reach"]
+    """Centre (n, 2) of a strike's lock circle: `strike_reach` beside the object, on the sense's side, in
+    the layout the strike is aimed along (models.strike_phi, as motion.py and Primitive.motion_path build it)."""
+    s = np.broadcast_to(np.asarray(sense, float), np.shape(phi))
+    off = s * prim.geometry["strike_reach"]
+    if prim.motion == "strike":
+        phi = strike_phi(prim.geometry, phi, s)
     obj = np.atleast_2d(obj)
     return np.column_stack([obj[:, 0] - off * np.sin(phi), obj[:, 1] + off * np.cos(phi)])
 

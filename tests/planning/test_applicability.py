@@ -39,7 +39,10 @@ def _in(windows, deg):
 
 
 def test_in_free_space_every_primitive_applies(model):
-    res = _assess(model, (0.0, 0.0, 0.0))
+    # free space = no wall within any primitive's footprint: the strike's approach pose lies
+    # strike_reach + strike_lead_in (1.64 m) plus the circle beside the object, more than the
+    # paper arena's 2.135 m half height allows in every direction
+    res = _assess(model, (0.0, 0.0, 0.0), arena=Arena(size=(8.0, 8.0)))
     for name in ALL:
         assert res[name].ok.all(), res[name].describe()
 
@@ -55,7 +58,7 @@ def test_at_a_wall_only_the_strikes_apply_with_the_lock_circle_beside_the_wall(m
     u2 = res["U2"]
     assert _in(u2.windows(), 0.0)                  # along the wall, the wall on the strike's left (cw)
     assert not _in(u2.windows(), 180.0)            # the other way the lock circle would be in the wall
-    assert not _in(u2.windows(), 270.0)            # straight off it: the run-up would be in the wall
+    assert not _in(u2.windows(), 120.0)            # a throw back along it: the run-up would be in the wall
     c = sweep.strike_centre(model.primitive("U2"), np.array([obj]), u2.phi[u2.ok], np.full(u2.ok.sum(), -1))
     assert np.all(c[:, 1] < obj[1] - 0.25)        # every admitted lock circle lies beside it, on the arena side
 
@@ -67,15 +70,19 @@ def test_in_a_corner_only_the_diagonal_strike_applies(model):
     res = _assess(model, obj)
     u2 = res["U2"]
     assert u2.ok.any()
-    assert all(300 <= lo and hi <= 330 for lo, hi in u2.windows()), u2.windows()
+    # the strike is aimed (strike_aim 30°): its layout lies 30° clockwise of the throw, so the lock
+    # circle towards the arena's middle throws the object down the right wall or into it, out of the corner
+    assert all(255 <= lo and hi <= 315 for lo, hi in u2.windows()), u2.windows()
     c = sweep.strike_centre(model.primitive("U2"), np.array([obj]), u2.phi[u2.ok], np.full(u2.ok.sum(), -1))
     assert np.all((c[:, 0] < obj[0] - 0.25) & (c[:, 1] < obj[1] - 0.25))
     for name in DRAGS_AND_WINDS:
         assert not res[name].ok.any(), res[name].describe()
-    # without the wall slide every admitted direction is a throw into the wall
-    thrown = np.flatnonzero(u2.ok)
-    free = np.asarray(obj)[None, :2] + np.column_stack([np.cos(u2.phi[thrown]), np.sin(u2.phi[thrown])]) * 0.8
-    assert np.all(free[:, 0] > HX - 0.075)
+    # every admitted direction throws the object away from the top wall; the steeper ones into the right
+    # wall, which it slides along (walls.py)
+    thrown = u2.phi[u2.ok]
+    assert np.all(np.sin(thrown) < -0.7)
+    free = np.asarray(obj)[None, :2] + np.column_stack([np.cos(thrown), np.sin(thrown)]) * 0.8
+    assert np.any(free[:, 0] > HX - 0.075)
 
 
 def test_the_chain_cannot_strike_through_a_wall(model):
@@ -86,8 +93,10 @@ def test_the_chain_cannot_strike_through_a_wall(model):
     ws = Workspace.from_arena(wall)
     prim = model.primitive("U2")
     obj = np.array([[0.70, 0.0]])
-    phi = np.array([-math.pi / 2])                 # heading -y; cw: the lock circle 0.44 m to its right (-x)
-    assert sweep.strike_centre(prim, obj, phi, np.array([-1]))[0, 0] == pytest.approx(0.26)
+    phi = np.array([-math.pi / 2])                 # heading -y; cw: the lock circle to its right (-x)
+    reach, aim = prim.geometry["strike_reach"], prim.geometry["strike_aim"]     # the layout aimed 30° cw
+    assert sweep.strike_centre(prim, obj, phi, np.array([-1]))[0] == pytest.approx(
+        [0.70 - reach * math.cos(aim), -reach * math.sin(aim)])
     assert not sweep.chain_free(ws, prim, obj, phi, np.array([-1]))[0]
     assert sweep.chain_free(ws, prim, obj, phi, np.array([1]))[0]   # the mirror sense strikes from the far side
     assert sweep.chain_free(Workspace.from_arena(ARENA), prim, obj, phi, np.array([-1]))[0]
@@ -181,15 +190,16 @@ def test_describe_and_windows():
 
 
 def test_a_re_aimed_strike_whose_approach_leaves_the_arena_does_not_fit(model):
-    """paper_stuck_corner, seed 1 (run 2): re-aimed to 250° from (2.515, 1.449) the strike's approach pose
-    lay 0.13 m beyond the top wall and the car drove into it; the planner now checks the car again."""
+    """paper_stuck_corner, seed 1 (run 2): re-aimed from (2.515, 1.449) the strike's approach pose lay
+    beyond the top wall and the car drove into it; the planner now checks the car again. (Then 250° with
+    the 0.44 m reach; with the aimed 0.84 m reach of the grip-limited strike circle, 225°.)"""
     ws = Workspace.from_arena(ARENA)
     (u2,) = make_actions(model, ("U2",))
     obj = (2.515, 1.449, 0.0)
-    appr = u2.primitive.approach_pose(np.array([obj]), np.array([math.radians(250)]), np.array([-1]))[0]
+    appr = u2.primitive.approach_pose(np.array([obj]), np.array([math.radians(225)]), np.array([-1]))[0]
     assert appr[1] > HY
-    assert not A.car_fits(ws, model, u2, obj, math.radians(250), 0.0, (2.19, 0.71, 0.0))
-    assert A.car_fits(ws, model, u2, obj, math.radians(275), 0.0, (2.44, 0.65, 0.0))
+    assert not A.car_fits(ws, model, u2, obj, math.radians(225), 0.0, (1.92, 0.92, 0.0))
+    assert A.car_fits(ws, model, u2, obj, math.radians(275), 0.0, (2.54, 0.65, 0.0))
 
 
 def test_backing_off_never_leaves_the_fence():

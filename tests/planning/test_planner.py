@@ -23,7 +23,8 @@ ALPHAS = tuple(np.geomspace(1e-6, 1e-2, 25))
 PINNED_GEOMETRY = {
     "U0": {"wrap_radius_cm": 25.0, "wind_turns": 1.0, "reverse_cm": 25.0, "lead_in_cm": 60.0, "pull_offset_cm": 25.0},
     "U1": {"wrap_radius_cm": 25.0, "wind_turns": 1.0, "min_drag_cm": 60.0, "lead_in_cm": 60.0},
-    "U2": {"strike_radius_cm": 23.3, "strike_reach_cm": 63.3, "strike_turns": 1.5, "strike_lead_in_cm": 0.0},
+    "U2": {"strike_radius_cm": 23.3, "strike_reach_cm": 63.3, "strike_turns": 1.5, "strike_lead_in_cm": 0.0,
+           "strike_aim_deg": 0.0},
 }
 
 

@@ -9,12 +9,14 @@ that paper_obstacle names for execution makes U1 as slow per metre as U0 (docs/g
 
 from __future__ import annotations
 
+import json
 import statistics
 from dataclasses import replace
 
 import pytest
 
 from groundstation.planning import Planner, Weights
+from groundstation.planning.models import models_dir, parse_model
 from groundstation.scenario import load_scenario, parse_scenario
 
 SEEDS = (1, 2, 3)
@@ -22,6 +24,23 @@ NODES = 20000
 # the obstacle's detours need a larger tree: at 20 000 nodes the median Path-2 has 9 primitives
 # (seeds 1-3: 9, 6, 9), at 30 000 8 (8, 6, 9) and at 40 000 8 (8, 6, 9)
 NODES_OBSTACLE = 30000
+
+
+# Figure 3.15 with the dissertation's statistics and a compact strike layout: the lock circle 0.233 m
+# at 0.44 m, 1.25 turns, not aimed (paper.json before issue 28). Why pinned: the HIL car's grip-limited
+# strike (paper.json now: circle 0.287 m at 0.84 m, aimed 30°) sweeps its tail over a 1.68 m disc and
+# starts 2.14 m to the side of the object, so in this 5.18 x 4.27 m layout no strike fits near the 0.5 m
+# block and the planner (rightly) drags round it: seeds 1-3 at 30 000 nodes gave Path-1 = 12 x U1 (443 s)
+# / 12 U1 + U0 (481 s) / 12 U1 + U0 (476 s), the same plan as Path-2 on seeds 2 and 3
+# (docs/goal-formulas.md "Figure 3.15 and the strike's footprint"). These tests are about the cost:
+# that the dissertation's α values select its regimes where its strike fits, as its lab's did.
+COMPACT_STRIKE = {"strike_radius_cm": 23.3, "strike_reach_cm": 44.0, "strike_turns": 1.25, "strike_aim_deg": 0.0}
+
+
+def _compact_strike_model():
+    doc = json.loads((models_dir() / "paper.json").read_text())
+    doc["primitives"]["U2"].update(COMPACT_STRIKE)
+    return parse_model(doc, "paper.json (compact strike)")
 
 
 def _alpha(time: float, safety: float) -> Weights:
@@ -32,10 +51,10 @@ def _share(plan, name: str) -> float:
     return sum(s.name == name for s in plan.steps) / len(plan.steps)
 
 
-def _plans(scenario, settings: dict[str, Weights], nodes: int = NODES) -> dict[str, list]:
+def _plans(scenario, settings: dict[str, Weights], nodes: int = NODES, model=None) -> dict[str, list]:
     out: dict[str, list] = {k: [] for k in settings}
     for seed in SEEDS:
-        planner = Planner(scenario, seed=seed, nodes=nodes)
+        planner = Planner(scenario, seed=seed, nodes=nodes, model=model)
         planner.plan()
         for k, w in settings.items():
             out[k].append(planner.search(w))
@@ -51,7 +70,7 @@ def fig3_15():
     sc = load_scenario("paper_obstacle")
     sc = replace(sc, planner=replace(sc.planner, model="paper"))
     return _plans(sc, {"Path-1": _alpha(0.0003, 0.1), "Path-2": _alpha(0.0003, 0.4), "Path-3": _alpha(0.0001, 0.1)},
-                  NODES_OBSTACLE)
+                  NODES_OBSTACLE, _compact_strike_model())
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +145,7 @@ model = "paper"
 def test_raising_the_safety_weight_never_raises_the_risk():
     sc = parse_scenario(WALL)
     for seed in SEEDS[:2]:
-        planner = Planner(sc, seed=seed, nodes=10000)
+        planner = Planner(sc, seed=seed, nodes=10000, model=_compact_strike_model())   # see COMPACT_STRIKE
         planner.plan()
         risk = [planner.search(_alpha(0.0003, a3)).costs.safety for a3 in (0.0, 0.05, 0.1, 0.2, 0.4, 0.8)]
         assert all(b <= a + 1e-9 for a, b in zip(risk, risk[1:], strict=False)), (seed, risk)

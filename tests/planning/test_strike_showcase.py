@@ -49,7 +49,7 @@ def test_the_passage_is_one_strike_through_the_gap_the_car_never_enters(passage)
     assert 1 <= len(plan.steps) <= 4
     last = plan.steps[-1]
     assert last.name == "U2"
-    assert last.object_before[0] < WALL_X[0] and last.object_after[0] > WALL_X[1] + 0.075
+    assert last.object_before[0] < WALL_X[0] and last.object_after[0] > WALL_X[1]     # its centre past the wall
     assert 0.35 < last.object_after[1] < 0.65 or abs(last.object_after[1] - 0.5) < 0.3
     assert math.dist(plan.predicted_final[:2], plan.goal.position) <= plan.goal.radius
     # the car stays where it fits: its planned path never reaches the wall's line, so never enters the
@@ -73,15 +73,17 @@ def test_the_stuck_object_is_whipped_off_the_wall():
     assert math.dist(plan.predicted_final[:2], plan.goal.position) <= plan.goal.radius
 
 
-def test_the_cornered_object_is_struck_into_a_wall_and_slides_out():
+def test_the_cornered_object_is_struck_out_along_the_wall():
+    """The aimed strike (strike_aim 30°) lays its lock circle towards the arena's middle and throws the
+    object down the right wall (or into it, where it slides: walls.py), out of the corner."""
     sc = load_scenario("paper_stuck_corner")
     plan = Planner(sc).plan()
     first = plan.steps[0]
     assert first.name == "U2"
-    assert 300 <= math.degrees(first.phi) <= 330           # the lock circle towards the arena's middle
+    assert 255 <= math.degrees(first.phi) <= 315           # the lock circle towards the arena's middle
     hx = sc.arena.size[0] / 2
-    assert first.object_after[0] == pytest.approx(hx - 0.075 - 0.002, abs=0.01)   # along the right wall
-    assert first.object_after[1] < first.object_before[1] - 0.01                  # down it, out of the corner
+    assert first.object_after[0] <= hx - 0.075 + 1e-9                              # not into the right wall
+    assert first.object_after[1] < first.object_before[1] - 0.3                   # down it, out of the corner
     assert math.dist(plan.predicted_final[:2], plan.goal.position) <= plan.goal.radius
 
 
@@ -94,13 +96,14 @@ def test_the_showcase_study_file_covers_the_three_scenarios():
 
 
 def test_a_re_aimed_step_whose_car_does_not_fit_is_not_clear():
-    """Corner run 2's re-aimed strike (250° from (2.515, 1.449)): its approach pose was beyond the top
-    wall; the planner's re-aim check now refuses it (and grows a fresh tree) instead of sending it."""
+    """Corner run 2's re-aimed strike (then 250° from (2.515, 1.449); with the aimed 0.84 m reach, 225°):
+    its approach pose is beyond the top wall; the planner's re-aim check refuses it (and grows a fresh
+    tree) instead of sending it."""
     from dataclasses import replace
 
     planner = Planner(load_scenario("paper_stuck_corner"))
     plan = planner.plan()
     assert planner._clear(plan.steps[0])
-    bad = replace(plan.steps[0], phi=math.radians(250), object_before=(2.515, 1.449, 0.0),
-                  object_after=(2.19, 0.71, 0.0))
+    bad = replace(plan.steps[0], phi=math.radians(225), object_before=(2.515, 1.449, 0.0),
+                  object_after=(1.92, 0.92, 0.0))
     assert not planner._clear(bad)
