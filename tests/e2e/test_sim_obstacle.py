@@ -32,8 +32,15 @@ def test_obstacle_scenario_has_a_block_on_the_direct_line():
 def test_safest_plan_goes_round_the_obstacle_in_the_hil(tmp_path):
     from hil.simrun import SimOptions, run_scenario
 
+    from groundstation.planning import Planner
+
     sc = load_scenario("paper_obstacle")
-    res = run_scenario(sc, SimOptions(out=str(tmp_path / "run"), camera=False, max_time=300.0, progress=False))
+    # the budget from the plan the run will execute (same scenario, same seed): with the grip-limited
+    # strike no strike fits near the block, so hil.json's plan is 10 U0 + U1, 396 s predicted (it was
+    # 9-13 strikes, 137-200 s, when the fixed 300 s budget was chosen); 2x covers the replans
+    predicted = Planner(sc).plan().costs.time
+    res = run_scenario(sc, SimOptions(out=str(tmp_path / "run"), camera=False, max_time=2.0 * predicted + 60.0,
+                                      progress=False))
     assert res["success"], res["reason"]
     track = tracks_from_events(read_events(tmp_path / "run" / "events.jsonl"))["o1"]
     assert len(track) > 100
