@@ -73,6 +73,9 @@ def test_live_page_poses_readonly_and_stop(tmp_path, browser, artifacts):
         chain = browser.find_element("css selector", "#chains polyline[data-id=r1]").get_attribute("points")
         assert len(chain.split()) >= 5, "the HIL's true chain links are drawn"
         assert len(browser.find_elements("css selector", "#plan li")) == 5, "the plan's primitive sequence is listed"
+        # each step with its predicted collision probability (J3's share), the plan's sum above the list
+        assert all("risk" in li.text for li in browser.find_elements("css selector", "#plan li"))
+        assert "collision risk" in browser.find_element("css selector", "#plan .plan-costs").text
         assert "armed" in browser.find_element("css selector", "#cars tr[data-car=r1]").text
         browser.find_element("id", "frame-btn").click()         # the latest camera frame, on request
         wait_for(lambda: browser.execute_script(

@@ -123,6 +123,10 @@ function drawTruth(truth) {
 }
 
 // ------------------------------------------------------------------------------------------ plan
+// a step whose predicted collision probability is at least this is drawn red (a 1-in-20 chance is what
+// Figure 3.15's Path-1 takes several times over; Path-2's steps stay below it)
+const RISKY = 0.05;
+function riskText(r) { return r < 0.005 ? "&lt;1 %" : `${(100 * r).toFixed(0)} %`; }
 function setPlan(plan) { view.plan = plan; view.k = -1; drawPlan(); }
 function drawPlan() {
   const layer = $("plan-layer");
@@ -132,18 +136,26 @@ function drawPlan() {
   if (!plan) { box.innerHTML = "<h2>Plan</h2><i>no plan yet</i>"; return; }
   const prims = plan.primitives || [];
   let html = "<h2>Plan</h2>";
+  const costs = plan.costs || {};
+  if (prims.length && typeof costs.safety === "number") {
+    // J3 (issue 29): the summed predicted collision probability of the object's, car's and tail's paths
+    html += `<p class="plan-costs">${costs.time.toFixed(0)} s predicted · collision risk ${riskText(costs.safety)}</p>`;
+  }
   if (prims.length) {
     const pts = [prims[0].object_before].concat(prims.map((p) => p.object_after)).filter(Boolean);
     el("polyline", { class: "plan-path", fill: "none", stroke: "#7b1fa2", "stroke-width": 0.012, "stroke-dasharray": "0.04 0.02",
                      points: pts.map((p) => `${f4(p[0])},${f4(p[1])}`).join(" ") }, layer);
     prims.forEach((p, i) => {
       const s = p.spread || [0, 0];
-      if (p.object_after) el("ellipse", { class: "spread", cx: p.object_after[0], cy: p.object_after[1],
-        rx: Math.max(0.01, s[0]), ry: Math.max(0.01, s[1]), fill: "rgba(123,31,162,0.08)", stroke: "#7b1fa2",
+      const risky = (p.risk || 0) >= RISKY;
+      if (p.object_after) el("ellipse", { class: risky ? "spread risky" : "spread", cx: p.object_after[0],
+        cy: p.object_after[1], rx: Math.max(0.01, s[0]), ry: Math.max(0.01, s[1]),
+        fill: risky ? "rgba(211,47,47,0.10)" : "rgba(123,31,162,0.08)", stroke: risky ? "#d32f2f" : "#7b1fa2",
         "stroke-width": 0.005, opacity: i < view.k ? 0.3 : 1 }, layer);
     });
     html += "<ol>" + prims.map((p, i) => `<li class="${i === view.k ? "bad" : ""}">${p.name}` +
       (p.rotation ? ` ${p.rotation}` : "") + (p.duration ? ` · ${p.duration.toFixed(1)} s` : "") +
+      (typeof p.risk === "number" ? ` · <span class="risk${p.risk >= RISKY ? " risky" : ""}">risk ${riskText(p.risk)}</span>` : "") +
       (i === view.k ? ` <b>running</b> <span id="prim-progress"></span>` : i < view.k ? " ✓" : "") + "</li>").join("") + "</ol>";
   } else if (plan.steps) {
     html += "<ol>" + plan.steps.map((s, i) => `<li class="${i === view.k ? "bad" : ""}">${s.op || "step"} ` +
