@@ -177,7 +177,7 @@ class Primitive:
                         param: np.ndarray, obj_new: np.ndarray) -> np.ndarray:
         """Robot pose (n, 3) when u ends, before u+."""
         if self.motion == "drag_fine":
-            return _compose(obj, phi, 2.0 * param, -self._sense(sense, phi) * self.pull_offset(), phi)
+            return _compose(obj, phi, self.pull_length(param), -self._sense(sense, phi) * self.pull_offset(), phi)
         if self.motion in ("strike", "hook_strike"):
             g = self.geometry
             s = np.broadcast_to(np.asarray(sense, float), phi.shape)
@@ -238,6 +238,14 @@ class Primitive:
         radius, i.e. straight on from the wrap tangent; 0 = on the object's own line)."""
         return self.geometry.get("pull_offset", self.geometry.get("wrap_radius", 0.0))
 
+    def pull_length(self, param: np.ndarray | float) -> np.ndarray:
+        """U0: the car's travel along the pull line, from the object's abscissa: `take_up` + 2d.
+
+        Why: eq 3.8's 2d counts from a chain lying taut round the object; a wrap laid loose (so that it
+        does not push the object, calibration/README.md "U0: the pulley recipe") first needs `take_up` of
+        pull (measured) before the loop closes on the object and the pulley phase begins (default 0)."""
+        return self.geometry.get("take_up", 0.0) + 2.0 * np.asarray(param, float)
+
     @staticmethod
     def _sense(sense: np.ndarray | int, phi: np.ndarray) -> np.ndarray:
         return np.broadcast_to(np.asarray(sense, float), np.shape(phi))
@@ -253,7 +261,7 @@ class Primitive:
         if self.motion == "strike" and obj is not None:
             return self.motion_end_pose(obj, phi, sense, param, obj_new)
         if self.motion == "drag_fine" and obj is not None:
-            return _compose(np.atleast_2d(obj), phi, 2.0 * param - self.geometry["reverse"],
+            return _compose(np.atleast_2d(obj), phi, self.pull_length(param) - self.geometry["reverse"],
                             -self._sense(sense, phi) * self.pull_offset(), phi)
         obj_new = np.atleast_2d(obj_new)
         rel = np.broadcast_to(self.robot_end_mean, (phi.shape[0], 3)).copy()
@@ -273,7 +281,7 @@ class Primitive:
             init = t.get("init_s", self.extra_init_length() / self.speed)
             term = t.get("termination_s", 0.0)
             if self.kind == "analytic":
-                motion = 2.0 * param / t.get("drag_rate", self.speed)
+                motion = self.pull_length(param) / t.get("drag_rate", self.speed)
             else:
                 motion = np.full(param.shape, t.get("motion_s", float(self._geometric_duration(param)[0])))
             return init + motion + term
@@ -282,7 +290,7 @@ class Primitive:
     def _geometric_duration(self, param: np.ndarray) -> np.ndarray:
         g, v = self.geometry, self.speed
         if self.motion == "drag_fine":
-            return (self.extra_init_length() + 2.0 * param + g["reverse"]) / v
+            return (self.extra_init_length() + self.pull_length(param) + g["reverse"]) / v
         if self.motion == "drag":
             travel = self.mean[0] + self.robot_end_mean[0]
             return np.full(param.shape, (self.extra_init_length() + travel) / v)
@@ -415,8 +423,8 @@ def strike_phi(g: dict[str, float], phi: Any, sense: Any) -> Any:
 
 
 _GEOMETRY_KEYS = ("wrap_radius_cm", "reverse_cm", "strike_radius_cm", "strike_reach_cm", "strike_runup_cm",
-                  "wind_radius_cm", "tow_cm", "min_drag_cm", "lead_in_cm", "strike_lead_in_cm", "pull_offset_cm")
-_OPTIONAL_LENGTHS = ("strike_lead_in_cm", "pull_offset_cm")
+                  "wind_radius_cm", "tow_cm", "min_drag_cm", "lead_in_cm", "strike_lead_in_cm", "pull_offset_cm", "take_up_cm")
+_OPTIONAL_LENGTHS = ("strike_lead_in_cm", "pull_offset_cm", "take_up_cm")
 _NEEDS = {"strike": ("strike_radius", "strike_reach", "strike_turns"),
           "hook_strike": ("strike_radius", "strike_reach", "strike_turns", "wind_turns"),
           "hook_tow": ("wind_turns", "tow"), "snare_drag": ("wind_turns",), "drag_fine": ("reverse",)}

@@ -168,10 +168,12 @@ def _drag(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, star
         d = float(param)
         # pull along the line `pull_offset` beside the object (calibration/README.md "U0 in the loop")
         pull = np.asarray(_frame(obj, phi, 0.0, -sense * prim.pull_offset(), phi), float)
-        segs.append(_line(pull, phi, 2.0 * d, v, "DISTANCE", tmo, "u"))
-        back = 2.0 * d - g["reverse"]
-        segs.append(_line(pull, phi, back, -v, "DISTANCE", tmo, "u+"))
-        geo.update(object_distance=d, drag_distance=2.0 * d, reverse_distance=g["reverse"])
+        # `take_up` (default 0) first closes a loosely laid wrap on the object (models.Primitive.pull_length)
+        pull_len = float(prim.pull_length(d))
+        segs.append(_line(pull, phi, pull_len, v, "DISTANCE", tmo, "u"))
+        segs.append(_line(pull, phi, pull_len - g["reverse"], -v, "DISTANCE", tmo, "u+"))
+        geo.update(object_distance=d, drag_distance=pull_len, reverse_distance=g["reverse"],
+                   take_up=g.get("take_up", 0.0))
     else:
         # drive on until the object has stopped (it slips out of the unrolled tail), but at least
         # min_drag (the tail must first tighten round the object), at most `far`
