@@ -177,7 +177,7 @@ def fit_primitive(name: str, records: Iterable[RunRecord], angles: str = "unwrap
     disp = fit_gaussian(x, DEFAULT_UNITS, angles)
     rob = [r.robot_end for r in good if r.robot_end is not None]
     robot_end = fit_gaussian(np.array(rob), DEFAULT_UNITS, "circular", angle_low=-math.pi) if len(rob) >= 2 else None
-    extra = {"rotation": rotation, "angles": angles, **_rejected_extra(bad), **_path_extra(good)}
+    extra = {"rotation": rotation, "angles": angles, **_rejected_extra(bad), **_path_extra(good), **_timing_extra(good)}
     model = PrimitiveModel(name=name, kind="gaussian", displacement=disp, robot_end=robot_end, samples=len(good),
                            source=source, created=today(), extra=extra)
     return FitResult(model=model, used=len(good), rejected=sum(bad.values()), rejected_reasons=dict(bad))
@@ -192,6 +192,38 @@ def _path_extra(good: list[RunRecord]) -> dict[str, Any]:
         return {}
     w = np.median(np.asarray(wps, float), axis=0)
     return {"path_waypoint": [round(float(w[0]), 3), round(float(w[1]), 3)]}
+
+
+TIMING_SOURCE = ("fitted from the loop (calibration/README.md 'Primitive time'): the planner's time of a primitive is "
+                 "(shortest Dubins u- + extra_init_length) / nav_speed + duration; duration's keys are what the runs "
+                 "took from dispatch to rest beyond that geometric part")
+
+
+def _timing_extra(good: list[RunRecord]) -> dict[str, Any]:
+    """The model's `duration` keys measured from the runs (loop executors record `geometric_s`).
+
+    Why: the planner's J1 counts, per primitive, the u- path lengths at nav speed (rrt node time) plus
+    `Primitive.duration`; a run measures dispatch -> rest. So `duration` must be what the run took beyond
+    that geometric part: gaussian entries get motion_s = its mean (init_s, termination_s 0: included);
+    U0 (runs with `pull_cm`) the least-squares line residual = init_s + pull / drag_rate."""
+    rows = [(r.duration_s - float(r.extra["geometric_s"]), r.extra.get("pull_cm")) for r in good
+            if r.duration_s is not None and isinstance(r.extra.get("geometric_s"), int | float)]
+    if len(rows) < 2 or len(rows) < len(good):
+        return {}
+    res = np.array([t for t, _ in rows])
+    out: dict[str, Any] = {"init_s": 0.0, "termination_s": 0.0, "timing_source": TIMING_SOURCE,
+                           "timing_residual_sd_s": round(float(res.std(ddof=1)), 3)}
+    pulls = [p for _, p in rows]
+    if all(isinstance(p, int | float) for p in pulls) and np.ptp(np.asarray(pulls, float)) > 1e-6:
+        a = np.c_[np.ones(len(rows)), np.asarray(pulls, float) / 100.0]
+        (t0, slope), *_ = np.linalg.lstsq(a, res, rcond=None)
+        if slope <= 0:
+            return {}
+        out.update(init_s=round(max(float(t0), 0.0), 3), drag_rate=round(1.0 / float(slope), 4))
+        out["timing_residual_sd_s"] = round(float(np.std(res - a @ np.array([t0, slope]), ddof=2)), 3)
+        return out
+    out["motion_s"] = round(float(res.mean()), 3)
+    return out
 
 
 def _rejected_extra(bad: Counter[str]) -> dict[str, Any]:
@@ -227,7 +259,7 @@ def _fit_u0_per_d(good: list[RunRecord], bad: Counter[str], source: str, rotatio
     cov = np.cov(res.T, ddof=1)
     noise = Gaussian(np.zeros(3), 0.5 * (cov + cov.T), len(good))
     extra = {"per_d": [round(float(v), 6) for v in per_d], "per_d_range_cm": [float(d.min()), float(d.max())],
-             "rotation": rotation, **_rejected_extra(bad)}
+             "rotation": rotation, **_rejected_extra(bad), **_timing_extra(good)}
     model = PrimitiveModel(name="U0", kind="analytic", samples=len(good), noise=noise, source=source,
                            created=today(), extra=extra)
     return FitResult(model=model, used=len(good), rejected=sum(bad.values()), rejected_reasons=dict(bad))

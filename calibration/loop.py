@@ -28,6 +28,7 @@ from groundstation.fleet import scripts as FS
 from groundstation.fleet.arming import Arming
 from groundstation.fleet.dispatch import Job, ScriptIds
 from groundstation.geometry import TWO_PI, Pose, wrap
+from groundstation.planning import dubins
 from groundstation.planning import validity as V
 from groundstation.scenario import Scenario
 from protocol import script as S
@@ -81,6 +82,8 @@ class RunState:
     obj1: Pose | None = None           # the object's rest pose at the end (where the next lab run starts)
     u_minus: tuple[str, ...] = ()      # kinds of the compiled u- segments (the approach the car drove)
     path: list[tuple[float, float]] = field(default_factory=list)   # tracked object positions since dispatch
+    geometric_s: float | None = None   # the planner's time of u- at nav speed (shortest Dubins + lead-in/wrap)
+    pull_m: float | None = None        # U0: the car's planned pull (take_up + 2d)
 
 
 def primitive_frame(obj0: Pose, phi: float, obj1: Pose, car1: Pose, rotation: float
@@ -332,6 +335,7 @@ class CalibrationExecutive:
         compiled = compile_motion(self.sc, motion, c, o, sid, self.lim, self.target_tag)
         run.job = self.fleet.dispatcher.dispatch(self.car, compiled.script, label=self.primitive)
         run.phi, run.obj0, run.predicted, run.t_dispatch = phi, o, predicted, now
+        run.geometric_s, run.pull_m = self.planned_geometric_time(c, motion.approach_pose, run.param)
         n_pre = len(compiled.script.segments) - len(motion.segments)
         run.u_minus = tuple(S.KINDS.get(sg.kind, str(sg.kind)) for sg in compiled.script.segments[:n_pre])
         run.last = {self.car: (now, c), self.obj.id: (now, o)}
@@ -409,6 +413,18 @@ class CalibrationExecutive:
                         extra=self._extra(now))
         return self._done(now, rec)
 
+    def planned_geometric_time(self, car: Pose, approach: Pose, param: float) -> tuple[float, float | None]:
+        """The part of a primitive's time the planner counts from path lengths at nav speed (rrt node time):
+        the shortest Dubins u- from the car to the approach pose plus `extra_init_length` (lead-in, wrap,
+        run-up); and U0's planned pull. The fit sets the model's `duration` to what the loop took beyond it
+        (calibration/README.md "Primitive time")."""
+        rob = self.model.robot
+        nav = float(dubins.length(np.asarray(car, float)[None], np.asarray(approach, float)[None],
+                                  rob.turning_radius)[0])
+        t = (nav + self.prim.extra_init_length()) / rob.nav_speed
+        pull = float(self.prim.pull_length(param)) if self.prim.motion == "drag_fine" else None
+        return t, pull
+
     def param_for(self, index: int) -> float:
         """U0 runs cycle through the planned travels `u0_d_cm` (a fit of displacement per cm of d needs
         several); the other primitives have no free parameter."""
@@ -427,7 +443,9 @@ class CalibrationExecutive:
                 "max_gap_s": {k: round(v, 3) for k, v in run.max_gap.items()}, "u_minus": list(run.u_minus),
                 "path_waypoint": (list(wp) if run.obj0 and run.obj1 and (wp := path_waypoint(run.obj0, run.obj1, run.path))
                                   else None),
-                "t_dispatch": round(run.t_dispatch, 3) if run.t_dispatch is not None else None}
+                "t_dispatch": round(run.t_dispatch, 3) if run.t_dispatch is not None else None,
+                **({"geometric_s": round(run.geometric_s, 3)} if run.geometric_s is not None else {}),
+                **({"pull_cm": round(run.pull_m * 100.0, 3)} if run.pull_m is not None else {})}
 
     def _reject(self, now: float, reason: str) -> RunRecord:
         run = self.run
