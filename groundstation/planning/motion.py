@@ -160,7 +160,7 @@ def _drag(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, star
     rw = g["wrap_radius"]
     turns = g.get("wind_turns", WRAP_TURNS)
     # a straight lead-in lays the tail out behind the car (the Dubins path may end on an arc)
-    appr = _frame(obj, phi, -DRAG_LEAD_IN, -sense * rw, phi)
+    appr = _frame(obj, phi, -g.get("lead_in", DRAG_LEAD_IN), -sense * rw, phi)
     segs.append(segment("LINE", v, "DISTANCE", tmo, "u-", float(start[0]), float(start[1])))
     segs.append(segment("ARC", v, "DISTANCE", tmo, "u-", ox, oy, arg=sense * turns * 2 * math.pi))
     geo.update(wrap_radius=rw, wrap_turns=turns)
