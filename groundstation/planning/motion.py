@@ -160,7 +160,7 @@ def _drag(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, star
     rw = g["wrap_radius"]
     turns = g.get("wind_turns", WRAP_TURNS)
     # a straight lead-in lays the tail out behind the car (the Dubins path may end on an arc)
-    appr = _frame(obj, phi, -DRAG_LEAD_IN, -sense * rw, phi)
+    appr = _frame(obj, phi, -g.get("lead_in", DRAG_LEAD_IN), -sense * rw, phi)
     segs.append(segment("LINE", v, "DISTANCE", tmo, "u-", float(start[0]), float(start[1])))
     segs.append(segment("ARC", v, "DISTANCE", tmo, "u-", ox, oy, arg=sense * turns * 2 * math.pi))
     geo.update(wrap_radius=rw, wrap_turns=turns)
@@ -168,10 +168,12 @@ def _drag(prim: Primitive, obj: Pose, phi: float, sense: int, param: float, star
         d = float(param)
         # pull along the line `pull_offset` beside the object (calibration/README.md "U0 in the loop")
         pull = np.asarray(_frame(obj, phi, 0.0, -sense * prim.pull_offset(), phi), float)
-        segs.append(_line(pull, phi, 2.0 * d, v, "DISTANCE", tmo, "u"))
-        back = 2.0 * d - g["reverse"]
-        segs.append(_line(pull, phi, back, -v, "DISTANCE", tmo, "u+"))
-        geo.update(object_distance=d, drag_distance=2.0 * d, reverse_distance=g["reverse"])
+        # `take_up` (default 0) first closes a loosely laid wrap on the object (models.Primitive.pull_length)
+        pull_len = float(prim.pull_length(d))
+        segs.append(_line(pull, phi, pull_len, v, "DISTANCE", tmo, "u"))
+        segs.append(_line(pull, phi, pull_len - g["reverse"], -v, "DISTANCE", tmo, "u+"))
+        geo.update(object_distance=d, drag_distance=pull_len, reverse_distance=g["reverse"],
+                   take_up=g.get("take_up", 0.0))
     else:
         # drive on until the object has stopped (it slips out of the unrolled tail), but at least
         # min_drag (the tail must first tighten round the object), at most `far`
