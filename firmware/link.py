@@ -34,6 +34,7 @@ _MAV_PARAM_TYPE_INT32 = const(6)
 _MAV_PARAM_TYPE_REAL32 = const(9)
 _MAV_RESULT_ACCEPTED = const(0)
 _MAV_RESULT_DENIED = const(2)
+_MAV_SEVERITY_DEBUG = const(7)
 _MAV_SEVERITY_ERROR = const(3)
 _MAV_SEVERITY_INFO = const(6)
 _MAV_SEVERITY_NOTICE = const(5)
@@ -68,6 +69,8 @@ _ID_SETUP_SIGNING = const(256)
 _ID_TIMESYNC = const(111)
 _ID_AUTOPILOT_VERSION = const(148)
 _SAVE_TS_ON = (_ID_COMMAND_LONG, _ID_PARAM_SET, _ID_MISSION_COUNT, _ID_MISSION_ITEM_INT, _ID_MISSION_CLEAR_ALL, _ID_SETUP_SIGNING)
+HEAP_SAMPLE_S = 1.0      # s between samples of the live heap (a gc.collect(): a few ms on a 128k board heap)
+HEAP_REPORT_S = 10.0     # s between "heap" STATUSTEXTs (live now, peak since boot, free; bytes)
 TS_FILE = "signing.ts"
 TS_SAVE_S = 10.0         # s between saves of the signing timestamp (replay window after a reboot)
 # After a reboot the signing clock resumes just past the replay window above the last saved
@@ -127,6 +130,9 @@ class Link:
         self.next_pose = 0.0
         self.next_status = 0.0
         self.next_dock = 0.0
+        self.next_heap = 0.0
+        self.next_heap_report = HEAP_SAMPLE_S
+        self.heap_peak = 0         # largest live heap (bytes after a collection) since boot
         self.param_i = -1          # next index of a PARAM_REQUEST_LIST stream (-1: none)
         self.texts = []
         self.up = None             # mission upload state: [count, segments, next, t_req, retries, sys, comp, header]
@@ -522,9 +528,27 @@ class Link:
         if self.signing is not None and now >= self.next_ts_save:
             self.next_ts_save = now + TS_SAVE_S
             self.save_ts()
+        if now >= self.next_heap:
+            self.next_heap = now + HEAP_SAMPLE_S
+            self.heap(now)
         if self.texts:
             sev, text = self.texts.pop(0)
             self.send("STATUSTEXT", severity=sev, text=text[:50])
+
+    def heap(self, now):
+        """Sample the live heap (after a collection: garbage is not use) and report it every HEAP_REPORT_S:
+        the ground station records it per run, and a soak sees a leak as a peak that grows run by run."""
+        import gc
+
+        if not hasattr(gc, "mem_alloc"):     # CPython (--python cpython): no MicroPython heap to report
+            return
+        gc.collect()
+        live = gc.mem_alloc()
+        if live > self.heap_peak:
+            self.heap_peak = live
+        if now >= self.next_heap_report:
+            self.next_heap_report = now + HEAP_REPORT_S
+            self.statustext(_MAV_SEVERITY_DEBUG, "heap %d peak %d free %d" % (live, self.heap_peak, gc.mem_free()))
 
     def save_ts(self):
         self.hal.store.write_bytes(TS_FILE, str(self.signing.timestamp).encode())

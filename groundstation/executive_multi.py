@@ -30,7 +30,6 @@ from groundstation.fleet.loop import Fleet
 from groundstation.geometry import Pose
 from groundstation.mocct import recipes as R
 from groundstation.mocct.formula import START, parse_formula
-from groundstation.planning import validity as V
 from groundstation.scenario import Scenario
 
 HALL_NAMES = {0: "free", 1: "hooked", 2: "docked"}
@@ -92,7 +91,7 @@ def split_groups(step: Any, poses: Mapping[str, Pose], ctx: StepContext, ids: Sc
             continue
         seen.add(frozenset(pair))
         cars = (poses[pair[0]], poses[pair[1]])
-        fence = V.Clearance(ctx.arena_half, margin=ctx.wall_margin)
+        fence = ctx.keep_inside()
         d = R.split_pick(cars, tuple(ctx.objects.values()), fence, geo, ctx.object_radius)
         drive, hold = pair[d], pair[1 - d]
         sp = R.split_run(poses[hold], poses[drive], (ids(), ids()), lim, geo)
@@ -444,7 +443,8 @@ class MultiObjectExecutive(RunExecutive):
         return StepContext({o.id: (poses[o.id][0], poses[o.id][1]) for o in self.sc.objects if o.id in poses},
                            (self.sc.arena.size[0] / 2, self.sc.arena.size[1] / 2),
                            {r.id: r.tail.length for r in self.sc.robots},
-                           obstacles=tuple(ob.polygon for ob in self.sc.arena.obstacles))
+                           obstacles=tuple(ob.polygon for ob in self.sc.arena.obstacles),
+                           fence=F.fences(self.fleet.links[c].session for c in self.cars))
 
     def _fence(self, now: float) -> bool:
         """A script failed on a geofence breach: bring that car back inside at once (one try per car, not

@@ -65,6 +65,12 @@ def add_fault_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("--reboot", action="append", type=_car_fault("--reboot", False), default=[], metavar="CAR@T", help="power-cycle CAR at T s (repeatable)")
     f.add_argument("--stall", action="append", type=_car_fault("--stall", True), default=[], metavar="CAR@T[:DURATION]",
                    help="block CAR's wheels at T s for DURATION s (default 5; repeatable)")
+    f.add_argument("--car-link-outage", action="append", type=_car_fault("--car-link-outage", True), default=[],
+                   metavar="CAR@START:DURATION", help="only CAR's radio out, e.g. r2@40:3 (repeatable)")
+    f.add_argument("--gcs-heartbeat-drop", action="append", type=_window("--gcs-heartbeat-drop"), default=[],
+                   metavar="START:DURATION",
+                   help="drop every GCS HEARTBEAT to every car in this window, the rest of the traffic flows "
+                        "(a ground station whose heartbeat stalls; repeatable)")
 
 
 def _window(flag: str):

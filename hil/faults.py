@@ -16,6 +16,15 @@ Scenario form (every key optional):
     camera_dropout = 0.1            # probability a camera frame is dropped, or [[start, duration], ...]
     reboots = ["r1@30"]             # power-cycle car r1 at t = 30 s
     stalls = ["r1@12:3"]            # wheels of r1 blocked from t = 12 s for 3 s (default 5 s)
+    car_link_outages = ["r2@40:3"]  # only r2's radio: nothing gets through from t = 40 s for 3 s
+    gcs_heartbeat_drops = [[40.0, 2.0]]   # every GCS HEARTBEAT to every car dropped (the rest flows)
+
+`tailbot sim serve --fault-stdin` also takes faults while it runs, one a line on stdin, starting at
+the simulated time the line is read (`FaultInjector.command`): a test or an operator injects a fault
+at a phase of the mission (e.g. mid-tow) however late that phase comes on a loaded machine:
+
+    reboot CAR | stall CAR SECONDS | link-outage [CAR] SECONDS | camera-dropout SECONDS
+    gcs-heartbeat-drop SECONDS
 """
 
 from __future__ import annotations
@@ -33,7 +42,8 @@ from groundstation.errors import BadInput
 from hil.radio import RadioParams
 
 DEFAULT_STALL_S = 5.0
-KNOWN_KEYS = ("link_loss", "link_corrupt", "link_duplicate", "link_outages", "camera_dropout", "reboots", "stalls")
+KNOWN_KEYS = ("link_loss", "link_corrupt", "link_duplicate", "link_outages", "camera_dropout", "reboots", "stalls",
+              "car_link_outages", "gcs_heartbeat_drops")
 Notify = Callable[[str], None]
 
 
@@ -70,12 +80,15 @@ class FaultPlan:
     camera_outages: tuple[Window, ...] = ()
     reboots: tuple[CarFault, ...] = ()
     stalls: tuple[CarFault, ...] = ()
+    car_outages: tuple[CarFault, ...] = ()       # one car's radio out from t for duration
+    heartbeat_drops: tuple[Window, ...] = ()     # GCS HEARTBEATs to every car dropped in these windows
     seed: int = 0
 
     @property
     def empty(self) -> bool:
         return not (self.link_loss or self.link_corrupt or self.link_duplicate or self.link_outages or self.camera_dropout
-                    or self.camera_outages or self.reboots or self.stalls)
+                    or self.camera_outages or self.reboots or self.stalls or self.car_outages
+                    or self.heartbeat_drops)
 
     def merged(self, other: FaultPlan) -> FaultPlan:
         """`other` (the command line) on top of self (the scenario): rates replace, lists add up."""
@@ -88,12 +101,14 @@ class FaultPlan:
             camera_outages=self.camera_outages + other.camera_outages,
             reboots=self.reboots + other.reboots,
             stalls=self.stalls + other.stalls,
+            car_outages=self.car_outages + other.car_outages,
+            heartbeat_drops=self.heartbeat_drops + other.heartbeat_drops,
             seed=other.seed or self.seed,
         )
 
     def check_cars(self, cars: Iterable[str]) -> FaultPlan:
         known = list(cars)
-        for f in self.reboots + self.stalls:
+        for f in self.reboots + self.stalls + self.car_outages:
             if f.car not in known:
                 raise BadInput(f"{f.origin or 'fault'}: unknown car {f.car!r}; the scenario's cars are: "
                                f"{', '.join(known)}")
@@ -129,6 +144,8 @@ class FaultPlan:
         out += [f"camera outage at {w.start:g} s for {w.duration:g} s" for w in self.camera_outages]
         out += [f"reboot of {f.car} at {f.t:g} s" for f in self.reboots]
         out += [f"wheel stall of {f.car} at {f.t:g} s for {f.duration:g} s" for f in self.stalls]
+        out += [f"radio outage of {f.car} at {f.t:g} s for {f.duration:g} s" for f in self.car_outages]
+        out += [f"GCS heartbeats dropped at {w.start:g} s for {w.duration:g} s" for w in self.heartbeat_drops]
         return out
 
 
@@ -261,6 +278,10 @@ def plan_from_table(table: Any, source: Path | None = None, seed: int = 0) -> Fa
                 kw["reboots"] = _car_faults(v, pre, with_duration=False)
             elif key == "stalls":
                 kw["stalls"] = _car_faults(v, pre, with_duration=True)
+            elif key == "car_link_outages":
+                kw["car_outages"] = _car_faults(v, pre, with_duration=True)
+            elif key == "gcs_heartbeat_drops":
+                kw["heartbeat_drops"] = _windows(v, pre)
             else:
                 raise BadInput(f"{pre}: unknown fault; known: {', '.join(KNOWN_KEYS)}")
         except BadInput as exc:
@@ -272,7 +293,8 @@ def plan_from_table(table: Any, source: Path | None = None, seed: int = 0) -> Fa
 def plan_from_args(link_loss: float | None = None, link_corrupt: float | None = None,
                    link_outage: Sequence[str] = (), camera_dropout: str | None = None,
                    reboot: Sequence[str] = (), stall: Sequence[str] = (), seed: int = 0,
-                   link_duplicate: float | None = None) -> FaultPlan:
+                   link_duplicate: float | None = None, car_link_outage: Sequence[str] = (),
+                   gcs_heartbeat_drop: Sequence[str] = ()) -> FaultPlan:
     """The `tailbot sim` fault flags -> FaultPlan (each error names the flag)."""
     cam_p, cam_w = 0.0, ()
     if camera_dropout is not None:
@@ -291,8 +313,51 @@ def plan_from_args(link_loss: float | None = None, link_corrupt: float | None = 
         camera_dropout=cam_p, camera_outages=cam_w,
         reboots=tuple(parse_car_fault(r, "--reboot", False) for r in reboot),
         stalls=tuple(parse_car_fault(s, "--stall", True) for s in stall),
+        car_outages=tuple(parse_car_fault(s, "--car-link-outage", True) for s in car_link_outage),
+        heartbeat_drops=tuple(parse_window(w, "--gcs-heartbeat-drop") for w in gcs_heartbeat_drop),
         seed=seed,
     )
+
+
+def plan_from_namespace(args: Any, seed: int) -> FaultPlan:
+    """The fault flags of a parsed `tailbot sim` / `tailbot sim serve` command line -> FaultPlan."""
+    g = lambda name: getattr(args, name, None)
+    return plan_from_args(g("link_loss"), g("link_corrupt"), g("link_outage") or (), g("camera_dropout"),
+                          g("reboot") or (), g("stall") or (), seed=seed, link_duplicate=g("link_duplicate"),
+                          car_link_outage=g("car_link_outage") or (), gcs_heartbeat_drop=g("gcs_heartbeat_drop") or ())
+
+
+COMMANDS = "reboot CAR | stall CAR SECONDS | link-outage [CAR] SECONDS | camera-dropout SECONDS | " \
+           "gcs-heartbeat-drop SECONDS"
+
+
+def parse_command(line: str, now: float) -> FaultPlan:
+    """One fault command (`tailbot sim serve --fault-stdin`) -> the FaultPlan it adds, starting at `now`."""
+    words = line.split()
+    what = f"fault command {line.strip()!r}"
+    if not words:
+        raise BadInput(f"{what}: empty; commands: {COMMANDS}")
+    kind, rest = words[0], words[1:]
+
+    def seconds(text: str) -> float:
+        try:
+            return _time(float(text), f"{what}: SECONDS", positive=True)
+        except ValueError:
+            raise BadInput(f"{what}: {text!r} is not a number of seconds; commands: {COMMANDS}") from None
+
+    if kind == "reboot" and len(rest) == 1:
+        return FaultPlan(reboots=(CarFault(rest[0], now, origin=what),))
+    if kind == "stall" and len(rest) == 2:
+        return FaultPlan(stalls=(CarFault(rest[0], now, seconds(rest[1]), origin=what),))
+    if kind == "link-outage" and len(rest) == 2:
+        return FaultPlan(car_outages=(CarFault(rest[0], now, seconds(rest[1]), origin=what),))
+    if kind == "link-outage" and len(rest) == 1:
+        return FaultPlan(link_outages=(Window(now, seconds(rest[0])),))
+    if kind == "camera-dropout" and len(rest) == 1:
+        return FaultPlan(camera_outages=(Window(now, seconds(rest[0])),))
+    if kind == "gcs-heartbeat-drop" and len(rest) == 1:
+        return FaultPlan(heartbeat_drops=(Window(now, seconds(rest[0])),))
+    raise BadInput(f"{what}: not a fault command; commands: {COMMANDS}")
 
 
 # --------------------------------------------------------------------------------------------- applying
@@ -315,11 +380,45 @@ class FaultInjector:
         self.frames_seen = 0
         self._stall_cars: set[str] = set()
         self.outage_stops: list[dict[str, Any]] = []     # per outage and car: how fast the car stopped
+        self._hb_drop: Any = None
+        self._wrapped = False
+        self._apply_links(plan)
         if plan.stalls:
             self._wrap_world()
 
+    def _apply_links(self, plan: FaultPlan) -> None:
+        """One car's outages go into its own radio; heartbeat drops into an uplink filter on every radio."""
+        radios = getattr(self.orch, "radios", {})
+        for f in plan.car_outages:
+            radios[f.car].add_outage(f.t, f.duration)
+        if plan.heartbeat_drops:
+            if self._hb_drop is None:
+                from hil.radio import HeartbeatDrop
+
+                self._hb_drop = HeartbeatDrop()
+                for r in radios.values():
+                    r.uplink_filter = self._hb_drop
+            for w in plan.heartbeat_drops:
+                self._hb_drop.add(w.start, w.duration)
+
+    def command(self, line: str, now: float) -> FaultPlan:
+        """A fault given while the rig runs (`parse_command`), from `now` on; BadInput for a bad line."""
+        add = parse_command(line, now).check_cars(self.orch.world.cars)
+        self.plan = replace(self.plan.merged(add), seed=self.plan.seed)
+        self._reboots = sorted(self._reboots[self._done_reboots:] + list(add.reboots), key=lambda f: f.t)
+        self._done_reboots = 0
+        self._apply_links(add)
+        for w in add.link_outages:                  # (the run's own windows went into the radio parameters)
+            for r in getattr(self.orch, "radios", {}).values():
+                r.add_outage(w.start, w.duration)
+        if add.stalls and not self._wrapped:
+            self._wrap_world()
+        self.notify(f"fault command at {now:.2f} s: {'; '.join(add.describe())}")
+        return add
+
     def _wrap_world(self) -> None:
         """Blocked wheels: while a car is stalled its wheel speed is forced to 0, whatever it commands."""
+        self._wrapped = True
         world = self.orch.world
         original = world.set_command
 
@@ -351,6 +450,13 @@ class FaultInjector:
                                               "commanded_zero_after_s": None, "speed_at_zero": None,
                                               "stopped_after_s": None})
             self._watch_stop(now)
+        for i, f in enumerate(p.car_outages):
+            self._edge(("car_radio", i), f.t <= now < f.t + f.duration, now,
+                       f"radio of {f.car} out for {f.duration:g} s (injected)", f"radio of {f.car} back")
+        for i, w in enumerate(p.heartbeat_drops):
+            self._edge(("hb_drop", i), w.contains(now), now,
+                       f"GCS heartbeats to every car dropped for {w.duration:g} s (injected)",
+                       "GCS heartbeats pass again")
         for i, w in enumerate(p.camera_outages):
             self._edge(("camera", i), w.contains(now), now, f"camera outage for {w.duration:g} s (injected)",
                        "camera outage over: frames back")
@@ -405,4 +511,5 @@ class FaultInjector:
         radio = {rid: r.stats for rid, r in getattr(self.orch, "radios", {}).items()}
         return {"faults": self.plan.describe(), "reboots": [list(r) for r in self.reboots_done],
                 "frames_dropped": self.frames_dropped, "frames_seen": self.frames_seen, "radio": radio,
-                "outage_stops": self.outage_stops}
+                "outage_stops": self.outage_stops,
+                "heartbeats_dropped": self._hb_drop.dropped if self._hb_drop is not None else 0}

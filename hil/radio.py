@@ -14,6 +14,7 @@ import heapq
 import math
 import os
 import tty
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
@@ -181,6 +182,57 @@ class _Direction:
         return data
 
 
+HEARTBEAT_ID = 0
+
+
+class HeartbeatDrop:
+    """An uplink filter that removes the ground station's HEARTBEATs (MAVLink 1 or 2 frames of message 0)
+    while `now` is inside one of `windows`, and passes every other byte: what a car sees when the ground
+    station's heartbeat stalls while the rest of its traffic (poses, commands) still flows.
+
+    Outside the windows bytes pass untouched; inside, frames are reassembled across reads (a partial
+    frame waits for the rest), bytes outside any frame pass as they are."""
+
+    def __init__(self) -> None:
+        self.windows: list[tuple[float, float]] = []
+        self.dropped = 0
+        self._buf = b""
+
+    def add(self, start: float, duration: float) -> None:
+        self.windows.append((float(start), float(duration)))
+
+    def active(self, t: float) -> bool:
+        return any(s <= t < s + d for s, d in self.windows)
+
+    def __call__(self, data: bytes, t: float) -> bytes:
+        if not self.active(t):
+            if self._buf:
+                data, self._buf = self._buf + data, b""
+            return data
+        buf, out, i = self._buf + data, bytearray(), 0
+        while i < len(buf):
+            b = buf[i]
+            if b not in (0xFD, 0xFE):
+                out.append(b)
+                i += 1
+                continue
+            head = 10 if b == 0xFD else 6
+            if len(buf) - i < head:
+                break
+            n = buf[i + 1]
+            size = head + n + 2 + (13 if b == 0xFD and buf[i + 2] & 0x01 else 0)
+            if len(buf) - i < size:
+                break
+            msgid = (buf[i + 7] | buf[i + 8] << 8 | buf[i + 9] << 16) if b == 0xFD else buf[i + 5]
+            if msgid == HEARTBEAT_ID:
+                self.dropped += 1
+            else:
+                out += buf[i:i + size]
+            i += size
+        self._buf = bytes(buf[i:])
+        return bytes(out)
+
+
 class RadioLink:
     """A radio pair for one car: `to_car` / `to_ground` enqueue, `deliver_*` return what arrived by t."""
 
@@ -190,9 +242,18 @@ class RadioLink:
         up, down = ss.spawn(2)
         self._up = _Direction(self.params, np.random.default_rng(up))       # ground -> car
         self._down = _Direction(self.params, np.random.default_rng(down))   # car -> ground
+        self.uplink_filter: Callable[[bytes, float], bytes] | None = None    # e.g. HeartbeatDrop
 
     def to_car(self, data: bytes, t: float) -> None:
+        if self.uplink_filter is not None:
+            data = self.uplink_filter(bytes(data), t)
         self._up.send(bytes(data), t)
+
+    def add_outage(self, start: float, duration: float) -> None:
+        """Nothing gets through this one link in [start, start + duration) (both directions): one car's
+        radio lost while the others keep theirs (fault injection)."""
+        for d in (self._up, self._down):
+            d.p = replace(d.p, outages=tuple(d.p.outages) + ((float(start), float(duration)),))
 
     def to_ground(self, data: bytes, t: float) -> None:
         self._down.send(bytes(data), t)

@@ -15,7 +15,10 @@ listened on by this server (the OS's choice for port 0, read off the sockets); i
 SIGTERM or Ctrl-C, then exits 0. Every `--status-every` s (wall clock) it prints a status line on
 stderr with its achieved real-time factor (simulated s per wall s over that window, as Gazebo
 shows it), with a WARNING below 0.9x: a paced simulation that falls behind the wall clock moves
-the cars late against the ground station's time. No ground station runs here: poses reach the cars only from
+the cars late against the ground station's time. With `--fault-stdin` it takes fault commands on
+stdin while it serves (`reboot r1`, `link-outage r2 3`, `gcs-heartbeat-drop 2`, ...), each starting
+when read, so a fault lands in a phase of the mission (mid-dock, mid-tow) whenever that phase comes.
+No ground station runs here: poses reach the cars only from
 whoever connects (`tailbot run` tracks the stream and sends them), exactly as in a lab. The fault
 flags of `tailbot sim` work here too.
 
@@ -98,6 +101,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="firmware MicroPython heap, e.g. 128k (default: the board file's declared heap)")
     p.add_argument("--key-file", default=None,
                    help="provision this signing key into every car before boot (as `tailbot flash` does)")
+    p.add_argument("--fault-stdin", action="store_true",
+                   help="read fault commands on stdin while serving, one a line, each from the simulated time it "
+                        "is read: reboot CAR | stall CAR S | link-outage [CAR] S | camera-dropout S | "
+                        "gcs-heartbeat-drop S (hil/faults.py); a bad line is reported on stderr and skipped")
     # test-only (hil/README.md): provision this build.json instead of this tree's identity, i.e. serve
     # cars "flashed from another tree", so `tailbot preflight`'s build check can be proved to fail
     p.add_argument("--firmware-build", default=None, help=argparse.SUPPRESS)
@@ -130,7 +137,7 @@ def listen_ports(base_port: int, camera_port: int | None, cars: list[str]) -> tu
 
 def main(args: argparse.Namespace) -> int:
     from groundstation.view.options import view_options
-    from hil.faults import plan_from_args
+    from hil.faults import plan_from_namespace
     from hil.simrun import fault_plan
     from hil.tags import with_default_tags
     from hil.vehicle import LinkURLError, TcpIn
@@ -144,10 +151,7 @@ def main(args: argparse.Namespace) -> int:
     if not (getattr(args, "status_every", 10.0) >= 0):
         raise BadInput(f"--status-every must be >= 0 s, got {args.status_every}")
     ports, cam_port = listen_ports(args.base_port, args.camera_port, [r.id for r in sc.robots])
-    extra = plan_from_args(getattr(args, "link_loss", None), getattr(args, "link_corrupt", None),
-                           getattr(args, "link_outage", None) or (), getattr(args, "camera_dropout", None),
-                           getattr(args, "reboot", None) or (), getattr(args, "stall", None) or (), seed=seed,
-                           link_duplicate=getattr(args, "link_duplicate", None))
+    extra = plan_from_namespace(args, seed)
     from hil.simrun import SimOptions
 
     faults = fault_plan(sc, seed, SimOptions(faults=extra))
@@ -196,6 +200,26 @@ def _read_build(path: str) -> dict[str, Any]:
     if not isinstance(doc, dict) or not {"sw", "dialect", "firmware"} <= set(doc):
         raise BadInput(f"--firmware-build {path}: expected keys sw, dialect, firmware (protocol/build.py)")
     return doc
+
+
+def _stdin_commands() -> list[str]:
+    """Lines read from stdin by a daemon thread, appended to the returned list as they arrive."""
+    lines: list[str] = []
+
+    def read() -> None:
+        for line in sys.stdin:
+            if line.strip():
+                lines.append(line)
+
+    threading.Thread(target=read, name="fault-stdin", daemon=True).start()
+    return lines
+
+
+def _apply_command(injector: Any, line: str, now: float) -> None:
+    try:
+        injector.command(line, now)
+    except BadInput as exc:
+        print(f"tailbot sim serve: {exc}", file=sys.stderr, flush=True)
 
 
 def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints: dict[str, Any], hub: Any,
@@ -252,7 +276,10 @@ def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints:
         every = float(getattr(args, "status_every", 10.0))
         if every > 0:
             meter = RealTimeMeter(every)
+        commands = _stdin_commands() if getattr(args, "fault_stdin", False) else None
         while not stop.is_set():
+            while commands:
+                _apply_command(injector, commands.pop(0), orch.clock.now())
             injector.before_step(orch.clock.now())
             orch.step_until(orch.clock.now() + 0.02)
             if live is not None:

@@ -30,7 +30,7 @@ from groundstation.task_setup import parse_preferences, prepare, with_planner
 from groundstation.view.options import ViewOptions, view_options
 from groundstation.view.scene import scene_json
 from hil.backends import LockstepClock, pose_source
-from hil.faults import FaultInjector, FaultPlan, plan_from_args, plan_from_table
+from hil.faults import FaultInjector, FaultPlan, plan_from_namespace, plan_from_table
 from hil.inproc import loop_pose_lag, provision_firmware_params
 from hil.orchestrator import Orchestrator
 from hil.radio import RadioParams
@@ -217,10 +217,7 @@ def main(args: argparse.Namespace) -> int:
     if args.max_time is not None and not (args.max_time > 0 and math.isfinite(args.max_time)):
         raise BadInput(f"--max-time must be a positive number of seconds, got {args.max_time}")
     seed = sc.seed if args.seed is None else args.seed
-    faults = plan_from_args(getattr(args, "link_loss", None), getattr(args, "link_corrupt", None),
-                            getattr(args, "link_outage", None) or (), getattr(args, "camera_dropout", None),
-                            getattr(args, "reboot", None) or (), getattr(args, "stall", None) or (), seed=seed,
-                            link_duplicate=getattr(args, "link_duplicate", None))
+    faults = plan_from_namespace(args, seed)
     opts = SimOptions(seed=args.seed, out=args.out, python=args.python, camera=not args.no_camera,
                       heap=getattr(args, "heap", None),
                       realtime=args.realtime, max_time=args.max_time, model=args.model, progress=True,

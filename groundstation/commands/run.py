@@ -105,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
         poses: CameraPoses | None = None
         try:
             warm_up()     # OpenCV's import holds the interpreter ~1 s: before the links (and their heartbeats) start
+            freeze_heap()     # the one full collection, also before the links: it stops every thread
             links = {car: CarLink.open(car, url, sysid=None, recorder=log, key=key) for car, url in urls.items()}
             fleet = Fleet(links, recorder=log)
             fleet.keep_heartbeats(clock.now)          # planning and compiling must not starve the cars' failsafe
@@ -127,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
                                         link_lost_after=max(args.connect_timeout, 5.0), budget_label="wall-clock"),
                             start=clock.now())
             runtime = Runtime(fleet, execu, clock, poses, guards, log=log)
-            freeze_heap()                             # no stop-the-world collection of the setup's objects
+            freeze_heap(collect=False)                # the setup's objects out of the collector's reach (no pause)
             if live is not None:
                 live.attach(runtime)
                 live.camera(poses)

@@ -14,6 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
+from groundstation.fleet import fence as F
 from groundstation.fleet import scripts as FS
 from groundstation.fleet.traffic import stagger
 from groundstation.geometry import Point, Pose
@@ -109,13 +110,22 @@ class StepContext:
     wall_margin: float = 0.45        # the cars' geofence (FENCE_Y 2.135 m) lies inside a 5 m arena's walls
     recompile_pair: bool = False     # compile a pair transfer after its dock from the real poses (experimental)
     obstacles: tuple[tuple[Point, ...], ...] = ()      # static polygons every approach keeps clear of
+    fence: tuple[float, float] | None = None           # the cars' FENCE_X, FENCE_Y (None: the firmware defaults)
+    fence_margin: float = F.FENCE_MARGIN               # paths keep this far inside the fence (fence.py says why)
+
+    def keep_inside(self, avoid: tuple[tuple[float, float, float], ...] = (),
+                    obstacles: tuple[tuple[Point, ...], ...] = ()) -> V.Clearance:
+        """Where a transit, dock or transfer may drive: the walls less `wall_margin` and the fence less
+        `fence_margin` (fence.plan_box), off the discs `avoid` and the `obstacles`."""
+        box = F.plan_box(self.arena_half, self.wall_margin, self.fence, self.fence_margin)
+        return V.Clearance(box, margin=0.0, avoid=avoid, obstacles=obstacles)
 
 
 def _clearance(ctx: StepContext, skip: Sequence[str], cars: Sequence[Pose] = ()) -> V.Clearance:
     """Stay inside the fence, off every object but `skip`, and off the (parked) `cars`."""
     avoid = tuple((p[0], p[1], ctx.object_radius + 0.2) for o, p in ctx.objects.items() if o not in skip)
     avoid += tuple((c[0], c[1], 0.4) for c in cars)
-    return V.Clearance(ctx.arena_half, margin=ctx.wall_margin, avoid=avoid, obstacles=ctx.obstacles)
+    return ctx.keep_inside(avoid, ctx.obstacles)
 
 
 def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: Mapping[str, int],
@@ -241,7 +251,7 @@ class _Step:
         g = replace(self.geo, tail_length=ctx.tail_length.get(anchor, self.geo.tail_length))
         # the docked pair's formation keeps its V of chain off every object it is not sweeping
         keep = tuple((p[0], p[1], 0.45) for o, p in ctx.objects.items() if o not in a.objects)
-        fence = V.Clearance(ctx.arena_half, margin=ctx.wall_margin, avoid=keep)
+        fence = ctx.keep_inside(keep)
         ids = (self.new_id(), self.new_id())
         pt = _pair_transfer(a, ctx, g, self.lim, (self.cur[anchor], self.cur[foll]), ids, self.tag(a), fence)
         docked_here = any(b.op.lower() == "dock" and tuple(b.robots) == tuple(a.robots) for b in self.acts[:i])

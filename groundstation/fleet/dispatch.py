@@ -242,15 +242,27 @@ class Dispatcher:
     # --- stopping -------------------------------------------------------------------------------
     def stop_all(self, now: float, reason: str) -> list[Op]:
         """Emergency stop to every car (queued before anything else) and drop every queued job."""
-        self.stopped = reason
         ops = [s.emergency_stop(now) for s in self.sessions.values()]
+        self.cancel_all(now, reason)
+        self._note(now, "*", "stop_all", reason=reason)
+        return ops
+
+    def disarm_all(self, now: float, reason: str) -> list[Op]:
+        """The run ends without its task (the executive's decision, e.g. a fence stop): every car is
+        disarmed (its script aborted, its motors off; not latched, unlike `stop_all`) and every queue dropped."""
+        ops = [s.disarm(now) for s in self.sessions.values()]
+        self.cancel_all(now, reason)
+        self._note(now, "*", "disarm_all", reason=reason)
+        return ops
+
+    def cancel_all(self, now: float, reason: str) -> None:
+        """Drop every queued job; nothing is dispatched any more."""
+        self.stopped = reason
         for q in self.queues.values():
             for j in q:
                 if j.state not in (FINISHED, FAILED):
                     j.state, j.reason, j.finished_at = STOPPED, reason, now
             q.clear()
-        self._note(now, "*", "stop_all", reason=reason)
-        return ops
 
     def camera_lost(self, now: float) -> list[Op]:
         return self.stop_all(now, "camera lost")

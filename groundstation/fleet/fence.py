@@ -22,6 +22,16 @@ from protocol import script as S
 FENCE_DEFAULT = (2.59, 2.135)        # firmware/params.py's FENCE_X, FENCE_Y
 INSIDE_MARGIN = 0.30                 # m inside the fence the recovery drives to
 
+# How far inside the fence a plan keeps a car's nominal path (issue 30: nominal multi-car paths came within
+# 0.13-0.17 m of it, and a breach stops the car). The firmware judges the fence on its pose estimate, not on
+# the plan, so the margin is what lies between the two, each part measured or a dimension, none tuned:
+ESTIMATE_JUMP = 0.09                 # m: a late fix's jump of the estimate plus the stop from 0.4 m/s, measured
+#                                      on the lab path under load (firmware/failsafe.py's recovery allowance)
+TRACK_ERROR = 0.01                   # m: the tracker's position error on a car's tag (tests/tracking/test_accuracy)
+CAR_HALF_WIDTH = 0.065               # m: half the car's width (hil/params.py car_width 0.13): the car follows its
+#                                      path to within this (a pair car rides beside its partner's chain)
+FENCE_MARGIN = ESTIMATE_JUMP + TRACK_ERROR + CAR_HALF_WIDTH      # 0.165 m
+
 
 def fence_of(session: Any) -> tuple[float, float]:
     """The car's FENCE_X, FENCE_Y as its parameters say (the firmware defaults until they are read)."""
@@ -31,6 +41,20 @@ def fence_of(session: Any) -> tuple[float, float]:
         p = params.get(name)
         out.append(float(p.value) if p is not None else default)
     return out[0], out[1]
+
+
+def fences(sessions: Any) -> tuple[float, float]:
+    """The tightest fence of the cars (each FENCE_X, FENCE_Y as `fence_of` reads it)."""
+    boxes = [fence_of(s) for s in sessions] or [FENCE_DEFAULT]
+    return min(b[0] for b in boxes), min(b[1] for b in boxes)
+
+
+def plan_box(arena_half: tuple[float, float], wall_margin: float, fence: tuple[float, float] | None = None,
+             margin: float = FENCE_MARGIN) -> tuple[float, float]:
+    """Half sizes of the box a plan keeps car paths inside: the walls less `wall_margin`, and the fence
+    (the firmware defaults when None) less `margin`, whichever is tighter on each axis."""
+    fx, fy = fence if fence is not None else FENCE_DEFAULT
+    return (min(arena_half[0] - wall_margin, fx - margin), min(arena_half[1] - wall_margin, fy - margin))
 
 
 def breach(session: Any, faults_before: int) -> dict[str, Any] | None:

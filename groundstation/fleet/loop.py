@@ -119,6 +119,16 @@ class Fleet:
                 pass
         return dict(zip(self.links, ops, strict=False))
 
+    def disarm_all(self, now: float, reason: str) -> dict[str, Any]:
+        """Disarm every car now (the run ended without its task); each car's disarm Op (done once acknowledged)."""
+        ops = self.dispatcher.disarm_all(now, reason)
+        for link in self.links.values():
+            try:
+                link.poll(now)
+            except LinkError:
+                pass
+        return dict(zip(self.links, ops, strict=False))
+
     def keep_heartbeats(self, clock: Callable[[], float], max_gap: float = 0.25) -> HeartbeatKeeper:
         """Start the heartbeat keeper (wall-clock runs only; fleet/keeper.py says why)."""
         if self.keeper is None:

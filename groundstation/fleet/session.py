@@ -8,6 +8,7 @@ HIL orchestrator can drive it on simulated time and the lab loop on the wall clo
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Any
 
@@ -72,6 +73,15 @@ class ScriptProgress:
         return self.state in (SCRIPT_DONE, SCRIPT_FAILED, SCRIPT_ABORTED)
 
 
+_HEAP = re.compile(r"heap (\d+) peak (\d+) free (\d+)")
+
+
+def parse_heap(text: str) -> dict[str, int] | None:
+    """The firmware's "heap LIVE peak PEAK free FREE" STATUSTEXT (bytes) as a dict, else None."""
+    m = _HEAP.fullmatch(text.strip("\x00 "))
+    return {"live": int(m.group(1)), "peak": int(m.group(2)), "free": int(m.group(3))} if m else None
+
+
 @dataclass(frozen=True)
 class PoseFeed:
     """One tracked pose to forward to the car (entity 0 own, 1 target object, 2 partner car)."""
@@ -110,6 +120,7 @@ class CarSession:
         self.commands = CommandSender(target, cfg.command_retry)
         self.progress: ScriptProgress | None = None
         self.dock: dict[str, int] | None = None
+        self.heap: dict[str, int] | None = None     # the firmware's last heap report (live, peak, free; bytes)
         self.faults: list[dict[str, Any]] = []
         self.exec_log: dict[int, int] = {}                  # script id -> runs, as the car reports it
         self.poses: dict[int, PoseFeed] = {}
@@ -148,8 +159,13 @@ class CarSession:
             self.exec_log[int(fields["script_id"])] = int(fields["runs"])
         elif name == "STATUSTEXT":
             text = fields.get("text", "")
-            self._emit(now, "statustext", {"severity": int(fields.get("severity", 6)),
-                                           "text": text.decode(errors="replace") if isinstance(text, bytes) else text})
+            text = text.decode(errors="replace") if isinstance(text, bytes) else text
+            heap = parse_heap(text)
+            if heap is not None:                # the firmware's heap report (firmware/link.py `heap`)
+                self.heap = heap
+                self._emit(now, "heap", heap)
+            else:
+                self._emit(now, "statustext", {"severity": int(fields.get("severity", 6)), "text": text})
 
     def _on_status(self, now: float, f: dict[str, Any]) -> None:
         p = ScriptProgress(int(f["script_id"]), int(f["state"]), int(f["segment"]), int(f["n_segments"]),

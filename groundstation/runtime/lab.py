@@ -19,15 +19,20 @@ from groundstation.fleet.loop import Fleet
 from groundstation.scenario import Scenario
 
 
-def freeze_heap() -> None:
-    """Collect once, then move every object alive now (modules, scenario, plan, OpenCV, the dialect) out
-    of the cyclic collector's reach (`gc.freeze`), before the lab loop starts.
+def freeze_heap(collect: bool = True) -> None:
+    """Collect once (`collect`), then move every object alive now (modules, scenario, plan, OpenCV, the
+    dialect) out of the cyclic collector's reach (`gc.freeze`). `tailbot run` calls it twice: with the
+    full collection before any link opens (the pause then starves no heartbeat), and without it once
+    the setup is done (freezing is a list splice, no pause), so no collection walks the setup's objects.
 
     Why: a full (generation 2) collection stops every thread while it walks every object; on a loaded
     machine one took over 1 s during a re-plan, and the heartbeat keeper, the tracking thread and the
     loop all stopped with it (GCS heartbeat gap 1.04 s; tracking "lost" 8 s; issue 30). Measured on
-    the re-plan alone: gen-2 pause 0.44 s and a 10 ms sleeper woken 0.43 s late; frozen: 0.07 s."""
-    gc.collect()
+    the re-plan alone: gen-2 pause 0.44 s and a 10 ms sleeper woken 0.43 s late; frozen: 0.07 s. The
+    collection itself, run after the setup with the links open, was the 0.83 s heartbeat gap before arming
+    under load (80 k objects after the plan: 0.08 s quiet, so ~0.8 s at the 0.1x CPU share of that load)."""
+    if collect:
+        gc.collect()
     gc.freeze()
 
 

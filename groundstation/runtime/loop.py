@@ -39,7 +39,11 @@ class Executive(Protocol):
 @dataclass(frozen=True)
 class LoopConfig:
     cycle: float = 0.02            # s between cycles (of the runtime clock)
-    fresh_for: float = 0.25        # s: an entity's pose older than this is not acted on (nor fed to cars)
+    fresh_for: float = 0.25        # s: an entity's pose older than this is not acted on
+    forward_for: float = 0.5       # s: ... and not fed to the cars (the sessions' own pose_max_age). Why longer:
+    #                                the cars hold after FS_POSE_TIMEOUT (1 s) without a fix, and a tracker 0.25-0.3 s
+    #                                behind the camera (1920x1080 frames, a machine at load 4) forwarded no pose for
+    #                                1 s mid-tow: both cars POSE_LOST (issue 30); a fix 0.3-0.5 s old still corrects
     stop_wait: float = 1.0         # s to wait for every car to acknowledge an emergency stop
     progress_every: float = 5.0    # s between progress lines (0: none)
     pose_log_hz: float = 10.0      # `poses` records per second (only when something new was tracked)
@@ -135,7 +139,27 @@ class Runtime:
                 if self._remote_stops():
                     break
                 self.cycle()
-        return self.end or RunEnd("done", getattr(getattr(self.executive, "out", None), "reason", ""))
+        out = getattr(self.executive, "out", None)
+        if self.end is None and out is not None and not out.success and hasattr(self.fleet, "disarm_all"):
+            self.end = self._disarm_all(out.reason)
+        return self.end or RunEnd("done", getattr(out, "reason", ""))
+
+    def _disarm_all(self, reason: str) -> RunEnd:
+        """The executive ended the run without its task (a fence stop, a car not back, a plan that did not
+        reach the goal): no car may go on with a script it still runs, so every car is disarmed and its
+        acknowledgement awaited, as `stop_all` does; not latched, so the next run arms as usual."""
+        now = self.clock.now()
+        ops = self.fleet.disarm_all(now, reason) or {}
+        waited = 0.0
+        while ops and not all(op.done for op in ops.values()) and waited < self.cfg.stop_wait:
+            now = self.clock.advance(self.cfg.cycle)
+            waited += self.cfg.cycle
+            self.fleet.poll(now)
+        acked = {car: bool(op.done and op.ok) for car, op in ops.items()}
+        self._event(now, "stop_acknowledged", acked=", ".join(c for c, ok in acked.items() if ok) or "no car",
+                    unacked=("; no answer from " + ", ".join(c for c, ok in acked.items() if not ok))
+                    if not all(acked.values()) else "", cars=acked, how="disarm")
+        return RunEnd("done", reason, acked)
 
     def cycle(self) -> None:
         """One control cycle (see the module docstring)."""
@@ -147,7 +171,8 @@ class Runtime:
         tracked = getattr(self.fleet, "tracked", None)
         if tracked is not None:
             tracked(sample.captured)
-        self.fleet.feed_poses(now, fresh.poses, fresh.stopped, captured=fresh.captured)
+        fwd = sample.fresh(now, max(self.cfg.forward_for, self.cfg.fresh_for))
+        self.fleet.feed_poses(now, fwd.poses, fwd.stopped, captured=fwd.captured)
         self.fleet.poll(now)
         self.executive.update(now, fresh.poses, fresh.stopped)
         took = self.clock.now() - now

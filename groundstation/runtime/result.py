@@ -35,7 +35,7 @@ def run_result(sc: Scenario, executive: Any, plan: Any, final: Mapping[str, Pose
         "recoveries": getattr(executive, "recoveries", 0),
         "planned": plan_summary(sc, plan),
         "stopped_by": None if end.kind == "done" else end.kind,
-        "stop_acknowledged": end.acked if end.kind != "done" else {},
+        "stop_acknowledged": end.acked,     # a guard's stop, or the disarm after the executive's own failure
         "out_dir": str(folder),
         **extra,
     }

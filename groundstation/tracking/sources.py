@@ -15,7 +15,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import cv2
 import numpy as np
@@ -55,10 +55,9 @@ class VideoCaptureSource:
         if not self.live and not Path(str(spec)).is_file():
             raise CameraError(f"video file {spec} not found; give a camera index, a video file, an image folder "
                               "or a URL")
-        if isinstance(target, str) and "://" in target:
-            # a network stream: bounded open and read (a dead IP camera must not block its reader forever)
-            self._cap = cv2.VideoCapture(target, cv2.CAP_FFMPEG, [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, 5000,
-                                                                  cv2.CAP_PROP_READ_TIMEOUT_MSEC, 1000])
+        self._url = target if isinstance(target, str) and "://" in target else None
+        if self._url is not None:
+            self._cap = self._open_stream(self._url)
         else:
             self._cap = cv2.VideoCapture(target)
         if not self._cap.isOpened():
@@ -85,10 +84,22 @@ class VideoCaptureSource:
                 return f
             if not self.live:
                 return None
+            if self._url is not None:
+                # FFmpeg ends an HTTP stream at its read timeout and never reads it again: a camera silent for
+                # over 1 s (a network hiccup, the HIL's camera dropout) was lost for the rest of the run and the
+                # tracking guard stopped every car 5 s later (issue 30); so open the stream again
+                self._cap.release()
+                self._cap = self._open_stream(self._url)
             if time.monotonic() > deadline:
                 raise SourceStalled(f"camera {self.name!r} delivered no frame for {self.stall_timeout:.1f} s; "
                                     "check the cable/stream")
             time.sleep(0.01)
+
+    @staticmethod
+    def _open_stream(url: str) -> Any:
+        """A network stream with a bounded open and read (a dead IP camera must not block its reader forever)."""
+        return cv2.VideoCapture(url, cv2.CAP_FFMPEG, [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, 5000,
+                                                      cv2.CAP_PROP_READ_TIMEOUT_MSEC, 1000])
 
     def close(self) -> None:
         self._cap.release()

@@ -120,3 +120,34 @@ def test_a_recovery_that_timed_out_inside_the_fence_counts_as_back_inside():
     ex._watch(3.0)
     ex._watch(3.1)                                                            # judged once
     assert not ex.done and [k for k, _ in events].count("fence_recovered") == 1
+
+
+def test_the_plan_margin_is_named_and_derived():
+    # what lies between the nominal path and the estimate the firmware judges the fence on
+    assert F.FENCE_MARGIN == pytest.approx(F.ESTIMATE_JUMP + F.TRACK_ERROR + F.CAR_HALF_WIDTH)
+    assert F.FENCE_MARGIN > F.ESTIMATE_JUMP                # more than the measured jump alone
+    # a 5 m arena: x by the walls (2.5 - 0.45), y by the fence (2.135 - margin); a smaller fence wins
+    assert F.plan_box((2.5, 2.5), 0.45) == pytest.approx((2.05, FENCE[1] - F.FENCE_MARGIN))
+    assert F.plan_box((2.5, 2.5), 0.45, (1.5, 1.2)) == pytest.approx((1.5 - F.FENCE_MARGIN, 1.2 - F.FENCE_MARGIN))
+
+
+def test_transits_of_a_step_keep_the_margin_inside_the_fence():
+    """Solo transits near the top of a 5 m arena (FENCE_Y 2.135 m lies 0.365 m inside the wall): each compiled
+    path keeps FENCE_MARGIN inside the fence; with the walls-only box (a fence beyond the walls) the same
+    transits ran 0.10-0.14 m from the fence (found by sampling starts and goals, seed 1)."""
+    from groundstation.fleet.actions import StepContext, compile_step
+    from groundstation.fleet.dispatch import ScriptIds
+    from groundstation.mocct.plan import Action
+
+    def top(start, goal, fence):
+        act = Action(("r1",), "transit", "r1", "o1", (), [start[:2], goal], 3.0)
+        ctx = StepContext({}, (2.5, 2.5), {"r1": 0.7}, fence=fence)
+        out = compile_step([act], {"r1": start}, {"r1": 1}, ScriptIds(1), ctx)
+        return max(p[1] for p in FS.sample_script(start, out[0].scripts["r1"].script))
+
+    for start, goal in [((0.94, 1.42, -0.02), (-1.21, 1.61)), ((-0.11, 1.45, 2.89), (-0.31, 1.43)),
+                        ((0.13, 1.5, 2.27), (1.24, 1.68))]:
+        assert top(start, goal, None) <= FENCE[1] - F.FENCE_MARGIN + 0.01, (start, goal)
+        assert top(start, goal, (2.59, 9.0)) > FENCE[1] - 0.15, (start, goal)       # walls only: too close
+    wide = StepContext({}, (2.5, 2.5), {"r1": 0.7}, fence=(2.59, 9.0))
+    assert wide.keep_inside().half_size == pytest.approx((2.05, 2.05))

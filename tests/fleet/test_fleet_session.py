@@ -231,3 +231,16 @@ def test_heartbeat_rate_keeps_five_per_car_failsafe_window():
     s.receive(10.0, "PARAM_VALUE", 3, 1, {"param_id": "FS_GCS_TIMEOUT", "param_value": 1.0, "param_type": 9,
                                           "param_count": 1, "param_index": 0})
     assert 49 <= beats(10.0, 20.0) <= 51                            # 5 per 1 s window
+
+
+def test_the_firmware_heap_report_is_an_event_of_its_own():
+    from groundstation.fleet.session import CarSession, parse_heap
+
+    assert parse_heap("heap 48213 peak 51200 free 80123") == {"live": 48213, "peak": 51200, "free": 80123}
+    assert parse_heap("heap low") is None and parse_heap("script 4 done") is None
+    s = CarSession("r1", (1, 1))
+    s.receive(1.0, "STATUSTEXT", 1, 1, {"severity": 7, "text": b"heap 48213 peak 51200 free 80123\x00\x00"})
+    s.receive(2.0, "STATUSTEXT", 1, 1, {"severity": 6, "text": b"armed"})
+    ev = s.drain_events()
+    assert [(e.kind, e.data.get("peak")) for e in ev] == [("heap", 51200), ("statustext", None)]
+    assert s.heap == {"live": 48213, "peak": 51200, "free": 80123}

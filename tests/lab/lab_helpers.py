@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -23,11 +24,11 @@ class Server:
     server's bind, seconds later, another xdist worker's server or any client's ephemeral port could
     take them.)"""
 
-    def __init__(self, *args: str, python: str = "micropython") -> None:
+    def __init__(self, *args: str, python: str = "micropython", fault_stdin: bool = False) -> None:
         cmd = [sys.executable, "-m", "groundstation.cli", "sim", "serve", *args, "--base-port", "0",
-               "--python", python]
+               "--python", python, *(["--fault-stdin"] if fault_stdin else [])]
         self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                     start_new_session=True)
+                                     start_new_session=True, stdin=subprocess.PIPE if fault_stdin else None)
         sel = selectors.DefaultSelector()
         sel.register(self.proc.stdout, selectors.EVENT_READ)
         deadline = time.monotonic() + 60
@@ -48,6 +49,12 @@ class Server:
     def ports(self) -> list[int]:
         """Every port this server listens on (cars', then the camera's)."""
         return [*self.ready["ports"]["cars"].values(), self.ready["ports"]["camera"]]
+
+    def inject(self, command: str) -> None:
+        """A fault command on the server's stdin (`--fault-stdin`), applied at its current simulated time."""
+        assert self.proc.stdin is not None, "start the Server with fault_stdin=True"
+        self.proc.stdin.write(command.rstrip() + "\n")
+        self.proc.stdin.flush()
 
     def link_args(self) -> list[str]:
         return [a for car, url in self.ready["links"].items() for a in ("--link", f"{car}={url}")]
@@ -73,6 +80,64 @@ def run_lab(server: Server, scenario: str, out: Path, *extra: str, timeout: floa
     doc["_wall_s"] = round(time.monotonic() - t0, 1)
     print(f"tailbot run {scenario} {' '.join(extra)}: rc {res.returncode}, {doc['_wall_s']} s wall")
     return res.returncode, doc, res.stderr
+
+
+def run_lab_injecting(server: Server, scenario: str, out: Path, when: Callable[[list[dict]], bool], command: str,
+                      *extra: str, timeout: float = 400) -> tuple[int, dict, str, float | None]:
+    """`run_lab`, and `command` injected into the server once `when(events so far)` holds (events.jsonl is
+    flushed per record; polled every 0.1 s): a fault lands in a phase of the mission however late that phase
+    comes on a loaded machine. Returns run_lab's triple and the run time (s) of the newest event at the
+    injection (None: the phase never came)."""
+    cmd = [sys.executable, "-m", "groundstation.cli", "run", scenario, *server.link_args(),
+           "--source", server.ready["source"], "--no-sign", "--out", str(out), "--json", *extra]
+    t0 = time.monotonic()
+    with open(out.parent / f"{out.name}.stdout", "w+") as so, open(out.parent / f"{out.name}.stderr", "w+") as se:
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=so, stderr=se, text=True)
+        injected: float | None = None
+        reader = EventTail(out / "events.jsonl")
+        try:
+            while proc.poll() is None:
+                if time.monotonic() - t0 > timeout:
+                    proc.kill()
+                    raise AssertionError(f"tailbot run did not end within {timeout} s")
+                if injected is None:
+                    events = reader.read()
+                    if events and when(events):
+                        server.inject(command)
+                        injected = float(events[-1]["t"])
+                time.sleep(0.1)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+        so.seek(0)
+        se.seek(0)
+        text, err = so.read(), se.read()
+    doc = json.loads(text) if text.strip() else {}
+    doc["_wall_s"] = round(time.monotonic() - t0, 1)
+    print(f"tailbot run {scenario} ({command!r} at {injected}): rc {proc.returncode}, {doc['_wall_s']} s wall")
+    return proc.returncode, doc, err, injected
+
+
+class EventTail:
+    """The records of an events.jsonl being written, read on from where the last read ended (a torn last
+    line waits for the next read)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path, self.offset, self.events = path, 0, []
+
+    def read(self) -> list[dict]:
+        try:
+            with open(self.path, "rb") as f:
+                f.seek(self.offset)
+                data = f.read()
+        except OSError:
+            return self.events
+        end = data.rfind(b"\n") + 1
+        for line in data[:end].splitlines():
+            self.events.append(json.loads(line))
+        self.offset += end
+        return self.events
 
 
 def tlog_messages(path: Path) -> list[Any]:
