@@ -3,10 +3,11 @@
 Issue 30, item 5: paper_fig4_6 (seven objects, two cars, docking) for 60 minutes with the HIL's link
 faults on; every run must end in success or a clean stop (every car's stop acknowledged), no record
 may be lost (run.tlog parses to its end, events.jsonl ends with `finished`, summary.json agrees),
-the ground station's peak RSS must stay within 10 % of the first run's, and the GCS heartbeat gap
+the ground station's peak RSS must stay within 10 % of the first run's, each car's firmware heap peak
+(its live heap after a collection, the largest since boot, which the firmware reports every 10 s and
+the ground station records as `heap` events) within 2 kB of the first run's, and the GCS heartbeat gap
 below the cars' failsafe. Each run gets a fresh server (a fresh world: the objects of a finished run
-lie at their goals). The firmware's heap peak is not measured: the firmware reports no heap figure
-over the link (the HIL's heap limit, `-X heapsize`, still makes an outgrown firmware fail the run).
+lie at their goals; fresh firmware: its peak is the run's).
 
     .venv/bin/python bench/soak.py --minutes 60                       # the soak
     .venv/bin/python bench/soak.py --runs 1 --scenario paper_split    # a short variant
@@ -32,6 +33,7 @@ sys.path.insert(0, str(ROOT))
 
 DEFAULT_FAULTS = ("--link-loss", "0.02", "--link-duplicate", "0.01")
 RSS_TOLERANCE = 0.10
+HEAP_TOLERANCE = 2048          # bytes: a firmware heap peak this much above the first run's is a leak
 
 
 def start_server(scenario: str, extra: list[str]) -> tuple[subprocess.Popen, dict[str, Any]]:
@@ -105,12 +107,16 @@ def check_records(folder: Path, radius: dict[str, float] | None = None) -> dict[
     if summary and summary.get("packets") is not None and msgs and summary["packets"] != len(msgs):
         lost.append(f"run.tlog holds {len(msgs)} frames, summary.json counted {summary['packets']}")
     gaps = heartbeat_gaps(msgs)
+    heap: dict[str, int] = {}
+    for e in events:
+        if e["kind"] == "heap" and e.get("car"):
+            heap[e["car"]] = max(heap.get(e["car"], 0), int(e["peak"]))
     acked = summary.get("stop_acknowledged") or {}
     clean = bool(summary.get("success")) or (bool(acked) and all(acked.values()))
     return {"success": bool(summary.get("success")), "reason": summary.get("reason", ""),
             "stopped_by": summary.get("stopped_by"), "clean": clean, "lost": lost,
             "recoveries": summary.get("recoveries"), "replans": summary.get("replans"),
-            "hb_max_gap_s": max((g["max_gap_s"] for g in gaps.values()), default=None),
+            "hb_max_gap_s": max((g["max_gap_s"] for g in gaps.values()), default=None), "heap_peak": heap,
             "delivered": sum(1 for e in (summary.get("goal_errors") or {}).values() if e is not None and e <= within)}
 
 
@@ -125,6 +131,10 @@ def verdict(runs: list[dict[str, Any]]) -> list[str]:
             bad.append(f"run {i}: records lost: {'; '.join(r['lost'])}")
         if rss0 and abs(r["rss_kb"] - rss0) > RSS_TOLERANCE * rss0:
             bad.append(f"run {i}: ground-station RSS {r['rss_kb']} kB is not within 10 % of the first run's {rss0} kB")
+        for car, peak in r.get("heap_peak", {}).items():
+            first = runs[0].get("heap_peak", {}).get(car)
+            if first is not None and peak > first + HEAP_TOLERANCE:
+                bad.append(f"run {i}: {car}'s firmware heap peak {peak} B is over 2 kB above the first run's {first} B")
         if r["hb_max_gap_s"] is not None and r["hb_max_gap_s"] > 0.5:
             bad.append(f"run {i}: GCS heartbeat gap {r['hb_max_gap_s']} s > 0.5 s")
     return bad
@@ -163,7 +173,8 @@ def main(argv: list[str] | None = None) -> int:
         runs.append(r)
         print(f"run {k}: rc {r['rc']}, {r['wall_s']} s, {'success' if r['success'] else r['stopped_by'] or 'failed'}"
               f", {r['delivered']} delivered, recoveries {r['recoveries']}, replans {r['replans']}, "
-              f"RSS {r['rss_kb']} kB, heartbeat gap {r['hb_max_gap_s']} s, rtf {r['rtf']}"
+              f"RSS {r['rss_kb']} kB, heap peak {' '.join(f'{c} {v} B' for c, v in sorted(r['heap_peak'].items()))}"
+              f", heartbeat gap {r['hb_max_gap_s']} s, rtf {r['rtf']}, records {'LOST' if r['lost'] else 'complete'}"
               f"{', LOST ' + '; '.join(r['lost']) if r['lost'] else ''}", file=sys.stderr, flush=True)
     bad = verdict(runs)
     doc = {"scenario": a.scenario, "runs": runs, "broken": bad, "ok": not bad}

@@ -87,10 +87,17 @@ def interruption(job: Job, session: Any, faults_before: int, link_lost_seen: boo
         return None
     if link_lost_seen:
         return "link lost"
+    names = {M.TAILBOT_FAULT_LINK_LOST: "link lost (car failsafe)", M.TAILBOT_FAULT_REBOOT: "car rebooted",
+             M.TAILBOT_FAULT_POSE_LOST: "pose feedback lost"}
     for f in session.faults[faults_before:]:
         if f["code"] in RECOVERABLE_FAULTS:
-            return {M.TAILBOT_FAULT_LINK_LOST: "link lost (car failsafe)", M.TAILBOT_FAULT_REBOOT: "car rebooted",
-                    M.TAILBOT_FAULT_POSE_LOST: "pose feedback lost"}[f["code"]]
+            return names[f["code"]]
+    # the car's TAILBOT_FAULT may have been sent while the link was out (lost), but its script's final
+    # status, repeated at 1 Hz, carries the same code as its reason (measured: one car's radio out 3 s
+    # mid-tow, the fault frame lost, "script failed at segment 2 (reason 3)" counted as a plan failure)
+    p = getattr(session, "progress", None)
+    if p is not None and p.script_id == job.script.script_id and p.reason in RECOVERABLE_FAULTS:
+        return names[p.reason]
     reason = job.reason or ""
     if reason.startswith("tracking_lost"):
         return "tracking lost"

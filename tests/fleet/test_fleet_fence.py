@@ -151,3 +151,22 @@ def test_transits_of_a_step_keep_the_margin_inside_the_fence():
         assert top(start, goal, (2.59, 9.0)) > FENCE[1] - 0.15, (start, goal)       # walls only: too close
     wide = StepContext({}, (2.5, 2.5), {"r1": 0.7}, fence=(2.59, 9.0))
     assert wide.keep_inside().half_size == pytest.approx((2.05, 2.05))
+
+
+def test_a_lost_fault_frame_still_reads_as_an_interruption():
+    """One car's radio out mid-tow: its TAILBOT_FAULT went out while the link was down, but its script's
+    final status (repeated at 1 Hz) carries the fault as its reason; that is a recoverable interruption."""
+    from groundstation.executive import interruption
+    from groundstation.fleet.dispatch import Job
+    from protocol import script as S
+
+    s = CarSession("r2", (2, 1))
+    job = Job("r2", S.Script(7, [S.Segment(S.HOLD, 0.0, 0, 5.0)]), state="failed",
+              reason="failed: script failed at segment 2 (reason 3)")
+    assert interruption(job, s, 0, False) is None                    # nothing heard yet: not judged
+    s.receive(5.0, "TAILBOT_SCRIPT_STATUS", 2, 1, {"script_id": 7, "state": 3, "segment": 2, "n_segments": 9,
+                                                   "progress": 0.4, "distance": 1.0, "reason": M.TAILBOT_FAULT_POSE_LOST})
+    assert interruption(job, s, 0, False) == "pose feedback lost"
+    s.receive(6.0, "TAILBOT_SCRIPT_STATUS", 2, 1, {"script_id": 7, "state": 3, "segment": 2, "n_segments": 9,
+                                                   "progress": 0.4, "distance": 1.0, "reason": M.TAILBOT_FAULT_TIMEOUT})
+    assert interruption(job, s, 0, False) is None                    # a timed-out segment is the plan's

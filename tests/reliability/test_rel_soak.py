@@ -31,6 +31,8 @@ def _folder(tmp_path: Path, finished: bool = True) -> Path:
             for link in (0, 1):
                 rec.packet(i * 0.2, m.heartbeat_encode(6, 8, 0, 0, 4).pack(m), link)
         rec.event(1.0, "dispatch", car="r1")
+        rec.event(2.0, "heap", car="r1", live=90_000, peak=91_000, free=30_000)
+        rec.event(3.0, "heap", car="r1", live=90_500, peak=92_000, free=29_500)
         if finished:
             rec.event(4.0, "finished", success=True, reason="goal formula satisfied")
         rec.summary({"success": finished, "reason": "x", "stop_acknowledged": {}, "goal_errors": {"o1": 0.1},
@@ -42,6 +44,7 @@ def test_records_complete_and_lost(tmp_path: Path) -> None:
     soak = _soak()
     ok = soak.check_records(_folder(tmp_path))
     assert ok["lost"] == [] and ok["clean"] and ok["delivered"] == 1 and ok["hb_max_gap_s"] == 0.2
+    assert ok["heap_peak"] == {"r1": 92_000}                       # the largest the firmware reported
     torn = soak.check_records(_folder(tmp_path, finished=False))
     assert "events.jsonl does not end with `finished`" in torn["lost"] and not torn["clean"]
 
@@ -53,6 +56,10 @@ def test_rules() -> None:
     bad = soak.verdict([base, dict(base, rss_kb=111_000), dict(base, clean=False, reason="budget"),
                         dict(base, hb_max_gap_s=0.9)])
     assert len(bad) == 3 and "RSS" in bad[0] and "clean stop" in bad[1] and "heartbeat gap" in bad[2]
+    heap = dict(base, heap_peak={"r1": 90_000, "r2": 91_000})
+    assert soak.verdict([heap, dict(heap, heap_peak={"r1": 92_000, "r2": 91_500})]) == []
+    leak = soak.verdict([heap, dict(heap, heap_peak={"r1": 92_100, "r2": 91_000})])
+    assert len(leak) == 1 and "r1's firmware heap peak 92100 B" in leak[0]
 
 
 @pytest.mark.slow
