@@ -27,6 +27,8 @@ TIMEOUT = 480
 BUDGET = TIMEOUT - 60 - 30
 STOP_WITHIN = 5.0            # s from the decision to every car's acknowledged stop
 
+# Each case is one lab run of 1.5-4 min (quiet to loaded); the suite's CI runs the reboot and the partner's
+# failure (the group logic), the other three are `long` (TAILBOT_LONG=1 or -m long), to keep CI near 15 min.
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(TIMEOUT)]
 
 
@@ -50,6 +52,7 @@ def run_case(tmp_path: Path, when, command: str) -> tuple[int, dict, str, float,
                                              str(BUDGET), "--skip-check", "frame_rate", timeout=BUDGET + 30)
     finally:
         src, serr = srv.stop()
+        (tmp_path / "serve.stderr").write_text(serr)          # its real-time factor lines, the faults it applied
     assert src == 0, serr[-600:]
     assert at is not None, f"the phase never came: {doc.get('reason')}\n{err[-1500:]}"
     assert "fault command at" in serr, serr[-800:]
@@ -93,6 +96,7 @@ def interrupted(events: list[dict], at: float, words: tuple[str, ...], within: f
     return hit
 
 
+@pytest.mark.long
 def test_tracking_dropout_during_the_dock(tmp_path: Path, micropython: str) -> None:
     """Camera frames stop for 2.5 s while the follower drives its dock approach: the cars' 1 s pose
     timeout holds them, the group fails as tracking lost, the executive re-synchronises and redoes the step."""
@@ -101,6 +105,7 @@ def test_tracking_dropout_during_the_dock(tmp_path: Path, micropython: str) -> N
     assert_clean_end(rc, doc, err, events)
 
 
+@pytest.mark.long
 def test_one_cars_link_lost_mid_tow(tmp_path: Path, micropython: str) -> None:
     """r2's radio goes silent for 3 s during the pair transfer (less than the ground station's 5 s link
     limit): r2's 1 s GCS failsafe stops it, r1's part fails with its partner; resync, redo."""
@@ -118,6 +123,7 @@ def test_a_car_reboot_mid_tow(tmp_path: Path, micropython: str) -> None:
     assert_clean_end(rc, doc, err, events)
 
 
+@pytest.mark.long
 def test_gcs_heartbeat_stall_mid_tow(tmp_path: Path, micropython: str) -> None:
     """No GCS heartbeat reaches either car for 2 s during the pair transfer (poses and commands still
     flow): both cars' 1 s failsafe stops them; the executive sees the failsafe and redoes the step."""
