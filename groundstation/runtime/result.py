@@ -37,11 +37,23 @@ def run_result(sc: Scenario, executive: Any, plan: Any, final: Mapping[str, Pose
         "stopped_by": None if end.kind == "done" else end.kind,
         "stop_acknowledged": end.acked,     # a guard's stop, or the disarm after the executive's own failure
         "out_dir": str(folder),
+        "firmware_heap": firmware_heap(executive),
         **extra,
     }
     doc["success"], more = task_success(sc, out, final)
     doc.update(more)
     return doc
+
+
+def firmware_heap(executive: Any) -> dict[str, dict[str, int]]:
+    """Each car's last heap report (live, peak since boot, free; bytes), for the cars that sent one."""
+    links = getattr(getattr(executive, "fleet", None), "links", None) or {}
+    out = {}
+    for car, link in links.items():
+        heap = getattr(getattr(link, "session", None), "heap", None)
+        if isinstance(heap, dict):
+            out[car] = dict(heap)
+    return out
 
 
 def write_run_report(folder: Path, sc: Scenario, who: str = "tailbot") -> None:
