@@ -202,6 +202,27 @@ def _read_build(path: str) -> dict[str, Any]:
     return doc
 
 
+def provision_tails(orch: Any, sc: Any) -> None:
+    """Each car's TAIL_LEN is its scenario tail's length, as a lab sets it on the car it fits the tail to.
+
+    Why: the firmware ships TAIL_LEN 0.7 m, so `tailbot run`'s preflight refused every scenario with other
+    tails (paper_fig4_6's 1 m: the soak of issue 30 never armed)."""
+    import json
+    from pathlib import Path
+
+    for r in sc.robots:
+        fw = orch.firmware.get(r.id)
+        if fw is None:
+            continue
+        f = Path(getattr(fw, "data_dir", orch.data_dir / r.id)) / "params.json"
+        f.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            cur = json.loads(f.read_text()) if f.exists() else {}
+        except ValueError:
+            cur = {}
+        f.write_text(json.dumps({**(cur if isinstance(cur, dict) else {}), "TAIL_LEN": float(r.tail.length)}))
+
+
 def _stdin_commands() -> list[str]:
     """Lines read from stdin by a daemon thread, appended to the returned list as they arrive."""
     lines: list[str] = []
@@ -254,6 +275,7 @@ def _serve(sc: Any, seed: int, args: argparse.Namespace, faults: Any, endpoints:
     meter: RealTimeMeter | None = None
     try:
         provision_firmware_params(orch, loop_pose_lag(orch, 0.05))
+        provision_tails(orch, sc)
         if build is not None:
             for fw in orch.firmware.values():
                 fw.build = build

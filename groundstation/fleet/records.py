@@ -152,10 +152,16 @@ class RunRecorder:
 
     def summary(self, doc: dict[str, Any]) -> None:
         """Write (or rewrite) summary.json atomically; call at the end and at checkpoints."""
+        self._summary, self._summary_packets = doc, self.tlog.packets
         write_json_atomic(self.summary_path, {"tlog": TLOG_NAME, "events": EVENTS_NAME,
                                               "packets": self.tlog.packets, **doc})
 
     def close(self) -> None:
+        """Close the records; a summary written before the last frames (a refused run's: the heartbeat
+        keeper still ran until the links closed) is rewritten with the final frame count."""
+        doc = getattr(self, "_summary", None)
+        if doc is not None and getattr(self, "_summary_packets", None) != self.tlog.packets:
+            self.summary(doc)
         self.tlog.close()
         self.events.close()
 

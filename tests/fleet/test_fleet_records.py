@@ -138,3 +138,18 @@ def test_bad_link_url_exits_2_with_one_line(capsys):
     assert main(["params", "--link", "/dev/does-not-exist-xyz"]) == 2
     assert "does not exist" in capsys.readouterr().err
     assert main(["params", "--link", "tcp:127.0.0.1:99999"]) == 2
+
+
+def test_a_summary_written_before_the_last_frames_is_counted_again_at_close(tmp_path):
+    """A refused run writes its summary while the heartbeat keeper still sends (until the links close):
+    the soak found `run.tlog holds 160 frames, summary.json counted 158`."""
+    import json
+
+    from groundstation.fleet.records import RunRecorder
+
+    (tmp_path / "r").mkdir()
+    with RunRecorder(tmp_path / "r") as rec:
+        rec.packet(0.0, b"\xfd\x00", 0)
+        rec.summary({"success": False})
+        rec.packet(0.2, b"\xfd\x00", 1)
+    assert json.loads((tmp_path / "r" / "summary.json").read_text())["packets"] == 2
