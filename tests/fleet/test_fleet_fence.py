@@ -170,3 +170,14 @@ def test_a_lost_fault_frame_still_reads_as_an_interruption():
     s.receive(6.0, "TAILBOT_SCRIPT_STATUS", 2, 1, {"script_id": 7, "state": 3, "segment": 2, "n_segments": 9,
                                                    "progress": 0.4, "distance": 1.0, "reason": M.TAILBOT_FAULT_TIMEOUT})
     assert interruption(job, s, 0, False) is None                    # a timed-out segment is the plan's
+
+
+def test_docking_sees_the_arena_less_the_fence_margin():
+    """mocct/docking.py keeps its own wall margin off the half sizes it is given; it is given the plan box
+    plus that margin, so its dock spots and sweeps keep FENCE_MARGIN inside the fence too."""
+    from groundstation.fleet.actions import StepContext
+
+    ctx = StepContext({}, (2.5, 2.5), {"r1": 0.7})
+    hx, hy = ctx.fenced_half
+    assert hx == pytest.approx(2.5)                                  # x: the walls bind (FENCE_X 2.59 m)
+    assert hy - ctx.wall_margin == pytest.approx(FENCE[1] - F.FENCE_MARGIN)      # y: the fence does
