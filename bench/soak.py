@@ -95,8 +95,11 @@ def check_records(folder: Path, radius: dict[str, float] | None = None) -> dict[
     except (OSError, ValueError) as exc:
         lost.append(f"summary.json ({exc})")
     events = read_events(folder / "events.jsonl") if (folder / "events.jsonl").exists() else []
-    if not events or events[-1]["kind"] not in ("finished", "poses") or \
-            not any(e["kind"] == "finished" for e in events[-20:]):
+    # after `finished` only the end's own records may follow: the disarm of a run the executive ended
+    # (disarm_all, the cars' acknowledgements and last statuses), the last poses
+    tail_ok = ("finished", "poses", "stop_acknowledged", "disarm_all", "statustext", "script_status", "heap", "hall")
+    done = [i for i, e in enumerate(events) if e["kind"] == "finished"]
+    if not done or any(e["kind"] not in tail_ok for e in events[done[-1]:]):
         lost.append("events.jsonl does not end with `finished`")
     msgs = read_tlog(folder / "run.tlog") if (folder / "run.tlog").exists() else []
     bad = sum(1 for _, m in msgs if m.get_type() == "BAD_DATA")

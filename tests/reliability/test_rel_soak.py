@@ -35,6 +35,8 @@ def _folder(tmp_path: Path, finished: bool = True) -> Path:
         rec.event(3.0, "heap", car="r1", live=90_500, peak=92_000, free=29_500)
         if finished:
             rec.event(4.0, "finished", success=True, reason="goal formula satisfied")
+            rec.event(4.1, "disarm_all", car="*", reason="x")          # the end's own records may follow
+            rec.event(4.2, "stop_acknowledged", acked="r1", unacked="", cars={"r1": True}, how="disarm")
         rec.summary({"success": finished, "reason": "x", "stop_acknowledged": {}, "goal_errors": {"o1": 0.1},
                      "recoveries": 0, "replans": 0})
     return folder
