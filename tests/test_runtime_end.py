@@ -92,12 +92,14 @@ class Executive:
 
 def test_stale_for_the_plan_but_forwarded_to_the_cars_and_a_failed_run_disarms():
     clock = Clock()
-    fleet, ex = Fleet(), Executive(fail_at=5)
+    fleet, ex = Fleet(), Executive(fail_at=80)
     rt = Runtime(fleet, ex, clock, Lagging(clock), Guards(["r1", "r2"], GuardConfig()),
                  config=LoopConfig(progress_every=0))
     end = rt.run()
     assert all(p == {} for p in ex.seen)                          # 0.35 s > fresh_for: not acted on ...
-    assert all(set(p) == {"r1", "r2"} for p in fleet.fed)         # ... but fed to the cars (< forward_for)
+    fed = [i for i, p in enumerate(fleet.fed) if p]
+    assert fed and all(set(fleet.fed[i]) == {"r1", "r2"} for i in fed)     # ... but fed to the cars as a
+    assert fed[0] == 0 and all(b - a in (25, 26) for a, b in zip(fed, fed[1:], strict=False))   # lifeline: every 0.5 s
     assert fleet.disarmed == [ex.out.reason]                       # the executive's own end: every car disarmed
     assert end.kind == "done" and end.acked == {"r1": True, "r2": True} and end.reason == ex.out.reason
 

@@ -11,6 +11,7 @@ stopped with the reason. ArduPilot's model: one vehicle code, SITL is only a bac
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -40,10 +41,12 @@ class Executive(Protocol):
 class LoopConfig:
     cycle: float = 0.02            # s between cycles (of the runtime clock)
     fresh_for: float = 0.25        # s: an entity's pose older than this is not acted on
-    forward_for: float = 0.5       # s: ... and not fed to the cars (the sessions' own pose_max_age). Why longer:
-    #                                the cars hold after FS_POSE_TIMEOUT (1 s) without a fix, and a tracker 0.25-0.3 s
-    #                                behind the camera (1920x1080 frames, a machine at load 4) forwarded no pose for
-    #                                1 s mid-tow: both cars POSE_LOST (issue 30); a fix 0.3-0.5 s old still corrects
+    forward_for: float = 0.5       # s: a pose up to this old (the sessions' own pose_max_age) still reaches a car ...
+    lifeline_after: float = 0.5    # s: ... once nothing fresher reached it for this long (half its 1 s FS_POSE_TIMEOUT).
+    #                                Why: a tracker 0.25-0.3 s behind the camera (1920x1080 frames, a machine at load 4)
+    #                                forwarded no pose for 1 s mid-tow and both cars stopped on POSE_LOST (issue 30);
+    #                                but a stale fix, applied with the car's constant POSE_LAG, pulls its estimate back
+    #                                along the path, so it is only a lifeline, never the rule
     stop_wait: float = 1.0         # s to wait for every car to acknowledge an emergency stop
     progress_every: float = 5.0    # s between progress lines (0: none)
     pose_log_hz: float = 10.0      # `poses` records per second (only when something new was tracked)
@@ -123,6 +126,8 @@ class Runtime:
         self._next_report = 0.0
         self._next_pose_log = 0.0
         self._unlogged = False
+        self._fed_capture: dict[str, float] = {}    # per entity: the capture time last fed to the cars ...
+        self._fed_at: dict[str, float] = {}         # ... and when (the lifeline's clock)
 
     # --------------------------------------------------------------------------------------- loop
     def run(self) -> RunEnd:
@@ -171,7 +176,7 @@ class Runtime:
         tracked = getattr(self.fleet, "tracked", None)
         if tracked is not None:
             tracked(sample.captured)
-        fwd = sample.fresh(now, max(self.cfg.forward_for, self.cfg.fresh_for))
+        fwd = self._to_forward(now, sample)
         self.fleet.feed_poses(now, fwd.poses, fwd.stopped, captured=fwd.captured)
         self.fleet.poll(now)
         self.executive.update(now, fresh.poses, fresh.stopped)
@@ -196,6 +201,19 @@ class Runtime:
         self._car_stop_acks(now)
         for obs in self.observers:
             obs(self, now)
+
+    def _to_forward(self, now: float, sample: PoseSample) -> PoseSample:
+        """The poses fed to the cars: every one `fresh_for` old, and one up to `forward_for` old of an entity
+        that got nothing fresher for `lifeline_after` s (LoopConfig says why)."""
+        cfg = self.cfg
+        fwd = sample.fresh(now, max(cfg.forward_for, cfg.fresh_for))
+        keep = [k for k, t in fwd.captured.items()
+                if now - t <= cfg.fresh_for or now - self._fed_at.get(k, -math.inf) >= cfg.lifeline_after]
+        for k in keep:
+            if fwd.captured[k] > self._fed_capture.get(k, -math.inf):
+                self._fed_capture[k], self._fed_at[k] = fwd.captured[k], now
+        return PoseSample({k: fwd.poses[k] for k in keep}, {k: fwd.stopped.get(k, False) for k in keep},
+                          {k: fwd.captured[k] for k in keep}, fwd.new, fwd.ended)
 
     # --------------------------------------------------------------------------------------- stopping
     def _remote_stops(self) -> bool:
