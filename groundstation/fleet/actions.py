@@ -14,6 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
+from groundstation.fleet import fence as F
 from groundstation.fleet import scripts as FS
 from groundstation.fleet.traffic import stagger
 from groundstation.geometry import Point, Pose
@@ -109,13 +110,30 @@ class StepContext:
     wall_margin: float = 0.45        # the cars' geofence (FENCE_Y 2.135 m) lies inside a 5 m arena's walls
     recompile_pair: bool = False     # compile a pair transfer after its dock from the real poses (experimental)
     obstacles: tuple[tuple[Point, ...], ...] = ()      # static polygons every approach keeps clear of
+    fence: tuple[float, float] | None = None           # the cars' FENCE_X, FENCE_Y (None: the firmware defaults)
+    fence_margin: float = F.FENCE_MARGIN               # paths keep this far inside the fence (fence.py says why)
+
+    def keep_inside(self, avoid: tuple[tuple[float, float, float], ...] = (),
+                    obstacles: tuple[tuple[Point, ...], ...] = ()) -> V.Clearance:
+        """Where a transit, dock or transfer may drive: the walls less `wall_margin` and the fence less
+        `fence_margin` (fence.plan_box), off the discs `avoid` and the `obstacles`."""
+        box = F.plan_box(self.arena_half, self.wall_margin, self.fence, self.fence_margin)
+        return V.Clearance(box, margin=0.0, avoid=avoid, obstacles=obstacles)
+
+    @property
+    def fenced_half(self) -> tuple[float, float]:
+        """The arena half sizes the docking geometry (mocct/docking.py) is given: its own wall margin off
+        them is the plan box, so dock spots and sweeps keep the fence margin too. Why: the soak's and the
+        fault matrix's fence stops were breaches in dock scripts, whose spots kept only 0.085 m inside FENCE_Y."""
+        box = F.plan_box(self.arena_half, self.wall_margin, self.fence, self.fence_margin)
+        return (box[0] + self.wall_margin, box[1] + self.wall_margin)
 
 
 def _clearance(ctx: StepContext, skip: Sequence[str], cars: Sequence[Pose] = ()) -> V.Clearance:
     """Stay inside the fence, off every object but `skip`, and off the (parked) `cars`."""
     avoid = tuple((p[0], p[1], ctx.object_radius + 0.2) for o, p in ctx.objects.items() if o not in skip)
     avoid += tuple((c[0], c[1], 0.4) for c in cars)
-    return V.Clearance(ctx.arena_half, margin=ctx.wall_margin, avoid=avoid, obstacles=ctx.obstacles)
+    return ctx.keep_inside(avoid, ctx.obstacles)
 
 
 def compile_step(step: Sequence[ActionLike], poses: Mapping[str, Pose], sysids: Mapping[str, int],
@@ -241,7 +259,7 @@ class _Step:
         g = replace(self.geo, tail_length=ctx.tail_length.get(anchor, self.geo.tail_length))
         # the docked pair's formation keeps its V of chain off every object it is not sweeping
         keep = tuple((p[0], p[1], 0.45) for o, p in ctx.objects.items() if o not in a.objects)
-        fence = V.Clearance(ctx.arena_half, margin=ctx.wall_margin, avoid=keep)
+        fence = ctx.keep_inside(keep)
         ids = (self.new_id(), self.new_id())
         pt = _pair_transfer(a, ctx, g, self.lim, (self.cur[anchor], self.cur[foll]), ids, self.tag(a), fence)
         docked_here = any(b.op.lower() == "dock" and tuple(b.robots) == tuple(a.robots) for b in self.acts[:i])
@@ -271,7 +289,7 @@ def _sweep(a: ActionLike, ctx: StepContext, geo: R.TowGeometry, robots: tuple[st
     others = keep
     if cars is not None:
         others += (cars[1][:2],)                # the follower waits parked while the anchor gets in place
-    return D.pair_sweep(pts, goal, tail, ctx.object_radius, geo, ctx.arena_half, cars=cars, others=others,
+    return D.pair_sweep(pts, goal, tail, ctx.object_radius, geo, ctx.fenced_half, cars=cars, others=others,
                         free_dock=True, keep_off=keep)
 
 
@@ -298,7 +316,7 @@ def _pair_transfer(a: ActionLike, ctx: StepContext, geo: R.TowGeometry, lim: FS.
     pts = [ctx.objects[o] for o in a.objects if o in ctx.objects] or [tuple(p) for p in a.path[:-1]]
     goal = (float(a.path[-1][0]), float(a.path[-1][1]))
     bare = replace(fence, avoid=())
-    ranked = D.sweep_candidates(pts, goal, geo.tail_length, ctx.object_radius, geo, ctx.arena_half, True)
+    ranked = D.sweep_candidates(pts, goal, geo.tail_length, ctx.object_radius, geo, ctx.fenced_half, True)
 
     def walled(pt: dict[str, FS.Compiled]) -> float:
         """How far a car's centre would get past the walls less half a car length (> 0: into a wall)."""
@@ -313,7 +331,7 @@ def _pair_transfer(a: ActionLike, ctx: StepContext, geo: R.TowGeometry, lim: FS.
         # ... unless its drive runs the cars into a wall (paper_f2b: a cluster in a corner, the formation's
         # turn onto the entry 0.28 m past the west wall): then every heading, also with a shorter run-in
         ranked += D.sweep_candidates(pts, goal, geo.tail_length, ctx.object_radius,
-                                     replace(geo, entry_gap=SHORT_ENTRY), ctx.arena_half, True)
+                                     replace(geo, entry_gap=SHORT_ENTRY), ctx.fenced_half, True)
     best: tuple[tuple[bool, float], dict[str, FS.Compiled]] | None = None
     for _, sw in ranked:
         pt = D.pair_transfer(cars, sw, ids, lim, geo, target=tag, clear=fence)
