@@ -114,8 +114,14 @@ def pursue_point(est, px, py, reverse):
     if reverse:
         heading += math.pi
     alpha = math.atan2(dy, dx) - heading
+    sa = math.sin(alpha)
+    if math.cos(alpha) < 0.0:
+        # the point lies behind: 2 sin(alpha) / Ld shrinks to 0 as it comes right behind, and the car drove
+        # straight AWAY from it (a tow LINE begun facing away from the goal after a long wind ran 1 m into
+        # the fence); turn as hard as towards a point abeam, on the point's side, until it is ahead
+        sa = -1.0 if sa < 0.0 else 1.0
     # 2 sin(alpha) / Ld, with Ld = distance to the goal point
-    return 2.0 * math.sin(alpha) / math.sqrt(d2)
+    return 2.0 * sa / math.sqrt(d2)
 
 
 def line_progress(est, ax, ay, ux, uy):

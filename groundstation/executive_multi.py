@@ -357,6 +357,11 @@ class MultiObjectExecutive(RunExecutive):
             self.event(now, "split_inserted", step=self.k, pairs=[list(a.robots) for a in extra])
             step = extra + list(step)
         splits = split_groups(step, cur, ctx, self.ids, self.lim, self.geo, label=f"s{self.k}")
+        jam = [] if splits else R.jammed(cur, self._docked_pairs())
+        if jam:                     # cars touching nose to tail: back off, then the step from where they stand
+            self.event(now, "unjam", step=self.k, cars=jam)
+            splits = [CompiledAction("unjam", {c: R.back_off(cur[c], self.ids(), self.lim, self.geo)}, None)
+                      for c in jam]
         if splits:
             self._after_split = [a for a in step if a.op.lower() != "split"]
             self._waves = [splits]

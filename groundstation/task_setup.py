@@ -31,12 +31,12 @@ def prepare(sc: Scenario, seed: int, *, model: str | None = None, nodes: int | N
 
         return plan, make
     from groundstation.executive_multi import MultiConfig, MultiObjectExecutive
-    from groundstation.mocct import plan_multi
+    from groundstation.mocct.plan import plan_for_execution
     from groundstation.scenario_check import check_hook_tails
 
     check_hook_tails(sc)          # a single hook the tails cannot make would only time out on the floor
 
-    mplan = plan_multi(sc, algo=algo or ("basic" if len(sc.objects) <= 8 else "ons"))
+    mplan = plan_for_execution(sc, algo)    # A* for small instances, ONS beyond (mocct.plan.execution_algo)
 
     def make_multi(fleet: Fleet, sysids: Mapping[str, int], event: EventSink) -> MultiObjectExecutive:
         return MultiObjectExecutive(sc, fleet, mplan, sysids, event=event,

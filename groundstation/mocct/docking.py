@@ -181,7 +181,7 @@ def choose_dock(cars: tuple[Pose, Pose], entry: Pose, objects: tuple[Point, ...]
     entry passing `formation_keep` clear of the objects `keep_off` (e.g. those already delivered)."""
     hx, hy = arena_half[0] - geo.wall_margin, arena_half[1] - geo.wall_margin
     obj = np.asarray(objects, float).reshape(-1, 2)
-    cands: list[Pose] = []
+    inside: list[tuple[Pose, float]] = []          # spots inside the fence, with their clearance from objects
     for x in np.arange(-hx, hx + 1e-9, 0.25):
         for y in np.arange(-hy, hy + 1e-9, 0.25):
             for th in np.arange(0.0, TWO_PI, math.pi / 6):
@@ -189,13 +189,17 @@ def choose_dock(cars: tuple[Pose, Pose], entry: Pose, objects: tuple[Point, ...]
                 fp = dock_footprint(a, tail_length, geo)
                 if np.any(np.abs(fp[:, 0]) > hx) or np.any(np.abs(fp[:, 1]) > hy):
                     continue
-                if len(obj) and float(np.min(np.hypot(fp[:, None, 0] - obj[None, :, 0],
-                                                       fp[:, None, 1] - obj[None, :, 1]))) < geo.dock_keep:
-                    continue
-                cands.append(a)
+                gap = float(np.min(np.hypot(fp[:, None, 0] - obj[None, :, 0], fp[:, None, 1] - obj[None, :, 1]))
+                            ) if len(obj) else math.inf
+                inside.append((a, gap))
+    if not inside:
+        raise ValueError("no free space for docking (no docking footprint fits inside the fence)")
+    cands = [a for a, gap in inside if gap >= geo.dock_keep]
     if not cands:
-        raise ValueError("no free space for docking (every spot is within "
-                         f"{geo.dock_keep} m of an object or outside the fence)")
+        # a crowded floor (§4.5.1's random instances with 1 m tails): no spot keeps dock_keep from every
+        # object; dock where the footprint keeps the most room (within 5 cm of the best), never fail the step
+        best = max(gap for _, gap in inside)
+        cands = [a for a, gap in inside if gap >= best - 0.05]
     # score each spot by the paths that use it: both cars' approaches (shortest Dubins words) and the
     # docked pair's formation drive to the sweep's entry; every one must stay inside the fence (the
     # formation midline by half the spacing more) and should be short

@@ -279,3 +279,29 @@ def _actions(P: Problem, mv: UnitMove) -> list[Action]:
     perim = geo.hull_perimeter([pt(x) for x in mv.sources]) if len(mv.sources) > 1 else 0.0
     out.append(Action(names, "transfer", ids[base], ids[goal], objs, path, float(P.D[base, goal]) + perim))
     return out
+
+
+# The execution planner's choice (task_setup.prepare, `tailbot sim` / `run`): A* is optimal but its joint
+# actions grow as (units x sites)^m, so beyond two robots or eight objects one expansion can take
+# seconds (a random 8-object, 4-car instance: 23 states in 60 s; 8 objects, 3 cars: 182 in 60 s);
+# ONS answers those in < 0.1 s. A* that runs past BASIC_BUDGET s anyway falls back to ONS.
+BASIC_MAX_OBJECTS = 8
+BASIC_MAX_ROBOTS = 2
+BASIC_BUDGET = 30.0
+
+
+def execution_algo(sc: Scenario) -> str:
+    """`basic` for instances A* answers quickly (<= 8 objects, <= 2 robots), `ons` otherwise."""
+    small = len(sc.objects) <= BASIC_MAX_OBJECTS and len(sc.robots) <= BASIC_MAX_ROBOTS
+    return "basic" if small else "ons"
+
+
+def plan_for_execution(sc: Scenario, algo: str | None = None) -> MultiPlan:
+    """The plan a run executes: `algo`, or `execution_algo`; A* over BASIC_BUDGET s falls back to ONS."""
+    chosen = algo or execution_algo(sc)
+    if algo is not None or chosen != "basic":
+        return plan_multi(sc, algo=chosen)
+    try:
+        return plan_multi(sc, algo="basic", time_limit=BASIC_BUDGET)
+    except SearchLimit:
+        return plan_multi(sc, algo="ons")

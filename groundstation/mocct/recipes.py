@@ -9,6 +9,7 @@ and where a car may drive is the validity checker's (groundstation/planning/vali
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -244,13 +245,68 @@ def transfer(robot: Pose, bundle: Point, goal: Point, script_id: int, lim: CarLi
     # catches it on the car's next turn), but not out of the fence
     off = max(geo.drive_off, geo.tail_length + 0.4)
     if clear is not None:
-        for d in np.linspace(off, geo.drive_off, 6):
-            off = float(d)
-            end = (pose[0] + off * math.cos(pose[2]), pose[1] + off * math.sin(pose[2]))
-            if replace(clear, avoid=()).cost(np.array([end])) == 0.0:
-                break
+        off = park_distance(pose, off, geo.drive_off, clear)
     pose = _seg_pose(segs, poses, phases, pose, Move("line", length=float(off)), lim, "unhook")
     return Compiled(S.Script(script_id, segs, target=target), tuple(poses), length + tow_len, tuple(phases))
+
+
+# A car parked after its delivery stands this much farther from the objects and cars it must keep off than
+# a passing car: nearer than the wind circle (0.233 m) + its half diagonal (0.128 m) it stands inside the
+# next hook round that object (a random instance, seed 3: a car parked 0.2 m from o3 was wound in with it
+# and both cars stalled for the rest of the run).
+PARK_EXTRA = 0.15
+
+
+def park_distance(pose: Pose, longest: float, shortest: float, clear: Clearance) -> float:
+    """How far to drive off (from `longest` down to `shortest`): the end inside the fence first, then off
+    the objects and cars by PARK_EXTRA more than `clear` keeps, then the drive itself clear; the longest
+    of equals (the tail end well clear of the delivered bundle)."""
+    park = replace(clear, avoid=tuple((x, y, r + PARK_EXTRA) for x, y, r in clear.avoid))
+    fence = replace(clear, avoid=())
+    best: tuple[float, float, float, float] | None = None
+    for d in np.linspace(longest, shortest, 6):
+        end = np.array([(pose[0] + d * math.cos(pose[2]), pose[1] + d * math.sin(pose[2]))])
+        line = np.linspace(pose[:2], end[0], 12)
+        key = (fence.cost(end), park.cost(end), clear.cost(line), -float(d))
+        if best is None or key < best:
+            best = key
+    assert best is not None
+    return -best[3]
+
+
+# Two cars whose centres are this close touch (car length 0.22 m plus tracking): a car driving on into the
+# other only stalls, and every later script's first segment times out (random instances, seeds 2 and 3:
+# two cars met nose to nose and failed seven scripts in a row where they stood). JAM_BACK: how far a car
+# with the other ahead of it reverses before the step is compiled from where it then stands.
+JAM_DISTANCE = 0.30
+JAM_BACK = 0.30
+
+
+def jammed(poses: Mapping[str, Pose], partners: Sequence[tuple[str, str]] = ()) -> list[str]:
+    """Cars touching another car that lies ahead of them (within 60 deg of the heading): they back off
+    first. Docked `partners` stand abreast on purpose and are left alone."""
+    out: list[str] = []
+    pairs = {frozenset(p) for p in partners}
+    for a, pa in poses.items():
+        for b, pb in poses.items():
+            d = math.dist(pa[:2], pb[:2])
+            if a == b or d >= JAM_DISTANCE or frozenset((a, b)) in pairs:
+                continue
+            if (pb[0] - pa[0]) * math.cos(pa[2]) + (pb[1] - pa[1]) * math.sin(pa[2]) > 0.5 * d:
+                out.append(a)
+                break
+    return out
+
+
+def back_off(pose: Pose, script_id: int, lim: CarLimits | None = None, geo: TowGeometry | None = None,
+             distance: float = JAM_BACK) -> Compiled:
+    """Reverse straight back `distance` m (the tail trails under the car; cars do not collide with tails)."""
+    lim, geo = lim or CarLimits(), geo or TowGeometry()
+    segs: list[S.Segment] = []
+    poses: list[Pose] = []
+    phases: list[str] = []
+    _seg_pose(segs, poses, phases, pose, Move("line", speed=-geo.release_speed, length=distance), lim, "unjam")
+    return Compiled(S.Script(script_id, segs), tuple(poses), distance, tuple(phases))
 
 
 def split(hold: Pose, drive: Pose, ids: tuple[int, int], lim: CarLimits | None = None,

@@ -68,6 +68,12 @@ def run(args: argparse.Namespace) -> int:
         md = markdown_plan(study, cells)
         plan_times(out / "plan_times.png", cells)
         failed = sum(c["failed_trials"] for c in cells)
+    elif study.kind == "sim_multi":
+        from hil.study.summary_multi import markdown_multi, summarise_multi
+
+        cells = summarise_multi(study, records)
+        md = markdown_multi(study, cells, records)
+        failed = sum(c["failed_trials"] for c in cells)
     else:
         sc = load_scenario(study.scenario)
         goal = sc.goal(sc.task.goal)

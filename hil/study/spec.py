@@ -26,6 +26,11 @@ Why declarative: a lab adds its own matrix (another scenario, other preferences)
   (§4.5.1's random family; trial k plans the instance of seed `seed + k`), mode, time_limit (s), and
   `reference` {<algorithm>_time_s, <algorithm>_expanded} (the dissertation's figure for that
   algorithm on that instance).
+- "sim_multi": one seeded multi-object `tailbot sim` run (Kim 2017 chapter 4 executed). Entry keys:
+  label, scenario (a multi-object scenario) or random {n, m, shapes, tail, c1, c2, region} (§4.5.1's
+  random family made executable, `groundstation.mocct.instances.lab_instance`: n and m a whole number
+  or a range [lo, hi], shapes a list of F1, F2, F3, split; trial k runs the instance of seed `seed + k`
+  with HIL seed `seed + k`), model, max_time, and `reference` {time_mean, success_rate}.
 """
 
 from __future__ import annotations
@@ -40,22 +45,25 @@ from typing import Any
 from groundstation.errors import BadInput
 
 STUDIES_DIR = Path(__file__).resolve().parent.parent / "studies"
-KINDS = ("sim", "primitive", "plan_multi")
+KINDS = ("sim", "primitive", "plan_multi", "sim_multi")
 ENTRY_KEYS = {"label", "variant", "primitives", "preferences", "model", "scenario", "max_time", "reference"}
 PARAM_KEYS = {"primitive": {"primitive", "shape", "mass", "mu", "executor", "camera"},
-              "plan_multi": {"algorithm", "random", "mode", "time_limit"}}
+              "plan_multi": {"algorithm", "random", "mode", "time_limit"},
+              "sim_multi": {"random"}}
 TOP_KEYS = {"schema", "name", "description", "kind", "scenario", "trials", "seed", "camera", "max_time", "axis",
             "arrival_radius"}
 EXECUTORS = ("hil", "world")
 ALGORITHMS = ("exact", "basic", "ons", "anytime")
 MODES = ("single", "pair", "both")
 RANDOM_KEYS = {"n": int, "m": int, "c1": int, "c2": int, "tail": float, "size": float}
+LAB_RANDOM_KEYS = ("n", "m", "shapes", "tail", "c1", "c2", "region")
 VARIANTS = ("simple", "adjustable", "adjustable+replanning")
 PRIMITIVES = ("U0", "U1", "U2")
 REFERENCE_KEYS = {"sim": {"time_mean", "time_std", "error_mean", "error_min", "error_max", "collision_rate",
                           "arrival_rate"},
                   "primitive": {"x_mean", "x_std", "y_mean", "y_std", "theta_mean", "theta_std"},
-                  "plan_multi": {f"{a}_{k}" for a in ALGORITHMS for k in ("time_s", "expanded")}}
+                  "plan_multi": {f"{a}_{k}" for a in ALGORITHMS for k in ("time_s", "expanded")},
+                  "sim_multi": {"time_mean", "success_rate"}}
 
 
 @dataclass(frozen=True)
@@ -158,7 +166,7 @@ def _entry(src: str, axis: str, i: int, e: Any, default_scenario: str, kind: str
     params = {k: e[k] for k in PARAM_KEYS.get(kind, set()) if k in e}
     if params:
         out["params"] = _params(src, where, kind, params)
-    if kind != "plan_multi" or "random" not in params:
+    if kind not in ("plan_multi", "sim_multi") or "random" not in params:
         out.setdefault("scenario", default_scenario)
     return out
 
@@ -184,7 +192,9 @@ def _params(src: str, where: str, kind: str, p: dict[str, Any]) -> dict[str, Any
         raise _fail(src, f"{where}.algorithm", f"must be one of {', '.join(ALGORITHMS)}, got {p['algorithm']!r}")
     if "mode" in p and p["mode"] not in MODES:
         raise _fail(src, f"{where}.mode", f"must be one of {', '.join(MODES)}, got {p['mode']!r}")
-    if "random" in p:
+    if "random" in p and kind == "sim_multi":
+        out["random"] = _lab_random(src, f"{where}.random", p["random"])
+    elif "random" in p:
         r = p["random"]
         if not isinstance(r, dict) or set(r) - set(RANDOM_KEYS) or "n" not in r:
             raise _fail(src, f"{where}.random", f"a table with n (objects) and any of {', '.join(sorted(RANDOM_KEYS))}")
@@ -196,6 +206,38 @@ def _params(src: str, where: str, kind: str, p: dict[str, Any]) -> dict[str, Any
                             f"number, got {v!r}")
             rr[k] = RANDOM_KEYS[k](v)
         out["random"] = rr
+    return out
+
+
+def _lab_random(src: str, where: str, r: Any) -> dict[str, Any]:
+    """A sim_multi cell's random family: n, m whole numbers or [lo, hi]; shapes; tail m; c1, c2; region m."""
+    from groundstation.mocct.instances import LAB_SHAPES
+
+    if not isinstance(r, dict) or set(r) - set(LAB_RANDOM_KEYS):
+        raise _fail(src, where, f"a table with any of {', '.join(LAB_RANDOM_KEYS)}")
+    out: dict[str, Any] = {}
+    for k in ("n", "m"):
+        if k in r:
+            v = r[k]
+            ok = (isinstance(v, int) and not isinstance(v, bool) and v > 0) or (
+                isinstance(v, list) and len(v) == 2 and all(isinstance(x, int) and not isinstance(x, bool) for x in v)
+                and 0 < v[0] <= v[1])
+            if not ok:
+                raise _fail(src, f"{where}.{k}", f"a whole number > 0 or a range [lo, hi], got {v!r}")
+            out[k] = v if isinstance(v, int) else (v[0], v[1])
+    if "shapes" in r:
+        sh = r["shapes"]
+        if not isinstance(sh, list) or not sh or any(x not in LAB_SHAPES for x in sh):
+            raise _fail(src, f"{where}.shapes", f"a non-empty list of {', '.join(LAB_SHAPES)}, got {sh!r}")
+        out["shapes"] = tuple(sh)
+    for k in ("c1", "c2"):
+        if k in r:
+            if isinstance(r[k], bool) or not isinstance(r[k], int) or r[k] < 1:
+                raise _fail(src, f"{where}.{k}", f"a whole number >= 1, got {r[k]!r}")
+            out[k] = r[k]
+    for k in ("tail", "region"):
+        if k in r:
+            out[k] = _positive(src, f"{where}.{k}", r[k])
     return out
 
 
@@ -234,7 +276,7 @@ def parse_study(doc: dict[str, Any], src: str) -> Study:
     if doc.get("schema", 1) != 1:
         raise _fail(src, "schema", "only schema 1 is known")
     name = doc.get("name")
-    scenario = doc.get("scenario", "" if doc.get("kind") == "plan_multi" else None)
+    scenario = doc.get("scenario", "" if doc.get("kind") in ("plan_multi", "sim_multi") else None)
     if not isinstance(name, str) or not name:
         raise _fail(src, "name", "a study needs a name")
     if not isinstance(scenario, str):
@@ -272,7 +314,7 @@ def parse_study(doc: dict[str, Any], src: str) -> Study:
             raise _fail(src, "axis", f"cell {label!r} names no primitive; give an axis entry primitive = \"U1\"")
         if kind == "plan_multi" and "algorithm" not in merged["params"]:
             raise _fail(src, "axis", f"cell {label!r} names no algorithm; give an axis entry algorithm = \"ons\"")
-        if kind == "plan_multi" and not merged["scenario"] and "random" not in merged["params"]:
+        if kind in ("plan_multi", "sim_multi") and not merged["scenario"] and "random" not in merged["params"]:
             raise _fail(src, "axis", f"cell {label!r} has no instance; give an axis entry scenario = \"paper_f2\" "
                         "or random = { n = 6, m = 2 }")
         cells.append(Cell(label=label, **merged))

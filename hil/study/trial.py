@@ -75,7 +75,20 @@ class TrialExecutor:
             return primitive_trial(cell, index, k, seed, camera=self.camera, python=self.python)
         if self.study.kind == "plan_multi":
             return plan_trial(cell, index, k, seed)
+        if self.study.kind == "sim_multi":
+            return self.multi_trial(cell, index, k, seed)
         return self.sim_trial(cell, index, k, seed)
+
+    def multi_trial(self, cell: Cell, index: int, k: int, seed: int) -> RunRecord:
+        """One multi-object HIL run: a shipped/user scenario, or the §4.5.1 lab instance of `seed`."""
+        from hil.simrun import SimOptions, run_scenario
+
+        sc = multi_instance(cell, seed)
+        folder = Path(self.out) / "trials" / f"c{index // self.study.trials:02d}-t{k:03d}"
+        res = run_scenario(sc, SimOptions(seed=seed, out=str(folder), camera=self.camera, python=self.python,
+                                          max_time=cell.max_time, model=cell.model, progress=False))
+        return RunRecord(index, seed, None, ok=True, reason=res.get("reason", ""),
+                         duration_s=res.get("sim_time_s"), extra=reduce_multi(sc, cell, k, res))
 
     def sim_trial(self, cell: Cell, index: int, k: int, seed: int) -> RunRecord:
         from groundstation.scenario import load_scenario
@@ -115,6 +128,40 @@ def reduce(sc: Any, cell: Cell, trial: int, res: dict[str, Any], study: Study) -
             "predicted_time_s": costs.get("time"), "predicted_goal_probability": costs.get("goal_probability"),
             "planned_primitives": (res.get("planned") or {}).get("primitives"),
             "wall_time_s": res.get("wall_time_s"), "out_dir": str(folder)}
+
+
+def multi_instance(cell: Cell, seed: int) -> Any:
+    """A sim_multi cell's scenario: the file, or `lab_instance(seed, **random)`."""
+    if "random" in cell.params:
+        from groundstation.mocct.instances import lab_instance
+
+        return lab_instance(seed, **cell.params["random"])
+    from groundstation.scenario import load_scenario
+
+    return load_scenario(cell.scenario)
+
+
+def reduce_multi(sc: Any, cell: Cell, trial: int, res: dict[str, Any]) -> dict[str, Any]:
+    """A multi-object trial's figures: formula held, objects per goal, time, failures, why it ended."""
+    final = res.get("objects") or {}
+    at: dict[str, int] = {g.id: 0 for g in sc.goals}
+    for o in sc.objects:
+        p = final.get(o.id)
+        for g in sc.goals:
+            if p is not None and math.hypot(p[0] - g.position[0], p[1] - g.position[1]) <= g.radius:
+                at[g.id] += 1
+                break
+    moved = sum(1 for o in sc.objects if o.id in final
+                and math.hypot(final[o.id][0] - o.pose[0], final[o.id][1] - o.pose[1]) > 0.15)
+    planned = res.get("planned") or {}
+    return {"cell": cell.label, "trial": trial, "instance": sc.name, "formula": sc.task.formula,
+            "n": len(sc.objects), "m": len(sc.robots), "success": bool(res["success"]),
+            "satisfied": res.get("satisfied"), "at_goals": at, "moved": moved,
+            "time_s": res.get("sim_time_s"), "failures": res.get("failures"), "replans": res.get("replans"),
+            "primitives_executed": res.get("primitives_executed"), "stopped_by": res.get("stopped_by"),
+            "planned_cost": planned.get("cost"), "planned_steps": planned.get("steps"),
+            "plan_algo": planned.get("algo"), "planning_time_s": planned.get("planning_time_s"),
+            "wall_time_s": res.get("wall_time_s"), "out_dir": res.get("out_dir")}
 
 
 def primitive_trial(cell: Cell, index: int, k: int, seed: int, *, camera: bool, python: str) -> RunRecord:

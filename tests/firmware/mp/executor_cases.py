@@ -70,6 +70,23 @@ def test_line_converges_from_heading_error():
     near(h.car.th, 0.0, 0.15, "theta")
 
 
+def test_line_to_a_point_behind_turns_round_to_it():
+    # a tow LINE begun facing away from its goal (after a long wind): pure pursuit's 2 sin(alpha) / Ld
+    # vanished for a point right behind and the car drove away from it until it timed out
+    a, h, g, _ = new_app(th=3.1)
+    start(a, g, Script(14, [Segment("LINE", 0.3, 0, 20.0, 0.0, 1.5, 0.0)]))
+    far = [0.0]
+
+    def watch():
+        far[0] = max(far[0], -h.car.x)
+        return a.executor.state != M.TAILBOT_SCRIPT_RUNNING
+
+    check(g.run(15.0, watch), "not finished")
+    check(a.executor.state == M.TAILBOT_SCRIPT_DONE, "state %d" % a.executor.state)
+    near(h.car.x, 1.5, 0.15, "x")
+    check(far[0] < 0.5, "drove %.2f m away from the point before turning" % far[0])
+
+
 def test_reverse_line():
     a, h, g, _ = new_app()
     start(a, g, Script(13, [Segment("LINE", -0.3, 0, 10.0, 0.0, -0.6, 0.0)]))
