@@ -37,6 +37,21 @@ from groundstation.errors import BadInput
 G = 9.81
 
 
+def car_extent() -> float:
+    """d_r of eq 4.14 for the shipped car (m): the tail a single hook spends before its loop round the object.
+
+    Why a default and not 0: the car (0.22 m long) winds round the object at its steering-lock circle
+    (0.233 m), so its tail pin stays sqrt(0.233^2 + 0.11^2) - 0.075 = 0.18 m off a 7.5 cm cylinder's
+    surface and the end can only reach its own tail when L >= perimeter + 0.13 m (measured in the HIL
+    world, calibration/README.md "Tow per tail length"; `groundstation.mocct.recipes.HOOK_REACH`, the
+    value `tailbot sim`/`run` refuse shorter single-hook tails by). With d_r = 0 the guideline admitted a
+    0.47 m tail for that cylinder, which never hooks. A lab with another car measures its own and passes
+    `--robot-extent`."""
+    from groundstation.mocct.recipes import HOOK_REACH
+
+    return HOOK_REACH
+
+
 @dataclass(frozen=True)
 class TailRobot:
     """One robot with its tail: force F_r (N), tail length L (m), tail mass (kg), mu_t, kappa (m), d_r (m)."""
@@ -237,8 +252,9 @@ def register(sub: Any) -> None:
     p.add_argument("--mu-tail", type=float, default=0.5952, help="tail-floor friction coefficient mu_t")
     p.add_argument("--mu-object", type=float, default=0.6655, help="object-floor friction coefficient mu_o")
     p.add_argument("--kappa", type=float, default=0.0, help="smallest bend radius of the tail (m; 0 = chain)")
-    p.add_argument("--robot-extent", type=float, default=0.0,
-                   help="d_r: extra tail length the robot's extent needs to surround/release (m)")
+    p.add_argument("--robot-extent", type=float, default=None,
+                   help="d_r: extra tail length the robot's extent needs to surround/release (m; default "
+                        f"{car_extent():g}, measured for the shipped car winding at steering lock; 0 = a point robot)")
     p.add_argument("--object", action="append", default=[], metavar="MASS:PERIMETER",
                    help="an object, mass kg : wrapped perimeter m (repeatable)")
     p.add_argument("--scenario", help="take objects (and tail) from a scenario file")
@@ -271,20 +287,21 @@ def _cmd_tail(args: argparse.Namespace) -> int:
             items.append(Item(float(m_s), float(p_s)))
         except ValueError as exc:
             raise BadInput(f"--object {spec!r}: write MASS:PERIMETER in kg and m, e.g. 0.030:0.471") from exc
+    extent = car_extent() if args.robot_extent is None else args.robot_extent
     length = args.tail_length if args.tail_length is not None else length
     mass = args.tail_mass if args.tail_mass is not None else mass
     for name, v, zero in (("--force", args.force, False), ("--partner-force", args.partner_force, False),
                           ("--tail-length", length, False), ("--tail-mass", mass, False),
                           ("--mu-tail", args.mu_tail, True), ("--mu-object", args.mu_object, True),
-                          ("--kappa", args.kappa, True), ("--robot-extent", args.robot_extent, True)):
+                          ("--kappa", args.kappa, True), ("--robot-extent", extent, True)):
         _positive(name, v, zero)
     for it in items:
         _positive("object mass", it.mass, True)
         _positive("object perimeter", it.perimeter)
     if args.max_count < 1:
         raise BadInput(f"--max-count is {args.max_count}; it must be at least 1")
-    ri = TailRobot(args.force, length, mass, args.mu_tail, args.kappa, args.robot_extent)
-    rj = TailRobot(args.partner_force or args.force, length, mass, args.mu_tail, args.kappa, args.robot_extent)
+    ri = TailRobot(args.force, length, mass, args.mu_tail, args.kappa, extent)
+    rj = TailRobot(args.partner_force or args.force, length, mass, args.mu_tail, args.kappa, extent)
     g = guideline(ri, rj, items, args.mu_object, args.max_count)
     snippet = g.toml()
     if args.toml:

@@ -106,6 +106,24 @@ def test_cli_json_and_toml(tmp_path, capsys):
     assert "C1 (one robot) with all 1 object(s): holds" in capsys.readouterr().out
 
 
+def test_default_robot_extent_is_the_shipped_cars_hook_reach(capsys):
+    """Without --robot-extent the guideline keeps the measured d_r: a 7.5 cm cylinder (0.471 m round) needs
+    >= 0.60 m alone; d_r = 0 (a point robot) admitted 0.47 m, a tail that never hooks in the HIL."""
+    from calibration.tail import car_extent
+    from groundstation.mocct.recipes import HOOK_REACH, hook_min_tail
+
+    assert car_extent() == HOOK_REACH == pytest.approx(0.13)
+    assert _cli(["tail", "--force", "4.0", "--object", "0.030:0.471239", "--tail-length", "0.5", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["single"]["extent"] == pytest.approx(0.13) and not doc["single"]["length_ok"]
+    assert doc["single_length_range_m"][0] == pytest.approx(hook_min_tail(0.471239))
+    assert doc["capacity"]["single"] == 0
+    assert _cli(["tail", "--force", "4.0", "--object", "0.030:0.471239", "--tail-length", "0.5",
+                 "--robot-extent", "0", "--json"]) == 0
+    point = json.loads(capsys.readouterr().out)
+    assert point["single"]["length_ok"] and point["single_length_range_m"][0] == pytest.approx(0.471239)
+
+
 @pytest.mark.parametrize("argv,match", [
     (["--force", "-1", "--object", "0.03:0.47"], "--force"),
     (["--force", "1", "--object", "0.03"], "MASS:PERIMETER"),
