@@ -255,23 +255,28 @@ def transfer(robot: Pose, bundle: Point, goal: Point, script_id: int, lim: CarLi
 # next hook round that object (a random instance, seed 3: a car parked 0.2 m from o3 was wound in with it
 # and both cars stalled for the rest of the run).
 PARK_EXTRA = 0.15
+# ... and stands this much farther inside the fence than the approaches keep: the next step's u- starts
+# with an arc at steering lock, and a car parked facing the wall at the fence margin had no room for it
+# (geofence breaches on the first segment, random instances seeds 12 and 14).
+PARK_WALL = 0.30
 
 
 def park_distance(pose: Pose, longest: float, shortest: float, clear: Clearance) -> float:
-    """How far to drive off (from `longest` down to `shortest`): the end inside the fence first, then off
-    the objects and cars by PARK_EXTRA more than `clear` keeps, then the drive itself clear; the longest
-    of equals (the tail end well clear of the delivered bundle)."""
+    """How far to drive off (from `longest` down to `shortest`): the end inside the fence first, then
+    PARK_WALL inside it, then off the objects and cars by PARK_EXTRA more than `clear` keeps, then the
+    drive itself clear; the longest of equals (the tail end well clear of the delivered bundle)."""
     park = replace(clear, avoid=tuple((x, y, r + PARK_EXTRA) for x, y, r in clear.avoid))
     fence = replace(clear, avoid=())
-    best: tuple[float, float, float, float] | None = None
+    room = replace(fence, margin=clear.margin + PARK_WALL)
+    best: tuple[float, float, float, float, float] | None = None
     for d in np.linspace(longest, shortest, 6):
         end = np.array([(pose[0] + d * math.cos(pose[2]), pose[1] + d * math.sin(pose[2]))])
         line = np.linspace(pose[:2], end[0], 12)
-        key = (fence.cost(end), park.cost(end), clear.cost(line), -float(d))
+        key = (fence.cost(end), room.cost(end), park.cost(end), clear.cost(line), -float(d))
         if best is None or key < best:
             best = key
     assert best is not None
-    return -best[3]
+    return -best[-1]
 
 
 # Two cars whose centres are this close touch (car length 0.22 m plus tracking): a car driving on into the

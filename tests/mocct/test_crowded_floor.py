@@ -25,6 +25,9 @@ def test_a_delivering_car_parks_off_the_objects_still_to_hook() -> None:
     wall = V.Clearance((2.5, 2.5), margin=0.45, avoid=((0.6, 0.0, 0.275),))
     d = R.park_distance((1.0, 0.0, 0.0), 1.4, 0.5, wall)
     assert 1.0 + d <= 2.5 - 0.45 + 1e-9
+    # ... and keep room to turn: facing the wall, the car stops PARK_WALL short of the fence margin
+    d = R.park_distance((0.5, 0.0, 0.0), 1.4, 0.5, V.Clearance((2.5, 2.5), margin=0.45))
+    assert 0.5 + d <= 2.5 - 0.45 - R.PARK_WALL + 1e-9
 
 
 def test_transfer_drive_off_ends_clear_of_a_waiting_object() -> None:
