@@ -13,6 +13,8 @@ still meanwhile (within `PARKED_CLEAR`: at its start before its own turn, at its
 
 from __future__ import annotations
 
+import itertools
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from typing import Any, Protocol, TypeVar
@@ -70,6 +72,12 @@ def meets(a: np.ndarray, b: np.ndarray, clear: float = CAR_CLEAR, window: float 
     return bool((close & (dt < window)).any())
 
 
+def intrusion(a: np.ndarray, spot: Pose, clear: float = PARKED_CLEAR) -> float:
+    """How far (m) inside `clear` of a car standing at `spot` a timed path comes after its start (0: clear)."""
+    d = np.hypot(a[1:, 1] - spot[0], a[1:, 2] - spot[1])
+    return float(max(clear - d.min(), 0.0)) if len(d) else 0.0
+
+
 def passes(a: np.ndarray, spot: Pose, clear: float = PARKED_CLEAR) -> bool:
     """Does a timed path (after its start) come within `clear` of a car standing at `spot`?"""
     d = np.hypot(a[1:, 1] - spot[0], a[1:, 2] - spot[1])
@@ -114,33 +122,58 @@ def stagger(acts: list[CompiledAction], start: Mapping[str, Pose]) -> list[Compi
     staged = [any(ca.wave > 0 for ca in acts if set(ca.scripts) & u) for u in units]
     first = [{c: (float(p[0, 1]), float(p[0, 2]), 0.0) for c, p in per.items()} for per in paths]
     last = [{c: (float(p[-1, 1]), float(p[-1, 2]), 0.0) for c, p in per.items()} for per in paths]
-    moving = {c for per in paths for c in per}
-    idle = [pose for car, pose in start.items() if car not in moving]
 
     def hits(per: dict[str, np.ndarray], spots: Mapping[str, Pose]) -> bool:
         return any(passes(p, s) for p in per.values() for s in spots.values())
 
-    def fits(i: int, w: int, wave_of: list[int]) -> bool:
-        per = paths[i]
-        if any(passes(p, s) for p in per.values() for s in idle):
-            return False
-        for j, wj in enumerate(wave_of):
-            # two cars delivering in turn already wait for each other after wave 0: their openings count
-            mine, theirs = (openings[i], openings[j]) if staged[i] and staged[j] else (per, paths[j])
-            if wj == w and any(meets(p, q) for p in mine.values() for q in theirs.values()):
-                return False
-            if staged[i] and staged[j]:
-                continue                    # deliveries into one goal: offset sides, drive-off (actions.py)
-            if wj < w and (hits(per, last[j]) or hits(paths[j], first[i])):     # j done / i still waits
-                return False
-            if wj > w and (hits(per, first[j]) or hits(paths[j], last[i])):     # j still waits / i done
-                return False
-        return True
+    n = len(paths)
 
-    wave_of: list[int] = []
-    for i in range(len(paths)):
-        w = next((w for w in range(len(paths)) if fits(i, w, wave_of)), len(paths) - 1)
-        wave_of.append(w)
+    def depth(per: dict[str, np.ndarray], spots: Mapping[str, Pose]) -> float:
+        """How far inside PARKED_CLEAR of the standing cars at `spots` a unit's paths come (0: clear)."""
+        return max((intrusion(p, s) for p in per.values() for s in spots.values()), default=0.0)
+
+    same: dict[tuple[int, int], bool] = {}       # (i, j): i and j may not move at once
+    after: dict[tuple[int, int], float] = {}     # (i, j): how badly i moving after j meets j's end / i's start
+    for i in range(n):
+        for j in range(n):
+            if i == j:
+                continue
+            # two cars delivering in turn already wait for each other after wave 0: their openings count
+            mine, theirs = (openings[i], openings[j]) if staged[i] and staged[j] else (paths[i], paths[j])
+            same[i, j] = any(meets(p, q) for p in mine.values() for q in theirs.values())
+            # deliveries into one goal: offset sides, drive-off (actions.py)
+            after[i, j] = 0.0 if staged[i] and staged[j] else depth(paths[i], last[j]) + depth(paths[j], first[i])
+
+    def cost(i: int, w: int, wave_of: dict[int, int]) -> float:
+        """0: unit i can take turn w; inf: it would move with a unit it meets; else the intrusion it causes."""
+        c = 0.0
+        for j, wj in wave_of.items():
+            if wj == w and same[i, j]:
+                return math.inf
+            c += after[i, j] if wj < w else after[j, i] if wj > w else 0.0
+        return c
+
+    def assign(order: Sequence[int]) -> tuple[float, int, dict[int, int]]:
+        """Greedy turns in this order: each unit its first clear turn, else the turn that intrudes least;
+        (total intrusion, turns used, turn of each unit)."""
+        wave_of: dict[int, int] = {}
+        total = 0.0
+        for i in order:
+            costs = [cost(i, w, wave_of) for w in range(n)]
+            w = next((w for w, c in enumerate(costs) if c == 0.0), None)
+            if w is None:
+                w = int(np.argmin(costs))
+            total += costs[w]
+            wave_of[i] = w
+        return total, 1 + max(wave_of.values()), wave_of
+
+    # the order matters (a unit given the first turn can drive through a car that would have left had it
+    # gone first: random instance seed 13, r1's u- passed 0.14 m from r2 waiting at its start), and some
+    # steps have no order that keeps every standing car clear (each car's path passes the other's start):
+    # every order of up to five units, the least intrusion first, then the fewest turns, then as listed
+    orders = itertools.permutations(range(n)) if n <= 5 else iter([tuple(range(n))])
+    best = min((assign(o) for o in orders), key=lambda r: (round(r[0], 6), r[1]))
+    wave_of = [best[2][i] for i in range(n)]
     if not any(wave_of):
         return acts
     inner = 1 + max(ca.wave for ca in acts)
