@@ -80,3 +80,15 @@ def test_paper_f3_first_step_from_the_depot_keeps_cars_apart():
                        FS.CarLimits())
     assert {c for ca in out for c in ca.scripts} == set(poses)
     assert _units_apart(out, poses)
+
+
+def test_the_car_standing_in_the_way_goes_first():
+    """r2 stands on r1's line and leaves northwards: r1 must wait for it, not take the first turn and drive
+    through it (the greedy first-come order gave r1 the first turn; random instance seed 13 in the HIL)."""
+    poses = {"r1": (-1.2, 0.0, 0.0), "r2": (0.0, 0.0, 1.5708)}
+    step = [_transit("r1", (1.2, 0.0)), _transit("r2", (0.0, 1.5))]
+    out = compile_step(step, poses, {"r1": 1, "r2": 2}, _ids(), _ctx())
+    wave = {next(iter(ca.scripts)): ca.wave for ca in out}
+    assert wave["r2"] < wave["r1"]
+    r1 = timed_path(poses["r1"], [ca.scripts["r1"] for ca in out if "r1" in ca.scripts])
+    assert passes(r1, poses["r2"])                     # why it waits: its line runs through r2's start
