@@ -111,6 +111,9 @@ class StepContext:
     obstacles: tuple[tuple[Point, ...], ...] = ()      # static polygons every approach keeps clear of
 
 
+TOW_LANE = 0.35      # m: a car parks this far off another car's tow line (half a car diagonal + the chain's swing)
+
+
 def _clearance(ctx: StepContext, skip: Sequence[str], cars: Sequence[Pose] = ()) -> V.Clearance:
     """Stay inside the fence, off every object but `skip`, and off the (parked) `cars`."""
     avoid = tuple((p[0], p[1], ctx.object_radius + 0.2) for o, p in ctx.objects.items() if o not in skip)
@@ -196,8 +199,17 @@ class _Step:
             there = tuple(p for o, p in ctx.objects.items() if o not in a.objects and math.dist(p, goal) < 0.35)
             lag = max(0.1, g.tow_lag + g.tow_lag_per_m * (g.tail_length - 0.70))
             goal = R.delivery_point(centre, goal, there, lag)
+        keep: tuple[tuple[float, float, float], ...] = ()
+        if len(same) == 2 and same.index(a) == 0:
+            # the first car parks while the second still tows into the goal: off that tow line (a car
+            # parked on it was rammed and both stalled for the rest of the run, random instance seed 2)
+            c2, g2 = _centre_of(same[1], ctx), (float(a.path[-1][0]), float(a.path[-1][1]))
+            n = max(2, int(math.dist(c2, g2) / 0.15) + 1)
+            keep = tuple((c2[0] + (g2[0] - c2[0]) * t, c2[1] + (g2[1] - c2[1]) * t, TOW_LANE)
+                         for t in (k / (n - 1) for k in range(n)))
         comp = R.transfer(self.cur[car], centre, goal, self.new_id(), self.lim, g, target=self.tag(a),
-                          clear=_clearance(ctx, a.objects, [self.cur[r] for r in self.cur if r != car]))
+                          clear=_clearance(ctx, a.objects, [self.cur[r] for r in self.cur if r != car]),
+                          keep_out=keep)
         if len(same) != 2:
             return [CompiledAction(a.op.lower(), {car: comp}, None)]
         hook, deliver = _split_at_tow(comp, self.new_id())

@@ -164,8 +164,10 @@ def _seg_pose(segs: list[S.Segment], poses: list[Pose], phases: list[str], pose:
 
 
 def transfer(robot: Pose, bundle: Point, goal: Point, script_id: int, lim: CarLimits | None = None,
-             geo: TowGeometry | None = None, target: int = -1, clear: Clearance | None = None) -> Compiled:
-    """TRANSFER by one car (hil/README "Hook" recipe): hook, tow to `goal`, unhook and drive off.
+             geo: TowGeometry | None = None, target: int = -1, clear: Clearance | None = None,
+             keep_out: tuple[tuple[float, float, float], ...] = ()) -> Compiled:
+    """TRANSFER by one car (hil/README "Hook" recipe): hook, tow to `goal`, unhook and drive off (its end
+    also off the discs `keep_out`: where another car will tow after it).
 
     u-: Dubins to a point `lead_in` before the wind circle, then straight onto it (the tail lies
     straight behind the car). Hook: arm, circle the bundle CCW at `wind_radius` until the end buckles
@@ -245,7 +247,7 @@ def transfer(robot: Pose, bundle: Point, goal: Point, script_id: int, lim: CarLi
     # catches it on the car's next turn), but not out of the fence
     off = max(geo.drive_off, geo.tail_length + 0.4)
     if clear is not None:
-        off = park_distance(pose, off, geo.drive_off, clear)
+        off = park_distance(pose, off, geo.drive_off, replace(clear, avoid=clear.avoid + keep_out))
     pose = _seg_pose(segs, poses, phases, pose, Move("line", length=float(off)), lim, "unhook")
     return Compiled(S.Script(script_id, segs, target=target), tuple(poses), length + tow_len, tuple(phases))
 

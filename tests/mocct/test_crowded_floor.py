@@ -65,3 +65,28 @@ def test_a_crowded_floor_still_gives_a_dock_spot_with_the_most_room() -> None:
     assert abs(fp).max() <= 2.5 - geo.wall_margin + 1e-9    # inside the fence all the same
     gap = min(math.dist(p, o) for p in fp for o in objs)
     assert gap < geo.dock_keep                               # the relaxed case
+
+
+def test_the_first_of_two_deliveries_into_one_goal_parks_off_the_second_tow_line() -> None:
+    """Two cars tow into g1 in turn: the first parks off the line the second tows along afterwards."""
+    import itertools
+
+    from groundstation.fleet import scripts as FS
+    from groundstation.fleet.actions import TOW_LANE, StepContext, compile_step
+    from groundstation.mocct.instances import _point_seg
+    from groundstation.mocct.plan import Action
+
+    goal = (0.0, -0.8)
+    objs = {"o1": (-1.0, 0.6), "o2": (-1.84, -0.11)}      # o2 -> g1 runs through where r1 would park
+    poses = {"r1": (-1.4, 1.0, 0.0), "r2": (1.4, 0.3, math.pi)}
+    step = [Action(("r1",), "transfer", "o1", "g1", ("o1",), [objs["o1"], goal], 0.0),
+            Action(("r2",), "transfer", "o2", "g1", ("o2",), [objs["o2"], goal], 0.0)]
+    ctx = StepContext(objects=objs, arena_half=(2.5, 2.5), tail_length={"r1": 1.0, "r2": 1.0})
+    c = itertools.count(1)
+    out = compile_step(step, poses, {"r1": 1, "r2": 2}, lambda: next(c), ctx, FS.CarLimits(),
+                       R.TowGeometry(tail_length=1.0, wind_radius=0.233))
+    first = max((ca for ca in out if "r1" in ca.scripts), key=lambda ca: ca.wave)
+    park = np.array(first.scripts["r1"].poses[-1][:2])
+    # without the lane it parks on the line (o2 was put there); the drive-off runs on one heading, so it
+    # gets as far off the line as that heading allows (here 0.21 m of TOW_LANE's 0.35 m)
+    assert 0.15 <= _point_seg(park, np.array(objs["o2"]), np.array(goal)) < TOW_LANE
