@@ -357,11 +357,14 @@ class MultiObjectExecutive(RunExecutive):
             self.event(now, "split_inserted", step=self.k, pairs=[list(a.robots) for a in extra])
             step = extra + list(step)
         splits = split_groups(step, cur, ctx, self.ids, self.lim, self.geo, label=f"s{self.k}")
-        jam = [] if splits else R.jammed(cur, self._docked_pairs())
-        if jam:                     # cars touching nose to tail: back off, then the step from where they stand
-            self.event(now, "unjam", step=self.k, cars=jam)
-            splits = [CompiledAction("unjam", {c: R.back_off(cur[c], self.ids(), self.lim, self.geo)}, None)
-                      for c in jam]
+        held = [] if splits else [c for c in self.cars if self._hall.get(c) == 1]     # still hooked: a failed tow
+        jam = [] if splits else [c for c in R.jammed(cur, self._docked_pairs()) if c not in held]
+        if held or jam:             # let go / back off first, then the step from where the cars then stand
+            self.event(now, "unjam", step=self.k, cars=jam, release=held)
+            splits = [CompiledAction("release", {c: R.release(cur[c], self.ids(), self.lim, self.geo)}, None)
+                      for c in held]
+            splits += [CompiledAction("unjam", {c: R.back_off(cur[c], self.ids(), self.lim, self.geo)}, None)
+                       for c in jam]
         if splits:
             self._after_split = [a for a in step if a.op.lower() != "split"]
             self._waves = [splits]

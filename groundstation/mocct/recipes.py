@@ -316,6 +316,26 @@ def back_off(pose: Pose, script_id: int, lim: CarLimits | None = None, geo: TowG
     return Compiled(S.Script(script_id, segs), tuple(poses), distance, tuple(phases))
 
 
+def release(pose: Pose, script_id: int, lim: CarLimits | None = None, geo: TowGeometry | None = None) -> Compiled:
+    """Let go of a hooked object where the car stands: the transfer's unhook (disarm, reverse, half a circle
+    at lock against the CCW winding) and a short run to pull the loop off.
+
+    Why: a transfer that failed after its hook leaves the object on the car's tail, and a re-plan from the
+    tracked world (which knows no hooks) sent another car to hook it while the first still held it (random
+    instance seed 3: both stalled beside it for the rest of the run)."""
+    lim, geo = lim or CarLimits(), geo or TowGeometry()
+    segs: list[S.Segment] = []
+    poses: list[Pose] = []
+    phases: list[str] = []
+    p = _seg_pose(segs, poses, phases, pose, Move("hook", arm=0), lim, "unhook")
+    p = _seg_pose(segs, poses, phases, p, Move("line", speed=-geo.release_speed, length=geo.release_back), lim, "unhook")
+    p = _seg_pose(segs, poses, phases, p, Move("arc", speed=geo.unwind_speed, sweep=-math.pi, radius=geo.lock_radius),
+                  lim, "unhook")
+    _seg_pose(segs, poses, phases, p, Move("line", length=geo.drive_off), lim, "unhook")
+    return Compiled(S.Script(script_id, segs), tuple(poses), geo.release_back + math.pi * geo.lock_radius + geo.drive_off,
+                    tuple(phases))
+
+
 def split(hold: Pose, drive: Pose, ids: tuple[int, int], lim: CarLimits | None = None,
           geo: TowGeometry | None = None) -> dict[str, Compiled]:
     """SPLIT: one car holds, the other drives `split_distance` away until undocked."""

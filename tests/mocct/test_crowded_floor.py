@@ -90,3 +90,13 @@ def test_the_first_of_two_deliveries_into_one_goal_parks_off_the_second_tow_line
     # without the lane it parks on the line (o2 was put there); the drive-off runs on one heading, so it
     # gets as far off the line as that heading allows (here 0.21 m of TOW_LANE's 0.35 m)
     assert 0.15 <= _point_seg(park, np.array(objs["o2"]), np.array(goal)) < TOW_LANE
+
+
+def test_release_lets_go_where_the_car_stands() -> None:
+    comp = R.release((0.0, 0.0, 0.0), 9)
+    kinds = [s.kind for s in comp.script.segments]
+    assert kinds[0] == S.HOOK and comp.script.segments[0].arg == 0          # disarm first
+    assert kinds[1] == S.LINE and comp.script.segments[1].speed < 0          # reverse: the buckle opens
+    assert kinds[2] == S.ARC and comp.script.segments[2].arg < 0             # unwind against the CCW winding
+    assert kinds[3] == S.LINE and comp.script.segments[3].speed > 0
+    assert len(comp.poses) == len(kinds) == len(comp.phases)
