@@ -101,6 +101,28 @@ def split_groups(step: Any, poses: Mapping[str, Pose], ctx: StepContext, ids: Sc
     return out
 
 
+def already_delivered(sc: Scenario, step: Any, poses: Mapping[str, Pose]) -> tuple[list[Any], list[Any]]:
+    """(the step without, the transfers) whose objects all lie inside their destination goal's circle now,
+    with the transits and docks that only lead to them.
+
+    Why: a re-plan from the tracked world knows no delivered state, so an object already in its goal is a
+    start site near it and the plan "transfers" it for almost nothing; executed, the car winds round it
+    inside the goal and its tail sweeps the objects delivered beside it out (random instance seed 2: four
+    objects knocked out of g1 that way). Such a transfer's result already holds: it is not driven."""
+    goals = {g.id: g for g in sc.goals}
+
+    def inside(o: str, g: Any) -> bool:
+        p = poses.get(o)
+        return p is not None and math.hypot(p[0] - g.position[0], p[1] - g.position[1]) <= g.radius
+
+    done = [a for a in step if a.op.lower() == "transfer" and a.to_site in goals and a.objects
+            and all(inside(o, goals[a.to_site]) for o in a.objects)]
+    units = [set(a.robots) for a in done]
+    rest = [a for a in step if a not in done and not (a.op.lower() in ("transit", "dock")
+                                                       and any(set(a.robots) <= u for u in units))]
+    return rest, done
+
+
 def missing_splits(step: Any, docked: Sequence[tuple[str, str]]) -> list[Any]:
     """SPLIT actions a step needs but does not have: a docked pair of which a car acts alone (or docks
     again) in `step` without the step splitting that pair first.
@@ -338,6 +360,10 @@ class MultiObjectExecutive(RunExecutive):
         step = self.plan.steps[self.k]
         if self.k > 0:
             step = redock_after_delivery(step, self.plan.steps[self.k - 1], self._docked_pairs())
+        step, there = already_delivered(self.sc, step, poses)
+        if there:
+            self.event(now, "already_delivered", step=self.k + 1,
+                       transfers=[{"robots": list(a.robots), "objects": list(a.objects), "to": a.to_site} for a in there])
         self.k += 1
         cur = {c: poses[c] for c in self.cars}
         self.jobs = []

@@ -100,3 +100,28 @@ def test_release_lets_go_where_the_car_stands() -> None:
     assert kinds[2] == S.ARC and comp.script.segments[2].arg < 0             # unwind against the CCW winding
     assert kinds[3] == S.LINE and comp.script.segments[3].speed > 0
     assert len(comp.poses) == len(kinds) == len(comp.phases)
+
+
+def test_a_transfer_whose_objects_already_lie_in_the_goal_is_not_driven() -> None:
+    """A re-plan from the tracked world "transfers" an object already inside its goal for almost nothing:
+    that transfer (and the transit and dock leading to it) is dropped, the rest of the step kept."""
+    from groundstation.executive_multi import already_delivered
+    from groundstation.mocct.plan import Action
+    from groundstation.scenario import load_scenario
+
+    sc = load_scenario("paper_f2")                      # g1 at (0, 0), radius 0.30
+    step = [Action(("r1",), "transit", "r1", "o1", (), [(-0.6, 1.6), (0.1, 0.05)], 0.0),
+            Action(("r1",), "transfer", "o1", "g1", ("o1",), [(0.1, 0.05), (0.0, 0.0)], 0.0),
+            Action(("r2",), "transit", "r2", "o4", (), [(0.6, -1.6), (1.3, -0.8)], 0.0),
+            Action(("r2",), "transfer", "o4", "g1", ("o4",), [(1.3, -0.8), (0.0, 0.0)], 0.0)]
+    poses = {"o1": (0.1, 0.05, 0.0), "o4": (1.3, -0.8, 0.0)}
+    rest, done = already_delivered(sc, step, poses)
+    assert [a.objects for a in done] == [("o1",)]
+    assert rest == step[2:]
+    pair = [Action(("r1",), "transit", "r1", "o1", (), [(0.0, 0.0)], 0.0),
+            Action(("r2",), "transit", "r2", "o1", (), [(0.0, 0.0)], 0.0),
+            Action(("r1", "r2"), "dock", "o1", "o1", (), [(0.0, 0.0)], 0.0),
+            Action(("r1", "r2"), "transfer", "o1", "g1", ("o1", "o4"), [(0.0, 0.0)], 0.0)]
+    assert already_delivered(sc, pair, poses) == (pair, [])        # o4 is not in g1 yet: the pair goes
+    moved = {**poses, "o4": (-0.1, -0.1, 0.0)}
+    assert already_delivered(sc, pair, moved) == ([], [pair[3]])
