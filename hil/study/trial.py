@@ -84,7 +84,7 @@ class TrialExecutor:
         from hil.simrun import SimOptions, run_scenario
 
         sc = multi_instance(cell, seed)
-        folder = Path(self.out) / "trials" / f"c{index // self.study.trials:02d}-t{k:03d}"
+        folder = fresh_folder(Path(self.out) / "trials" / f"c{index // self.study.trials:02d}-t{k:03d}")
         res = run_scenario(sc, SimOptions(seed=seed, out=str(folder), camera=self.camera, python=self.python,
                                           max_time=cell.max_time, model=cell.model, progress=False))
         return RunRecord(index, seed, None, ok=True, reason=res.get("reason", ""),
@@ -97,11 +97,22 @@ class TrialExecutor:
 
         sc = with_planner(load_scenario(cell.scenario), variant=cell.variant, primitives=cell.primitives,
                           preferences=cell.preferences)
-        folder = Path(self.out) / "trials" / f"c{index // self.study.trials:02d}-t{k:03d}"
+        folder = fresh_folder(Path(self.out) / "trials" / f"c{index // self.study.trials:02d}-t{k:03d}")
         res = run_scenario(sc, SimOptions(seed=seed, out=str(folder), camera=self.camera, python=self.python,
                                           max_time=cell.max_time, model=cell.model, progress=False))
         return RunRecord(index, seed, None, ok=True, reason=res.get("reason", ""),
                          duration_s=res.get("sim_time_s"), extra=reduce(sc, cell, k, res, self.study))
+
+
+def fresh_folder(folder: Path) -> Path:
+    """The trial's run folder, emptied of what a killed attempt left (the engine only runs trials that have
+    no record yet, so anything there is a torn run; `tailbot sim --out` refuses a non-empty folder and the
+    resumed trial was recorded as an executor error)."""
+    import shutil
+
+    if folder.is_dir() and any(folder.iterdir()):
+        shutil.rmtree(folder)
+    return folder
 
 
 def reduce(sc: Any, cell: Cell, trial: int, res: dict[str, Any], study: Study) -> dict[str, Any]:

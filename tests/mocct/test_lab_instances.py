@@ -118,3 +118,15 @@ def test_bad_random_family_names_the_key(entry: str, words: str) -> None:
     text = STUDY.replace('random = { n = [6, 8], m = 2, shapes = ["F1", "F2"], tail = 0.7 }', entry)
     with pytest.raises(BadInput, match=words):
         parse_study(tomllib.loads(text), "rm.toml")
+
+
+def test_a_resumed_trial_starts_from_an_empty_folder(tmp_path) -> None:
+    """A study killed mid-trial leaves a torn run folder; the resumed trial clears it (it was refused by
+    `--out` and recorded as an executor error)."""
+    from hil.study.trial import fresh_folder
+
+    torn = tmp_path / "trials" / "c00-t007"
+    torn.mkdir(parents=True)
+    (torn / "events.jsonl").write_text("{}\n")
+    assert fresh_folder(torn) == torn and not torn.exists()
+    assert fresh_folder(tmp_path / "new") == tmp_path / "new"
