@@ -30,9 +30,8 @@ def test_obstacle_scenario_has_a_block_on_the_direct_line():
 
 
 def test_safest_plan_goes_round_the_obstacle_in_the_hil(tmp_path):
-    from hil.simrun import SimOptions, run_scenario
-
     from groundstation.planning import Planner
+    from hil.simrun import SimOptions, run_scenario
 
     sc = load_scenario("paper_obstacle")
     # the budget from the plan the run will execute (same scenario, same seed): with the grip-limited

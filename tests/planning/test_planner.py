@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from groundstation.planning import Planner, Weights, plan_single
-from groundstation.planning.search import SAFETY_SCALE
 from groundstation.planning.models import models_dir, parse_model
 from groundstation.planning.motion import trace
+from groundstation.planning.search import SAFETY_SCALE
 from groundstation.scenario import load_scenario, parse_scenario
 
 # alpha_time (J1 in 1/60 s, see search.TIME_SCALE), swept from conservative to optimistic around the
