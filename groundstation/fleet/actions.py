@@ -122,9 +122,11 @@ class StepContext:
 
     @property
     def fenced_half(self) -> tuple[float, float]:
-        """The arena half sizes the docking geometry (mocct/docking.py) is given: its own wall margin off
-        them is the plan box, so dock spots and sweeps keep the fence margin too. Why: the soak's and the
-        fault matrix's fence stops were breaches in dock scripts, whose spots kept only 0.085 m inside FENCE_Y."""
+        """The arena half sizes the free dock spot (mocct/docking.choose_dock) is given: its own wall margin
+        off them is the plan box, so dock spots keep the fence margin too. Why: the soak's and the fault
+        matrix's fence stops were breaches in dock scripts, whose spots kept only 0.085 m inside FENCE_Y. The
+        sweep's heading search keeps the arena (it bounds the V and the loaded turn with its own margins):
+        given this box too, paper_f2's and paper_f2b's clusters by the walls found no sweep that fit."""
         box = F.plan_box(self.arena_half, self.wall_margin, self.fence, self.fence_margin)
         return (box[0] + self.wall_margin, box[1] + self.wall_margin)
 
@@ -301,8 +303,8 @@ def _sweep(a: ActionLike, ctx: StepContext, geo: R.TowGeometry, robots: tuple[st
     others = keep
     if cars is not None:
         others += (cars[1][:2],)                # the follower waits parked while the anchor gets in place
-    return D.pair_sweep(pts, goal, tail, ctx.object_radius, geo, ctx.fenced_half, cars=cars, others=others,
-                        free_dock=True, keep_off=keep)
+    return D.pair_sweep(pts, goal, tail, ctx.object_radius, geo, ctx.arena_half, cars=cars, others=others,
+                        free_dock=True, keep_off=keep, dock_half=ctx.fenced_half)
 
 
 def _centre_of(a: ActionLike, ctx: StepContext) -> Point:
@@ -328,7 +330,7 @@ def _pair_transfer(a: ActionLike, ctx: StepContext, geo: R.TowGeometry, lim: FS.
     pts = [ctx.objects[o] for o in a.objects if o in ctx.objects] or [tuple(p) for p in a.path[:-1]]
     goal = (float(a.path[-1][0]), float(a.path[-1][1]))
     bare = replace(fence, avoid=())
-    ranked = D.sweep_candidates(pts, goal, geo.tail_length, ctx.object_radius, geo, ctx.fenced_half, True)
+    ranked = D.sweep_candidates(pts, goal, geo.tail_length, ctx.object_radius, geo, ctx.arena_half, True)
 
     def walled(pt: dict[str, FS.Compiled]) -> float:
         """How far a car's centre would get past the walls less half a car length (> 0: into a wall)."""
@@ -343,7 +345,7 @@ def _pair_transfer(a: ActionLike, ctx: StepContext, geo: R.TowGeometry, lim: FS.
         # ... unless its drive runs the cars into a wall (paper_f2b: a cluster in a corner, the formation's
         # turn onto the entry 0.28 m past the west wall): then every heading, also with a shorter run-in
         ranked += D.sweep_candidates(pts, goal, geo.tail_length, ctx.object_radius,
-                                     replace(geo, entry_gap=SHORT_ENTRY), ctx.fenced_half, True)
+                                     replace(geo, entry_gap=SHORT_ENTRY), ctx.arena_half, True)
     best: tuple[tuple[bool, float], dict[str, FS.Compiled]] | None = None
     for _, sw in ranked:
         pt = D.pair_transfer(cars, sw, ids, lim, geo, target=tag, clear=fence)

@@ -59,20 +59,24 @@ class PairSweep:
 def pair_sweep(points: list[Point], goal: Point, tail_length: float, object_radius: float,
                geo: TowGeometry | None = None, arena_half: tuple[float, float] | None = None,
                cars: tuple[Pose, Pose] | None = None, others: tuple[Point, ...] = (),
-               free_dock: bool = False, keep_off: tuple[Point, ...] = ()) -> PairSweep:
+               free_dock: bool = False, keep_off: tuple[Point, ...] = (),
+               dock_half: tuple[float, float] | None = None) -> PairSweep:
     """The dock + sweep geometry for a cluster of objects at `points` to `goal`.
 
     The sweep heads for the goal when the V of chain behind the pair fits inside the arena that way;
     otherwise the heading is turned (up to 120 degrees either way) until it fits, and the cars turn for
     the goal once they are past the cluster. With `cars` the docking spot is searched in free space
     (clear of `points` and `others`) near the cars when `free_dock`, and the docked pair drives to the
-    sweep's entry in formation; otherwise the pair docks just upstream of the cluster.
+    sweep's entry in formation; otherwise the pair docks just upstream of the cluster. `dock_half`
+    (default `arena_half`) bounds the free docking spot alone: a dock is a slow, tight manoeuvre the cars
+    drive on their own estimate, so it may keep a wider fence margin than the sweep, whose heading search
+    needs the room near a wall (paper_f2's cluster at the top wall).
     """
     geo = geo or TowGeometry()
     ranked = sweep_candidates(points, goal, tail_length, object_radius, geo, arena_half, free_dock)
     sw = ranked[0][1]
     if free_dock and cars is not None and arena_half is not None:
-        anchor = choose_dock(cars, sw.entry, tuple(points) + tuple(others), arena_half, tail_length, geo,
+        anchor = choose_dock(cars, sw.entry, tuple(points) + tuple(others), dock_half or arena_half, tail_length, geo,
                              tuple(keep_off))
         f_start, run = dock_frame(anchor, tail_length, geo)
         sw = replace(sw, anchor=anchor, follower_start=f_start, follower_run=run)

@@ -174,7 +174,7 @@ def test_a_lost_fault_frame_still_reads_as_an_interruption():
 
 def test_docking_sees_the_arena_less_the_fence_margin():
     """mocct/docking.py keeps its own wall margin off the half sizes it is given; it is given the plan box
-    plus that margin, so its dock spots and sweeps keep FENCE_MARGIN inside the fence too."""
+    plus that margin for its dock spots, so they keep FENCE_MARGIN inside the fence too."""
     from groundstation.fleet.actions import StepContext
 
     ctx = StepContext({}, (2.5, 2.5), {"r1": 0.7})
