@@ -33,6 +33,7 @@ from groundstation.mocct.formula import START, parse_formula
 from groundstation.scenario import Scenario
 
 HALL_NAMES = {0: "free", 1: "hooked", 2: "docked"}
+DIVERGED_M = 0.35       # an object off its plan site (not a goal) by more than this: the plan no longer holds
 
 
 @dataclass(frozen=True)
@@ -339,7 +340,11 @@ class MultiObjectExecutive(RunExecutive):
             self.finish(now, True, "goal formula satisfied")
             return
         replanned, self._replanned = self._replanned, False
-        if (self.k > 0 and not replanned and self._diverged(poses) and self.replan is not None
+        done = self.k >= len(self.plan.steps)
+        # a re-plan when the world left the plan's bundles, and also when the plan is used up without the
+        # formula (soak run 14: o2 ended 0.31 m from its goal, inside the old 0.35 m divergence tolerance
+        # but outside the goal's 0.30 m circle, and the run ended "formula does not hold" with re-plans left)
+        if (self.k > 0 and not replanned and (done or self._diverged(poses)) and self.replan is not None
                 and self.out.replans < self.cfg.max_replans):
             self.out.replans += 1
             world = dict(poses)
@@ -463,13 +468,17 @@ class MultiObjectExecutive(RunExecutive):
             return False
         expect = bundles[self.k]
         sites = self.plan.sites
+        goal_radius = {g.id: g.radius for g in self.sc.goals}
         for site, objs in expect.items():
             pos = sites.get(site)
             if pos is None:
                 continue
+            # an object the plan has in a goal must be inside that goal's arrival circle, the formula's own
+            # test (arrangement); elsewhere (a start site) within DIVERGED_M of where the plan has it
+            tol = goal_radius.get(site, DIVERGED_M)
             for o in objs:
                 p = poses.get(o)
-                if p is not None and math.hypot(p[0] - pos[0], p[1] - pos[1]) > 0.35:
+                if p is not None and math.hypot(p[0] - pos[0], p[1] - pos[1]) > tol:
                     return True
         return False
 

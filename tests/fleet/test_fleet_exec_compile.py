@@ -71,3 +71,46 @@ def test_the_run_is_done_once_the_formula_holds_after_a_step():
     poses = {"r1": (0.0, 1.0, 0.0), "r2": (0.0, -1.0, 0.0)} | {o: (x, y, 0.0) for o, (x, y) in at.items()}
     ex.update(10.0, poses, {k: True for k in poses})
     assert ex.done and ex.out.success and fleet.dispatcher.jobs == []
+
+
+def _used_up(o2_at: tuple[float, float]):
+    """paper_split's executive after its plan's last step, o2 at `o2_at`, the other objects in their goals."""
+    from types import SimpleNamespace
+
+    ex, fleet, events = _executive()
+    sites = {"g1": (-0.8, 0.0), "g2": (0.3, 1.5), "g3": (0.3, -1.5)}
+    bundles = [None, {"g1": ("o1", "o2", "o3"), "g2": ("o4",), "g3": ("o5",)}]
+    ex.state, ex.k = "idle", 1
+    ex.plan = SimpleNamespace(steps=[["s1"]], bundles=bundles, sites=sites)
+    replans = []
+    ex.replan = lambda world: replans.append(world) or SimpleNamespace(steps=[[]], bundles=None, sites=sites)
+    at = {"o1": (-0.8, 0.0), "o2": o2_at, "o3": (-0.85, -0.1), "o4": (0.3, 1.5), "o5": (0.3, -1.5)}
+    poses = {"r1": (0.0, 1.0, 0.0), "r2": (0.0, -1.0, 0.0)} | {o: (x, y, 0.0) for o, (x, y) in at.items()}
+    return ex, replans, poses, events
+
+
+def test_a_used_up_plan_without_the_formula_replans_while_replans_are_left():
+    """Soak run 14 (paper_fig4_6): the plan's steps were done, o2 lay 0.31 m from its goal (outside its
+    0.30 m circle, inside the old fixed 0.35 m divergence tolerance), and the run ended "formula does
+    not hold" with every re-plan left. Now the executive re-plans from the tracked world."""
+    ex, replans, poses, events = _used_up((-0.8 + 0.31, 0.0))
+    assert ex._diverged(poses)                               # outside g1's arrival circle: off the plan
+    ex.compile_in_thread = True                              # the re-plan beside the loop: the cycle returns
+    ex.update(10.0, poses, {k: True for k in poses})
+    assert ex.state == "replanning" and not ex.done and ex.out.replans == 1
+    time.sleep(0.1)
+    ex._compiled(10.2)
+    assert len(replans) == 1 and ex.k == 0 and ("replan", {"step": 1, "steps": 1}) in events
+
+
+def test_a_used_up_plan_ends_once_the_replans_are_spent():
+    ex, replans, poses, _ = _used_up((-0.8 + 0.31, 0.0))
+    ex.out.replans = ex.cfg.max_replans
+    ex.update(10.0, poses, {k: True for k in poses})
+    assert replans == [] and ex.done and not ex.out.success
+    assert ex.out.reason == "plan finished but the formula does not hold"
+
+
+def test_an_object_inside_its_goal_circle_has_not_diverged():
+    ex, _, poses, _ = _used_up((-0.8 + 0.29, 0.0))
+    assert not ex._diverged(poses)
