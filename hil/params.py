@@ -187,4 +187,4 @@ PROFILES: dict[str, dict[str, float]] = {
     "lab": {"floor_mu_run_sd": 0.05, "floor_mu_body_sd": 0.10, "drive_speed_sd": 0.015, "grip_run_sd": 0.025,
             "contact_mu_run_sd": 0.10, "steer_trim_sd": 0.02},
 }
-DEFAULT_PROFILE = "ideal"      # what a scenario without `profile` gets
+DEFAULT_PROFILE = "lab"        # what a scenario without `profile` gets

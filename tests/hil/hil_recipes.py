@@ -33,7 +33,7 @@ def scenario(robots: list[tuple[str, tuple[float, float, float]]],
     lines = ["schema = 1", 'name = "hil-test"', "[arena]", f"size = [{size[0]}, {size[1]}]"]
     if physics:
         lines.append("[hil.physics]")
-        lines.extend(f"{k} = {v}" for k, v in physics.items())
+        lines.extend(f'{k} = "{v}"' if isinstance(v, str) else f"{k} = {v}" for k, v in physics.items())
     for rid, pose in robots:
         lines += ["[[robots]]", f'id = "{rid}"', f"pose = [{pose[0]}, {pose[1]}, {pose[2]}]"]
     for oid, pose, shape in objects:

@@ -16,6 +16,8 @@ from groundstation.errors import BadInput
 from hil.params import PhysicsParams
 from hil.world import HALL_DOCKED, HALL_FREE, HALL_HOOKED, World
 
+IDEAL = {"profile": "ideal"}     # the exact, repeatable world (hil/params.py PROFILES) for open-loop checks
+
 
 def one_object(robot_pose, shape="cylinder", physics=None):
     sc = scenario([("r1", robot_pose)], [("o1", (0.0, 0.0, 0.0), shape)], physics=physics)
@@ -121,7 +123,9 @@ def test_drag_works_for_polygon_objects_too(shape):
 
 
 def test_hook_attaches_when_armed_tows_object_and_releases_on_reverse():
-    w = one_object((-0.6, -0.23, 0.0))
+    # ideal: an open-loop recipe (steer 0, then lock, no feedback) that must end exactly on the hook; the lab
+    # profile's steering trim (steer_trim_sd 0.02 rad, alone) curves the approach and misses it
+    w = one_object((-0.6, -0.23, 0.0), physics=IDEAL)
     v, lock = 0.4, w.params.max_steer
     run(w, {"r1": [(v, 0.0, dist_time(0.6, v), 1), (v, lock, arc_time(w, 2 * math.pi + 1.0, v), 1)]}, settle=0)
     assert w.hall("r1") == HALL_HOOKED
@@ -204,7 +208,9 @@ def test_magnets_split_when_one_car_drives_away_and_rejoin_only_after_separating
 
 
 def test_car_does_not_collide_with_its_own_tail():
-    w = one_object((-1.5, 1.0, 0.0))
+    # ideal: checks the odometry against the nominal lock circle 4πR to 5 cm; the lab's steering trim and grip
+    # move that circle per run (a world property, not a self-collision)
+    w = one_object((-1.5, 1.0, 0.0), physics=IDEAL)
     # two full circles at lock: the car drives over its own chain again and again
     run(w, {"r1": [(0.4, w.params.max_steer, arc_time(w, 4 * math.pi, 0.4), 0)]}, settle=0.2)
     s = w.sensors("r1")
@@ -214,7 +220,9 @@ def test_car_does_not_collide_with_its_own_tail():
 
 
 def test_sensors_report_odometry_gyro_and_esc():
-    w = one_object((-1.5, 1.0, 0.0))
+    # ideal: a sensor-model check that needs steer 0 to drive straight (gyro ≈ 0) at the commanded wheel speed
+    # (rpm = v · rpm_per_mps); the lab's steering trim turns the car at 0.08 rad/s, its drive factor scales rpm
+    w = one_object((-1.5, 1.0, 0.0), physics=IDEAL)
     run(w, {"r1": [(0.5, 0.0, 2.0, 0)]}, settle=0.0)
     s = w.sensors("r1")
     assert s["odo"] == pytest.approx(w.poses()["r1"][0] + 1.5, abs=0.02)
