@@ -26,12 +26,11 @@ class PhysicsParams:
     # 1 + floor_mu_run_sd·z_run + floor_mu_body_sd·z_body (z standard normal, clipped at ±3, drawn per
     # world from its seed on a stream of their own: a run is still reproducible and the sensor noise
     # sequences are unchanged). 0 = a uniform floor.
-    # Off by default (0): with 5 % per run and 10 % per body, 20 U1 runs spread σ (1.5 cm, 0.3 cm, 0.07 rad)
-    # and U2 (3.3 cm, 5.3 cm, 0.19 rad) instead of (0.2, 0.1, 0.04) / (0.4, 1.0, 0.03) (lab: U1
-    # (2.3, 1.2, 0.14), U2 (11, 2.6, 0.65)), means within 2.1 cm; but the perturbed e2e obstacle run then
-    # grazes the block and the 4-run U2 rotation check misses, so a campaign that wants meaningful
-    # covariances sets them in its scenario's [hil.physics] (calibration/README.md "Fidelity"), or
-    # `profile = "lab"` (below, with the car's and chain's sources; issue 28).
+    # The field defaults here are the `ideal` world (0: PhysicsParams() is exact); a scenario gets
+    # DEFAULT_PROFILE = "lab" below (5 % per run, 10 % per body, with the car's and chain's sources; issue 28)
+    # unless it names `profile = "ideal"`. Floor alone, 5 %/10 %: 20 U1 runs spread σ (1.5 cm, 0.3 cm,
+    # 0.07 rad) and U2 (3.3 cm, 5.3 cm, 0.19 rad) instead of (0.2, 0.1, 0.04) / (0.4, 1.0, 0.03) (lab: U1
+    # (2.3, 1.2, 0.14), U2 (11, 2.6, 0.65)), means within 2.1 cm (calibration/README.md "Fidelity").
     floor_mu_run_sd: float = 0.0         # relative σ shared by every body of one run (the floor patch)
     floor_mu_body_sd: float = 0.0        # relative σ of each body on its own (link, object)
     # -- run-to-run variation of the car and the chain (issue 28; seeded per world on a stream of its own,
