@@ -92,8 +92,14 @@ def test_duplicated_packets_are_suppressed(tmp_mod: Path, micropython: str) -> N
     assert not proto, f"protocol-level failures under duplication: {proto}"
 
 
+# The reboot must cut a running script. It was at 25 s, 0.06 s after seed 1's second U2 (23.1-24.9 s on the lab
+# HIL, 23.4-25.0 s on the ideal one) ended under the lab profile: the idle car's reboot then showed only as a
+# start denied "not armed" (recovered, but not this path). 24 s is mid-strike on both.
+REBOOT_T = 24.0
+
+
 def test_outage_mid_primitive_stops_then_resumes_and_reboot_resyncs(tmp_mod: Path, micropython: str) -> None:
-    res, ev = _run(tmp_mod, "outage", 40.0, link_outage=["8:5"], reboot=["r1@25"])
+    res, ev = _run(tmp_mod, "outage", 40.0, link_outage=["8:5"], reboot=[f"r1@{REBOOT_T:g}"])
     stop = [s for s in res["faults"]["outage_stops"] if s["car"] == "r1"][0]
     assert stop["speed_at_start"] > 0.05, "the outage did not hit a moving car (scenario changed?)"
     # the firmware commands 0 within FS_GCS_TIMEOUT of the last heartbeat it got (heartbeats go
@@ -105,18 +111,18 @@ def test_outage_mid_primitive_stops_then_resumes_and_reboot_resyncs(tmp_mod: Pat
     assert stop["stopped_after_s"] <= stop["commanded_zero_after_s"] + brake + 0.05, f"car still rolling: {stop}"
     # resumption after the outage: interrupted, re-synchronised, dispatching again
     inter = _kinds(ev, "primitive_interrupted", 8.0)
-    assert inter and inter[0]["t"] < 25.0 and "link" in inter[0]["why"]
+    assert inter and inter[0]["t"] < REBOOT_T and "link" in inter[0]["why"]
     assert _kinds(ev, "link_lost", 8.0) and _kinds(ev, "link_restored", 13.0)
-    rs = [e for e in _kinds(ev, "resynced") if 13.0 <= e["t"] < 25.0]
+    rs = [e for e in _kinds(ev, "resynced") if 13.0 <= e["t"] < REBOOT_T]
     assert rs, "no re-synchronisation after the outage"
-    assert [e for e in _kinds(ev, "dispatch", rs[0]["t"]) if e["t"] < 25.0], "no dispatch after the outage"
-    # the reboot at 25 s: detected, re-synchronised (params re-read, re-armed), run continues
-    rb = [e for e in inter if e["t"] >= 25.0]
-    assert rb and rb[0]["why"] == "car rebooted"
-    rs2 = _kinds(ev, "resynced", 25.0)
+    assert [e for e in _kinds(ev, "dispatch", rs[0]["t"]) if e["t"] < REBOOT_T], "no dispatch after the outage"
+    # the reboot: detected, re-synchronised (params re-read, re-armed), run continues
+    rb = [e for e in inter if e["t"] >= REBOOT_T]
+    assert rb and rb[0]["why"] == "car rebooted", f"the reboot at {REBOOT_T} s did not cut a running script: {rb}"
+    rs2 = _kinds(ev, "resynced", REBOOT_T)
     assert rs2 and _kinds(ev, "dispatch", rs2[0]["t"]), "no dispatch after the reboot"
     went_on = _kinds(ev, "dispatch", rs2[0]["t"])[0]["t"]          # the first dispatch after the reboot
-    rearmed = [e for e in _kinds(ev, "statustext", 25.0) if e["text"] == "armed" and e["t"] <= went_on]
+    rearmed = [e for e in _kinds(ev, "statustext", REBOOT_T) if e["text"] == "armed" and e["t"] <= went_on]
     assert rearmed, "the rebooted car was not re-armed before the run went on"
     from pymavlink import mavutil
 
