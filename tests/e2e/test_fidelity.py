@@ -17,10 +17,15 @@ from groundstation.scenario import load_scenario
 from hil.calibration_world import WorldExecutor
 from hil.params import PhysicsParams
 
+# The ideal world, named (PhysicsParams() is its field defaults; scenarios default to `lab`): these are 4-run
+# mean checks of the executor against the models; under `lab` U2's σx is 18-24 cm (calibration/README.md), so a
+# 4-run mean moves by ±10 cm of 80. The lab spread is measured by the loop calibration, not here.
+IDEAL = PhysicsParams.from_table({"profile": "ideal"})
+
 
 def _runs(prim: str, n: int = 4, **kw) -> np.ndarray:
     sc = load_scenario("paper_fig3_9")
-    ex = WorldExecutor(prim, sc.robots[0], sc.objects[0], PhysicsParams(), **kw)
+    ex = WorldExecutor(prim, sc.robots[0], sc.objects[0], IDEAL, **kw)
     recs = [ex(i, run_seed(1, i)) for i in range(n)]
     assert all(r.ok for r in recs), [r.reason for r in recs if not r.ok]
     return np.array([r.displacement for r in recs])
@@ -58,7 +63,7 @@ def test_strike_survives_stale_pose_fixes_with_pose_lag_compensation():
 def _shape_runs(prim: str, shape: str, scenario: str = "paper_table3_1", n: int = 4) -> np.ndarray:
     sc = load_scenario(scenario)
     obj = replace(sc.objects[0], shape=shape, mass=0.023)
-    ex = WorldExecutor(prim, sc.robots[0], obj, PhysicsParams())
+    ex = WorldExecutor(prim, sc.robots[0], obj, IDEAL)
     recs = [ex(i, run_seed(1, i)) for i in range(n)]
     assert all(r.ok for r in recs), [r.reason for r in recs if not r.ok]
     return np.array([r.displacement for r in recs])
