@@ -25,6 +25,7 @@ from groundstation.view.publisher import Publisher
 
 STATIC = Path(__file__).with_name("static")
 PUMP = 0.05                         # s between the server's takes from the publisher (20 Hz)
+SHUTDOWN_S = 2.0                    # s a closing page or request may take when the server stops (Ctrl-C, end of run)
 StopHandler = Callable[[str | None, str], None]
 FrameProvider = Callable[[], bytes | None]
 
@@ -126,7 +127,7 @@ class ViewServer:
         app.router.add_get("/ws", self._ws)
         app.router.add_get("/api/frame.jpg", self._frame)
         app.router.add_static("/static/", STATIC)
-        self._runner = web.AppRunner(app, access_log=None, handle_signals=False)
+        self._runner = web.AppRunner(app, access_log=None, handle_signals=False, shutdown_timeout=SHUTDOWN_S)
         await self._runner.setup()
         site = web.TCPSite(self._runner, self.host, self.port)
         await site.start()
@@ -138,8 +139,14 @@ class ViewServer:
         await self._stopping.wait()
         if pump is not None:
             pump.cancel()
+        # bounded: a page that does not answer the close handshake (a loaded machine's browser) would hold
+        # each close for aiohttp's 10 s and the runner's cleanup for its 60 s shutdown timeout, and `tailbot
+        # view` did not end within 20 s of Ctrl-C in a CI run
         for c in list(self.clients):
-            await c.ws.close()
+            try:
+                await asyncio.wait_for(c.ws.close(), SHUTDOWN_S)
+            except (asyncio.TimeoutError, ConnectionError, RuntimeError):
+                pass
         await self._runner.cleanup()
 
     # ------------------------------------------------------------------------------------- handlers
