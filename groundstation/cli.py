@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -53,7 +54,20 @@ def build_parser() -> argparse.ArgumentParser:
 DIRECT: dict[tuple[str, ...], str] = {("sim", "vehicle"): "hil.cli:vehicle_main", ("sim", "serve"): "hil.cli:serve_main"}
 
 
+def _ctrl_c_works() -> None:
+    """Ctrl-C (SIGINT) ends a command cleanly even when its shell started it with SIGINT ignored.
+
+    Why: a non-interactive shell starts background jobs (`tailbot view RUN &` in a script, a CI step run
+    in the background) with SIGINT ignored, and Python then installs no KeyboardInterrupt handler: `tailbot
+    view`, `sim serve` and `run` ignored the SIGINT their docs say ends them (measured: a replay server
+    started that way did not stop within 20 s of SIGINT; tests/view/test_replay_browser.py in such a CI run)."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    if argv is None:                        # the command line (not a test calling main in-process)
+        _ctrl_c_works()
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         for words, target in DIRECT.items():
