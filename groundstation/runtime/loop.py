@@ -153,8 +153,14 @@ class Runtime:
         """The executive ended the run without its task (a fence stop, a car not back, a plan that did not
         reach the goal): no car may go on with a script it still runs, so every car is disarmed and its
         acknowledgement awaited, as `stop_all` does; not latched, so the next run arms as usual."""
+        ops = self.fleet.disarm_all(self.clock.now(), reason) or {}
+        _, acked = self._await_acks(ops, how="disarm")
+        return RunEnd("done", reason, acked)
+
+    def _await_acks(self, ops: dict[str, Any], **event: Any) -> tuple[float, dict[str, bool]]:
+        """Poll the links until every car's stop/disarm `ops` is answered or `stop_wait` runs out, then log
+        one `stop_acknowledged` event (with `event`'s extra fields); returns the time and who answered."""
         now = self.clock.now()
-        ops = self.fleet.disarm_all(now, reason) or {}
         waited = 0.0
         while ops and not all(op.done for op in ops.values()) and waited < self.cfg.stop_wait:
             now = self.clock.advance(self.cfg.cycle)
@@ -163,8 +169,8 @@ class Runtime:
         acked = {car: bool(op.done and op.ok) for car, op in ops.items()}
         self._event(now, "stop_acknowledged", acked=", ".join(c for c, ok in acked.items() if ok) or "no car",
                     unacked=("; no answer from " + ", ".join(c for c, ok in acked.items() if not ok))
-                    if not all(acked.values()) else "", cars=acked, how="disarm")
-        return RunEnd("done", reason, acked)
+                    if not all(acked.values()) else "", cars=acked, **event)
+        return now, acked
 
     def cycle(self) -> None:
         """One control cycle (see the module docstring)."""
@@ -248,17 +254,8 @@ class Runtime:
 
     def stop_all(self, reason: str, kind: str = "stop", car_reason: str | None = None) -> RunEnd:
         """Emergency stop to every car, wait for the acknowledgements, then stop the executive."""
-        now = self.clock.now()
-        ops = self.fleet.interrupt(now, car_reason or reason) or {}
-        waited = 0.0
-        while ops and not all(op.done for op in ops.values()) and waited < self.cfg.stop_wait:
-            now = self.clock.advance(self.cfg.cycle)
-            waited += self.cfg.cycle
-            self.fleet.poll(now)
-        acked = {car: bool(op.done and op.ok) for car, op in ops.items()}
-        self._event(now, "stop_acknowledged", acked=", ".join(c for c, ok in acked.items() if ok) or "no car",
-                    unacked=("; no answer from " + ", ".join(c for c, ok in acked.items() if not ok))
-                    if not all(acked.values()) else "", cars=acked)
+        ops = self.fleet.interrupt(self.clock.now(), car_reason or reason) or {}
+        now, acked = self._await_acks(ops)
         self.executive.stop(now, reason)
         self.end = RunEnd(kind, reason, acked)
         return self.end
