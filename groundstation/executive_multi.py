@@ -487,7 +487,8 @@ class MultiObjectExecutive(RunExecutive):
                            (self.sc.arena.size[0] / 2, self.sc.arena.size[1] / 2),
                            {r.id: r.tail.length for r in self.sc.robots},
                            obstacles=tuple(ob.polygon for ob in self.sc.arena.obstacles),
-                           fence=F.fences(self.fleet.links[c].session for c in self.cars))
+                           fence=F.fences(self.fleet.links[c].session for c in self.cars),
+                           goal_radius={g.id: g.radius for g in self.sc.goals})
 
     def _fence(self, now: float) -> bool:
         """A script failed on a geofence breach: bring that car back inside at once (one try per car, not

@@ -112,6 +112,7 @@ class StepContext:
     obstacles: tuple[tuple[Point, ...], ...] = ()      # static polygons every approach keeps clear of
     fence: tuple[float, float] | None = None           # the cars' FENCE_X, FENCE_Y (None: the firmware defaults)
     fence_margin: float = F.FENCE_MARGIN               # paths keep this far inside the fence (fence.py says why)
+    goal_radius: Mapping[str, float] | None = None     # goal id -> radius (an object is AT it within; default 0.30)
 
     def keep_inside(self, avoid: tuple[tuple[float, float, float], ...] = (),
                     obstacles: tuple[tuple[Point, ...], ...] = ()) -> V.Clearance:
@@ -209,16 +210,19 @@ class _Step:
         g = replace(geo, wind_radius=radius, tail_length=ctx.tail_length.get(car, geo.tail_length))
         goal = (float(a.path[-1][0]), float(a.path[-1][1]))
         same = [b for b in self.acts if b.op.lower() == "transfer" and len(b.robots) == 1 and b.to_site == a.to_site]
-        if len(same) == 2:
-            # the second car passes the first object instead of ramming it
-            ref = R.heading_to(_centre_of(same[1], ctx), goal)    # offsets across the second car's line
-            sd = geo.deliver_offset * (1.0 if same.index(a) == 0 else -1.0)
-            goal = (goal[0] - sd * math.sin(ref), goal[1] + sd * math.cos(ref))
-        else:
-            # objects an earlier step delivered here: tow in beside them, not through them
-            there = tuple(p for o, p in ctx.objects.items() if o not in a.objects and math.dist(p, goal) < 0.35)
-            lag = max(0.1, g.tow_lag + g.tow_lag_per_m * (g.tail_length - 0.70))
-            goal = R.delivery_point(centre, goal, there, lag)
+        # a slot in the goal with a way in and out clear of what an earlier step delivered there (and, for
+        # the second of two cars towing into one goal in this step, of the first one's slot)
+        rad = (ctx.goal_radius or {}).get(a.to_site, 0.30)
+        there = tuple(p for o, p in ctx.objects.items() if o not in a.objects and math.dist(p, goal) < rad + 0.05)
+        fence = ctx.keep_inside()
+        order = same if len(same) == 2 else [a]
+        slot = R.DeliverySlot(goal, 0.0)
+        for b in order[: order.index(a) + 1]:
+            gb = replace(g, tail_length=ctx.tail_length.get(b.robots[0], geo.tail_length))
+            slot = R.delivery_slot(_centre_of(b, ctx), goal, there, R.tow_lag(gb), rad, ctx.object_radius,
+                                   fence=fence, geo=gb)
+            there += (slot.point,)
+        goal = slot.point
         keep: tuple[tuple[float, float, float], ...] = ()
         if len(same) == 2 and same.index(a) == 0:
             # the first car parks while the second still tows into the goal: off that tow line (a car
@@ -229,7 +233,7 @@ class _Step:
                          for t in (k / (n - 1) for k in range(n)))
         comp = R.transfer(self.cur[car], centre, goal, self.new_id(), self.lim, g, target=self.tag(a),
                           clear=_clearance(ctx, a.objects, [self.cur[r] for r in self.cur if r != car]),
-                          keep_out=keep)
+                          keep_out=keep, via=slot.via)
         if len(same) != 2:
             return [CompiledAction(a.op.lower(), {car: comp}, None)]
         hook, deliver = _split_at_tow(comp, self.new_id())

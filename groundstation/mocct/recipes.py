@@ -103,32 +103,151 @@ def shape_perimeter(shape: str, size: float) -> float:
     return 2 * math.pi * size if n is None else 2 * n * size * math.sin(math.pi / n)
 
 
-def delivery_point(bundle: Point, goal: Point, delivered: tuple[Point, ...], lag: float,
-                   clear: float = 0.2, reach: float = 0.22) -> Point:
-    """Where to tow a bundle into a goal that already holds `delivered` objects: the goal centre, or the
-    point at most `reach` across the tow line from it whose tow keeps the car `clear` of them.
+@dataclass(frozen=True)
+class DeliverySlot:
+    """Where and how a single-car tow leaves its bundle in a goal (`delivery_slot`)."""
 
-    Why: the tow drives the car straight through its delivery point and `lag` beyond it; aimed at the
-    centre again, the second delivery into a goal shoves the first one out (paper_f3, issue 33: o2 out
-    of g1 by 0.5 m when o5 came in, o9 out of g3 when o7 did). `clear` is half a car width (0.065 m) plus
-    an object radius (0.075 m) plus 6 cm of tracking."""
-    if not delivered:
-        return goal
-    th = heading_to(bundle, goal) if math.dist(bundle, goal) > 1e-6 else 0.0
-    nx, ny = -math.sin(th), math.cos(th)
-    best: tuple[float, Point] | None = None
-    for d in (0.0, 0.05, 0.1, 0.13, 0.16, 0.19, reach):
-        for sgn in (1.0, -1.0):
-            p = (goal[0] + sgn * d * nx, goal[1] + sgn * d * ny)
-            h = heading_to(bundle, p)                  # the car drives at p and on past it (transfer's tow)
-            end = (p[0] + lag * math.cos(h), p[1] + lag * math.sin(h))
-            gap = min(_seg_gap(q, bundle, end) for q in delivered)
-            if gap >= clear:
-                return p
-            if best is None or gap > best[0] + 1e-9:
-                best = (gap, p)
+    point: Point              # the bundle is left here (inside the goal)
+    heading: float            # the tow's heading through `point` (the car ends `lag` beyond it)
+    via: Point | None = None  # the car turns here onto `heading` (None: one straight tow from the bundle)
+    gap: float = math.inf     # nearest delivered object to the car's way in and out (m)
+
+    @property
+    def clear(self) -> bool:
+        return self.gap >= DELIVERY_CLEAR - 1e-9
+
+
+# A car's way into and out of a goal keeps its centre this far from every object already delivered there:
+# half a car width (0.065 m) plus an object radius (0.075 m) plus 6 cm of tracking (the straight tow
+# holds its line within ~2 cm, the chain's swing behind it takes the rest).
+DELIVERY_CLEAR = 0.2
+
+
+def tow_lag(geo: TowGeometry) -> float:
+    """How far the hooked bundle trails behind the towing car (m) for `geo.tail_length`."""
+    return max(0.1, geo.tow_lag + geo.tow_lag_per_m * (geo.tail_length - 0.70))
+
+
+def turn_run(turn: float, lag: float, tolerance: float) -> float:
+    """How far the car must drive straight after turning by `turn` (rad) while towing at `lag` before the
+    bundle trails within `tolerance` (m) of its new line: the bundle follows a tractrix, whose angle off
+    the car's line decays as tan(a / 2) = tan(turn / 2) exp(-s / lag) (the chain straightens the way
+    validity.Clearance.wrong_turn describes); its offset is lag sin(a)."""
+    a_tol = math.asin(min(1.0, tolerance / lag))
+    t0 = math.tan(min(abs(turn), math.pi - 1e-3) / 2)
+    t1 = math.tan(a_tol / 2)
+    return 0.0 if t0 <= t1 else lag * math.log(t0 / t1)
+
+
+def delivery_slot(bundle: Point, goal: Point, delivered: tuple[Point, ...], lag: float,
+                  goal_radius: float = 0.30, object_radius: float = 0.075, clear: float = DELIVERY_CLEAR,
+                  fence: Clearance | None = None, geo: TowGeometry | None = None,
+                  max_turn: float = 2 * math.pi / 3) -> DeliverySlot:
+    """Where to leave a bundle in a goal that already holds `delivered` objects, and the way in: a slot
+    inside the goal (its centre at most goal_radius - object_radius from the goal's, so the bundle lies
+    wholly inside and lands within an object radius of it) whose tow keeps the car `clear` of every
+    delivered object on its way in (the bundle's line and the car `lag` beyond the slot) and out (the
+    unhook: reverse, half a circle at lock, drive off), inside `fence`.
+
+    Why: the tow drives the car straight through its delivery point and `lag` (0.55 m with a 1 m tail)
+    beyond it, so any straight tow from the bundle crosses the goal on one line; once a goal holds two or
+    three objects no line from the next bundle keeps clear of them and each further delivery shoved the
+    earlier ones out (issue 33's random family: 38 of 62 exits of delivered objects happened during a
+    tow, the towing car within 0.2 m). A tow may therefore turn once, at `via` outside the goal, onto a
+    free line; the straight run after that turn is long enough (`turn_run`) for the bundle to trail on
+    the new line within an object radius before it reaches the slot.
+
+    Preference among clear ways: one straight tow, then the slot farthest out (the goal fills from its rim
+    inwards), then the smallest turn. Why the rim first: a lane
+    tangent to the ring of slots keeps every object already on the ring on its inner side, ρ(1 - cos δ)
+    off it for a neighbour δ round the ring (>= 0.2 m from δ = 85°), so four deliveries find clear lanes;
+    filled from the centre, the centre object bars every lane within 0.2 m of it and the ring lanes cross
+    each other (measured on 12 random goals and 6 bundles each: 3.0 clear deliveries per goal from the
+    centre out, 3.5 from the rim in). When no way is clear, the one with the largest gap (a glancing car
+    nudges an object; one driven through it shoves it out).
+    """
+    geo = geo or TowGeometry()
+    rho_max = max(0.0, goal_radius - object_radius)
+    slots: list[Point] = [goal]
+    for rho in (0.5 * rho_max, rho_max):
+        n = 8 if rho < rho_max else 16
+        slots += [(goal[0] + rho * math.cos(2 * math.pi * k / n), goal[1] + rho * math.sin(2 * math.pi * k / n))
+                  for k in range(n)]
+    best: tuple[tuple, DeliverySlot] | None = None
+    for p in slots:
+        rho = math.dist(p, goal)
+        cands: list[tuple[float, Point | None, Point]] = []
+        if math.dist(bundle, p) > geo.wind_radius + 1e-6:
+            w = wind_end(bundle, heading_to(bundle, p), geo.wind_radius)
+            cands.append((heading_to(w, p), None, w))
+        for k in range(24):
+            psi = 2 * math.pi * k / 24
+            for s in (0.5, 0.8, 1.1, 1.4, 1.7):
+                v = (p[0] - s * math.cos(psi), p[1] - s * math.sin(psi))
+                if math.dist(bundle, v) < lag + 0.1:          # the bundle trails straight before the turn
+                    continue
+                w = wind_end(bundle, heading_to(bundle, v), geo.wind_radius)
+                turn = abs(wrap(psi - heading_to(w, v)))
+                if turn > max_turn or s < turn_run(turn, lag, object_radius) or s < goal_radius + clear:
+                    continue
+                cands.append((psi, v, w))
+                break
+        for psi, v, w in cands:
+            way = _tow_way(w, v, p, psi, lag)
+            out = _unhook_way(way[-1], psi, geo)
+            gap = min((min(_poly_gap(q, way), _poly_gap(q, out)) for q in delivered), default=math.inf)
+            gap = min(gap, _poly_gap(p, out))                   # the car leaves its own delivery alone too
+            fence_bad = 0.0 if fence is None else fence.cost(np.vstack([_sample(way), _sample(out)]))
+            turn = 0.0 if v is None else abs(wrap(psi - heading_to(w, v)))
+            ok = gap >= clear - 1e-9 and fence_bad == 0.0
+            spread = min((math.dist(p, q) for q in delivered), default=1.0)
+            key = ((0, v is not None, -round(rho, 3), -round(min(spread, 1.0), 2), round(turn, 3)) if ok
+                   else (1, fence_bad > 0.0, -min(gap, clear), v is not None, round(rho, 3)))
+            if best is None or key < best[0]:
+                best = (key, DeliverySlot(p, psi, v, gap))
     assert best is not None
     return best[1]
+
+
+def wind_end(bundle: Point, heading: float, radius: float) -> Point:
+    """Where the transfer's CCW winding round `bundle` at `radius` leaves the car facing `heading` (its tow
+    starts there: `radius` to the right of the bundle)."""
+    return (bundle[0] + radius * math.sin(heading), bundle[1] - radius * math.cos(heading))
+
+
+def _tow_way(bundle: Point, via: Point | None, p: Point, psi: float, lag: float) -> list[Point]:
+    end = (p[0] + lag * math.cos(psi), p[1] + lag * math.sin(psi))
+    return [bundle, end] if via is None else [bundle, via, end]
+
+
+def _unhook_way(end: Point, psi: float, geo: TowGeometry) -> list[Point]:
+    """The car's centre line through the transfer's unhook (release_back, half a circle at lock to the
+    right, drive_off back), as a polyline."""
+    b = (end[0] - geo.release_back * math.cos(psi), end[1] - geo.release_back * math.sin(psi))
+    rx, ry = math.cos(psi - math.pi / 2), math.sin(psi - math.pi / 2)
+    c = (b[0] + geo.lock_radius * rx, b[1] + geo.lock_radius * ry)
+    arc = [(c[0] - geo.lock_radius * math.cos(psi - math.pi / 2 + a), c[1] - geo.lock_radius * math.sin(psi - math.pi / 2 + a))
+           for a in np.linspace(0.0, -math.pi, 7)]
+    e = arc[-1]       # transfer's drive off at its shortest (park_distance shortens it to keep off objects)
+    return [end, b, *arc, (e[0] - geo.drive_off * math.cos(psi), e[1] - geo.drive_off * math.sin(psi))]
+
+
+def _poly_gap(q: Point, way: Sequence[Point]) -> float:
+    return min(_seg_gap(q, a, b) for a, b in zip(way[:-1], way[1:], strict=True))
+
+
+def _sample(way: Sequence[Point], step: float = 0.1) -> np.ndarray:
+    pts = []
+    for a, b in zip(way[:-1], way[1:], strict=True):
+        n = max(2, int(math.dist(a, b) / step) + 1)
+        pts.append(np.linspace(a, b, n))
+    return np.vstack(pts)
+
+
+def delivery_point(bundle: Point, goal: Point, delivered: tuple[Point, ...], lag: float,
+                   clear: float = DELIVERY_CLEAR, reach: float = 0.22) -> Point:
+    """The slot point of `delivery_slot` (kept for callers that tow in one straight line)."""
+    return delivery_slot(bundle, goal, delivered, lag, clear=clear, object_radius=max(0.0, 0.30 - reach)).point
 
 
 def _seg_gap(p: Point, a: Point, b: Point) -> float:
@@ -165,9 +284,10 @@ def _seg_pose(segs: list[S.Segment], poses: list[Pose], phases: list[str], pose:
 
 def transfer(robot: Pose, bundle: Point, goal: Point, script_id: int, lim: CarLimits | None = None,
              geo: TowGeometry | None = None, target: int = -1, clear: Clearance | None = None,
-             keep_out: tuple[tuple[float, float, float], ...] = ()) -> Compiled:
+             keep_out: tuple[tuple[float, float, float], ...] = (), via: Point | None = None) -> Compiled:
     """TRANSFER by one car (hil/README "Hook" recipe): hook, tow to `goal`, unhook and drive off (its end
-    also off the discs `keep_out`: where another car will tow after it).
+    also off the discs `keep_out`: where another car will tow after it). With `via` (a DeliverySlot's) the
+    tow runs to `via` first and turns there onto the line into `goal`.
 
     u-: Dubins to a point `lead_in` before the wind circle, then straight onto it (the tail lies
     straight behind the car). Hook: arm, circle the bundle CCW at `wind_radius` until the end buckles
@@ -177,7 +297,8 @@ def transfer(robot: Pose, bundle: Point, goal: Point, script_id: int, lim: CarLi
     """
     lim, geo = lim or CarLimits(), geo or TowGeometry()
     r = geo.wind_radius
-    th = heading_to(bundle, goal) if math.dist(bundle, goal) > 1e-6 else robot[2]
+    aim = via if via is not None else goal
+    th = heading_to(bundle, aim) if math.dist(bundle, aim) > 1e-6 else robot[2]
     wrap_angle = TWO_PI + geo.hook_extra
     phi0 = th - math.pi / 2 - geo.hook_extra           # start angle on the circle (CCW winding)
     if clear is not None:                               # keep u- off the bundle too
@@ -229,11 +350,21 @@ def transfer(robot: Pose, bundle: Point, goal: Point, script_id: int, lim: CarLi
     segs.append(S.Segment(S.WIND, lim.speed, END_HOOKED, to, geo.wind_margin, bundle[0], bundle[1], r))
     poses.append(pose)
     phases.append("hook")
+    lag = tow_lag(geo)
+    tow_len = 0.0
+    if via is not None:
+        d1 = math.dist(pose[:2], via)
+        h1 = heading_to(pose[:2], via) if d1 > 1e-6 else th
+        segs.append(S.Segment(S.LINE, geo.tow_speed, END_DISTANCE, segment_timeout(d1, geo.tow_speed, lim), 0.0,
+                              via[0], via[1]))
+        pose = (via[0], via[1], h1)
+        poses.append(pose)
+        phases.append("tow")
+        tow_len += d1
     d = math.dist(pose[:2], goal)
     tdir = heading_to(pose[:2], goal) if d > 1e-6 else th
-    lag = max(0.1, geo.tow_lag + geo.tow_lag_per_m * (geo.tail_length - 0.70))
     tow_end = (goal[0] + lag * math.cos(tdir), goal[1] + lag * math.sin(tdir), tdir)
-    tow_len = d + lag
+    tow_len += d + lag
     segs.append(S.Segment(S.LINE, geo.tow_speed, END_DISTANCE, segment_timeout(tow_len, geo.tow_speed, lim), 0.0,
                           tow_end[0], tow_end[1]))
     poses.append(tow_end)
