@@ -109,7 +109,7 @@ class DeliverySlot:
 
     point: Point              # the bundle is left here (inside the goal)
     heading: float            # the tow's heading through `point` (the car ends `lag` beyond it)
-    via: Point | None = None  # the car turns here onto `heading` (None: one straight tow from the bundle)
+    via: tuple[Point, ...] = ()  # the car turns at these points, the last onto `heading` (none: one straight tow)
     gap: float = math.inf     # nearest delivered object to the car's way in and out (m)
 
     @property
@@ -121,6 +121,12 @@ class DeliverySlot:
 # half a car width (0.065 m) plus an object radius (0.075 m) plus 6 cm of tracking (the straight tow
 # holds its line within ~2 cm, the chain's swing behind it takes the rest).
 DELIVERY_CLEAR = 0.2
+# Where a tow leaves its bundle: within LAND_ALONG of its slot along the tow line (calibration/README.md "Tow
+# per tail length": error up to 0.083 m with the ideal floor; paper_f2 under the `lab` profile, its first
+# delivery aimed radially at the far rim 0.225 m out, landed 0.32 m out: 0.095 m long) and LAND_ACROSS across
+# it; both inside the goal.
+LAND_ALONG = 0.10
+LAND_ACROSS = 0.05
 
 
 def tow_lag(geo: TowGeometry) -> float:
@@ -153,9 +159,10 @@ def delivery_slot(bundle: Point, goal: Point, delivered: tuple[Point, ...], lag:
     beyond it, so any straight tow from the bundle crosses the goal on one line; once a goal holds two or
     three objects no line from the next bundle keeps clear of them and each further delivery shoved the
     earlier ones out (issue 33's random family: 38 of 62 exits of delivered objects happened during a
-    tow, the towing car within 0.2 m). A tow may therefore turn once, at `via` outside the goal, onto a
-    free line; the straight run after that turn is long enough (`turn_run`) for the bundle to trail on
-    the new line within an object radius before it reaches the slot.
+    tow, the towing car within 0.2 m). A tow may therefore turn, at `via` outside the goal, onto a free
+    lane (once; twice when the bundle lies near the goal and its free lanes point back at it); the straight
+    run after the last turn is long enough (`turn_run`) for the bundle to trail on the lane within an
+    object radius before it reaches the slot, and every leg before it is longer than the lag.
 
     Preference among clear ways: one straight tow, then the slot farthest out (the goal fills from its rim
     inwards), then the smallest turn. Why the rim first: a lane
@@ -167,6 +174,9 @@ def delivery_slot(bundle: Point, goal: Point, delivered: tuple[Point, ...], lag:
     nudges an object; one driven through it shoves it out).
     """
     geo = geo or TowGeometry()
+    if not delivered:               # an empty goal: its centre, one straight tow (what the shipped scenarios run)
+        w = wind_end(bundle, heading_to(bundle, goal), geo.wind_radius)
+        return DeliverySlot(goal, heading_to(w, goal) if math.dist(w, goal) > 1e-6 else 0.0)
     rho_max = max(0.0, goal_radius - object_radius)
     slots: list[Point] = [goal]
     for rho in (0.5 * rho_max, rho_max):
@@ -174,15 +184,36 @@ def delivery_slot(bundle: Point, goal: Point, delivered: tuple[Point, ...], lag:
         slots += [(goal[0] + rho * math.cos(2 * math.pi * k / n), goal[1] + rho * math.sin(2 * math.pi * k / n))
                   for k in range(n)]
     best: tuple[tuple, DeliverySlot] | None = None
-    for p in slots:
+
+    def consider(p: Point, psi: float, vias: tuple[Point, ...], w: Point) -> bool:
+        nonlocal best
+        way = [w, *vias, (p[0] + lag * math.cos(psi), p[1] + lag * math.sin(psi))]
+        out = _unhook_way(way[-1], psi, geo)
+        gap = min((min(_poly_gap(q, way), _poly_gap(q, out)) for q in delivered), default=math.inf)
+        gap = min(gap, _poly_gap(p, out))                   # the car leaves its own delivery alone too
+        fence_bad = 0.0 if fence is None else fence.cost(np.vstack([_sample(way), _sample(out)]))
+        ok = gap >= clear - 1e-9 and fence_bad == 0.0
         rho = math.dist(p, goal)
-        cands: list[tuple[float, Point | None, Point]] = []
+        spread = min((math.dist(p, q) for q in delivered), default=1.0)
+        key = ((0, len(vias), -round(rho, 3), -round(min(spread, 1.0), 2), _turns(way, psi)) if ok
+               else (1, fence_bad > 0.0, -min(gap, clear), len(vias), round(rho, 3)))
+        if best is None or key < best[0]:
+            best = (key, DeliverySlot(p, psi, vias, gap))
+        return ok
+
+    lanes: list[tuple[Point, float]] = []
+    for p in slots:
         if math.dist(bundle, p) > geo.wind_radius + 1e-6:
             w = wind_end(bundle, heading_to(bundle, p), geo.wind_radius)
-            cands.append((heading_to(w, p), None, w))
+            psi = heading_to(w, p)
+            if _lands(p, psi, goal, goal_radius):
+                consider(p, psi, (), w)
         for k in range(24):
             psi = 2 * math.pi * k / 24
-            for s in (0.5, 0.8, 1.1, 1.4, 1.7):
+            if not _lands(p, psi, goal, goal_radius):
+                continue
+            lanes.append((p, psi))
+            for s in STAGE_RUNS:                            # one turn, at v, onto the lane
                 v = (p[0] - s * math.cos(psi), p[1] - s * math.sin(psi))
                 if math.dist(bundle, v) < lag + 0.1:          # the bundle trails straight before the turn
                     continue
@@ -190,34 +221,60 @@ def delivery_slot(bundle: Point, goal: Point, delivered: tuple[Point, ...], lag:
                 turn = abs(wrap(psi - heading_to(w, v)))
                 if turn > max_turn or s < turn_run(turn, lag, object_radius) or s < goal_radius + clear:
                     continue
-                cands.append((psi, v, w))
+                consider(p, psi, (v,), w)
                 break
-        for psi, v, w in cands:
-            way = _tow_way(w, v, p, psi, lag)
-            out = _unhook_way(way[-1], psi, geo)
-            gap = min((min(_poly_gap(q, way), _poly_gap(q, out)) for q in delivered), default=math.inf)
-            gap = min(gap, _poly_gap(p, out))                   # the car leaves its own delivery alone too
-            fence_bad = 0.0 if fence is None else fence.cost(np.vstack([_sample(way), _sample(out)]))
-            turn = 0.0 if v is None else abs(wrap(psi - heading_to(w, v)))
-            ok = gap >= clear - 1e-9 and fence_bad == 0.0
-            spread = min((math.dist(p, q) for q in delivered), default=1.0)
-            key = ((0, v is not None, -round(rho, 3), -round(min(spread, 1.0), 2), round(turn, 3)) if ok
-                   else (1, fence_bad > 0.0, -min(gap, clear), v is not None, round(rho, 3)))
-            if best is None or key < best[0]:
-                best = (key, DeliverySlot(p, psi, v, gap))
+    if best is not None and best[0][0] == 0:
+        return best[1]
+    # no clear way with one turn (a bundle near the goal whose free lanes point back at it): two turns,
+    # the first leg away and round, each leg long enough for the bundle to trail behind the car
+    for p, psi in lanes:
+        ux, uy = math.cos(psi), math.sin(psi)
+        found = False
+        for s in STAGE_RUNS:
+            v2 = (p[0] - s * ux, p[1] - s * uy)
+            for beta in (math.pi / 3, -math.pi / 3, math.pi / 2, -math.pi / 2, 2 * math.pi / 3, -2 * math.pi / 3):
+                if abs(beta) > max_turn + 1e-9 or s < turn_run(beta, lag, object_radius) or s < goal_radius + clear:
+                    continue
+                for leg in (lag + 0.1, 0.9, 1.2):
+                    h1 = psi - beta
+                    v1 = (v2[0] - leg * math.cos(h1), v2[1] - leg * math.sin(h1))
+                    if math.dist(bundle, v1) < lag + 0.1:
+                        continue
+                    w = wind_end(bundle, heading_to(bundle, v1), geo.wind_radius)
+                    if abs(wrap(h1 - heading_to(w, v1))) > max_turn:
+                        continue
+                    if consider(p, psi, (v1, v2), w):
+                        found = True
+                        break
+                if found:
+                    break
+            if found:
+                break
     assert best is not None
     return best[1]
+
+
+# Straight runs (m) onto a delivery lane that a turning tow tries, shortest first.
+STAGE_RUNS = (0.5, 0.8, 1.1, 1.4, 1.7)
+
+
+def _lands(p: Point, psi: float, goal: Point, goal_radius: float) -> bool:
+    """A tow along `psi` that leaves its bundle up to LAND_ALONG short or long of `p` (and LAND_ACROSS off
+    its line) still leaves it inside the goal."""
+    ux, uy = math.cos(psi), math.sin(psi)
+    return max(math.dist((p[0] + e * ux, p[1] + e * uy), goal) for e in (-LAND_ALONG, LAND_ALONG)) <= \
+        goal_radius - LAND_ACROSS
+
+
+def _turns(way: Sequence[Point], psi: float) -> float:
+    hs = [heading_to(a, b) for a, b in zip(way[:-1], way[1:], strict=True)]
+    return round(sum(abs(wrap(b - a)) for a, b in zip(hs[:-1], hs[1:], strict=True)), 3)
 
 
 def wind_end(bundle: Point, heading: float, radius: float) -> Point:
     """Where the transfer's CCW winding round `bundle` at `radius` leaves the car facing `heading` (its tow
     starts there: `radius` to the right of the bundle)."""
     return (bundle[0] + radius * math.sin(heading), bundle[1] - radius * math.cos(heading))
-
-
-def _tow_way(bundle: Point, via: Point | None, p: Point, psi: float, lag: float) -> list[Point]:
-    end = (p[0] + lag * math.cos(psi), p[1] + lag * math.sin(psi))
-    return [bundle, end] if via is None else [bundle, via, end]
 
 
 def _unhook_way(end: Point, psi: float, geo: TowGeometry) -> list[Point]:
@@ -284,10 +341,10 @@ def _seg_pose(segs: list[S.Segment], poses: list[Pose], phases: list[str], pose:
 
 def transfer(robot: Pose, bundle: Point, goal: Point, script_id: int, lim: CarLimits | None = None,
              geo: TowGeometry | None = None, target: int = -1, clear: Clearance | None = None,
-             keep_out: tuple[tuple[float, float, float], ...] = (), via: Point | None = None) -> Compiled:
+             keep_out: tuple[tuple[float, float, float], ...] = (), via: Sequence[Point] = ()) -> Compiled:
     """TRANSFER by one car (hil/README "Hook" recipe): hook, tow to `goal`, unhook and drive off (its end
     also off the discs `keep_out`: where another car will tow after it). With `via` (a DeliverySlot's) the
-    tow runs to `via` first and turns there onto the line into `goal`.
+    tow runs through the points `via` first and turns at the last onto the line into `goal`.
 
     u-: Dubins to a point `lead_in` before the wind circle, then straight onto it (the tail lies
     straight behind the car). Hook: arm, circle the bundle CCW at `wind_radius` until the end buckles
@@ -297,7 +354,7 @@ def transfer(robot: Pose, bundle: Point, goal: Point, script_id: int, lim: CarLi
     """
     lim, geo = lim or CarLimits(), geo or TowGeometry()
     r = geo.wind_radius
-    aim = via if via is not None else goal
+    aim = via[0] if via else goal
     th = heading_to(bundle, aim) if math.dist(bundle, aim) > 1e-6 else robot[2]
     wrap_angle = TWO_PI + geo.hook_extra
     phi0 = th - math.pi / 2 - geo.hook_extra           # start angle on the circle (CCW winding)
@@ -352,12 +409,12 @@ def transfer(robot: Pose, bundle: Point, goal: Point, script_id: int, lim: CarLi
     phases.append("hook")
     lag = tow_lag(geo)
     tow_len = 0.0
-    if via is not None:
-        d1 = math.dist(pose[:2], via)
-        h1 = heading_to(pose[:2], via) if d1 > 1e-6 else th
+    for v in via:
+        d1 = math.dist(pose[:2], v)
+        h1 = heading_to(pose[:2], v) if d1 > 1e-6 else th
         segs.append(S.Segment(S.LINE, geo.tow_speed, END_DISTANCE, segment_timeout(d1, geo.tow_speed, lim), 0.0,
-                              via[0], via[1]))
-        pose = (via[0], via[1], h1)
+                              v[0], v[1]))
+        pose = (v[0], v[1], h1)
         poses.append(pose)
         phases.append("tow")
         tow_len += d1

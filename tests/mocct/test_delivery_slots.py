@@ -107,29 +107,33 @@ def test_the_old_straight_tow_through_the_goal_shoves_the_earlier_ones() -> None
     for b in BUNDLES:
         old.append(_old_delivery_point(b, GOAL, tuple(old), LAG))
     slots = _fill(BUNDLES)
-    assert worst(old, [None] * len(old)) < 0.065 + 0.075
+    assert worst(old, [()] * len(old)) < 0.065 + 0.075
     assert worst([s.point for s in slots], [s.via for s in slots]) >= 0.065 + 0.075
 
 
 def test_a_turned_tow_runs_straight_long_enough_for_the_bundle_to_trail_on_its_line() -> None:
     slots = _fill(BUNDLES)
-    turned = [(b, s) for b, s in zip(BUNDLES, slots, strict=True) if s.via is not None]
+    turned = [(b, s) for b, s in zip(BUNDLES, slots, strict=True) if s.via]
     assert turned, "this goal needs at least one tow that turns onto a free lane"
     for b, s in turned:
-        turn = abs(wrap(s.heading - R.heading_to(b, s.via)))
-        run = math.dist(s.via, s.point)
+        w = R.wind_end(b, R.heading_to(b, s.via[0]), GEO.wind_radius)   # the tow starts where the winding ends
+        way = [w, *s.via]
+        turn = abs(wrap(s.heading - R.heading_to(way[-2], way[-1])))    # the last turn, onto the lane
+        run = math.dist(s.via[-1], s.point)
         assert turn <= 2 * math.pi / 3 + 1e-9
         assert run >= R.turn_run(turn, LAG, 0.075) - 1e-9
-        assert math.dist(b, s.via) >= LAG                 # the bundle trails straight when the car turns
+        for a, c in zip(way[:-1], way[1:], strict=True):
+            assert math.dist(a, c) >= LAG                 # the bundle trails straight behind at every turn
         # tractrix: after that run the bundle's offset off the new line is within an object radius
         a = 2 * math.atan(math.tan(turn / 2) * math.exp(-(run + LAG) / LAG))
         assert LAG * math.sin(a) <= 0.075 + 1e-9
     comp = R.transfer((-2.0, 0.0, 0.0), turned[0][0], turned[0][1].point, 1, FS.CarLimits(), GEO,
                       via=turned[0][1].via)
     tows = [seg for seg, ph in zip(comp.script.segments, comp.phases, strict=True) if ph == "tow"]
-    assert len(tows) == 2                              # to the turn, then along the lane
-    assert math.dist((tows[0].x, tows[0].y), turned[0][1].via) < 1e-3
-    end = (tows[1].x, tows[1].y)
+    assert len(tows) == len(turned[0][1].via) + 1      # to each turn, then along the lane
+    for seg, v in zip(tows, turned[0][1].via, strict=False):
+        assert math.dist((seg.x, seg.y), v) < 1e-3
+    end = (tows[-1].x, tows[-1].y)
     lane = turned[0][1]
     assert math.dist(end, (lane.point[0] + LAG * math.cos(lane.heading), lane.point[1] + LAG * math.sin(lane.heading))) < 1e-3
 
