@@ -210,30 +210,48 @@ class _Step:
         g = replace(geo, wind_radius=radius, tail_length=ctx.tail_length.get(car, geo.tail_length))
         goal = (float(a.path[-1][0]), float(a.path[-1][1]))
         same = [b for b in self.acts if b.op.lower() == "transfer" and len(b.robots) == 1 and b.to_site == a.to_site]
-        # a slot in the goal with a way in and out clear of what an earlier step delivered there (and, for
-        # the second of two cars towing into one goal in this step, of the first one's slot)
         rad = (ctx.goal_radius or {}).get(a.to_site, 0.30)
         there = tuple(p for o, p in ctx.objects.items() if o not in a.objects and math.dist(p, goal) < rad + 0.05)
-        fence = ctx.keep_inside()
-        order = same if len(same) == 2 else [a]
-        slot = R.DeliverySlot(goal, 0.0)
-        for b in order[: order.index(a) + 1]:
-            gb = replace(g, tail_length=ctx.tail_length.get(b.robots[0], geo.tail_length))
-            slot = R.delivery_slot(_centre_of(b, ctx), goal, there, R.tow_lag(gb), rad, ctx.object_radius,
-                                   fence=fence, geo=gb)
-            there += (slot.point,)
-        goal = slot.point
+        second: list[Point] = []            # the second car's tow, when two cars tow into this goal in turn
+        via: tuple[Point, ...] = ()
+        if len(same) == 2 and not there:
+            # an empty goal, two cars: the second passes the first object instead of ramming it
+            c2, g2 = _centre_of(same[1], ctx), goal
+            ref = R.heading_to(c2, goal)    # offsets across the second car's line
+            sd = geo.deliver_offset * (1.0 if same.index(a) == 0 else -1.0)
+            goal = (goal[0] - sd * math.sin(ref), goal[1] + sd * math.cos(ref))
+            second = [c2, g2]
+        else:
+            # a slot in the goal whose way in and out keeps clear of what an earlier step delivered there
+            # (and, for the second of two cars towing into it in this step, of the first one's slot)
+            # ... inside the fence and off the other cars where they stand (a car parked after its delivery)
+            fence = ctx.keep_inside(tuple((c[0], c[1], 0.4) for r, c in self.cur.items() if r not in
+                                          {b.robots[0] for b in (same if len(same) == 2 else [a])}))
+            slots: list[R.DeliverySlot] = []
+            for b in (same if len(same) == 2 else [a]):
+                gb = replace(geo, tail_length=ctx.tail_length.get(b.robots[0], geo.tail_length))
+                cb = _centre_of(b, ctx)
+                gb = replace(gb, wind_radius=bundle_circle([cb], ctx.object_radius, geo)[1]) if b is not a else g
+                slots.append(R.delivery_slot(cb, goal, there + tuple(sl.point for sl in slots), R.tow_lag(gb), rad,
+                                             ctx.object_radius, fence=fence, geo=gb))
+            mine = slots[same.index(a)] if len(same) == 2 else slots[0]
+            goal, via = mine.point, mine.via
+            if len(same) == 2:
+                s2 = slots[1]
+                lag2 = R.tow_lag(replace(geo, tail_length=ctx.tail_length.get(same[1].robots[0], geo.tail_length)))
+                second = [_centre_of(same[1], ctx), *s2.via,
+                          (s2.point[0] + lag2 * math.cos(s2.heading), s2.point[1] + lag2 * math.sin(s2.heading))]
         keep: tuple[tuple[float, float, float], ...] = ()
         if len(same) == 2 and same.index(a) == 0:
-            # the first car parks while the second still tows into the goal: off that tow line (a car
+            # the first car parks while the second still tows into the goal: off that tow's way (a car
             # parked on it was rammed and both stalled for the rest of the run, random instance seed 2)
-            c2, g2 = _centre_of(same[1], ctx), (float(a.path[-1][0]), float(a.path[-1][1]))
-            n = max(2, int(math.dist(c2, g2) / 0.15) + 1)
-            keep = tuple((c2[0] + (g2[0] - c2[0]) * t, c2[1] + (g2[1] - c2[1]) * t, TOW_LANE)
-                         for t in (k / (n - 1) for k in range(n)))
+            for p0, p1 in zip(second[:-1], second[1:], strict=True):
+                n = max(2, int(math.dist(p0, p1) / 0.15) + 1)
+                keep += tuple((p0[0] + (p1[0] - p0[0]) * t, p0[1] + (p1[1] - p0[1]) * t, TOW_LANE)
+                              for t in (k / (n - 1) for k in range(n)))
         comp = R.transfer(self.cur[car], centre, goal, self.new_id(), self.lim, g, target=self.tag(a),
                           clear=_clearance(ctx, a.objects, [self.cur[r] for r in self.cur if r != car]),
-                          keep_out=keep, via=slot.via)
+                          keep_out=keep, via=via)
         if len(same) != 2:
             return [CompiledAction(a.op.lower(), {car: comp}, None)]
         hook, deliver = _split_at_tow(comp, self.new_id())

@@ -302,9 +302,32 @@ def _sample(way: Sequence[Point], step: float = 0.1) -> np.ndarray:
 
 
 def delivery_point(bundle: Point, goal: Point, delivered: tuple[Point, ...], lag: float,
-                   clear: float = DELIVERY_CLEAR, reach: float = 0.22) -> Point:
-    """The slot point of `delivery_slot` (kept for callers that tow in one straight line)."""
-    return delivery_slot(bundle, goal, delivered, lag, clear=clear, object_radius=max(0.0, 0.30 - reach)).point
+                   clear: float = 0.2, reach: float = 0.22) -> Point:
+    """Where to tow a bundle into a goal that already holds `delivered` objects: the goal centre, or the
+    point at most `reach` across the tow line from it whose tow keeps the car `clear` of them.
+
+    Why: the tow drives the car straight through its delivery point and `lag` beyond it; aimed at the
+    centre again, the second delivery into a goal shoves the first one out (paper_f3, issue 33: o2 out
+    of g1 by 0.5 m when o5 came in, o9 out of g3 when o7 did). `clear` is half a car width (0.065 m) plus
+    an object radius (0.075 m) plus 6 cm of tracking. The fleet now uses `delivery_slot` (a way in and out,
+    with turns when no straight tow is clear); this straight-tow rule is kept for callers that need it."""
+    if not delivered:
+        return goal
+    th = heading_to(bundle, goal) if math.dist(bundle, goal) > 1e-6 else 0.0
+    nx, ny = -math.sin(th), math.cos(th)
+    best: tuple[float, Point] | None = None
+    for d in (0.0, 0.05, 0.1, 0.13, 0.16, 0.19, reach):
+        for sgn in (1.0, -1.0):
+            p = (goal[0] + sgn * d * nx, goal[1] + sgn * d * ny)
+            h = heading_to(bundle, p)                  # the car drives at p and on past it (transfer's tow)
+            end = (p[0] + lag * math.cos(h), p[1] + lag * math.sin(h))
+            gap = min(_seg_gap(q, bundle, end) for q in delivered)
+            if gap >= clear:
+                return p
+            if best is None or gap > best[0] + 1e-9:
+                best = (gap, p)
+    assert best is not None
+    return best[1]
 
 
 def _seg_gap(p: Point, a: Point, b: Point) -> float:
