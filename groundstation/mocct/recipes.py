@@ -153,7 +153,7 @@ def delivery_slot(bundle: Point, goal: Point, delivered: tuple[Point, ...], lag:
     inside the goal (its centre at most goal_radius - object_radius from the goal's, so the bundle lies
     wholly inside and lands within an object radius of it) whose tow keeps the car `clear` of every
     delivered object on its way in (the bundle's line and the car `lag` beyond the slot) and out (the
-    unhook: reverse, half a circle at lock, drive off), inside `fence`.
+    unhook: reverse, half a circle at lock, drive off), inside `fence` and off the discs it avoids (cars).
 
     Why: the tow drives the car straight through its delivery point and `lag` (0.55 m with a 1 m tail)
     beyond it, so any straight tow from the bundle crosses the goal on one line; once a goal holds two or
@@ -184,6 +184,7 @@ def delivery_slot(bundle: Point, goal: Point, delivered: tuple[Point, ...], lag:
         slots += [(goal[0] + rho * math.cos(2 * math.pi * k / n), goal[1] + rho * math.sin(2 * math.pi * k / n))
                   for k in range(n)]
     best: tuple[tuple, DeliverySlot] | None = None
+    walls = replace(fence, avoid=()) if fence is not None else None
 
     def consider(p: Point, psi: float, vias: tuple[Point, ...], w: Point) -> bool:
         nonlocal best
@@ -191,12 +192,15 @@ def delivery_slot(bundle: Point, goal: Point, delivered: tuple[Point, ...], lag:
         out = _unhook_way(way[-1], psi, geo)
         gap = min((min(_poly_gap(q, way), _poly_gap(q, out)) for q in delivered), default=math.inf)
         gap = min(gap, _poly_gap(p, out))                   # the car leaves its own delivery alone too
-        fence_bad = 0.0 if fence is None else fence.cost(np.vstack([_sample(way), _sample(out)]))
-        ok = gap >= clear - 1e-9 and fence_bad == 0.0
+        pts = np.vstack([_sample(way), _sample(out)])
+        wall_bad = 0.0 if fence is None else walls.cost(pts)
+        disc_bad = 0.0 if fence is None else fence.cost(pts) - wall_bad      # the discs `fence` avoids (cars)
+        ok = gap >= clear - 1e-9 and wall_bad == 0.0 and disc_bad <= 1e-9
         rho = math.dist(p, goal)
         spread = min((math.dist(p, q) for q in delivered), default=1.0)
+        # the fence first (leaving it stops the car), then the delivered objects, then the cars' discs
         key = ((0, len(vias), -round(rho, 3), -round(min(spread, 1.0), 2), _turns(way, psi)) if ok
-               else (1, fence_bad > 0.0, -min(gap, clear), len(vias), round(rho, 3)))
+               else (1, wall_bad > 0.0, -round(min(gap, clear), 3), round(disc_bad, 2), len(vias), round(rho, 3)))
         if best is None or key < best[0]:
             best = (key, DeliverySlot(p, psi, vias, gap))
         return ok

@@ -68,29 +68,9 @@ def test_tows_into_one_goal_keep_clear_of_the_earlier_ones() -> None:
         assert _gap(_car_path(comp, start), [t.point for t in slots[:k]]) >= min(s.gap, R.DELIVERY_CLEAR) - 0.02
 
 
-def _old_delivery_point(bundle, goal, delivered, lag, clear=0.2, reach=0.22):
-    """recipes.delivery_point before the slots (issue 33, session 11): the goal centre, or a point at most
-    `reach` across the tow line whose straight tow keeps `clear` of what is there; else the least bad."""
-    if not delivered:
-        return goal
-    th = R.heading_to(bundle, goal)
-    nx, ny = -math.sin(th), math.cos(th)
-    best = None
-    for d in (0.0, 0.05, 0.1, 0.13, 0.16, 0.19, reach):
-        for sgn in (1.0, -1.0):
-            p = (goal[0] + sgn * d * nx, goal[1] + sgn * d * ny)
-            h = R.heading_to(bundle, p)
-            end = (p[0] + lag * math.cos(h), p[1] + lag * math.sin(h))
-            gap = min(R._seg_gap(q, bundle, end) for q in delivered)
-            if gap >= clear:
-                return p
-            if best is None or gap > best[0]:
-                best = (gap, p)
-    return best[1]
-
-
 def test_the_old_straight_tow_through_the_goal_shoves_the_earlier_ones() -> None:
-    # what the tow did before: straight from the bundle through a point shifted <= 0.22 m across its line;
+    # what the tow did before (recipes.delivery_point, kept): straight from the bundle through a point
+    # shifted <= 0.22 m across its line;
     # compiled, the cars' tows and unhooks run over what is already there (a car centre within 0.14 m of
     # an object centre touches it), the slots' do not
     lim = FS.CarLimits()
@@ -105,7 +85,7 @@ def test_the_old_straight_tow_through_the_goal_shoves_the_earlier_ones() -> None
 
     old: list[tuple[float, float]] = []
     for b in BUNDLES:
-        old.append(_old_delivery_point(b, GOAL, tuple(old), LAG))
+        old.append(R.delivery_point(b, GOAL, tuple(old), LAG))
     slots = _fill(BUNDLES)
     assert worst(old, [()] * len(old)) < 0.065 + 0.075
     assert worst([s.point for s in slots], [s.via for s in slots]) >= 0.065 + 0.075
