@@ -48,6 +48,7 @@ class Outcome:
     primitives_executed: int = 0
     failures: int = 0
     replans: int = 0
+    ineffective: int = 0      # primitives that moved the object less than their model allows (not re-sent as they were)
     history: list[dict[str, Any]] = field(default_factory=list)
     primitives: list[str] = field(default_factory=list)   # names of the primitives run, in order
 
@@ -201,6 +202,7 @@ class SingleObjectExecutive(RunExecutive):
         self._job: Job | None = None
         self._idle_since: float | None = None
         self._current: Any = None
+        self._to_judge: Any = None               # the last primitive that ran, not yet compared with its model
         self._faults_before = 0
         self._link_lost_seen = False
         self._resync: Resync | None = None
@@ -249,6 +251,7 @@ class SingleObjectExecutive(RunExecutive):
         if self.out.primitives_executed >= self.cfg.max_primitives:
             self.finish(now, False, f"{self.cfg.max_primitives} primitives executed without reaching the goal")
             return self.out
+        self._judge_last(now, obj_pose)
         replans_before = getattr(self.planner, "replans", 0)
         step = self.planner.next_step(obj_pose, car_pose)
         self.out.replans += getattr(self.planner, "replans", 0) - replans_before
@@ -266,6 +269,22 @@ class SingleObjectExecutive(RunExecutive):
                    object_before=list(obj_pose), predicted=list(step.object_after),
                    segments=len(compiled.script.segments))
         return self.out
+
+    def _judge_last(self, now: float, obj_pose: Pose) -> None:
+        """The last primitive against its model, once the object is at rest: one that moved it less than the
+        model allows (`Planner.judge`: short by more than 2 σ of the primitive along the predicted
+        displacement) is logged as `primitive_ineffective` and is not sent again unchanged from here (the
+        planner replans from the observed state without it: another φ, the other sense or primitive)."""
+        step, self._to_judge = self._to_judge, None
+        judge = getattr(self.planner, "judge", None)
+        if step is None or judge is None:
+            return
+        verdict = judge(step, obj_pose)
+        if verdict is not None:
+            self.out.ineffective += 1
+            self.event(now, "primitive_ineffective", car=self.car, primitive=step.name, phi=step.phi,
+                       rotation=step.rotation, object_before=list(step.object_before), object_now=list(obj_pose),
+                       **{k: round(v, 4) if isinstance(v, float) else v for k, v in verdict.items()})
 
     def _clearance(self, obj_pose: Pose, motion: Any) -> V.Clearance:
         return u_minus_clearance(self.sc, obj_pose, motion)
@@ -297,6 +316,7 @@ class SingleObjectExecutive(RunExecutive):
             self._job = None
             self.state, self._resync = "resync", Resync(session, now)
             return
+        self._to_judge = step                    # against its model once the object is at rest (_judge_last)
         if job.state == "finished":
             self.out.failures = 0
         else:

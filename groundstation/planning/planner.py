@@ -229,6 +229,8 @@ class Planner:
         self.current: SinglePlan | None = None
         self._first: tuple[Tree, SinglePlan] | None = None
         self._k = 0
+        self.avoided: list[Avoided] = []     # steps that moved the object less than their model predicts
+        self._avoid_pending = False          # the next next_step replans afresh without them
 
     @property
     def model(self) -> Model:
@@ -268,6 +270,7 @@ class Planner:
             self.tree, self.current = self._first
         self._k = 0
         self.replans = 0
+        self.avoided, self._avoid_pending = [], False
 
     def search(self, weights: Weights) -> SinglePlan:
         """Re-run SEARCH_PHASE on the built tree with other preferences (Figure 3.9's experiment)."""
@@ -285,13 +288,89 @@ class Planner:
     def _best(self, tree: Tree, weights: Weights, root: int = 0, allowed: np.ndarray | None = None) -> SearchResult | None:
         """SEARCH_PHASE, then (with `simplify`) the path shortened by re-propagated shortcuts."""
         s = self.s
+        avoid = self._avoided_children(tree, root)
+        if avoid is not None:
+            allowed = ~avoid if allowed is None else allowed & ~avoid[: allowed.size]
         res = search(tree, s.goal, weights, root=root, allowed=allowed)
         if res is not None and self.simplify and len(res.path) > 2:
             # its own draws, seeded by the plan's seed and alpha: a search does not depend on the ones before
             rng = np.random.default_rng([s.seed, 29, root, *(int(round(v * 1e9)) for v in
                                                              (weights.time, weights.accuracy, weights.safety))])
-            res = simplify_path(tree, res, s.ws, s.model, s.cfg, s.goal, weights, rng)
+            short = simplify_path(tree, res, s.ws, s.model, s.cfg, s.goal, weights, rng)
+            # a shortcut from the root may bring back a step that moved nothing: keep the searched path then
+            if avoid is None or not self._is_avoided(tree, int(short.path[1]), root):
+                res = short
         return res
+
+    # ------------------------------------------------------------------------ ineffective steps
+    def judge(self, step: PlanStep, observed: Pose) -> dict | None:
+        """After `step` ran: None when the object moved as its model allows, else what fell short (and the
+        step is avoided: the next `next_step` replans from the observed state without it).
+
+        Why: in paper_stuck_corner under the `lab` HIL the object did not move for 27 strikes while the
+        replanning planner handed out the same strike (φ 4.53-4.58 rad) again and again: the model says
+        that strike carries the object 0.8 m, the chain never reached it, and nothing told the planner.
+        Test: the observed travel along the predicted displacement is shorter than predicted by more than
+        AVOID_SIGMAS of the primitive's own σ along that direction (its covariance, not a fixed distance)."""
+        r = shortfall(self.s.model, step, observed)
+        if r is None or r["short"] <= AVOID_SIGMAS * r["sigma"]:
+            return None
+        prim = self.s.model.primitive(step.name)
+        sense = -1 if step.rotation == "cw" else 1
+        radius, dphi = same_step_tolerance(prim, sense, step.param)
+        av = Avoided(at=_pose(observed), name=step.name, sense=sense, phi=float(step.phi), radius=radius, dphi=dphi)
+        self.avoided.append(av)
+        self._avoid_pending = True
+        return {**r, "radius": radius, "dphi": dphi, "avoided_here": len(self._avoided_at(np.asarray(observed)))}
+
+    def _avoided_at(self, obs: np.ndarray) -> list[Avoided]:
+        return [a for a in self.avoided if math.hypot(obs[0] - a.at[0], obs[1] - a.at[1]) <= a.radius]
+
+    def _matches(self, av: list[Avoided], name: str, sense: int, phi: float) -> bool:
+        return any(a.name == name and a.sense == sense and abs(_wrap(phi - a.phi)) < a.dphi for a in av)
+
+    def _is_avoided(self, tree: Tree, node: int, root: int) -> bool:
+        a = tree.actions[int(tree.action[node])]
+        return self._matches(self._avoided_at(tree.state[root]), a.primitive.name, a.sense, float(tree.phi[node]))
+
+    def _avoided_children(self, tree: Tree, root: int) -> np.ndarray | None:
+        """Mask of the subtrees under `root`'s children that repeat an avoided step from there (None: none)."""
+        av = self._avoided_at(tree.state[root])
+        if not av:
+            return None
+        n = tree.n
+        kids = np.flatnonzero(tree.parent[:n] == root)
+        bad = [int(k) for k in kids if self._matches(av, tree.actions[int(tree.action[k])].primitive.name,
+                                                      tree.actions[int(tree.action[k])].sense, float(tree.phi[k]))]
+        if not bad:
+            return None
+        mask = np.zeros(n, bool)
+        mask[bad] = True
+        for level in tree.children_order()[tree.depth[root] + 2:]:
+            mask[level] |= mask[tree.parent[level]]
+        return mask
+
+    def _changed(self, step: PlanStep, obs: np.ndarray, robot: np.ndarray) -> PlanStep:
+        """`step` if it is not an avoided one from here; else the same primitive turned by multiples of the
+        avoided window (either side), then the other sense, the first whose object path, car and chain fit.
+        Why: when no tree offers another first move, the step must still not go out unchanged."""
+        av = self._avoided_at(obs)
+        sense = -1 if step.rotation == "cw" else 1
+        if not self._matches(av, step.name, sense, step.phi):
+            return step
+        prim = self.s.model.primitive(step.name)
+        _, dphi = same_step_tolerance(prim, sense, step.param)
+        senses = [sense] + ([-sense] if any(a.primitive is prim and a.sense == -sense for a in self.s.actions) else [])
+        for k in range(int(math.pi / dphi) + 1):          # the smallest change first
+            for sn in senses:
+                for sign in (1, -1):
+                    phi = float(np.mod(step.phi + sign * k * dphi, TWO_PI))
+                    if self._matches(av, step.name, sn, phi):
+                        continue
+                    cand = self._aimed(step, obs, robot, phi, sn)
+                    if self._clear(cand):
+                        return cand
+        return step
 
     def _extract(self, tree: Tree, res: SearchResult, dt: float) -> SinglePlan:
         s = self.s
@@ -353,10 +432,17 @@ class Planner:
         if self.s.variant == "adjustable+replanning":
             off = self._k < len(steps) and _pose_error(obs, steps[self._k].object_before) > self.s.replan_threshold
             unfinished = self._k >= len(steps) and not _at_goal(obs, self.s.goal)
-            if (off or unfinished) and self.replans < self.max_replans:
+            if self._avoid_pending:
+                # the last step moved the object less than its model allows (judge): plan afresh from here,
+                # its subtree left out (the replan budget does not stop this: the old plan would repeat it)
+                self.replans += 1
+                self._replan(obs, np.asarray(robot_pose, float), fresh=True)
+                steps = self.current.steps
+            elif (off or unfinished) and self.replans < self.max_replans:
                 self.replans += 1
                 self._replan(obs, np.asarray(robot_pose, float))
                 steps = self.current.steps
+        self._avoid_pending = False
         if self._k >= len(steps):
             return None
         robot = np.asarray(robot_pose, float)
@@ -374,7 +460,7 @@ class Planner:
                 return None
             step = self._rebase(self.current.steps[self._k], obs, robot)
             self._k += 1
-        return step
+        return self._changed(step, obs, robot) if self.avoided else step
 
     def _clear(self, step: PlanStep) -> bool:
         """The step's nominal object transition keeps the tree's clearance from obstacles ..."""
@@ -404,6 +490,13 @@ class Planner:
             tgt = aim - obs[:2]
             if np.hypot(*tgt) > 1e-6:
                 phi = float(np.mod(math.atan2(tgt[1], tgt[0]) - math.atan2(mu[1], mu[0]), TWO_PI))
+        return self._aimed(step, obs, robot, phi, sense)
+
+    def _aimed(self, step: PlanStep, obs: np.ndarray, robot: np.ndarray, phi: float, sense: int) -> PlanStep:
+        """`step` from the observed object with push direction `phi` and sense `sense` (geometry, prediction)."""
+        s = self.s
+        prim = s.model.primitive(step.name)
+        slide = s.cfg.wall_slide and prim.motion in walls.THROWN
         before = _pose(obs)
         disp = prim.nominal(np.array([step.param]), sense)[0]
         c, sn = math.cos(phi), math.sin(phi)
@@ -417,7 +510,7 @@ class Planner:
                                       s.model.robot.turning_radius)[0])
         duration = step.duration + (nav_len - step.navigation_length) / s.model.robot.nav_speed
         start = prim.start_pose(np.asarray(before)[None], np.array([phi]), np.array([sense]))[0]
-        return replace(step, phi=phi, object_before=before, object_after=after,
+        return replace(step, phi=phi, rotation="cw" if sense < 0 else "ccw", object_before=before, object_after=after,
                        robot_approach_pose=motion.approach_pose, robot_start_pose=_pose(start),
                        robot_end_pose=motion.end_pose, navigation=nav, motion=motion, duration=duration,
                        navigation_length=nav_len)
@@ -454,6 +547,67 @@ class Planner:
 
 
 STUCK_RADIUS = 0.02     # m (heading weighted): a replan from within this of the last one is "stuck"
+# A step fell short when the object's travel along the predicted displacement is short of it by more than
+# this many of the primitive's σ along that direction (one-sided: 2.3 % of the model's own outcomes), and two
+# steps are "the same" when their predicted landing points are within this many lateral σ of each other.
+AVOID_SIGMAS = 2.0
+
+
+@dataclass(frozen=True)
+class Avoided:
+    """A step that moved the object less than its model predicts: not to be sent again unchanged from
+    within `radius` of `at` (same primitive and sense, push direction within `dphi` of `phi`)."""
+
+    at: Pose
+    name: str
+    sense: int
+    phi: float
+    radius: float       # m
+    dphi: float         # rad
+
+
+def _cov_xy(prim, sense: int) -> np.ndarray:
+    """The primitive's (x, y) displacement covariance in its frame (m²), mirrored for `sense`."""
+    cov = np.array(prim.cov, float)[:2, :2]
+    if prim.kind == "table" and prim.table is not None and not cov.any():
+        cov = np.cov(np.asarray(prim.table, float)[:, :2].T)
+    if sense != prim.measured_sense:
+        cov = cov * np.array([[1.0, -1.0], [-1.0, 1.0]])
+    return cov
+
+
+def same_step_tolerance(prim, sense: int, param: float) -> tuple[float, float]:
+    """(radius m, dphi rad) within which a step of `prim` is the same step: AVOID_SIGMAS of the model's
+    lateral σ (across the mean displacement), as a start offset and as the turn of the landing point."""
+    mu = prim.nominal(np.array([param]), sense)[0, :2]
+    length = float(np.hypot(*mu))
+    if length < 1e-6:
+        return STUCK_RADIUS, math.pi
+    n = np.array([-mu[1], mu[0]]) / length
+    lat = float(np.sqrt(max(n @ _cov_xy(prim, sense) @ n, 0.0)))
+    dphi = min(AVOID_SIGMAS * lat / length, math.pi)
+    return max(AVOID_SIGMAS * lat, STUCK_RADIUS), max(dphi, math.radians(1.0))
+
+
+def shortfall(model: Model, step: PlanStep, observed: Pose) -> dict | None:
+    """How far the object's observed travel fell short of the step's predicted displacement, along it,
+    with the primitive's σ in that direction (its covariance rotated by φ); None for a step predicted
+    not to move the object."""
+    b = np.asarray(step.object_before, float)[:2]
+    pred = np.asarray(step.object_after, float)[:2] - b
+    length = float(np.hypot(*pred))
+    if length < 1e-6:
+        return None
+    u = pred / length
+    seen = np.asarray(observed, float)[:2] - b
+    prim = model.primitive(step.name)
+    c, sn = math.cos(step.phi), math.sin(step.phi)
+    rot = np.array([[c, -sn], [sn, c]])
+    cov = rot @ _cov_xy(prim, -1 if step.rotation == "cw" else 1) @ rot.T
+    sigma = float(np.sqrt(max(u @ cov @ u, 0.0)))
+    along = float(seen @ u)
+    return {"predicted": length, "moved": float(np.hypot(*seen)), "along": along, "short": length - along,
+            "sigma": sigma}
 
 
 def plan_single(scenario: Scenario, *, seed: int | None = None, nodes: int | None = None,
@@ -474,6 +628,10 @@ def _pose_error(a: np.ndarray, b: Pose, w: float = 0.15) -> float:
     return float(math.hypot(a[0] - b[0], a[1] - b[1]) + w * dth)
 
 
+def _wrap(a: float) -> float:
+    return (a + math.pi) % TWO_PI - math.pi
+
+
 def _at_goal(obs: np.ndarray, goal: GoalRegion) -> bool:
     ok = math.hypot(obs[0] - goal.position[0], obs[1] - goal.position[1]) <= goal.radius
     if goal.heading is not None:
@@ -481,5 +639,5 @@ def _at_goal(obs: np.ndarray, goal: GoalRegion) -> bool:
     return bool(ok)
 
 
-__all__ = ["Planner", "PlanStep", "SinglePlan", "PlanCosts", "plan_single", "Weights", "GoalRegion",
+__all__ = ["Planner", "PlanStep", "Avoided", "shortfall", "same_step_tolerance", "AVOID_SIGMAS", "SinglePlan", "PlanCosts", "plan_single", "Weights", "GoalRegion",
            "TIME_SCALE"]
