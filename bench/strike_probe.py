@@ -25,7 +25,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
-def probe(sc_name: str, prim_name: str, phi: float, sense: int, seed: int, obj=None, robot=None) -> dict:
+def probe(sc_name: str, prim_name: str, phi: float, sense: int, seed: int, obj=None, robot=None,
+          no_obstacles: bool = False) -> dict:
     from groundstation.executive import compile_motion
     from groundstation.fleet.scripts import CarLimits
     from groundstation.planning import walls
@@ -44,6 +45,8 @@ def probe(sc_name: str, prim_name: str, phi: float, sense: int, seed: int, obj=N
     if robot is not None:
         r = replace(r, pose=tuple(robot))
     sc = replace(sc, objects=(o, *sc.objects[1:]), robots=(r, *sc.robots[1:]))
+    if no_obstacles:                       # the same strike in the open: what the walls take from it
+        sc = replace(sc, arena=replace(sc.arena, obstacles=()))
     model = load_model(sc.planner.model, tail_length=r.tail.length, object_radius=o.size)
     prim = model.primitive(prim_name)
     before = np.asarray(o.pose, float)
@@ -60,6 +63,32 @@ def probe(sc_name: str, prim_name: str, phi: float, sense: int, seed: int, obj=N
     comp = compile_motion(sc, rm, r.pose, tuple(before), 1, CarLimits(turning_radius=model.robot.turning_radius),
                           -1)
     car = InProcessCar(w, r.id, target=o.id)
+    # the chain's contact with a block before the object first moves (the strike's sweep, not the u-)
+    ws = Workspace.from_arena(sc.arena)
+    seen = {"hit_t": None, "touch_before": 0, "touch_after": 0, "n": 0}
+    tick = car.tick
+
+    def watched() -> None:
+        tick()
+        seen["n"] += 1
+        if seen["n"] % 2:
+            return
+        vx, vy, _ = w.velocities()[o.id]
+        cx, cy, ch = w.poses()[r.id]
+        rv = w.velocities()[r.id]
+        if seen.get("fast_h") is None and math.hypot(rv[0], rv[1]) > 1.2:
+            seen["fast_h"], seen["h"] = ch, ch
+        if seen.get("h") is not None and seen["hit_t"] is None:
+            seen["turn"] = seen.get("turn", 0.0) + ((ch - seen["h"] + math.pi) % (2 * math.pi) - math.pi)
+            seen["h"] = ch
+        if seen["hit_t"] is None and math.hypot(vx, vy) > 0.05:
+            seen["hit_t"] = car.now
+        pts = np.asarray(w.chain(r.id), float)
+        touch = ws.has_obstacles and (~ws.points_free(pts, 0.02, walls=False)).any()
+        key = "touch_before" if seen["hit_t"] is None else "touch_after"
+        seen[key] += int(touch)
+
+    car.tick = watched
     res = car.run(comp.script, max_time=60.0)
     t_stop = car.now + 4.0
     while car.now < t_stop:
@@ -70,7 +99,10 @@ def probe(sc_name: str, prim_name: str, phi: float, sense: int, seed: int, obj=N
     ox, oy, _ = w.poses()[o.id]
     return {"state": res.state, "segment": res.segment, "predicted": (float(after[0]), float(after[1])),
             "final": (ox, oy), "moved": math.hypot(ox - before[0], oy - before[1]),
-            "predicted_moved": float(math.hypot(after[0] - before[0], after[1] - before[1]))}
+            "predicted_moved": float(math.hypot(after[0] - before[0], after[1] - before[1])),
+            "chain_on_block_before_hit_s": seen["touch_before"] * 2 * car.dt,
+            "chain_on_block_after_hit_s": seen["touch_after"] * 2 * car.dt,
+            "turn_before_hit_deg": math.degrees(seen.get("turn", float("nan")))}
 
 
 def main() -> int:
@@ -82,14 +114,18 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--object", type=float, nargs=3)
     ap.add_argument("--robot", type=float, nargs=3)
+    ap.add_argument("--no-obstacles", action="store_true", help="the scenario's arena without its blocks")
     a = ap.parse_args()
     for sense in a.sense:
         for deg in a.phi:
             for seed in range(1, a.seeds + 1):
-                r = probe(a.scenario, a.primitive, math.radians(deg), sense, seed, a.object, a.robot)
+                r = probe(a.scenario, a.primitive, math.radians(deg), sense, seed, a.object, a.robot, a.no_obstacles)
                 print(f"{a.primitive} sense {sense:+d} phi {deg:6.1f} seed {seed}: {r['state']:7s} seg {r['segment']}"
                       f" moved {r['moved']:.3f} m (model {r['predicted_moved']:.3f}) final ({r['final'][0]:.3f}, "
-                      f"{r['final'][1]:.3f}) predicted ({r['predicted'][0]:.3f}, {r['predicted'][1]:.3f})", flush=True)
+                      f"{r['final'][1]:.3f}) predicted ({r['predicted'][0]:.3f}, {r['predicted'][1]:.3f}); chain on a block "
+                      f"{r['chain_on_block_before_hit_s']:.2f} s before the hit, {r['chain_on_block_after_hit_s']:.2f} s after; car turned {r['turn_before_hit_deg']:.0f}° at speed "
+                      "before the hit",
+                      flush=True)
     return 0
 
 

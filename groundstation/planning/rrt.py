@@ -609,6 +609,15 @@ def _propagate(tree: Tree, ws: Workspace, model: Model, actions: tuple[Action, .
         t = np.flatnonzero(sw.has_tail)
         if t.size:
             hit_free[t] &= _swept_free(ws, sw.tail[t], shift[t], cfg.tail_radius, walls=not cfg.wall_slide)
+            if ws.has_obstacles and not cfg.wall_slide:
+                # the chain sweeps its whole circle before the hit (the car turns 470-550° at speed first,
+                # bench/strike_probe.py), so a block between two of its points is struck too: 12 points lie
+                # 0.44 m apart on the 0.84 m circle and a 4 cm wall passes between them (paper_passage: the
+                # one-strike plan's chain crosses the wall on every turn; in the HIL it then moved the object
+                # 0-0.65 m, off line, instead of 0.77-0.97 m on line in the open). Counted in J3 (a rejection
+                # leaves the passage no plan: no strike through its 0.30 m gap keeps its circle off the wall)
+                cross = ~ws.segments_free(sw.tail[t], np.roll(sw.tail[t], -1, axis=1), cfg.tail_radius).all(axis=1)
+                hit_free[t[cross]] = False
     w = wold * hit_free
     mass_old = wold.sum(axis=1)
     mass = w.sum(axis=1)

@@ -65,6 +65,16 @@ def test_the_passage_is_one_strike_through_the_gap_the_car_never_enters(passage)
     assert (t.state[: t.n, 0] > WALL_X[1] + 0.075).any()
 
 
+def test_the_passage_strike_is_priced_for_its_chain_crossing_the_wall(passage):
+    """The chain sweeps its whole 0.84 m circle before the hit (the car turns 470-550° at speed first,
+    bench/strike_probe.py); every strike through the 0.30 m gap has that circle cross the wall, which the
+    tree's 12 circle points (0.44 m apart) did not see (J3 of the strike was 0.08). The plan says so now."""
+    _, plan = passage
+    last = plan.steps[-1]
+    assert last.cost_safety == pytest.approx(1.0)
+    assert plan.costs.safety >= 1.0
+
+
 def test_the_stuck_object_is_whipped_off_the_wall():
     plan = Planner(load_scenario("paper_stuck_wall")).plan()
     first = plan.steps[0]
