@@ -318,10 +318,15 @@ class Planner:
         prim = self.s.model.primitive(step.name)
         sense = -1 if step.rotation == "cw" else 1
         radius, dphi = same_step_tolerance(prim, sense, step.param)
-        av = Avoided(at=_pose(observed), name=step.name, sense=sense, phi=float(step.phi), radius=radius, dphi=dphi)
+        obs = np.asarray(observed, float)
+        # "the same step" is the same primitive from where it started: it is avoided while the object is
+        # still within `radius` of that start (a step that moved it on but short is not repeated from there)
+        av = Avoided(at=_pose(step.object_before), name=step.name, sense=sense, phi=float(step.phi), radius=radius,
+                     dphi=dphi)
         self.avoided.append(av)
-        self._avoid_pending = True
-        return {**r, "radius": radius, "dphi": dphi, "avoided_here": len(self._avoided_at(np.asarray(observed)))}
+        here = len(self._avoided_at(obs))
+        self._avoid_pending = self._avoid_pending or here > 0
+        return {**r, "radius": radius, "dphi": dphi, "avoided_here": here}
 
     def _avoided_at(self, obs: np.ndarray) -> list[Avoided]:
         return [a for a in self.avoided if math.hypot(obs[0] - a.at[0], obs[1] - a.at[1]) <= a.radius]
