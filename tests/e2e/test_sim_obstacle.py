@@ -34,9 +34,9 @@ def test_safest_plan_goes_round_the_obstacle_in_the_hil(tmp_path):
     from hil.simrun import SimOptions, run_scenario
 
     sc = load_scenario("paper_obstacle")
-    # the budget from the plan the run will execute (same scenario, same seed): with the grip-limited
-    # strike no strike fits near the block, so hil.json's plan is 10 U0 + U1, 396 s predicted (it was
-    # 9-13 strikes, 137-200 s, when the fixed 300 s budget was chosen); 2x covers the replans
+    # the budget from the plan the run will execute (same scenario, same seed): with hil.json's
+    # semi-rigid strike (issue 28, session 12) the plan is 3 U2 then drags, 149 s predicted (the 1.5 m/s
+    # strike fitted nowhere near the block: 10 U0 + U1, 396 s); 2x covers the replans
     predicted = Planner(sc).plan().costs.time
     res = run_scenario(sc, SimOptions(out=str(tmp_path / "run"), camera=False, max_time=2.0 * predicted + 60.0,
                                       progress=False))
