@@ -4,7 +4,7 @@ Why resumable: a study is hundreds of HIL runs; each finished trial is appended 
 `trials.jsonl`, so a killed study continues where it stopped and recomputes nothing. Trials go
 through the calibration campaigns' run engine (`calibration.runner.execute_runs`: in process,
 worker processes, or a dask scheduler), one engine for both; a trial that fails is recorded with its
-reason, never fatal to the study.
+reason, never fatal to the study. Ctrl-C stops the study (the interrupted trial is not recorded).
 """
 
 from __future__ import annotations
@@ -12,6 +12,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -70,7 +72,7 @@ def run_study(study: Study, out: Path, *, jobs: int | None = 1, scheduler: str |
         progress.write(f"tailbot study: resuming {study.name}: {n - len(todo)} of {n} trials already done\n")
     executor = TrialExecutor(study, str(out), camera=cam, python=python)
     bar = Progress(f"study {study.name}", n, n - len(todo), stream=progress)
-    with path.open("a", encoding="utf-8") as f:
+    with path.open("a", encoding="utf-8") as f, _resumable(study, out, done, n, progress):
         for rec in execute_runs(executor, todo, jobs=jobs, scheduler=scheduler):
             c, k = divmod(rec.run_index, study.trials)
             doc = {"key": _key(study, rec.run_index), "cell": study.cells[c].label, "trial": k, "seed": rec.seed,
@@ -83,3 +85,16 @@ def run_study(study: Study, out: Path, *, jobs: int | None = 1, scheduler: str |
             done[doc["key"]] = doc
             bar.step()
     return [done[_key(study, i)] for i in range(n) if _key(study, i) in done]
+
+
+@contextmanager
+def _resumable(study: Study, out: Path, done: dict[str, dict[str, Any]], n: int,
+               progress: TextIO | None) -> Iterator[None]:
+    """On Ctrl-C: say how many trials are kept and how to go on, then let the interrupt end the command."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        if progress is not None:
+            progress.write(f"\ntailbot study: interrupted; {len(done)} of {n} trials of {study.name} are kept in "
+                           f"{out / TRIALS_FILE}; run the same command again to resume\n")
+        raise

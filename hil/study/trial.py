@@ -85,8 +85,9 @@ class TrialExecutor:
 
         sc = multi_instance(cell, seed)
         folder = fresh_folder(Path(self.out) / "trials" / f"c{index // self.study.trials:02d}-t{k:03d}")
-        res = run_scenario(sc, SimOptions(seed=seed, out=str(folder), camera=self.camera, python=self.python,
-                                          max_time=cell.max_time, model=cell.model, progress=False))
+        res = _not_interrupted(run_scenario(sc, SimOptions(seed=seed, out=str(folder), camera=self.camera,
+                                                           python=self.python, max_time=cell.max_time,
+                                                           model=cell.model, progress=False)))
         return RunRecord(index, seed, None, ok=True, reason=res.get("reason", ""),
                          duration_s=res.get("sim_time_s"), extra=reduce_multi(sc, cell, k, res))
 
@@ -98,10 +99,23 @@ class TrialExecutor:
         sc = with_planner(load_scenario(cell.scenario), variant=cell.variant, primitives=cell.primitives,
                           preferences=cell.preferences)
         folder = fresh_folder(Path(self.out) / "trials" / f"c{index // self.study.trials:02d}-t{k:03d}")
-        res = run_scenario(sc, SimOptions(seed=seed, out=str(folder), camera=self.camera, python=self.python,
-                                          max_time=cell.max_time, model=cell.model, progress=False))
+        res = _not_interrupted(run_scenario(sc, SimOptions(seed=seed, out=str(folder), camera=self.camera,
+                                                           python=self.python, max_time=cell.max_time,
+                                                           model=cell.model, progress=False)))
         return RunRecord(index, seed, None, ok=True, reason=res.get("reason", ""),
                          duration_s=res.get("sim_time_s"), extra=reduce(sc, cell, k, res, self.study))
+
+
+def _not_interrupted(res: dict[str, Any]) -> dict[str, Any]:
+    """The run's result, unless Ctrl-C ended it: then the study stops (KeyboardInterrupt) and the trial is
+    not recorded, so a resume runs it again.
+
+    Why: the run loop turns Ctrl-C into an operator stop of the cars and returns normally; recorded, that
+    trial read "interrupted by the operator" as a result and the study went on with the next one (fig3_15,
+    session 12: one Ctrl-C cost a trial and stopped nothing)."""
+    if res.get("stopped_by") == "operator":
+        raise KeyboardInterrupt
+    return res
 
 
 def fresh_folder(folder: Path) -> Path:

@@ -116,6 +116,40 @@ def test_killed_study_resumes_without_recomputing(tmp_path: Path, micropython: s
         assert (out / name).exists()
 
 
+@pytest.mark.timeout(600)
+def test_ctrl_c_stops_the_study_and_keeps_the_interrupted_trial_out(tmp_path: Path, micropython: str) -> None:
+    """Ctrl-C during a trial ends the study (exit 130) instead of recording that trial as "interrupted by
+    the operator" and starting the next; the resume then runs the interrupted trial."""
+    f = tmp_path / "small.toml"
+    f.write_text(SMALL)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "groundstation.cli", "study", str(f), "--out", str(out)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    trials = out / "trials.jsonl"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        if trials.exists() and trials.read_text().count("\n") >= 1:
+            break
+        time.sleep(0.2)
+    events = out / "trials" / "c00-t001" / "events.jsonl"         # the second trial, once its loop runs
+    while time.monotonic() < deadline and proc.poll() is None:
+        if events.exists() and '"poses"' in events.read_text():
+            break
+        time.sleep(0.1)
+    os.kill(proc.pid, signal.SIGINT)                  # `kill -INT PID`: the run loop's operator stop catches it
+    try:
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err[-800:]
+    kept = [json.loads(line) for line in trials.read_text().splitlines()]
+    assert 1 <= len(kept) < 4
+    assert not any("interrupted" in r["reason"] for r in kept), kept
+    assert f"{len(kept)} of 4 trials of small are kept" in err and "resume" in err
+
+
 def test_cli_bad_values_exit_2(tmp_path: Path) -> None:
     for args, words in ((["no_such_study"], "unknown study"), (["fig3_14", "--trials", "0"], "--trials"),
                         (["fig3_14", "--jobs", "-3"], "--jobs")):
