@@ -87,8 +87,9 @@ def test_same_trials_on_every_backend(tmp_path: Path, micropython: str) -> None:
     assert [r["seed"] for r in serial] == [3, 4, 3, 4]            # the same seeds in every cell
 
 
-@pytest.mark.timeout(600)
-def test_killed_study_resumes_without_recomputing(tmp_path: Path, micropython: str) -> None:
+def _small_study_after_one_trial(tmp_path: Path) -> tuple[list[str], Path, subprocess.Popen, float]:
+    """Start `tailbot study` on SMALL in its own session and wait (up to 300 s) until one trial is recorded:
+    (command, output folder, process, deadline)."""
     f = tmp_path / "small.toml"
     f.write_text(SMALL)
     out = tmp_path / "out"
@@ -101,6 +102,13 @@ def test_killed_study_resumes_without_recomputing(tmp_path: Path, micropython: s
         if trials.exists() and trials.read_text().count("\n") >= 1:
             break
         time.sleep(0.2)
+    return cmd, out, proc, deadline
+
+
+@pytest.mark.timeout(600)
+def test_killed_study_resumes_without_recomputing(tmp_path: Path, micropython: str) -> None:
+    cmd, out, proc, deadline = _small_study_after_one_trial(tmp_path)
+    trials = out / "trials.jsonl"
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(10)
     before = trials.read_text().splitlines()
@@ -120,18 +128,8 @@ def test_killed_study_resumes_without_recomputing(tmp_path: Path, micropython: s
 def test_ctrl_c_stops_the_study_and_keeps_the_interrupted_trial_out(tmp_path: Path, micropython: str) -> None:
     """Ctrl-C during a trial ends the study (exit 130) instead of recording that trial as "interrupted by
     the operator" and starting the next; the resume then runs the interrupted trial."""
-    f = tmp_path / "small.toml"
-    f.write_text(SMALL)
-    out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "groundstation.cli", "study", str(f), "--out", str(out)]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    _, out, proc, deadline = _small_study_after_one_trial(tmp_path)
     trials = out / "trials.jsonl"
-    deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and proc.poll() is None:
-        if trials.exists() and trials.read_text().count("\n") >= 1:
-            break
-        time.sleep(0.2)
     events = out / "trials" / "c00-t001" / "events.jsonl"         # the second trial, once its loop runs
     while time.monotonic() < deadline and proc.poll() is None:
         if events.exists() and '"poses"' in events.read_text():
